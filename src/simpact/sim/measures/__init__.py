@@ -1,0 +1,1 @@
+"""Shape measures shared by the lab's success checks and the planner's offline judge."""
