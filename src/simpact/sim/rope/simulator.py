@@ -1,0 +1,391 @@
+"""``RopeSimulator``: the planner's projective-dynamics rope behind the ``Simulator`` protocol.
+
+One step (``dt_s``) of implicit Euler solved by projective dynamics (Bouaziz et al. 2014): the inertial
+target ``y = x + h v + h^2 g``; ``iterations`` local-global rounds, where the local step projects every
+edge onto its rest length and the global step solves the prefactored banded system (see ``model.py``);
+then collisions are resolved by projection (jaw boxes and box obstacles along the SDF normal, the table
+plane last) with position-level Coulomb friction on the table, and velocities are the position change
+over the step, damped. Grasped particles are kinematic: they are eliminated from the global solve (the
+matrix is refactored only when the grasped set changes) and follow the TCP with fixed gripper-frame
+offsets. Frames: world, z up, table top z = 0; quaternions (w, x, y, z).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, replace
+from typing import Annotated
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
+
+from simpact.core import geometry as geo
+from simpact.core.scene import SceneSpec
+from simpact.core.types import Pose, Waypoint
+from simpact.errors import ConfigError
+from simpact.sim.gripper_geometry import JAWS, OrientedBox, box_sdf, finger_boxes
+from simpact.sim.protocol import ObjectSnapshot, RecordOptions, Rollout, Snapshot, deformable_snapshot
+from simpact.sim.rope.model import BandedSolver, RopeModel
+from simpact.sim.trajectory import GripperTrajectory
+
+
+class RopeConfig(BaseModel):
+    """Solver settings for the projective-dynamics rope (SI units)."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    dt_s: Annotated[float, Field(gt=0, le=0.05)] = 0.004
+    iterations: Annotated[int, Field(ge=1, le=200)] = 8
+    stretch_scale: Annotated[float, Field(gt=0)] = 1.0  # multiplies E A / l
+    bending_scale: Annotated[float, Field(ge=0)] = 1.0  # multiplies E I / l^3
+    damping_per_s: Annotated[float, Field(ge=0)] = 1.0  # added to the material's damping (velocity decay rate)
+    gravity_m_s2: tuple[float, float, float] | None = None  # None: the scene's gravity
+    grasp_margin_m: Annotated[float, Field(ge=0)] = 0.002  # closing below 2 r + this grasps
+    release_margin_m: Annotated[float, Field(ge=0)] = 0.004  # opening beyond 2 r + this releases
+    static_obstacles: bool = True  # box-shaped rigid objects push the rope out (they never move)
+    settle_s: Annotated[float, Field(ge=0)] = 0.25  # extra time after the last waypoint, gripper held
+    voxel_m: Annotated[float, Field(gt=0)] = 0.02  # keypoint voxel size in snapshots
+    max_stretch_ratio: Annotated[float, Field(gt=1)] = 1.5  # divergence: an edge longer than this x rest
+    max_speed_m_s: Annotated[float, Field(gt=0)] = 20.0  # divergence: a particle faster than this
+    domain_margin_m: Annotated[float, Field(gt=0)] = 2.0  # divergence: farther than this beyond the table
+    check_every: Annotated[int, Field(ge=1)] = 5  # divergence check period in steps
+
+
+@dataclass(frozen=True, eq=False)
+class RopeState:
+    """Picklable rope state: all ropes' particles stacked in scene order, plus the gripper and grasp."""
+
+    x_m: np.ndarray  # (N, 3) positions, world
+    v_m_s: np.ndarray  # (N, 3) velocities, world
+    attached: np.ndarray  # (N,) bool: particle held by the gripper
+    offsets_tcp_m: np.ndarray  # (N, 3) held particles' positions in the TCP frame
+    time_s: float
+    gripper_pos_m: np.ndarray  # (3,)
+    gripper_quat_wxyz: np.ndarray  # (4,)
+    gripper_width_m: float
+
+
+class RopeSimulator:
+    """Projective-dynamics rope simulator for scenes whose deformables are ``solver="pd"`` ropes."""
+
+    name = "pd_rope"
+
+    def __init__(self, scene: SceneSpec, config: RopeConfig = RopeConfig()):
+        ropes = tuple(d for d in scene.deformables if d.solver == "pd")
+        if not ropes:
+            raise ConfigError(
+                "RopeSimulator needs a deformable with solver='pd'; this scene has "
+                f"{[d.name for d in scene.deformables]} (use the MPM simulator for solver='mpm')"
+            )
+        self.scene = scene
+        self.config = config
+        self.model = RopeModel.from_deformables(ropes, config.stretch_scale, config.bending_scale, config.damping_per_s)
+        self.rgba = {r.name: r.rgba for r in ropes}
+        self.tool = scene.gripper.tool
+        self.gravity = np.array(config.gravity_m_s2 if config.gravity_m_s2 is not None else scene.gravity_m_s2, float)
+        h = config.dt_s
+        self._ab = self.model.system_bands(h)
+        self._solvers: dict[bytes, BandedSolver] = {}
+        self._solver_for(np.zeros(self.model.n, bool))  # the free system, factored once up front
+        self._wl = self.model.w_stretch * self.model.rest_len_m
+        self._m_h2 = (self.model.mass_kg / h**2)[:, None]
+        self._damp = np.exp(-self.model.damping_per_s * h)[:, None]
+        self._active_edge = self.model.w_stretch > 0
+        self._obstacles = [_box_of(o) for o in scene.objects if o.shape == "box"] if config.static_obstacles else []
+        t = scene.table
+        lo = np.array([t.center_xy_m[0] - t.size_xy_m[0] / 2, t.center_xy_m[1] - t.size_xy_m[1] / 2, -0.5])
+        hi = np.array([t.center_xy_m[0] + t.size_xy_m[0] / 2, t.center_xy_m[1] + t.size_xy_m[1] / 2, 1.0])
+        self._domain = (lo - config.domain_margin_m, hi + config.domain_margin_m)
+        self._renderer = None
+        self._renderer_size: tuple[int, int] | None = None
+
+    # --- protocol -------------------------------------------------------------------------------------
+    def initial_state(self) -> RopeState:
+        n = self.model.n
+        g = self.scene.gripper
+        return RopeState(
+            x_m=self.model.x0_m.copy(),
+            v_m_s=np.zeros((n, 3)),
+            attached=np.zeros(n, bool),
+            offsets_tcp_m=np.zeros((n, 3)),
+            time_s=0.0,
+            gripper_pos_m=g.start.p,
+            gripper_quat_wxyz=g.start.q,
+            gripper_width_m=float(g.start_width_m),
+        )
+
+    def rollout(self, state: RopeState, waypoints: Sequence[Waypoint], record: RecordOptions = RecordOptions()) -> Rollout:
+        """Drive the gripper through ``waypoints`` from ``state``; divergence gives ``ok=False``, never raises."""
+        wall0 = time.perf_counter()
+        cfg, h = self.config, self.config.dt_s
+        waypoints = tuple(waypoints)
+        traj = GripperTrajectory(
+            Pose(position=tuple(state.gripper_pos_m), quat_wxyz=tuple(state.gripper_quat_wxyz)),
+            state.gripper_width_m,
+            waypoints,
+        )
+        n_steps = [max(1, int(round(w.duration_s / h))) for w in waypoints]
+        ends = np.cumsum(n_steps) if waypoints else np.zeros(0, int)
+        settle = int(round(cfg.settle_s / h))
+        total = (int(ends[-1]) if len(ends) else 0) + settle
+        frame_every = (
+            max(1, int(round(record.frames_every_s / h))) if (record.frames_every_s and record.screenshots) else 0
+        )
+
+        x, v = state.x_m.copy(), state.v_m_s.copy()
+        attached, offsets = state.attached.copy(), state.offsets_tcp_m.copy()
+        p, q, w = state.gripper_pos_m.copy(), state.gripper_quat_wxyz.copy(), state.gripper_width_m
+        t0 = state.time_s
+        initial = self._snapshot(-1, t0, x, p, q, w, record)
+        snaps: list[Snapshot] = []
+        frames: list[np.ndarray] = []
+        traj_rows: list[np.ndarray] = []
+        touched: dict[str, bool] = {}
+        good = (x.copy(), v.copy(), attached.copy(), offsets.copy(), 0, p.copy(), q.copy(), w)
+        failure = None
+        wp_i = 0
+        for k in range(1, total + 1):
+            t_rel = k * h
+            p_new, q_new, w_new = traj.sample(min(t_rel, traj.duration_s))
+            x, v, attached, offsets = self._step(x, v, attached, offsets, p_new, q_new, w_new, w, touched, record)
+            p, q, w = p_new, q_new, w_new
+            boundary = wp_i < len(ends) and k == ends[wp_i] + (settle if wp_i == len(ends) - 1 else 0)
+            if k % cfg.check_every == 0 or boundary or k == total:
+                failure = self._diverged(x, v)
+                if failure is not None:
+                    failure = f"{failure} at t={t0 + t_rel:.3f} s (waypoint {wp_i})"
+                    break
+                good = (x.copy(), v.copy(), attached.copy(), offsets.copy(), k, p.copy(), q.copy(), w)
+            if record.trajectory and k % record.trajectory_every == 0:
+                traj_rows.append(np.concatenate([x.ravel(), v.ravel()]))
+            if frame_every and k % frame_every == 0:
+                frames.append(self._render(x, p, q, w, record))
+            if boundary:
+                snaps.append(self._snapshot(wp_i, t0 + t_rel, x, p, q, w, record))
+                wp_i += 1
+        gx, gv, ga, go, gk, gp, gq, gw = good
+        final_state = RopeState(
+            x_m=gx, v_m_s=gv, attached=ga, offsets_tcp_m=go, time_s=t0 + gk * h,
+            gripper_pos_m=gp, gripper_quat_wxyz=gq, gripper_width_m=float(gw),
+        )  # fmt: skip
+        return Rollout(
+            ok=failure is None,
+            waypoints=waypoints,
+            snapshots=tuple(snaps),
+            initial=initial,
+            failure=failure,
+            final_state=final_state,
+            contacts={key: val for key, val in touched.items()},
+            trajectory=np.array(traj_rows) if traj_rows else None,
+            frames=tuple(frames),
+            sim_time_s=gk * h,
+            wall_time_s=time.perf_counter() - wall0,
+            solver=self.name,
+        )
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+    # --- queries ---------------------------------------------------------------------------------------
+    def rope_points(self, state: RopeState, name: str) -> np.ndarray:
+        """The ordered centreline (n, 3) of rope ``name`` in ``state``."""
+        if name not in self.model.names:
+            raise ConfigError(f"no pd rope named '{name}'; the ropes are {list(self.model.names)}")
+        return state.x_m[self.model.slices[self.model.names.index(name)]].copy()
+
+    def energy(self, state: RopeState) -> dict[str, float]:
+        """Kinetic, gravitational (relative to z = 0) and elastic energy of ``state`` in joules."""
+        m = self.model.mass_kg
+        kin = 0.5 * float(np.sum(m * np.einsum("ij,ij->i", state.v_m_s, state.v_m_s)))
+        grav = -float(np.sum(m * (state.x_m @ self.gravity)))
+        ela = self.model.elastic_energy_j(state.x_m)
+        return {"kinetic_j": kin, "gravity_j": grav, "elastic_j": ela, "total_j": kin + grav + ela}
+
+    def with_state(self, state: RopeState, x_m: np.ndarray | None = None, v_m_s: np.ndarray | None = None) -> RopeState:
+        """A copy of ``state`` with positions and/or velocities replaced (for tests and perception updates)."""
+        return replace(
+            state,
+            x_m=state.x_m.copy() if x_m is None else np.array(x_m, float),
+            v_m_s=state.v_m_s.copy() if v_m_s is None else np.array(v_m_s, float),
+        )
+
+    # --- one step --------------------------------------------------------------------------------------
+    def _solver_for(self, pinned: np.ndarray) -> BandedSolver:
+        key = np.packbits(pinned).tobytes()
+        s = self._solvers.get(key)
+        if s is None:
+            if len(self._solvers) > 64:
+                self._solvers.clear()
+            s = self._solvers[key] = BandedSolver(self._ab, pinned)
+        return s
+
+    def _step(self, x, v, attached, offsets, p, q, w, w_prev, touched, record):
+        cfg, h, mdl = self.config, self.config.dt_s, self.model
+        r = mdl.radius_m
+        R = geo.quat_to_matrix(q)
+        # Grasp: closing through 2 r + margin catches the particles between the jaws; opening releases them.
+        release = w > 2 * r + cfg.release_margin_m
+        if attached.any() and (release & attached).any():
+            attached = attached & ~release
+        thr = 2 * r + cfg.grasp_margin_m
+        crossing = (w_prev > thr) & (w <= thr)
+        if crossing.any():
+            jaw = JAWS[self.tool]
+            local = (x - p) @ R  # (N, 3) in the TCP frame
+            z_lo = jaw.z_center_m - jaw.half_extents_m[2] - r
+            z_hi = jaw.z_center_m + jaw.half_extents_m[2] + r
+            inside = (
+                crossing
+                & (np.abs(local[:, 0]) <= jaw.half_extents_m[0] + r)
+                & (np.abs(local[:, 1]) <= w_prev / 2 + r)
+                & (local[:, 2] >= z_lo)
+                & (local[:, 2] <= z_hi)
+                & ~attached
+            )
+            if inside.any():
+                attached = attached | inside
+                offsets = offsets.copy()
+                offsets[inside] = local[inside]
+        pinned = attached.any()
+        solver = self._solver_for(attached) if pinned else self._solver_for(np.zeros(mdl.n, bool))
+
+        x_prev = x
+        y = x + h * v + (h * h) * self.gravity
+        base = self._m_h2 * y
+        if pinned:
+            target = p + offsets @ R.T
+            base = base + solver.pinned_offset(target)
+            xt = target[attached]
+        xk = y
+        wl = self._wl
+        for _ in range(cfg.iterations):
+            d = xk[1:] - xk[:-1]
+            ln = np.sqrt(np.einsum("ij,ij->i", d, d))
+            pe = d * (wl / np.maximum(ln, 1e-12))[:, None]
+            b = base.copy()
+            b[1:] += pe
+            b[:-1] -= pe
+            if pinned:
+                b[attached] = xt
+            xk = solver.solve(b)
+
+        # Collisions: jaws and obstacles push out along the SDF normal; the table last.
+        free = ~attached
+        jaw_hit = None
+        if self._near_gripper(xk, p):
+            jaw_hit = np.zeros(mdl.n, bool)
+            for box in finger_boxes(p, q, w, self.tool):
+                xk, hit = _push_out(xk, r, box, free)
+                jaw_hit |= hit
+        for box in self._obstacles:
+            xk, _ = _push_out(xk, r, box, free)
+        pen = r - xk[:, 2]
+        contact = pen > 0
+        if contact.any():
+            xk = xk.copy()
+            xk[contact, 2] = r[contact]
+            dxy = xk[contact, :2] - x_prev[contact, :2]
+            slide = np.linalg.norm(dxy, axis=1)
+            keep = np.clip(1.0 - mdl.friction[contact] * pen[contact] / np.maximum(slide, 1e-15), 0.0, 1.0)
+            xk[contact, :2] = x_prev[contact, :2] + dxy * keep[:, None]
+        if pinned:
+            xk[attached] = xt
+        v = (xk - x_prev) * (self._damp / h)
+        if record.contact_pairs:
+            self._note_contacts(touched, record, contact, jaw_hit, attached)
+        return xk, v, attached, offsets
+
+    def _near_gripper(self, x: np.ndarray, p: np.ndarray) -> bool:
+        # The jaws lie within ~0.12 m of the TCP; skip their SDF when the whole rope is farther away.
+        return bool(np.min(np.sum((x - p) ** 2, axis=1)) < 0.15**2)
+
+    def _note_contacts(self, touched, record, table_contact, jaw_hit, attached) -> None:
+        for a, b in record.contact_pairs:
+            key = f"{a}|{b}"
+            if touched.get(key):
+                continue
+            for name, sl in zip(self.model.names, self.model.slices, strict=True):
+                other = b if a == name else a if b == name else ("*" if "*" in (a, b) else None)
+                if other is None:
+                    continue
+                hit = False
+                if other in ("table", "*"):
+                    hit |= bool(table_contact[sl].any())
+                if other in ("gripper", "*"):
+                    hit |= bool(attached[sl].any()) or (jaw_hit is not None and bool(jaw_hit[sl].any()))
+                if hit:
+                    touched[key] = True
+            touched.setdefault(key, False)
+
+    def _diverged(self, x: np.ndarray, v: np.ndarray) -> str | None:
+        cfg = self.config
+        if not (np.isfinite(x).all() and np.isfinite(v).all()):
+            return "rope state became NaN/Inf"
+        speed = float(np.sqrt(np.max(np.einsum("ij,ij->i", v, v))))
+        if speed > cfg.max_speed_m_s:
+            return f"a rope particle moves at {speed:.1f} m/s (limit {cfg.max_speed_m_s} m/s)"
+        lo, hi = self._domain
+        if np.any(x < lo) or np.any(x > hi):
+            return "a rope particle left the simulation domain"
+        e = np.linalg.norm(np.diff(x, axis=0), axis=1)[self._active_edge]
+        ratio = float(np.max(e / self.model.rest_len_m[self._active_edge])) if len(e) else 1.0
+        if ratio > cfg.max_stretch_ratio:
+            return f"a rope edge stretched to {ratio:.2f}x its rest length (limit {cfg.max_stretch_ratio}x)"
+        return None
+
+    # --- snapshots and pictures ------------------------------------------------------------------------
+    def _snapshot(self, i, t, x, p, q, w, record) -> Snapshot:
+        objects: dict[str, ObjectSnapshot] = {}
+        for name, sl in zip(self.model.names, self.model.slices, strict=True):
+            objects[name] = deformable_snapshot(x[sl], voxel_m=self.config.voxel_m)
+        for o in self.scene.objects:  # the rope solver treats rigid objects as static
+            objects[o.name] = ObjectSnapshot(kind="rigid", position_m=o.pose.p, quat_wxyz=o.pose.q)
+        shot = self._render(x, p, q, w, record) if record.screenshots else None
+        return Snapshot(
+            waypoint_index=i,
+            time_s=float(t),
+            gripper_position_m=np.array(p, float),
+            gripper_quat_wxyz=np.array(q, float),
+            gripper_width_m=float(w),
+            objects=objects,
+            screenshot=shot,
+        )
+
+    def _render(self, x, p, q, w, record) -> np.ndarray:
+        from simpact.sim.mujoco.render import SceneRenderer  # lazy: pulls in MuJoCo's GL context
+
+        size = (record.width, record.height)
+        if self._renderer is None or self._renderer_size != size:
+            self.close()
+            self._renderer = SceneRenderer(self.scene, width=record.width, height=record.height)
+            self._renderer_size = size
+        parts = {n: x[sl] for n, sl in zip(self.model.names, self.model.slices, strict=True)}
+        radii = {n: float(self.model.radius_m[sl][0]) for n, sl in zip(self.model.names, self.model.slices, strict=True)}
+        poses = {o.name: (o.pose.p, o.pose.q) for o in self.scene.objects}
+        return self._renderer.render(
+            p, q, w, camera=record.camera, object_poses=poses, particles=parts, particle_radius_m=radii
+        )
+
+    def __getstate__(self):
+        d = self.__dict__.copy()
+        d["_renderer"], d["_renderer_size"] = None, None
+        return d
+
+
+def _box_of(obj) -> OrientedBox:
+    return OrientedBox(
+        center_m=obj.pose.p, R_world_box=geo.quat_to_matrix(obj.pose.q), half_extents_m=np.array(obj.size_m) / 2
+    )
+
+
+def _push_out(x: np.ndarray, r: np.ndarray, box: OrientedBox, free: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Move free particles whose sphere (radius ``r``) overlaps ``box`` out along the SDF normal."""
+    d, n = box_sdf(x, box)
+    hit = (d < r) & free
+    if hit.any():
+        x = x.copy()
+        x[hit] += n[hit] * (r[hit] - d[hit])[:, None]
+    return x, hit
