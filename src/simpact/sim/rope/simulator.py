@@ -39,7 +39,9 @@ class RopeConfig(BaseModel):
     iterations: Annotated[int, Field(ge=1, le=200)] = 8
     stretch_scale: Annotated[float, Field(gt=0)] = 1.0  # multiplies E A / l
     bending_scale: Annotated[float, Field(ge=0)] = 1.0  # multiplies E I / l^3
-    damping_per_s: Annotated[float, Field(ge=0)] = 1.0  # added to the material's damping (velocity decay rate)
+    damping_per_s: Annotated[float, Field(ge=0)] = (
+        1.0  # added to the material's damping (velocity decay rate)
+    )
     gravity_m_s2: tuple[float, float, float] | None = None  # None: the scene's gravity
     grasp_margin_m: Annotated[float, Field(ge=0)] = 0.002  # closing below 2 r + this grasps
     release_margin_m: Annotated[float, Field(ge=0)] = 0.004  # opening beyond 2 r + this releases
@@ -71,7 +73,7 @@ class RopeSimulator:
 
     name = "pd_rope"
 
-    def __init__(self, scene: SceneSpec, config: RopeConfig = RopeConfig()):
+    def __init__(self, scene: SceneSpec, config: RopeConfig | None = None):
         ropes = tuple(d for d in scene.deformables if d.solver == "pd")
         if not ropes:
             raise ConfigError(
@@ -79,11 +81,16 @@ class RopeSimulator:
                 f"{[d.name for d in scene.deformables]} (use the MPM simulator for solver='mpm')"
             )
         self.scene = scene
+        config = config if config is not None else RopeConfig()
         self.config = config
-        self.model = RopeModel.from_deformables(ropes, config.stretch_scale, config.bending_scale, config.damping_per_s)
+        self.model = RopeModel.from_deformables(
+            ropes, config.stretch_scale, config.bending_scale, config.damping_per_s
+        )
         self.rgba = {r.name: r.rgba for r in ropes}
         self.tool = scene.gripper.tool
-        self.gravity = np.array(config.gravity_m_s2 if config.gravity_m_s2 is not None else scene.gravity_m_s2, float)
+        self.gravity = np.array(
+            config.gravity_m_s2 if config.gravity_m_s2 is not None else scene.gravity_m_s2, float
+        )
         h = config.dt_s
         self._ab = self.model.system_bands(h)
         self._solvers: dict[bytes, BandedSolver] = {}
@@ -92,7 +99,9 @@ class RopeSimulator:
         self._m_h2 = (self.model.mass_kg / h**2)[:, None]
         self._damp = np.exp(-self.model.damping_per_s * h)[:, None]
         self._active_edge = self.model.w_stretch > 0
-        self._obstacles = [_box_of(o) for o in scene.objects if o.shape == "box"] if config.static_obstacles else []
+        self._obstacles = (
+            [_box_of(o) for o in scene.objects if o.shape == "box"] if config.static_obstacles else []
+        )
         t = scene.table
         lo = np.array([t.center_xy_m[0] - t.size_xy_m[0] / 2, t.center_xy_m[1] - t.size_xy_m[1] / 2, -0.5])
         hi = np.array([t.center_xy_m[0] + t.size_xy_m[0] / 2, t.center_xy_m[1] + t.size_xy_m[1] / 2, 1.0])
@@ -115,9 +124,12 @@ class RopeSimulator:
             gripper_width_m=float(g.start_width_m),
         )
 
-    def rollout(self, state: RopeState, waypoints: Sequence[Waypoint], record: RecordOptions = RecordOptions()) -> Rollout:
+    def rollout(
+        self, state: RopeState, waypoints: Sequence[Waypoint], record: RecordOptions | None = None
+    ) -> Rollout:
         """Drive the gripper through ``waypoints`` from ``state``; divergence gives ``ok=False``, never raises."""
         wall0 = time.perf_counter()
+        record = record if record is not None else RecordOptions()
         cfg, h = self.config, self.config.dt_s
         waypoints = tuple(waypoints)
         traj = GripperTrajectory(
@@ -130,7 +142,9 @@ class RopeSimulator:
         settle = int(round(cfg.settle_s / h))
         total = (int(ends[-1]) if len(ends) else 0) + settle
         frame_every = (
-            max(1, int(round(record.frames_every_s / h))) if (record.frames_every_s and record.screenshots) else 0
+            max(1, int(round(record.frames_every_s / h)))
+            if (record.frames_every_s and record.screenshots)
+            else 0
         )
 
         x, v = state.x_m.copy(), state.v_m_s.copy()
@@ -148,7 +162,9 @@ class RopeSimulator:
         for k in range(1, total + 1):
             t_rel = k * h
             p_new, q_new, w_new = traj.sample(min(t_rel, traj.duration_s))
-            x, v, attached, offsets = self._step(x, v, attached, offsets, p_new, q_new, w_new, w, touched, record)
+            x, v, attached, offsets = self._step(
+                x, v, attached, offsets, p_new, q_new, w_new, w, touched, record
+            )
             p, q, w = p_new, q_new, w_new
             boundary = wp_i < len(ends) and k == ends[wp_i] + (settle if wp_i == len(ends) - 1 else 0)
             if k % cfg.check_every == 0 or boundary or k == total:
@@ -204,7 +220,9 @@ class RopeSimulator:
         ela = self.model.elastic_energy_j(state.x_m)
         return {"kinetic_j": kin, "gravity_j": grav, "elastic_j": ela, "total_j": kin + grav + ela}
 
-    def with_state(self, state: RopeState, x_m: np.ndarray | None = None, v_m_s: np.ndarray | None = None) -> RopeState:
+    def with_state(
+        self, state: RopeState, x_m: np.ndarray | None = None, v_m_s: np.ndarray | None = None
+    ) -> RopeState:
         """A copy of ``state`` with positions and/or velocities replaced (for tests and perception updates)."""
         return replace(
             state,
@@ -233,22 +251,11 @@ class RopeSimulator:
         thr = 2 * r + cfg.grasp_margin_m
         crossing = (w_prev > thr) & (w <= thr)
         if crossing.any():
-            jaw = JAWS[self.tool]
-            local = (x - p) @ R  # (N, 3) in the TCP frame
-            z_lo = jaw.z_center_m - jaw.half_extents_m[2] - r
-            z_hi = jaw.z_center_m + jaw.half_extents_m[2] + r
-            inside = (
-                crossing
-                & (np.abs(local[:, 0]) <= jaw.half_extents_m[0] + r)
-                & (np.abs(local[:, 1]) <= w_prev / 2 + r)
-                & (local[:, 2] >= z_lo)
-                & (local[:, 2] <= z_hi)
-                & ~attached
-            )
+            inside = crossing & ~attached & grasp_region(x, p, q, w_prev, r, self.tool)
             if inside.any():
                 attached = attached | inside
                 offsets = offsets.copy()
-                offsets[inside] = local[inside]
+                offsets[inside] = (x[inside] - p) @ R
         pinned = attached.any()
         solver = self._solver_for(attached) if pinned else self._solver_for(np.zeros(mdl.n, bool))
 
@@ -363,7 +370,10 @@ class RopeSimulator:
             self._renderer = SceneRenderer(self.scene, width=record.width, height=record.height)
             self._renderer_size = size
         parts = {n: x[sl] for n, sl in zip(self.model.names, self.model.slices, strict=True)}
-        radii = {n: float(self.model.radius_m[sl][0]) for n, sl in zip(self.model.names, self.model.slices, strict=True)}
+        radii = {
+            n: float(self.model.radius_m[sl][0])
+            for n, sl in zip(self.model.names, self.model.slices, strict=True)
+        }
         poses = {o.name: (o.pose.p, o.pose.q) for o in self.scene.objects}
         return self._renderer.render(
             p, q, w, camera=record.camera, object_poses=poses, particles=parts, particle_radius_m=radii
@@ -375,13 +385,39 @@ class RopeSimulator:
         return d
 
 
-def _box_of(obj) -> OrientedBox:
-    return OrientedBox(
-        center_m=obj.pose.p, R_world_box=geo.quat_to_matrix(obj.pose.q), half_extents_m=np.array(obj.size_m) / 2
+def grasp_region(
+    points_m, tcp_pos_m, tcp_quat_wxyz, width_m: float, radius_m, tool: str = "fingers"
+) -> np.ndarray:
+    """(N,) bool: points (N, 3) whose sphere lies between the jaws of an opening ``width_m``.
+
+    Between means: within the inner gap along the gripper's y axis, within the jaw's x extent and along
+    the jaw's z extent (each widened by the radius). Both the rope solver and the MuJoCo benchmark grasp
+    the particles this selects when the jaws close.
+    """
+    jaw = JAWS[tool]
+    R = geo.quat_to_matrix(np.asarray(tcp_quat_wxyz, float))
+    local = (np.asarray(points_m, float) - np.asarray(tcp_pos_m, float)) @ R  # (N, 3) in the TCP frame
+    r = np.broadcast_to(np.asarray(radius_m, float), (len(local),))
+    hx, _, hz = jaw.half_extents_m
+    return (
+        (np.abs(local[:, 0]) <= hx + r)
+        & (np.abs(local[:, 1]) <= width_m / 2 + r)
+        & (local[:, 2] >= jaw.z_center_m - hz - r)
+        & (local[:, 2] <= jaw.z_center_m + hz + r)
     )
 
 
-def _push_out(x: np.ndarray, r: np.ndarray, box: OrientedBox, free: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _box_of(obj) -> OrientedBox:
+    return OrientedBox(
+        center_m=obj.pose.p,
+        R_world_box=geo.quat_to_matrix(obj.pose.q),
+        half_extents_m=np.array(obj.size_m) / 2,
+    )
+
+
+def _push_out(
+    x: np.ndarray, r: np.ndarray, box: OrientedBox, free: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """Move free particles whose sphere (radius ``r``) overlaps ``box`` out along the SDF normal."""
     d, n = box_sdf(x, box)
     hit = (d < r) & free
