@@ -39,9 +39,7 @@ class RopeConfig(BaseModel):
     iterations: Annotated[int, Field(ge=1, le=200)] = 8
     stretch_scale: Annotated[float, Field(gt=0)] = 1.0  # multiplies E A / l
     bending_scale: Annotated[float, Field(ge=0)] = 1.0  # multiplies E I / l^3
-    damping_per_s: Annotated[float, Field(ge=0)] = (
-        1.0  # added to the material's damping (velocity decay rate)
-    )
+    damping_per_s: Annotated[float, Field(ge=0)] = 1.0  # velocity decay rate, plus the material's
     gravity_m_s2: tuple[float, float, float] | None = None  # None: the scene's gravity
     grasp_margin_m: Annotated[float, Field(ge=0)] = 0.002  # closing below 2 r + this grasps
     release_margin_m: Annotated[float, Field(ge=0)] = 0.004  # opening beyond 2 r + this releases
