@@ -140,6 +140,9 @@ def banded_matvec(ab: np.ndarray, x: np.ndarray) -> np.ndarray:
     return y
 
 
+DENSE_GAIN_MAX_PARTICLES = 160  # above this the banded solve per iteration is cheaper than a dense product
+
+
 class BandedSolver:
     """Cholesky factor of the banded system with some rows pinned (kinematic particles), reused every solve."""
 
@@ -162,6 +165,17 @@ class BandedSolver:
                 "check the rope's mass (density, radius) and the time step"
             )
         self.factor = c
+        n = ab.shape[1]
+        self.gain = None
+        if n <= DENSE_GAIN_MAX_PARTICLES:
+            # gain = Q'^-1 A^T (free rows): the global step becomes x = x_inertial + gain @ p, one small GEMM
+            # per iteration instead of a scatter and a banded solve (Python overhead dominates at this size).
+            at = np.zeros((n, n - 1))
+            e = np.arange(n - 1)
+            at[e + 1, e] = 1.0
+            at[e, e] = -1.0
+            at[self.pinned] = 0.0
+            self.gain = np.ascontiguousarray(self.solve(at))
 
     def pinned_offset(self, x_pinned: np.ndarray) -> np.ndarray:
         """``-Q[:, pinned] @ x_pinned`` (N, 3): the pinned particles' pull on the free ones (pinned rows 0)."""

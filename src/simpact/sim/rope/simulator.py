@@ -92,7 +92,7 @@ class RopeSimulator:
         h = config.dt_s
         self._ab = self.model.system_bands(h)
         self._solvers: dict[bytes, BandedSolver] = {}
-        self._solver_for(np.zeros(self.model.n, bool))  # the free system, factored once up front
+        self._free_solver = self._solver_for(np.zeros(self.model.n, bool))  # factored once up front
         self._wl = self.model.w_stretch * self.model.rest_len_m
         self._m_h2 = (self.model.mass_kg / h**2)[:, None]
         self._damp = np.exp(-self.model.damping_per_s * h)[:, None]
@@ -230,7 +230,7 @@ class RopeSimulator:
 
     # --- one step --------------------------------------------------------------------------------------
     def _solver_for(self, pinned: np.ndarray) -> BandedSolver:
-        key = np.packbits(pinned).tobytes()
+        key = pinned.tobytes()
         s = self._solvers.get(key)
         if s is None:
             if len(self._solvers) > 64:
@@ -254,9 +254,8 @@ class RopeSimulator:
                 attached = attached | inside
                 offsets = offsets.copy()
                 offsets[inside] = (x[inside] - p) @ R
-        pinned = attached.any()
-        solver = self._solver_for(attached) if pinned else self._solver_for(np.zeros(mdl.n, bool))
-
+        pinned = bool(attached.any())
+        solver = self._solver_for(attached) if pinned else self._free_solver
         x_prev = x
         y = x + h * v + (h * h) * self.gravity
         base = self._m_h2 * y
@@ -264,27 +263,39 @@ class RopeSimulator:
             target = p + offsets @ R.T
             base = base + solver.pinned_offset(target)
             xt = target[attached]
-        xk = y
+        if pinned:
+            base[attached] = xt
         wl = self._wl
+        xb = solver.solve(base)  # the inertial part of every global solve
+        xk = y  # warm start: the local step begins from the inertial prediction
+        if pinned:
+            xk = y.copy()
+            xk[attached] = xt
+        gain = solver.gain
         for _ in range(cfg.iterations):
             d = xk[1:] - xk[:-1]
-            ln = np.sqrt(np.einsum("ij,ij->i", d, d))
-            pe = d * (wl / np.maximum(ln, 1e-12))[:, None]
-            b = base.copy()
-            b[1:] += pe
-            b[:-1] -= pe
-            if pinned:
-                b[attached] = xt
-            xk = solver.solve(b)
+            pe = d * (wl / np.sqrt(np.einsum("ij,ij->i", d, d)))[:, None]  # w_e * projected edge
+            if gain is not None:
+                xk = xb + gain @ pe
+            else:
+                b = base.copy()
+                b[1:] += pe
+                b[:-1] -= pe
+                if pinned:
+                    b[attached] = xt
+                xk = solver.solve(b)
 
         # Collisions: jaws and obstacles push out along the SDF normal; the table last.
         free = ~attached
-        jaw_hit = None
-        if self._near_gripper(xk, p):
-            jaw_hit = np.zeros(mdl.n, bool)
+        jaw_hit = self._jaw_candidates(xk, p, R, w, free)
+        if jaw_hit is not None:
+            idx = np.flatnonzero(jaw_hit)
+            sub = xk[idx]
             for box in finger_boxes(p, q, w, self.tool):
-                xk, hit = _push_out(xk, r, box, free)
-                jaw_hit |= hit
+                sub, hit = _push_out(sub, r[idx], box, np.ones(len(idx), bool))
+            jaw_hit[idx] = np.any(sub != xk[idx], axis=1)
+            xk = xk.copy()
+            xk[idx] = sub
         for box in self._obstacles:
             xk, _ = _push_out(xk, r, box, free)
         pen = r - xk[:, 2]
@@ -303,9 +314,19 @@ class RopeSimulator:
             self._note_contacts(touched, record, contact, jaw_hit, attached)
         return xk, v, attached, offsets
 
-    def _near_gripper(self, x: np.ndarray, p: np.ndarray) -> bool:
-        # The jaws lie within ~0.12 m of the TCP; skip their SDF when the whole rope is farther away.
-        return bool(np.min(np.sum((x - p) ** 2, axis=1)) < 0.15**2)
+    def _jaw_candidates(self, x, p, R, w, free) -> np.ndarray | None:
+        """(N,) mask of free particles inside the jaws' bounding region (TCP frame), or None if there are none."""
+        jaw = JAWS[self.tool]
+        hx, hy, hz = jaw.half_extents_m
+        local = (x - p) @ R
+        r = self.model.radius_m
+        near = (
+            free
+            & (np.abs(local[:, 0]) < hx + r)
+            & (np.abs(local[:, 1]) < w / 2 + 2 * hy + r)
+            & (np.abs(local[:, 2] - jaw.z_center_m) < hz + r)
+        )
+        return near if near.any() else None
 
     def _note_contacts(self, touched, record, table_contact, jaw_hit, attached) -> None:
         for a, b in record.contact_pairs:

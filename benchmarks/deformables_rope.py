@@ -1,0 +1,221 @@
+"""Rope benchmarks: planner rope speed, a full shape_rope rollout, and planner rope vs MuJoCo flex rope.
+
+Run: ``PYTHONPATH=src python benchmarks/deformables_rope.py``. Prints a table, then one JSON line with
+``rope_steps_per_s``, ``rope_rollout_seconds`` and ``rope_vs_flex_centerline_mean_m`` (and more).
+
+The comparison drives both ropes with the same ``GripperTrajectory`` from the same straight centreline:
+in MuJoCo a mocap body follows the commanded TCP and, while the jaws are closed, connect equalities tie
+it to the vertices that lie between the jaws at closing (the same ``grasp_region`` rule the planner rope
+uses); the mean distance between corresponding centreline points is reported after the release.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+
+import numpy as np
+
+from simpact.core.scene import DOWNWARD_QUAT_WXYZ, DeformableObject, Material, SceneSpec
+from simpact.core.types import Pose, Waypoint
+from simpact.sim.measures.rope import rope_metrics
+from simpact.sim.protocol import RecordOptions
+from simpact.sim.rope import RopeConfig, RopeSimulator, grasp_region
+from simpact.sim.trajectory import GripperTrajectory
+
+RADIUS_M = 0.005
+LENGTH_M = 0.6
+YOUNG_PA = 1e5  # the flex rope's explicit stability limit at 2 ms (see max_stable_young_pa)
+DENSITY = 1100.0
+FRICTION = 0.6
+NO_SHOTS = RecordOptions(screenshots=False)
+
+
+def rope_scene(n: int = 40, start=(0.3, 0.0)) -> SceneSpec:
+    """A straight rope along +x on the table (the shape_rope layout without distractors)."""
+    pts = np.stack(
+        [np.linspace(start[0], start[0] + LENGTH_M, n), np.full(n, start[1]), np.full(n, RADIUS_M)], axis=1
+    )
+    mat = Material(model="rope", youngs_modulus_pa=YOUNG_PA, density_kg_m3=DENSITY, friction=FRICTION)
+    rope = DeformableObject(
+        name="rope", solver="pd", particles_m=tuple(map(tuple, pts)), radius_m=RADIUS_M, material=mat
+    )
+    return SceneSpec(deformables=(rope,))
+
+
+def _wp(p, width, dur) -> Waypoint:
+    return Waypoint(
+        pose=Pose(position=tuple(float(v) for v in p), quat_wxyz=DOWNWARD_QUAT_WXYZ),
+        gripper_width_m=width,
+        duration_s=dur,
+    )
+
+
+def grasp_and_pull_plan(end) -> list[Waypoint]:
+    """Grasp the end, lift 4 cm, pull it 25 cm sideways and 10 cm back, lower, release, retreat."""
+    end = np.asarray(end, float)
+    grasp = end + [0, 0, 0.01]
+    return [
+        _wp(end + [0, 0, 0.08], 0.1, 0.8),
+        _wp(grasp, 0.1, 0.8),
+        _wp(grasp, 0.0, 0.4),
+        _wp(grasp + [0, 0, 0.04], 0.0, 0.6),
+        _wp(grasp + [-0.1, 0.25, 0.04], 0.0, 2.0),
+        _wp(grasp + [-0.1, 0.25, 0.0], 0.0, 0.5),
+        _wp(grasp + [-0.1, 0.25, 0.0], 0.1, 0.4),
+        _wp(grasp + [-0.1, 0.25, 0.1], 0.1, 0.6),
+    ]
+
+
+def shape_rope_u_plan(end, other_end) -> list[Waypoint]:
+    """Grab the free end and carry it round in an arc to lie 20 cm beside the other end: a U (6 actions)."""
+    e, o = np.asarray(end, float), np.asarray(other_end, float)
+    z = 0.01
+    beside = o + [0.02, 0.2, 0]
+    return [
+        _wp(e + [0, 0, 0.08], 0.1, 0.8),  # approach above the free end
+        _wp(e + [0, 0, z], 0.1, 0.8),  # descend
+        _wp(e + [0, 0, z], 0.0, 0.4),  # close
+        _wp(e + [-0.05, 0.15, 0.05], 0.0, 1.5),  # lift and start the arc
+        _wp(0.5 * (e + beside) + [0.05, 0.12, 0.05 - z], 0.0, 1.5),  # over the top of the arc
+        _wp(beside + [0, 0, z], 0.0, 1.5),  # down beside the other end
+        _wp(beside + [0, 0, z], 0.1, 0.4),  # release
+        _wp(beside + [0, 0, 0.1], 0.1, 0.6),  # retreat
+    ]
+
+
+def flex_rope_follow(
+    scene: SceneSpec, waypoints, dt_s: float = 0.002, young_pa: float | None = YOUNG_PA
+) -> tuple[np.ndarray, float, int]:
+    """Run the MuJoCo flex rope under the commanded trajectory; (final centreline (N, 3), wall s, steps)."""
+    import mujoco
+
+    from simpact.sim.mujoco.flex_rope import add_flex_rope, flex_rope_centerline, flex_rope_vertex_body
+
+    rope = scene.deformables[0]
+    P = rope.points
+    mass = DENSITY * np.pi * RADIUS_M**2 * float(np.sum(np.linalg.norm(np.diff(P, axis=0), axis=1)))
+    spec = mujoco.MjSpec()
+    spec.option.timestep = dt_s
+    spec.option.integrator = mujoco.mjtIntegrator.mjINT_EULER
+    spec.worldbody.add_geom(
+        type=mujoco.mjtGeom.mjGEOM_PLANE, size=[1, 1, 0.1], friction=[FRICTION, 0.005, 0.0001]
+    )
+    g = scene.gripper
+    tcp = spec.worldbody.add_body(
+        name="tcp", mocap=True, pos=list(g.start.position), quat=list(g.start.quat_wxyz)
+    )
+    tcp.add_site(name="tcp_site", size=[0.005, 0, 0])
+    add_flex_rope(spec, "rope", P, RADIUS_M, mass, young_pa, damping=0.0, friction=rope.material.friction)
+    for i in range(len(P)):
+        spec.add_equality(
+            name=f"hold_{i}", type=mujoco.mjtEq.mjEQ_CONNECT, name1=f"rope/flex_{i}", name2="tcp",
+            objtype=mujoco.mjtObj.mjOBJ_BODY, active=False, solref=[0.004, 1.0],
+        )  # fmt: skip
+    model = spec.compile()
+    data = mujoco.MjData(model)
+    verts = [flex_rope_vertex_body(model, "rope", i) for i in range(len(P))]
+    eq_ids = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_EQUALITY, f"hold_{i}") for i in range(len(P))]
+    mujoco.mj_forward(model, data)
+    traj = GripperTrajectory(g.start, g.start_width_m, waypoints)
+    steps = int(round(traj.duration_s / dt_s)) + int(
+        round(0.25 / dt_s)
+    )  # plus the planner rope's settle time
+    thr = 2 * RADIUS_M + RopeConfig().grasp_margin_m
+    rel = 2 * RADIUS_M + RopeConfig().release_margin_m
+    w_prev = g.start_width_m
+    wall0 = time.perf_counter()
+    for k in range(1, steps + 1):
+        p, q, w = traj.sample(min(k * dt_s, traj.duration_s))
+        data.mocap_pos[0], data.mocap_quat[0] = p, q
+        if w_prev > thr >= w:
+            x = np.array(data.xpos[verts])
+            inside = grasp_region(x, p, q, w_prev, RADIUS_M)
+            R = np.array(data.xmat[model.body("tcp").id]).reshape(3, 3)
+            for i in np.flatnonzero(inside):
+                # anchor: the vertex origin in the vertex body, its current offset in the TCP body
+                model.eq_data[eq_ids[i], 0:3] = 0.0
+                model.eq_data[eq_ids[i], 3:6] = R.T @ (x[i] - p)
+                data.eq_active[eq_ids[i]] = 1
+        if w > rel:
+            data.eq_active[eq_ids] = 0
+        w_prev = w
+        mujoco.mj_step(model, data)
+    wall = time.perf_counter() - wall0
+    return flex_rope_centerline(model, data, "rope"), wall, steps
+
+
+def planner_rope_follow(scene: SceneSpec, waypoints, config: RopeConfig | None = None):
+    sim = RopeSimulator(scene, config)
+    ro = sim.rollout(sim.initial_state(), waypoints, NO_SHOTS)
+    steps = int(round(ro.sim_time_s / sim.config.dt_s))
+    return ro, steps
+
+
+def run_rope_benchmarks() -> dict:
+    """Measure the planner rope and compare it with the MuJoCo flex rope; returns the figures."""
+    out: dict = {}
+    # 1. speed: 60-particle rope, a grasp-and-pull (gripper near the rope most of the time)
+    scene60 = rope_scene(60)
+    plan60 = grasp_and_pull_plan(scene60.deformables[0].points[-1])
+    ro, steps = planner_rope_follow(scene60, plan60)
+    out["rope_particles"] = 60
+    out["rope_dt_s"] = RopeConfig().dt_s
+    out["rope_iterations"] = RopeConfig().iterations
+    out["rope_steps_per_s"] = steps / ro.wall_time_s
+    out["rope_real_time_factor"] = ro.sim_time_s / ro.wall_time_s
+    ro2, steps2 = planner_rope_follow(scene60, plan60, RopeConfig(dt_s=0.002))
+    out["rope_steps_per_s_dt2ms"] = steps2 / ro2.wall_time_s
+    out["rope_real_time_factor_dt2ms"] = ro2.sim_time_s / ro2.wall_time_s
+
+    # 2. a full shape_rope rollout (grab the free end, arc it round into a U)
+    P = scene60.deformables[0].points
+    plan_u = shape_rope_u_plan(P[-1], P[0])
+    t0 = time.perf_counter()
+    sim = RopeSimulator(scene60)
+    ro_u = sim.rollout(sim.initial_state(), plan_u, NO_SHOTS)
+    out["rope_rollout_seconds"] = time.perf_counter() - t0
+    out["rope_rollout_sim_seconds"] = ro_u.sim_time_s
+    out["rope_rollout_ok"] = ro_u.ok
+    m = rope_metrics(sim.rope_points(ro_u.final_state, "rope"))
+    out["rope_u_ratio"] = m["ratio"]
+    out["rope_u_success"] = m["is_u"]
+
+    # 3. planner rope vs MuJoCo flex rope: the same straight 40-point rope, the same grasp-and-pull
+    scene40 = rope_scene(40)
+    plan40 = grasp_and_pull_plan(scene40.deformables[0].points[-1])
+    ro40, _ = planner_rope_follow(scene40, plan40)
+    pd_final = ro40.final_state.x_m
+    # The lab's recommended flex rope has no elasticity (see flex_rope.py: with it, the vertices roll).
+    flex_final, flex_wall, flex_steps = flex_rope_follow(scene40, plan40, young_pa=None)
+    dist = np.linalg.norm(pd_final - flex_final, axis=1)
+    out["rope_vs_flex_centerline_mean_m"] = float(dist.mean())
+    out["rope_vs_flex_centerline_max_m"] = float(dist.max())
+    out["flex_rope_steps_per_s"] = flex_steps / flex_wall
+    out["flex_rope_real_time_factor"] = flex_steps * 0.002 / flex_wall
+    el_final, el_wall, el_steps = flex_rope_follow(scene40, plan40, young_pa=YOUNG_PA)
+    out["rope_vs_flex_elastic_centerline_mean_m"] = float(np.linalg.norm(pd_final - el_final, axis=1).mean())
+    out["flex_elastic_rope_steps_per_s"] = el_steps / el_wall
+    out["flex_rope_length_m"] = float(np.sum(np.linalg.norm(np.diff(flex_final, axis=0), axis=1)))
+    out["pd_rope_length_m"] = float(np.sum(np.linalg.norm(np.diff(pd_final, axis=0), axis=1)))
+    out["pd_rope_ratio_after_pull"] = rope_metrics(pd_final)["ratio"]
+    out["flex_rope_ratio_after_pull"] = rope_metrics(flex_final)["ratio"]
+    return out
+
+
+def main() -> None:
+    from rich.console import Console
+    from rich.table import Table
+
+    res = run_rope_benchmarks()
+    table = Table(title="Rope benchmarks (planner PD rope vs MuJoCo flex rope)")
+    table.add_column("figure")
+    table.add_column("value", justify="right")
+    for k, v in res.items():
+        table.add_row(k, f"{v:.4g}" if isinstance(v, float) else str(v))
+    Console().print(table)
+    print(json.dumps(res))
+
+
+if __name__ == "__main__":
+    main()
