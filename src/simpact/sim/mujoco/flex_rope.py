@@ -26,7 +26,7 @@ from simpact.errors import ConfigError
 
 
 def _fmt(values) -> str:
-    return " ".join(f"{float(v):.6g}" for v in np.asarray(values, float).ravel())
+    return " ".join(f"{float(v):.10g}" for v in np.asarray(values, float).ravel())
 
 
 def add_flex_rope(
