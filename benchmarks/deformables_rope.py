@@ -16,6 +16,7 @@ import time
 
 import numpy as np
 
+from simpact.core import geometry as geo
 from simpact.core.scene import DOWNWARD_QUAT_WXYZ, DeformableObject, Material, SceneSpec
 from simpact.core.types import Pose, Waypoint
 from simpact.sim.measures.rope import rope_metrics
@@ -43,9 +44,11 @@ def rope_scene(n: int = 40, start=(0.3, 0.0)) -> SceneSpec:
     return SceneSpec(deformables=(rope,))
 
 
-def _wp(p, width, dur) -> Waypoint:
+def _wp(p, width, dur, yaw: float = 0.0) -> Waypoint:
+    """A waypoint with the fingers pointing down, turned by ``yaw`` (rad) about world z."""
+    q = geo.quat_multiply(geo.yaw_quat(yaw), np.array(DOWNWARD_QUAT_WXYZ))
     return Waypoint(
-        pose=Pose(position=tuple(float(v) for v in p), quat_wxyz=DOWNWARD_QUAT_WXYZ),
+        pose=Pose(position=tuple(float(v) for v in p), quat_wxyz=tuple(q)),
         gripper_width_m=width,
         duration_s=dur,
     )
@@ -68,19 +71,24 @@ def grasp_and_pull_plan(end) -> list[Waypoint]:
 
 
 def shape_rope_u_plan(end, other_end) -> list[Waypoint]:
-    """Grab the free end and carry it round in an arc to lie 20 cm beside the other end: a U (6 actions)."""
+    """Grab the free end and carry it round in an arc to lie 20 cm beside the other end: a U (6 actions).
+
+    The gripper turns half a turn about z on the way, so the held end keeps pointing along the arc
+    (without the turn the held tip ends up folded back on itself and springs open when released).
+    """
     e, o = np.asarray(end, float), np.asarray(other_end, float)
     z = 0.01
     beside = o + [0.02, 0.2, 0]
+    top = 0.5 * (e + beside) + [0.05, 0.12, 0.0]
     return [
         _wp(e + [0, 0, 0.08], 0.1, 0.8),  # approach above the free end
         _wp(e + [0, 0, z], 0.1, 0.8),  # descend
         _wp(e + [0, 0, z], 0.0, 0.4),  # close
-        _wp(e + [-0.05, 0.15, 0.05], 0.0, 1.5),  # lift and start the arc
-        _wp(0.5 * (e + beside) + [0.05, 0.12, 0.05 - z], 0.0, 1.5),  # over the top of the arc
-        _wp(beside + [0, 0, z], 0.0, 1.5),  # down beside the other end
-        _wp(beside + [0, 0, z], 0.1, 0.4),  # release
-        _wp(beside + [0, 0, 0.1], 0.1, 0.6),  # retreat
+        _wp(e + [-0.05, 0.15, 0.05], 0.0, 1.5, yaw=np.pi / 3),  # lift and start the arc
+        _wp(top + [0, 0, 0.04], 0.0, 1.5, yaw=2 * np.pi / 3),  # over the top of the arc
+        _wp(beside + [0, 0, z], 0.0, 1.5, yaw=np.pi),  # down beside the other end
+        _wp(beside + [0, 0, z], 0.1, 0.4, yaw=np.pi),  # release
+        _wp(beside + [0, 0, 0.1], 0.1, 0.6, yaw=np.pi),  # retreat
     ]
 
 

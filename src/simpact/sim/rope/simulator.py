@@ -291,8 +291,9 @@ class RopeSimulator:
         if jaw_hit is not None:
             idx = np.flatnonzero(jaw_hit)
             sub = xk[idx]
+            on_table = sub[:, 2] <= r[idx] + 1e-3
             for box in finger_boxes(p, q, w, self.tool):
-                sub, hit = _push_out(sub, r[idx], box, np.ones(len(idx), bool))
+                sub, hit = _push_out(sub, r[idx], box, np.ones(len(idx), bool), on_table)
             jaw_hit[idx] = np.any(sub != xk[idx], axis=1)
             xk = xk.copy()
             xk[idx] = sub
@@ -435,12 +436,19 @@ def _box_of(obj) -> OrientedBox:
 
 
 def _push_out(
-    x: np.ndarray, r: np.ndarray, box: OrientedBox, free: np.ndarray
+    x: np.ndarray, r: np.ndarray, box: OrientedBox, free: np.ndarray, on_table: np.ndarray | None = None
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Move free particles whose sphere (radius ``r``) overlaps ``box`` out along the SDF normal."""
+    """Move free particles whose sphere (radius ``r``) overlaps ``box`` out along the SDF normal.
+
+    Particles resting on the table (``on_table``) are never pushed down into it: a fingertip pressing a
+    rope against the table would stop on the table, so only the horizontal part of the push is kept.
+    """
     d, n = box_sdf(x, box)
     hit = (d < r) & free
     if hit.any():
         x = x.copy()
+        if on_table is not None:
+            n = n.copy()
+            n[:, 2] = np.where(on_table, np.maximum(n[:, 2], 0.0), n[:, 2])
         x[hit] += n[hit] * (r[hit] - d[hit])[:, None]
     return x, hit
