@@ -62,3 +62,30 @@ class GripperTrajectory:
         q = _slerp(self.quats[i], self.quats[i + 1], sm)
         w = self.widths[i] + min(max(s, 0.0), 1.0) * (self.widths[i + 1] - self.widths[i])
         return p, q, w
+
+
+def sample_many(traj: GripperTrajectory, times_s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Vectorized :meth:`GripperTrajectory.sample` at many times: positions (T, 3), quats (T, 4), widths (T,)."""
+    t = np.asarray(times_s, float)
+    n = len(traj.end_times_s)
+    if n == 0:
+        return (np.repeat(traj.positions[0][None], len(t), 0), np.repeat(traj.quats[0][None], len(t), 0),
+                np.full(len(t), traj.widths[0]))
+    i = np.minimum(np.searchsorted(traj.end_times_s, t, side="left"), n - 1)
+    t0 = np.where(i > 0, traj.end_times_s[np.maximum(i - 1, 0)], 0.0)
+    s = np.clip((t - t0) / (traj.end_times_s[i] - t0), 0.0, 1.0)
+    sm = s**3 * (10 - 15 * s + 6 * s * s)
+    P0, P1 = np.array(traj.positions)[i], np.array(traj.positions)[i + 1]
+    W0, W1 = np.array(traj.widths)[i], np.array(traj.widths)[i + 1]
+    Q0, Q1 = np.array(traj.quats)[i], np.array(traj.quats)[i + 1]
+    d = np.sum(Q0 * Q1, axis=1)
+    Q1 = np.where(d[:, None] < 0, -Q1, Q1)
+    d = np.abs(d)
+    th = np.arccos(np.clip(d, -1.0, 1.0))
+    small = th < 1e-4
+    sin_th = np.where(small, 1.0, np.sin(th))
+    a = np.where(small, 1 - sm, np.sin((1 - sm) * th) / sin_th)
+    b = np.where(small, sm, np.sin(sm * th) / sin_th)
+    Q = a[:, None] * Q0 + b[:, None] * Q1
+    Q /= np.linalg.norm(Q, axis=1, keepdims=True)
+    return P0 + sm[:, None] * (P1 - P0), Q, W0 + s * (W1 - W0)
