@@ -1,0 +1,3 @@
+"""The paper's seven task worlds; importing this package registers them."""
+
+from simpact.lab.tasks import non_toppling_push  # noqa: F401
