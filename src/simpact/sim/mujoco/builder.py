@@ -90,7 +90,7 @@ def add_camera(parent, cam: CameraSpec):
     c.resolution = [K.width, K.height]
     c.sensor_size = [K.width * 1e-6, K.height * 1e-6]  # 1 micron pixels
     c.focal_pixel = [K.fx, K.fy]
-    c.principal_pixel = [K.cx - K.width / 2, K.cy - K.height / 2]
+    c.principal_pixel = [K.width / 2 - K.cx, K.height / 2 - K.cy]  # offset from centre, as measured by test_render  # MuJoCo image y points up
     return c
 
 
