@@ -60,3 +60,7 @@ class VLMError(SimpactError, RuntimeError):
     def __init__(self, message: str, *, raw_text: str | None = None):
         super().__init__(message)
         self.raw_text = raw_text
+
+
+class PerceptionError(SimpactError, RuntimeError):
+    """Perception could not build a scene from an observation (an object not found, no table plane)."""
