@@ -44,6 +44,8 @@ def render(prims: list[Prim], camera: CameraSpec | None = None, instruction: str
     spec.visual.global_.offwidth = max(640, K.width)
     spec.visual.global_.offheight = max(480, K.height)
     spec.visual.map.znear = 0.01
+    spec.visual.headlight.ambient = [0.35, 0.35, 0.35]
+    spec.visual.headlight.diffuse = [0.45, 0.45, 0.45]
     world = spec.worldbody
     world.add_light(pos=[0.4, 0.0, 2.0], dir=[0, 0, -1], diffuse=[0.7, 0.7, 0.7])
     world.add_geom(type=mujoco.mjtGeom.mjGEOM_BOX, size=[1.0, 1.0, 0.02], pos=[0.5, 0.0, table_z_m - 0.02],

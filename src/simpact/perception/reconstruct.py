@@ -1,0 +1,331 @@
+"""Rigid reconstruction from a partial view: shape, size and pose of each rigid object.
+
+Offline default (:func:`reconstruct_rigid`): the gravity-aligned oriented box (footprint minimum-area
+rectangle + height above the table; PCA boxes are wrong on partial views), then the shape class the VLM named:
+box (the box itself), cylinder / bowl (a circle fit of the footprint, which sees the back half's extent only
+through the rim), sphere, or a general fallback mesh (the observed points completed down to the table and
+mirrored about the vertical plane through the centre facing the camera, then its convex hull). A pose
+refinement by point-to-point ICP against the observed points follows. Meshes are scaled and centred as in the
+paper, ``M = alpha (M_hat - beta)``, with alpha the ratio of bounding-box diagonals taken in the OBJECT frame.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from simpact.core import geometry as geo
+from simpact.perception.segment import Plane, min_area_rectangle
+
+
+@dataclass(frozen=True, eq=False)
+class OrientedBox:
+    """A gravity-aligned box: centre (world, m), full size (x, y, z) in the box frame, yaw about world z (rad)."""
+
+    centre_m: np.ndarray
+    size_m: np.ndarray
+    yaw_rad: float
+
+    @property
+    def T_world_obj(self) -> np.ndarray:
+        return geo.make_transform(geo.rpy_to_matrix(0.0, 0.0, self.yaw_rad), self.centre_m)
+
+    def corners(self) -> np.ndarray:
+        s = np.array([[i, j, k] for i in (-1, 1) for j in (-1, 1) for k in (-1, 1)]) * self.size_m / 2
+        return geo.transform_points(self.T_world_obj, s)
+
+
+def gravity_box(points_world: np.ndarray, table_z_m: float = 0.0) -> OrientedBox:
+    """Footprint minimum-area rectangle of the points' convex hull, height from the table to the top."""
+    P = np.asarray(points_world, float)
+    c, (a, b), yaw, _ = min_area_rectangle(P[:, :2])
+    top = float(np.percentile(P[:, 2], 99.5))
+    h = max(top - table_z_m, 1e-3)
+    return OrientedBox(np.array([c[0], c[1], table_z_m + h / 2]), np.array([a, b, h]), yaw)
+
+
+def fit_circle(xy: np.ndarray) -> tuple[np.ndarray, float]:
+    """Algebraic (Kasa) circle fit to 2D points (N, 2): centre and radius. Works on partial arcs."""
+    xy = np.asarray(xy, float)
+    A = np.column_stack([2 * xy, np.ones(len(xy))])
+    sol = np.linalg.lstsq(A, (xy**2).sum(1), rcond=None)[0]
+    c = sol[:2]
+    return c, float(np.sqrt(max(sol[2] + c @ c, 1e-12)))
+
+
+def fit_upright_circle(points_world: np.ndarray, table_z_m: float, band: tuple[float, float]) -> tuple[np.ndarray, float]:
+    """Circle of an upright round object from the outer silhouette of its side points in a height band.
+
+    In each angular sector around a first centre guess, the farthest point lies on the silhouette; a robust
+    Kasa fit on those (two passes, dropping points off the circle) gives centre and radius.
+    """
+    P = np.asarray(points_world, float)
+    h = P[:, 2] - table_z_m
+    top = np.percentile(h, 99.5)
+    sel = (h > band[0] * top) & (h < band[1] * top)
+    xy = P[sel, :2] if sel.sum() > 20 else P[:, :2]
+    c, r = fit_circle(xy)
+    for _ in range(2):
+        d = np.linalg.norm(xy - c, axis=1)
+        ang = np.arctan2(*(xy - c).T[::-1])
+        sector = np.floor((ang + np.pi) / (2 * np.pi) * 72).astype(int)
+        far = np.zeros(72)
+        np.maximum.at(far, sector, d)
+        outer = d >= far[sector] - 0.002
+        c, r = fit_circle(xy[outer])
+    return c, r
+
+
+def icp_point_to_point(source: np.ndarray, target: np.ndarray, T_init: np.ndarray | None = None,
+                       max_iterations: int = 50, tolerance_m: float = 1e-6, trim: float = 0.9,
+                       upright: bool = False) -> tuple[np.ndarray, float]:
+    """Rigid T (4x4, no scale, no reflection) that maps ``source`` (N, 3) onto ``target`` (M, 3).
+
+    Point-to-point ICP with a cKDTree: each iteration matches every source point to its nearest target point,
+    keeps the closest ``trim`` fraction and solves Kabsch. ``upright=True`` restricts the rotation to yaw about
+    z (objects standing on the table). Returns (T, rmse of the kept matches in metres).
+    """
+    src = np.asarray(source, float)
+    tree = cKDTree(np.asarray(target, float))
+    T = np.eye(4) if T_init is None else np.array(T_init, float)
+    prev = np.inf
+    rmse = np.inf
+    for _ in range(max_iterations):
+        S = geo.transform_points(T, src)
+        d, j = tree.query(S)
+        keep = d <= np.quantile(d, trim)
+        a, b = S[keep], tree.data[j[keep]]
+        ca, cb = a.mean(0), b.mean(0)
+        if upright:
+            A, B = a[:, :2] - ca[:2], b[:, :2] - cb[:2]
+            th = np.arctan2((A[:, 0] * B[:, 1] - A[:, 1] * B[:, 0]).sum(), (A * B).sum())
+            R = geo.rpy_to_matrix(0.0, 0.0, th)
+        else:
+            U, _, Vt = np.linalg.svd((a - ca).T @ (b - cb))
+            D = np.diag([1.0, 1.0, np.sign(np.linalg.det(Vt.T @ U.T))])  # no reflection
+            R = Vt.T @ D @ U.T
+        dT = geo.make_transform(R, cb - R @ ca)
+        T = dT @ T
+        rmse = float(np.sqrt(np.mean(d[keep] ** 2)))
+        if abs(prev - rmse) < tolerance_m:
+            break
+        prev = rmse
+    return T, rmse
+
+
+def object_frame_extents(vertices_obj: np.ndarray) -> np.ndarray:
+    """Axis-aligned extents of vertices already expressed in the object's own frame."""
+    V = np.asarray(vertices_obj, float)
+    return V.max(0) - V.min(0)
+
+
+def scale_and_centre(mesh_hat_vertices_obj: np.ndarray, real_size_obj_m: np.ndarray) -> tuple[np.ndarray, float, np.ndarray]:
+    """The paper's ``M = alpha (M_hat - beta)``: alpha = |real box diagonal| / |mesh box diagonal|, both in the
+    object frame (a world axis-aligned box would grow with yaw); beta = the unscaled mesh's vertex centroid."""
+    V = np.asarray(mesh_hat_vertices_obj, float)
+    alpha = float(np.linalg.norm(real_size_obj_m) / np.linalg.norm(object_frame_extents(V)))
+    beta = V.mean(0)
+    return alpha * (V - beta), alpha, beta
+
+
+# --- meshes -----------------------------------------------------------------------------------------------
+def open_box_mesh(size_m: np.ndarray, wall_m: float = 0.006):
+    """A watertight open-top box (container), centred at its bounding-box centre, as a trimesh.Trimesh."""
+    import trimesh
+
+    sx, sy, sz = np.asarray(size_m, float) / 2
+    w = min(wall_m, 0.25 * min(sx, sy, sz) * 2)
+    ix, iy, fz = sx - w, sy - w, -sz + w
+    o = [(-sx, -sy, -sz), (sx, -sy, -sz), (sx, sy, -sz), (-sx, sy, -sz),
+         (-sx, -sy, sz), (sx, -sy, sz), (sx, sy, sz), (-sx, sy, sz)]
+    i = [(-ix, -iy, fz), (ix, -iy, fz), (ix, iy, fz), (-ix, iy, fz),
+         (-ix, -iy, sz), (ix, -iy, sz), (ix, iy, sz), (-ix, iy, sz)]
+    V = np.array(o + i)
+    quads = [(0, 3, 2, 1),  # outer bottom
+             (0, 1, 5, 4), (1, 2, 6, 5), (2, 3, 7, 6), (3, 0, 4, 7),  # outer walls
+             (4, 5, 13, 12), (5, 6, 14, 13), (6, 7, 15, 14), (7, 4, 12, 15),  # rim
+             (8, 12, 13, 9), (9, 13, 14, 10), (10, 14, 15, 11), (11, 15, 12, 8),  # inner walls
+             (8, 9, 10, 11)]  # inner floor
+    F = [f for a, b, c, d in quads for f in ((a, b, c), (a, c, d))]
+    m = trimesh.Trimesh(V, np.array(F), process=True)
+    m.fix_normals()
+    return m
+
+
+def open_box_parts(size_m: np.ndarray, wall_m: float = 0.006):
+    """Convex parts of :func:`open_box_mesh`: floor and four walls, as trimesh boxes."""
+    import trimesh
+
+    sx, sy, sz = np.asarray(size_m, float)
+    w = min(wall_m, 0.25 * min(sx, sy, sz))
+    parts = [((sx, sy, w), (0, 0, -sz / 2 + w / 2))]
+    parts += [((w, sy, sz), (s * (sx - w) / 2, 0, 0)) for s in (-1, 1)]
+    parts += [((sx - 2 * w, w, sz), (0, s * (sy - w) / 2, 0)) for s in (-1, 1)]
+    return [trimesh.creation.box(extents=e, transform=geo.make_transform(np.eye(3), c)) for e, c in parts]
+
+
+def completed_hull_mesh(points_obj: np.ndarray, table_z_obj: float, view_dir_obj: np.ndarray):
+    """Fallback mesh: observed points (object frame) plus their drop to the table, mirrored about the vertical
+    plane through the centroid that faces the camera, then the convex hull (watertight)."""
+    import trimesh
+
+    P = np.asarray(points_obj, float)
+    floor = P.copy()
+    floor[:, 2] = table_z_obj
+    Q = np.vstack([P, floor])
+    n = np.array([view_dir_obj[0], view_dir_obj[1], 0.0])
+    n /= max(np.linalg.norm(n), 1e-9)
+    plane_pt = np.zeros(3)  # the gravity box's centre: the footprint is complete when the top is visible
+    mirrored = Q - 2 * ((Q - plane_pt) @ n)[:, None] * n
+    return trimesh.convex.convex_hull(np.vstack([Q, mirrored]))
+
+
+# --- the reconstruction result ------------------------------------------------------------------------------
+@dataclass(frozen=True, eq=False)
+class RigidFit:
+    """One reconstructed rigid object (world frame). ``mesh`` is set for shape "mesh" (object-frame vertices)."""
+
+    shape: str  # box | cylinder | sphere | bowl | mesh
+    size_m: np.ndarray  # (3,) RigidObject convention
+    T_world_obj: np.ndarray  # (4, 4), gravity-aligned
+    box: OrientedBox  # the observed gravity-aligned box
+    icp_rmse_m: float
+    mesh: object | None = None  # trimesh.Trimesh in the object frame, when shape == "mesh"
+    convex_parts: tuple = ()
+    alpha: float = 1.0
+    note: str = ""
+
+
+class Reconstructor(Protocol):
+    def reconstruct(self, points_world: np.ndarray, shape_hint: str | None, plane: Plane,
+                    camera_pos_world: np.ndarray, rgb_crop: np.ndarray | None = None) -> RigidFit:
+        """A complete shape and a pose for one object from its observed points (N, 3)."""
+        ...
+
+
+def _surface_samples(shape: str, size: np.ndarray, n: int = 3000, rng=None) -> np.ndarray:
+    """Points on the surface of a primitive in its own frame, for ICP."""
+    rng = rng or np.random.default_rng(0)
+    if shape == "box":
+        u = rng.uniform(-0.5, 0.5, (n, 3))
+        ax = rng.integers(0, 3, n)
+        u[np.arange(n), ax] = np.sign(u[np.arange(n), ax]) * 0.5
+        return u * size
+    r, h = size[0] / 2, size[2]
+    th = rng.uniform(0, 2 * np.pi, n)
+    if shape in ("cylinder", "bowl"):
+        k = int(0.75 * n)
+        side = np.column_stack([r * np.cos(th[:k]), r * np.sin(th[:k]), rng.uniform(-h / 2, h / 2, k)])
+        rr = r * np.sqrt(rng.uniform(0, 1, n - k))
+        cap = np.column_stack([rr * np.cos(th[k:]), rr * np.sin(th[k:]), np.full(n - k, h / 2)])
+        return np.vstack([side, cap])
+    v = rng.normal(size=(n, 3))
+    return v / np.linalg.norm(v, axis=1, keepdims=True) * r
+
+
+class PrimitiveReconstructor:
+    """The offline default (see the module docstring)."""
+
+    def __init__(self, icp: bool = True):
+        self.icp = icp
+
+    def reconstruct(self, points_world, shape_hint, plane, camera_pos_world, rgb_crop=None) -> RigidFit:
+        P = np.asarray(points_world, float)
+        z0 = float(np.median(plane.z_at(P[:, :2])))
+        box = gravity_box(P, z0)
+        shape = shape_hint or "mesh"
+        note = ""
+        if shape in ("cylinder", "bowl"):
+            band = (0.1, 0.75) if shape == "cylinder" else (0.0, 1.01)
+            c, r = fit_upright_circle(P, z0, band)
+            h = box.size_m[2]
+            size = np.array([2 * r, 2 * r, h])
+            T = geo.make_transform(np.eye(3), np.array([c[0], c[1], z0 + h / 2]))
+        elif shape == "sphere":
+            A = np.column_stack([2 * P, np.ones(len(P))])
+            sol = np.linalg.lstsq(A, (P**2).sum(1), rcond=None)[0]
+            r = float(np.sqrt(max(sol[3] + sol[:3] @ sol[:3], 1e-12)))
+            size = np.full(3, 2 * r)
+            T = geo.make_transform(np.eye(3), np.array([sol[0], sol[1], z0 + r]))
+        else:
+            size, T = box.size_m.copy(), box.T_world_obj
+        rmse = float("nan")
+        if self.icp and shape in ("box", "cylinder", "sphere", "open_box"):
+            model = _surface_samples("box" if shape == "open_box" else shape, size)
+            # Observed points into the model frame: T_model_obs = inv(T) first, refined.
+            T_mo, rmse = icp_point_to_point(P, model, geo.invert_transform(T), max_iterations=15, upright=True)
+            T_new = geo.invert_transform(T_mo)
+            if np.linalg.norm(T_new[:3, 3] - T[:3, 3]) < 0.02:  # a refinement, not a jump to another fit
+                T = T_new
+                T[2, 3] = z0 + size[2] / 2  # stays resting on the table
+                if shape in ("cylinder", "sphere"):
+                    T[:3, :3] = np.eye(3)  # round: yaw is meaningless
+            else:
+                note = "ICP moved the fit by over 2 cm; kept the box fit"
+        if shape == "open_box":
+            import trimesh  # noqa: F401  (meshes need trimesh, a core dependency)
+
+            mesh = open_box_mesh(size)
+            return RigidFit("mesh", size, T, box, rmse, mesh=mesh, convex_parts=tuple(open_box_parts(size)),
+                            note=note or "open-top container")
+        if shape in ("box", "cylinder", "sphere", "bowl"):
+            return RigidFit(shape, size, T, box, rmse, note=note)
+        # Fallback: completed, mirrored hull in the box frame, scaled by object-frame diagonals.
+        T = box.T_world_obj
+        Pobj = geo.transform_points(geo.invert_transform(T), P)
+        cam_obj = geo.transform_points(geo.invert_transform(T), camera_pos_world[None])[0]
+        view = -(cam_obj - Pobj.mean(0))  # from the camera into the object
+        hull = completed_hull_mesh(Pobj, -box.size_m[2] / 2, view)
+        V, alpha, beta = scale_and_centre(np.asarray(hull.vertices), object_frame_extents(hull.vertices))
+        hull.vertices = V
+        # Place the centred mesh so that its object-frame box coincides with the completed hull's.
+        T = T @ geo.make_transform(np.eye(3), beta)
+        return RigidFit("mesh", object_frame_extents(V), T, box, rmse, mesh=hull, alpha=alpha,
+                        note="completed convex hull (fallback)")
+
+
+# --- image-to-3D and pose-estimation plug-ins -----------------------------------------------------------------
+class MeshGenerator(Protocol):
+    def generate(self, rgb_crop: np.ndarray, mask_crop: np.ndarray):
+        """An unscaled, complete mesh (trimesh.Trimesh) of the masked object (e.g. Hunyuan3D)."""
+        ...
+
+
+class PoseEstimator(Protocol):
+    def estimate(self, mesh, points_world: np.ndarray, initial_T_world_obj: np.ndarray) -> np.ndarray:
+        """T_world_obj (4x4) of ``mesh`` given the observed points (e.g. FoundationPose in model-based mode)."""
+        ...
+
+
+class ICPPoseEstimator:
+    """Pose by point-to-point ICP of the observed points against the mesh surface (the offline stand-in)."""
+
+    def estimate(self, mesh, points_world, initial_T_world_obj):
+        import trimesh
+
+        model, _ = trimesh.sample.sample_surface(mesh, 4000, seed=0)
+        T_mo, _ = icp_point_to_point(points_world, model, geo.invert_transform(initial_T_world_obj))
+        return geo.invert_transform(T_mo)
+
+
+class GenerativeReconstructor:
+    """The paper's route: mesh from an image-to-3D model, scaled and centred to the observed gravity-aligned box
+    (alpha, beta in the object frame), posed by a pose estimator. Same output as the offline default."""
+
+    def __init__(self, generator: MeshGenerator, pose_estimator: PoseEstimator | None = None):
+        self.generator, self.pose_estimator = generator, pose_estimator or ICPPoseEstimator()
+
+    def reconstruct(self, points_world, shape_hint, plane, camera_pos_world, rgb_crop=None) -> RigidFit:
+        P = np.asarray(points_world, float)
+        z0 = float(np.median(plane.z_at(P[:, :2])))
+        box = gravity_box(P, z0)
+        mesh = self.generator.generate(rgb_crop, None)
+        V, alpha, _ = scale_and_centre(np.asarray(mesh.vertices), box.size_m)
+        mesh = mesh.copy()
+        mesh.vertices = V
+        T = self.pose_estimator.estimate(mesh, P, box.T_world_obj)
+        return RigidFit("mesh", object_frame_extents(V), T, box, float("nan"), mesh=mesh, alpha=alpha,
+                        note="generated mesh")

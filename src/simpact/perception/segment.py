@@ -1,0 +1,422 @@
+"""Segmentation: ``Segmenter.segment(observation, queries) -> tuple[Segment, ...]``.
+
+The offline default, :class:`TabletopSegmenter`, needs no model: the table plane by RANSAC, the points above it
+voxelized and linked into clusters only between neighbours of similar colour (so touching objects of different
+colours separate), then each query ("pink bowl") assigned to one cluster by colour words and shape cues
+(Hungarian assignment). Clusters no query claims are distractors and are left out.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
+from scipy.optimize import linear_sum_assignment
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
+from scipy.spatial import ConvexHull, cKDTree
+
+from simpact.core.observation import Observation
+from simpact.errors import ConfigError, PerceptionError
+from simpact.perception.objects import ObjectQuery
+
+
+@dataclass(frozen=True, eq=False)
+class Segment:
+    name: str  # the query's name
+    mask: np.ndarray  # (H, W) bool
+    score: float  # 0..1, higher is a better match
+
+
+@runtime_checkable
+class Segmenter(Protocol):
+    def segment(self, observation: Observation, queries: Sequence[ObjectQuery]) -> tuple[Segment, ...]:
+        """One segment per query found; a query with no match is left out."""
+        ...
+
+
+# --- table plane ------------------------------------------------------------------------------------------
+@dataclass(frozen=True, eq=False)
+class Plane:
+    """The plane n . x = d in the world frame (unit normal pointing up, towards the camera side)."""
+
+    normal: np.ndarray  # (3,)
+    offset_m: float
+    inlier_fraction: float
+
+    def height(self, points: np.ndarray) -> np.ndarray:
+        """Signed distance of points (..., 3) above the plane, metres."""
+        return points @ self.normal - self.offset_m
+
+    @property
+    def tilt_deg(self) -> float:
+        return float(np.degrees(np.arccos(np.clip(abs(self.normal[2]), -1, 1))))
+
+    def z_at(self, xy: np.ndarray) -> np.ndarray:
+        n = self.normal
+        return (self.offset_m - xy[..., 0] * n[0] - xy[..., 1] * n[1]) / n[2]
+
+
+def _svd_plane(P: np.ndarray) -> tuple[np.ndarray, float]:
+    c = P.mean(0)
+    n = np.linalg.svd(P - c, full_matrices=False)[2][-1]
+    if n[2] < 0:
+        n = -n
+    return n, float(n @ c)
+
+
+def fit_table_plane(points_world: np.ndarray, threshold_m: float = 0.005, iterations: int = 200,
+                    subset: int = 5000, max_tilt_deg: float = 30.0, seed: int = 0) -> tuple[Plane, np.ndarray]:
+    """RANSAC for the dominant roughly-horizontal plane among points (N, 3).
+
+    Hypotheses are scored on a random subset of ``subset`` points (scoring all 250k costs seconds), the best is
+    refit by SVD on all its inliers (twice). Returns the plane and the inlier mask (N,).
+    """
+    P = np.asarray(points_world, float)
+    if len(P) < 3:
+        raise PerceptionError("too few valid depth points to find the table plane: check the depth image")
+    rng = np.random.default_rng(seed)
+    S = P[rng.choice(len(P), size=min(subset, len(P)), replace=False)]
+    tri = S[rng.integers(0, len(S), size=(iterations, 3))]
+    n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    norm = np.linalg.norm(n, axis=1)
+    ok = norm > 1e-9
+    n[ok] /= norm[ok, None]
+    n[n[:, 2] < 0] *= -1
+    ok &= n[:, 2] > np.cos(np.radians(max_tilt_deg))  # the table is near-horizontal in the world frame
+    if not ok.any():
+        raise PerceptionError("no horizontal plane found in the depth: check T_world_cam (is z up?)")
+    n, tri = n[ok], tri[ok]
+    d = np.einsum("ij,ij->i", n, tri[:, 0])
+    score = (np.abs(S @ n.T - d) < threshold_m).sum(0)
+    best = int(np.argmax(score))
+    normal, off = n[best], float(d[best])
+    for _ in range(2):
+        inl = np.abs(P @ normal - off) < threshold_m
+        normal, off = _svd_plane(P[inl])
+    inl = np.abs(P @ normal - off) < threshold_m
+    return Plane(normal=normal, offset_m=off, inlier_fraction=float(inl.mean())), inl
+
+
+# --- colour --------------------------------------------------------------------------------------------------
+def rgb_to_lab(rgb: np.ndarray) -> np.ndarray:
+    """sRGB (..., 3) in 0..255 or 0..1 floats to CIE Lab (D65)."""
+    c = np.asarray(rgb, float)
+    if c.max(initial=0) > 1.0:
+        c = c / 255.0
+    c = np.where(c > 0.04045, ((c + 0.055) / 1.055) ** 2.4, c / 12.92)
+    M = np.array([[0.4124, 0.3576, 0.1805], [0.2126, 0.7152, 0.0722], [0.0193, 0.1192, 0.9505]])
+    xyz = c @ M.T / np.array([0.9505, 1.0, 1.089])
+    f = np.where(xyz > 0.008856, np.cbrt(xyz), 7.787 * xyz + 16 / 116)
+    return np.stack([116 * f[..., 1] - 16, 500 * (f[..., 0] - f[..., 1]), 200 * (f[..., 1] - f[..., 2])], -1)
+
+
+# Reference colours (sRGB 0..1) for the colour words of object names. Materials with a typical colour too.
+COLOUR_WORDS: dict[str, tuple[float, float, float]] = {
+    "white": (0.92, 0.92, 0.90), "black": (0.08, 0.08, 0.08), "grey": (0.5, 0.5, 0.5), "gray": (0.5, 0.5, 0.5),
+    "red": (0.8, 0.1, 0.1), "pink": (0.95, 0.55, 0.7), "orange": (0.95, 0.5, 0.1), "yellow": (0.95, 0.85, 0.15),
+    "green": (0.2, 0.65, 0.25), "blue": (0.15, 0.3, 0.8), "purple": (0.5, 0.2, 0.65), "violet": (0.55, 0.3, 0.8),
+    "brown": (0.55, 0.35, 0.2), "beige": (0.85, 0.78, 0.62), "cyan": (0.1, 0.75, 0.8),
+    "coffee": (0.3, 0.18, 0.1),
+}
+# Down-weight lightness: shading changes L much more than hue.
+_LAB_WEIGHTS = np.array([0.35, 1.0, 1.0])
+
+
+def colour_distance(lab_a: np.ndarray, lab_b: np.ndarray) -> np.ndarray:
+    return np.linalg.norm((np.asarray(lab_a) - np.asarray(lab_b)) * _LAB_WEIGHTS, axis=-1)
+
+
+def name_colour(name: str) -> np.ndarray | None:
+    """Lab colour named in an object name ("pink bowl"), or None."""
+    for w in name.lower().replace("-", " ").split():
+        if w in COLOUR_WORDS:
+            return rgb_to_lab(np.array(COLOUR_WORDS[w]))
+    return None
+
+
+# --- clusters --------------------------------------------------------------------------------------------
+@dataclass(frozen=True, eq=False)
+class Cluster:
+    """A connected, colour-coherent group of voxels above the table."""
+
+    index: int
+    points_world: np.ndarray  # (N, 3) voxel centres' member points
+    pixel_index: np.ndarray  # (N,) flat pixel indices
+    lab: np.ndarray  # (3,) median colour
+    height_m: float  # top above the table
+    footprint_area_m2: float
+    rect_size_m: tuple[float, float]  # min-area rectangle (long, short)
+
+    @property
+    def circularity(self) -> float:
+        """Hull area / min-area rectangle area: about pi/4 for discs, 1 for rectangles."""
+        a, b = self.rect_size_m
+        return self.footprint_area_m2 / max(a * b, 1e-12)
+
+    @property
+    def elongation(self) -> float:
+        a, b = self.rect_size_m
+        return a / max(b, 1e-6)
+
+
+def min_area_rectangle(xy: np.ndarray) -> tuple[np.ndarray, tuple[float, float], float, float]:
+    """Minimum-area rectangle of 2D points (N, 2): centre (2,), size (along, across), angle (rad), hull area."""
+    xy = np.asarray(xy, float)
+    if len(xy) < 3:
+        return xy.mean(0) if len(xy) else np.zeros(2), (1e-3, 1e-3), 0.0, 1e-6
+    try:
+        hull = ConvexHull(xy)
+    except Exception:  # degenerate (collinear) footprint
+        c = xy.mean(0)
+        return c, (float(np.ptp(xy[:, 0])) + 1e-3, float(np.ptp(xy[:, 1])) + 1e-3), 0.0, 1e-6
+    H = xy[hull.vertices]
+    e = np.diff(np.vstack([H, H[:1]]), axis=0)
+    ang = np.unique(np.mod(np.arctan2(e[:, 1], e[:, 0]), np.pi / 2))
+    c, s = np.cos(ang), np.sin(ang)
+    R = np.stack([np.stack([c, s], -1), np.stack([-s, c], -1)], 1)  # (A, 2, 2) world->rect
+    proj = np.einsum("aij,nj->ani", R, H)
+    lo, hi = proj.min(1), proj.max(1)
+    area = np.prod(hi - lo, axis=1)
+    k = int(np.argmin(area))
+    size = hi[k] - lo[k]
+    centre = R[k].T @ ((hi[k] + lo[k]) / 2)
+    theta = float(ang[k])
+    if size[1] > size[0]:  # report the long side first
+        size = size[::-1]
+        theta += np.pi / 2
+    theta = float((theta + np.pi / 2) % np.pi - np.pi / 2)
+    return centre, (float(size[0]), float(size[1])), theta, float(hull.volume)
+
+
+class SegmenterConfig(BaseModel):
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    plane_threshold_m: float = Field(0.005, gt=0)
+    above_table_m: float = Field(0.006, ge=0)  # points lower than this above the plane are table
+    max_height_m: float = Field(0.5, gt=0)  # ignore the robot and anything high above the table
+    voxel_m: float = Field(0.005, gt=0)
+    link_m: float = Field(0.0125, gt=0)  # voxels closer than this are neighbours
+    # Neighbouring voxels link only if their rg-chromaticity (shading-invariant) and lightness are close.
+    max_chroma_step: float = Field(0.05, gt=0)
+    max_lightness_step: float = Field(35.0, gt=0)
+    min_cluster_voxels: int = Field(12, ge=1)
+    region_xy_m: tuple[tuple[float, float], tuple[float, float]] | None = None  # optional ((x0,x1),(y0,y1))
+    absorb_colour: float = Field(20.0, gt=0)  # deformables also take unclaimed clusters this close in colour
+    seed: int = 0
+
+
+@dataclass(frozen=True, eq=False)
+class TableScene:
+    """What the tabletop segmenter found, kept for reconstruction and the diagnostics."""
+
+    plane: Plane
+    clusters: tuple[Cluster, ...]
+    table_xy_bounds_m: tuple[tuple[float, float], tuple[float, float]]
+    assignment: dict[str, tuple[int, ...]] = field(default_factory=dict)  # query name -> cluster indices
+    costs: dict[str, float] = field(default_factory=dict)
+
+
+def find_clusters(obs: Observation, cfg: SegmenterConfig) -> TableScene:
+    """Table plane, then colour-coherent connected clusters of the points above it."""
+    P = obs.points_world().reshape(-1, 3)
+    valid = np.isfinite(P[:, 2])
+    idx = np.flatnonzero(valid)
+    Pv = P[valid]
+    plane, inl = fit_table_plane(Pv, cfg.plane_threshold_m, seed=cfg.seed)
+    tb = Pv[inl]
+    bounds = ((float(tb[:, 0].min()), float(tb[:, 0].max())), (float(tb[:, 1].min()), float(tb[:, 1].max())))
+    h = plane.height(Pv)
+    above = (h > cfg.above_table_m) & (h < cfg.max_height_m)
+    # Only points over the table's extent (not the floor or the robot beyond it).
+    above &= (Pv[:, 0] >= bounds[0][0]) & (Pv[:, 0] <= bounds[0][1])
+    above &= (Pv[:, 1] >= bounds[1][0]) & (Pv[:, 1] <= bounds[1][1])
+    if cfg.region_xy_m is not None:
+        (x0, x1), (y0, y1) = cfg.region_xy_m
+        above &= (Pv[:, 0] >= x0) & (Pv[:, 0] <= x1) & (Pv[:, 1] >= y0) & (Pv[:, 1] <= y1)
+    A, pix = Pv[above], idx[above]
+    if len(A) == 0:
+        return TableScene(plane, (), bounds)
+    lab = rgb_to_lab(obs.rgb.reshape(-1, 3)[pix].astype(float))
+    key = np.floor(A / cfg.voxel_m).astype(np.int64)
+    _, vox_of, counts = np.unique(key, axis=0, return_inverse=True, return_counts=True)
+    vox_of = vox_of.ravel()
+    nv = len(counts)
+    centre = np.zeros((nv, 3))
+    np.add.at(centre, vox_of, A)
+    centre /= counts[:, None]
+    vlab = np.zeros((nv, 3))
+    np.add.at(vlab, vox_of, lab)
+    vlab /= counts[:, None]
+    vrgb = np.zeros((nv, 3))
+    np.add.at(vrgb, vox_of, obs.rgb.reshape(-1, 3)[pix].astype(float) + 1.0)
+    chroma = vrgb[:, :2] / vrgb.sum(1, keepdims=True)
+    pairs = cKDTree(centre).query_pairs(cfg.link_m, output_type="ndarray")
+    if len(pairs):
+        a, b = pairs[:, 0], pairs[:, 1]
+        keep = (np.linalg.norm(chroma[a] - chroma[b], axis=1) < cfg.max_chroma_step) & (
+            np.abs(vlab[a, 0] - vlab[b, 0]) < cfg.max_lightness_step)
+        pairs = pairs[keep]
+    g = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(nv, nv)) if len(pairs) else \
+        coo_matrix((nv, nv))
+    ncomp, comp = connected_components(g, directed=False)
+    sizes = np.bincount(comp, minlength=ncomp)
+    clusters = []
+    hA = plane.height(A)
+    for c in np.flatnonzero(sizes >= cfg.min_cluster_voxels):
+        sel = comp[vox_of] == c
+        pts = A[sel]
+        xy = pts[:, :2]
+        _, rect, _, area = min_area_rectangle(xy)
+        bright = lab[sel][lab[sel][:, 0] >= np.median(lab[sel][:, 0])]  # lit faces carry the true colour
+        clusters.append(Cluster(index=len(clusters), points_world=pts, pixel_index=pix[sel],
+                                lab=np.median(bright, axis=0), height_m=float(np.percentile(hA[sel], 98)),
+                                footprint_area_m2=area, rect_size_m=rect))
+    return TableScene(plane, tuple(clusters), bounds)
+
+
+def _shape_cost(q: ObjectQuery, c: Cluster) -> float:
+    """0 for a cluster that looks like the query's class, up to about 1 for one that does not."""
+    name = q.name.lower()
+    if q.kind == "deformable":
+        if any(w in name for w in ("rope", "cable", "string", "cord")):
+            return float(np.clip(1.0 - (c.elongation - 2.0) / 6.0, 0.0, 1.0))  # long and thin
+        return 0.3 * float(np.clip((c.elongation - 2.5) / 3.0, 0.0, 1.0))  # blobs and piles: not long
+    if q.shape in ("cylinder", "bowl", "sphere"):
+        return float(np.clip(abs(c.circularity - np.pi / 4) / 0.2, 0.0, 1.0))
+    if q.shape in ("box", "open_box"):
+        return float(np.clip((1.0 - c.circularity) / 0.2, 0.0, 1.0))
+    return 0.0
+
+
+def assign(queries: Sequence[ObjectQuery], clusters: Sequence[Cluster], absorb_colour: float = 20.0
+           ) -> tuple[dict[str, tuple[int, ...]], dict[str, float]]:
+    """Assign each query one cluster (Hungarian, on colour and shape costs); deformables then absorb the
+    unclaimed clusters of their colour (a rope split by an occluder, a scattered pile of beans)."""
+    if not clusters or not queries:
+        return {}, {}
+    cost = np.zeros((len(queries), len(clusters)))
+    for i, q in enumerate(queries):
+        ref = name_colour(q.name)
+        for j, c in enumerate(clusters):
+            col = 0.0 if ref is None else float(colour_distance(ref, c.lab)) / 40.0
+            size_bonus = -0.05 * np.log1p(len(c.points_world) / 500.0)  # prefer larger clusters on ties
+            cost[i, j] = col + 0.5 * _shape_cost(q, c) + size_bonus
+    rows, cols = linear_sum_assignment(cost)
+    out = {queries[i].name: (int(clusters[j].index),) for i, j in zip(rows, cols)}
+    costs = {queries[i].name: float(cost[i, j]) for i, j in zip(rows, cols)}
+    claimed = {j for v in out.values() for j in v}
+    for i, q in enumerate(queries):
+        if q.kind != "deformable" or q.name not in out:
+            continue
+        lab0 = clusters[out[q.name][0]].lab
+        extra = tuple(c.index for c in clusters
+                      if c.index not in claimed and colour_distance(lab0, c.lab) < absorb_colour)
+        out[q.name] += extra
+        claimed.update(extra)
+    return out, costs
+
+
+class TabletopSegmenter:
+    """The offline default segmenter (see the module docstring). ``last_scene`` keeps the plane and clusters."""
+
+    def __init__(self, config: SegmenterConfig | None = None):
+        self.config = config or SegmenterConfig()
+        self.last_scene: TableScene | None = None
+
+    def segment(self, observation: Observation, queries: Sequence[ObjectQuery]) -> tuple[Segment, ...]:
+        ts = find_clusters(observation, self.config)
+        amap, costs = assign(queries, ts.clusters, self.config.absorb_colour)
+        self.last_scene = TableScene(ts.plane, ts.clusters, ts.table_xy_bounds_m, amap, costs)
+        H, W = observation.depth_m.shape
+        segs = []
+        for q in queries:
+            if q.name not in amap:
+                continue
+            mask = np.zeros(H * W, bool)
+            for j in amap[q.name]:
+                mask[ts.clusters[j].pixel_index] = True
+            segs.append(Segment(q.name, mask.reshape(H, W), float(1.0 / (1.0 + max(costs[q.name], 0.0)))))
+        return tuple(segs)
+
+
+# --- foundation-model plug-in ------------------------------------------------------------------------------
+# A detector maps (rgb, text prompts) to [(prompt index, box xyxy pixels, score)], a mask predictor maps
+# (rgb, box) to an (H, W) bool mask. GroundingDINO + SAM2 is one such pair.
+Detector = Callable[[np.ndarray, Sequence[str]], Sequence[tuple[int, tuple[float, float, float, float], float]]]
+MaskPredictor = Callable[[np.ndarray, tuple[float, float, float, float]], np.ndarray]
+
+
+class FoundationSegmenter:
+    """Open-vocabulary segmentation from a text-prompted detector and a box-prompted mask model.
+
+    For each query, the best-scoring box is turned into a mask; pixels with no valid depth are dropped (the
+    mask feeds 3D steps). Build one with :func:`load_grounded_sam2` or pass your own callables.
+    """
+
+    def __init__(self, detector: Detector, mask_predictor: MaskPredictor, min_score: float = 0.25):
+        self.detector, self.mask_predictor, self.min_score = detector, mask_predictor, min_score
+
+    def segment(self, observation: Observation, queries: Sequence[ObjectQuery]) -> tuple[Segment, ...]:
+        prompts = [q.name for q in queries]
+        best: dict[int, tuple[tuple[float, float, float, float], float]] = {}
+        for qi, box, score in self.detector(observation.rgb, prompts):
+            if score >= self.min_score and (qi not in best or score > best[qi][1]):
+                best[qi] = (tuple(float(v) for v in box), float(score))
+        out = []
+        valid = np.isfinite(observation.depth_m)
+        for qi, (box, score) in sorted(best.items()):
+            m = np.asarray(self.mask_predictor(observation.rgb, box), bool)
+            if m.shape != valid.shape:
+                raise PerceptionError(f"mask predictor returned shape {m.shape}, expected {valid.shape}")
+            out.append(Segment(prompts[qi], m & valid, score))
+        return tuple(out)
+
+
+def load_grounded_sam2(checkpoint_dir: str | Path, device: str = "cpu") -> FoundationSegmenter:
+    """GroundingDINO (transformers format) + SAM2 from local files only; no download is ever attempted.
+
+    ``checkpoint_dir`` must hold ``grounding-dino/`` (a transformers model folder), ``sam2.pt`` and
+    ``sam2.yaml``. Needs the ``foundation`` extra (torch, transformers, sam2).
+    """
+    from simpact._optional import require
+
+    d = Path(checkpoint_dir)
+    need = [d / "grounding-dino", d / "sam2.pt", d / "sam2.yaml"]
+    missing = [str(p) for p in need if not p.exists()]
+    if missing:
+        raise ConfigError(f"GroundedSAM2 checkpoint folder lacks {missing}; put the weights there (no downloads)")
+    torch = require("torch", "GroundedSAM2")
+    transformers = require("transformers", "GroundedSAM2")
+    build_sam = require("sam2.build_sam", "GroundedSAM2")
+    predictor_mod = require("sam2.sam2_image_predictor", "GroundedSAM2")
+    proc = transformers.AutoProcessor.from_pretrained(d / "grounding-dino", local_files_only=True)
+    det = transformers.AutoModelForZeroShotObjectDetection.from_pretrained(d / "grounding-dino",
+                                                                           local_files_only=True).to(device)
+    sam = predictor_mod.SAM2ImagePredictor(build_sam.build_sam2(str(d / "sam2.yaml"), str(d / "sam2.pt"),
+                                                                device=device))
+
+    def detector(rgb, prompts):
+        text = ". ".join(p.lower() for p in prompts) + "."
+        inputs = proc(images=rgb, text=text, return_tensors="pt").to(device)
+        with torch.no_grad():
+            outputs = det(**inputs)
+        res = proc.post_process_grounded_object_detection(outputs, inputs.input_ids, threshold=0.25,
+                                                          text_threshold=0.25, target_sizes=[rgb.shape[:2]])[0]
+        hits = []
+        for box, score, label in zip(res["boxes"].tolist(), res["scores"].tolist(), res["labels"]):
+            qi = next((i for i, p in enumerate(prompts) if p.lower() in str(label) or str(label) in p.lower()), None)
+            if qi is not None:
+                hits.append((qi, tuple(box), float(score)))
+        return hits
+
+    def predictor(rgb, box):
+        sam.set_image(rgb)
+        masks, _, _ = sam.predict(box=np.asarray(box)[None], multimask_output=False)
+        return np.asarray(masks[0]) > 0.5
+
+    return FoundationSegmenter(detector, predictor)
