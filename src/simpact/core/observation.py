@@ -20,11 +20,43 @@ import numpy as np
 from PIL import Image
 from pydantic import ValidationError
 
-from simpact.core.types import CameraSpec, GripperState, WorkspaceLimits
+from simpact.core.types import CameraIntrinsics, CameraSpec, GripperState, WorkspaceLimits
 from simpact.errors import ObservationError
 
 # A depth image whose valid median exceeds this is almost surely millimetres passed as metres.
 _MAX_PLAUSIBLE_DEPTH_M = 20.0
+
+
+def _check_extrinsics(T, where) -> None:
+    """A clear ObservationError for a missing, non-4x4 or non-rigid T_world_cam (before pydantic sees it)."""
+    try:
+        M = np.array(T, dtype=float)
+    except (TypeError, ValueError):
+        M = np.zeros(0)
+    if M.shape != (4, 4) or not np.all(np.isfinite(M)):
+        raise ObservationError(f"{where}: T_world_cam must be a finite 4x4 camera-to-world matrix, got {T!r:.80}")
+    R = M[:3, :3]
+    if not (np.allclose(R.T @ R, np.eye(3), atol=1e-3) and abs(np.linalg.det(R) - 1) < 1e-3
+            and np.allclose(M[3], [0, 0, 0, 1], atol=1e-3)):
+        det = float(np.linalg.det(R))
+        raise ObservationError(
+            f"{where}: T_world_cam is not rigid (det R = {det:.3f}; needs an orthonormal rotation with det +1 and "
+            "last row 0 0 0 1): pass camera-to-world in metres, not a projection, scaled or mirrored matrix"
+        )
+
+
+def camera_from_arrays(K: np.ndarray, T_world_cam: np.ndarray, width: int, height: int,
+                       name: str = "main") -> CameraSpec:
+    """A CameraSpec from a 3x3 intrinsic matrix and a 4x4 T_world_cam, with ObservationError on bad input."""
+    K = np.asarray(K, dtype=float)
+    if K.shape != (3, 3):
+        raise ObservationError(f"K must be a 3x3 intrinsic matrix, got shape {K.shape}")
+    _check_extrinsics(T_world_cam, "T_world_cam")
+    try:
+        intr = CameraIntrinsics(fx=K[0, 0], fy=K[1, 1], cx=K[0, 2], cy=K[1, 2], width=width, height=height)
+    except ValidationError as exc:
+        raise ObservationError(f"invalid intrinsics: {exc.errors()[0]['msg']}") from exc
+    return CameraSpec.from_matrix(intr, np.asarray(T_world_cam, float), name)
 
 
 @dataclass(frozen=True, eq=False)
@@ -64,6 +96,11 @@ class Observation:
         valid = d[np.isfinite(d)]
         if valid.size == 0:
             raise ObservationError("depth has no valid pixel (all zero or NaN): check the depth stream")
+        if float(valid.max()) > 1000.0 and float(np.median(valid)) <= _MAX_PLAUSIBLE_DEPTH_M:
+            raise ObservationError(
+                f"depth reaches {float(valid.max()):.0f}: depth must be in metres; mark missing depth as 0 or NaN, "
+                "not as a large sentinel value"
+            )
         med = float(np.median(valid))
         if med > _MAX_PLAUSIBLE_DEPTH_M:
             raise ObservationError(
@@ -117,7 +154,9 @@ class Observation:
                 raise ObservationError(f"depth.png must be 16-bit millimetres, got {raw.dtype}")
             depth = raw.astype(np.float32) / 1000.0
         try:
-            camera = CameraSpec.model_validate_json((d / "camera.json").read_text())
+            cam_raw = json.loads((d / "camera.json").read_text())
+            _check_extrinsics(cam_raw.get("T_world_cam") if isinstance(cam_raw, dict) else None, d / "camera.json")
+            camera = CameraSpec.model_validate(cam_raw)
             robot = json.loads((d / "robot.json").read_text())
             gripper = GripperState.model_validate(robot["gripper"])
             workspace = WorkspaceLimits.model_validate(robot.get("workspace", {}))

@@ -95,18 +95,26 @@ def rope_centreline(points_world: np.ndarray, spacing_m: float = 0.01, table_z_m
     while path[-1] != a:
         path.append(int(pred[path[-1]]))
     C = xy[path]
-    seg = np.linalg.norm(np.diff(C, axis=0), axis=1)
+    # The tree path zigzags across the rope's width: centre the nodes (mean of the points within the rope's
+    # width), resample at uniform arc length, and repeat once so the length is that of the centreline.
+    tree = cKDTree(xy)
+    R = C
+    for _ in range(3):
+        seg = np.linalg.norm(np.diff(R, axis=0), axis=1)
+        s = np.concatenate([[0], np.cumsum(seg)])
+        n = max(int(round(s[-1] / spacing_m)) + 1, 2)
+        t = np.linspace(0, s[-1], n)
+        R = np.column_stack([np.interp(t, s, R[:, 0]), np.interp(t, s, R[:, 1])])
+        for i in range(1, n - 1):
+            nb = tree.query_ball_point(R[i], max(2 * radius, spacing_m))
+            if nb:
+                R[i] = xy[nb].mean(0)
+    seg = np.linalg.norm(np.diff(R, axis=0), axis=1)
+    length = float(seg.sum())
     s = np.concatenate([[0], np.cumsum(seg)])
-    length = float(s[-1])
     n = max(int(round(length / spacing_m)) + 1, 2)
     t = np.linspace(0, length, n)
-    R = np.column_stack([np.interp(t, s, C[:, 0]), np.interp(t, s, C[:, 1])])
-    # Centre each node across the rope's width: mean of the points within a radius, ends kept in place.
-    tree = cKDTree(xy)
-    for i in range(1, n - 1):
-        nb = tree.query_ball_point(R[i], max(2 * radius, spacing_m))
-        if nb:
-            R[i] = xy[nb].mean(0)
+    R = np.column_stack([np.interp(t, s, R[:, 0]), np.interp(t, s, R[:, 1])])
     pts = np.column_stack([R, np.full(n, table_z_m + radius)])
     rule = "both ends clear; the end nearer the gripper start"
     flip = False

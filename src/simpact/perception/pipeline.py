@@ -1,0 +1,309 @@
+"""``perceive(observation) -> PerceivedScene``: the paper's CreateSim on the CPU, and the scene directory writer.
+
+Steps: Q1 (which objects, rigid or deformable), segmentation, table plane, per rigid object a shape and pose
+(``reconstruct``) and Q2; per deformable Q3 then Q4/Q5 and particles (``particles``). The scene's table top is
+z = 0: if the fitted plane lies elsewhere (a calibration offset) the objects are re-referenced to it and the
+offset is reported in ``warnings``.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
+
+from simpact.core import geometry as geo
+from simpact.core.observation import Observation
+from simpact.core.scene import DeformableObject, GripperSpec, RigidObject, SceneSpec, Table
+from simpact.core.types import GRIPPER_MAX_WIDTH_M, Pose
+from simpact.errors import PerceptionError, VLMError
+from simpact.perception.objects import ObjectQuery, ObjectsAnswer, offline_objects_answer
+from simpact.perception.particles import fill_to_table, rope_centreline
+from simpact.perception.physics import Clamp, physical_parameters
+from simpact.perception.reconstruct import PrimitiveReconstructor, Reconstructor, RigidFit
+from simpact.perception.segment import Segmenter, SegmenterConfig, TabletopSegmenter
+from simpact.vlm.protocol import VLMBackend, VLMRequest
+
+
+class PerceptionConfig(BaseModel):
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    segmenter: SegmenterConfig = SegmenterConfig()
+    mpm_spacing_m: float = Field(0.006, gt=0)  # from the MPM grid: dx / particles per axis
+    rope_spacing_m: float = Field(0.012, gt=0)  # from the rope solver's segment length
+    icp: bool = True
+    max_table_offset_m: float = Field(0.005, ge=0)  # a larger |plane z| is reported
+    max_table_tilt_deg: float = Field(2.0, ge=0)
+
+
+@dataclass(frozen=True)
+class ObjectDiagnostics:
+    name: str
+    query: str  # the VLM's name ("pink bowl")
+    kind: str
+    role: str
+    shape: str
+    n_points: int
+    mask_pixels: int
+    score: float
+    size_m: tuple[float, float, float] | None = None
+    position_m: tuple[float, float, float] | None = None
+    yaw_deg: float | None = None
+    n_particles: int | None = None
+    icp_rmse_m: float | None = None
+    sources: tuple[tuple[str, str], ...] = ()
+    note: str = ""
+
+
+@dataclass(frozen=True, eq=False)
+class PerceivedScene:
+    scene: SceneSpec
+    objects: tuple[ObjectDiagnostics, ...]
+    clamps: tuple[Clamp, ...]
+    timings_s: dict[str, float]
+    table_normal: tuple[float, float, float]
+    table_offset_m: float
+    warnings: tuple[str, ...] = ()
+    queries: tuple[ObjectQuery, ...] = ()
+    masks: dict[str, np.ndarray] = field(default_factory=dict)  # scene name -> (H, W) bool
+    meshes: dict[str, object] = field(default_factory=dict)  # scene name -> trimesh (object frame)
+    parts: dict[str, tuple] = field(default_factory=dict)
+    fits: dict[str, RigidFit] = field(default_factory=dict)
+    rope_free_end: dict[str, tuple[float, float, float]] = field(default_factory=dict)
+    rgb: np.ndarray | None = None
+
+    def summary(self) -> dict:
+        return {
+            "objects": [asdict(o) for o in self.objects],
+            "clamps": [asdict(c) for c in self.clamps],
+            "timings_s": {k: round(v, 4) for k, v in self.timings_s.items()},
+            "table_normal": [round(v, 5) for v in self.table_normal],
+            "table_offset_m": round(self.table_offset_m, 5),
+            "rope_free_end_m": {k: [round(x, 4) for x in v] for k, v in self.rope_free_end.items()},
+            "warnings": list(self.warnings),
+        }
+
+
+def identify_objects(observation: Observation, vlm: VLMBackend | None) -> tuple[ObjectsAnswer, str]:
+    """Q1 through the VLM (role "objects"), or offline from the instruction; unusable replies fall back."""
+    if vlm is None:
+        return offline_objects_answer(observation.instruction), "offline"
+    req = VLMRequest(
+        role="objects",
+        system="You identify the objects a robot instruction involves, for building a physics simulation.",
+        text=(f"Identify the objects that need to be manipulated from '{observation.instruction}', and any object "
+              "the task needs as support, obstacle or reference. For each, determine whether to use a rigid or "
+              "deformable object simulator based on the object's material, and for rigid ones the closest shape "
+              "among box, open_box (container), cylinder, sphere, bowl, mesh. Name objects by colour and noun."),
+        images=(observation.rgb,), schema=ObjectsAnswer, context={"instruction": observation.instruction},
+    )
+    try:
+        reply = vlm.complete(req)
+    except VLMError as exc:
+        return offline_objects_answer(observation.instruction), f"offline-fallback: backend failed ({exc})"
+    if isinstance(reply.parsed, ObjectsAnswer):
+        return reply.parsed, "vlm"
+    try:
+        return ObjectsAnswer.model_validate_json(reply.text), "vlm"
+    except (ValidationError, ValueError):
+        return offline_objects_answer(observation.instruction), "offline-fallback: reply not usable"
+
+
+def perceive(observation: Observation, vlm: VLMBackend | None = None, config: PerceptionConfig | None = None,
+             segmenter: Segmenter | None = None, reconstructor: Reconstructor | None = None) -> PerceivedScene:
+    """Build the simulation scene from one observation (see the module docstring)."""
+    cfg = config or PerceptionConfig()
+    timings: dict[str, float] = {}
+    warnings: list[str] = []
+    t0 = time.perf_counter()
+    answer, q1_source = identify_objects(observation, vlm)
+    queries = tuple(answer.objects)
+    timings["objects_q1"] = time.perf_counter() - t0
+
+    t = time.perf_counter()
+    tabletop = TabletopSegmenter(cfg.segmenter)
+    segs = (segmenter or tabletop).segment(observation, queries)
+    # The table plane comes from the tabletop segmenter; a plug-in segmenter still needs it for heights.
+    ts = tabletop.last_scene
+    if ts is None:
+        from simpact.perception.segment import find_clusters
+
+        ts = find_clusters(observation, cfg.segmenter)
+    timings["segmentation"] = time.perf_counter() - t
+    plane = ts.plane
+    table_z = float(np.median(plane.z_at(np.array([observation.gripper.pose.position[:2]]))))
+    if abs(plane.offset_m / plane.normal[2]) > cfg.max_table_offset_m:
+        warnings.append(f"table plane found at z={plane.offset_m / plane.normal[2]:+.4f} m, expected 0: check "
+                        "T_world_cam; objects were placed on the fitted plane and shifted so it is z = 0")
+    if plane.tilt_deg > cfg.max_table_tilt_deg:
+        warnings.append(f"table plane is tilted {plane.tilt_deg:.1f} deg from horizontal: check T_world_cam")
+    dz = float(plane.offset_m / plane.normal[2])
+    del table_z
+
+    P_all = observation.points_world().reshape(-1, 3)
+    by_name = {s.name: s for s in segs}
+    rec = reconstructor or PrimitiveReconstructor(icp=cfg.icp)
+    cam_pos = observation.camera.T[:3, 3]
+    rigid, deform, diags, clamps = [], [], [], []
+    masks, meshes, parts, fits, free_ends = {}, {}, {}, {}, {}
+    t_rec = t_part = t_phys = 0.0
+    for q in queries:
+        seg = by_name.get(q.name)
+        if seg is None or seg.mask.sum() < 20:
+            msg = f"no segment found for '{q.name}'"
+            if q.role == "manipulated":
+                seen = len(ts.clusters)
+                raise PerceptionError(f"{msg} ({seen} clusters above the table): check the instruction's object "
+                                      "names, the camera view, or pass a foundation segmenter")
+            warnings.append(msg + f" (role {q.role}); left out of the scene")
+            continue
+        name = q.scene_name
+        pts = P_all[seg.mask.ravel()]
+        pts = pts[np.isfinite(pts[:, 2])]
+        masks[name] = seg.mask
+        t = time.perf_counter()
+        phys = physical_parameters(q, vlm, observation.rgb, observation.instruction)
+        t_phys += time.perf_counter() - t
+        clamps.extend(phys.clamps)
+        shift = np.array([0.0, 0.0, -dz])
+        if q.kind == "rigid":
+            t = time.perf_counter()
+            fit = rec.reconstruct(pts, q.shape, plane, cam_pos, None)
+            t_rec += time.perf_counter() - t
+            T = fit.T_world_obj.copy()
+            T[:3, 3] += shift
+            fits[name] = fit
+            mesh_file, part_files = None, ()
+            if fit.mesh is not None:
+                meshes[name] = fit.mesh
+                mesh_file = f"meshes/{name}.obj"
+                if fit.convex_parts:
+                    parts[name] = fit.convex_parts
+                    part_files = tuple(f"meshes/{name}_part{i}.obj" for i in range(len(fit.convex_parts)))
+            rgb = tuple(float(v) for v in np.median(observation.rgb[seg.mask], axis=0) / 255.0)
+            rigid.append(RigidObject(
+                name=name, shape=fit.shape, size_m=tuple(float(v) for v in fit.size_m), pose=Pose.from_matrix(T),
+                mass_kg=phys.mass_kg, friction=phys.friction, com_offset_m=phys.com_offset_m, mesh_file=mesh_file,
+                convex_parts=part_files, fixed=(q.role == "support" and q.shape == "open_box"), rgba=(*rgb, 1.0),
+                wall_thickness_m=min(0.006, 0.2 * float(min(fit.size_m[0], fit.size_m[2]))),
+            ))
+            diags.append(ObjectDiagnostics(
+                name, q.name, q.kind, q.role, fit.shape, len(pts), int(seg.mask.sum()), seg.score,
+                size_m=tuple(round(float(v), 4) for v in fit.size_m),
+                position_m=tuple(round(float(v), 4) for v in T[:3, 3]),
+                yaw_deg=round(float(np.degrees(geo.matrix_to_rpy(T[:3, :3])[2])), 2),
+                icp_rmse_m=None if not np.isfinite(fit.icp_rmse_m) else round(fit.icp_rmse_m, 5),
+                sources=phys.sources, note=fit.note))
+        else:
+            t = time.perf_counter()
+            rgb = tuple(float(v) for v in np.median(observation.rgb[seg.mask], axis=0) / 255.0)
+            if phys.solver == "pd":
+                others = np.vstack([c.points_world for c in ts.clusters
+                                    if not np.isin(c.pixel_index, np.flatnonzero(seg.mask.ravel())).any()]
+                                   or [np.zeros((0, 3))])
+                cl = rope_centreline(pts, cfg.rope_spacing_m, float(np.median(plane.z_at(pts[:, :2]))), others,
+                                     np.array(observation.gripper.pose.position))
+                X, radius, note = cl.points_m + shift, min(cl.radius_m, 0.45 * cfg.rope_spacing_m), \
+                    f"rope length {cl.length_m:.3f} m; particle 0 is the free end ({cl.rule})"
+                free_ends[name] = tuple(float(v) for v in X[0])
+            else:
+                X = fill_to_table(pts, cfg.mpm_spacing_m, float(np.median(plane.z_at(pts[:, :2])))) + shift
+                radius, note = cfg.mpm_spacing_m / 2, f"height-map fill, spacing {cfg.mpm_spacing_m} m"
+            t_part += time.perf_counter() - t
+            deform.append(DeformableObject(name=name, solver=phys.solver, particles_m=tuple(map(tuple, X)),
+                                           radius_m=radius, material=phys.material, rgba=(*rgb, 1.0)))
+            ext = X.max(0) - X.min(0)
+            diags.append(ObjectDiagnostics(
+                name, q.name, q.kind, q.role, phys.material.model, len(pts), int(seg.mask.sum()), seg.score,
+                size_m=tuple(round(float(v), 4) for v in ext), position_m=tuple(round(float(v), 4) for v in X.mean(0)),
+                n_particles=len(X), sources=phys.sources, note=note))
+    timings.update(reconstruction=t_rec, particles=t_part, physics=t_phys)
+    (bx0, bx1), (by0, by1) = ts.table_xy_bounds_m
+    table = Table(size_xy_m=(max(bx1 - bx0, 0.3) + 0.1, max(by1 - by0, 0.3) + 0.1),
+                  center_xy_m=((bx0 + bx1) / 2, (by0 + by1) / 2))
+    g = observation.gripper
+    scene = SceneSpec(
+        table=table, objects=tuple(rigid), deformables=tuple(deform),
+        gripper=GripperSpec(start=g.pose, start_width_m=min(g.width_m, GRIPPER_MAX_WIDTH_M)),
+        cameras=(observation.camera,), workspace=observation.workspace,
+    )
+    timings["total"] = time.perf_counter() - t0
+    if q1_source != "offline":
+        warnings.append(f"Q1 source: {q1_source}")
+    return PerceivedScene(scene, tuple(diags), tuple(clamps), timings, tuple(float(v) for v in plane.normal), dz,
+                          tuple(warnings), queries, masks, meshes, parts, fits, free_ends, observation.rgb)
+
+
+# --- output -------------------------------------------------------------------------------------------------
+_PALETTE = [(255, 64, 64), (64, 160, 255), (80, 220, 80), (255, 200, 40), (200, 80, 255), (40, 220, 220)]
+
+
+def render_overlay(perceived: PerceivedScene) -> np.ndarray:
+    """Masks, fitted boxes / particles and pose axes drawn over the RGB, as an (H, W, 3) uint8 image."""
+    from PIL import Image, ImageDraw
+
+    rgb = perceived.rgb.astype(float)
+    cam = perceived.scene.cameras[0]
+    T_cam_world = geo.invert_transform(cam.T)
+    K = cam.intrinsics
+    dz = np.array([0.0, 0.0, perceived.table_offset_m])  # scene (table at 0) -> observation world
+
+    def proj(P):
+        Pc = geo.transform_points(T_cam_world, np.asarray(P) + dz)
+        return [tuple(p) for p in K.project(Pc)]
+
+    names = list(perceived.masks)
+    for i, n in enumerate(names):
+        m = perceived.masks[n]
+        rgb[m] = 0.55 * rgb[m] + 0.45 * np.array(_PALETTE[i % len(_PALETTE)])
+    img = Image.fromarray(rgb.clip(0, 255).astype(np.uint8))
+    dr = ImageDraw.Draw(img)
+    edges = [(a, b) for a in range(8) for b in range(a + 1, 8) if bin(a ^ b).count("1") == 1]
+    colour = {n: _PALETTE[i % len(_PALETTE)] for i, n in enumerate(names)}
+    for o in perceived.scene.objects:
+        T = o.pose.as_matrix()
+        s = np.array(o.size_m) / 2
+        corners = np.array([[i, j, k] for i in (-1, 1) for j in (-1, 1) for k in (-1, 1)]) * s
+        uv = proj(geo.transform_points(T, corners))
+        for a, b in edges:
+            dr.line([uv[a], uv[b]], fill=colour.get(o.name, (255, 255, 255)), width=2)
+        L = 0.5 * float(max(o.size_m))
+        axes = proj(geo.transform_points(T, np.array([[0, 0, 0], [L, 0, 0], [0, L, 0], [0, 0, L]])))
+        for k, c in enumerate([(255, 0, 0), (0, 255, 0), (0, 0, 255)]):
+            dr.line([axes[0], axes[k + 1]], fill=c, width=2)
+        dr.text((uv[7][0] + 3, uv[7][1] - 12), f"{o.name} {o.shape}", fill=(255, 255, 255))
+    for d in perceived.scene.deformables:
+        X = d.points
+        X = X[:: max(1, len(X) // 400)]
+        for u, v in proj(X):
+            dr.point((u, v), fill=colour.get(d.name, (255, 255, 0)))
+        if d.name in perceived.rope_free_end:
+            u, v = proj(np.array([perceived.rope_free_end[d.name]]))[0]
+            dr.ellipse([u - 5, v - 5, u + 5, v + 5], outline=(255, 255, 0), width=2)
+            dr.text((u + 6, v - 6), "free end", fill=(255, 255, 0))
+        u, v = proj(X.mean(0, keepdims=True))[0]
+        dr.text((u, v), f"{d.name} {d.material.model}", fill=(255, 255, 255))
+    return np.asarray(img)
+
+
+def write_scene_dir(perceived: PerceivedScene, out_dir: str | Path) -> Path:
+    """scene.json (loadable by the simulators), meshes/*.obj, overlay.png and perception.json."""
+    from PIL import Image
+
+    d = Path(out_dir)
+    d.mkdir(parents=True, exist_ok=True)
+    if perceived.meshes:
+        (d / "meshes").mkdir(exist_ok=True)
+    for name, mesh in perceived.meshes.items():
+        mesh.export(d / "meshes" / f"{name}.obj")
+        for i, part in enumerate(perceived.parts.get(name, ())):
+            part.export(d / "meshes" / f"{name}_part{i}.obj")
+    perceived.scene.save(d / "scene.json")
+    if perceived.rgb is not None:
+        Image.fromarray(render_overlay(perceived)).save(d / "overlay.png")
+    (d / "perception.json").write_text(json.dumps(perceived.summary(), indent=1))
+    return d
