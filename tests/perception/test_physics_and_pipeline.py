@@ -1,0 +1,138 @@
+"""Q1-Q5 answers, clamping and fallbacks; the whole pipeline and the CLI on a rendered scene."""
+
+import json
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from simpact.core.scene import SceneSpec
+from simpact.errors import PerceptionError, VLMError
+from simpact.perception.objects import ObjectQuery, offline_objects_answer
+from simpact.perception.physics import MPMAnswer, RigidAnswer, offline_physics_answer, physical_parameters
+from simpact.perception.pipeline import perceive, write_scene_dir
+from simpact.vlm.protocol import VLMReply
+from synthetic import Prim, render
+
+TASKS = {
+    "Push the white carton forward to align horizontally with the others.": [("white carton", "rigid", "box")],
+    "Grasp the pink bowl at its edge and stack it with the blue bowl.": [("pink bowl", "rigid", "bowl"),
+                                                                        ("blue bowl", "rigid", "bowl")],
+    "Make the red pocky box lean vertically against the brown box.": [("red pocky box", "rigid", "box"),
+                                                                      ("brown box", "rigid", "box")],
+    "Grab the free end of the rope and arrange the rope to a U shape.": [("rope", "deformable", None)],
+    "Squeeze the Play-Doh to a square shape with equal sides.": [("Play-Doh", "deformable", None)],
+    "Push the orange bottle around the box to the image's bottom-right.": [("orange bottle", "rigid", "cylinder"),
+                                                                           ("box", "rigid", "box")],
+    "Sweep the coffee beans into the purple box.": [("coffee beans", "deformable", None),
+                                                    ("purple box", "rigid", "open_box")],
+}
+
+
+@pytest.mark.parametrize("instruction", list(TASKS))
+def test_offline_q1_parses_the_seven_task_instructions(instruction):
+    """The offline Q1 answer names exactly the task's objects with their simulator class and shape."""
+    got = [(o.name, o.kind, o.shape) for o in offline_objects_answer(instruction).objects]
+    assert got == TASKS[instruction]
+
+
+def test_offline_table_picks_solvers_and_materials_by_name():
+    """Rope -> PD; Play-Doh -> MPM plasticine; coffee beans -> MPM sand with a friction angle."""
+    assert offline_physics_answer("Q3", "rope").solver == "pd"
+    assert offline_physics_answer("Q5", "Play-Doh").material == "plasticine"
+    beans = offline_physics_answer("Q5", "coffee beans")
+    assert beans.material == "sand" and beans.friction_angle_deg is not None
+    assert offline_physics_answer("Q2", "red pocky box").mass_kg < offline_physics_answer("Q2", "brown box").mass_kg
+
+
+class _Fake:
+    name, model = "fake", "fake-1"
+
+    def __init__(self, reply=None, exc=None):
+        self.reply, self.exc, self.requests = reply, exc, []
+
+    def complete(self, request):
+        self.requests.append(request)
+        if self.exc:
+            raise self.exc
+        return self.reply
+
+
+def test_out_of_range_answers_are_clamped_and_recorded():
+    """A 500 kg, friction 9 answer is clamped to 20 kg and 2.0, and both clamps are listed."""
+    vlm = _Fake(VLMReply(text="", parsed=RigidAnswer(mass_kg=500.0, friction=9.0)))
+    p = physical_parameters(ObjectQuery(name="white carton", kind="rigid"), vlm)
+    assert (p.mass_kg, p.friction) == (20.0, 2.0)
+    assert {(c.field, c.answered, c.clamped_to) for c in p.clamps} == {("mass_kg", 500.0, 20.0),
+                                                                       ("friction", 9.0, 2.0)}
+    assert vlm.requests[0].role == "physics" and vlm.requests[0].schema is RigidAnswer
+
+
+def test_unusable_replies_fall_back_to_the_table_with_the_reason():
+    """Unparseable text and a VLMError both yield the offline answer, marked as a fallback."""
+    q = ObjectQuery(name="Play-Doh", kind="deformable")
+    for vlm in (_Fake(VLMReply(text="I think it is soft")), _Fake(exc=VLMError("gave up"))):
+        p = physical_parameters(q, vlm)
+        assert p.material.model == "plasticine"
+        assert all(src.startswith("offline-fallback") for _, src in p.sources)
+
+
+def test_json_text_reply_is_used_when_parsed_is_missing():
+    """A reply with valid JSON text but no parsed object is validated against the schema and used."""
+    ans = MPMAnswer(material="foam", youngs_modulus_pa=1e4, poisson_ratio=0.7, density_kg_m3=50)
+    vlm = _Fake(VLMReply(text=ans.model_dump_json()))
+    p = physical_parameters(ObjectQuery(name="sponge", kind="deformable"), vlm)
+    # Q3 gets the same text, which does not fit SolverAnswer: that answer falls back; Q5 is the VLM's.
+    assert p.material.model == "foam" and p.material.poisson_ratio == 0.49
+    assert dict(p.sources)["Q5"] == "vlm"
+
+
+def _two_box_obs():
+    return render([Prim("box", (0.06, 0.1, 0.12), (0.5, 0.0), 0.3, (0.8, 0.1, 0.1)),
+                   Prim("box", (0.12, 0.14, 0.08), (0.5, 0.14), 0.0, (0.55, 0.35, 0.2)),
+                   Prim("cylinder", (0.06, 0.06, 0.15), (0.6, -0.15), 0.0, (0.2, 0.7, 0.2))],
+                  instruction="Make the red pocky box lean vertically against the brown box.")
+
+
+def test_perceive_builds_a_scene_of_the_task_objects_only(tmp_path):
+    """Both boxes enter the scene at their true place and size; the green distractor does not; files load."""
+    perceived = perceive(_two_box_obs())
+    sc = perceived.scene
+    assert sc.object_names == ["red_pocky_box", "brown_box"]
+    red = sc.object("red_pocky_box")
+    np.testing.assert_allclose(red.pose.position, [0.5, 0.0, 0.06], atol=0.004)
+    np.testing.assert_allclose(sorted(red.size_m), [0.06, 0.1, 0.12], rtol=0.05)
+    assert sc.cameras[0] == _two_box_obs().camera
+    d = write_scene_dir(perceived, tmp_path / "scene")
+    assert SceneSpec.load(d).object_names == sc.object_names
+    assert (d / "overlay.png").exists() and json.loads((d / "perception.json").read_text())["objects"]
+    assert perceived.timings_s["total"] < 5.0
+
+
+def test_a_table_offset_is_reported_and_removed():
+    """A table rendered 2 cm below z = 0 gives a warning, and objects still rest on z = 0 in the scene."""
+    obs = render([Prim("box", (0.06, 0.1, 0.1), (0.5, 0.0), 0.0, (0.8, 0.1, 0.1))], table_z_m=-0.02,
+                 instruction="Push the red box to the left.")
+    p = perceive(obs)
+    assert any("z=-0.02" in w for w in p.warnings)
+    np.testing.assert_allclose(p.scene.object("red_box").pose.position[2], 0.05, atol=0.003)
+
+
+def test_a_missing_manipulated_object_raises_perception_error():
+    """An instruction naming an object that is not on the table fails with a PerceptionError."""
+    obs = render([], instruction="Push the red box to the left.")
+    with pytest.raises(PerceptionError, match="red box"):
+        perceive(obs)
+
+
+def test_cli_perceive_prints_one_json_object(tmp_path):
+    """`simpact perceive OBS --out SCENE --json` writes the scene and prints one JSON object."""
+    from simpact.cli.perceive import perceive_cmd
+
+    obs_dir = _two_box_obs().save(tmp_path / "obs")
+    res = CliRunner().invoke(perceive_cmd, [str(obs_dir), "--out", str(tmp_path / "scene"), "--json"])
+    assert res.exit_code == 0, res.output
+    out = json.loads(res.output)
+    assert out["ok"] and [o["name"] for o in out["objects"]] == ["red_pocky_box", "brown_box"]
+    bad = CliRunner().invoke(perceive_cmd, [str(tmp_path / "scene"), "--out", str(tmp_path / "x"), "--json"])
+    assert bad.exit_code == 1 and json.loads(bad.output)["type"] == "ObservationError"
