@@ -18,6 +18,11 @@ _EXTRAS = {
     "coacd": "geometry",
     "manifold3d": "geometry",
     "imageio": "video",
+    "torch": "foundation",
+    "transformers": "foundation",
+    "sam2": "foundation",
+    "sam2.build_sam": "foundation",
+    "sam2.sam2_image_predictor": "foundation",
 }
 
 

@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+from synthetic import Prim, render
 
 from simpact.core import geometry as geo
 from simpact.perception.objects import ObjectQuery
@@ -15,7 +16,6 @@ from simpact.perception.reconstruct import (
     scale_and_centre,
 )
 from simpact.perception.segment import FoundationSegmenter, TabletopSegmenter, fit_table_plane
-from synthetic import Prim, render
 
 
 def test_ransac_finds_a_known_plane_in_noisy_depth():

@@ -5,6 +5,7 @@ import json
 import numpy as np
 import pytest
 from click.testing import CliRunner
+from synthetic import Prim, render
 
 from simpact.core.scene import SceneSpec
 from simpact.errors import PerceptionError, VLMError
@@ -12,7 +13,6 @@ from simpact.perception.objects import ObjectQuery, offline_objects_answer
 from simpact.perception.physics import MPMAnswer, RigidAnswer, offline_physics_answer, physical_parameters
 from simpact.perception.pipeline import perceive, write_scene_dir
 from simpact.vlm.protocol import VLMReply
-from synthetic import Prim, render
 
 TASKS = {
     "Push the white carton forward to align horizontally with the others.": [("white carton", "rigid", "box")],
