@@ -307,8 +307,8 @@ def assign(queries: Sequence[ObjectQuery], clusters: Sequence[Cluster], absorb_c
             size_bonus = -0.05 * np.log1p(len(c.points_world) / 500.0)  # prefer larger clusters on ties
             cost[i, j] = col + 0.5 * _shape_cost(q, c) + size_bonus
     rows, cols = linear_sum_assignment(cost)
-    out = {queries[i].name: (int(clusters[j].index),) for i, j in zip(rows, cols)}
-    costs = {queries[i].name: float(cost[i, j]) for i, j in zip(rows, cols)}
+    out = {queries[i].name: (int(clusters[j].index),) for i, j in zip(rows, cols, strict=True)}
+    costs = {queries[i].name: float(cost[i, j]) for i, j in zip(rows, cols, strict=True)}
     claimed = {j for v in out.values() for j in v}
     for i, q in enumerate(queries):
         if q.kind != "deformable" or q.name not in out:
@@ -408,7 +408,7 @@ def load_grounded_sam2(checkpoint_dir: str | Path, device: str = "cpu") -> Found
         res = proc.post_process_grounded_object_detection(outputs, inputs.input_ids, threshold=0.25,
                                                           text_threshold=0.25, target_sizes=[rgb.shape[:2]])[0]
         hits = []
-        for box, score, label in zip(res["boxes"].tolist(), res["scores"].tolist(), res["labels"]):
+        for box, score, label in zip(res["boxes"].tolist(), res["scores"].tolist(), res["labels"], strict=False):
             qi = next((i for i, p in enumerate(prompts) if p.lower() in str(label) or str(label) in p.lower()), None)
             if qi is not None:
                 hits.append((qi, tuple(box), float(score)))
