@@ -12,6 +12,7 @@ from simpact import __version__
 # (module, attribute) of every subcommand; imported lazily so `simpact --help` stays fast.
 _COMMANDS = {
     "rollout": ("simpact.cli.rollout", "rollout"),
+    "perceive": ("simpact.cli.perceive", "perceive_cmd"),
 }
 
 
