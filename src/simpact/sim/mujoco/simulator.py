@@ -22,10 +22,10 @@ _STATE = mujoco.mjtState.mjSTATE_INTEGRATION
 
 class RigidSimConfig(BaseModel):
     model_config = ConfigDict(frozen=True, extra="forbid")
-    control_every: int = Field(2, ge=1, description="physics steps per control update (2 ms x 2 = 250 Hz)")
+    control_every: int = Field(4, ge=1, description="physics steps per gripper-target update (2 ms x 4: 125 Hz; the soft weld smooths it)")
     settle_s: float = Field(0.5, ge=0, description="simulated time after the last waypoint before the final snapshot")
     initial_settle_s: float = Field(0.1, ge=0, description="settling of the scene as built, gripper held")
-    check_every: int = Field(25, ge=1, description="steps between divergence checks")
+    check_every: int = Field(100, ge=1, description="steps between divergence checks (and saved last-good states)")
     max_object_speed_m_s: float = Field(8.0, gt=0)
     domain_margin_m: float = Field(1.0, gt=0, description="objects this far outside the workspace have flown off")
 
@@ -168,6 +168,8 @@ class MujocoSimulator:
         failure = None
         mocap_pos, mocap_quat, ctrl = d.mocap_pos, d.mocap_quat, d.ctrl
         mi, (a0, a1) = ix.mocap, ix.finger_act
+        want_traj = record.trajectory
+        traj_every = max(1, record.trajectory_every // ce)
         for k in range(n_ctrl):
             mocap_pos[mi] = P[k]
             mocap_quat[mi] = Q[k]
@@ -184,7 +186,7 @@ class MujocoSimulator:
                 if failure:
                     break
                 last_good = self.get_state()
-            if record.trajectory and k % max(1, record.trajectory_every // ce) == 0:
+            if want_traj and k % traj_every == 0:
                 traj_rows.append(self.get_state())
             if frame_every and k % frame_every == 0:
                 frames.append(self.screenshot(record))
