@@ -1,0 +1,1 @@
+"""Built-in VLM backends. Each module is loaded through the ``simpact.vlm_backends`` entry-point group."""

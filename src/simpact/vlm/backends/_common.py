@@ -1,0 +1,67 @@
+"""Helpers shared by the network backends: API keys from the environment, local-server detection."""
+
+from __future__ import annotations
+
+import os
+from urllib.parse import urlparse
+
+from simpact.errors import ConfigError
+
+# Every environment variable any backend reads a secret from; simpact.vlm.policy redacts their values.
+KEY_ENV_VARS = ("GEMINI_API_KEY", "GOOGLE_API_KEY", "OPENAI_API_KEY", "ANTHROPIC_API_KEY")
+LOCAL_PLACEHOLDER_KEY = "not-needed"
+
+
+def api_key(env_vars: tuple[str, ...], backend: str, *, optional: bool = False) -> str | None:
+    """The first non-empty value among ``env_vars``; a ConfigError naming them if none is set."""
+    for var in env_vars:
+        v = os.environ.get(var, "").strip()
+        if v:
+            return v
+    if optional:
+        return None
+    names = " or ".join(env_vars)
+    raise ConfigError(
+        f"the '{backend}' VLM backend needs an API key: set the environment variable {names} "
+        f"(keys are read only from the environment), or use --vlm offline / --vlm manual"
+    )
+
+
+def is_local_url(url: str | None) -> bool:
+    """True for loopback or private-network hosts (vLLM, Ollama, llama.cpp servers usually need no key)."""
+    if not url:
+        return False
+    host = (urlparse(url).hostname or "").lower()
+    return (
+        host in ("localhost", "127.0.0.1", "::1", "0.0.0.0")
+        or host.endswith(".local")
+        or host.startswith(("10.", "192.168.", "127."))
+        or any(host.startswith(f"172.{i}.") for i in range(16, 32))
+    )
+
+
+def secret_values() -> list[str]:
+    """Current values of the key variables (for redaction), longest first."""
+    vals = {os.environ.get(v, "").strip() for v in KEY_ENV_VARS}
+    return sorted((v for v in vals if len(v) >= 4), key=len, reverse=True)
+
+
+def redact(text: str) -> str:
+    """``text`` with every API key value from the environment replaced by ``***``."""
+    for v in secret_values():
+        text = text.replace(v, "***")
+    return text
+
+
+def image_parts(request, max_side_px: int) -> list[tuple[str, bytes]]:
+    """``(name, PNG bytes)`` for each request image, downscaled to ``max_side_px``; unnamed ones get fig_i.png."""
+    from simpact.vlm.images import png_bytes
+
+    names = list(request.image_names) + [f"fig_{i}.png" for i in range(len(request.image_names), len(request.images))]
+    return [(names[i], png_bytes(img, max_side_px)) for i, img in enumerate(request.images)]
+
+
+def describe(backend) -> str:
+    """The repr of a network backend: name, model and base URL, never a key."""
+    url = getattr(backend.options, "base_url", None)
+    return f"{type(backend).__name__}(model={backend.model!r}" + (f", base_url={url!r})" if url else ")")
