@@ -163,7 +163,7 @@ def complete_with_retries(backend: VLMBackend, request: VLMRequest, policy: Retr
             what = _describe(exc)
             if f.retryable and attempt < policy.max_retries:
                 delay = backoff_s(attempt, policy, f.retry_after_s)
-                log.warning("VLM %s role=%s attempt %d failed (%s: %s); retrying in %.2fs",
+                log.warning("VLM %s role=%s attempt %d failed (%s: %s); retrying in %.3fs",
                             name, request.role, attempt + 1, f.reason, what, delay)
                 _sleep(delay)
                 continue
