@@ -7,8 +7,9 @@ import io
 import json
 import logging
 import traceback
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 import pytest
@@ -43,7 +44,7 @@ class Adapter:
     base_url: Callable[[str], str]
     ok: Callable[[str], Any]
     error: Callable[[int, str], Any]
-    check: Callable[[Any, "VLMRequest", str], None]  # (recorded request, request sent, key)
+    check: Callable[[Any, VLMRequest, str], None]  # (recorded request, request sent, key)
     user_text: Callable[[Any], str]  # the user text of a recorded request
 
 
