@@ -298,3 +298,17 @@ def test_an_unknown_option_fails_loudly():
     """A misspelt option is a ConfigError (closed options model)."""
     with pytest.raises(ConfigError, match="temprature"):
         get("openai", base_url="http://127.0.0.1:9/v1", temprature=0.2)
+
+
+def test_gemini_response_schema_mode_sends_the_openapi_subset(server, sleeps, monkeypatch):
+    """structured='response_schema' sends responseSchema without additionalProperties for every role schema."""
+    from simpact.vlm.schemas import PHYSICS_SCHEMAS, ROLE_SCHEMAS
+
+    monkeypatch.setenv(GEMINI.key_var, GEMINI.key)
+    b = get("gemini:gemini-test", base_url=server.url, structured="response_schema")
+    for schema in [*ROLE_SCHEMAS.values(), *PHYSICS_SCHEMAS.values()]:
+        server.queue = [Canned(200, _gemini_ok("{}"))]
+        b.complete(VLMRequest(role="judge", system="s", text="t", schema=schema))
+        cfg = server.requests[-1].body["generationConfig"]
+        assert "responseSchema" in cfg and "responseJsonSchema" not in cfg
+        assert "additionalProperties" not in json.dumps(cfg)

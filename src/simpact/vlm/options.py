@@ -39,8 +39,8 @@ class BackendOptions(BaseModel):
 
 
 class GeminiOptions(BackendOptions):
-    # "json_schema": GenerateContentConfig.response_json_schema (full JSON Schema, anyOf/null, $defs);
-    # "response_schema": the pydantic class through the SDK's own Schema conversion; "none": JSON instruction only.
+    # "json_schema": GenerateContentConfig.response_json_schema (full JSON Schema, anyOf/null);
+    # "response_schema": the same schema in the older OpenAPI-subset field; "none": JSON MIME type only.
     structured: Literal["json_schema", "response_schema", "none"] = "json_schema"
 
 

@@ -3,7 +3,8 @@
 The models validate leniently (unused numeric fields may be omitted or null; unknown keys are ignored), while
 :func:`strict_json_schema` turns them into the strict form that OpenAI's ``json_schema`` structured output,
 Gemini's ``response_json_schema`` and Anthropic's tool ``input_schema`` accept: every property required,
-``additionalProperties: false``, unused fields nullable, no ``$ref`` (definitions are inlined).
+``additionalProperties: false``, unused fields nullable, no ``$ref`` (definitions are inlined), exclusive
+bounds relaxed to inclusive ones (validation still applies the strict bound).
 Units: metres, radians, kilograms, pascals, kg/m^3, degrees where the field name says so.
 """
 
@@ -177,6 +178,10 @@ def _inline(node: Any, defs: dict[str, Any]) -> Any:
             extra = {k: v for k, v in node.items() if k != "$ref"}
             return _inline({**copy.deepcopy(target), **extra}, defs)
         out = {k: _inline(v, defs) for k, v in node.items() if k not in ("$defs", "title", "default")}
+        # Gemini's Schema has no exclusive bounds: send inclusive ones (the pydantic model still enforces gt/lt).
+        for excl, incl in (("exclusiveMinimum", "minimum"), ("exclusiveMaximum", "maximum")):
+            if excl in out:
+                out[incl] = out.pop(excl)
         if out.get("type") == "object" and "properties" in out:
             out["required"] = list(out["properties"])
             out["additionalProperties"] = False

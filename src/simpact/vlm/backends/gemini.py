@@ -3,8 +3,8 @@
 Key: ``GEMINI_API_KEY`` or ``GOOGLE_API_KEY``. ``timeout_s`` goes to ``HttpOptions.timeout`` in milliseconds;
 the SDK does not retry unless told (we leave it so) and a timeout surfaces as the HTTP library's exception:
 ``simpact.vlm.policy`` classifies and retries both. Structured output: ``structured="json_schema"`` (default)
-sends the strict JSON Schema as ``response_json_schema``; ``"response_schema"`` passes the pydantic class through
-the SDK's Schema conversion; ``"none"`` asks for JSON by MIME type only. Images are inline PNG parts, each
+sends the strict JSON Schema as ``response_json_schema``; ``"response_schema"`` sends it as the SDK's OpenAPI-subset
+``response_schema`` (older models/endpoints); ``"none"`` asks for JSON by MIME type only. Images are inline PNG parts, each
 preceded by its name. The default model is gemini-2.5-flash (``SIMPACT_GEMINI_MODEL`` overrides it).
 """
 
@@ -18,6 +18,14 @@ from simpact.vlm.backends._common import api_key, describe, image_parts
 from simpact.vlm.options import GeminiOptions, default_model
 from simpact.vlm.protocol import VLMReply, VLMRequest
 from simpact.vlm.schemas import strict_json_schema
+
+
+def _openapi_subset(node: Any) -> Any:
+    if isinstance(node, dict):
+        return {k: _openapi_subset(v) for k, v in node.items() if k != "additionalProperties"}
+    if isinstance(node, list):
+        return [_openapi_subset(v) for v in node]
+    return node
 
 
 class GeminiBackend:
@@ -55,8 +63,8 @@ class GeminiBackend:
             cfg["response_mime_type"] = "application/json"
             if self.options.structured == "json_schema":
                 cfg["response_json_schema"] = strict_json_schema(request.schema)
-            elif self.options.structured == "response_schema":
-                cfg["response_schema"] = request.schema
+            elif self.options.structured == "response_schema":  # OpenAPI subset: no additionalProperties
+                cfg["response_schema"] = _openapi_subset(strict_json_schema(request.schema))
         return self._types.GenerateContentConfig(**cfg)
 
     def complete(self, request: VLMRequest) -> VLMReply:
