@@ -1,0 +1,32 @@
+"""Every constant of the offline judge's gates and of its plans, in one place (documented in docs/offline_backend.md).
+
+Lengths in metres, angles in degrees where the name ends in _DEG.
+"""
+
+from __future__ import annotations
+
+# non_toppling_push (the paper: does not topple, aligned within +-2 cm of the row).
+PUSH_TOPPLE_DEG = 15.0
+PUSH_ALIGN_TOL_M = 0.02
+# bowl_stacking: the pink bowl's centre inside the blue rim (minus this margin), above the blue bowl's bottom,
+# upright, and released (gripper at least this open, and away from it).
+BOWL_RIM_MARGIN_M = 0.005
+BOWL_TILT_DEG = 25.0
+RELEASED_WIDTH_M = 0.05
+RELEASED_CLEARANCE_M = 0.02
+# pivoting: "vertical" = the long axis within 20 degrees of vertical (tilt of the lying box > 70 deg),
+# leaning on the support: its centre within this distance of the support's footprint.
+PIVOT_MIN_TILT_DEG = 70.0
+PIVOT_SUPPORT_GAP_M = 0.03
+# shape_rope: the paper's opening-ratio range (simpact.sim.measures.rope.U_RATIO_RANGE is the definition).
+# shape_dough: footprint side ratio (long / short side of the minimum-area rectangle of the keypoints).
+DOUGH_MAX_SIDE_RATIO = 1.5
+# sweeping: the fraction of bean keypoints inside the box footprint ("all beans in the box").
+SWEEP_MIN_FRACTION = 1.0
+# avoid_obstacle: past the obstacle by this much along the image's bottom-right direction, no contact, upright.
+AVOID_PAST_MARGIN_M = 0.02
+AVOID_TILT_DEG = 30.0
+# Plans keep the TCP this far inside every workspace limit.
+WORKSPACE_MARGIN_M = 0.005
+# Finger geometry the plans assume: closed jaws reach this far ahead of the TCP along the push direction.
+FINGER_HALF_DEPTH_M = 0.01

@@ -1,0 +1,203 @@
+"""The seven lab tasks as instruction patterns, each with parameterized plans, a measured gate and a local search.
+
+Each task's plan is a function of a few named parameters (``params``); proposals state them in their
+description as ``(params: k=v, ...)`` so that the optimizer can read back what it tried and move the parameter
+the measured error points to. Gate constants live in :mod:`simpact.vlm.offline.gates`.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from simpact.core import geometry as geo
+from simpact.errors import SimpactError
+from simpact.vlm.offline import gates
+from simpact.vlm.offline.plan import Plan, SceneView, opening_yaw, unit, yaw_of
+
+_PARAMS_RE = re.compile(r"\(params: ([^)]*)\)")
+
+
+@dataclass(frozen=True)
+class Judgement:
+    success: bool
+    reasoning: str
+    score: float  # closeness to success in [0, 1]; 1.0 only on success
+    metrics: Mapping[str, float] = field(default_factory=dict)
+
+
+def params_text(params: Mapping[str, float]) -> str:
+    return "(params: " + ", ".join(f"{k}={v:.4f}" for k, v in params.items()) + ")"
+
+
+def read_params(description: str) -> dict[str, float]:
+    m = _PARAMS_RE.search(description or "")
+    if not m:
+        return {}
+    out = {}
+    for kv in m.group(1).split(","):
+        k, _, v = kv.strip().partition("=")
+        try:
+            out[k] = float(v)
+        except ValueError:
+            continue
+    return out
+
+
+def final_objects(entry: Mapping[str, Any]) -> Mapping[str, Any]:
+    snaps = entry["context"].get("snapshots") or []
+    return (snaps[-1] if snaps else entry.get("initial") or {}).get("objects", {})
+
+
+def final_gripper(entry: Mapping[str, Any]) -> Mapping[str, Any]:
+    snaps = entry["context"].get("snapshots") or []
+    return (snaps[-1] if snaps else entry.get("initial") or {}).get("gripper", {})
+
+
+def tilt_deg(q_wxyz) -> float:
+    return float(np.degrees(geo.tilt_angle(np.asarray(q_wxyz, float))))
+
+
+def _closeness(err: float, scale: float) -> float:
+    """1 at zero error, 0.5 at ``scale``, falling towards 0."""
+    return float(1.0 / (1.0 + (abs(err) / scale) ** 2))
+
+
+class OfflineTask:
+    name: str
+    pattern: re.Pattern
+    defaults: dict[str, float]
+    ranges: dict[str, tuple[float, float]]  # sampling ranges of each parameter
+
+    def build(self, view: SceneView, instruction: str, params: Mapping[str, float]) -> Plan:
+        raise NotImplementedError
+
+    def judge(self, view: SceneView, instruction: str, entry: Mapping[str, Any]) -> Judgement:
+        raise NotImplementedError
+
+    def correct(self, view: SceneView, instruction: str, params: dict[str, float], j: Judgement) -> dict[str, float]:
+        """New parameters from the best rollout's parameters and its measured error."""
+        raise NotImplementedError
+
+    def verify(self, view: SceneView, instruction: str, params: Mapping[str, float]) -> Judgement:
+        """A judgement without simulation: are the parameters inside the range known to work?"""
+        return Judgement(True, f"{self.name}: parameters look plausible {params_text(params)}", 0.5)
+
+    # Shared.
+    def sample(self, view: SceneView, instruction: str, rng: np.random.Generator, n: int) -> list[Plan]:
+        plans = []
+        for _ in range(n):
+            p = {k: float(rng.uniform(*self.ranges[k])) if k in self.ranges else v for k, v in self.defaults.items()}
+            plans.append(self._plan(view, instruction, p))
+        return plans
+
+    def _plan(self, view: SceneView, instruction: str, p: Mapping[str, float]) -> Plan:
+        plan = self.build(view, instruction, p)
+        plan.description = f"{plan.description} {params_text(p)}"
+        return plan
+
+    def clip(self, p: dict[str, float]) -> dict[str, float]:
+        wide = {k: (lo - 0.5 * (hi - lo), hi + 0.5 * (hi - lo)) for k, (lo, hi) in self.ranges.items()}
+        return {k: float(np.clip(v, *wide[k])) if k in wide else v for k, v in p.items()}
+
+
+# ---- non_toppling_push ----------------------------------------------------------------------------------------
+class PushTask(OfflineTask):
+    """Push the target forward (+x) until its centre is level with the reference row's mean x.
+
+    Parameters: ``z_frac`` push height as a fraction of the target's height (high pushes topple it),
+    ``reach`` the push length as a fraction of the distance to the row (short pushes stop short).
+    """
+
+    name = "non_toppling_push"
+    pattern = re.compile(r"\bpush\b.*\bforward\b.*\balign", re.I | re.S)
+    defaults = {"z_frac": 0.15, "reach": 1.0}
+    ranges = {"z_frac": (0.08, 0.7), "reach": (0.85, 1.1)}
+
+    def _objects(self, view: SceneView, instruction: str):
+        m = re.search(r"push (?:the )?(.*?) forward", instruction, re.I)
+        target = view.find(m.group(1) if m else "target", role="target", kind="rigid")
+        refs = [n for n in view.objects if n != target and view.roles.get(n) == "reference"]
+        if not refs:
+            noun = re.findall(r"[a-z]+", target.lower())
+            refs = [n for n in view.objects if n != target and view.objects[n].get("kind", "rigid") == "rigid"
+                    and any(w in n.lower() for w in noun if len(w) > 3 and w not in ("white", "black"))]
+        if not refs:
+            raise SimpactError(f"the offline backend found no reference row for '{target}' among {sorted(view.objects)}; "
+                               "mark them with object_roles 'reference' or use a VLM backend (--vlm gemini:MODEL)")
+        return target, refs
+
+    def build(self, view, instruction, p):
+        target, refs = self._objects(view, instruction)
+        c, size = view.pos(target), view.size(target)
+        half = 0.5 * max(size[0], size[1])
+        row_x = float(np.mean([view.pos(r)[0] for r in refs]))
+        x_start = c[0] - half - gates.FINGER_HALF_DEPTH_M - 0.03
+        x_goal = row_x - half - gates.FINGER_HALF_DEPTH_M
+        x_end = x_start + p["reach"] * (x_goal - x_start)
+        z_push = float(np.clip(p["z_frac"] * size[2], 0.012, size[2] - 0.01))
+        hi = view.safe_z()
+        plan = view.plan(f"close the fingers and push {target} forward at {z_push * 100:.1f} cm height to the row")
+        plan.grip(0.0, "closed fingers make a flat pusher")
+        plan.to([plan.p[0], plan.p[1], max(hi, plan.p[2])], "clear the objects").to([x_start, c[1]], "behind the target")
+        plan.z(z_push, "push low so friction cannot tip it").push([x_end, c[1]], "slide it level with the row")
+        plan.push([x_end - 0.05, c[1]], "back off").z(hi, "retract")
+        return plan
+
+    def judge(self, view, instruction, entry):
+        target, refs = self._objects(view, instruction)
+        objs = final_objects(entry)
+        if target not in objs:
+            return Judgement(False, f"{target} is missing from the rollout's final state", 0.0)
+        o = objs[target]
+        tilt = tilt_deg(o["orientation"])
+        row = [objs[r]["position"][0] if r in objs else view.pos(r)[0] for r in refs]
+        err = float(o["position"][0] - np.mean(row))
+        m = {"tilt_deg": tilt, "alignment_error_m": err}
+        if tilt >= gates.PUSH_TOPPLE_DEG:
+            return Judgement(False, f"{target} toppled: tilt {tilt:.0f} deg >= {gates.PUSH_TOPPLE_DEG:.0f} deg "
+                             f"(alignment error {err * 100:+.1f} cm)", 0.2 * _closeness(err, 0.05), m)
+        if abs(err) > gates.PUSH_ALIGN_TOL_M:
+            where = "short of" if err < 0 else "past"
+            return Judgement(False, f"{target} stayed upright (tilt {tilt:.1f} deg) but stopped {abs(err) * 100:.1f} cm "
+                             f"{where} the row (tolerance {gates.PUSH_ALIGN_TOL_M * 100:.0f} cm)",
+                             0.3 + 0.6 * _closeness(err, 0.04), m)
+        return Judgement(True, f"{target} upright (tilt {tilt:.1f} deg) and aligned within {abs(err) * 100:.1f} cm", 1.0, m)
+
+    def correct(self, view, instruction, params, j):
+        p = dict(params)
+        if j.metrics.get("tilt_deg", 0.0) >= gates.PUSH_TOPPLE_DEG:
+            p["z_frac"] = min(p["z_frac"] * 0.5, 0.12)
+        err = j.metrics.get("alignment_error_m", 0.0)
+        target, refs = self._objects(view, instruction)
+        row_x = float(np.mean([view.pos(r)[0] for r in refs]))
+        x_start = view.pos(target)[0] - 0.5 * max(view.size(target)[:2]) - gates.FINGER_HALF_DEPTH_M - 0.03
+        span = max(row_x - 0.5 * max(view.size(target)[:2]) - gates.FINGER_HALF_DEPTH_M - x_start, 0.02)
+        p["reach"] = p["reach"] - err / span  # short (err < 0) -> push further
+        return self.clip(p)
+
+    def verify(self, view, instruction, params):
+        ok = params.get("z_frac", 1.0) < 0.4 and abs(params.get("reach", 0.0) - 1.0) < 0.1
+        return Judgement(ok, f"push height {params.get('z_frac', 0):.2f} of the height "
+                         f"({'below' if params.get('z_frac', 1) < 0.4 else 'above'} 0.4) and reach "
+                         f"{params.get('reach', 0):.2f} of the distance", 0.8 if ok else 0.2)
+
+
+TASKS: list[OfflineTask] = [PushTask()]
+
+
+def match_task(instruction: str) -> OfflineTask:
+    """The task whose instruction pattern matches; anything else needs a real VLM."""
+    for t in TASKS:
+        if t.pattern.search(instruction or ""):
+            return t
+    raise SimpactError(
+        f"the offline backend (a deterministic stand-in, not a VLM) only knows the instruction patterns of the "
+        f"lab tasks ({', '.join(t.name for t in TASKS)}); it cannot plan {instruction!r}. Use a VLM backend, "
+        f"e.g. --vlm gemini:MODEL or --vlm openai:MODEL --base-url URL"
+    )
