@@ -188,7 +188,496 @@ class PushTask(OfflineTask):
                          f"{params.get('reach', 0):.2f} of the distance", 0.8 if ok else 0.2)
 
 
-TASKS: list[OfflineTask] = [PushTask()]
+def _released(entry, min_width=gates.RELEASED_WIDTH_M) -> bool:
+    return float(final_gripper(entry).get("width", 0.0)) >= min_width
+
+
+def _perp(u) -> np.ndarray:
+    return np.array([-u[1], u[0]])
+
+
+def _sign(x: float) -> float:
+    return 1.0 if x >= 0 else -1.0
+
+
+# ---- bowl_stacking ----------------------------------------------------------------------------------------------
+class BowlTask(OfflineTask):
+    """Pinch the pink bowl's wall at its edge (fingers straddling the wall), carry it over the blue bowl, lower, release.
+
+    Parameters: ``depth`` how far below the rim the fingers close, ``drop`` the release height above a resting
+    stack, ``side`` which edge (sign), ``dx``/``dy`` a correction of the placement.
+    """
+
+    name = "bowl_stacking"
+    pattern = re.compile(r"\bgrasp\b.*\bbowl\b.*\bstack", re.I | re.S)
+    defaults = {"depth": 0.015, "drop": 0.01, "side": 1.0, "dx": 0.0, "dy": 0.0}
+    ranges = {"depth": (0.008, 0.03), "drop": (0.0, 0.04), "side": (-1.0, 1.0)}
+    WALL_M = 0.006  # assumed wall thickness (not in the scene context)
+
+    def _objects(self, view, instruction):
+        m = re.search(r"grasp (?:the )?(.*?bowl)", instruction, re.I)
+        n = re.search(r"with (?:the )?(.*?bowl)", instruction, re.I)
+        pink = view.find(m.group(1) if m else "bowl", role="target", kind="rigid")
+        blue = view.find(n.group(1) if n else "bowl", role="support", kind="rigid", exclude=[pink])
+        return pink, blue
+
+    def build(self, view, instruction, p):
+        pink, blue = self._objects(view, instruction)
+        cp, sp = view.pos(pink), view.size(pink)
+        cb, sb = view.pos(blue), view.size(blue)
+        s = _sign(p["side"])
+        off = np.array([0.0, -s * (sp[0] / 2 - self.WALL_M / 2), 0.0])  # TCP relative to the pink bowl's centre
+        top = cp[2] + sp[2] / 2
+        z_grasp = max(top - p["depth"], 0.01)
+        dz_tcp = z_grasp - cp[2]
+        carry = cb[2] + sb[2] / 2 + sp[2] + 0.04
+        z_rest = cb[2] - sb[2] / 2 + self.WALL_M + sp[2] / 2 + 0.3 * sb[2]  # nested bowls rest partly raised
+        goal = np.array([cb[0] + p["dx"], cb[1] + p["dy"], z_rest + p["drop"]]) + off
+        hi = max(view.safe_z(), carry)
+        plan = view.plan(f"pinch {pink}'s wall {p['depth'] * 100:.1f} cm below the rim and set it into {blue}")
+        plan.grip(0.05, "open enough to straddle the wall").to([*plan.p[:2], hi]).to((cp + off)[:2], "above the edge")
+        plan.z(z_grasp, "fingers around the wall").grip(0.0, "pinch the wall")
+        plan.z(hi, "lift clear of the blue bowl").to(goal[:2], "pink centre over the blue centre")
+        plan.z(goal[2] + dz_tcp, "lower it into the blue bowl").release("let go").z(hi, "retract")
+        return plan
+
+    def judge(self, view, instruction, entry):
+        pink, blue = self._objects(view, instruction)
+        objs = final_objects(entry)
+        if pink not in objs or blue not in objs:
+            return Judgement(False, "a bowl is missing from the final state", 0.0)
+        pp, pb = np.asarray(objs[pink]["position"]), np.asarray(objs[blue]["position"])
+        rb, hb = view.size(blue)[0] / 2, view.size(blue)[2]
+        dist = float(np.linalg.norm(pp[:2] - pb[:2]))
+        above = float(pp[2] - (pb[2] - hb / 2))
+        tilt = tilt_deg(objs[pink]["orientation"])
+        rel = _released(entry)
+        m = {"center_distance_m": dist, "height_above_bottom_m": above, "tilt_deg": tilt, "released": float(rel),
+             "offset_x_m": float(pp[0] - pb[0]), "offset_y_m": float(pp[1] - pb[1])}
+        inside = dist < rb - gates.BOWL_RIM_MARGIN_M
+        ok = inside and above > 0 and tilt < gates.BOWL_TILT_DEG and rel
+        why = (f"pink centre {dist * 100:.1f} cm from the blue centre (rim radius {rb * 100:.1f} cm), "
+               f"{above * 100:.1f} cm above the blue bottom, tilt {tilt:.0f} deg, {'released' if rel else 'still held'}")
+        score = 1.0 if ok else 0.9 * _closeness(dist, rb) * (1.0 if rel else 0.7) * (1.0 if tilt < gates.BOWL_TILT_DEG else 0.5)
+        return Judgement(ok, ("stacked: " if ok else "not stacked: ") + why, score, m)
+
+    def correct(self, view, instruction, params, j):
+        p = dict(params)
+        p["dx"] -= j.metrics.get("offset_x_m", 0.0)
+        p["dy"] -= j.metrics.get("offset_y_m", 0.0)
+        if j.metrics.get("tilt_deg", 0.0) >= gates.BOWL_TILT_DEG:
+            p["drop"] *= 0.5
+            p["depth"] += 0.005  # a deeper pinch holds it steadier
+        return self.clip(p)
+
+    def verify(self, view, instruction, params):
+        ok = 0.008 <= params.get("depth", 0) <= 0.03 and params.get("drop", 1) <= 0.03
+        return Judgement(ok, f"pinch depth {params.get('depth', 0) * 100:.1f} cm, release "
+                         f"{params.get('drop', 0) * 100:.1f} cm above the rest height", 0.7 if ok else 0.3)
+
+
+# ---- pivoting ---------------------------------------------------------------------------------------------------
+class PivotTask(OfflineTask):
+    """Grasp the lying box at its far end and swing that end up along an arc about the near end's bottom edge
+    (blocked by the support), until the box stands against the support; release and back off.
+
+    Parameters: ``theta_deg`` the final arc angle, ``inset`` how far in from the far end the fingers grasp.
+    """
+
+    name = "pivoting"
+    pattern = re.compile(r"\blean\b.*\bvertical\w*\b.*\bagainst\b", re.I | re.S)
+    defaults = {"theta_deg": 85.0, "inset": 0.02}
+    ranges = {"theta_deg": (70.0, 95.0), "inset": (0.01, 0.04)}
+
+    def _objects(self, view, instruction):
+        m = re.search(r"make (?:the )?(.*?) lean", instruction, re.I)
+        n = re.search(r"against (?:the )?(.*?)[.]?$", instruction, re.I)
+        box = view.find(m.group(1) if m else "box", role="target", kind="rigid")
+        sup = view.find(n.group(1) if n else "box", role="support", kind="rigid", exclude=[box])
+        return box, sup
+
+    def _axis(self, view, box, sup):
+        c, s, yaw = view.pos(box), view.size(box), view.yaw(box)
+        ax = np.array([math.cos(yaw), math.sin(yaw)]) if s[0] >= s[1] else np.array([-math.sin(yaw), math.cos(yaw)])
+        to_sup = view.pos(sup)[:2] - c[:2]
+        u = ax if ax @ to_sup < 0 else -ax  # from the near end (at the support) towards the far end
+        return c, s, u, max(s[0], s[1]), min(s[0], s[1]), s[2]
+
+    def build(self, view, instruction, p):
+        box, sup = self._objects(view, instruction)
+        c, _, u, length, width, thick = self._axis(view, box, sup)
+        pivot = c[:2] - u * length / 2
+        r, z0 = length - p["inset"], thick / 2
+        hi = view.safe_z()
+        plan = view.plan(f"grasp {box}'s far end and swing it up to {p['theta_deg']:.0f} deg about its near edge")
+        plan.rotate(opening_yaw(_perp(u)), "fingers across the box's width").grip(min(width + 0.03, 0.1), "open")
+        g0 = pivot + u * r
+        plan.to([*plan.p[:2], hi]).to(g0, "above the far end").z(max(z0, 0.01), "fingers at mid-thickness")
+        plan.grip(max(width - 0.01, 0.0), "grip the far end")
+        for th in np.linspace(0.0, math.radians(p["theta_deg"]), 6)[1:]:
+            xy = pivot + u * (r * math.cos(th) - z0 * math.sin(th))
+            plan.to([xy[0], xy[1], r * math.sin(th) + z0 * math.cos(th)], f"arc to {math.degrees(th):.0f} deg")
+        plan.release("let it lean on the support")
+        plan.to([*(plan.p[:2] + u * 0.05), plan.p[2]], "back away").z(hi, "retract")
+        return plan
+
+    def judge(self, view, instruction, entry):
+        box, sup = self._objects(view, instruction)
+        objs = final_objects(entry)
+        if box not in objs:
+            return Judgement(False, f"{box} is missing from the final state", 0.0)
+        tilt = tilt_deg(objs[box]["orientation"])
+        ps = np.asarray(objs[sup]["position"] if sup in objs else view.pos(sup))
+        half = 0.5 * view.size(sup)[:2].max()
+        gap = float(max(np.linalg.norm(np.asarray(objs[box]["position"])[:2] - ps[:2]) - half, 0.0))
+        thick = view.size(box)[2]
+        near = gap < thick / 2 + gates.PIVOT_SUPPORT_GAP_M
+        ok = tilt > gates.PIVOT_MIN_TILT_DEG and near and _released(entry)
+        m = {"tilt_deg": tilt, "gap_m": gap}
+        why = f"tilt {tilt:.0f} deg (needs > {gates.PIVOT_MIN_TILT_DEG:.0f}), {gap * 100:.1f} cm from the support"
+        return Judgement(ok, ("leaning vertically: " if ok else "not pivoted: ") + why,
+                         1.0 if ok else 0.9 * min(tilt, 90.0) / 90.0 * (1.0 if near else 0.5), m)
+
+    def correct(self, view, instruction, params, j):
+        p = dict(params)
+        tilt = j.metrics.get("tilt_deg", 0.0)
+        if tilt <= gates.PIVOT_MIN_TILT_DEG:
+            p["theta_deg"] += max(5.0, gates.PIVOT_MIN_TILT_DEG + 10.0 - tilt)
+        if j.metrics.get("gap_m", 0.0) > gates.PIVOT_SUPPORT_GAP_M:
+            p["inset"] += 0.01
+        return self.clip(p)
+
+
+# ---- shape_rope -------------------------------------------------------------------------------------------------
+def _rope_line(obj: Mapping[str, Any]) -> np.ndarray:
+    if obj.get("centerline"):
+        return np.asarray(obj["centerline"], float)
+    K = np.asarray(obj.get("keypoints") or [], float)  # order by a nearest-neighbour chain from an extreme point
+    if len(K) < 2:
+        return K
+    i = int(np.argmax(np.linalg.norm(K[:, :2] - K[:, :2].mean(0), axis=1)))
+    order, left = [i], set(range(len(K))) - {i}
+    while left:
+        j = min(left, key=lambda k: np.linalg.norm(K[k] - K[order[-1]]))
+        order.append(j)
+        left.discard(j)
+    return K[order]
+
+
+class RopeTask(OfflineTask):
+    """Drag the rope's free end round a corner to the fixed end's side: a U of opening ``ratio`` (width / depth).
+
+    Parameters: ``ratio`` the U's intended width over depth, ``side`` which side of the rope (sign).
+    """
+
+    name = "shape_rope"
+    pattern = re.compile(r"\brope\b.*\bU\s*shape", re.I | re.S)
+    defaults = {"ratio": 1.0, "side": 1.0}
+    ranges = {"ratio": (0.7, 1.5), "side": (-1.0, 1.0)}
+
+    def _rope(self, view):
+        ropes = [n for n, o in view.objects.items() if o.get("kind") == "deformable"]
+        if not ropes:
+            raise SimpactError("the offline backend found no deformable rope in the scene context")
+        return view.find("rope", role="target", kind="deformable") if len(ropes) > 1 else ropes[0]
+
+    def build(self, view, instruction, p):
+        rope = self._rope(view)
+        o = view.objects[rope]
+        line = _rope_line(o)
+        ends = np.asarray(o.get("ends") or [line[0], line[-1]], float)
+        k = int(o.get("free_end", 1))
+        free, fixed = ends[k], ends[1 - k]
+        L = float(np.sum(np.linalg.norm(np.diff(line[:, :2], axis=0), axis=1)))
+        u = unit(free[:2] - fixed[:2])
+        n = _perp(u) * _sign(p["side"])
+        d = L / (2.0 + p["ratio"] * (math.pi / 2 - 1.0))
+        w = p["ratio"] * d
+        hi = view.safe_z()
+        z_grab = max(float(free[2]), 0.008)
+        plan = view.plan(f"grab the free end of {rope} and lay it round to a U {w * 100:.0f} cm wide, {d * 100:.0f} cm deep")
+        plan.grip(0.04, "open").to([*plan.p[:2], hi]).to(free[:2], "above the free end").z(z_grab, "around the end")
+        plan.grip(0.0, "hold the end").z(0.03, "lift it off the table")
+        plan.to(fixed[:2] + u * d + n * w, "swing round the bottom of the U")
+        plan.to(fixed[:2] + u * (0.2 * d) + n * w, "bring the end up beside the fixed end")
+        plan.z(z_grab, "lay it down").release("let go").z(hi, "retract")
+        return plan
+
+    def judge(self, view, instruction, entry):
+        from simpact.sim.measures.rope import U_RATIO_RANGE, rope_metrics
+
+        rope = self._rope(view)
+        objs = final_objects(entry)
+        if rope not in objs:
+            return Judgement(False, f"{rope} is missing from the final state", 0.0)
+        m = rope_metrics(_rope_line(objs[rope]))
+        lo, hi = U_RATIO_RANGE
+        r = m["ratio"]
+        ok = bool(m["is_u"]) and _released(entry, 0.02)
+        log_err = 0.0 if lo <= r <= hi else min(abs(math.log(max(r, 1e-6) / lo)), abs(math.log(max(r, 1e-6) / hi))) \
+            if math.isfinite(r) else 5.0
+        why = f"opening ratio {r:.2f} (needs {lo}-{hi}), {'one side of the chord' if m['same_side'] else 'crosses the chord'}"
+        return Judgement(ok, ("U shape: " if ok else "not a U: ") + why,
+                         1.0 if ok else 0.9 * _closeness(log_err, 0.5) * (1.0 if m["same_side"] else 0.6),
+                         {"ratio": r if math.isfinite(r) else 1e6, "same_side": float(m["same_side"])})
+
+    def correct(self, view, instruction, params, j):
+        p = dict(params)
+        r = j.metrics.get("ratio", 1.0)
+        if r > 2.0:
+            p["ratio"] *= (1.2 / r) ** 0.5  # too shallow: deepen the U (narrower opening)
+        elif r < 0.5:
+            p["ratio"] *= (0.8 / max(r, 0.05)) ** 0.5  # too deep and narrow: widen it
+        return self.clip(p)
+
+
+# ---- shape_dough ------------------------------------------------------------------------------------------------
+def footprint_sides(points_xy) -> tuple[float, float, float]:
+    """(long side, short side, heading of the long side in rad) of the minimum-area rectangle around ``points_xy``."""
+    from scipy.spatial import ConvexHull
+
+    P = np.asarray(points_xy, float)[:, :2]
+    try:
+        H = P[ConvexHull(P).vertices]
+    except Exception:  # noqa: BLE001 - degenerate (collinear) footprints
+        H = P
+    best = None
+    for i in range(len(H)):
+        e = H[(i + 1) % len(H)] - H[i]
+        if np.linalg.norm(e) < 1e-9:
+            continue
+        a = math.atan2(e[1], e[0])
+        R = np.array([[math.cos(a), math.sin(a)], [-math.sin(a), math.cos(a)]])
+        Q = H @ R.T
+        ext = Q.max(0) - Q.min(0)
+        if best is None or ext[0] * ext[1] < best[0]:
+            best = (ext[0] * ext[1], ext[0], ext[1], a)
+    if best is None:
+        return 0.0, 0.0, 0.0
+    _, a_len, b_len, a = best
+    return (a_len, b_len, a) if a_len >= b_len else (b_len, a_len, a + math.pi / 2)
+
+
+class DoughTask(OfflineTask):
+    """Squeeze the dough between the fingers along its footprint's long side, down to the short side's length.
+
+    Parameters: ``close`` the closing width as a fraction of the short side, ``z_frac`` the finger height as a
+    fraction of the dough's height.
+    """
+
+    name = "shape_dough"
+    pattern = re.compile(r"\bsqueeze\b.*\bsquare\b", re.I | re.S)
+    defaults = {"close": 1.0, "z_frac": 0.5}
+    ranges = {"close": (0.85, 1.15), "z_frac": (0.3, 0.6)}
+
+    def _dough(self, view):
+        ds = [n for n, o in view.objects.items() if o.get("kind") == "deformable"]
+        if not ds:
+            raise SimpactError("the offline backend found no deformable dough in the scene context")
+        return view.find("dough play doh", role="target", kind="deformable") if len(ds) > 1 else ds[0]
+
+    def build(self, view, instruction, p):
+        dough = self._dough(view)
+        o = view.objects[dough]
+        K = np.asarray(o["keypoints"], float)
+        long_, short, a = footprint_sides(K)
+        c = np.asarray(o["position"], float)
+        h = float(o["bbox"]["max"][2])
+        axis = np.array([math.cos(a), math.sin(a)])
+        hi = view.safe_z()
+        plan = view.plan(f"squeeze {dough} along its long side ({long_ * 100:.1f} cm) to {short * 100:.1f} cm")
+        plan.rotate(opening_yaw(axis), "close the fingers along the long side").release("open wide")
+        plan.to([*plan.p[:2], hi]).to(c[:2], "above the dough").z(max(p["z_frac"] * h, 0.008), "fingers beside it")
+        plan.grip(min(p["close"] * short, 0.1), "squeeze the long side to the short side's length")
+        plan.release("open").z(hi, "retract")
+        return plan
+
+    def _measure(self, view, entry):
+        dough = self._dough(view)
+        objs = final_objects(entry)
+        return footprint_sides(np.asarray(objs[dough]["keypoints"], float)) if dough in objs else None
+
+    def judge(self, view, instruction, entry):
+        s = self._measure(view, entry)
+        if s is None or s[1] <= 0:
+            return Judgement(False, "the dough is missing from the final state", 0.0)
+        ratio = s[0] / s[1]
+        ok = ratio <= gates.DOUGH_MAX_SIDE_RATIO
+        a0 = footprint_sides(np.asarray(view.objects[self._dough(view)]["keypoints"], float))[2]
+        same_axis = abs(math.cos(s[2] - a0)) >= math.cos(math.pi / 4)
+        why = f"footprint {s[0] * 100:.1f} x {s[1] * 100:.1f} cm, side ratio {ratio:.2f} (needs <= {gates.DOUGH_MAX_SIDE_RATIO})"
+        return Judgement(ok, ("square enough: " if ok else "not square: ") + why,
+                         1.0 if ok else 0.9 * _closeness(ratio - 1.0, 0.5), {"side_ratio": ratio, "same_axis": float(same_axis)})
+
+    def correct(self, view, instruction, params, j):
+        p = dict(params)
+        r = j.metrics.get("side_ratio", 1.0)
+        if r > gates.DOUGH_MAX_SIDE_RATIO:
+            # still long along the original axis: squeeze tighter; the other way round: squeezed too far.
+            p["close"] *= (1.0 / r) ** 0.5 if j.metrics.get("same_axis", 1.0) else r ** 0.5
+        return self.clip(p)
+
+
+# ---- sweeping ---------------------------------------------------------------------------------------------------
+def _inside_footprint(points, centre, size, yaw, margin=0.0) -> np.ndarray:
+    d = np.asarray(points, float)[:, :2] - np.asarray(centre, float)[:2]
+    c, s = math.cos(yaw), math.sin(yaw)
+    local = d @ np.array([[c, -s], [s, c]])
+    return np.all(np.abs(local) <= np.asarray(size, float)[:2] / 2 - margin, axis=1)
+
+
+class SweepTask(OfflineTask):
+    """Sweep the beans towards the box's centre in parallel strokes with the closed fingers held low.
+
+    Parameters: ``reach`` how far past the box centre each stroke ends (fraction of the box's half size),
+    ``spread`` the lateral spacing of the strokes as a fraction of the pile's width, ``z`` the stroke height.
+    """
+
+    name = "sweeping"
+    pattern = re.compile(r"\bsweep\b.*\binto\b.*\bbox\b", re.I | re.S)
+    defaults = {"reach": 0.3, "spread": 0.6, "z": 0.008}
+    ranges = {"reach": (0.0, 0.6), "spread": (0.4, 0.9), "z": (0.006, 0.015)}
+
+    def _objects(self, view, instruction):
+        beans = [n for n, o in view.objects.items() if o.get("kind") == "deformable"]
+        if not beans:
+            raise SimpactError("the offline backend found no granular deformable (beans) in the scene context")
+        n = re.search(r"into (?:the )?(.*?box)", instruction, re.I)
+        box = view.find(n.group(1) if n else "box", role="support", kind="rigid")
+        return beans[0], box
+
+    def build(self, view, instruction, p):
+        beans, box = self._objects(view, instruction)
+        K = np.asarray(view.objects[beans]["keypoints"], float)
+        cb = view.pos(box)
+        c = K[:, :2].mean(0)
+        u = unit(cb[:2] - c)
+        q = _perp(u)
+        along, across = (K[:, :2] - c) @ u, (K[:, :2] - c) @ q
+        half_box = 0.5 * float(min(view.size(box)[:2]))
+        hi = view.safe_z()
+        plan = view.plan(f"sweep {beans} into {box} in three strokes")
+        plan.rotate(opening_yaw(q), "jaws side by side across the stroke").grip(0.0, "closed fingers as a broom")
+        plan.to([*plan.p[:2], hi])
+        for off in (0.0, -1.0, 1.0):
+            lat = off * p["spread"] * max(float(np.ptp(across)) / 2, 0.01)
+            start = c + u * (along.min() - 0.03) + q * lat
+            end = cb[:2] + u * (p["reach"] * half_box) + q * lat * 0.3
+            plan.to(start, "behind the pile").z(p["z"], "low").push(end, "stroke into the box").z(hi, "lift")
+        return plan
+
+    def judge(self, view, instruction, entry):
+        beans, box = self._objects(view, instruction)
+        objs = final_objects(entry)
+        if beans not in objs:
+            return Judgement(False, "the beans are missing from the final state", 0.0)
+        ob = objs.get(box, {})
+        pos = ob.get("position", view.pos(box))
+        yaw = yaw_of(ob["orientation"]) if "orientation" in ob else view.yaw(box)
+        K = np.asarray(objs[beans]["keypoints"], float)
+        frac = float(np.mean(_inside_footprint(K, pos, view.size(box), yaw))) if len(K) else 0.0
+        ok = frac >= gates.SWEEP_MIN_FRACTION
+        return Judgement(ok, f"{frac * 100:.0f} % of the bean keypoints inside the box footprint "
+                         f"(needs {gates.SWEEP_MIN_FRACTION * 100:.0f} %)", 1.0 if ok else 0.95 * frac, {"fraction": frac})
+
+    def correct(self, view, instruction, params, j):
+        p = dict(params)
+        p["reach"] += 0.15
+        p["spread"] += 0.1
+        return self.clip(p)
+
+
+# ---- avoid_obstacle ---------------------------------------------------------------------------------------------
+def image_direction(view: SceneView, right: float, down: float) -> np.ndarray:
+    """The table-plane direction of an image direction (right, down), from ``scene['camera']['T_world_cam']``."""
+    cam = view.raw.get("camera")
+    if not cam or "T_world_cam" not in cam:
+        raise SimpactError(
+            "the offline backend needs the camera to know where the image's bottom-right is: put "
+            "scene['camera'] = {'T_world_cam': 4x4 camera-to-world (OpenCV axes: x right, y down, z forward)} "
+            "in the scene context, or use a VLM backend (--vlm gemini:MODEL)"
+        )
+    R = np.asarray(cam["T_world_cam"], float)[:3, :3]
+    return unit(right * R[:2, 0] + down * R[:2, 1])
+
+
+class AvoidTask(OfflineTask):
+    """Push the bottle round the obstacle in two straight strokes (to a point beside the obstacle, then past it
+    towards the image's bottom-right), cradling it between the open fingers, lifting between strokes.
+
+    Parameters: ``clear`` the side clearance from the obstacle, ``over`` how far past it the bottle ends,
+    ``side`` which side (sign), ``z_frac`` the push height as a fraction of the bottle's height.
+    """
+
+    name = "avoid_obstacle"
+    pattern = re.compile(r"\bpush\b.*\baround\b.*\bbottom[- ]right", re.I | re.S)
+    defaults = {"clear": 0.05, "over": 0.06, "side": 1.0, "z_frac": 0.3}
+    ranges = {"clear": (0.03, 0.08), "over": (0.04, 0.1), "side": (-1.0, 1.0), "z_frac": (0.2, 0.45)}
+
+    def _objects(self, view, instruction):
+        m = re.search(r"push (?:the )?(.*?) around", instruction, re.I)
+        n = re.search(r"around (?:the )?(.*?) to", instruction, re.I)
+        tgt = view.find(m.group(1) if m else "bottle", role="target", kind="rigid")
+        obs = view.find(n.group(1) if n else "box", role="obstacle", kind="rigid", exclude=[tgt])
+        return tgt, obs
+
+    def _geometry(self, view, instruction):
+        tgt, obs = self._objects(view, instruction)
+        b = image_direction(view, 1.0, 1.0)
+        r_obs = 0.5 * float(np.linalg.norm(view.size(obs)[:2]))
+        r_t = 0.5 * float(max(view.size(tgt)[:2]))
+        return tgt, obs, b, r_obs, r_t
+
+    def build(self, view, instruction, p):
+        tgt, obs, b, r_obs, r_t = self._geometry(view, instruction)
+        pt, po = view.pos(tgt)[:2], view.pos(obs)[:2]
+        side = _perp(b) * _sign(p["side"])
+        via = po + side * (r_obs + r_t + p["clear"]) - b * 0.0
+        goal = po + b * (r_obs + r_t + p["over"]) + side * (0.5 * (r_obs + r_t + p["clear"]))
+        z = max(p["z_frac"] * view.size(tgt)[2], 0.012)
+        hi = view.safe_z()
+        plan = view.plan(f"push {tgt} beside {obs} and on past it to the image's bottom-right")
+        plan.to([*plan.p[:2], hi])
+        for a, bpt in ((pt, via), (via, goal)):
+            d = unit(bpt - a)
+            plan.rotate(opening_yaw(_perp(d)), "fingers side by side behind the bottle")
+            plan.grip(min(1.2 * r_t, 0.1), "open to cradle the bottle")
+            plan.to(a - d * (r_t + 0.04), "behind the bottle").z(z, "push height")
+            plan.push(bpt - d * (r_t + 0.005), "stroke").z(hi, "lift to reposition")
+        return plan
+
+    def judge(self, view, instruction, entry):
+        tgt, obs, b, r_obs, r_t = self._geometry(view, instruction)
+        objs = final_objects(entry)
+        if tgt not in objs:
+            return Judgement(False, f"{tgt} is missing from the final state", 0.0)
+        po = np.asarray(objs[obs]["position"] if obs in objs else view.pos(obs))[:2]
+        past = float((np.asarray(objs[tgt]["position"])[:2] - po) @ b)
+        need = r_obs + gates.AVOID_PAST_MARGIN_M
+        contacts = (entry.get("context") or {}).get("contacts") or {}
+        hit = any(v for k, v in contacts.items() if set(k.split("|")) == {tgt, obs})
+        tilt = tilt_deg(objs[tgt]["orientation"])
+        ok = past >= need and not hit and tilt < gates.AVOID_TILT_DEG
+        why = (f"{past * 100:.1f} cm along the bottom-right direction from the obstacle (needs {need * 100:.1f}), "
+               f"{'touched' if hit else 'no contact with'} {obs}, tilt {tilt:.0f} deg")
+        score = 1.0 if ok else 0.9 * _closeness(max(need - past, 0.0), 0.05) * (0.5 if hit else 1.0) * \
+            (0.5 if tilt >= gates.AVOID_TILT_DEG else 1.0)
+        return Judgement(ok, ("reached: " if ok else "failed: ") + why, score,
+                         {"past_m": past, "need_m": need, "contact": float(hit), "tilt_deg": tilt})
+
+    def correct(self, view, instruction, params, j):
+        p = dict(params)
+        if j.metrics.get("contact"):
+            p["clear"] += 0.02
+        short = j.metrics.get("need_m", 0.0) - j.metrics.get("past_m", 0.0)
+        if short > 0:
+            p["over"] += short + 0.01
+        if j.metrics.get("tilt_deg", 0.0) >= gates.AVOID_TILT_DEG:
+            p["z_frac"] *= 0.7
+        return self.clip(p)
+
+
+TASKS: list[OfflineTask] = [PushTask(), BowlTask(), PivotTask(), RopeTask(), DoughTask(), AvoidTask(), SweepTask()]
 
 
 def match_task(instruction: str) -> OfflineTask:

@@ -1,0 +1,248 @@
+"""The offline stand-in: task patterns, proposals inside the workspace, gates at their thresholds, local search."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from simpact.actions.action2pose import action_to_waypoints
+from simpact.actions.parse import parse_proposals
+from simpact.core import geometry as geo
+from simpact.core.types import GripperState, Pose, WorkspaceLimits
+from simpact.errors import SimpactError
+from simpact.vlm.backends.offline import OfflineBackend
+from simpact.vlm.offline import gates
+from simpact.vlm.offline.tasks import footprint_sides
+from simpact.vlm.protocol import VLMRequest
+from simpact.vlm.schemas import JudgeWire, OptimizeProposalSetWire, SampleProposalSetWire, SelectWire
+
+DOWN = [0.0, 1.0, 0.0, 0.0]
+WS = {"x": [0.2, 0.8], "y": [-0.4, 0.4], "z": [0.005, 0.5]}
+
+
+def box(p, size, yaw=0.0):
+    return {"kind": "rigid", "shape": "box", "position": list(p), "orientation": list(geo.yaw_quat(yaw)),
+            "yaw": yaw, "size": list(size)}
+
+
+def cloud(c, half, n=6, z=0.02):
+    g = np.linspace(-1, 1, n)
+    K = [[c[0] + half[0] * a, c[1] + half[1] * b, z] for a in g for b in g]
+    return {"kind": "deformable", "solver": "mpm", "material": "plasticine", "position": [c[0], c[1], z],
+            "keypoints": K, "bbox": {"min": [c[0] - half[0], c[1] - half[1], 0.0], "max": [c[0] + half[0], c[1] + half[1], 2 * z]}}
+
+
+def rope(e0, e1, n=20):
+    P = [[e0[0] + (e1[0] - e0[0]) * t, e0[1] + (e1[1] - e0[1]) * t, 0.006] for t in np.linspace(0, 1, n)]
+    return {"kind": "deformable", "solver": "pd", "material": "rope", "position": np.mean(P, 0).tolist(),
+            "keypoints": P, "bbox": {"min": np.min(P, 0).tolist(), "max": np.max(P, 0).tolist()},
+            "centerline": P, "ends": [P[0], P[-1]], "free_end": 1}
+
+
+CAMERA = {"T_world_cam": geo.look_at(np.array([1.1, 0.0, 0.62]), np.array([0.48, 0.0, 0.0])).tolist()}
+TASKS = {
+    "non_toppling_push": ("Push the white carton forward to align horizontally with the others.", {
+        "white_carton": box([0.45, 0.0, 0.1], [0.07, 0.07, 0.2]), "carton_1": box([0.56, 0.13, 0.1], [0.07, 0.07, 0.2]),
+        "carton_2": box([0.56, -0.13, 0.1], [0.07, 0.07, 0.2])}),
+    "bowl_stacking": ("Grasp the pink bowl at its edge and stack it with the blue bowl.", {
+        "pink_bowl": {**box([0.45, 0.1, 0.03], [0.12, 0.12, 0.06]), "shape": "bowl"},
+        "blue_bowl": {**box([0.5, -0.12, 0.035], [0.15, 0.15, 0.07]), "shape": "bowl"}}),
+    "pivoting": ("Make the red pocky box lean vertically against the brown box.", {
+        "red_pocky_box": box([0.45, 0.0, 0.01], [0.15, 0.04, 0.02]), "brown_box": box([0.58, 0.0, 0.08], [0.1, 0.2, 0.16])}),
+    "shape_rope": ("Grab the free end of the rope and arrange the rope to a U shape.", {"rope": rope([0.4, -0.15], [0.4, 0.15])}),
+    "shape_dough": ("Squeeze the Play-Doh to a square shape with equal sides.", {"play_doh": cloud([0.5, 0.0], [0.045, 0.025])}),
+    "avoid_obstacle": ("Push the orange bottle around the box to the image's bottom-right.", {
+        "orange_bottle": {**box([0.4, -0.1, 0.06], [0.06, 0.06, 0.12]), "shape": "cylinder"},
+        "box": box([0.5, 0.0, 0.05], [0.08, 0.08, 0.1])}),
+    "sweeping": ("Sweep the coffee beans into the purple box.", {
+        "coffee_beans": cloud([0.4, 0.1], [0.03, 0.03], z=0.006), "purple_box": box([0.55, -0.05, 0.01], [0.14, 0.14, 0.02])}),
+}
+
+
+def scene(objects, **extra):
+    return {"gripper": {"position": [0.35, 0.0, 0.3], "orientation": DOWN, "width": 0.08}, "workspace": WS,
+            "table_z": 0.0, "objects": objects, "camera": CAMERA, **extra}
+
+
+def ask(role, schema=None, **ctx):
+    return OfflineBackend().complete(VLMRequest(role=role, system="", text="", schema=schema, context=ctx))
+
+
+def sample(task, seed=0, call=0, n=5):
+    instr, objs = TASKS[task]
+    return ask("sample", SampleProposalSetWire, instruction=instr, scene=scene(objs), n_proposals=n, call_index=call, seed=seed)
+
+
+def entry(objs_final, proposal=None, width=0.1, contacts=None, gripper_z=0.3):
+    snap = {"waypoint_index": 0, "gripper": {"position": [0.3, 0, gripper_z], "orientation": DOWN, "width": width},
+            "objects": objs_final}
+    return {"index": 0, "proposal": proposal or {"description": "", "action_sequence": []},
+            "context": {"snapshots": [snap], "ok": True, "failure": None, "contacts": contacts or {}},
+            "initial": snap, "verdict": None, "error": None}
+
+
+def judge(task, objs_final, **kw):
+    instr, objs = TASKS[task]
+    r = ask("judge", JudgeWire, instruction=instr, scene=scene(objs), rollout=entry(objs_final, **kw))
+    return r.parsed
+
+
+@pytest.mark.parametrize("task", sorted(TASKS))
+def test_each_task_pattern_yields_parseable_proposals_inside_the_workspace(task):
+    """Every lab pattern gives n proposals that the action parser accepts and that stay inside the workspace."""
+    reply = sample(task, n=4)
+    ps = parse_proposals(reply.text)
+    assert len(ps.action_proposals) == 4 and reply.parsed is not None
+    start = GripperState(pose=Pose(position=(0.35, 0.0, 0.3), quat_wxyz=tuple(DOWN)), width_m=0.08)
+    for p in ps.action_proposals:
+        action_to_waypoints(p.action_sequence, start, workspace=WorkspaceLimits(**WS))  # raises if outside
+        assert p.description.startswith("[offline heuristic, not a VLM]")
+
+
+def test_an_unknown_instruction_is_refused_with_a_pointer_to_a_vlm_backend():
+    """Instructions outside the seven patterns raise, naming a real backend to use instead."""
+    with pytest.raises(SimpactError, match="--vlm gemini"):
+        ask("sample", instruction="Fold the towel in half.", scene=scene({}), n_proposals=2, call_index=0, seed=0)
+
+
+def test_proposals_are_deterministic_and_differ_across_calls():
+    """Same seed and call index: same text; another call index: different proposals."""
+    assert sample("non_toppling_push", 3, 1).text == sample("non_toppling_push", 3, 1).text
+    assert sample("non_toppling_push", 3, 1).text != sample("non_toppling_push", 3, 2).text
+
+
+def carton(x, tilt_deg=0.0, y=0.0):
+    q = geo.rpy_to_quat(math.radians(tilt_deg), 0.0, 0.0)
+    return {"position": [x, y, 0.1], "orientation": list(q)}
+
+
+def push_final(x, tilt=0.0):
+    return {"white_carton": carton(x, tilt), "carton_1": carton(0.56, y=0.13), "carton_2": carton(0.56, y=-0.13)}
+
+
+@pytest.mark.parametrize("x,tilt,ok", [(0.56, 0.0, True), (0.56 - 0.0195, 0.0, True), (0.56 - 0.0205, 0.0, False),
+                                       (0.56 + 0.0195, 14.5, True), (0.56, 15.5, False)])
+def test_push_gate_holds_at_its_thresholds(x, tilt, ok):
+    """Alignment within 2 cm of the row's mean x and tilt below 15 degrees, measured from the final state."""
+    assert judge("non_toppling_push", push_final(x, tilt)).success is ok
+
+
+def bowls(dx, dz=0.03, tilt=0.0):
+    q = geo.rpy_to_quat(math.radians(tilt), 0.0, 0.0)
+    return {"pink_bowl": {"position": [0.5 + dx, -0.12, dz], "orientation": list(q)},
+            "blue_bowl": {"position": [0.5, -0.12, 0.035], "orientation": [1, 0, 0, 0]}}
+
+
+@pytest.mark.parametrize("dx,width,ok", [(0.0, 0.1, True), (0.069, 0.1, True), (0.071, 0.1, False), (0.0, 0.0, False)])
+def test_bowl_gate_needs_the_centre_inside_the_rim_and_a_release(dx, width, ok):
+    """Pink centre within the blue rim radius minus 5 mm, and the gripper opened."""
+    assert judge("bowl_stacking", bowls(dx), width=width).success is ok
+
+
+@pytest.mark.parametrize("tilt,ok", [(69.0, False), (71.0, True)])
+def test_pivot_gate_needs_more_than_seventy_degrees(tilt, ok):
+    """The box must tilt past 70 degrees while touching the support's side."""
+    q = geo.rpy_to_quat(0.0, math.radians(tilt), 0.0)
+    objs = {"red_pocky_box": {"position": [0.52, 0.0, 0.07], "orientation": list(q)},
+            "brown_box": {"position": [0.58, 0.0, 0.08], "orientation": [1, 0, 0, 0]}}
+    assert judge("pivoting", objs).success is ok
+
+
+def u_rope(width, depth, n=30):
+    t = np.linspace(0, 1, n)
+    pts = []
+    for s in t:  # down one side, across, up the other: a rectangle-ish U
+        if s < 1 / 3:
+            pts.append([0.4 + depth * 3 * s, -width / 2])
+        elif s < 2 / 3:
+            pts.append([0.4 + depth, -width / 2 + width * (3 * s - 1)])
+        else:
+            pts.append([0.4 + depth * (1 - (3 * s - 2)), width / 2])
+    P = [[x, y, 0.006] for x, y in pts]
+    return {"rope": {"position": np.mean(P, 0).tolist(), "keypoints": P, "centerline": P,
+                     "bbox": {"min": np.min(P, 0).tolist(), "max": np.max(P, 0).tolist()}}}
+
+
+@pytest.mark.parametrize("w,d,ok", [(0.1, 0.1, True), (0.1, 0.051, True), (0.1, 0.049, False), (0.1, 0.21, False)])
+def test_rope_gate_is_the_opening_ratio_between_half_and_two(w, d, ok):
+    """Ratio width / depth of the ordered centreline in [0.5, 2] passes; outside fails."""
+    assert judge("shape_rope", u_rope(w, d)).success is ok
+
+
+@pytest.mark.parametrize("hx,ok", [(0.03, True), (0.0374, True), (0.0376, False)])
+def test_dough_gate_is_the_footprint_side_ratio(hx, ok):
+    """Long over short side of the keypoints' minimum-area rectangle at most 1.5."""
+    assert judge("shape_dough", {"play_doh": cloud([0.5, 0.0], [hx, 0.025])}).success is ok
+
+
+def test_footprint_sides_of_a_rotated_rectangle_match_its_extents():
+    """The minimum-area rectangle recovers a 6 x 2 cm rectangle turned by 30 degrees."""
+    a = math.radians(30)
+    R = np.array([[math.cos(a), -math.sin(a)], [math.sin(a), math.cos(a)]])
+    P = (np.array([[x, y] for x in np.linspace(-0.03, 0.03, 7) for y in np.linspace(-0.01, 0.01, 3)]) @ R.T)
+    long_, short, heading = footprint_sides(P)
+    np.testing.assert_allclose([long_, short], [0.06, 0.02], atol=1e-9)
+    assert abs(math.sin(heading - a)) < 1e-6
+
+
+@pytest.mark.parametrize("cx,ok", [(0.55, True), (0.55 + 0.07 - 0.03 - 0.0005, True), (0.55 + 0.07 - 0.03 + 0.0005, False)])
+def test_sweep_gate_needs_every_bean_keypoint_in_the_box_footprint(cx, ok):
+    """All keypoints inside the box's 14 cm footprint passes; one cloud edge outside fails."""
+    assert judge("sweeping", {"coffee_beans": cloud([cx, -0.05], [0.03, 0.03], z=0.006)}).success is ok
+
+
+def test_avoid_gate_fails_on_contact_with_the_obstacle_and_passes_past_it():
+    """Far enough towards the image's bottom-right without contact passes; the same with contact fails."""
+    far = {"orange_bottle": {"position": [0.62, 0.12, 0.06], "orientation": [1, 0, 0, 0]},
+           "box": {"position": [0.5, 0.0, 0.05], "orientation": [1, 0, 0, 0]}}
+    assert judge("avoid_obstacle", far).success  # the tripod at +x looks back: bottom-right is +x and +y here
+    assert not judge("avoid_obstacle", far, contacts={"orange_bottle|box": True}).success
+
+
+def test_avoid_obstacle_without_a_camera_names_the_field_it_needs():
+    """'Bottom-right of the image' cannot be known without scene['camera']['T_world_cam']."""
+    instr, objs = TASKS["avoid_obstacle"]
+    sc = scene(objs)
+    del sc["camera"]
+    with pytest.raises(SimpactError, match="T_world_cam"):
+        ask("sample", instruction=instr, scene=sc, n_proposals=2, call_index=0, seed=0)
+
+
+def _best_push(x_final, tilt, z_frac=0.3, reach=1.0):
+    instr, objs = TASKS["non_toppling_push"]
+    prop = {"description": f"push (params: z_frac={z_frac:.4f}, reach={reach:.4f})", "action_sequence": []}
+    e = entry(push_final(x_final, tilt), proposal=prop)
+    r = ask("optimize", OptimizeProposalSetWire, instruction=instr, scene=scene(objs), rollouts=[e], iteration=0, seed=0)
+    p = parse_proposals(r.text).action_proposals[0]
+    from simpact.vlm.offline.tasks import read_params
+
+    return read_params(p.description), p
+
+
+def test_optimize_pushes_further_after_stopping_short_and_lower_after_toppling():
+    """3 cm short -> a longer reach; toppled -> a lower push; both in the optimizer's move format."""
+    short, prop = _best_push(0.53, 0.0)
+    assert short["reach"] > 1.0 and all(a.type in ("move", "gripper_control") for a in prop.action_sequence)
+    toppled, _ = _best_push(0.56, 80.0, z_frac=0.5)
+    assert toppled["z_frac"] < 0.5 * 1.1
+
+
+def test_select_picks_the_rollout_closest_to_success():
+    """Of a toppled, a short and an aligned push, the aligned one is chosen."""
+    instr, objs = TASKS["non_toppling_push"]
+    rolls = [entry(push_final(0.56, 60.0)), entry(push_final(0.50)), entry(push_final(0.555))]
+    r = ask("select", SelectWire, instruction=instr, scene=scene(objs), rollouts=rolls)
+    assert r.parsed.best_index == 2
+
+
+def test_physics_questions_come_from_the_material_table():
+    """Q2 for a carton and Q5 for Play-Doh come from perception's offline table, marked as not a VLM."""
+    from simpact.perception.physics import MPMAnswer, RigidAnswer
+
+    q2 = ask("physics", RigidAnswer, question="Q2", object_name="white carton", instruction="")
+    assert q2.parsed.mass_kg > 0 and "not a VLM" in json.loads(q2.text)["reasoning"]
+    q5 = ask("physics", MPMAnswer, question="Q5", object_name="play-doh", instruction="")
+    assert q5.parsed.material == "plasticine"
