@@ -96,8 +96,7 @@ def flex_rope_follow(
     scene: SceneSpec, waypoints, dt_s: float = 0.002, young_pa: float | None = YOUNG_PA
 ) -> tuple[np.ndarray, float, int]:
     """Run the MuJoCo flex rope under the commanded trajectory; (final centreline (N, 3), wall s, steps)."""
-    import mujoco
-
+    from simpact.sim.mujoco._gl import mujoco
     from simpact.sim.mujoco.flex_rope import add_flex_rope, flex_rope_centerline, flex_rope_vertex_body
 
     rope = scene.deformables[0]

@@ -5,10 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-mujoco = pytest.importorskip("mujoco")
-
-from simpact.errors import ConfigError  # noqa: E402
-from simpact.sim.mujoco.flex_rope import (  # noqa: E402
+from simpact.errors import ConfigError
+from simpact.sim.mujoco._gl import mujoco  # sets MUJOCO_GL before mujoco's first import
+from simpact.sim.mujoco.flex_rope import (
     add_flex_rope,
     flex_rope_centerline,
     flex_rope_vertex_body,

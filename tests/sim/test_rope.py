@@ -306,3 +306,21 @@ def test_dense_gain_and_banded_solve_paths_agree(monkeypatch):
     assert banded._free_solver.gain is None
     b = banded.rollout(banded.initial_state(), plan, NO_SHOTS)
     np.testing.assert_allclose(a.final_state.x_m, b.final_state.x_m, atol=1e-8)
+
+
+def test_screenshots_draw_the_rope_from_the_scene_camera():
+    """With screenshots on, every snapshot carries an RGB image in which the orange rope is visible."""
+    from simpact.errors import RenderError
+
+    sim = RopeSimulator(_scene())
+    end = sim.initial_state().x_m[-1]
+    try:
+        ro = sim.rollout(sim.initial_state(), _grasp_end(end)[:1], RecordOptions(width=160, height=120))
+    except RenderError as exc:
+        pytest.skip(f"no offscreen GL here: {exc}")
+    finally:
+        sim.close()
+    img = ro.final.screenshot
+    assert img.shape == (120, 160, 3) and img.dtype == np.uint8
+    r, g, b = (img[..., i].astype(int) for i in range(3))
+    assert np.count_nonzero((r > 150) & (r - b > 80) & (g > 60)) > 20  # rope-coloured pixels (0.9, 0.5, 0.2)
