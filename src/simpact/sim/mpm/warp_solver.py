@@ -1,0 +1,375 @@
+"""The MLS-MPM substep as three Warp kernels (P2G, grid update, G2P), device-agnostic (CPU or CUDA).
+
+Warp is imported when this module is imported, so only ``simpact.sim.mpm.simulator`` imports it, lazily.
+The scheme matches ``numpy_reference`` line for line (docs/mpm.md). Per substep: P2G scatters mass and
+MLS momentum (with the stress stored by the previous G2P); the grid update divides, adds gravity, applies
+the table, the static boxes and the moving tool with Coulomb friction, and zeroes the scatter buffers for
+the next substep; G2P gathers velocity and the affine matrix, advects, updates F, applies the return
+mapping, computes the next stress and pushes particles out of colliders. Substeps are launched in a loop
+with no host synchronization; only the divergence counter (one int) is read back, once per frame.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from simpact._optional import require
+from simpact.sim.mpm.numpy_reference import ToolFrame
+from simpact.sim.mpm.problem import Grid, Problem
+
+wp = require("warp", "the MPM simulator")
+wp.config.quiet = True
+
+SIGMA_MIN = 1e-4
+
+
+@wp.func
+def box_sdf(p: wp.vec3, c: wp.vec3, R: wp.mat33, h: wp.vec3):
+    local = wp.transpose(R) * (p - c)
+    q = wp.vec3(wp.abs(local[0]) - h[0], wp.abs(local[1]) - h[1], wp.abs(local[2]) - h[2])
+    qp = wp.vec3(wp.max(q[0], 0.0), wp.max(q[1], 0.0), wp.max(q[2], 0.0))
+    outside = wp.length(qp)
+    qmax = wp.max(q[0], wp.max(q[1], q[2]))
+    d = outside + wp.min(qmax, 0.0)
+    sgn = wp.vec3(wp.where(local[0] >= 0.0, 1.0, -1.0), wp.where(local[1] >= 0.0, 1.0, -1.0),
+                  wp.where(local[2] >= 0.0, 1.0, -1.0))
+    n = wp.cw_mul(qp, sgn)
+    if outside <= 0.0:
+        n = wp.vec3(0.0)
+        if q[0] >= q[1] and q[0] >= q[2]:
+            n[0] = sgn[0]
+        elif q[1] >= q[2]:
+            n[1] = sgn[1]
+        else:
+            n[2] = sgn[2]
+    n = wp.normalize(n)
+    return d, R * n
+
+
+@wp.func
+def push_out(p_old: wp.vec3, p: wp.vec3, c_old: wp.vec3, c: wp.vec3, R: wp.mat33, h: wp.vec3):
+    """Move a particle that ended inside a box back out through the face it entered by (the nearest face
+    when it was already inside), so that thin moving jaws cannot be tunnelled through."""
+    local = wp.transpose(R) * (p - c)
+    q = wp.vec3(wp.abs(local[0]) - h[0], wp.abs(local[1]) - h[1], wp.abs(local[2]) - h[2])
+    if wp.max(q[0], wp.max(q[1], q[2])) >= 0.0:
+        return p
+    lo = wp.transpose(R) * (p_old - c_old)
+    qo = wp.vec3(wp.abs(lo[0]) - h[0], wp.abs(lo[1]) - h[1], wp.abs(lo[2]) - h[2])
+    ref = local
+    qq = q
+    if wp.max(qo[0], wp.max(qo[1], qo[2])) >= 0.0:
+        ref = lo
+        qq = qo
+    a = int(2)
+    if qq[0] >= qq[1] and qq[0] >= qq[2]:
+        a = 0
+    elif qq[1] >= qq[2]:
+        a = 1
+    local[a] = wp.where(ref[a] >= 0.0, h[a], -h[a])
+    return c + R * local
+
+
+@wp.func
+def collide(v: wp.vec3, vb: wp.vec3, n: wp.vec3, mu: float):
+    vr = v - vb
+    vn = wp.dot(vr, n)
+    if vn >= 0.0:
+        return v
+    vt = vr - vn * n
+    tn = wp.length(vt)
+    if tn + mu * vn <= 0.0:
+        return vb
+    return vb + vt * (1.0 + mu * vn / tn)
+
+
+@wp.func
+def kirchhoff_stress(F: wp.mat33, model: int, mu: float, lam: float):
+    U, s, V = wp.svd3(F)
+    if model == 0:
+        R = U * wp.transpose(V)
+        J = s[0] * s[1] * s[2]
+        return 2.0 * mu * (F - R) * wp.transpose(F) + lam * (J - 1.0) * J * wp.identity(n=3, dtype=float)
+    e = wp.vec3(wp.log(wp.max(s[0], SIGMA_MIN)), wp.log(wp.max(s[1], SIGMA_MIN)), wp.log(wp.max(s[2], SIGMA_MIN)))
+    tr = e[0] + e[1] + e[2]
+    d = wp.vec3(2.0 * mu * e[0] + lam * tr, 2.0 * mu * e[1] + lam * tr, 2.0 * mu * e[2] + lam * tr)
+    return U * wp.diag(d) * wp.transpose(U)
+
+
+@wp.func
+def return_mapping(F: wp.mat33, model: int, mu: float, lam: float, tau_y: float, alpha: float):
+    """Plastic projection of the trial elastic F (Hencky strain); returns (F_elastic, plastic increment)."""
+    if model == 0:
+        return F, 0.0
+    U, s, V = wp.svd3(F)
+    e = wp.vec3(wp.log(wp.max(s[0], SIGMA_MIN)), wp.log(wp.max(s[1], SIGMA_MIN)), wp.log(wp.max(s[2], SIGMA_MIN)))
+    tr = e[0] + e[1] + e[2]
+    dev = e - wp.vec3(tr / 3.0)
+    dn = wp.length(dev)
+    dirn = dev / wp.max(dn, 1e-20)
+    dgamma = float(0.0)
+    ne = e
+    if model == 1:
+        g = dn - wp.sqrt(2.0 / 3.0) * tau_y / (2.0 * mu)
+        if g > 0.0:
+            ne = e - g * dirn
+            dgamma = g
+    else:
+        if tr >= 0.0:
+            ne = wp.vec3(0.0)
+            dgamma = wp.length(e)
+        else:
+            g = dn + (3.0 * lam + 2.0 * mu) / (2.0 * mu) * tr * alpha
+            if g > 0.0:
+                ne = e - g * dirn
+                dgamma = g
+    smin = wp.min(s[0], wp.min(s[1], s[2]))
+    if smin < SIGMA_MIN or dgamma > 0.0:
+        return U * wp.diag(wp.vec3(wp.exp(ne[0]), wp.exp(ne[1]), wp.exp(ne[2]))) * wp.transpose(V), dgamma
+    return F, dgamma
+
+
+@wp.func
+def stencil_base(p: wp.vec3, origin: wp.vec3, inv_dx: float, shape: wp.vec3i):
+    X = (p - origin) * inv_dx
+    for a in range(3):
+        X[a] = wp.clamp(X[a], 0.5 + 1.0e-4, float(shape[a]) - 1.5 - 1.0e-4)
+    base = wp.vec3i(int(wp.floor(X[0] - 0.5)), int(wp.floor(X[1] - 0.5)), int(wp.floor(X[2] - 0.5)))
+    fx = X - wp.vec3(float(base[0]), float(base[1]), float(base[2]))
+    return base, fx
+
+
+@wp.func
+def bspline_weights(fx: wp.vec3):
+    """Rows: the quadratic B-spline weights of the 3 nodes, columns: the axes."""
+    w0 = wp.vec3(0.5 * (1.5 - fx[0]) * (1.5 - fx[0]), 0.5 * (1.5 - fx[1]) * (1.5 - fx[1]), 0.5 * (1.5 - fx[2]) * (1.5 - fx[2]))
+    w1 = wp.vec3(0.75 - (fx[0] - 1.0) * (fx[0] - 1.0), 0.75 - (fx[1] - 1.0) * (fx[1] - 1.0), 0.75 - (fx[2] - 1.0) * (fx[2] - 1.0))
+    w2 = wp.vec3(0.5 * (fx[0] - 0.5) * (fx[0] - 0.5), 0.5 * (fx[1] - 0.5) * (fx[1] - 0.5), 0.5 * (fx[2] - 0.5) * (fx[2] - 0.5))
+    return wp.mat33(w0[0], w0[1], w0[2], w1[0], w1[1], w1[2], w2[0], w2[1], w2[2])
+
+
+@wp.kernel
+def stress_kernel(F: wp.array(dtype=wp.mat33), model: wp.array(dtype=wp.int32), mu: wp.array(dtype=float),
+                  lam: wp.array(dtype=float), tau: wp.array(dtype=wp.mat33)):
+    t = wp.tid()
+    tau[t] = kirchhoff_stress(F[t], model[t], mu[t], lam[t])
+
+
+@wp.kernel
+def p2g_kernel(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), C: wp.array(dtype=wp.mat33),
+               tau: wp.array(dtype=wp.mat33), mass: wp.array(dtype=float), vol: wp.array(dtype=float),
+               grid_m: wp.array3d(dtype=float), grid_mv: wp.array3d(dtype=wp.vec3),
+               origin: wp.vec3, dx: float, dt: float, shape: wp.vec3i):
+    t = wp.tid()
+    p = x[t]
+    if not (wp.isfinite(p[0]) and wp.isfinite(p[1]) and wp.isfinite(p[2])):
+        return
+    inv_dx = 1.0 / dx
+    base, fx = stencil_base(p, origin, inv_dx, shape)
+    w = bspline_weights(fx)
+    m = mass[t]
+    affine = tau[t] * (-dt * vol[t] * 4.0 * inv_dx * inv_dx) + m * C[t]
+    mv = m * v[t]
+    for i in range(3):
+        for j in range(3):
+            for k in range(3):
+                weight = w[i, 0] * w[j, 1] * w[k, 2]
+                dpos = (wp.vec3(float(i), float(j), float(k)) - fx) * dx
+                wp.atomic_add(grid_mv, base[0] + i, base[1] + j, base[2] + k, weight * (mv + affine * dpos))
+                wp.atomic_add(grid_m, base[0] + i, base[1] + j, base[2] + k, weight * m)
+
+
+@wp.kernel
+def grid_kernel(grid_m: wp.array3d(dtype=float), grid_mv: wp.array3d(dtype=wp.vec3),
+                grid_v: wp.array3d(dtype=wp.vec3), origin: wp.vec3, dx: float, dt: float, tau_s: float,
+                gravity: wp.vec3, damp: float, table: int, table_mu: float,
+                bc: wp.array(dtype=wp.vec3), bR: wp.array(dtype=wp.mat33), bh: wp.array(dtype=wp.vec3),
+                bv: wp.array(dtype=wp.vec3), bw: wp.array(dtype=wp.vec3), bmu: wp.array(dtype=float),
+                shape: wp.vec3i):
+    i, j, k = wp.tid()
+    m = grid_m[i, j, k]
+    vel = wp.vec3(0.0)
+    if m > 0.0:
+        vel = (grid_mv[i, j, k] / m + dt * gravity) * damp
+        xi = origin + dx * wp.vec3(float(i), float(j), float(k))
+        if table != 0 and xi[2] <= 1.0e-9:
+            vel = collide(vel, wp.vec3(0.0), wp.vec3(0.0, 0.0, 1.0), table_mu)
+        for b in range(bc.shape[0]):
+            c = bc[b] + bv[b] * tau_s
+            d, n = box_sdf(xi, c, bR[b], bh[b])
+            if d < 0.25 * dx:
+                vb = bv[b] + wp.cross(bw[b], xi - c)
+                if d < 0.0:
+                    vel = vb  # inside the solid: the body's velocity (a thin jaw has no reliable normal there)
+                else:
+                    vel = collide(vel, vb, n, bmu[b])
+        idx = wp.vec3i(i, j, k)
+        for a in range(3):
+            if idx[a] < 2 and vel[a] < 0.0:
+                vel[a] = 0.0
+            if idx[a] > shape[a] - 3 and vel[a] > 0.0:
+                vel[a] = 0.0
+    grid_v[i, j, k] = vel
+    grid_m[i, j, k] = 0.0
+    grid_mv[i, j, k] = wp.vec3(0.0)
+
+
+@wp.kernel
+def g2p_kernel(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), C: wp.array(dtype=wp.mat33),
+               F: wp.array(dtype=wp.mat33), tau: wp.array(dtype=wp.mat33), plastic: wp.array(dtype=float),
+               model: wp.array(dtype=wp.int32), mu: wp.array(dtype=float), lam: wp.array(dtype=float),
+               tau_y: wp.array(dtype=float), alpha: wp.array(dtype=float), grid_v: wp.array3d(dtype=wp.vec3),
+               origin: wp.vec3, dx: float, dt: float, tau_s: float, table: int,
+               bc: wp.array(dtype=wp.vec3), bR: wp.array(dtype=wp.mat33), bh: wp.array(dtype=wp.vec3),
+               bv: wp.array(dtype=wp.vec3), shape: wp.vec3i, max_speed: float, bad: wp.array(dtype=wp.int32)):
+    t = wp.tid()
+    p = x[t]
+    if not (wp.isfinite(p[0]) and wp.isfinite(p[1]) and wp.isfinite(p[2])):
+        wp.atomic_add(bad, 0, 1)
+        return
+    inv_dx = 1.0 / dx
+    base, fx = stencil_base(p, origin, inv_dx, shape)
+    w = bspline_weights(fx)
+    nv = wp.vec3(0.0)
+    nC = wp.mat33(0.0)
+    for i in range(3):
+        for j in range(3):
+            for k in range(3):
+                weight = w[i, 0] * w[j, 1] * w[k, 2]
+                dpos = (wp.vec3(float(i), float(j), float(k)) - fx) * dx
+                gv = grid_v[base[0] + i, base[1] + j, base[2] + k]
+                nv += weight * gv
+                nC += (4.0 * inv_dx * inv_dx * weight) * wp.outer(gv, dpos)
+    xn = p + dt * nv
+    Fe, dg = return_mapping((wp.identity(n=3, dtype=float) + dt * nC) * F[t], model[t], mu[t], lam[t], tau_y[t],
+                            alpha[t])
+    if table != 0:
+        xn[2] = wp.max(xn[2], 0.0)
+    for b in range(bc.shape[0]):
+        xn = push_out(p, xn, bc[b] + bv[b] * tau_s, bc[b] + bv[b] * (tau_s + dt), bR[b], bh[b])
+    speed = wp.length(nv)
+    if not (speed <= max_speed) or not (wp.isfinite(xn[0]) and wp.isfinite(xn[1]) and wp.isfinite(xn[2])):
+        wp.atomic_add(bad, 0, 1)
+    x[t] = xn
+    v[t] = nv
+    C[t] = nC
+    F[t] = Fe
+    plastic[t] = plastic[t] + dg
+    tau[t] = kirchhoff_stress(Fe, model[t], mu[t], lam[t])
+
+
+def resolve_device(device: str) -> str:
+    """"auto" -> "cuda" when Warp sees a GPU, else "cpu"; anything else is passed through."""
+    wp.init()
+    if device == "auto":
+        return "cuda" if wp.get_cuda_device_count() > 0 else "cpu"
+    return device
+
+
+class WarpMPM:
+    """State arrays plus substeps on one grid, on a Warp device. Same interface as ``NumpyMPM``."""
+
+    name = "warp"
+
+    def __init__(self, problem: Problem, grid: Grid, device: str = "auto", max_speed_m_s: float = 20.0):
+        self.p, self.g = problem, grid
+        self.device = resolve_device(device)
+        self.max_speed = float(max_speed_m_s)
+        d = self.device
+        n = len(problem.mass_kg)
+        self.n = n
+        f32 = np.float32
+        self.mass = wp.array(problem.mass_kg.astype(f32), dtype=float, device=d)
+        self.vol = wp.array(problem.vol_m3.astype(f32), dtype=float, device=d)
+        self.model = wp.array(problem.model.astype(np.int32), dtype=wp.int32, device=d)
+        self.mu = wp.array(problem.mu_pa.astype(f32), dtype=float, device=d)
+        self.lam = wp.array(problem.lam_pa.astype(f32), dtype=float, device=d)
+        self.tau_y = wp.array(problem.yield_pa.astype(f32), dtype=float, device=d)
+        self.alpha = wp.array(problem.dp_alpha.astype(f32), dtype=float, device=d)
+        self.x = wp.zeros(n, dtype=wp.vec3, device=d)
+        self.v = wp.zeros(n, dtype=wp.vec3, device=d)
+        self.C = wp.zeros(n, dtype=wp.mat33, device=d)
+        self.F = wp.zeros(n, dtype=wp.mat33, device=d)
+        self.tau = wp.zeros(n, dtype=wp.mat33, device=d)
+        self.plastic = wp.zeros(n, dtype=float, device=d)
+        self.bad = wp.zeros(1, dtype=wp.int32, device=d)
+        self.grid_m = wp.zeros(grid.shape, dtype=float, device=d)
+        self.grid_mv = wp.zeros(grid.shape, dtype=wp.vec3, device=d)
+        self.grid_v = wp.zeros(grid.shape, dtype=wp.vec3, device=d)
+        self.origin = wp.vec3(*grid.origin_m.astype(f32))
+        self.shape = wp.vec3i(*grid.shape)
+        self.gravity = wp.vec3(*problem.gravity_m_s2.astype(f32))
+        self.static = ToolFrame.static(problem.static_boxes)
+        self._set_colliders(ToolFrame.empty())
+
+    def _set_colliders(self, tools: ToolFrame) -> None:
+        s, d = self.static, self.device
+
+        def cat(a, b, dtype):
+            arr = np.concatenate([a, b]).astype(np.float32)
+            if len(arr) == 0:  # Warp arrays of length 0 are fine; keep the right trailing shape
+                arr = arr.reshape((0,) + a.shape[1:])
+            return wp.array(arr, dtype=dtype, device=d)
+
+        self.bc = cat(s.center_m, tools.center_m, wp.vec3)
+        self.bR = cat(s.R_world_box, tools.R_world_box, wp.mat33)
+        self.bh = cat(s.half_extents_m, tools.half_extents_m, wp.vec3)
+        self.bv = cat(s.vel_m_s, tools.vel_m_s, wp.vec3)
+        self.bw = cat(s.omega_rad_s, tools.omega_rad_s, wp.vec3)
+        self.bmu = cat(s.friction, tools.friction, float)
+
+    # --- state ------------------------------------------------------------------------------------------
+    def set_state(self, x, v, C, F, plastic) -> None:
+        f32 = np.float32
+        self.x.assign(np.asarray(x, f32))
+        self.v.assign(np.asarray(v, f32))
+        self.C.assign(np.asarray(C, f32))
+        self.F.assign(np.asarray(F, f32))
+        self.plastic.assign(np.asarray(plastic, f32))
+        self.bad.zero_()
+        wp.launch(stress_kernel, dim=self.n, inputs=[self.F, self.model, self.mu, self.lam, self.tau],
+                  device=self.device)
+
+    def get_state(self) -> dict[str, np.ndarray]:
+        return {"x": self.x.numpy().astype(float), "v": self.v.numpy().astype(float),
+                "C": self.C.numpy().astype(float), "F": self.F.numpy().astype(float),
+                "plastic": self.plastic.numpy().astype(float)}
+
+    def positions(self) -> np.ndarray:
+        return self.x.numpy().astype(float)
+
+    def bad_count(self) -> int:
+        return int(self.bad.numpy()[0])
+
+    # --- substeps ---------------------------------------------------------------------------------------
+    def run(self, n_substeps: int, dt: float, tools: ToolFrame) -> None:
+        """``n_substeps`` substeps with the tool frame starting now; launches only, no synchronization."""
+        self._set_colliders(tools)
+        p, d = self.p, self.device
+        dx = float(self.g.dx_m)
+        damp = float(np.exp(-p.damping_per_s * dt))
+        table = int(p.table)
+        for k in range(n_substeps):
+            tau_s = float(k * dt)
+            self._p2g(dt)
+            wp.launch(grid_kernel, dim=self.g.shape,
+                      inputs=[self.grid_m, self.grid_mv, self.grid_v, self.origin, dx, dt, tau_s, self.gravity, damp,
+                              table, float(p.table_friction), self.bc, self.bR, self.bh, self.bv, self.bw, self.bmu,
+                              self.shape], device=d)
+            wp.launch(g2p_kernel, dim=self.n,
+                      inputs=[self.x, self.v, self.C, self.F, self.tau, self.plastic, self.model, self.mu, self.lam,
+                              self.tau_y, self.alpha, self.grid_v, self.origin, dx, dt, tau_s, table, self.bc,
+                              self.bR, self.bh, self.bv, self.shape, self.max_speed, self.bad], device=d)
+
+    def _p2g(self, dt: float) -> None:
+        wp.launch(p2g_kernel, dim=self.n,
+                  inputs=[self.x, self.v, self.C, self.tau, self.mass, self.vol, self.grid_m, self.grid_mv,
+                          self.origin, float(self.g.dx_m), float(dt), self.shape], device=self.device)
+
+    def grid_mass_after_p2g(self, dt: float) -> np.ndarray:
+        """Grid node masses after one P2G from the current state (for the mass-conservation check)."""
+        self._p2g(dt)
+        m = self.grid_m.numpy().astype(float).ravel()
+        self.grid_m.zero_()
+        self.grid_mv.zero_()
+        return m
