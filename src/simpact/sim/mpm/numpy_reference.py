@@ -29,11 +29,12 @@ class ToolFrame:
     vel_m_s: np.ndarray  # (K, 3)
     omega_rad_s: np.ndarray  # (K, 3) about each box centre
     friction: np.ndarray  # (K,)
+    inner_face: np.ndarray  # (K,) int, see ``Box.inner_face``
 
     @classmethod
     def empty(cls) -> ToolFrame:
         z = np.zeros((0, 3))
-        return cls(z, np.zeros((0, 3, 3)), z, z, z, np.zeros(0))
+        return cls(z, np.zeros((0, 3, 3)), z, z, z, np.zeros(0), np.zeros(0, np.int32))
 
     @classmethod
     def static(cls, boxes) -> ToolFrame:
@@ -42,7 +43,7 @@ class ToolFrame:
         k = len(boxes)
         return cls(np.array([b.center_m for b in boxes]), np.array([b.R_world_box for b in boxes]),
                    np.array([b.half_extents_m for b in boxes]), np.zeros((k, 3)), np.zeros((k, 3)),
-                   np.array([b.friction for b in boxes], float))
+                   np.array([b.friction for b in boxes], float), np.array([b.inner_face for b in boxes], np.int32))
 
 
 def box_sdf_normal(p: np.ndarray, c: np.ndarray, R: np.ndarray, h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -237,19 +238,22 @@ class NumpyMPM:
         idx = np.nonzero(act)[0]
         va, xa = v[idx], self.node_x[idx]
         if p.table:
-            hit = xa[:, 2] <= 1e-9
+            hit = xa[:, 2] < -1e-9  # nodes below the plane; a node layer at z = 0 would hold bodies 1 dx up
             n = np.tile([0.0, 0.0, 1.0], (hit.sum(), 1))
             va[hit] = collide(va[hit], np.zeros_like(n), n, p.table_friction)
         for frame, moving in ((self.static, False), (tools, True)):
             for b in range(len(frame.friction)):
                 c = frame.center_m[b] + (frame.vel_m_s[b] * tau_s if moving else 0.0)
-                d, n = box_sdf_normal(xa, c, frame.R_world_box[b], frame.half_extents_m[b])
+                hg = np.maximum(frame.half_extents_m[b], 0.5 * g.dx_m)  # thin plates: >= one cell for the grid
+                d, n = box_sdf_normal(xa, c, frame.R_world_box[b], hg)
+                face = int(frame.inner_face[b])
+                if face >= 0:
+                    n = np.where((d < 0)[:, None], frame.R_world_box[b][:, face // 2] * (1.0 if face % 2 else -1.0), n)
                 hit = d < 0.25 * g.dx_m
                 if not np.any(hit):
                     continue
                 vb = frame.vel_m_s[b] + np.cross(frame.omega_rad_s[b], xa[hit] - c)
-                inside = d[hit] < 0  # inside the solid: the body's velocity
-                va[hit] = np.where(inside[:, None], vb, collide(va[hit], vb, n[hit], frame.friction[b]))
+                va[hit] = collide(va[hit], vb, n[hit], frame.friction[b])
         ni = self.node_idx[idx]
         hi = np.array(g.shape) - 3
         va = np.where((ni < 2) & (va < 0), 0.0, va)
@@ -270,7 +274,9 @@ class NumpyMPM:
         self.F = self._plasticity(F)
         self.tau = self._stress(self.F)
         if p.table:
-            x[:, 2] = np.maximum(x[:, 2], 0.0)
+            below = x[:, 2] < 0.0
+            x[below, 2] = 0.0
+            v[below, 2] = np.maximum(v[below, 2], 0.0)
         for frame, moving in ((self.static, False), (tools, True)):
             for b in range(len(frame.friction)):
                 c0 = frame.center_m[b] + (frame.vel_m_s[b] * tau_s if moving else 0.0)

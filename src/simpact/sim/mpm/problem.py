@@ -27,12 +27,18 @@ DEFAULT_FRICTION_ANGLE_DEG = 30.0
 
 @dataclass(frozen=True)
 class Box:
-    """An oriented box collider (world frame): centre (3,), rotation (3, 3), half extents (3,), friction."""
+    """An oriented box collider (world frame): centre (3,), rotation (3, 3), half extents (3,), friction.
+
+    ``inner_face`` (2 * axis + (1 if +)) is the face whose normal grid nodes inside the box take (a jaw's
+    face toward the other jaw); -1: the nearest face. A thin jaw's far half would otherwise turn the normal
+    around and drag the material along when the jaw opens.
+    """
 
     center_m: np.ndarray
     R_world_box: np.ndarray
     half_extents_m: np.ndarray
     friction: float
+    inner_face: int = -1
 
 
 @dataclass(frozen=True)
@@ -198,8 +204,9 @@ def build_problem(scene: SceneSpec, cfg: MPMConfig) -> Problem:
 
 def tool_boxes(problem: Problem, pos_m, quat_wxyz, width_m: float, tool: gg.Tool, palm: bool) -> list[Box]:
     """The moving colliders for a TCP pose: the two jaws (and the palm) of the shared gripper geometry."""
-    out = [Box(b.center_m, b.R_world_box, b.half_extents_m, problem.tool_friction)
-           for b in gg.finger_boxes(pos_m, quat_wxyz, width_m, tool)]
+    # finger_boxes lists the +y jaw first: its inner face is -y (2), the other jaw's +y (3).
+    out = [Box(b.center_m, b.R_world_box, b.half_extents_m, problem.tool_friction, face)
+           for b, face in zip(gg.finger_boxes(pos_m, quat_wxyz, width_m, tool), (2, 3))]
     if palm:
         R = geo.quat_to_matrix(np.asarray(quat_wxyz, float))
         c = np.asarray(pos_m, float) + R @ np.array([0.0, 0.0, gg.PALM_Z_CENTER_M])

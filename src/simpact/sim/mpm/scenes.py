@@ -54,7 +54,7 @@ def dough_squeeze_plan(center_xy_m=(0.5, 0.0), target_width_m: float = 0.05, hei
                        duration_s: float = 1.0) -> list[Waypoint]:
     """Two perpendicular squeezes with the paddle: along world x to ``target_width_m``, then along world y."""
     cx, cy = center_xy_m
-    above, low = height_m + 0.05, 0.0105
+    above, low = height_m + 0.05, 0.0095  # paddle bottom 0.5 mm below the table top
     out: list[Waypoint] = []
     for yaw in (math.pi / 2, 0.0):
         q = _tcp_quat(yaw)
@@ -93,5 +93,5 @@ def sweep_plan(beans_center_xy_m=(0.5, 0.06), beans_size_m=(0.08, 0.06, 0.015), 
         return Waypoint(pose=Pose(position=(x, y, z), quat_wxyz=q), gripper_width_m=w, duration_s=d)
 
     # Push along the table up to the box's near wall, then rise over the wall while pushing on.
-    return [wp(y_behind, 0.06), wp(y_behind, 0.0105), wp(y_wall, 0.0105, d=2 * duration_s),
-            wp(y_end, 0.0105 + wall_height_m, d=duration_s), wp(y_end, 0.06)]
+    return [wp(y_behind, 0.06), wp(y_behind, 0.0095), wp(y_wall, 0.0095, d=2 * duration_s),
+            wp(y_end, 0.0095 + wall_height_m, d=duration_s), wp(y_end, 0.06)]

@@ -59,6 +59,7 @@ def _frame(b0: list[Box], b1: list[Box], q0, q1, dt: float) -> ToolFrame:
         vel_m_s=np.array([(e.center_m - b.center_m) / dt for b, e in zip(b0, b1)]),
         omega_rad_s=np.tile(w, (len(b0), 1)),
         friction=np.array([b.friction for b in b0], float),
+        inner_face=np.array([b.inner_face for b in b0], np.int32),
     )
 
 

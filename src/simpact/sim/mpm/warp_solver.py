@@ -185,24 +185,27 @@ def grid_kernel(grid_m: wp.array3d(dtype=float), grid_mv: wp.array3d(dtype=wp.ve
                 gravity: wp.vec3, damp: float, table: int, table_mu: float,
                 bc: wp.array(dtype=wp.vec3), bR: wp.array(dtype=wp.mat33), bh: wp.array(dtype=wp.vec3),
                 bv: wp.array(dtype=wp.vec3), bw: wp.array(dtype=wp.vec3), bmu: wp.array(dtype=float),
-                shape: wp.vec3i):
+                bface: wp.array(dtype=wp.int32), shape: wp.vec3i):
     i, j, k = wp.tid()
     m = grid_m[i, j, k]
     vel = wp.vec3(0.0)
     if m > 0.0:
         vel = (grid_mv[i, j, k] / m + dt * gravity) * damp
         xi = origin + dx * wp.vec3(float(i), float(j), float(k))
-        if table != 0 and xi[2] <= 1.0e-9:
+        if table != 0 and xi[2] < -1.0e-9:
             vel = collide(vel, wp.vec3(0.0), wp.vec3(0.0, 0.0, 1.0), table_mu)
         for b in range(bc.shape[0]):
             c = bc[b] + bv[b] * tau_s
-            d, n = box_sdf(xi, c, bR[b], bh[b])
+            # Thin plates are at least one cell thick for the grid, so every crossing meets a node.
+            hg = wp.vec3(wp.max(bh[b][0], 0.5 * dx), wp.max(bh[b][1], 0.5 * dx), wp.max(bh[b][2], 0.5 * dx))
+            d, n = box_sdf(xi, c, bR[b], hg)
+            face = bface[b]
+            if face >= 0 and d < 0.0:
+                sgn = wp.where(face % 2 == 1, 1.0, -1.0)
+                n = sgn * wp.vec3(bR[b][0, face / 2], bR[b][1, face / 2], bR[b][2, face / 2])
             if d < 0.25 * dx:
                 vb = bv[b] + wp.cross(bw[b], xi - c)
-                if d < 0.0:
-                    vel = vb  # inside the solid: the body's velocity (a thin jaw has no reliable normal there)
-                else:
-                    vel = collide(vel, vb, n, bmu[b])
+                vel = collide(vel, vb, n, bmu[b])
         idx = wp.vec3i(i, j, k)
         for a in range(3):
             if idx[a] < 2 and vel[a] < 0.0:
@@ -243,8 +246,9 @@ def g2p_kernel(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), C: wp.arr
     xn = p + dt * nv
     Fe, dg = return_mapping((wp.identity(n=3, dtype=float) + dt * nC) * F[t], model[t], mu[t], lam[t], tau_y[t],
                             alpha[t])
-    if table != 0:
-        xn[2] = wp.max(xn[2], 0.0)
+    if table != 0 and xn[2] < 0.0:
+        xn[2] = 0.0
+        nv[2] = wp.max(nv[2], 0.0)
     for b in range(bc.shape[0]):
         xn = push_out(p, xn, bc[b] + bv[b] * tau_s, bc[b] + bv[b] * (tau_s + dt), bR[b], bh[b])
     speed = wp.length(nv)
@@ -317,6 +321,8 @@ class WarpMPM:
         self.bv = cat(s.vel_m_s, tools.vel_m_s, wp.vec3)
         self.bw = cat(s.omega_rad_s, tools.omega_rad_s, wp.vec3)
         self.bmu = cat(s.friction, tools.friction, float)
+        self.bface = wp.array(np.concatenate([s.inner_face, tools.inner_face]).astype(np.int32), dtype=wp.int32,
+                              device=d)
 
     # --- state ------------------------------------------------------------------------------------------
     def set_state(self, x, v, C, F, plastic) -> None:
@@ -355,7 +361,7 @@ class WarpMPM:
             wp.launch(grid_kernel, dim=self.g.shape,
                       inputs=[self.grid_m, self.grid_mv, self.grid_v, self.origin, dx, dt, tau_s, self.gravity, damp,
                               table, float(p.table_friction), self.bc, self.bR, self.bh, self.bv, self.bw, self.bmu,
-                              self.shape], device=d)
+                              self.bface, self.shape], device=d)
             wp.launch(g2p_kernel, dim=self.n,
                       inputs=[self.x, self.v, self.C, self.F, self.tau, self.plastic, self.model, self.mu, self.lam,
                               self.tau_y, self.alpha, self.grid_v, self.origin, dx, dt, tau_s, table, self.bc,

@@ -1,0 +1,217 @@
+"""MLS-MPM simulator: conservation laws, material behaviour, boundaries, protocol and the numpy reference."""
+
+from __future__ import annotations
+
+import json
+import math
+import pickle
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from simpact.core.scene import DeformableObject, Material, SceneSpec
+from simpact.core.types import Waypoint
+from simpact.sim.measures.particles import dough_side_ratio
+from simpact.sim.mpm import MPMConfig, MPMSimulator, block_particles, dough_scene, dough_squeeze_plan
+from simpact.sim.mpm.numpy_reference import ToolFrame
+from simpact.sim.protocol import RecordOptions
+
+NO_SHOTS = RecordOptions(screenshots=False)
+JELLY = Material(model="jelly", youngs_modulus_pa=2.0e4, poisson_ratio=0.3, density_kg_m3=1000.0, friction=0.6)
+PLASTICINE = Material(model="plasticine", youngs_modulus_pa=2.0e5, poisson_ratio=0.3, density_kg_m3=1400.0,
+                      yield_stress_pa=2.0e3, friction=0.6)
+SAND = Material(model="sand", youngs_modulus_pa=2.0e4, poisson_ratio=0.3, density_kg_m3=1500.0,
+                friction_angle_deg=30.0, friction=1.0)
+
+
+@pytest.fixture(scope="module")
+def warp():
+    return pytest.importorskip("warp", reason="the Warp MPM solver needs the simpact[mpm] extra (warp-lang)")
+
+
+def block_scene(material: Material, size=(0.04, 0.04, 0.04), spacing=0.006, z0=0.0, seed=0, tool="paddle") -> SceneSpec:
+    P = block_particles((0.5, 0.0), size, spacing, z0_m=z0, jitter=0.1, seed=seed)
+    d = DeformableObject(name="body", solver="mpm", particles_m=tuple(map(tuple, P)), radius_m=spacing / 2,
+                         material=material)
+    base = dough_scene()
+    return SceneSpec(deformables=(d,), gripper=base.gripper.model_copy(update={"tool": tool}))
+
+
+def hold(scene: SceneSpec, duration_s: float, n: int = 1) -> list[Waypoint]:
+    """Waypoints that keep the gripper at its start pose (the body evolves on its own)."""
+    g = scene.gripper
+    return [Waypoint(pose=g.start, gripper_width_m=g.start_width_m, duration_s=duration_s / n) for _ in range(n)]
+
+
+def random_motion_backend(backend: str, seed: int = 0):
+    """A jelly block with a random velocity field, far from every boundary, with gravity and the table off."""
+    scene = block_scene(JELLY, size=(0.03, 0.03, 0.03), z0=0.05)
+    sim = MPMSimulator(scene, MPMConfig(backend=backend, gravity=False, table=False))
+    s = sim.initial_state()
+    rng = np.random.default_rng(seed)
+    v = rng.normal(0, 0.05, s.x_m.shape)
+    be = sim.make_backend(s, np.zeros((0, 3)))
+    be.set_state(s.x_m, v, s.C, s.F, s.plastic)
+    return sim, be, v
+
+
+@pytest.mark.parametrize("backend", ["numpy", "warp"])
+def test_p2g_transfers_exactly_the_particle_mass_to_the_grid(backend, request):
+    """Sum of grid masses after P2G equals the sum of particle masses (float tolerance)."""
+    if backend == "warp":
+        request.getfixturevalue("warp")
+    sim, be, _ = random_motion_backend(backend)
+    grid_m = be.grid_mass_after_p2g(sim.problem.dt_s)
+    rtol = 1e-12 if backend == "numpy" else 1e-5  # float64 vs float32 sums
+    np.testing.assert_allclose(grid_m.sum(), sim.problem.mass_kg.sum(), rtol=rtol)
+
+
+@pytest.mark.parametrize("backend", ["numpy", "warp"])
+def test_linear_momentum_is_conserved_without_boundaries_or_gravity(backend, request):
+    """APIC/MLS transfers with internal stress only conserve total momentum over 40 substeps."""
+    if backend == "warp":
+        request.getfixturevalue("warp")
+    sim, be, v0 = random_motion_backend(backend)
+    m = sim.problem.mass_kg
+    p0 = (m[:, None] * v0).sum(axis=0)
+    be.run(40, sim.problem.dt_s, ToolFrame.empty())
+    p1 = (m[:, None] * be.get_state()["v"]).sum(axis=0)
+    scale = (m[:, None] * np.abs(v0)).sum()  # momentum magnitude scale of the random field
+    atol = (1e-9 if backend == "numpy" else 2e-5) * scale
+    np.testing.assert_allclose(p1, p0, atol=atol)
+
+
+def squeeze_extent(material: Material) -> tuple[float, float, float]:
+    """x extent before, at the end of the squeeze to 4.5 cm, and after release and lift, of a 7 cm block."""
+    scene = block_scene(material, size=(0.07, 0.04, 0.03))
+    sim = MPMSimulator(scene, MPMConfig(settle_s=0.3))
+    plan = dough_squeeze_plan(target_width_m=0.045)[:5]
+    r = sim.rollout(sim.initial_state(), plan, NO_SHOTS)
+    assert r.ok, r.failure
+    ext = [s.objects["body"].bbox_max_m[0] - s.objects["body"].bbox_min_m[0] for s in r.snapshots]
+    x0 = r.initial.objects["body"]
+    return float(x0.bbox_max_m[0] - x0.bbox_min_m[0]), ext[2], ext[-1]
+
+
+def test_an_elastic_jelly_block_returns_to_its_shape_after_a_squeeze(warp):
+    """Jelly squeezed to 65 % of its length recovers to within 10 % of its original length."""
+    before, squeezed, after = squeeze_extent(JELLY)
+    assert squeezed < 0.8 * before
+    np.testing.assert_allclose(after, before, rtol=0.10)
+
+
+def test_a_plasticine_block_keeps_its_squeezed_shape(warp):
+    """Plasticine squeezed from 7 cm to 4.5 cm stays below 5.5 cm after release: the side ratio changes and stays."""
+    before, squeezed, after = squeeze_extent(PLASTICINE)
+    assert squeezed < 0.05
+    assert after < 0.055, f"after release the block is {after:.3f} m long (was {before:.3f} m)"
+
+
+def test_a_sand_column_settles_to_an_angle_of_repose_near_its_friction_angle(warp):
+    """A collapsed sand column's flank slope is 30 deg +- 10 deg; no particle passes through the table."""
+    scene = block_scene(SAND, size=(0.04, 0.04, 0.06), spacing=0.004)
+    sim = MPMSimulator(scene, MPMConfig(time_scaling="real_time", settle_s=0.0))
+    r = sim.rollout(sim.initial_state(), hold(scene, 0.8, 4), NO_SHOTS)
+    assert r.ok, r.failure
+    x = r.final_state.x_m
+    for s in r.snapshots:
+        assert s.objects["body"].bbox_min_m[2] >= -sim.problem.spacing_m
+    c = x[:, :2].mean(axis=0)
+    rad = np.linalg.norm(x[:, :2] - c, axis=1)
+    edges = np.arange(0, rad.max() + 0.004, 0.004)
+    top = np.array([x[(rad >= a) & (rad < b), 2].max() if np.any((rad >= a) & (rad < b)) else np.nan
+                    for a, b in zip(edges[:-1], edges[1:])])
+    mid = 0.5 * (edges[:-1] + edges[1:])
+    h = np.nanmax(top)
+    flank = (top > 0.15 * h) & (top < 0.85 * h)
+    slope = np.polyfit(mid[flank], top[flank], 1)[0]
+    angle = math.degrees(math.atan(-slope))
+    print(f"angle of repose {angle:.1f} deg, pile height {h:.3f} m")
+    assert abs(angle - 30.0) <= 10.0, f"angle of repose {angle:.1f} deg"
+
+
+def test_rollouts_are_deterministic_and_states_pickle(warp):
+    """Two rollouts from the same state give bit-identical particles; the state survives pickling."""
+    scene = block_scene(PLASTICINE, size=(0.04, 0.04, 0.03), z0=0.01)
+    sim = MPMSimulator(scene)
+    s0 = pickle.loads(pickle.dumps(sim.initial_state()))
+    a = sim.rollout(s0, hold(scene, 0.2, 2), NO_SHOTS)
+    b = sim.rollout(s0, hold(scene, 0.2, 2), NO_SHOTS)
+    np.testing.assert_array_equal(a.final_state.x_m, b.final_state.x_m)
+    c = sim.rollout(pickle.loads(pickle.dumps(a.final_state)), hold(scene, 0.1), NO_SHOTS)
+    assert c.ok and c.final_state.time_s > a.final_state.time_s
+
+
+def test_warp_agrees_with_the_numpy_reference_on_a_short_drop(warp):
+    """A plasticine block dropped 1 cm onto the table: Warp (float32) and numpy (float64) agree to 20 um."""
+    scene = block_scene(PLASTICINE, size=(0.03, 0.03, 0.02), z0=0.01)
+    out = {}
+    for backend in ("warp", "numpy"):
+        sim = MPMSimulator(scene, MPMConfig(backend=backend, time_scaling="real_time", settle_s=0.0))
+        r = sim.rollout(sim.initial_state(), hold(scene, 0.06), NO_SHOTS)
+        assert r.ok, r.failure
+        out[backend] = r.final_state.x_m
+    moved = np.abs(out["numpy"] - scene.deformables[0].points).max()
+    assert moved > 0.005  # it really fell
+    np.testing.assert_allclose(out["warp"], out["numpy"], atol=2e-5)
+
+
+def test_snapshots_follow_the_rollout_context_format(warp):
+    """One snapshot per waypoint, each with keypoints and a bbox that serialize to JSON."""
+    scene = dough_scene(spacing_m=0.008)
+    sim = MPMSimulator(scene)
+    plan = dough_squeeze_plan()[:3]
+    r = sim.rollout(sim.initial_state(), plan, NO_SHOTS)
+    assert r.ok and len(r.snapshots) == len(plan)
+    assert [s.waypoint_index for s in r.snapshots] == list(range(len(plan)))
+    ctx = r.snapshots[-1].to_context()
+    json.dumps(ctx)
+    d = ctx["objects"]["dough"]
+    assert set(d) == {"position", "keypoints", "bbox"} and len(d["keypoints"]) > 0
+    np.testing.assert_allclose(r.snapshots[-1].gripper_position_m, plan[-1].pose.p, atol=1e-9)
+    assert r.snapshots[-1].gripper_width_m == pytest.approx(plan[-1].gripper_width_m)
+    assert dough_side_ratio(r.snapshots[-1].objects["dough"].particles_m)["ratio"] >= 1.0
+
+
+def test_a_time_step_far_above_the_cfl_limit_fails_the_rollout_without_raising(warp):
+    """dt = 40x the CFL step diverges; the rollout reports ok=False with a reason and the last good state."""
+    scene = block_scene(JELLY, size=(0.03, 0.03, 0.03), z0=0.02)
+    cfl = MPMSimulator(scene).problem.dt_cfl_s
+    sim = MPMSimulator(scene, MPMConfig(dt_s=40 * cfl, time_scaling="real_time"))
+    s0 = sim.initial_state()
+    r = sim.rollout(s0, hold(scene, 0.5, 5), NO_SHOTS)
+    assert not r.ok
+    assert "diverged" in r.failure
+    assert np.all(np.isfinite(r.final_state.x_m))
+    assert len(r.snapshots) < 5
+
+
+def test_importing_the_package_does_not_import_warp_and_the_error_names_the_extra():
+    """``import simpact.sim.mpm`` leaves Warp unloaded; without Warp the simulator says pip install 'simpact[mpm]'."""
+    code = (
+        "import sys\n"
+        "class Block:\n"
+        "    def find_spec(self, name, path=None, target=None):\n"
+        "        if name == 'warp' or name.startswith('warp.'):\n"
+        "            raise ImportError('blocked')\n"
+        "sys.meta_path.insert(0, Block())\n"
+        "import simpact.sim.mpm as m\n"
+        "assert 'warp' not in sys.modules\n"
+        "try:\n"
+        "    m.MPMSimulator(m.dough_scene(spacing_m=0.01))\n"
+        "except ImportError as e:\n"
+        "    print(e)\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert "pip install 'simpact[mpm]'" in out
+
+
+def test_sweeping_scene_treats_a_low_box_as_an_open_container():
+    """A tray (height <= half its width) becomes a floor and four walls; a tall box stays solid."""
+    from simpact.sim.mpm import sweeping_scene
+    from simpact.sim.mpm.problem import build_problem
+
+    p = build_problem(sweeping_scene(), MPMConfig())
+    assert len(p.static_boxes) == 5
