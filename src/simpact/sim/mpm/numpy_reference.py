@@ -275,8 +275,17 @@ class NumpyMPM:
         self.tau = self._stress(self.F)
         if p.table:
             below = x[:, 2] < 0.0
-            x[below, 2] = 0.0
-            v[below, 2] = np.maximum(v[below, 2], 0.0)
+            if np.any(below):
+                vb = v[below]
+                vn = np.maximum(-vb[:, 2], 0.0) - x[below, 2] / dt
+                tn = np.linalg.norm(vb[:, :2], axis=1)
+                scale = np.where(tn > 0, np.maximum(0.0, 1.0 - p.table_friction * vn / np.maximum(tn, 1e-20)), 0.0)
+                vb[:, :2] *= scale[:, None]
+                vb[:, 2] = np.maximum(vb[:, 2], 0.0)
+                v[below] = vb
+                xb = self.x[below] + dt * vb
+                xb[:, 2] = 0.0
+                x[below] = xb
         for frame, moving in ((self.static, False), (tools, True)):
             for b in range(len(frame.friction)):
                 c0 = frame.center_m[b] + (frame.vel_m_s[b] * tau_s if moving else 0.0)

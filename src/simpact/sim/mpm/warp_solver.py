@@ -222,7 +222,7 @@ def g2p_kernel(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), C: wp.arr
                F: wp.array(dtype=wp.mat33), tau: wp.array(dtype=wp.mat33), plastic: wp.array(dtype=float),
                model: wp.array(dtype=wp.int32), mu: wp.array(dtype=float), lam: wp.array(dtype=float),
                tau_y: wp.array(dtype=float), alpha: wp.array(dtype=float), grid_v: wp.array3d(dtype=wp.vec3),
-               origin: wp.vec3, dx: float, dt: float, tau_s: float, table: int,
+               origin: wp.vec3, dx: float, dt: float, tau_s: float, table: int, table_mu: float,
                bc: wp.array(dtype=wp.vec3), bR: wp.array(dtype=wp.mat33), bh: wp.array(dtype=wp.vec3),
                bv: wp.array(dtype=wp.vec3), shape: wp.vec3i, max_speed: float, bad: wp.array(dtype=wp.int32)):
     t = wp.tid()
@@ -247,8 +247,13 @@ def g2p_kernel(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), C: wp.arr
     Fe, dg = return_mapping((wp.identity(n=3, dtype=float) + dt * nC) * F[t], model[t], mu[t], lam[t], tau_y[t],
                             alpha[t])
     if table != 0 and xn[2] < 0.0:
-        xn[2] = 0.0
-        nv[2] = wp.max(nv[2], 0.0)
+        # Coulomb friction for the particles the plane stops: the tangential speed drops by mu * normal speed.
+        vn = wp.max(-nv[2], 0.0) + (-xn[2]) / dt
+        vt = wp.vec3(nv[0], nv[1], 0.0)
+        tn = wp.length(vt)
+        scale = wp.where(tn > 0.0, wp.max(0.0, 1.0 - table_mu * vn / wp.max(tn, 1.0e-20)), 0.0)
+        nv = wp.vec3(nv[0] * scale, nv[1] * scale, wp.max(nv[2], 0.0))
+        xn = wp.vec3(p[0] + dt * nv[0], p[1] + dt * nv[1], 0.0)
     for b in range(bc.shape[0]):
         xn = push_out(p, xn, bc[b] + bv[b] * tau_s, bc[b] + bv[b] * (tau_s + dt), bR[b], bh[b])
     speed = wp.length(nv)
@@ -364,7 +369,7 @@ class WarpMPM:
                               self.bface, self.shape], device=d)
             wp.launch(g2p_kernel, dim=self.n,
                       inputs=[self.x, self.v, self.C, self.F, self.tau, self.plastic, self.model, self.mu, self.lam,
-                              self.tau_y, self.alpha, self.grid_v, self.origin, dx, dt, tau_s, table, self.bc,
+                              self.tau_y, self.alpha, self.grid_v, self.origin, dx, dt, tau_s, table, float(p.table_friction), self.bc,
                               self.bR, self.bh, self.bv, self.shape, self.max_speed, self.bad], device=d)
 
     def _p2g(self, dt: float) -> None:
