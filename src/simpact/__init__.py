@@ -19,14 +19,6 @@ def plan(observation, vlm=None, config=None):
 
 
 __all__ = [
-    "CameraIntrinsics",
-    "CameraSpec",
-    "GripperState",
-    "Observation",
-    "Pose",
-    "SceneSpec",
-    "SimpactError",
-    "Waypoint",
-    "WorkspaceLimits",
-    "plan",
+    "CameraIntrinsics", "CameraSpec", "GripperState", "Observation", "Pose", "SceneSpec", "SimpactError",
+    "Waypoint", "WorkspaceLimits", "plan",
 ]

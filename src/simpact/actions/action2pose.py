@@ -55,11 +55,7 @@ def _apply(action: Action, p: np.ndarray, q: np.ndarray, w: float) -> tuple[np.n
         return p, geo.quat_normalize(geo.quat_multiply(geo.yaw_quat(action.delta_yaw), q)), w
     if isinstance(action, MoveDelta):
         dq = geo.rpy_to_quat(action.delta_roll, action.delta_pitch, action.delta_yaw)
-        return (
-            p + [action.delta_x, action.delta_y, action.delta_z],
-            geo.quat_normalize(geo.quat_multiply(dq, q)),
-            w,
-        )
+        return p + [action.delta_x, action.delta_y, action.delta_z], geo.quat_normalize(geo.quat_multiply(dq, q)), w
     if isinstance(action, (Grasp, GripperControl)):
         return p, q, float(action.width)
     if isinstance(action, Release):
@@ -105,8 +101,6 @@ def action_to_waypoints(
         )
         if w2 != w:
             dur = max(dur, abs(w2 - w) / limits.gripper_speed_m_s + limits.grasp_settle_s)
-        out.append(
-            Waypoint(pose=Pose(position=tuple(p2), quat_wxyz=tuple(q2)), gripper_width_m=w2, duration_s=dur)
-        )
+        out.append(Waypoint(pose=Pose(position=tuple(p2), quat_wxyz=tuple(q2)), gripper_width_m=w2, duration_s=dur))
         p, q, w = p2, q2, w2
     return out

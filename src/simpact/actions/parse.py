@@ -40,14 +40,10 @@ def extract_json(text: str) -> Any:
 def parse_action(item: Any, index: int | None = None) -> Action:
     where = f"action {index}" if index is not None else "action"
     if not isinstance(item, dict):
-        raise ActionParseError(
-            f"{where} must be a JSON object, got {type(item).__name__}", raw=item, index=index
-        )
+        raise ActionParseError(f"{where} must be a JSON object, got {type(item).__name__}", raw=item, index=index)
     t = item.get("type")
     if not isinstance(t, str):
-        raise ActionParseError(
-            f"{where} has no string 'type'; valid types: {sorted(ACTION_TYPES)}", raw=item, index=index
-        )
+        raise ActionParseError(f"{where} has no string 'type'; valid types: {sorted(ACTION_TYPES)}", raw=item, index=index)
     key = t.strip()
     if key not in ACTION_TYPES:  # tolerate case: "push", "Gripper_Control"
         matches = [k for k in ACTION_TYPES if k.lower() == key.lower()]
@@ -62,9 +58,7 @@ def parse_action(item: Any, index: int | None = None) -> Action:
     try:
         return _ADAPTER.validate_python({**item, "type": key})
     except ValidationError as exc:
-        problems = "; ".join(
-            f"{'.'.join(str(p) for p in e['loc'][1:]) or 'item'}: {e['msg']}" for e in exc.errors()
-        )
+        problems = "; ".join(f"{'.'.join(str(p) for p in e['loc'][1:]) or 'item'}: {e['msg']}" for e in exc.errors())
         raise ActionParseError(f"{where} ({key}) is invalid: {problems}", raw=item, index=index) from exc
 
 
@@ -83,9 +77,7 @@ def parse_proposals(data: Any) -> ProposalSet:
     if isinstance(data, list) and data and isinstance(data[0], dict) and "type" in data[0]:
         data = {"action_proposals": [{"description": "", "action_sequence": data}]}
     if not isinstance(data, dict):
-        raise ActionParseError(
-            f"expected a JSON object with 'action_proposals', got {type(data).__name__}", raw=data
-        )
+        raise ActionParseError(f"expected a JSON object with 'action_proposals', got {type(data).__name__}", raw=data)
     props = data.get("action_proposals")
     if props is None and "action_sequence" in data:
         props = [data]
@@ -100,7 +92,5 @@ def parse_proposals(data: Any) -> ProposalSet:
         except ActionParseError as exc:
             raise ActionParseError(f"proposal {i}: {exc}", raw=exc.raw, index=exc.index) from exc
         desc = p.get("description", "")
-        out.append(
-            ActionProposal(description=desc if isinstance(desc, str) else str(desc), action_sequence=seq)
-        )
+        out.append(ActionProposal(description=desc if isinstance(desc, str) else str(desc), action_sequence=seq))
     return ProposalSet(action_proposals=tuple(out))

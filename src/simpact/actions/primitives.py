@@ -22,9 +22,7 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from simpact.core.types import GRIPPER_MAX_WIDTH_M, Finite
 
-Width = Annotated[
-    float, Field(ge=0.0, le=GRIPPER_MAX_WIDTH_M, description="metres; 0.0 closed, 0.1 fully open")
-]
+Width = Annotated[float, Field(ge=0.0, le=GRIPPER_MAX_WIDTH_M, description="metres; 0.0 closed, 0.1 fully open")]
 
 
 class _Action(BaseModel):
@@ -93,13 +91,10 @@ class GripperControl(_Action):
     width: Width
 
 
-SamplingAction = Annotated[
-    Union[Push, Lift, Descend, Grasp, Release, Rotate, Move], Field(discriminator="type")
-]
+SamplingAction = Annotated[Union[Push, Lift, Descend, Grasp, Release, Rotate, Move], Field(discriminator="type")]
 OptimizerAction = Annotated[Union[MoveDelta, GripperControl], Field(discriminator="type")]
 Action = Annotated[
-    Union[Push, Lift, Descend, Grasp, Release, Rotate, Move, MoveDelta, GripperControl],
-    Field(discriminator="type"),
+    Union[Push, Lift, Descend, Grasp, Release, Rotate, Move, MoveDelta, GripperControl], Field(discriminator="type")
 ]
 
 ACTION_TYPES: dict[str, type[_Action]] = {

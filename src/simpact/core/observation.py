@@ -79,9 +79,7 @@ class Observation:
         if rgb.dtype != np.uint8:
             raise ObservationError(f"rgb must be uint8 (0..255), got {rgb.dtype}")
         if depth is None or not isinstance(depth, np.ndarray):
-            raise ObservationError(
-                "depth is missing: simpact needs an aligned depth image in metres (depth.npy)"
-            )
+            raise ObservationError("depth is missing: simpact needs an aligned depth image in metres (depth.npy)")
         if depth.ndim != 2:
             raise ObservationError(f"depth must be (H, W), got shape {depth.shape}")
         if depth.shape != rgb.shape[:2]:
@@ -132,10 +130,7 @@ class Observation:
         np.save(d / "depth.npy", np.nan_to_num(self.depth_m, nan=0.0).astype(np.float32))
         (d / "camera.json").write_text(self.camera.model_dump_json(indent=1))
         (d / "instruction.txt").write_text(self.instruction.strip() + "\n")
-        robot = {
-            "gripper": self.gripper.model_dump(mode="json"),
-            "workspace": self.workspace.model_dump(mode="json"),
-        }
+        robot = {"gripper": self.gripper.model_dump(mode="json"), "workspace": self.workspace.model_dump(mode="json")}
         (d / "robot.json").write_text(json.dumps(robot, indent=1))
         return d
 

@@ -120,9 +120,7 @@ class GripperSpec(Frozen):
     start_width_m: Annotated[float, Field(ge=0, le=GRIPPER_MAX_WIDTH_M)] = GRIPPER_MAX_WIDTH_M
     finger_friction: Annotated[float, Field(gt=0, le=5)] = 1.2
     max_grip_force_n: Annotated[float, Field(gt=0)] = 70.0
-    tool: Literal["fingers", "paddle"] = (
-        "fingers"  # "paddle": a flat plate between the fingers, for squeezing
-    )
+    tool: Literal["fingers", "paddle"] = "fingers"  # "paddle": a flat plate between the fingers, for squeezing
 
 
 class SceneSpec(Frozen):

@@ -210,14 +210,8 @@ class CameraSpec(Frozen):
         return np.array(self.T_world_cam, dtype=float)
 
     @classmethod
-    def from_matrix(
-        cls, intrinsics: CameraIntrinsics, T_world_cam: np.ndarray, name: str = "main"
-    ) -> CameraSpec:
-        return cls(
-            name=name,
-            intrinsics=intrinsics,
-            T_world_cam=tuple(tuple(float(v) for v in r) for r in T_world_cam),
-        )
+    def from_matrix(cls, intrinsics: CameraIntrinsics, T_world_cam: np.ndarray, name: str = "main") -> CameraSpec:
+        return cls(name=name, intrinsics=intrinsics, T_world_cam=tuple(tuple(float(v) for v in r) for r in T_world_cam))
 
     @classmethod
     def look_at(cls, eye, target, intrinsics: CameraIntrinsics, name: str = "main") -> CameraSpec:

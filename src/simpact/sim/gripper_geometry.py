@@ -52,9 +52,7 @@ def finger_boxes(tcp_pos_m, tcp_quat_wxyz, width_m: float, tool: Tool = "fingers
     out = []
     for side in (+1.0, -1.0):
         c_local = np.array([0.0, side * (width_m / 2 + hy), jaw.z_center_m])
-        out.append(
-            OrientedBox(center_m=p + R @ c_local, R_world_box=R, half_extents_m=np.array(jaw.half_extents_m))
-        )
+        out.append(OrientedBox(center_m=p + R @ c_local, R_world_box=R, half_extents_m=np.array(jaw.half_extents_m)))
     return out
 
 

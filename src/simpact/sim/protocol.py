@@ -116,9 +116,7 @@ class Simulator(Protocol):
         """The state at rest as built from the scene (picklable)."""
         ...
 
-    def rollout(
-        self, state: Any, waypoints: Sequence[Waypoint], record: RecordOptions = RecordOptions()
-    ) -> Rollout:
+    def rollout(self, state: Any, waypoints: Sequence[Waypoint], record: RecordOptions = RecordOptions()) -> Rollout:
         """Drive the gripper through ``waypoints`` from ``state``; never raises on divergence."""
         ...
 
@@ -143,9 +141,7 @@ def voxel_downsample(points_m: np.ndarray, voxel_m: float) -> np.ndarray:
     return sums / counts[:, None]
 
 
-def deformable_snapshot(
-    particles_m: np.ndarray, voxel_m: float = 0.02, keep_particles: bool = True
-) -> ObjectSnapshot:
+def deformable_snapshot(particles_m: np.ndarray, voxel_m: float = 0.02, keep_particles: bool = True) -> ObjectSnapshot:
     """The paper's deformable state: centroid, voxel-downsampled keypoints and the bounding box."""
     P = np.asarray(particles_m, float)
     return ObjectSnapshot(
