@@ -46,6 +46,7 @@ class ObjectSnapshot:
     bbox_min_m: np.ndarray | None = None  # (3,)
     bbox_max_m: np.ndarray | None = None  # (3,)
     particles_m: np.ndarray | None = None  # (N, 3), full set, not written to the context
+    centerline_m: np.ndarray | None = None  # (K, 3) ordered along a rope, ends included (ropes only)
 
     def to_context(self) -> dict[str, Any]:
         d: dict[str, Any] = {"position": _r(self.position_m)}
@@ -54,6 +55,8 @@ class ObjectSnapshot:
         else:
             d["keypoints"] = [_r(k, 3) for k in (self.keypoints_m if self.keypoints_m is not None else [])]
             d["bbox"] = {"min": _r(self.bbox_min_m), "max": _r(self.bbox_max_m)}
+            if self.centerline_m is not None:
+                d["centerline"] = [_r(c, 3) for c in self.centerline_m]
         return d
 
 
@@ -141,9 +144,15 @@ def voxel_downsample(points_m: np.ndarray, voxel_m: float) -> np.ndarray:
     return sums / counts[:, None]
 
 
-def deformable_snapshot(particles_m: np.ndarray, voxel_m: float = 0.02, keep_particles: bool = True) -> ObjectSnapshot:
-    """The paper's deformable state: centroid, voxel-downsampled keypoints and the bounding box."""
+def deformable_snapshot(particles_m: np.ndarray, voxel_m: float = 0.02, keep_particles: bool = True,
+                        ordered: bool = False, centerline_points: int = 20) -> ObjectSnapshot:
+    """The paper's deformable state: centroid, voxel-downsampled keypoints and the bounding box. For an
+    ``ordered`` body (a rope's particles run from one end to the other) also an ordered centreline."""
     P = np.asarray(particles_m, float)
+    centerline = None
+    if ordered:
+        idx = np.unique(np.round(np.linspace(0, len(P) - 1, min(centerline_points, len(P)))).astype(int))
+        centerline = P[idx].copy()
     return ObjectSnapshot(
         kind="deformable",
         position_m=P.mean(axis=0),
@@ -152,4 +161,5 @@ def deformable_snapshot(particles_m: np.ndarray, voxel_m: float = 0.02, keep_par
         bbox_min_m=P.min(axis=0),
         bbox_max_m=P.max(axis=0),
         particles_m=P.copy() if keep_particles else None,
+        centerline_m=centerline,
     )

@@ -367,7 +367,7 @@ class RopeSimulator:
     def _snapshot(self, i, t, x, p, q, w, record) -> Snapshot:
         objects: dict[str, ObjectSnapshot] = {}
         for name, sl in zip(self.model.names, self.model.slices, strict=True):
-            objects[name] = deformable_snapshot(x[sl], voxel_m=self.config.voxel_m)
+            objects[name] = deformable_snapshot(x[sl], voxel_m=self.config.voxel_m, ordered=True)
         for o in self.scene.objects:  # the rope solver treats rigid objects as static
             objects[o.name] = ObjectSnapshot(kind="rigid", position_m=o.pose.p, quat_wxyz=o.pose.q)
         shot = self._render(x, p, q, w, record) if record.screenshots else None
