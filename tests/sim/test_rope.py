@@ -221,7 +221,7 @@ def test_snapshots_have_the_rollout_context_format():
         snap.bbox_max_m >= snap.particles_m.max(axis=0)
     )
     ctx = ro.final.to_context()
-    assert set(ctx["objects"]["rope"]) == {"position", "keypoints", "bbox"}
+    assert set(ctx["objects"]["rope"]) == {"position", "keypoints", "bbox", "centerline"}
     assert ctx["objects"]["block"]["orientation"] == [1.0, 0.0, 0.0, 0.0]
     np.testing.assert_allclose(ro.final.gripper_position_m, plan[-1].pose.p, atol=1e-9)
     assert ro.final.gripper_width_m == 0.0 and ro.solver == "pd_rope"
