@@ -15,7 +15,8 @@ from simpact.perception.pipeline import perceive, write_scene_dir
 from simpact.vlm.protocol import VLMReply
 
 TASKS = {
-    "Push the white carton forward to align horizontally with the others.": [("white carton", "rigid", "box")],
+    "Push the white carton forward to align horizontally with the others.": [("white carton", "rigid", "box"),
+                                                                             ("other cartons", "rigid", "box")],
     "Grasp the pink bowl at its edge and stack it with the blue bowl.": [("pink bowl", "rigid", "bowl"),
                                                                         ("blue bowl", "rigid", "bowl")],
     "Make the red pocky box lean vertically against the brown box.": [("red pocky box", "rigid", "box"),
@@ -34,6 +35,15 @@ def test_offline_q1_parses_the_seven_task_instructions(instruction):
     """The offline Q1 answer names exactly the task's objects with their simulator class and shape."""
     got = [(o.name, o.kind, o.shape) for o in offline_objects_answer(instruction).objects]
     assert got == TASKS[instruction]
+
+
+def test_plural_reference_becomes_a_group_query_like_the_manipulated_object():
+    """'the others' is one plural reference query shaped like the white carton, members named other_carton_i."""
+    q = offline_objects_answer("Push the white carton forward to align horizontally with the others.").objects[1]
+    assert (q.plural, q.role, q.similar_to) == (True, "reference", "white carton")
+    assert [q.member_name(i) for i in range(2)] == ["other_carton_0", "other_carton_1"]
+    boxes = offline_objects_answer("Line the red box up with the other boxes.").objects[1]
+    assert (boxes.name, boxes.member_name(0)) == ("other boxes", "other_box_0")
 
 
 def test_offline_table_picks_solvers_and_materials_by_name():

@@ -98,7 +98,9 @@ def identify_objects(observation: Observation, vlm: VLMBackend | None) -> tuple[
         text=(f"Identify the objects that need to be manipulated from '{observation.instruction}', and any object "
               "the task needs as support, obstacle or reference. For each, determine whether to use a rigid or "
               "deformable object simulator based on the object's material, and for rigid ones the closest shape "
-              "among box, open_box (container), cylinder, sphere, bowl, mesh. Name objects by colour and noun."),
+              "among box, open_box (container), cylinder, sphere, bowl, mesh. Name objects by colour and noun. "
+              "A plural reference such as 'the others' is one entry with plural=true, named like 'other cartons', "
+              "with similar_to naming the object whose kind its members share."),
         images=(observation.rgb,), schema=ObjectsAnswer, context={"instruction": observation.instruction},
     )
     try:
@@ -145,15 +147,10 @@ def perceive(observation: Observation, vlm: VLMBackend | None = None, config: Pe
     del table_z
 
     P_all = observation.points_world().reshape(-1, 3)
-    by_name = {s.name: s for s in segs}
-    rec = reconstructor or PrimitiveReconstructor(icp=cfg.icp)
-    cam_pos = observation.camera.T[:3, 3]
-    rigid, deform, diags, clamps = [], [], [], []
-    masks, meshes, parts, fits, free_ends = {}, {}, {}, {}, {}
-    t_rec = t_part = t_phys = 0.0
+    items: list[tuple[ObjectQuery, object, str]] = []  # (query, segment, scene name)
     for q in queries:
-        seg = by_name.get(q.name)
-        if seg is None or seg.mask.sum() < 20:
+        found = [sg for sg in segs if sg.name == q.name and sg.mask.sum() >= 20]
+        if not found:
             msg = f"no segment found for '{q.name}'"
             if q.role == "manipulated":
                 seen = len(ts.clusters)
@@ -161,7 +158,17 @@ def perceive(observation: Observation, vlm: VLMBackend | None = None, config: Pe
                                       "names, the camera view, or pass a foundation segmenter")
             warnings.append(msg + f" (role {q.role}); left out of the scene")
             continue
-        name = q.scene_name
+        if q.plural:
+            found.sort(key=lambda sg: -1 if sg.member is None else sg.member)
+            items += [(q, sg, q.member_name(k)) for k, sg in enumerate(found)]
+        else:
+            items.append((q, max(found, key=lambda sg: sg.score), q.scene_name))
+    rec = reconstructor or PrimitiveReconstructor(icp=cfg.icp)
+    cam_pos = observation.camera.T[:3, 3]
+    rigid, deform, diags, clamps = [], [], [], []
+    masks, meshes, parts, fits, free_ends = {}, {}, {}, {}, {}
+    t_rec = t_part = t_phys = 0.0
+    for q, seg, name in items:
         pts = P_all[seg.mask.ravel()]
         pts = pts[np.isfinite(pts[:, 2])]
         masks[name] = seg.mask

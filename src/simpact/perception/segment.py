@@ -3,7 +3,9 @@
 The offline default, :class:`TabletopSegmenter`, needs no model: the table plane by RANSAC, the points above it
 voxelized and linked into clusters only between neighbours of similar colour (so touching objects of different
 colours separate), then each query ("pink bowl") assigned to one cluster by colour words and shape cues
-(Hungarian assignment). Clusters no query claims are distractors and are left out.
+(Hungarian assignment). A plural group query ("the other cartons") then takes every unclaimed cluster of the
+same shape and size class as its ``similar_to`` object's cluster, one segment per member. Clusters no query
+claims are distractors and are left out.
 """
 
 from __future__ import annotations
@@ -30,12 +32,13 @@ class Segment:
     name: str  # the query's name
     mask: np.ndarray  # (H, W) bool
     score: float  # 0..1, higher is a better match
+    member: int | None = None  # for a plural group query: which member (0, 1, ...), else None
 
 
 @runtime_checkable
 class Segmenter(Protocol):
     def segment(self, observation: Observation, queries: Sequence[ObjectQuery]) -> tuple[Segment, ...]:
-        """One segment per query found; a query with no match is left out."""
+        """One segment per query found (one per member for a plural query); a query with no match is left out."""
         ...
 
 
@@ -207,6 +210,10 @@ class SegmenterConfig(BaseModel):
     min_cluster_voxels: int = Field(12, ge=1)
     region_xy_m: tuple[tuple[float, float], tuple[float, float]] | None = None  # optional ((x0,x1),(y0,y1))
     absorb_colour: float = Field(20.0, gt=0)  # deformables also take unclaimed clusters this close in colour
+    # A plural group's member matches its reference's cluster within these ratios of height and footprint.
+    group_height_ratio: float = Field(1.45, gt=1)
+    group_width_ratio: float = Field(1.6, gt=1)
+    group_circularity_step: float = Field(0.15, gt=0)
     seed: int = 0
 
 
@@ -293,24 +300,57 @@ def _shape_cost(q: ObjectQuery, c: Cluster) -> float:
     return 0.0
 
 
-def assign(queries: Sequence[ObjectQuery], clusters: Sequence[Cluster], absorb_colour: float = 20.0
-           ) -> tuple[dict[str, tuple[int, ...]], dict[str, float]]:
-    """Assign each query one cluster (Hungarian, on colour and shape costs); deformables then absorb the
+def similar_class(ref: Cluster, c: Cluster, height_ratio: float = 1.45, width_ratio: float = 1.6,
+                  circularity_step: float = 0.15) -> bool:
+    """Whether cluster ``c`` has the shape and size class of ``ref`` (height, footprint width, roundness).
+
+    Heights and the footprint's long side survive partial occlusion by a neighbour better than areas do.
+    """
+    def within(a: float, b: float, r: float) -> bool:
+        return max(a, b) <= r * max(min(a, b), 1e-6)
+
+    return (within(c.height_m, ref.height_m, height_ratio)
+            and within(c.rect_size_m[0], ref.rect_size_m[0], width_ratio)
+            and abs(c.circularity - ref.circularity) <= circularity_step)
+
+
+def assign(queries: Sequence[ObjectQuery], clusters: Sequence[Cluster], absorb_colour: float = 20.0,
+           config: SegmenterConfig | None = None) -> tuple[dict[str, tuple[int, ...]], dict[str, float]]:
+    """Assign each query one cluster (Hungarian, on colour and shape costs); plural group queries then take
+    every unclaimed cluster of their reference's class (one member each); deformables last absorb the
     unclaimed clusters of their colour (a rope split by an occluder, a scattered pile of beans)."""
     if not clusters or not queries:
         return {}, {}
-    cost = np.zeros((len(queries), len(clusters)))
-    for i, q in enumerate(queries):
+    cfg = config or SegmenterConfig()
+    single = [q for q in queries if not q.plural]
+    cost = np.zeros((len(single), len(clusters)))
+    for i, q in enumerate(single):
         ref = name_colour(q.name)
         for j, c in enumerate(clusters):
             col = 0.0 if ref is None else float(colour_distance(ref, c.lab)) / 40.0
             size_bonus = -0.05 * np.log1p(len(c.points_world) / 500.0)  # prefer larger clusters on ties
             cost[i, j] = col + 0.5 * _shape_cost(q, c) + size_bonus
     rows, cols = linear_sum_assignment(cost)
-    out = {queries[i].name: (int(clusters[j].index),) for i, j in zip(rows, cols, strict=True)}
-    costs = {queries[i].name: float(cost[i, j]) for i, j in zip(rows, cols, strict=True)}
+    out = {single[i].name: (int(clusters[j].index),) for i, j in zip(rows, cols, strict=True)}
+    costs = {single[i].name: float(cost[i, j]) for i, j in zip(rows, cols, strict=True)}
     claimed = {j for v in out.values() for j in v}
-    for i, q in enumerate(queries):
+    manipulated = next((q.name for q in single if q.role == "manipulated"), single[0].name if single else None)
+    for q in queries:
+        if not q.plural:
+            continue
+        like = q.similar_to or manipulated
+        if like not in out:
+            continue
+        ref = clusters[out[like][0]]
+        members = [c for c in clusters if c.index not in claimed and similar_class(
+            ref, c, cfg.group_height_ratio, cfg.group_width_ratio, cfg.group_circularity_step)]
+        members.sort(key=lambda c: float(np.median(c.points_world[:, 1])))  # a stable order: along world y
+        members = members[: q.max_members]
+        if members:
+            out[q.name] = tuple(c.index for c in members)
+            costs[q.name] = 0.0
+            claimed.update(out[q.name])
+    for q in single:
         if q.kind != "deformable" or q.name not in out:
             continue
         lab0 = clusters[out[q.name][0]].lab
@@ -330,17 +370,24 @@ class TabletopSegmenter:
 
     def segment(self, observation: Observation, queries: Sequence[ObjectQuery]) -> tuple[Segment, ...]:
         ts = find_clusters(observation, self.config)
-        amap, costs = assign(queries, ts.clusters, self.config.absorb_colour)
+        amap, costs = assign(queries, ts.clusters, self.config.absorb_colour, self.config)
         self.last_scene = TableScene(ts.plane, ts.clusters, ts.table_xy_bounds_m, amap, costs)
         H, W = observation.depth_m.shape
         segs = []
         for q in queries:
             if q.name not in amap:
                 continue
+            score = float(1.0 / (1.0 + max(costs[q.name], 0.0)))
+            if q.plural:
+                for k, j in enumerate(amap[q.name]):
+                    mask = np.zeros(H * W, bool)
+                    mask[ts.clusters[j].pixel_index] = True
+                    segs.append(Segment(q.name, mask.reshape(H, W), score, member=k))
+                continue
             mask = np.zeros(H * W, bool)
             for j in amap[q.name]:
                 mask[ts.clusters[j].pixel_index] = True
-            segs.append(Segment(q.name, mask.reshape(H, W), float(1.0 / (1.0 + max(costs[q.name], 0.0)))))
+            segs.append(Segment(q.name, mask.reshape(H, W), score))
         return tuple(segs)
 
 
@@ -354,8 +401,9 @@ MaskPredictor = Callable[[np.ndarray, tuple[float, float, float, float]], np.nda
 class FoundationSegmenter:
     """Open-vocabulary segmentation from a text-prompted detector and a box-prompted mask model.
 
-    For each query, the best-scoring box is turned into a mask; pixels with no valid depth are dropped (the
-    mask feeds 3D steps). Build one with :func:`load_grounded_sam2` or pass your own callables.
+    For each query, the best-scoring box is turned into a mask (for a plural group query, every box above
+    ``min_score`` that is not the box of another query, one member each); pixels with no valid depth are
+    dropped (the mask feeds 3D steps). Build one with :func:`load_grounded_sam2` or pass your own callables.
     """
 
     def __init__(self, detector: Detector, mask_predictor: MaskPredictor, min_score: float = 0.25):
@@ -364,17 +412,45 @@ class FoundationSegmenter:
     def segment(self, observation: Observation, queries: Sequence[ObjectQuery]) -> tuple[Segment, ...]:
         prompts = [q.name for q in queries]
         best: dict[int, tuple[tuple[float, float, float, float], float]] = {}
+        group: dict[int, list[tuple[tuple[float, float, float, float], float]]] = {}
         for qi, box, score in self.detector(observation.rgb, prompts):
-            if score >= self.min_score and (qi not in best or score > best[qi][1]):
-                best[qi] = (tuple(float(v) for v in box), float(score))
+            box = tuple(float(v) for v in box)
+            if score < self.min_score:
+                continue
+            if queries[qi].plural:
+                group.setdefault(qi, []).append((box, float(score)))
+            elif qi not in best or score > best[qi][1]:
+                best[qi] = (box, float(score))
         out = []
         valid = np.isfinite(observation.depth_m)
-        for qi, (box, score) in sorted(best.items()):
+
+        def mask_of(box):
             m = np.asarray(self.mask_predictor(observation.rgb, box), bool)
             if m.shape != valid.shape:
                 raise PerceptionError(f"mask predictor returned shape {m.shape}, expected {valid.shape}")
-            out.append(Segment(prompts[qi], m & valid, score))
+            return m & valid
+
+        for qi, (box, score) in sorted(best.items()):
+            out.append(Segment(prompts[qi], mask_of(box), score))
+        taken = [b for b, _ in best.values()]
+        for qi, hits in sorted(group.items()):
+            k = 0
+            for box, score in sorted(hits, key=lambda h: -h[1]):
+                if any(_iou(box, t) > 0.5 for t in taken) or k >= queries[qi].max_members:
+                    continue
+                taken.append(box)
+                out.append(Segment(prompts[qi], mask_of(box), score, member=k))
+                k += 1
         return tuple(out)
+
+
+def _iou(a: tuple[float, float, float, float], b: tuple[float, float, float, float]) -> float:
+    """Intersection over union of two xyxy boxes."""
+    w = max(0.0, min(a[2], b[2]) - max(a[0], b[0]))
+    h = max(0.0, min(a[3], b[3]) - max(a[1], b[1]))
+    inter = w * h
+    union = (a[2] - a[0]) * (a[3] - a[1]) + (b[2] - b[0]) * (b[3] - b[1]) - inter
+    return inter / union if union > 0 else 0.0
 
 
 def load_grounded_sam2(checkpoint_dir: str | Path, device: str = "cpu") -> FoundationSegmenter:
