@@ -38,6 +38,9 @@ class PerceptionConfig(BaseModel):
     icp: bool = True
     max_table_offset_m: float = Field(0.005, ge=0)  # a larger |plane z| is reported
     max_table_tilt_deg: float = Field(2.0, ge=0)
+    # Median of the depth over this many pixels square, within each object's mask, before fitting: the hull
+    # extremes of raw D435-like noise (sigma 2-3 mm) make boxes about 1 cm too long along the view.
+    depth_median_px: int = Field(5, ge=0)
 
 
 @dataclass(frozen=True)
@@ -86,6 +89,46 @@ class PerceivedScene:
             "rope_free_end_m": {k: [round(x, 4) for x in v] for k, v in self.rope_free_end.items()},
             "warnings": list(self.warnings),
         }
+
+
+def masked_median_depth(depth_m: np.ndarray, mask: np.ndarray, k: int = 5) -> np.ndarray:
+    """Depth (H, W) where each masked pixel takes the median of the valid masked depths in its k x k window.
+
+    Only the object's own pixels enter its median, so edges do not pull points towards the background; outside
+    the mask the depth is unchanged. On a planar face the median of a depth ramp is unbiased.
+    """
+    out = np.array(depth_m, float, copy=True)
+    if k < 2 or not mask.any():
+        return out
+    rows, cols = np.nonzero(mask)
+    r0, r1, c0, c1 = rows.min(), rows.max() + 1, cols.min(), cols.max() + 1
+    h = k // 2
+    crop = np.where(mask[r0:r1, c0:c1] & np.isfinite(out[r0:r1, c0:c1]) & (out[r0:r1, c0:c1] > 0),
+                    out[r0:r1, c0:c1], np.nan)
+    padded = np.pad(crop, h, constant_values=np.nan)
+    win = np.lib.stride_tricks.sliding_window_view(padded, (2 * h + 1, 2 * h + 1))  # (h, w, k, k)
+    sel = mask[r0:r1, c0:c1]
+    med = np.nanmedian(win[sel].reshape(int(sel.sum()), -1), axis=1)
+    block = out[r0:r1, c0:c1]
+    block[sel] = np.where(np.isfinite(crop[sel]), med, block[sel])
+    return out
+
+
+def object_points(observation: Observation, mask: np.ndarray, median_px: int) -> np.ndarray:
+    """World points (N, 3) of the valid masked pixels, the depth first median-filtered within the mask."""
+    import warnings as _w
+
+    with _w.catch_warnings():
+        _w.simplefilter("ignore", RuntimeWarning)  # all-NaN windows keep their raw depth
+        depth = masked_median_depth(observation.depth_m, mask, median_px)
+    rows, cols = np.nonzero(mask)
+    z = depth[rows, cols]
+    ok = np.isfinite(z) & (z > 0)
+    K = observation.camera.intrinsics
+    u, v = cols[ok] + 0.5, rows[ok] + 0.5  # pixel centres, as Observation.points_world
+    Pc = np.column_stack([(u - K.cx) * z[ok] / K.fx, (v - K.cy) * z[ok] / K.fy, z[ok]])
+    T = observation.camera.T
+    return Pc @ T[:3, :3].T + T[:3, 3]
 
 
 def identify_objects(observation: Observation, vlm: VLMBackend | None) -> tuple[ObjectsAnswer, str]:
@@ -169,7 +212,8 @@ def perceive(observation: Observation, vlm: VLMBackend | None = None, config: Pe
     masks, meshes, parts, fits, free_ends = {}, {}, {}, {}, {}
     t_rec = t_part = t_phys = 0.0
     for q, seg, name in items:
-        pts = P_all[seg.mask.ravel()]
+        pts = object_points(observation, seg.mask, cfg.depth_median_px) if cfg.depth_median_px >= 2 else \
+            P_all[seg.mask.ravel()]
         pts = pts[np.isfinite(pts[:, 2])]
         masks[name] = seg.mask
         t = time.perf_counter()
