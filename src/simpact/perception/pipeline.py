@@ -220,7 +220,9 @@ def perceive(observation: Observation, vlm: VLMBackend | None = None, config: Pe
         phys = physical_parameters(q, vlm, observation.rgb, observation.instruction)
         t_phys += time.perf_counter() - t
         clamps.extend(phys.clamps)
-        shift = np.array([0.0, 0.0, -dz])
+        # Re-reference to the table top under this object (the reconstruction stood it on exactly this height),
+        # so every object's bottom is at z = 0 in the scene even on a slightly tilted fitted plane.
+        shift = np.array([0.0, 0.0, -float(np.median(plane.z_at(pts[:, :2])))])
         if q.kind == "rigid":
             t = time.perf_counter()
             fit = rec.reconstruct(pts, q.shape, plane, cam_pos, None)
