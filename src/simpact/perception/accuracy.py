@@ -118,7 +118,10 @@ def compare(scene: SceneSpec, truth: Mapping[str, Mapping], distractors_xy_m: Ma
             if rec["shape"] == "box" and o.shape in ("box", "mesh"):
                 gs = np.asarray(rec["size_m"], float)
                 period = 90.0 if abs(gs[0] - gs[1]) < 0.05 * max(gs[0], gs[1]) else 180.0
-                yaw = yaw_error_deg(geo.quat_to_rpy(np.array(o.pose.quat_wxyz))[2],
+                es = np.asarray(o.size_m, float)
+                # The same box with its x/y labels swapped is the same box turned by 90 degrees.
+                swap = np.pi / 2 if (es[0] > es[1]) != (gs[0] > gs[1]) and period == 180.0 else 0.0
+                yaw = yaw_error_deg(geo.quat_to_rpy(np.array(o.pose.quat_wxyz))[2] + swap,
                                     geo.quat_to_rpy(np.array(rec["pose"].quat_wxyz))[2], period)
             out.append(ObjectError(n, en, position_m=pos, yaw_deg=yaw, size_rel=size))
         else:
