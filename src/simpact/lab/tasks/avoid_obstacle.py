@@ -34,6 +34,7 @@ BOX_MOVE_MAX_M = 0.01
 PUSH_Z_M = 0.02  # TCP height while pushing: the jaws touch the bottle 1-6 cm above the table
 CRADLE_W_M = 0.04  # jaw opening while pushing: the bottle sits between the two fingertips
 TRAVEL_Z_M = 0.28
+PALM_HALF_M = 0.1  # the palm spans +-10 cm across the push line, 6-12 cm above the table while pushing
 ORANGE = np.array([0.95, 0.5, 0.1])
 
 
@@ -81,25 +82,24 @@ class AvoidObstacle(TaskWorld):
                         mass_kg=float(rng.uniform(0.6, 1.5)), friction=float(rng.uniform(0.5, 0.7)),
                         rgba=(*np.clip(np.array([0.8, 0.78, 0.72]) + rng.normal(0, 0.03, 3), 0, 1), 1.0)),
         ]
-        self._route_hint = (start, goal, mid)
         occupied = [(*mid, float(np.hypot(bs[0], bs[1]) / 2))]
-        for p in self._route(start, goal, mid, float(np.hypot(bs[0], bs[1]) / 2), diam / 2)[0]:
-            occupied.append((float(p[0]), float(p[1]), 0.07))
-        via = self._route(start, goal, mid, float(np.hypot(bs[0], bs[1]) / 2), diam / 2)[1]
-        for a, b in ((start, via), (via, goal)):
-            for s in np.linspace(0, 1, 8):
-                occupied.append((*(a + s * (b - a)), 0.06))
+        route = self._route(start, goal, mid, float(np.hypot(bs[0], bs[1]) / 2), diam / 2)[0]
+        for a, b in zip(route[:-1], route[1:]):  # keep the pushes' swept band free
+            for s in np.linspace(-0.2, 1, 10):
+                occupied.append((*(a + s * (b - a)), 0.08))
         objects += distractors(rng, occupied, x_range=(0.3, 0.72), y_range=(-0.3, 0.3))
         grip = GripperSpec(start=Pose(position=(0.35, 0.0, 0.3), quat_wxyz=down_quat()), start_width_m=0.08)
         return SceneSpec(objects=tuple(objects), gripper=grip, cameras=(cam,))
 
     @staticmethod
     def _route(start, goal, box_xy, box_r: float, bottle_r: float):
-        """Bottle-centre waypoints start -> via -> goal passing the box on the side toward the camera."""
+        """Bottle-centre waypoints of a U around the box: sideways off the line, along it past the box, and back
+        sideways onto the goal; the offset lets the gripper's 20 cm palm (which spans the push line) clear the
+        box too. The U opens away from the camera, where the workspace has room."""
         d = (goal - start) / np.linalg.norm(goal - start)
-        n = np.array([d[1], -d[0]])  # right of the line, seen from above: toward +x for a push to +y
-        via = box_xy + n * (box_r + bottle_r + 0.05)
-        return [start, via, goal], via
+        n = np.array([-d[1], d[0]])  # left of the line seen from above: away from the camera for a push to +y
+        off = box_r + PALM_HALF_M + 0.01
+        return [start, start + n * off, goal + n * off, goal], start + n * off
 
     # --- success -----------------------------------------------------------------------------------------
     def verdict(self) -> Verdict:
@@ -136,7 +136,7 @@ class AvoidObstacle(TaskWorld):
         for a, b in zip(points[:-1], points[1:]):
             e = (b - a) / np.linalg.norm(b - a)
             yaw = float(np.arctan2(e[1], e[0]))
-            p0 = a - e * (lead + 0.03)
+            p0 = a - e * (lead + 0.05)
             p1 = b - e * lead
             back = p1 - e * 0.05
             dur = float(np.linalg.norm(b - a) / 0.08)
@@ -152,7 +152,7 @@ class AvoidObstacle(TaskWorld):
         return start, goal, self.object_pose("box").p[:2], float(np.hypot(box.size_m[0], box.size_m[1]) / 2)
 
     def reference_solution(self) -> list[Waypoint]:
-        """Two pushes at low height: past the box's camera-side flank, then on to the target."""
+        """Three pushes at low height around the box's far side (a U), then onto the target."""
         start, goal, box_xy, box_r = self._layout()
         r = self.scene.object("orange_bottle").size_m[0] / 2
         points, _ = self._route(start, goal, box_xy, box_r, r)
