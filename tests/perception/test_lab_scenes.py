@@ -1,7 +1,7 @@
 """Perception on lab observations (development seeds only): every task object found within tolerance, no
 distractor in the scene, and the perceived scene at rest in the simulator (nothing floats or interpenetrates)."""
 
-from functools import lru_cache
+from functools import cache
 
 import numpy as np
 import pytest
@@ -17,7 +17,7 @@ SIZE_TOL_REL = 0.15
 REST_DRIFT_M = 0.003
 
 
-@lru_cache(maxsize=None)
+@cache
 def _perceived(task: str, seed: int):
     with make(task, seed) as world:
         obs = world.observe()

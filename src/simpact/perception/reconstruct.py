@@ -256,7 +256,8 @@ class PrimitiveReconstructor:
         if self.icp and shape in ("box", "cylinder", "sphere", "open_box"):
             model = _surface_samples("box" if shape == "open_box" else shape, size)
             # Observed points into the model frame: T_model_obs = inv(T) first, refined.
-            T_mo, rmse = icp_point_to_point(P, model, geo.invert_transform(T), max_iterations=15, upright=True)
+            src = P if len(P) <= 2500 else P[np.random.default_rng(0).choice(len(P), 2500, replace=False)]
+            T_mo, rmse = icp_point_to_point(src, model, geo.invert_transform(T), max_iterations=15, upright=True)
             T_new = geo.invert_transform(T_mo)
             if np.linalg.norm(T_new[:3, 3] - T[:3, 3]) < 0.02:  # a refinement, not a jump to another fit
                 T = T_new

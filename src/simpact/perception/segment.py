@@ -66,7 +66,8 @@ class Plane:
 
 def _svd_plane(P: np.ndarray) -> tuple[np.ndarray, float]:
     c = P.mean(0)
-    n = np.linalg.svd(P - c, full_matrices=False)[2][-1]
+    Q = P - c
+    n = np.linalg.eigh(Q.T @ Q)[1][:, 0]  # smallest-eigenvalue direction: the SVD's last row, 50x cheaper
     if n[2] < 0:
         n = -n
     return n, float(n @ c)
@@ -250,7 +251,10 @@ def find_clusters(obs: Observation, cfg: SegmenterConfig) -> TableScene:
         return TableScene(plane, (), bounds)
     lab = rgb_to_lab(obs.rgb.reshape(-1, 3)[pix].astype(float))
     key = np.floor(A / cfg.voxel_m).astype(np.int64)
-    _, vox_of, counts = np.unique(key, axis=0, return_inverse=True, return_counts=True)
+    key -= key.min(0)
+    span = key.max(0) + 1
+    flat = (key[:, 0] * span[1] + key[:, 1]) * span[2] + key[:, 2]  # one int per voxel: 1-D unique is fast
+    _, vox_of, counts = np.unique(flat, return_inverse=True, return_counts=True)
     vox_of = vox_of.ravel()
     nv = len(counts)
     centre = np.zeros((nv, 3))
