@@ -11,6 +11,7 @@ from simpact import __version__
 
 # (module, attribute) of every subcommand; imported lazily so `simpact --help` stays fast.
 _COMMANDS = {
+    "lab": ("simpact.cli.lab", "lab"),
     "rollout": ("simpact.cli.rollout", "rollout"),
 }
 
