@@ -38,6 +38,14 @@ PALM_HALF_M = 0.1  # the palm spans +-10 cm across the push line, 6-12 cm above 
 ORANGE = np.array([0.95, 0.5, 0.1])
 
 
+def _half_width(size_m, yaw: float, direction) -> float:
+    """Half the box footprint's extent across ``direction`` (xy): how far it reaches sideways from the line."""
+    d = np.asarray(direction, float) / np.linalg.norm(direction)
+    n = np.array([-d[1], d[0]])
+    ax, ay = np.array([np.cos(yaw), np.sin(yaw)]), np.array([-np.sin(yaw), np.cos(yaw)])
+    return float(size_m[0] / 2 * abs(n @ ax) + size_m[1] / 2 * abs(n @ ay))
+
+
 def table_point(camera: CameraSpec, u: float, v: float) -> np.ndarray:
     """The table point (z = 0, world frame) seen at pixel (u, v)."""
     K, T = camera.intrinsics, camera.T
@@ -67,23 +75,24 @@ class AvoidObstacle(TaskWorld):
     def build_scene(self, rng: np.random.Generator) -> SceneSpec:
         cam = tripod_camera(rng)
         diam, h = float(rng.uniform(0.06, 0.07)), float(rng.uniform(0.15, 0.2))
-        start = np.array([rng.uniform(0.34, 0.4), rng.uniform(-0.2, -0.1)])
+        start = np.array([rng.uniform(0.41, 0.45), rng.uniform(-0.2, -0.1)])
         goal = table_point(cam, *GOAL_PIXEL)[:2]
         bs = (float(rng.uniform(0.08, 0.12)), float(rng.uniform(0.08, 0.12)), float(rng.uniform(0.08, 0.14)))
         mid = start + rng.uniform(0.45, 0.55) * (goal - start)
         line_yaw = float(np.arctan2(*(goal - start)[::-1]))
+        box_yaw = line_yaw + float(rng.uniform(-0.4, 0.4))
         objects = [
             RigidObject(name="orange_bottle", shape="cylinder", size_m=(diam, diam, h),
                         pose=Pose.from_xyz_rpy((*start, h / 2)), mass_kg=float(rng.uniform(0.2, 0.5)),
                         friction=float(rng.uniform(0.3, 0.45)),
                         rgba=(*np.clip(ORANGE + rng.normal(0, 0.035, 3), 0, 1), 1.0)),
             RigidObject(name="box", shape="box", size_m=bs,
-                        pose=Pose.from_xyz_rpy((*mid, bs[2] / 2), yaw=line_yaw + float(rng.uniform(-0.4, 0.4))),
+                        pose=Pose.from_xyz_rpy((*mid, bs[2] / 2), yaw=box_yaw),
                         mass_kg=float(rng.uniform(0.6, 1.5)), friction=float(rng.uniform(0.5, 0.7)),
                         rgba=(*np.clip(np.array([0.8, 0.78, 0.72]) + rng.normal(0, 0.03, 3), 0, 1), 1.0)),
         ]
         occupied = [(*mid, float(np.hypot(bs[0], bs[1]) / 2))]
-        route = self._route(start, goal, mid, float(np.hypot(bs[0], bs[1]) / 2), diam / 2)[0]
+        route = self._route(start, goal, mid, _half_width(bs, box_yaw, goal - start), diam / 2)[0]
         for a, b in zip(route[:-1], route[1:]):  # keep the pushes' swept band free
             for s in np.linspace(-0.2, 1, 10):
                 occupied.append((*(a + s * (b - a)), 0.08))
@@ -92,13 +101,13 @@ class AvoidObstacle(TaskWorld):
         return SceneSpec(objects=tuple(objects), gripper=grip, cameras=(cam,))
 
     @staticmethod
-    def _route(start, goal, box_xy, box_r: float, bottle_r: float):
+    def _route(start, goal, box_xy, box_half: float, bottle_r: float):
         """Bottle-centre waypoints of a U around the box: sideways off the line, along it past the box, and back
         sideways onto the goal; the offset lets the gripper's 20 cm palm (which spans the push line) clear the
         box too. The U opens away from the camera, where the workspace has room."""
         d = (goal - start) / np.linalg.norm(goal - start)
         n = np.array([-d[1], d[0]])  # left of the line seen from above: away from the camera for a push to +y
-        off = box_r + PALM_HALF_M + 0.01
+        off = box_half + PALM_HALF_M + 0.015
         return [start, start + n * off, goal + n * off, goal], start + n * off
 
     # --- success -----------------------------------------------------------------------------------------
@@ -149,13 +158,14 @@ class AvoidObstacle(TaskWorld):
         start = self.object_pose("orange_bottle").p[:2]
         goal = table_point(self.camera, *GOAL_PIXEL)[:2]
         box = self.scene.object("box")
-        return start, goal, self.object_pose("box").p[:2], float(np.hypot(box.size_m[0], box.size_m[1]) / 2)
+        yaw = geo.quat_to_rpy(self.object_pose("box").q)[2]
+        return start, goal, self.object_pose("box").p[:2], _half_width(box.size_m, yaw, goal - start)
 
     def reference_solution(self) -> list[Waypoint]:
         """Three pushes at low height around the box's far side (a U), then onto the target."""
-        start, goal, box_xy, box_r = self._layout()
+        start, goal, box_xy, box_half = self._layout()
         r = self.scene.object("orange_bottle").size_m[0] / 2
-        points, _ = self._route(start, goal, box_xy, box_r, r)
+        points, _ = self._route(start, goal, box_xy, box_half, r)
         return self._push_path(points)
 
     def naive_plan(self) -> list[Waypoint]:
