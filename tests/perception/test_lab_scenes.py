@@ -88,7 +88,7 @@ def test_the_rest_check_catches_an_interpenetrating_scene():
     from simpact.core.types import Pose
     from simpact.sim.mujoco import MujocoSimulator
 
-    p, _, _ = _perceived(names()[0], DEV_SEEDS[0])
+    p, _, _ = _perceived("non_toppling_push", DEV_SEEDS[0])  # two boxes side by side
     scene = p.scene.model_copy(update={"deformables": ()})
     a, b = scene.objects[0], scene.objects[1]
     x = b.pose.position[0] - (b.size_m[0] + a.size_m[0]) / 2 + 0.01
