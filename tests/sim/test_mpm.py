@@ -109,28 +109,47 @@ def test_a_plasticine_block_keeps_its_squeezed_shape(warp):
     assert after < 0.055, f"after release the block is {after:.3f} m long (was {before:.3f} m)"
 
 
-@pytest.mark.xfail(reason="known weak: the Drucker-Prager column spreads nearly flat (about 0-10 deg) at this "
-                          "resolution; see docs/mpm.md", strict=False)
+def flank_angle_deg(x: np.ndarray, ring_m: float = 0.008) -> tuple[float, float]:
+    """(flank slope in degrees, pile height in m) of a heap: the 95th-percentile height in rings of
+    ``ring_m`` (one grid cell) around the heap's axis, fitted by a line between 20 % and 80 % of the height."""
+    rad = np.linalg.norm(x[:, :2] - x[:, :2].mean(axis=0), axis=1)
+    edges = np.arange(0.0, rad.max() + ring_m, ring_m)
+    mid, top = [], []
+    for a, b in zip(edges[:-1], edges[1:]):
+        z = x[(rad >= a) & (rad < b), 2]
+        if len(z) > 3:
+            mid.append(0.5 * (a + b))
+            top.append(np.percentile(z, 95))
+    mid, top = np.array(mid), np.array(top)
+    h = top.max()
+    flank = (top > 0.2 * h) & (top < 0.8 * h)
+    return math.degrees(math.atan(-np.polyfit(mid[flank], top[flank], 1)[0])), float(h)
+
+
 def test_a_sand_column_settles_to_an_angle_of_repose_near_its_friction_angle(warp):
-    """A collapsed sand column's flank slope is 30 deg +- 10 deg; no particle passes through the table."""
-    scene = block_scene(SAND, size=(0.04, 0.04, 0.06), spacing=0.004)
+    """A 6 x 6 x 3 cm Drucker-Prager column (friction angle 30 deg) slumps to flanks of 30 +- 10 deg, stays on
+    the table and inside the grid's walls.
+
+    The column is about as tall as it is wide (aspect ~1): its flanks slump and its top stays, so the flank
+    slope is the repose angle. Taller columns run out dynamically and leave lower slopes in real sand too
+    (Lube et al. 2004). Measured 20-21 deg here, the same at 4, 3 and 2 mm spacing, at cfl 0.2 and with a
+    stickier table (Drucker-Prager flow in a collapse ends below the static repose angle); the tolerance is
+    the +-10 deg the issue asks for. Before the table acted on the z = 0 node layer it was 0-10 deg.
+    """
+    scene = block_scene(SAND, size=(0.06, 0.06, 0.03), spacing=0.004)
     sim = MPMSimulator(scene, MPMConfig(time_scaling="real_time", settle_s=0.0))
-    r = sim.rollout(sim.initial_state(), hold(scene, 0.8, 4), NO_SHOTS)
+    r = sim.rollout(sim.initial_state(), hold(scene, 0.6, 3), NO_SHOTS)
     assert r.ok, r.failure
     x = r.final_state.x_m
     for s in r.snapshots:
         assert s.objects["body"].bbox_min_m[2] >= -sim.problem.spacing_m
-    c = x[:, :2].mean(axis=0)
-    rad = np.linalg.norm(x[:, :2] - c, axis=1)
-    edges = np.arange(0, rad.max() + 0.004, 0.004)
-    top = np.array([x[(rad >= a) & (rad < b), 2].max() if np.any((rad >= a) & (rad < b)) else np.nan
-                    for a, b in zip(edges[:-1], edges[1:])])
-    mid = 0.5 * (edges[:-1] + edges[1:])
-    h = np.nanmax(top)
-    flank = (top > 0.15 * h) & (top < 0.85 * h)
-    slope = np.polyfit(mid[flank], top[flank], 1)[0]
-    angle = math.degrees(math.atan(-slope))
+    grid = sim.make_backend(sim.initial_state(), np.zeros((0, 3))).g
+    wall_lo = grid.origin_m[:2] + 2 * grid.dx_m
+    wall_hi = grid.upper_m[:2] - 2 * grid.dx_m
+    assert np.all(x[:, :2].min(axis=0) > wall_lo + grid.dx_m) and np.all(x[:, :2].max(axis=0) < wall_hi - grid.dx_m)
+    angle, h = flank_angle_deg(x)
     print(f"angle of repose {angle:.1f} deg, pile height {h:.3f} m")
+    assert h < 0.028  # it did slump (the column was 3 cm)
     assert abs(angle - 30.0) <= 10.0, f"angle of repose {angle:.1f} deg"
 
 
@@ -146,13 +165,14 @@ def test_rollouts_are_deterministic_and_states_pickle(warp):
     assert c.ok and c.final_state.time_s > a.final_state.time_s
 
 
-def test_warp_agrees_with_the_numpy_reference_on_a_short_drop(warp):
-    """A plasticine block dropped 1 cm onto the table: Warp (float32) and numpy (float64) agree to 20 um."""
-    scene = block_scene(PLASTICINE, size=(0.03, 0.03, 0.02), z0=0.01)
+@pytest.mark.parametrize("material", [PLASTICINE, SAND], ids=["plasticine", "sand"])
+def test_warp_agrees_with_the_numpy_reference_on_a_short_drop(warp, material):
+    """A plasticine or sand block dropped 2 cm onto the table: Warp (float32) and numpy (float64) agree to 20 um."""
+    scene = block_scene(material, size=(0.03, 0.03, 0.02), z0=0.02)
     out = {}
     for backend in ("warp", "numpy"):
         sim = MPMSimulator(scene, MPMConfig(backend=backend, time_scaling="real_time", settle_s=0.0))
-        r = sim.rollout(sim.initial_state(), hold(scene, 0.06), NO_SHOTS)
+        r = sim.rollout(sim.initial_state(), hold(scene, 0.08), NO_SHOTS)
         assert r.ok, r.failure
         out[backend] = r.final_state.x_m
     moved = np.abs(out["numpy"] - scene.deformables[0].points).max()

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from simpact.sim.mpm.problem import DRUCKER_PRAGER, FIXED_COROTATED, VON_MISES, Grid, Problem
+from simpact.sim.mpm.problem import DRUCKER_PRAGER, FIXED_COROTATED, VON_MISES, Grid, Problem, table_node_layer
 
 OFFSETS = np.array(list(itertools.product(range(3), repeat=3)), dtype=np.int64)  # (27, 3)
 SIGMA_MIN = 1e-4
@@ -238,7 +238,7 @@ class NumpyMPM:
         idx = np.nonzero(act)[0]
         va, xa = v[idx], self.node_x[idx]
         if p.table:
-            hit = xa[:, 2] < -1e-9  # nodes below the plane; a node layer at z = 0 would hold bodies 1 dx up
+            hit = self.node_idx[idx, 2] <= table_node_layer(g)  # the node layer z = 0 and those below it
             n = np.tile([0.0, 0.0, 1.0], (hit.sum(), 1))
             va[hit] = collide(va[hit], np.zeros_like(n), n, p.table_friction)
         for frame, moving in ((self.static, False), (tools, True)):

@@ -82,6 +82,15 @@ class Problem:
     rgba: tuple[tuple[float, float, float, float], ...] = ()
 
 
+def table_node_layer(grid: Grid) -> int:
+    """Index k of the grid's node layer at z = 0 (``make_grid`` puts the table plane on a node layer).
+
+    The table acts on this layer and every layer below it. The index is computed here, in float64, because
+    a float32 comparison of the node height with 0 misses the layer by rounding.
+    """
+    return int(round(-float(grid.origin_m[2]) / grid.dx_m))
+
+
 def effective_material(mat: Material, cfg: MPMConfig, column_height_m: float) -> tuple[float, float, float]:
     """(E, nu, yield stress) used in simulation: E capped at the simulation stiffness, yield scaled with it."""
     E = min(mat.youngs_modulus_pa, cfg.max_sim_youngs_pa)
@@ -222,8 +231,9 @@ def _box_corners(b: Box) -> np.ndarray:
 def make_grid(problem: Problem, x_m: np.ndarray, tool_corners_m: np.ndarray, cfg: MPMConfig) -> Grid:
     """The smallest grid over the particles, the tool where it can reach them, and the containers, + margin.
 
-    The tool counts only below the particles' top plus a margin (above it, it cannot touch them). The table
-    plane z = 0 falls on a node layer. Each axis is capped at ``max_cells_per_axis`` around the particles.
+    The tool counts only below the particles' top plus a margin (above it, it cannot touch them). On the
+    table the sides get an extra margin of the particles' height (room to slump). The table plane z = 0
+    falls on a node layer. Each axis is capped at ``max_cells_per_axis`` around the particles.
     """
     dx = problem.dx_m
     lo, hi = x_m.min(axis=0), x_m.max(axis=0)
@@ -242,8 +252,12 @@ def make_grid(problem: Problem, x_m: np.ndarray, tool_corners_m: np.ndarray, cfg
             pts.append(corners)
     P = np.concatenate(pts)
     m = cfg.grid_margin_cells * dx
-    glo = P.min(axis=0) - m
-    ghi = P.max(axis=0) + m
+    # Material resting on the table can slump sideways by about its own height (a sand column's flanks):
+    # the grid's side walls, 2 cells in from its edge, must not catch it.
+    spread = max(0.0, float(hi[2])) if problem.table and np.any(problem.gravity_m_s2) else 0.0
+    m_xy = np.array([m + spread, m + spread, m])
+    glo = P.min(axis=0) - m_xy
+    ghi = P.max(axis=0) + m_xy
     ghi[2] = min(ghi[2], z_reach + m)
     if problem.table:
         glo[2] = -cfg.grid_margin_cells * dx

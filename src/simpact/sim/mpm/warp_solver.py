@@ -15,7 +15,7 @@ import numpy as np
 
 from simpact._optional import require
 from simpact.sim.mpm.numpy_reference import ToolFrame
-from simpact.sim.mpm.problem import Grid, Problem
+from simpact.sim.mpm.problem import Grid, Problem, table_node_layer
 
 wp = require("warp", "the MPM simulator")
 wp.config.quiet = True
@@ -182,7 +182,7 @@ def p2g_kernel(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), C: wp.arr
 @wp.kernel
 def grid_kernel(grid_m: wp.array3d(dtype=float), grid_mv: wp.array3d(dtype=wp.vec3),
                 grid_v: wp.array3d(dtype=wp.vec3), origin: wp.vec3, dx: float, dt: float, tau_s: float,
-                gravity: wp.vec3, damp: float, table: int, table_mu: float,
+                gravity: wp.vec3, damp: float, table_k: int, table_mu: float,
                 bc: wp.array(dtype=wp.vec3), bR: wp.array(dtype=wp.mat33), bh: wp.array(dtype=wp.vec3),
                 bv: wp.array(dtype=wp.vec3), bw: wp.array(dtype=wp.vec3), bmu: wp.array(dtype=float),
                 bface: wp.array(dtype=wp.int32), shape: wp.vec3i):
@@ -192,7 +192,7 @@ def grid_kernel(grid_m: wp.array3d(dtype=float), grid_mv: wp.array3d(dtype=wp.ve
     if m > 0.0:
         vel = (grid_mv[i, j, k] / m + dt * gravity) * damp
         xi = origin + dx * wp.vec3(float(i), float(j), float(k))
-        if table != 0 and xi[2] < -1.0e-9:
+        if k <= table_k:
             vel = collide(vel, wp.vec3(0.0), wp.vec3(0.0, 0.0, 1.0), table_mu)
         for b in range(bc.shape[0]):
             c = bc[b] + bv[b] * tau_s
@@ -360,12 +360,13 @@ class WarpMPM:
         dx = float(self.g.dx_m)
         damp = float(np.exp(-p.damping_per_s * dt))
         table = int(p.table)
+        table_k = table_node_layer(self.g) if p.table else -1
         for k in range(n_substeps):
             tau_s = float(k * dt)
             self._p2g(dt)
             wp.launch(grid_kernel, dim=self.g.shape,
                       inputs=[self.grid_m, self.grid_mv, self.grid_v, self.origin, dx, dt, tau_s, self.gravity, damp,
-                              table, float(p.table_friction), self.bc, self.bR, self.bh, self.bv, self.bw, self.bmu,
+                              table_k, float(p.table_friction), self.bc, self.bR, self.bh, self.bv, self.bw, self.bmu,
                               self.bface, self.shape], device=d)
             wp.launch(g2p_kernel, dim=self.n,
                       inputs=[self.x, self.v, self.C, self.F, self.tau, self.plastic, self.model, self.mu, self.lam,
