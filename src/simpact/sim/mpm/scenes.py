@@ -81,17 +81,23 @@ def sweeping_scene(beans_center_xy_m=(0.5, 0.06), beans_size_m=(0.08, 0.06, 0.01
 
 
 def sweep_plan(beans_center_xy_m=(0.5, 0.06), beans_size_m=(0.08, 0.06, 0.015), box_center_xy_m=(0.5, -0.1),
-               box_size_y_m: float = 0.1, wall_height_m: float = 0.01, duration_s: float = 1.0) -> list[Waypoint]:
-    """Lower the closed paddle behind the beans and push them along -y into the box, then lift."""
-    x = beans_center_xy_m[0]
+               box_size_y_m: float = 0.1, wall_height_m: float = 0.01, duration_s: float = 1.0,
+               stroke_offsets_x_m: tuple[float, ...] = (0.0, -0.03, 0.03)) -> list[Waypoint]:
+    """Overlapping strokes with the closed paddle (8 cm wide along x): each lowers behind the beans, pushes
+    them along -y up to the box's near wall, rises over it while pushing on, and lifts. The first stroke is
+    centred on the beans; the side strokes (offsets along x) collect what spilled around the paddle's ends."""
     y_behind = beans_center_xy_m[1] + beans_size_m[1] / 2 + 0.015
     y_wall = box_center_xy_m[1] + box_size_y_m / 2 + 0.012
     y_end = box_center_xy_m[1]
     q = _tcp_quat(0.0)
+    z_push, z_up = 0.0095, 0.06
 
-    def wp(y, z, w=0.0, d=duration_s):
-        return Waypoint(pose=Pose(position=(x, y, z), quat_wxyz=q), gripper_width_m=w, duration_s=d)
+    def wp(x, y, z, d=duration_s):
+        return Waypoint(pose=Pose(position=(x, y, z), quat_wxyz=q), gripper_width_m=0.0, duration_s=d)
 
-    # Push along the table up to the box's near wall, then rise over the wall while pushing on.
-    return [wp(y_behind, 0.06), wp(y_behind, 0.0095), wp(y_wall, 0.0095, d=2 * duration_s),
-            wp(y_end, 0.0095 + wall_height_m, d=duration_s), wp(y_end, 0.06)]
+    out: list[Waypoint] = []
+    for dx in stroke_offsets_x_m:
+        x = beans_center_xy_m[0] + dx
+        out += [wp(x, y_behind, z_up), wp(x, y_behind, z_push), wp(x, y_wall, z_push, d=2 * duration_s),
+                wp(x, y_end, z_push + wall_height_m), wp(x, y_end, z_up)]
+    return out
