@@ -1,0 +1,161 @@
+"""The structured request context (docs: /work/briefs/context_format.md) and the images that go with it.
+
+``scene_context`` describes the perceived scene as the VLM sees it (gripper, workspace, each object's pose and
+bounding-box size, deformables' keypoints); ``rollout_entry`` wraps the paper's rollout context of one proposal
+with its proposal, initial snapshot, verdict and error. ``Figures`` collects the images of one request, downscaled
+to a maximum side, and names them fig_0.png, fig_1.png, ... in the order the text mentions them.
+Positions are metres in the world frame (z up, table top z = 0), quaternions (w, x, y, z), floats rounded to 4.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import numpy as np
+
+from simpact.actions.primitives import ActionProposal
+from simpact.core import geometry as geo
+from simpact.core.observation import Observation
+from simpact.core.scene import DeformableObject, SceneSpec
+from simpact.core.types import GripperState
+from simpact.sim.context import rollout_context
+from simpact.sim.protocol import Rollout, Snapshot, voxel_downsample
+
+CENTERLINE_POINTS = 20  # pd ropes: about this many ordered points along the centreline
+KEYPOINT_VOXEL_M = 0.02
+_PERCEPTION_ROLES = {"manipulated": "target", "support": "support", "obstacle": "obstacle", "reference": "reference"}
+
+
+def _r(v, nd: int = 4) -> list[float]:
+    return [round(float(x), nd) for x in np.asarray(v, float).ravel()]
+
+
+def _centerline(points_m: np.ndarray) -> list[list[float]]:
+    P = np.asarray(points_m, float)
+    k = max(1, len(P) // CENTERLINE_POINTS)
+    idx = list(range(0, len(P), k))
+    if idx[-1] != len(P) - 1:
+        idx.append(len(P) - 1)
+    return [_r(P[i]) for i in idx]
+
+
+def _deformable_context(d: DeformableObject, free_end: int | None) -> dict[str, Any]:
+    P = d.points
+    out: dict[str, Any] = {
+        "kind": "deformable", "solver": d.solver, "material": d.material.model, "position": _r(P.mean(axis=0)),
+        "keypoints": [_r(k) for k in voxel_downsample(P, KEYPOINT_VOXEL_M)],
+        "bbox": {"min": _r(P.min(axis=0)), "max": _r(P.max(axis=0))},
+    }
+    if d.solver == "pd":
+        out["centerline"] = _centerline(P)
+        out["ends"] = [_r(P[0]), _r(P[-1])]
+        if free_end is not None:
+            out["free_end"] = int(free_end)
+    return out
+
+
+def scene_context(scene: SceneSpec, observation: Observation | None = None, *,
+                  roles: Mapping[str, str] | None = None, free_ends: Mapping[str, int] | None = None) -> dict[str, Any]:
+    """The "scene" context: gripper (from the observation's proprioception, else the scene's start), workspace,
+    table height and every object; ``roles`` maps object names to target/support/obstacle/reference."""
+    g = observation.gripper if observation is not None else GripperState(pose=scene.gripper.start,
+                                                                         width_m=scene.gripper.start_width_m)
+    objects: dict[str, Any] = {}
+    for o in scene.objects:
+        objects[o.name] = {
+            "kind": "rigid", "shape": o.shape, "position": _r(o.pose.position), "orientation": _r(o.pose.quat_wxyz),
+            "yaw": round(float(geo.quat_to_rpy(o.pose.q)[2]), 4), "size": _r(o.size_m),
+        }
+    for d in scene.deformables:
+        objects[d.name] = _deformable_context(d, (free_ends or {}).get(d.name))
+    ws = observation.workspace if observation is not None else scene.workspace
+    ctx: dict[str, Any] = {
+        "gripper": {"position": _r(g.pose.position), "orientation": _r(g.pose.quat_wxyz), "width": round(g.width_m, 4)},
+        "workspace": {k: _r(v) for k, v in ws.as_context().items()},
+        "table_z": 0.0,
+        "objects": objects,
+    }
+    if roles:
+        ctx["object_roles"] = {n: r for n, r in roles.items() if n in objects}
+    return ctx
+
+
+def perceived_roles(perceived: Any) -> dict[str, str]:
+    """Object roles from a ``PerceivedScene`` (its diagnostics), mapped onto the context's vocabulary."""
+    out = {}
+    for o in getattr(perceived, "objects", ()):
+        out[o.name] = _PERCEPTION_ROLES.get(getattr(o, "role", ""), "reference")
+    return out
+
+
+def perceived_free_ends(perceived: Any) -> dict[str, int]:
+    """Perception orders rope particles so that particle 0 is the free end it identified."""
+    return {name: 0 for name in getattr(perceived, "rope_free_end", {})}
+
+
+class Figures:
+    """The images of one request, downscaled to ``max_side_px`` and named fig_0.png, fig_1.png, ... in order."""
+
+    def __init__(self, max_side_px: int, memo: dict[int, tuple[Any, Any]] | None = None):
+        self.max_side_px = max_side_px
+        self.images: list[np.ndarray] = []
+        self.names: list[str] = []
+        self._memo = memo if memo is not None else {}  # id(image) -> (image, downscaled), shared across requests
+
+    def add(self, image: np.ndarray | None) -> str | None:
+        if image is None:
+            return None
+        from simpact.vlm.images import downscale
+
+        hit = self._memo.get(id(image))
+        if hit is None or hit[0] is not image:
+            hit = self._memo[id(image)] = (image, downscale(image, self.max_side_px))
+        name = f"fig_{len(self.images)}.png"
+        self.images.append(hit[1])
+        self.names.append(name)
+        return name
+
+
+def _snapshot_context(s: Snapshot, ropes: set[str], shot: str | None, names: Sequence[str]) -> dict[str, Any]:
+    d = s.to_context(shot)
+    d["objects"] = {n: o for n, o in d["objects"].items() if n in names}
+    for n in ropes & set(d["objects"]):
+        P = s.objects[n].particles_m
+        if P is not None and len(P) >= 2:
+            d["objects"][n]["centerline"] = _centerline(P)
+    return d
+
+
+def proposal_json(proposal: ActionProposal) -> dict[str, Any]:
+    """The paper's proposal JSON: description and action dicts (type, parameters, reasoning)."""
+    return {"description": proposal.description,
+            "action_sequence": [a.model_dump(mode="json") for a in proposal.action_sequence]}
+
+
+def rollout_entry(index: int, proposal: ActionProposal | None, rollout: Rollout | None, scene: SceneSpec, *,
+                  verdict: Mapping[str, Any] | None = None, error: str | None = None, timestamp: str = "",
+                  figures: Figures | None = None, final_only: bool = False) -> dict[str, Any]:
+    """One RolloutEntry. Screenshots go into ``figures`` (when given) and are named by their fig_i.png there;
+    ``final_only`` attaches only the last snapshot's screenshot (judge, select)."""
+    entry: dict[str, Any] = {
+        "index": index,
+        "proposal": proposal_json(proposal) if proposal is not None else None,
+        "context": None, "initial": None,
+        "verdict": dict(verdict) if verdict is not None else None,
+        "error": error,
+    }
+    if rollout is None:
+        return entry
+    names = scene.object_names
+    ropes = {d.name for d in scene.deformables if d.solver == "pd"}
+    ctx = rollout_context(rollout, names, timestamp=timestamp or "0", screenshots=False)
+    snaps = []
+    for i, s in enumerate(rollout.snapshots):
+        want = figures is not None and (not final_only or i == len(rollout.snapshots) - 1)
+        shot = figures.add(s.screenshot) if want else None
+        snaps.append(_snapshot_context(s, ropes, shot, names))
+    ctx["snapshots"] = snaps
+    entry["context"] = ctx
+    entry["initial"] = _snapshot_context(rollout.initial, ropes, None, names)
+    return entry

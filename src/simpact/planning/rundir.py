@@ -1,0 +1,296 @@
+"""The run directory: everything a planning run does, written as it goes, and the journal that resumes it.
+
+Layout::
+
+    run.json                      created time (the rollouts' timestamp), planner name, status
+    observation/                  Observation.save
+    scene/scene.json              the perceived (or given) scene
+    calls/NNNN_<role>/            request.json (system, text, image names, schema name, role, key),
+                                  fig_i.png, reply.json (text, parsed, tokens, latency, model) or error.json
+    rollouts/NNNN/                write_rollout_dir output, key.txt, rollout.pkl (to resume)
+    plan.json, result.json        the final plan and the run summary
+
+Resuming: a VLM call is keyed by the sha256 of its request (system, text, images, schema; as
+``simpact.vlm.request_key``) plus how many times that same request was made before in the run, so that repeated
+identical sampling calls stay distinct; a finished call is answered from ``reply.json`` without calling the
+backend. A rollout is keyed by the hash of scene + waypoints + record options and reloaded from ``rollout.pkl``.
+Nothing written here contains an API key: every text passes through the key redactor.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import pickle
+import threading
+import time
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from PIL import Image
+
+from simpact.core.observation import Observation
+from simpact.core.scene import SceneSpec
+from simpact.core.types import Waypoint
+from simpact.sim.context import write_rollout_dir
+from simpact.sim.protocol import RecordOptions, Rollout
+from simpact.vlm.backends._common import redact
+from simpact.vlm.cache import request_key
+from simpact.vlm.protocol import VLMReply, VLMRequest
+
+
+def _atomic_write(path: Path, data: str | bytes) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp")
+    if isinstance(data, bytes):
+        tmp.write_bytes(data)
+    else:
+        tmp.write_text(data, encoding="utf-8")
+    os.replace(tmp, path)
+
+
+def _json(obj: Any) -> str:
+    return redact(json.dumps(obj, indent=1, default=_default))
+
+
+def _default(o: Any) -> Any:
+    if hasattr(o, "tolist"):
+        return o.tolist()
+    if hasattr(o, "model_dump"):
+        return o.model_dump(mode="json")
+    return str(o)
+
+
+def rollout_key(scene: SceneSpec, waypoints: Sequence[Waypoint], record: RecordOptions) -> str:
+    """sha256 of the scene JSON, the waypoints and the record options: equal keys give equal rollouts."""
+    h = hashlib.sha256()
+    h.update(scene.model_dump_json().encode())
+    h.update(json.dumps([w.model_dump(mode="json") for w in waypoints]).encode())
+    h.update(json.dumps(asdict(record), default=str).encode())
+    return h.hexdigest()
+
+
+class RunDir:
+    """One run's directory. Safe to use from several threads (calls are numbered under a lock)."""
+
+    def __init__(self, root: str | Path, planner: str = ""):
+        self.root = Path(root)
+        self.root.mkdir(parents=True, exist_ok=True)
+        self._lock = threading.Lock()
+        meta_path = self.root / "run.json"
+        if meta_path.exists():
+            self.meta = json.loads(meta_path.read_text())
+            self.resumed = True
+        else:
+            self.meta = {"created": time.strftime("%Y%m%d_%H%M%S"), "planner": planner, "status": "running"}
+            _atomic_write(meta_path, json.dumps(self.meta, indent=1))
+            self.resumed = False
+        self._calls: dict[str, Path] = {}
+        self._images: dict[str, Path] = {}
+        self._next_call = 0
+        self._seen: dict[str, int] = {}
+        for d in sorted((self.root / "calls").glob("[0-9]*_*")) if (self.root / "calls").is_dir() else []:
+            self._next_call = max(self._next_call, int(d.name.split("_", 1)[0]) + 1)
+            if (d / "reply.json").is_file():
+                try:
+                    self._calls[json.loads((d / "reply.json").read_text())["key"]] = d
+                except (ValueError, KeyError):
+                    pass
+        self._rollouts: dict[str, Path] = {}
+        self._next_rollout = 0
+        for d in sorted((self.root / "rollouts").glob("[0-9]*")) if (self.root / "rollouts").is_dir() else []:
+            self._next_rollout = max(self._next_rollout, int(d.name) + 1)
+            if (d / "rollout.pkl").is_file() and (d / "key.txt").is_file():
+                self._rollouts[(d / "key.txt").read_text().strip()] = d
+
+    @property
+    def timestamp(self) -> str:
+        """The run's creation time: every rollout context of the run carries it, so resumed prompts match."""
+        return str(self.meta["created"])
+
+    def set_status(self, status: str) -> None:
+        self.meta["status"] = status
+        _atomic_write(self.root / "run.json", json.dumps(self.meta, indent=1))
+
+    # --- inputs ------------------------------------------------------------------------------------------
+    def save_observation(self, observation: Observation, name: str = "observation") -> Path:
+        d = self.root / name
+        if not (d / "robot.json").exists():
+            observation.save(d)
+        return d
+
+    def load_scene(self, name: str = "scene") -> SceneSpec | None:
+        p = self.root / name / "scene.json"
+        return SceneSpec.load(p) if p.is_file() else None
+
+    def save_scene(self, scene: SceneSpec, name: str = "scene", extra: dict | None = None) -> Path:
+        p = self.root / name / "scene.json"
+        _atomic_write(p, scene.model_dump_json(indent=1))
+        if extra:
+            _atomic_write(p.with_name("perception.json"), _json(extra))
+        return p
+
+    # --- VLM calls ---------------------------------------------------------------------------------------
+    def call_key(self, request: VLMRequest, backend: str, model: str) -> str:
+        base = request_key(request, backend, model)
+        with self._lock:
+            n = self._seen.get(base, 0)
+            self._seen[base] = n + 1
+        return f"{base}#{n}"
+
+    def finished_call(self, key: str) -> tuple[Path, dict] | None:
+        d = self._calls.get(key)
+        if d is None:
+            return None
+        return d, json.loads((d / "reply.json").read_text())
+
+    def start_call(self, request: VLMRequest, key: str, backend: str, model: str) -> Path:
+        with self._lock:
+            d = self.root / "calls" / f"{self._next_call:04d}_{request.role}"
+            self._next_call += 1
+        d.mkdir(parents=True, exist_ok=True)
+        names = list(request.image_names) + [f"fig_{i}.png" for i in range(len(request.image_names), len(request.images))]
+        for name, img in zip(names, request.images):
+            self._save_image(img, d / name)
+        _atomic_write(d / "request.json", _json({
+            "key": key, "role": request.role, "backend": backend, "model": model, "system": request.system,
+            "text": request.text, "images": names,
+            "schema": request.schema.__name__ if request.schema is not None else None,
+            "context": dict(request.context),
+        }))
+        return d
+
+    def _save_image(self, img, path: Path) -> None:
+        """PNG of ``img``; an image already written in this run is hard-linked (optimizer prompts resend them)."""
+        a = np.ascontiguousarray(img)
+        h = hashlib.sha1(a.tobytes()).hexdigest() + str(a.shape)
+        with self._lock:
+            prev = self._images.get(h)
+        if prev is not None and prev.exists():
+            try:
+                os.link(prev, path)
+                return
+            except OSError:
+                pass
+        Image.fromarray(a).save(path, compress_level=1)
+        with self._lock:
+            self._images[h] = path
+
+    def finish_call(self, d: Path, key: str, reply: VLMReply) -> None:
+        parsed = reply.parsed.model_dump(mode="json") if reply.parsed is not None else None
+        _atomic_write(d / "reply.json", _json({
+            "key": key, "text": reply.text, "parsed": parsed, "model": reply.model, "input_tokens": reply.input_tokens,
+            "output_tokens": reply.output_tokens, "latency_s": round(reply.latency_s, 4),
+        }))
+        with self._lock:
+            self._calls[key] = d
+
+    def fail_call(self, d: Path, error: BaseException) -> None:
+        _atomic_write(d / "error.json", _json({"error": type(error).__name__, "message": str(error)[:4000]}))
+
+    # --- rollouts ----------------------------------------------------------------------------------------
+    def finished_rollout(self, key: str) -> Rollout | None:
+        d = self._rollouts.get(key)
+        if d is None:
+            return None
+        with open(d / "rollout.pkl", "rb") as f:
+            return pickle.load(f)
+
+    def reserve_rollout_dir(self) -> Path:
+        """A fresh rollouts/NNNN path for a worker to write (write_rollout_dir, rollout.pkl, then key.txt)."""
+        with self._lock:
+            d = self.root / "rollouts" / f"{self._next_rollout:04d}"
+            self._next_rollout += 1
+        return d
+
+    def register_rollout(self, key: str, d: Path) -> None:
+        with self._lock:
+            self._rollouts[key] = d
+
+    def rollout_dir(self, key: str) -> Path | None:
+        return self._rollouts.get(key)
+
+
+    # --- results -----------------------------------------------------------------------------------------
+    def write_json(self, name: str, obj: Any) -> Path:
+        p = self.root / name
+        _atomic_write(p, _json(obj))
+        return p
+
+
+def save_rollout_dir(d: Path, key: str, rollout: Rollout, object_names: Sequence[str], timestamp: str,
+                     animation: str | None) -> None:
+    """Write one rollout directory; ``key.txt`` comes last, so a directory holding it is complete."""
+    write_rollout_dir(rollout, d, object_names, timestamp=timestamp, animation=animation)
+    _atomic_write(d / "rollout.pkl", pickle.dumps(rollout, protocol=pickle.HIGHEST_PROTOCOL))
+    _atomic_write(d / "key.txt", key)
+
+
+@dataclass
+class CallStats:
+    """What the journal measured: calls made and answered from the run dir, tokens, backend seconds per role."""
+
+    calls: int = 0
+    resumed: int = 0
+    input_tokens: int = 0
+    output_tokens: int = 0
+    seconds_by_role: dict[str, float] | None = None
+    tokens_by_role: dict[str, dict[str, int]] | None = None
+
+    def add(self, role: str, seconds: float, tin: int, tout: int) -> None:
+        self.seconds_by_role = self.seconds_by_role or {}
+        self.tokens_by_role = self.tokens_by_role or {}
+        self.seconds_by_role[role] = self.seconds_by_role.get(role, 0.0) + seconds
+        t = self.tokens_by_role.setdefault(role, {"input": 0, "output": 0})
+        t["input"] += tin
+        t["output"] += tout
+        self.input_tokens += tin
+        self.output_tokens += tout
+
+
+class JournaledBackend:
+    """A VLM backend wrapper that writes every request and reply into the run directory and answers requests
+    already finished in it (resume). Time spent inside the inner backend is measured per role."""
+
+    def __init__(self, inner: Any, run: RunDir | None):
+        self.inner = inner
+        self.name = getattr(inner, "name", type(inner).__name__)
+        self.model = getattr(inner, "model", "")
+        self.options = getattr(inner, "options", None)  # the failure policy reads max_retries from here
+        self.run = run
+        self.stats = CallStats()
+        self._lock = threading.Lock()
+
+    def complete(self, request: VLMRequest) -> VLMReply:
+        key = self.run.call_key(request, self.name, self.model) if self.run is not None else ""
+        if self.run is not None:
+            done = self.run.finished_call(key)
+            if done is not None:
+                rec = done[1]
+                with self._lock:
+                    self.stats.resumed += 1
+                    self.stats.add(request.role, 0.0, 0, 0)
+                return VLMReply(text=rec["text"], model=rec.get("model", ""), input_tokens=0, output_tokens=0)
+        d = self.run.start_call(request, key, self.name, self.model) if self.run is not None else None
+        t0 = time.perf_counter()
+        try:
+            reply = self.inner.complete(request)
+        except BaseException as exc:
+            with self._lock:
+                self.stats.calls += 1
+                self.stats.add(request.role, time.perf_counter() - t0, 0, 0)
+            if d is not None:
+                self.run.fail_call(d, exc)
+            raise
+        dt = time.perf_counter() - t0
+        with self._lock:
+            self.stats.calls += 1
+            self.stats.add(request.role, dt, int(getattr(reply, "input_tokens", 0) or 0),
+                           int(getattr(reply, "output_tokens", 0) or 0))
+        if d is not None and isinstance(reply, VLMReply) and isinstance(reply.text, str):
+            self.run.finish_call(d, key, reply)
+        return reply

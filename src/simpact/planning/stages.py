@@ -1,0 +1,236 @@
+"""The stages planner variants are built from. Each takes the ``Session`` and appends to its history.
+
+    vlm_sampling      K proposals from ceil(K / proposals_per_call) sampling calls (role "sample")
+    gaussian_sampling n proposals of random 6-D gripper pose deltas (no VLM)
+    simulate_all      roll out every step not yet simulated, in parallel
+    vlm_optimization  up to K_max - K optimizer calls (role "optimize") with every rollout so far, each result
+                      rolled out and judged (role "judge"), stopping at the first success
+    vlm_selection     the VLM picks the best rollout of a group (role "select")
+    vlm_verification  the VLM predicts each proposal's success without simulation (role "verify")
+    cem               the cross-entropy method over 6-D deltas with the VLM picking each group's best
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+
+import numpy as np
+
+from simpact.actions.primitives import ActionProposal, MoveDelta
+from simpact.planning.context import Figures, proposal_json
+from simpact.planning.planner import Session, StepVerdict
+from simpact.vlm.protocol import VLMRequest
+
+Say = Callable[[str], None]
+
+
+def vlm_sampling(s: Session, say: Say) -> list[int]:
+    from simpact.vlm.prompts import sample_prompt
+    from simpact.vlm.schemas import SampleProposalSetWire, action_validator
+
+    cfg = s.config
+    out: list[int] = []
+    produced, call = 0, 0
+    validate = action_validator("sample", start=s.start, workspace=s.workspace, limits=cfg.motion)
+    while produced < cfg.k:
+        n = min(cfg.proposals_per_call, cfg.k - produced)
+        say(f"sampling call {call + 1}: {n} proposal(s)")
+        figs = s.figures()
+        s.image(figs)
+        system, text = sample_prompt(s.instruction, s.context, n, image_names=figs.names)
+        req = VLMRequest(role="sample", system=system, text=text, images=tuple(figs.images),
+                         image_names=tuple(figs.names), schema=SampleProposalSetWire,
+                         context={"instruction": s.instruction, "scene": s.context, "n_proposals": n,
+                                  "call_index": call, "seed": cfg.seed + call})
+        reply, err = s.ask(req, validate)
+        out += s.add_from_reply("sample", reply, err, n)
+        produced += n
+        call += 1
+    return out
+
+
+def _clipped_delta_proposal(s: Session, x: np.ndarray, what: str) -> tuple[ActionProposal, np.ndarray]:
+    """``x`` (n_steps * 6: dx, dy, dz in metres, droll, dpitch, dyaw in radians) as ``move`` actions; each
+    translation is clipped so that the TCP stays 1 mm inside the workspace (uninformed samples are then feasible)."""
+    X = np.asarray(x, float).reshape(-1, 6).copy()
+    ws = s.workspace
+    lo = np.array([ws.x[0], ws.y[0], ws.z[0]]) + 1e-3
+    hi = np.array([ws.x[1], ws.y[1], ws.z[1]]) - 1e-3
+    p = np.array(s.start.pose.position, float)
+    actions = []
+    for row in X:
+        target = np.clip(p + row[:3], lo, hi)
+        row[:3] = target - p
+        p = target
+        actions.append(MoveDelta(delta_x=float(row[0]), delta_y=float(row[1]), delta_z=float(row[2]),
+                                 delta_roll=float(row[3]), delta_pitch=float(row[4]), delta_yaw=float(row[5])))
+    return ActionProposal(description=what, action_sequence=tuple(actions)), X.ravel()
+
+
+def _std(n_steps: int, t: float, r: float) -> np.ndarray:
+    return np.tile([t, t, t, r, r, r], n_steps)
+
+
+def gaussian_sampling(s: Session, say: Say) -> list[int]:
+    g = s.config.gaussian
+    n = g.multiplier * s.config.k
+    say(f"sampling {n} random pose-delta sequences")
+    std = _std(g.n_steps, g.translation_std_m, g.rotation_std_rad)
+    out = []
+    for _ in range(n):
+        prop, x = _clipped_delta_proposal(s, s.rng.normal(0.0, std), "random Gaussian gripper pose deltas")
+        out.append(s.add("gaussian", prop, params=x))
+    return out
+
+
+def simulate_all(s: Session, say: Say) -> None:
+    todo = [st.index for st in s.history if st.waypoints and st.rollout is None]
+    if todo:
+        say(f"rolling out {len(todo)} proposal(s)")
+        s.simulate(todo)
+
+
+def judge_all(s: Session, say: Say, indices: Sequence[int]) -> bool:
+    """Judge ``indices`` in order; True (and ``s.stop``) at the first success."""
+    for i in indices:
+        v = s.judge(i)
+        if v is not None and v.success:
+            say(f"step {i} judged successful")
+            s.stop = True
+            return True
+    return False
+
+
+def _image_plan(s: Session, indices: Sequence[int], budget: int) -> tuple[set[int], bool]:
+    """Which entries carry screenshots within ``budget`` images: all snapshots if they fit, else final
+    screenshots only, for the latest entries first."""
+    n_all = sum(len(s.history[i].rollout.snapshots) for i in indices if s.history[i].rollout is not None)
+    if n_all <= budget:
+        return set(indices), False
+    with_rollout = [i for i in indices if s.history[i].rollout is not None]
+    return set(with_rollout[-budget:]), True
+
+
+def _entries(s: Session, indices: Sequence[int], figs: Figures, final_only: bool = False) -> list[dict]:
+    keep, finals = _image_plan(s, indices, s.config.max_images)
+    return [s.entry(i, figs if i in keep else None, final_only=final_only or finals) for i in indices]
+
+
+def vlm_optimization(s: Session, say: Say) -> None:
+    from simpact.vlm.prompts import optimize_prompt
+    from simpact.vlm.schemas import OptimizeProposalSetWire, action_validator
+
+    cfg = s.config
+    if s.stop:
+        return
+    validate = action_validator("optimize", start=s.start, workspace=s.workspace, limits=cfg.motion)
+    for it in range(cfg.k_max - cfg.k):
+        say(f"optimization iteration {it + 1} of {cfg.k_max - cfg.k}")
+        figs = s.figures()
+        shown = [st.index for st in s.history if st.proposal is not None]
+        entries = _entries(s, shown, figs)
+        system, text = optimize_prompt(s.instruction, s.context, entries)
+        req = VLMRequest(role="optimize", system=system, text=text, images=tuple(figs.images),
+                         image_names=tuple(figs.names), schema=OptimizeProposalSetWire,
+                         context={"instruction": s.instruction, "scene": s.context, "rollouts": entries,
+                                  "iteration": it, "seed": cfg.seed + 1000 + it})
+        reply, err = s.ask(req, validate)
+        idx = s.add_from_reply("optimize", reply, err, 1, iteration=it + 1)
+        s.simulate(idx)
+        if judge_all(s, say, idx):
+            return
+
+
+def select(s: Session, indices: Sequence[int]) -> int | None:
+    """The history index the VLM picks among ``indices`` (role "select"), or None if the call failed."""
+    from simpact.vlm.prompts import select_prompt
+    from simpact.vlm.schemas import SelectWire, select_validator
+
+    if not indices:
+        return None
+    if len(indices) == 1:
+        return indices[0]
+    figs = s.figures()
+    entries = _entries(s, indices, figs, final_only=True)
+    system, text = select_prompt(s.instruction, entries)
+    req = VLMRequest(role="select", system=system, text=text, images=tuple(figs.images),
+                     image_names=tuple(figs.names), schema=SelectWire,
+                     context={"instruction": s.instruction, "scene": s.context, "rollouts": entries})
+    reply, _ = s.ask(req, select_validator(len(indices)))
+    if reply is None or reply.parsed is None:
+        return None
+    return indices[int(reply.parsed.best_index)]  # type: ignore[attr-defined]
+
+
+def vlm_selection(s: Session, say: Say) -> None:
+    """no_optimizer: the VLM selects the best initial rollout; the judge then says whether it succeeds."""
+    if s.stop:
+        return
+    pool = [st.index for st in s.history if st.rollout is not None]
+    say(f"selecting the best of {len(pool)} rollouts")
+    best = select(s, pool)
+    if best is not None:
+        s.chosen = best
+        s.judge(best)
+
+
+def vlm_verification(s: Session, say: Say) -> None:
+    """no_sim: the VLM predicts, without any rollout, whether each proposal succeeds; the best prediction wins."""
+    from simpact.vlm.prompts import verify_prompt
+    from simpact.vlm.schemas import VerifyWire
+
+    cands = [st.index for st in s.history if st.waypoints]
+    for i in cands:
+        say(f"verifying proposal {i}")
+        figs = s.figures()
+        s.image(figs)
+        pj = proposal_json(s.history[i].proposal)  # type: ignore[arg-type]
+        system, text = verify_prompt(s.instruction, s.context, pj, image_names=figs.names)
+        req = VLMRequest(role="verify", system=system, text=text, images=tuple(figs.images),
+                         image_names=tuple(figs.names), schema=VerifyWire,
+                         context={"instruction": s.instruction, "scene": s.context, "proposal": pj})
+        reply, _ = s.ask(req)
+        if reply is not None and reply.parsed is not None:
+            p = reply.parsed
+            s.set_verdict(i, StepVerdict(bool(p.success), str(p.reasoning), float(p.score), "verify"))  # type: ignore[attr-defined]
+    judged = [s.history[i] for i in cands if s.history[i].verdict is not None]
+    if judged:
+        s.chosen = max(judged, key=lambda st: (st.verdict.success, st.verdict.score, -st.index)).index  # type: ignore[union-attr]
+
+
+def cem(s: Session, say: Say) -> None:
+    """Prompting-with-the-Future: sample ``samples`` Gaussian 6-D delta sequences, simulate all, show ``shown``
+    of them in groups of ``group_size``, the VLM's group winners are the elites, refit mean and full covariance;
+    after the last iteration the VLM picks the best elite and the judge rules on it."""
+    c = s.config.cem
+    dim = 6 * c.n_steps
+    mu = np.zeros(dim)
+    cov = np.diag(_std(c.n_steps, c.translation_std_m, c.rotation_std_rad) ** 2)
+    winners: list[int] = []
+    for it in range(c.iterations):
+        say(f"CEM iteration {it + 1} of {c.iterations}: {c.samples} samples")
+        X = s.rng.multivariate_normal(mu, cov, size=c.samples, method="svd")
+        idx = []
+        for x in X:
+            prop, xc = _clipped_delta_proposal(s, x, f"CEM iteration {it + 1} sample")
+            idx.append(s.add("cem", prop, iteration=it + 1, params=xc))
+        s.simulate(idx)
+        ok = [i for i in idx if s.history[i].rollout is not None and s.history[i].rollout.ok]
+        rest = [i for i in idx if i not in set(ok) and s.history[i].rollout is not None]
+        order = [int(v) for v in s.rng.permutation(ok)] + [int(v) for v in s.rng.permutation(rest)]
+        shown = order[: c.shown]
+        winners = []
+        for g in range(0, len(shown), c.group_size):
+            w = select(s, shown[g : g + c.group_size])
+            if w is not None:
+                winners.append(w)
+        if len(winners) >= 2:
+            P = np.array([s.history[w].params for w in winners])
+            mu = P.mean(axis=0)
+            cov = np.cov(P, rowvar=False) + c.covariance_reg * np.eye(dim)
+        elif winners:
+            mu = np.array(s.history[winners[0]].params)
+    best = select(s, winners)
+    if best is not None:
+        s.chosen = best
+        s.judge(best)

@@ -1,0 +1,67 @@
+"""The explicit registry of planner variants: the method and the paper's ablations and baseline, built from the
+same stages (``simpact.planning.stages``). ``register`` raises on a duplicate, ``get`` on an unknown name (listing
+the valid ones)."""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+from simpact.errors import RegistryError
+from simpact.planning import stages
+from simpact.planning.planner import Session
+
+StageFn = Callable[[Session, Callable[[str], None]], object]
+
+
+@dataclass(frozen=True)
+class Variant:
+    name: str
+    description: str
+    stages: tuple[StageFn, ...]
+
+    def run(self, session: Session, say: Callable[[str], None]) -> None:
+        for stage in self.stages:
+            if session.stop and stage is not stages.simulate_all:
+                break
+            stage(session, say)
+
+
+def _judge_initial(s: Session, say: Callable[[str], None]) -> None:
+    if s.config.judge_initial:
+        stages.judge_all(s, say, [st.index for st in s.history if st.rollout is not None])
+
+
+_VARIANTS: dict[str, Variant] = {}
+
+
+def register(variant: Variant) -> None:
+    if variant.name in _VARIANTS:
+        raise RegistryError(f"planner variant '{variant.name}' is already registered")
+    _VARIANTS[variant.name] = variant
+
+
+def get(name: str) -> Variant:
+    if name not in _VARIANTS:
+        raise RegistryError(f"unknown planner variant '{name}'; valid variants: {', '.join(names())}")
+    return _VARIANTS[name]
+
+
+def names() -> list[str]:
+    return sorted(_VARIANTS)
+
+
+def _builtin(name: str, description: str, parts: Sequence[StageFn]) -> None:
+    register(Variant(name, description, tuple(parts)))
+
+
+_builtin("simpact", "Algorithm 1: VLM sampling, parallel rollouts, VLM optimization with judging",
+         [stages.vlm_sampling, stages.simulate_all, _judge_initial, stages.vlm_optimization])
+_builtin("no_sampler", "ablation: Gaussian pose-delta samples (5x K) instead of the VLM sampler, then the VLM optimizer",
+         [stages.gaussian_sampling, stages.simulate_all, _judge_initial, stages.vlm_optimization])
+_builtin("no_sim", "ablation (proposer-verifier): the VLM proposes and verifies its own proposals, no rollouts",
+         [stages.vlm_sampling, stages.vlm_verification])
+_builtin("no_optimizer", "ablation: the VLM selects the best of the K initial rollouts",
+         [stages.vlm_sampling, stages.simulate_all, _judge_initial, stages.vlm_selection])
+_builtin("cem", "baseline (Prompting-with-the-Future): Gaussian 6-D deltas, CEM with the VLM picking group winners",
+         [stages.cem])
