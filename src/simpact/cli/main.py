@@ -12,6 +12,9 @@ from simpact import __version__
 # (module, attribute) of every subcommand; imported lazily so `simpact --help` stays fast.
 _COMMANDS = {
     "rollout": ("simpact.cli.rollout", "rollout"),
+    "plan": ("simpact.cli.plan", "plan"),
+    "demo": ("simpact.cli.demo", "demo"),
+    "report": ("simpact.cli.report", "report"),
 }
 
 

@@ -1,0 +1,74 @@
+"""Options shared by `simpact plan` and `simpact demo`: the VLM backend and the planner config."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import click
+
+
+def vlm_options(fn: Callable) -> Callable:
+    fn = click.option("--base-url", default=None, help="Server URL for OpenAI-compatible backends (vLLM, Ollama, ...).")(fn)
+    fn = click.option("--vlm", "vlm_spec", default="offline", show_default=True,
+                      help="VLM backend NAME[:MODEL], e.g. gemini:MODEL, openai:MODEL --base-url URL.")(fn)
+    return fn
+
+
+def planner_options(fn: Callable) -> Callable:
+    fn = click.option("--workers", type=int, default=None, help="Rollout processes (default min(4, cores)).")(fn)
+    fn = click.option("--k-max", "k_max", type=int, default=None, help="Proposals in all (default 13).")(fn)
+    fn = click.option("--k", "k", type=int, default=None, help="Initial proposals (default 10).")(fn)
+    fn = click.option("--planner", "variant", default="simpact", show_default=True,
+                      help="Planner variant: simpact, no_sampler, no_sim, no_optimizer, cem.")(fn)
+    return fn
+
+
+def make_backend(vlm_spec: str, base_url: str | None):
+    from simpact.vlm.registry import get
+
+    return get(vlm_spec, **({"base_url": base_url} if base_url else {}))
+
+
+def make_config(variant: str, k: int | None, k_max: int | None, workers: int | None):
+    from simpact.planning import PlannerConfig
+    from simpact.planning.variants import get as get_variant
+
+    get_variant(variant)  # unknown names fail here, listing the valid ones
+    fields: dict = {"variant": variant}
+    if k is not None:
+        fields["k"] = k
+        fields["k_max"] = max(k, k_max if k_max is not None else k + 3)
+    elif k_max is not None:
+        fields["k_max"] = k_max
+    if workers is not None:
+        fields["workers"] = workers
+    try:
+        return PlannerConfig(**fields)
+    except ValueError as exc:
+        from simpact.errors import ConfigError
+
+        raise ConfigError(f"invalid planner options: {exc}") from exc
+
+
+class Progress:
+    """A rich status line on stderr (nothing with --json)."""
+
+    def __init__(self, enabled: bool):
+        self.enabled = enabled
+        self._status = None
+
+    def __enter__(self):
+        if self.enabled:
+            from rich.console import Console
+
+            self._status = Console(stderr=True).status("starting")
+            self._status.__enter__()
+        return self
+
+    def __call__(self, message: str) -> None:
+        if self._status is not None:
+            self._status.update(message)
+
+    def __exit__(self, *exc):
+        if self._status is not None:
+            self._status.__exit__(*exc)

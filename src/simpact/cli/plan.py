@@ -1,0 +1,37 @@
+"""``simpact plan OBS_DIR --out RUN_DIR``: plan from a saved observation and write the run directory."""
+
+from __future__ import annotations
+
+import click
+
+from simpact.cli._common import emit, handle_errors
+from simpact.cli._planning import Progress, make_backend, make_config, planner_options, vlm_options
+
+
+@click.command()
+@click.argument("obs_dir", type=click.Path(exists=True, file_okay=False))
+@click.option("--out", "out_dir", type=click.Path(), required=True, help="Run directory (resumed if it exists).")
+@click.option("--scene", "scene_path", type=click.Path(exists=True), default=None,
+              help="Use this scene.json instead of perceiving one.")
+@vlm_options
+@planner_options
+@click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
+@handle_errors
+def plan(obs_dir, out_dir, scene_path, vlm_spec, base_url, variant, k, k_max, workers, as_json):
+    """Plan an action sequence for the observation in OBS_DIR (Algorithm 1 or an ablation)."""
+    from simpact.core.observation import Observation
+    from simpact.core.scene import SceneSpec
+    from simpact.planning import plan as run_plan
+
+    observation = Observation.load(obs_dir)
+    config = make_config(variant, k, k_max, workers)
+    backend = make_backend(vlm_spec, base_url)
+    scene = SceneSpec.load(scene_path) if scene_path else None
+    with Progress(not as_json) as say:
+        result = run_plan(observation, vlm=backend, config=config, scene=scene, run_dir=out_dir, progress=say)
+    summary = {**result.summary(), "run_dir": out_dir,
+               "waypoints": [w.to_context() for w in result.waypoints]}
+    human = (f"{'success' if result.success else 'no success'} ({result.reason}); chosen #{result.chosen_index}; "
+             f"{result.vlm_calls} VLM calls, {result.rollouts} rollouts, {result.seconds['total']:.1f} s; "
+             f"run directory {out_dir} (simpact report {out_dir})")
+    emit(summary, as_json, human)

@@ -1,0 +1,207 @@
+"""Replanning with real-world feedback (supplementary "Replanning using Real-world Feedback").
+
+Plan, execute, observe again, re-perceive, and ask the VLM judge (role "judge") whether the task is done, with
+the scene context before and after execution; if not, rebuild the simulation from the new observation and plan
+again, up to ``max_attempts`` attempts. Only the judge decides: a world's own verdict (the lab's ground truth) is
+recorded beside it but never shown to the planner.
+
+Run directory: ``attempt_N/`` is attempt N's planning run; ``attempt_N/after/`` the observation after execution
+and ``attempt_N/after/scene/`` its perceived scene; the judge's call is journaled in ``attempt_N/calls``.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Protocol
+
+from pydantic import BaseModel, ConfigDict, Field
+
+from simpact.core.observation import Observation
+from simpact.core.scene import SceneSpec
+from simpact.errors import SimpactError
+from simpact.planning.context import Figures, proposal_json, scene_context
+from simpact.planning.planner import PlannerConfig, PlanResult, StepVerdict, plan
+from simpact.planning.rundir import JournaledBackend, RunDir
+from simpact.vlm.protocol import VLMBackend, VLMRequest
+
+
+class Executor(Protocol):
+    """What replanning acts on: a lab world or a real robot driver."""
+
+    def observe(self) -> Observation: ...
+
+    def execute(self, waypoints) -> Any:  # returns an object with .observation (and optionally .verdict)
+        ...
+
+
+class ReplanConfig(BaseModel):
+    model_config = ConfigDict(frozen=True, extra="forbid")
+    max_attempts: int = Field(3, ge=1)
+    planner: PlannerConfig = PlannerConfig()
+
+
+@dataclass(frozen=True, eq=False)
+class Attempt:
+    index: int
+    plan: PlanResult
+    executed: bool
+    judge: StepVerdict | None  # the VLM's verdict on the real outcome
+    world_verdict: Any = None  # the executor's own verdict (lab ground truth), never shown to the planner
+    seconds: float = 0.0
+    note: str = ""
+
+
+@dataclass(frozen=True, eq=False)
+class ReplanResult:
+    attempts: tuple[Attempt, ...]
+    seconds: dict[str, float]
+    vlm_calls: int
+    rollouts: int
+
+    @property
+    def done(self) -> bool:
+        """The judge says the task is done after the last attempt."""
+        last = self.attempts[-1] if self.attempts else None
+        return bool(last and last.judge is not None and last.judge.success)
+
+    @property
+    def world_success(self) -> bool | None:
+        last = self.attempts[-1] if self.attempts else None
+        v = getattr(last.world_verdict, "success", None) if last else None
+        return None if v is None else bool(v)
+
+
+def _objects_snapshot(scene: SceneSpec, gripper, waypoint_index: int) -> dict[str, Any]:
+    ctx = scene_context(scene)
+    objs = {}
+    for name, o in ctx["objects"].items():
+        objs[name] = ({"position": o["position"], "orientation": o["orientation"]} if o["kind"] == "rigid" else
+                      {k: o[k] for k in ("position", "keypoints", "bbox", "centerline") if k in o})
+    return {"waypoint_index": waypoint_index,
+            "gripper": {"position": [round(v, 4) for v in gripper.pose.position],
+                        "orientation": [round(v, 4) for v in gripper.pose.quat_wxyz], "width": round(gripper.width_m, 4)},
+            "objects": objs}
+
+
+def judge_real(vlm: VLMBackend, instruction: str, before: SceneSpec, before_obs: Observation, after: SceneSpec,
+               after_obs: Observation, result: PlanResult, image_max_side: int = 512) -> StepVerdict | None:
+    """Ask the judge whether the real (executed) outcome fulfils the instruction: the perceived state after
+    execution is the rollout's final snapshot, the one before it the initial snapshot."""
+    from simpact.vlm.policy import complete_validated
+    from simpact.vlm.prompts import judge_prompt
+    from simpact.vlm.schemas import JudgeWire
+
+    n = max(0, len(result.waypoints) - 1)
+    final = _objects_snapshot(after, after_obs.gripper, n)
+    figs = Figures(image_max_side)
+    final["screenshot"] = figs.add(after_obs.rgb)
+    entry = {
+        "index": -1, "proposal": proposal_json(result.proposal) if result.proposal is not None else None,
+        "context": {"timestamp": "real", "object_names": after.object_names,
+                    "waypoints": [w.to_context() for w in result.waypoints], "snapshots": [final], "ok": True,
+                    "failure": None, "contacts": {}, "source": "real"},
+        "initial": _objects_snapshot(before, before_obs.gripper, -1), "verdict": None, "error": None,
+    }
+    system, text = judge_prompt(instruction, {"initial": entry["initial"], "final": final}, image_names=figs.names)
+    req = VLMRequest(role="judge", system=system, text=text, images=tuple(figs.images), image_names=tuple(figs.names),
+                     schema=JudgeWire, context={"instruction": instruction, "scene": scene_context(after, after_obs),
+                                                "rollout": entry})
+    try:
+        reply = complete_validated(vlm, req)
+    except SimpactError:
+        return None
+    p = reply.parsed
+    return None if p is None else StepVerdict(bool(p.success), str(p.reasoning), float(p.score), "judge")  # type: ignore[attr-defined]
+
+
+def _perceive(observation: Observation, vlm: VLMBackend | None):
+    from simpact.perception.pipeline import perceive
+
+    return perceive(observation, vlm=vlm)
+
+
+def plan_and_execute(executor: Executor, vlm: VLMBackend, config: ReplanConfig | None = None, *,
+                     run_dir: str | Path | None = None, progress: Callable[[str], None] | None = None) -> ReplanResult:
+    """Observe, plan, execute, judge the real outcome, and replan from the new observation until done."""
+    cfg = config or ReplanConfig()
+    say = progress or (lambda m: None)
+    root = Path(run_dir) if run_dir is not None else None
+    seconds = {k: 0.0 for k in ("perception", "sampling", "rollouts", "optimization", "judging", "overhead",
+                                "execution", "feedback")}
+    attempts: list[Attempt] = []
+    calls = rollouts = 0
+    t_all = time.perf_counter()
+    obs = executor.observe()
+    scene: SceneSpec | None = None
+    for k in range(1, cfg.max_attempts + 1):
+        t0 = time.perf_counter()
+        say(f"attempt {k}: planning")
+        adir = root / f"attempt_{k}" if root is not None else None
+        result = plan(obs, vlm=vlm, config=cfg.planner, scene=scene, run_dir=adir, progress=say)
+        for key in ("perception", "sampling", "rollouts", "optimization", "judging", "overhead"):
+            seconds[key] += result.seconds.get(key, 0.0)
+        calls, rollouts = calls + result.vlm_calls, rollouts + result.rollouts
+        if not result.waypoints:
+            attempts.append(Attempt(k, result, False, None, None, time.perf_counter() - t0, "no feasible plan"))
+            break
+        say(f"attempt {k}: executing {len(result.waypoints)} waypoints")
+        t = time.perf_counter()
+        execution = executor.execute(list(result.waypoints))
+        seconds["execution"] += time.perf_counter() - t
+        after_obs: Observation = execution.observation
+        t = time.perf_counter()
+        run = RunDir(adir) if adir is not None else None
+        journal = JournaledBackend(vlm, run)
+        verdict, note, after_scene = None, "", None
+        try:
+            if run is not None:
+                run.save_observation(after_obs, "after")
+            after_scene = run.load_scene("after/scene") if run is not None else None
+            if after_scene is None:
+                perceived = _perceive(after_obs, journal if cfg.planner.perceive_with_vlm else None)
+                after_scene = perceived.scene
+                if run is not None:
+                    run.save_scene(after_scene, "after/scene", extra=perceived.summary())
+            verdict = judge_real(journal, obs.instruction, result.scene, obs, after_scene, after_obs, result,
+                                 cfg.planner.image_max_side)
+            note = "judged" if verdict is not None else "the judge gave no usable answer"
+        except SimpactError as exc:
+            note = f"could not perceive the outcome: {exc}"
+        calls += journal.stats.calls + journal.stats.resumed
+        seconds["feedback"] += time.perf_counter() - t
+        attempts.append(Attempt(k, result, True, verdict, getattr(execution, "verdict", None),
+                                time.perf_counter() - t0, note))
+        if run is not None:
+            run.write_json("attempt.json", {"attempt": k, "judge": verdict.to_json() if verdict else None,
+                                            "world_verdict": _verdict_json(getattr(execution, "verdict", None)),
+                                            "note": note})
+        if (verdict is not None and verdict.success) or after_scene is None:
+            break
+        obs, scene = after_obs, after_scene  # the simulation is rebuilt from the new observation
+    seconds["total"] = time.perf_counter() - t_all
+    return ReplanResult(tuple(attempts), seconds, calls, rollouts)
+
+
+def _verdict_json(v: Any) -> Any:
+    if v is None:
+        return None
+    return v.to_json() if hasattr(v, "to_json") else str(v)
+
+
+def demo_summary(result: ReplanResult) -> dict[str, Any]:
+    """The demo's JSON: success (the world's verdict when it has one, else the judge's), attempts, counts, seconds."""
+    ws = result.world_success
+    last = result.attempts[-1] if result.attempts else None
+    return {
+        "success": bool(ws) if ws is not None else result.done,
+        "judge_success": result.done,
+        "attempts": len(result.attempts),
+        "vlm_calls": result.vlm_calls,
+        "rollouts": result.rollouts,
+        "seconds": {k: round(v, 3) for k, v in result.seconds.items()},
+        "verdict": _verdict_json(last.world_verdict) if last else None,
+        "attempt_notes": [a.note for a in result.attempts],
+    }
