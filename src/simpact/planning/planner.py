@@ -383,10 +383,24 @@ def _drop_nulls(obj: Any) -> Any:
     return obj
 
 
+class PolicyBackend:
+    """Routes a backend's calls through the failure policy (retries, schema repair, one ``VLMError``), for callers
+    such as perception that call ``complete`` directly and fall back on ``VLMError``."""
+
+    def __init__(self, inner: Any):
+        self.inner, self.name, self.model = inner, getattr(inner, "name", "vlm"), getattr(inner, "model", "")
+        self.options = getattr(inner, "options", None)
+
+    def complete(self, request: VLMRequest) -> VLMReply:
+        from simpact.vlm.policy import complete_validated
+
+        return complete_validated(self.inner, request)
+
+
 def _perceive(observation: Observation, vlm: VLMBackend | None):
     from simpact.perception.pipeline import perceive
 
-    return perceive(observation, vlm=vlm)
+    return perceive(observation, vlm=PolicyBackend(vlm) if vlm is not None else None)
 
 
 def plan(observation: Observation, vlm: VLMBackend | None = None, config: PlannerConfig | None = None, *,

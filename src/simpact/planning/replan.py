@@ -118,9 +118,9 @@ def judge_real(vlm: VLMBackend, instruction: str, before: SceneSpec, before_obs:
 
 
 def _perceive(observation: Observation, vlm: VLMBackend | None):
-    from simpact.perception.pipeline import perceive
+    from simpact.planning.planner import _perceive as perceive
 
-    return perceive(observation, vlm=vlm)
+    return perceive(observation, vlm)
 
 
 def plan_and_execute(executor: Executor, vlm: VLMBackend, config: ReplanConfig | None = None, *,

@@ -65,6 +65,17 @@ def _default(o: Any) -> Any:
     return str(o)
 
 
+def _json_or_none(text: str) -> Any:
+    """The JSON value in a reply (for the record and the report); None when there is none."""
+    from simpact.actions.parse import extract_json
+    from simpact.errors import ActionParseError
+
+    try:
+        return extract_json(text)
+    except (ActionParseError, RecursionError, ValueError):
+        return None
+
+
 def rollout_key(scene: SceneSpec, waypoints: Sequence[Waypoint], record: RecordOptions) -> str:
     """sha256 of the scene JSON, the waypoints and the record options: equal keys give equal rollouts."""
     h = hashlib.sha256()
@@ -181,7 +192,7 @@ class RunDir:
             self._images[h] = path
 
     def finish_call(self, d: Path, key: str, reply: VLMReply) -> None:
-        parsed = reply.parsed.model_dump(mode="json") if reply.parsed is not None else None
+        parsed = reply.parsed.model_dump(mode="json") if reply.parsed is not None else _json_or_none(reply.text)
         _atomic_write(d / "reply.json", _json({
             "key": key, "text": reply.text, "parsed": parsed, "model": reply.model, "input_tokens": reply.input_tokens,
             "output_tokens": reply.output_tokens, "latency_s": round(reply.latency_s, 4),

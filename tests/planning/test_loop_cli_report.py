@@ -1,0 +1,151 @@
+"""Replanning, the demo/plan/report commands and the HTML report."""
+
+from __future__ import annotations
+
+import json
+import re
+from dataclasses import dataclass
+
+import pytest
+from click.testing import CliRunner
+
+from simpact.cli.main import main
+from simpact.errors import RegistryError
+from simpact.planning import PlannerConfig, plan
+from simpact.planning import replan as replan_mod
+from simpact.planning.replan import ReplanConfig, plan_and_execute
+from simpact.planning.report import render_report
+from simpact.vlm import registry
+
+from .helpers import CARTON, RoleBackend, judge_from_state, opt_push, push, sampler
+
+
+def _handlers(real_done_at: int | None):
+    """Sampling/optimizer answers from the scene context; the judge of a real outcome says done at call
+    ``real_done_at`` (1-based), simulated outcomes are judged by measurement."""
+    real = {"n": 0}
+    sim_judge = judge_from_state()
+
+    def judge(r, n):
+        if r.context["rollout"]["context"].get("source") == "real":
+            real["n"] += 1
+            done = real_done_at is not None and real["n"] >= real_done_at
+            return json.dumps({"reasoning": f"real outcome {real['n']}", "success": done, "score": 0.5})
+        return sim_judge(r, n)
+
+    def sample(r, n):
+        g = r.context["scene"]["gripper"]["position"]
+        drop = max(0.0, g[2] - 0.03)
+        return json.dumps({"action_proposals": [push(drop, 0.1, "low push"), push(drop - 0.1, 0.1, "high push")]
+                           [: r.context["n_proposals"]]})
+
+    def optimize(r, n):
+        g = r.context["scene"]["gripper"]["position"]
+        return json.dumps({"action_proposals": [opt_push(max(0.0, g[2] - 0.03), 0.12)]})
+
+    return {"sample": sample, "optimize": optimize, "judge": judge}
+
+
+_STATE = {"done_at": 2}
+
+
+def _factory(model: str = "fake-1", **_):
+    return RoleBackend(_handlers(_STATE["done_at"]), model=model)
+
+
+try:
+    registry.register("planner_test_fake", _factory)
+except RegistryError:
+    pass
+
+
+def _one_json(output: str) -> dict:
+    lines = [ln for ln in output.strip().splitlines() if ln.strip()]
+    assert len(lines) == 1, output
+    return json.loads(lines[0])
+
+
+def test_demo_runs_the_full_loop_on_a_lab_world_and_replans_until_the_judge_is_satisfied(tmp_path):
+    """`simpact demo` observes, perceives, plans, executes, re-perceives, judges, and replans once."""
+    _STATE["done_at"] = 2
+    out = tmp_path / "demo"
+    res = CliRunner().invoke(main, ["demo", "non_toppling_push", "--seed", "3", "--out", str(out), "--vlm",
+                                    "planner_test_fake", "--k", "2", "--k-max", "3", "--workers", "0", "--json"])
+    assert res.exit_code == 0, res.output
+    d = _one_json(res.output)
+    assert {"success", "attempts", "vlm_calls", "rollouts", "seconds"} <= set(d)
+    assert d["attempts"] == 2 and d["judge_success"] is True and isinstance(d["success"], bool)
+    assert {"perception", "sampling", "rollouts", "optimization", "judging", "execution", "total"} <= set(d["seconds"])
+    assert (out / "attempt_1" / "after" / "rgb.png").is_file() and (out / "attempt_2" / "result.json").is_file()
+    assert (out / "demo.json").is_file()
+    page = render_report(out)
+    assert "attempt 2" in page and "real outcome 1" in page
+
+
+@dataclass
+class _Exec:
+    observation: object
+    verdict: object = None
+
+
+class _FakeWorld:
+    def __init__(self, obs):
+        self.obs, self.executed = obs, 0
+
+    def observe(self):
+        return self.obs
+
+    def execute(self, waypoints):
+        self.executed += 1
+        return _Exec(self.obs)
+
+
+def test_replanning_stops_after_three_attempts_when_the_judge_never_says_done(scene, observation, monkeypatch):
+    """The judge keeps saying 'not done': three plans, three executions, each later plan from the new scene."""
+
+    @dataclass
+    class _Perceived:
+        scene: object
+
+        def summary(self):
+            return {}
+
+    monkeypatch.setattr(replan_mod, "_perceive", lambda obs, vlm: _Perceived(scene))
+    world = _FakeWorld(observation)
+    be = RoleBackend(_handlers(None))
+    cfg = ReplanConfig(planner=PlannerConfig(k=2, k_max=3, workers=0, record={"width": 160, "height": 120}))
+    monkeypatch.setattr("simpact.planning.planner._perceive", lambda obs, vlm: _Perceived(scene))
+    r = plan_and_execute(world, be, cfg)
+    assert len(r.attempts) == 3 and world.executed == 3 and not r.done
+    assert all(a.judge is not None and not a.judge.success for a in r.attempts)
+
+
+def test_plan_command_prints_one_json_object_and_writes_the_run_dir(observation, tmp_path):
+    """`simpact plan OBS --out RUN --json` with a given scene prints exactly one JSON object."""
+    obs_dir = observation.save(tmp_path / "obs")
+    run = tmp_path / "run"
+    res = CliRunner().invoke(main, ["plan", str(obs_dir), "--out", str(run), "--scene", str(CARTON), "--vlm",
+                                    "planner_test_fake", "--k", "2", "--k-max", "4", "--workers", "0", "--json"])
+    assert res.exit_code == 0, res.output
+    d = _one_json(res.output)
+    assert d["variant"] == "simpact" and d["proposals"] <= 4 and (run / "result.json").is_file()
+    bad = CliRunner().invoke(main, ["plan", str(obs_dir), "--out", str(run), "--planner", "nope", "--json"])
+    assert bad.exit_code == 2 and "no_sampler" in _one_json(bad.output)["message"]
+
+
+def test_the_report_is_self_contained_and_shows_proposals_rollouts_and_verdicts(scene, observation, tmp_path):
+    """Every image is a data URL, nothing is fetched from the network, and the page carries the proposals'
+    descriptions, the actions, each rollout's snapshots and the judge's reasoning."""
+    be = RoleBackend({"sample": sampler(lambda n, k: [push(0.21, 0.12, f"plan number {n}")] * k),
+                      "optimize": lambda r, n: json.dumps({"action_proposals": [opt_push(0.22, 0.15)]}),
+                      "judge": judge_from_state()})
+    plan(observation, vlm=be, config=PlannerConfig(k=2, k_max=3, workers=0), scene=scene, run_dir=tmp_path / "r")
+    res = CliRunner().invoke(main, ["report", str(tmp_path / "r"), "--json"])
+    assert res.exit_code == 0, res.output
+    page = (tmp_path / "r" / "report.html").read_text()
+    srcs = re.findall(r'src="([^"]*)"', page)
+    assert srcs and all(s.startswith("data:image/") for s in srcs)
+    assert not re.search(r'(href|src)="https?:', page) and "@import" not in page
+    assert "plan number 0" in page and "DESCEND" in page and "optimized push" in page
+    assert "dx=" in page  # the judge's reasoning
+    assert page.count("after action") >= 3 * 4 and 'class="anim"' in page

@@ -1,0 +1,96 @@
+"""The run directory: written as the run goes, free of API keys, resumable without repeating finished work."""
+
+from __future__ import annotations
+
+import json
+import os
+
+import pytest
+
+from simpact.planning import PlannerConfig, plan
+
+from .helpers import RoleBackend, judge_from_state, opt_push, push, sampler
+
+SECRET = "sk-test-THIS-MUST-NEVER-BE-WRITTEN-0123456789"
+
+
+class Killed(BaseException):
+    """Stands for a kill: not an Exception, so nothing in the planner catches it."""
+
+
+def _backend(**kw) -> RoleBackend:
+    # Answers depend on the request only (not on the backend's call count), as a deterministic model's would.
+    return RoleBackend({
+        "sample": lambda r, n: json.dumps({"action_proposals": [
+            push(0.12, 0.12, f"high {r.context['call_index']}"),
+            push(0.21, 0.12 + 0.01 * r.context["call_index"], f"low {r.context['call_index']}")]}),
+        "optimize": lambda r, n: json.dumps({"action_proposals": [opt_push(0.22, 0.01 * len(r.context["rollouts"]))]}),
+        "judge": judge_from_state(),
+    }, **kw)
+
+
+CFG = PlannerConfig(k=4, k_max=7, workers=0, record={"width": 160, "height": 120})
+
+
+def test_the_run_directory_holds_every_call_rollout_and_the_final_plan(scene, observation, tmp_path):
+    """observation/, scene/, calls/NNNN_role/{request,reply}.json with images, rollouts/NNNN/, plan.json, result.json."""
+    r = plan(observation, vlm=_backend(), config=CFG, scene=scene, run_dir=tmp_path)
+    assert (tmp_path / "observation" / "rgb.png").is_file() and (tmp_path / "scene" / "scene.json").is_file()
+    calls = sorted(p.name for p in (tmp_path / "calls").iterdir())
+    assert calls[:2] == ["0000_sample", "0001_sample"] and calls[2] == "0002_optimize" and len(calls) == r.vlm_calls
+    req = json.loads((tmp_path / "calls" / "0000_sample" / "request.json").read_text())
+    assert req["schema"] == "SampleProposalSetWire" and req["images"] == ["fig_0.png"] and req["system"]
+    assert (tmp_path / "calls" / "0000_sample" / "fig_0.png").is_file()
+    rep = json.loads((tmp_path / "calls" / "0000_sample" / "reply.json").read_text())
+    assert rep["input_tokens"] == 100 and rep["parsed"]["action_proposals"][0]["description"] == "high 0"
+    assert len(list((tmp_path / "rollouts").iterdir())) == r.rollouts
+    assert (tmp_path / "rollouts" / "0000" / "rollout.json").is_file()
+    res = json.loads((tmp_path / "result.json").read_text())
+    assert res["chosen_index"] == r.chosen_index and len(res["history"]) == len(r.history)
+    assert json.loads((tmp_path / "plan.json").read_text())["waypoints"] == [w.to_context() for w in r.waypoints]
+
+
+def test_api_keys_never_appear_in_any_run_directory_file(scene, observation, tmp_path, monkeypatch):
+    """A backend that sees OPENAI_API_KEY and echoes it in replies and errors leaves no trace of it on disk."""
+    monkeypatch.setenv("OPENAI_API_KEY", SECRET)
+    be = _backend()
+    leak = be.handlers["sample"]
+    be.handlers["sample"] = lambda r, n: (f"key {os.environ['OPENAI_API_KEY']} " + leak(r, n)) if n == 0 else \
+        (_ for _ in ()).throw(RuntimeError(f"auth failed for {os.environ['OPENAI_API_KEY']}"))
+    plan(observation, vlm=be, config=CFG, scene=scene, run_dir=tmp_path)
+    files = [p for p in tmp_path.rglob("*") if p.is_file()]
+    assert len(files) > 10
+    for p in files:
+        assert SECRET.encode() not in p.read_bytes(), p
+    assert any("auth failed" in p.read_text() for p in tmp_path.rglob("error.json"))
+
+
+@pytest.mark.parametrize("kill_at", [2, 4, 6])
+def test_a_killed_run_resumes_without_repeating_a_finished_call_or_rollout(scene, observation, tmp_path, kill_at):
+    """Kill at call kill_at, resume in the same directory: the new backend is asked only the unfinished calls
+    and no finished rollout is simulated again; the result equals an uninterrupted run."""
+    first = _backend(fail_after=kill_at, exc=Killed())
+    with pytest.raises(Killed):
+        plan(observation, vlm=first, config=CFG, scene=scene, run_dir=tmp_path)
+    done_calls = len(first.requests)
+    done_rollouts = sum(1 for d in (tmp_path / "rollouts").glob("*") if (d / "key.txt").is_file()) \
+        if (tmp_path / "rollouts").is_dir() else 0
+    second = _backend()
+    r = plan(observation, vlm=second, config=CFG, scene=scene, run_dir=tmp_path)
+    fresh = _backend()
+    ref = plan(observation, vlm=fresh, config=CFG, scene=scene)
+    assert len(second.requests) == len(fresh.requests) - done_calls
+    assert r.resumed_calls == done_calls and r.resumed_rollouts == done_rollouts
+    assert r.rollouts == ref.rollouts and r.chosen_index == ref.chosen_index and r.success == ref.success
+    finished_texts = [q.text for q in first.requests]
+    assert not any(q.text in finished_texts and q.role == "optimize" for q in second.requests)
+
+
+def test_repeated_identical_sampling_calls_stay_distinct_in_the_journal(scene, observation, tmp_path):
+    """Sampling calls with the same text are keyed by occurrence: a resumed run replays each one's own reply."""
+    plan(observation, vlm=_backend(), config=CFG, scene=scene, run_dir=tmp_path)
+    keys = [json.loads((d / "reply.json").read_text())["key"] for d in sorted((tmp_path / "calls").glob("*_sample"))]
+    assert keys[0].split("#")[0] == keys[1].split("#")[0] and keys[0] != keys[1]
+    again = _backend()
+    r = plan(observation, vlm=again, config=CFG, scene=scene, run_dir=tmp_path)
+    assert again.requests == [] and r.history[2].proposal.description == "high 1"
