@@ -13,8 +13,8 @@ from .helpers import push
 
 
 def _rollout(scene, observation):
-    from simpact.actions.parse import parse_proposals
     from simpact.actions.action2pose import action_to_waypoints
+    from simpact.actions.parse import parse_proposals
 
     prop = parse_proposals({"action_proposals": [push(0.2, 0.1)]}).action_proposals[0]
     wps = action_to_waypoints(prop.action_sequence, observation.gripper, workspace=observation.workspace)

@@ -6,7 +6,6 @@ import json
 import re
 from dataclasses import dataclass
 
-import pytest
 from click.testing import CliRunner
 
 from simpact.cli.main import main

@@ -11,8 +11,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from simpact.errors import RegistryError
-from simpact.planning import PlannerConfig, PlanResult, plan
-from simpact.planning import variants
+from simpact.planning import PlannerConfig, PlanResult, plan, variants
 
 from .helpers import RoleBackend, judge_from_state, opt_push, push, sampler
 
@@ -161,6 +160,6 @@ def test_parallel_rollouts_equal_in_process_rollouts(scene, observation):
 
     a = plan(observation, vlm=_sampling_backend(), config=PlannerConfig(k=4, k_max=5, workers=0), scene=scene)
     b = plan(observation, vlm=_sampling_backend(), config=PlannerConfig(k=4, k_max=5, workers=2), scene=scene)
-    for sa, sb in zip(a.history, b.history):
+    for sa, sb in zip(a.history, b.history, strict=True):
         np.testing.assert_allclose(sa.rollout.final.objects["white_carton"].position_m,
                                    sb.rollout.final.objects["white_carton"].position_m, atol=1e-9)

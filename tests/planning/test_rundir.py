@@ -9,7 +9,7 @@ import pytest
 
 from simpact.planning import PlannerConfig, plan
 
-from .helpers import RoleBackend, judge_from_state, opt_push, push, sampler
+from .helpers import RoleBackend, judge_from_state, opt_push, push
 
 SECRET = "sk-test-THIS-MUST-NEVER-BE-WRITTEN-0123456789"
 

@@ -313,7 +313,7 @@ class Session:
         if not todo:
             return
         results = self.runner.run_many([self.history[i].waypoints for i in todo])
-        for i, (r, d) in zip(todo, results):
+        for i, (r, d) in zip(todo, results, strict=True):
             self.history[i] = dataclasses.replace(self.history[i], rollout=r, rollout_dir=d)
 
     # --- context ---------------------------------------------------------------------------------------------

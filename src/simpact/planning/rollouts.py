@@ -13,8 +13,8 @@ import multiprocessing as mp
 import os
 import time
 from collections.abc import Sequence
-from pathlib import Path
 from concurrent.futures import Executor, ProcessPoolExecutor
+from pathlib import Path
 from typing import Literal
 
 from simpact.core.scene import SceneSpec
@@ -103,13 +103,13 @@ class RolloutRunner:
             out[i] = r
             self.count += 1
             if self.run is not None and saves[i] is not None:
-                self.run.register_rollout(keys[i], Path(saves[i][0]))
+                self.run.register_rollout(keys[i], Path(saves[i][0]), r)
         if self.run is not None:
             for i, k in enumerate(keys):
                 d = self.run.rollout_dir(k)
                 dirs[i] = str(d.relative_to(self.run.root)) if d is not None else None
         self.seconds += time.perf_counter() - t0
-        return [(r, d) for r, d in zip(out, dirs)]  # type: ignore[misc]
+        return [(r, d) for r, d in zip(out, dirs, strict=True)]  # type: ignore[misc]
 
     def close(self) -> None:
         self._pool = None  # the shared pool stays up for the next plan (replanning, benchmarks)

@@ -10,8 +10,8 @@ Layout::
     rollouts/NNNN/                write_rollout_dir output, key.txt, rollout.pkl (to resume)
     plan.json, result.json        the final plan and the run summary
 
-Resuming: a VLM call is keyed by the sha256 of its request (system, text, images, schema; as
-``simpact.vlm.request_key``) plus how many times that same request was made before in the run, so that repeated
+Resuming: a VLM call is keyed by the sha256 of its request (backend, model, system, text, schema, the images'
+hashes) plus how many times that same request was made before in the run, so that repeated
 identical sampling calls stay distinct; a finished call is answered from ``reply.json`` without calling the
 backend. A rollout is keyed by the hash of scene + waypoints + record options and reloaded from ``rollout.pkl``.
 Nothing written here contains an API key: every text passes through the key redactor.
@@ -36,10 +36,10 @@ from PIL import Image
 from simpact.core.observation import Observation
 from simpact.core.scene import SceneSpec
 from simpact.core.types import Waypoint
-from simpact.sim.context import write_rollout_dir
+from simpact.sim.context import SCREENSHOT_NAME, write_rollout_dir
 from simpact.sim.protocol import RecordOptions, Rollout
 from simpact.vlm.backends._common import redact
-from simpact.vlm.cache import request_key
+from simpact.vlm.schemas import schema_json
 from simpact.vlm.protocol import VLMReply, VLMRequest
 
 
@@ -63,6 +63,11 @@ def _default(o: Any) -> Any:
     if hasattr(o, "model_dump"):
         return o.model_dump(mode="json")
     return str(o)
+
+
+def _image_hash(img) -> str:
+    a = np.ascontiguousarray(img)
+    return hashlib.sha1(a.tobytes()).hexdigest() + str(a.shape)
 
 
 def _json_or_none(text: str) -> Any:
@@ -102,6 +107,7 @@ class RunDir:
             self.resumed = False
         self._calls: dict[str, Path] = {}
         self._images: dict[str, Path] = {}
+        self._hash_memo: dict[int, tuple[Any, str]] = {}
         self._next_call = 0
         self._seen: dict[str, int] = {}
         for d in sorted((self.root / "calls").glob("[0-9]*_*")) if (self.root / "calls").is_dir() else []:
@@ -146,8 +152,26 @@ class RunDir:
         return p
 
     # --- VLM calls ---------------------------------------------------------------------------------------
+    def image_hash(self, img) -> str:
+        """sha1 of an image's bytes and shape, memoized by object identity (the object is kept alive)."""
+        with self._lock:
+            hit = self._hash_memo.get(id(img))
+        if hit is not None and hit[0] is img:
+            return hit[1]
+        h = _image_hash(img)
+        with self._lock:
+            self._hash_memo[id(img)] = (img, h)
+        return h
+
     def call_key(self, request: VLMRequest, backend: str, model: str) -> str:
-        base = request_key(request, backend, model)
+        """sha256 of backend, model, system, text, schema and the images' hashes, then '#' and the occurrence."""
+        hsh = hashlib.sha256()
+        for part in (backend, model, request.system, request.text, schema_json(request.schema),
+                     *(self.image_hash(im) for im in request.images)):
+            b = part.encode("utf-8")
+            hsh.update(len(b).to_bytes(8, "little"))
+            hsh.update(b)
+        base = hsh.hexdigest()
         with self._lock:
             n = self._seen.get(base, 0)
             self._seen[base] = n + 1
@@ -165,20 +189,20 @@ class RunDir:
             self._next_call += 1
         d.mkdir(parents=True, exist_ok=True)
         names = list(request.image_names) + [f"fig_{i}.png" for i in range(len(request.image_names), len(request.images))]
-        for name, img in zip(names, request.images):
+        for name, img in zip(names, request.images, strict=True):
             self._save_image(img, d / name)
         _atomic_write(d / "request.json", _json({
             "key": key, "role": request.role, "backend": backend, "model": model, "system": request.system,
             "text": request.text, "images": names,
             "schema": request.schema.__name__ if request.schema is not None else None,
-            "context": dict(request.context),
+            "context_keys": sorted(request.context),  # the context itself is embedded in the text as JSON
         }))
         return d
 
     def _save_image(self, img, path: Path) -> None:
         """PNG of ``img``; an image already written in this run is hard-linked (optimizer prompts resend them)."""
         a = np.ascontiguousarray(img)
-        h = hashlib.sha1(a.tobytes()).hexdigest() + str(a.shape)
+        h = self.image_hash(img)
         with self._lock:
             prev = self._images.get(h)
         if prev is not None and prev.exists():
@@ -218,9 +242,17 @@ class RunDir:
             self._next_rollout += 1
         return d
 
-    def register_rollout(self, key: str, d: Path) -> None:
+    def register_rollout(self, key: str, d: Path, rollout: Rollout | None = None) -> None:
+        """Record a finished rollout dir; its screenshots become hard-link sources for the call images."""
+        shots = {}
+        for i, s in enumerate(rollout.snapshots if rollout is not None else ()):
+            p = d / SCREENSHOT_NAME.format(i=i)
+            if s.screenshot is not None and p.is_file():
+                shots[self.image_hash(s.screenshot)] = p
         with self._lock:
             self._rollouts[key] = d
+            for h, p in shots.items():
+                self._images.setdefault(h, p)
 
     def rollout_dir(self, key: str) -> Path | None:
         return self._rollouts.get(key)
