@@ -11,11 +11,11 @@ from simpact.errors import SimpactError
 __version__ = "0.1.0"
 
 
-def plan(observation, vlm=None, config=None):
+def plan(observation, vlm=None, config=None, *, scene=None, run_dir=None, progress=None):
     """Plan from one observation (Algorithm 1). See :func:`simpact.planning.plan`."""
     from simpact.planning import plan as _plan
 
-    return _plan(observation, vlm=vlm, config=config)
+    return _plan(observation, vlm=vlm, config=config, scene=scene, run_dir=run_dir, progress=progress)
 
 
 __all__ = [
