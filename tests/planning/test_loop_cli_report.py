@@ -139,11 +139,16 @@ def test_the_report_is_self_contained_and_shows_proposals_rollouts_and_verdicts(
                       "optimize": lambda r, n: json.dumps({"action_proposals": [opt_push(0.22, 0.15)]}),
                       "judge": judge_from_state()})
     plan(observation, vlm=be, config=PlannerConfig(k=2, k_max=3, workers=0), scene=scene, run_dir=tmp_path / "r")
-    res = CliRunner().invoke(main, ["report", str(tmp_path / "r"), "--json"])
+    res = CliRunner().invoke(main, ["report", str(tmp_path / "r"), "--out", str(tmp_path / "page.html"), "--json"])
     assert res.exit_code == 0, res.output
-    page = (tmp_path / "r" / "report.html").read_text()
+    assert _one_json(res.output)["report"] == str(tmp_path / "page.html")
+    page = (tmp_path / "page.html").read_text()
     srcs = re.findall(r'src="([^"]*)"', page)
     assert srcs and all(s.startswith("data:image/") for s in srcs)
+    linked = (tmp_path / "r" / "report.html")
+    assert CliRunner().invoke(main, ["report", str(tmp_path / "r")]).exit_code == 0
+    links = re.findall(r'src="([^"]*)"', linked.read_text())
+    assert links and all((tmp_path / "r" / s).is_file() for s in links)  # relative links inside the run dir
     assert not re.search(r'(href|src)="https?:', page) and "@import" not in page
     assert "plan number 0" in page and "DESCEND" in page and "optimized push" in page
     assert "dx=" in page  # the judge's reasoning

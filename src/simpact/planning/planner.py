@@ -384,17 +384,18 @@ def _drop_nulls(obj: Any) -> Any:
 
 
 class PolicyBackend:
-    """Routes a backend's calls through the failure policy (retries, schema repair, one ``VLMError``), for callers
-    such as perception that call ``complete`` directly and fall back on ``VLMError``."""
+    """Routes a backend's calls through the failure policy's transport retries (any failure becomes one
+    ``VLMError``), for callers such as perception that call ``complete`` directly, parse the reply themselves and
+    fall back on ``VLMError``."""
 
     def __init__(self, inner: Any):
         self.inner, self.name, self.model = inner, getattr(inner, "name", "vlm"), getattr(inner, "model", "")
         self.options = getattr(inner, "options", None)
 
     def complete(self, request: VLMRequest) -> VLMReply:
-        from simpact.vlm.policy import complete_validated
+        from simpact.vlm.policy import _policy_for, complete_with_retries
 
-        return complete_validated(self.inner, request)
+        return complete_with_retries(self.inner, request, _policy_for(self.inner))
 
 
 def _perceive(observation: Observation, vlm: VLMBackend | None):

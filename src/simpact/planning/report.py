@@ -10,6 +10,7 @@ from __future__ import annotations
 import base64
 import html
 import json
+import os
 from pathlib import Path
 from typing import Any
 
@@ -32,13 +33,20 @@ code,pre{font-size:.8em;background:#f6f6f6} pre{white-space:pre-wrap;max-height:
 """
 
 
+_LINK_BASE: list[Path | None] = [None]  # set by render_report: link images relative to it instead of inlining
+
+
 def _img(path: Path, width: int | None = None, alt: str = "") -> str:
     if not path.is_file():
         return ""
-    mime = "image/gif" if path.suffix == ".gif" else "image/png"
-    data = base64.b64encode(path.read_bytes()).decode("ascii")
     w = f' style="width:{width}px"' if width else ""
-    return f'<img src="data:{mime};base64,{data}" alt="{html.escape(alt)}"{w}>'
+    base = _LINK_BASE[0]
+    if base is not None:
+        src = html.escape(Path(os.path.relpath(path.resolve(), base.resolve())).as_posix())
+    else:
+        mime = "image/gif" if path.suffix == ".gif" else "image/png"
+        src = f"data:{mime};base64,{base64.b64encode(path.read_bytes()).decode('ascii')}"
+    return f'<img src="{src}" alt="{html.escape(alt)}"{w}>'
 
 
 def _e(v: Any) -> str:
@@ -154,9 +162,18 @@ def _plan_section(root: Path, title: str) -> str:
             f"{''.join(steps)}<h3>VLM calls</h3>{_calls(root)}")
 
 
-def render_report(run_dir: str | Path) -> str:
-    """The HTML page of ``run_dir`` (a planning run, or a demo run with attempt_N subdirectories)."""
-    root = Path(run_dir)
+def render_report(run_dir: str | Path, link_base: str | Path | None = None) -> str:
+    """The HTML page of ``run_dir`` (a planning run, or a demo run with attempt_N subdirectories). Images are
+    inlined as base64, or, with ``link_base`` (the folder the page will be written to, inside the run
+    directory), linked relative to it."""
+    _LINK_BASE[0] = Path(link_base) if link_base is not None else None
+    try:
+        return _render(Path(run_dir))
+    finally:
+        _LINK_BASE[0] = None
+
+
+def _render(root: Path) -> str:
     if not root.is_dir():
         raise ConfigError(f"{root} is not a run directory (make one with `simpact plan` or `simpact demo`)")
     attempts = sorted((p for p in root.glob("attempt_*") if p.is_dir()), key=lambda p: int(p.name.split("_")[1]))
@@ -180,8 +197,12 @@ def render_report(run_dir: str | Path) -> str:
             f"{top}{sections}</body></html>")
 
 
-def write_report(run_dir: str | Path, out: str | Path | None = None) -> Path:
+def write_report(run_dir: str | Path, out: str | Path | None = None, inline: bool | None = None) -> Path:
+    """Write the page (default ``RUN_DIR/report.html``). ``inline=None``: base64 images when the page lies outside
+    the run directory, relative links (a much smaller page) when inside it."""
     path = Path(out) if out is not None else Path(run_dir) / "report.html"
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(render_report(run_dir), encoding="utf-8")
+    inside = path.resolve().is_relative_to(Path(run_dir).resolve())
+    use_inline = (not inside) if inline is None else inline
+    path.write_text(render_report(run_dir, None if use_inline else path.parent), encoding="utf-8")
     return path
