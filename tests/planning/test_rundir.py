@@ -94,3 +94,25 @@ def test_repeated_identical_sampling_calls_stay_distinct_in_the_journal(scene, o
     again = _backend()
     r = plan(observation, vlm=again, config=CFG, scene=scene, run_dir=tmp_path)
     assert again.requests == [] and r.history[2].proposal.description == "high 1"
+
+
+def test_a_perceived_run_resumes_with_the_same_context_and_repeats_no_call(tmp_path):
+    """On a lab observation the scene and its object roles are perceived once; a killed run resumes from the
+    saved scene and labels, so the resumed prompts match and only unfinished calls reach the backend."""
+    from simpact.lab import make
+
+    with make("non_toppling_push", seed=7) as world:
+        obs = world.observe()
+    first = _backend(fail_after=5, exc=Killed())
+    with pytest.raises(Killed):
+        plan(obs, vlm=first, config=CFG, run_dir=tmp_path)
+    assert json.loads((tmp_path / "scene" / "labels.json").read_text())["roles"] == {"white_carton": "target"}
+    second = _backend()
+    plan(obs, vlm=second, config=CFG, run_dir=tmp_path)
+    fresh = _backend()
+    plan(obs, vlm=fresh, config=CFG, run_dir=tmp_path / "fresh")
+    planning = ("sample", "optimize", "judge")
+    count = lambda be: sum(1 for q in be.requests if q.role in planning)  # noqa: E731
+    assert count(second) == count(fresh) - count(first)
+    assert not any(q.role in ("objects", "physics") for q in second.requests)
+    assert len(list(tmp_path.glob("calls/*/reply.json"))) == count(fresh)  # each planning call answered once

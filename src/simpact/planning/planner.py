@@ -214,11 +214,12 @@ class Session:
     journaled VLM, the rollout runner and the run directory."""
 
     def __init__(self, observation: Observation, scene: SceneSpec, config: PlannerConfig, vlm: JournaledBackend,
-                 run: RunDir | None, perceived: Any = None):
+                 run: RunDir | None, labels: Mapping[str, Any] | None = None):
         self.observation, self.scene, self.config, self.vlm, self.run = observation, scene, config, vlm, run
         self.instruction = observation.instruction
-        self.context = scene_context(scene, observation, roles=perceived_roles(perceived) if perceived else None,
-                                     free_ends=perceived_free_ends(perceived) if perceived else None)
+        labels = labels or {}
+        self.context = scene_context(scene, observation, roles=labels.get("roles") or None,
+                                     free_ends=labels.get("free_ends") or None)
         self.start = observation.gripper
         self.workspace = observation.workspace
         self.rng = np.random.default_rng(config.seed)
@@ -406,10 +407,11 @@ def _perceive(observation: Observation, vlm: VLMBackend | None):
 
 def plan(observation: Observation, vlm: VLMBackend | None = None, config: PlannerConfig | None = None, *,
          scene: SceneSpec | None = None, run_dir: str | Path | None = None,
-         progress: Callable[[str], None] | None = None) -> PlanResult:
+         progress: Callable[[str], None] | None = None, perceived: Any = None) -> PlanResult:
     """Plan one action sequence for ``observation`` (Algorithm 1 or the configured variant).
 
-    ``vlm`` defaults to ``simpact.vlm.default_backend()`` (the offline stand-in). With ``run_dir`` everything is
+    ``vlm`` defaults to ``simpact.vlm.default_backend()`` (the offline stand-in). ``scene`` skips perception;
+    ``perceived`` (a ``PerceivedScene``) does too and also gives the object roles for the context. With ``run_dir`` everything is
     written there as it goes, and a run interrupted there resumes without repeating finished calls or rollouts.
     """
     from simpact.planning.variants import get as get_variant
@@ -424,22 +426,29 @@ def plan(observation: Observation, vlm: VLMBackend | None = None, config: Planne
     t_start = time.perf_counter()
     run = RunDir(run_dir, cfg.variant) if run_dir is not None else None
     journal = JournaledBackend(vlm, run)
-    perceived = None
+    if perceived is not None and scene is None:
+        scene = perceived.scene
     t0 = time.perf_counter()
+    labels: dict[str, Any] | None = None  # object roles and rope free ends from perception, for the context
+    if perceived is not None:
+        labels = {"roles": perceived_roles(perceived), "free_ends": perceived_free_ends(perceived)}
     if run is not None:
         run.save_observation(observation)
-        if scene is None:
-            scene = run.load_scene()
+        if scene is None and (scene := run.load_scene()) is not None:
+            labels = run.read_json("scene/labels.json")  # a resumed run rebuilds the very same context
     if scene is None:
         say("perceiving the scene")
         perceived = _perceive(observation, journal if cfg.perceive_with_vlm else None)
         scene = perceived.scene
+        labels = {"roles": perceived_roles(perceived), "free_ends": perceived_free_ends(perceived)}
         if run is not None:
             run.save_scene(scene, extra=perceived.summary())
     elif run is not None and not (run.root / "scene" / "scene.json").exists():
-        run.save_scene(scene)
+        run.save_scene(scene, extra=perceived.summary() if perceived is not None else None)
+    if run is not None and labels is not None and not (run.root / "scene" / "labels.json").exists():
+        run.write_json("scene/labels.json", labels)
     t_perception = time.perf_counter() - t0
-    session = Session(observation, scene, cfg, journal, run, perceived)
+    session = Session(observation, scene, cfg, journal, run, labels)
     try:
         variant.run(session, say)
     finally:

@@ -136,11 +136,12 @@ def plan_and_execute(executor: Executor, vlm: VLMBackend, config: ReplanConfig |
     t_all = time.perf_counter()
     obs = executor.observe()
     scene: SceneSpec | None = None
+    perceived: Any = None
     for k in range(1, cfg.max_attempts + 1):
         t0 = time.perf_counter()
         say(f"attempt {k}: planning")
         adir = root / f"attempt_{k}" if root is not None else None
-        result = plan(obs, vlm=vlm, config=cfg.planner, scene=scene, run_dir=adir, progress=say)
+        result = plan(obs, vlm=vlm, config=cfg.planner, scene=scene, run_dir=adir, progress=say, perceived=perceived)
         for key in ("perception", "sampling", "rollouts", "optimization", "judging", "overhead"):
             seconds[key] += result.seconds.get(key, 0.0)
         calls, rollouts = calls + result.vlm_calls, rollouts + result.rollouts
@@ -155,7 +156,7 @@ def plan_and_execute(executor: Executor, vlm: VLMBackend, config: ReplanConfig |
         t = time.perf_counter()
         run = RunDir(adir) if adir is not None else None
         journal = JournaledBackend(vlm, run)
-        verdict, note, after_scene = None, "", None
+        verdict, note, after_scene, perceived = None, "", None, None
         try:
             if run is not None:
                 run.save_observation(after_obs, "after")
@@ -180,7 +181,7 @@ def plan_and_execute(executor: Executor, vlm: VLMBackend, config: ReplanConfig |
                                             "note": note})
         if (verdict is not None and verdict.success) or after_scene is None:
             break
-        obs, scene = after_obs, after_scene  # the simulation is rebuilt from the new observation
+        obs, scene = after_obs, after_scene  # the simulation is rebuilt from the new observation (and its roles)
     seconds["total"] = time.perf_counter() - t_all
     return ReplanResult(tuple(attempts), seconds, calls, rollouts)
 

@@ -39,8 +39,8 @@ from simpact.core.types import Waypoint
 from simpact.sim.context import SCREENSHOT_NAME, write_rollout_dir
 from simpact.sim.protocol import RecordOptions, Rollout
 from simpact.vlm.backends._common import redact
-from simpact.vlm.schemas import schema_json
 from simpact.vlm.protocol import VLMReply, VLMRequest
+from simpact.vlm.schemas import schema_json
 
 
 def _atomic_write(path: Path, data: str | bytes) -> None:
@@ -259,6 +259,13 @@ class RunDir:
 
 
     # --- results -----------------------------------------------------------------------------------------
+    def read_json(self, name: str) -> Any:
+        """The JSON file ``name`` of the run, or None when it is missing or unreadable."""
+        try:
+            return json.loads((self.root / name).read_text())
+        except (OSError, ValueError):
+            return None
+
     def write_json(self, name: str, obj: Any) -> Path:
         p = self.root / name
         _atomic_write(p, _json(obj))
