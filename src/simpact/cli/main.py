@@ -15,6 +15,7 @@ _COMMANDS = {
     "plan": ("simpact.cli.plan", "plan"),
     "demo": ("simpact.cli.demo", "demo"),
     "report": ("simpact.cli.report", "report"),
+    "perceive": ("simpact.cli.perceive", "perceive_cmd"),
 }
 
 

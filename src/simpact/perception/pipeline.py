@@ -38,6 +38,9 @@ class PerceptionConfig(BaseModel):
     icp: bool = True
     max_table_offset_m: float = Field(0.005, ge=0)  # a larger |plane z| is reported
     max_table_tilt_deg: float = Field(2.0, ge=0)
+    # Median of the depth over this many pixels square, within each object's mask, before fitting: the hull
+    # extremes of raw D435-like noise (sigma 2-3 mm) make boxes about 1 cm too long along the view.
+    depth_median_px: int = Field(5, ge=0)
 
 
 @dataclass(frozen=True)
@@ -88,6 +91,46 @@ class PerceivedScene:
         }
 
 
+def masked_median_depth(depth_m: np.ndarray, mask: np.ndarray, k: int = 5) -> np.ndarray:
+    """Depth (H, W) where each masked pixel takes the median of the valid masked depths in its k x k window.
+
+    Only the object's own pixels enter its median, so edges do not pull points towards the background; outside
+    the mask the depth is unchanged. On a planar face the median of a depth ramp is unbiased.
+    """
+    out = np.array(depth_m, float, copy=True)
+    if k < 2 or not mask.any():
+        return out
+    rows, cols = np.nonzero(mask)
+    r0, r1, c0, c1 = rows.min(), rows.max() + 1, cols.min(), cols.max() + 1
+    h = k // 2
+    crop = np.where(mask[r0:r1, c0:c1] & np.isfinite(out[r0:r1, c0:c1]) & (out[r0:r1, c0:c1] > 0),
+                    out[r0:r1, c0:c1], np.nan)
+    padded = np.pad(crop, h, constant_values=np.nan)
+    win = np.lib.stride_tricks.sliding_window_view(padded, (2 * h + 1, 2 * h + 1))  # (h, w, k, k)
+    sel = mask[r0:r1, c0:c1]
+    med = np.nanmedian(win[sel].reshape(int(sel.sum()), -1), axis=1)
+    block = out[r0:r1, c0:c1]
+    block[sel] = np.where(np.isfinite(crop[sel]), med, block[sel])
+    return out
+
+
+def object_points(observation: Observation, mask: np.ndarray, median_px: int) -> np.ndarray:
+    """World points (N, 3) of the valid masked pixels, the depth first median-filtered within the mask."""
+    import warnings as _w
+
+    with _w.catch_warnings():
+        _w.simplefilter("ignore", RuntimeWarning)  # all-NaN windows keep their raw depth
+        depth = masked_median_depth(observation.depth_m, mask, median_px)
+    rows, cols = np.nonzero(mask)
+    z = depth[rows, cols]
+    ok = np.isfinite(z) & (z > 0)
+    K = observation.camera.intrinsics
+    u, v = cols[ok] + 0.5, rows[ok] + 0.5  # pixel centres, as Observation.points_world
+    Pc = np.column_stack([(u - K.cx) * z[ok] / K.fx, (v - K.cy) * z[ok] / K.fy, z[ok]])
+    T = observation.camera.T
+    return Pc @ T[:3, :3].T + T[:3, 3]
+
+
 def identify_objects(observation: Observation, vlm: VLMBackend | None) -> tuple[ObjectsAnswer, str]:
     """Q1 through the VLM (role "objects"), or offline from the instruction; unusable replies fall back."""
     if vlm is None:
@@ -98,7 +141,9 @@ def identify_objects(observation: Observation, vlm: VLMBackend | None) -> tuple[
         text=(f"Identify the objects that need to be manipulated from '{observation.instruction}', and any object "
               "the task needs as support, obstacle or reference. For each, determine whether to use a rigid or "
               "deformable object simulator based on the object's material, and for rigid ones the closest shape "
-              "among box, open_box (container), cylinder, sphere, bowl, mesh. Name objects by colour and noun."),
+              "among box, open_box (container), cylinder, sphere, bowl, mesh. Name objects by colour and noun. "
+              "A plural reference such as 'the others' is one entry with plural=true, named like 'other cartons', "
+              "with similar_to naming the object whose kind its members share."),
         images=(observation.rgb,), schema=ObjectsAnswer, context={"instruction": observation.instruction},
     )
     try:
@@ -145,15 +190,10 @@ def perceive(observation: Observation, vlm: VLMBackend | None = None, config: Pe
     del table_z
 
     P_all = observation.points_world().reshape(-1, 3)
-    by_name = {s.name: s for s in segs}
-    rec = reconstructor or PrimitiveReconstructor(icp=cfg.icp)
-    cam_pos = observation.camera.T[:3, 3]
-    rigid, deform, diags, clamps = [], [], [], []
-    masks, meshes, parts, fits, free_ends = {}, {}, {}, {}, {}
-    t_rec = t_part = t_phys = 0.0
+    items: list[tuple[ObjectQuery, object, str]] = []  # (query, segment, scene name)
     for q in queries:
-        seg = by_name.get(q.name)
-        if seg is None or seg.mask.sum() < 20:
+        found = [sg for sg in segs if sg.name == q.name and sg.mask.sum() >= 20]
+        if not found:
             msg = f"no segment found for '{q.name}'"
             if q.role == "manipulated":
                 seen = len(ts.clusters)
@@ -161,15 +201,28 @@ def perceive(observation: Observation, vlm: VLMBackend | None = None, config: Pe
                                       "names, the camera view, or pass a foundation segmenter")
             warnings.append(msg + f" (role {q.role}); left out of the scene")
             continue
-        name = q.scene_name
-        pts = P_all[seg.mask.ravel()]
+        if q.plural:
+            found.sort(key=lambda sg: -1 if sg.member is None else sg.member)
+            items += [(q, sg, q.member_name(k)) for k, sg in enumerate(found)]
+        else:
+            items.append((q, max(found, key=lambda sg: sg.score), q.scene_name))
+    rec = reconstructor or PrimitiveReconstructor(icp=cfg.icp)
+    cam_pos = observation.camera.T[:3, 3]
+    rigid, deform, diags, clamps = [], [], [], []
+    masks, meshes, parts, fits, free_ends = {}, {}, {}, {}, {}
+    t_rec = t_part = t_phys = 0.0
+    for q, seg, name in items:
+        pts = object_points(observation, seg.mask, cfg.depth_median_px) if cfg.depth_median_px >= 2 else \
+            P_all[seg.mask.ravel()]
         pts = pts[np.isfinite(pts[:, 2])]
         masks[name] = seg.mask
         t = time.perf_counter()
         phys = physical_parameters(q, vlm, observation.rgb, observation.instruction)
         t_phys += time.perf_counter() - t
         clamps.extend(phys.clamps)
-        shift = np.array([0.0, 0.0, -dz])
+        # Re-reference to the table top under this object (the reconstruction stood it on exactly this height),
+        # so every object's bottom is at z = 0 in the scene even on a slightly tilted fitted plane.
+        shift = np.array([0.0, 0.0, -float(np.median(plane.z_at(pts[:, :2])))])
         if q.kind == "rigid":
             t = time.perf_counter()
             fit = rec.reconstruct(pts, q.shape, plane, cam_pos, None)
