@@ -53,20 +53,24 @@ def opt_push(height_drop: float, dx: float) -> dict:
 
 class RoleBackend:
     """A fake VLM answering by role: ``handlers[role](request, n)`` returns reply text (n counts that role's
-    calls). Records every request; ``fail_after`` raises ``exc`` at that call number (1-based)."""
+    calls). Records every request; ``fail_after`` raises ``exc`` at that call number (1-based), counting only
+    ``fail_roles`` when given."""
 
     name = "fake"
 
     def __init__(self, handlers: dict[str, Callable[[VLMRequest, int], str]], *, model: str = "fake-1",
-                 fail_after: int | None = None, exc: BaseException | None = None):
+                 fail_after: int | None = None, exc: BaseException | None = None,
+                 fail_roles: tuple[str, ...] | None = None):
         self.model = model
         self.handlers = handlers
         self.requests: list[VLMRequest] = []
         self.counts: dict[str, int] = {}
-        self.fail_after, self.exc = fail_after, exc
+        self.fail_after, self.exc, self.fail_roles = fail_after, exc, fail_roles
 
     def complete(self, request: VLMRequest) -> VLMReply:
-        if self.fail_after is not None and len(self.requests) + 1 >= self.fail_after:
+        counted = [q for q in self.requests if self.fail_roles is None or q.role in self.fail_roles]
+        if self.fail_after is not None and (self.fail_roles is None or request.role in self.fail_roles) \
+                and len(counted) + 1 >= self.fail_after:
             raise self.exc or RuntimeError("killed")
         self.requests.append(request)
         n = self.counts.get(request.role, 0)

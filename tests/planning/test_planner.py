@@ -163,3 +163,15 @@ def test_parallel_rollouts_equal_in_process_rollouts(scene, observation):
     for sa, sb in zip(a.history, b.history, strict=True):
         np.testing.assert_allclose(sa.rollout.final.objects["white_carton"].position_m,
                                    sb.rollout.final.objects["white_carton"].position_m, atol=1e-9)
+
+
+def test_a_half_valid_answer_keeps_its_valid_proposal_and_records_the_other(scene, observation):
+    """With repairs exhausted, an answer whose second proposal leaves the workspace is salvaged: the first is
+    simulated, the second kept as an error step naming the workspace limit."""
+    be = _sampling_backend()
+    be.handlers["sample"] = lambda r, n: json.dumps({"action_proposals": [push(0.21, 0.12, "fine"),
+                                                                          push(0.0, 5.0, "too far")]})
+    r = plan(observation, vlm=be, config=PlannerConfig(k=2, k_max=2, max_repairs=0, **FAST), scene=scene)
+    assert [s.proposal.description for s in r.history] == ["fine", "too far"]
+    assert r.history[0].rollout is not None and r.history[0].error is None
+    assert r.history[1].rollout is None and "workspace maximum" in r.history[1].error

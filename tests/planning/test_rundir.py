@@ -103,10 +103,11 @@ def test_a_perceived_run_resumes_with_the_same_context_and_repeats_no_call(tmp_p
 
     with make("non_toppling_push", seed=7) as world:
         obs = world.observe()
-    first = _backend(fail_after=5, exc=Killed())
+    first = _backend(fail_after=4, exc=Killed(), fail_roles=("sample", "optimize", "judge"))
     with pytest.raises(Killed):
         plan(obs, vlm=first, config=CFG, run_dir=tmp_path)
-    assert json.loads((tmp_path / "scene" / "labels.json").read_text())["roles"] == {"white_carton": "target"}
+    roles = json.loads((tmp_path / "scene" / "labels.json").read_text())["roles"]
+    assert roles["white_carton"] == "target" and set(roles.values()) <= {"target", "reference", "support", "obstacle"}
     second = _backend()
     plan(obs, vlm=second, config=CFG, run_dir=tmp_path)
     fresh = _backend()

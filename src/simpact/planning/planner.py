@@ -233,17 +233,19 @@ class Session:
         self._downscaled: dict[int, tuple[Any, Any]] = {}  # id(image) -> (image, downscaled): each image once
 
     # --- VLM -----------------------------------------------------------------------------------------------
-    def ask(self, request: VLMRequest, validate: Callable[[Any], None] | None = None) -> tuple[VLMReply | None, str | None]:
-        """A validated reply, or (None, error text). Nothing the model returns raises out of here."""
+    def ask(self, request: VLMRequest,
+            validate: Callable[[Any], None] | None = None) -> tuple[VLMReply | None, str | None, str | None]:
+        """(validated reply, None, None), or (None, error, the model's last raw answer). Nothing the model returns
+        raises out of here; a backend's own configuration error (e.g. the offline stand-in refusing a task) does."""
         from simpact.vlm.policy import RetryPolicy, _policy_for, complete_validated
 
         base = _policy_for(self.vlm)
         policy = RetryPolicy(**{**base.model_dump(), "max_repairs": self.config.max_repairs})
         try:
-            return complete_validated(self.vlm, request, validate=validate, policy=policy), None
+            return complete_validated(self.vlm, request, validate=validate, policy=policy), None, None
         except VLMError as exc:
             self.errors.append(f"{request.role}: {exc}")
-            return None, str(exc) + ("\n" + exc.raw_text if exc.raw_text else "")
+            return None, str(exc), exc.raw_text
 
     def figures(self) -> Figures:
         return Figures(self.config.image_max_side, self._downscaled)
@@ -272,8 +274,8 @@ class Session:
                                      params=tuple(float(v) for v in params)))
         return i
 
-    def add_from_reply(self, stage: Stage, reply: VLMReply | None, error: str | None, expected: int,
-                       iteration: int = 0) -> list[int]:
+    def add_from_reply(self, stage: Stage, reply: VLMReply | None, error: str | None, raw: str | None,
+                       expected: int, iteration: int = 0) -> list[int]:
         """Steps for the proposals of one sampling/optimizer reply; a failed reply is salvaged proposal by proposal
         from its raw text, and whatever cannot be used is recorded as an error step."""
         out: list[int] = []
@@ -288,7 +290,6 @@ class Session:
                 out.append(self.add(stage, p, iteration=iteration))
             if out:
                 return out
-        raw = error.split("\n", 1)[1] if error and "\n" in error else None
         items: list[Any] = []
         if raw:
             try:
@@ -304,8 +305,7 @@ class Session:
             except _ACTION_FAILURES as exc:
                 out.append(self.add(stage, None, error=f"{type(exc).__name__}: {exc}", iteration=iteration))
         if not out:
-            out.append(self.add(stage, None, error=(error or "no usable proposal").split("\n", 1)[0],
-                                iteration=iteration))
+            out.append(self.add(stage, None, error=error or "no usable proposal", iteration=iteration))
         return out
 
     # --- rollouts --------------------------------------------------------------------------------------------
@@ -347,7 +347,7 @@ class Session:
         req = VLMRequest(role="judge", system=system, text=text, images=tuple(figures.images),
                          image_names=tuple(figures.names), schema=JudgeWire,
                          context={"instruction": self.instruction, "scene": self.context, "rollout": entry})
-        reply, err = self.ask(req)
+        reply, _, _ = self.ask(req)
         if reply is None or reply.parsed is None:
             return None
         p = reply.parsed

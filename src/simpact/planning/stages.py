@@ -42,8 +42,8 @@ def vlm_sampling(s: Session, say: Say) -> list[int]:
                          image_names=tuple(figs.names), schema=SampleProposalSetWire,
                          context={"instruction": s.instruction, "scene": s.context, "n_proposals": n,
                                   "call_index": call, "seed": cfg.seed + call})
-        reply, err = s.ask(req, validate)
-        out += s.add_from_reply("sample", reply, err, n)
+        reply, err, raw = s.ask(req, validate)
+        out += s.add_from_reply("sample", reply, err, raw, n)
         produced += n
         call += 1
     return out
@@ -134,8 +134,8 @@ def vlm_optimization(s: Session, say: Say) -> None:
                          image_names=tuple(figs.names), schema=OptimizeProposalSetWire,
                          context={"instruction": s.instruction, "scene": s.context, "rollouts": entries,
                                   "iteration": it, "seed": cfg.seed + 1000 + it})
-        reply, err = s.ask(req, validate)
-        idx = s.add_from_reply("optimize", reply, err, 1, iteration=it + 1)
+        reply, err, raw = s.ask(req, validate)
+        idx = s.add_from_reply("optimize", reply, err, raw, 1, iteration=it + 1)
         s.simulate(idx)
         if judge_all(s, say, idx):
             return
@@ -156,7 +156,7 @@ def select(s: Session, indices: Sequence[int]) -> int | None:
     req = VLMRequest(role="select", system=system, text=text, images=tuple(figs.images),
                      image_names=tuple(figs.names), schema=SelectWire,
                      context={"instruction": s.instruction, "scene": s.context, "rollouts": entries})
-    reply, _ = s.ask(req, select_validator(len(indices)))
+    reply, _, _ = s.ask(req, select_validator(len(indices)))
     if reply is None or reply.parsed is None:
         return None
     return indices[int(reply.parsed.best_index)]  # type: ignore[attr-defined]
@@ -189,7 +189,7 @@ def vlm_verification(s: Session, say: Say) -> None:
         req = VLMRequest(role="verify", system=system, text=text, images=tuple(figs.images),
                          image_names=tuple(figs.names), schema=VerifyWire,
                          context={"instruction": s.instruction, "scene": s.context, "proposal": pj})
-        reply, _ = s.ask(req)
+        reply, _, _ = s.ask(req)
         if reply is not None and reply.parsed is not None:
             p = reply.parsed
             s.set_verdict(i, StepVerdict(bool(p.success), str(p.reasoning), float(p.score), "verify"))  # type: ignore[attr-defined]

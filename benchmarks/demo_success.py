@@ -1,0 +1,46 @@
+"""`simpact demo` success over lab seeds (default: the evaluation seeds 100-109) for the given tasks.
+
+Usage: python benchmarks/demo_success.py [--vlm offline] [--seeds 100-109] TASK [TASK ...]
+Prints one row per run, then one JSON object (successes per task, mean seconds) as the last line.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import tempfile
+import time
+
+
+def main() -> dict:
+    from simpact.lab import make
+    from simpact.planning.replan import ReplanConfig, demo_summary, plan_and_execute
+    from simpact.vlm.registry import get
+
+    ap = argparse.ArgumentParser()
+    ap.add_argument("tasks", nargs="+")
+    ap.add_argument("--vlm", default="offline")
+    ap.add_argument("--seeds", default="100-109")
+    a = ap.parse_args()
+    lo, hi = (int(v) for v in a.seeds.split("-"))
+    out: dict = {}
+    print(f"{'task':20s} {'seed':>4s} {'success':>7s} {'attempts':>8s} {'calls':>5s} {'rollouts':>8s} {'seconds':>7s}")
+    for task in a.tasks:
+        wins, secs = 0, []
+        for seed in range(lo, hi + 1):
+            t = time.perf_counter()
+            with tempfile.TemporaryDirectory() as d, make(task, seed=seed) as world:
+                try:
+                    s = demo_summary(plan_and_execute(world, get(a.vlm), ReplanConfig(), run_dir=d))
+                except Exception as exc:  # noqa: BLE001 - a failed run is a row, not the end of the benchmark
+                    s = {"success": False, "attempts": 0, "vlm_calls": 0, "rollouts": 0, "error": str(exc)[:80]}
+            secs.append(time.perf_counter() - t)
+            wins += bool(s["success"])
+            print(f"{task:20s} {seed:4d} {str(s['success']):>7s} {s['attempts']:8d} {s['vlm_calls']:5d} "
+                  f"{s['rollouts']:8d} {secs[-1]:7.1f} {s.get('error', '')}", flush=True)
+        out[task] = {"successes": wins, "runs": hi - lo + 1, "mean_seconds": round(sum(secs) / len(secs), 2)}
+    return out
+
+
+if __name__ == "__main__":
+    print(json.dumps(main()))
