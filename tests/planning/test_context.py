@@ -28,7 +28,8 @@ def _rollout(scene, observation):
 def test_scene_context_has_the_binding_keys_and_object_frame_sizes(scene, observation):
     """Gripper, workspace, table_z and each rigid object's pose, yaw and full extents, rounded to 4 decimals."""
     ctx = scene_context(scene, observation, roles={"white_carton": "target"})
-    assert set(ctx) == {"gripper", "workspace", "table_z", "objects", "object_roles"}
+    assert set(ctx) == {"gripper", "workspace", "table_z", "objects", "object_roles", "camera"}
+    np.testing.assert_allclose(ctx["camera"]["T_world_cam"], observation.camera.T, atol=1e-4)
     assert set(ctx["gripper"]) == {"position", "orientation", "width"}
     assert ctx["workspace"]["x"] == [round(v, 4) for v in scene.workspace.x]
     o = ctx["objects"]["white_carton"]

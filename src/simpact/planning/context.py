@@ -58,7 +58,8 @@ def _deformable_context(d: DeformableObject, free_end: int | None) -> dict[str, 
 def scene_context(scene: SceneSpec, observation: Observation | None = None, *,
                   roles: Mapping[str, str] | None = None, free_ends: Mapping[str, int] | None = None) -> dict[str, Any]:
     """The "scene" context: gripper (from the observation's proprioception, else the scene's start), workspace,
-    table height and every object; ``roles`` maps object names to target/support/obstacle/reference."""
+    table height, every object and the camera (``T_world_cam``, OpenCV axes; an addition to the binding format);
+    ``roles`` maps object names to target/support/obstacle/reference."""
     g = observation.gripper if observation is not None else GripperState(pose=scene.gripper.start,
                                                                          width_m=scene.gripper.start_width_m)
     objects: dict[str, Any] = {}
@@ -78,6 +79,12 @@ def scene_context(scene: SceneSpec, observation: Observation | None = None, *,
     }
     if roles:
         ctx["object_roles"] = {n: r for n, r in roles.items() if n in objects}
+    cam = observation.camera if observation is not None else (scene.cameras[0] if scene.cameras else None)
+    if cam is not None:  # additive to the binding format: where the image's axes lie (the offline stand-in needs it)
+        K = cam.intrinsics
+        ctx["camera"] = {"T_world_cam": [_r(row) for row in cam.T],
+                         "intrinsics": {"fx": round(K.fx, 4), "fy": round(K.fy, 4), "cx": round(K.cx, 4),
+                                        "cy": round(K.cy, 4), "width": K.width, "height": K.height}}
     return ctx
 
 
