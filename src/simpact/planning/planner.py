@@ -57,9 +57,13 @@ class RecordSettings(BaseModel):
                                              "0.2 s each); the report animates the snapshots without it")
     frames_every_s: float | None = Field(None, gt=0)
 
-    def options(self) -> RecordOptions:
+    contacts: bool = Field(True, description="report contact between every pair of objects and gripper-object")
+
+    def options(self, object_names: Sequence[str] = ()) -> RecordOptions:
+        names = list(object_names)
+        pairs = [("gripper", n) for n in names] + [(a, b) for i, a in enumerate(names) for b in names[i + 1:]]
         return RecordOptions(screenshots=self.screenshots, camera=self.camera, width=self.width, height=self.height,
-                             frames_every_s=self.frames_every_s)
+                             frames_every_s=self.frames_every_s, contact_pairs=tuple(pairs) if self.contacts else ())
 
 
 class GaussianConfig(BaseModel):
@@ -227,7 +231,8 @@ class Session:
         self.chosen: int | None = None  # set by a stage that decides (select, verify); else chosen by the rule
         self.stop = False  # a stage found a success
         self.errors: list[str] = []
-        self.runner = RolloutRunner(scene, config.record.options(), workers=config.workers,
+        rigid = [o.name for o in scene.objects]
+        self.runner = RolloutRunner(scene, config.record.options(rigid), workers=config.workers,
                                     start_method=config.start_method, run=run, animation=config.record.animation)
         self._timestamp = run.timestamp if run is not None else "0"
         self._downscaled: dict[int, tuple[Any, Any]] = {}  # id(image) -> (image, downscaled): each image once
