@@ -13,6 +13,9 @@ from simpact import __version__
 _COMMANDS = {
     "lab": ("simpact.cli.lab", "lab"),
     "rollout": ("simpact.cli.rollout", "rollout"),
+    "plan": ("simpact.cli.plan", "plan"),
+    "demo": ("simpact.cli.demo", "demo"),
+    "report": ("simpact.cli.report", "report"),
     "perceive": ("simpact.cli.perceive", "perceive_cmd"),
 }
 
