@@ -102,6 +102,9 @@ class TaskWorld(ABC):
     def add_extras(self, spec: mujoco.MjSpec) -> None:
         """Add bodies the SceneSpec cannot express (flex ropes, soft dough) to the MjSpec."""
 
+    def on_control(self, width_cmd_m: float) -> None:
+        """Called every 10 steps during execution with the commanded jaw width (e.g. to model a firm grasp)."""
+
     def contact_pairs(self) -> tuple[tuple[str, str], ...]:
         """Body-name pairs whose contact during execution the verdict needs."""
         return ()
@@ -179,6 +182,7 @@ class TaskWorld(ABC):
         q = d.mocap_quat[ix.mocap].copy()
         pairs = self._pair_ids()
         failure = None
+        bad_qacc = int(d.warning[mujoco.mjtWarning.mjWARN_BADQACC].number)
         for k in range(n):
             a = g.omega_rad_s**2 * (P[k] - p) - 2 * g.zeta * g.omega_rad_s * v
             v = v + a * dt
@@ -192,10 +196,14 @@ class TaskWorld(ABC):
             d.mocap_pos[ix.mocap] = p
             d.mocap_quat[ix.mocap] = q
             d.ctrl[ix.finger_act[0]] = d.ctrl[ix.finger_act[1]] = W[k] / 2
+            if k % 10 == 0:
+                self.on_control(float(W[k]))
             mujoco.mj_step(m, d)
             if pairs and d.ncon:
                 self._track_contacts(pairs)
-            if k % 100 == 0 and not np.all(np.isfinite(d.qpos)):
+            if k % 100 == 0 and (not np.all(np.isfinite(d.qpos))
+                                 or d.warning[mujoco.mjtWarning.mjWARN_BADQACC].number > bad_qacc):
+                # MuJoCo resets the state itself on a bad acceleration, so its warning counter is checked too.
                 failure = "the ground-truth simulation diverged"
                 break
         obs = self.observe()
