@@ -24,8 +24,8 @@ from simpact.lab.registry import register
 from simpact.lab.tasks._common import distractors, down_quat, wp
 from simpact.lab.verdict import Verdict
 from simpact.lab.world import TaskWorld
-from simpact.sim.measures.rope import U_RATIO_RANGE, rope_metrics
 from simpact.sim.gripper_geometry import JAWS
+from simpact.sim.measures.rope import U_RATIO_RANGE, rope_metrics
 from simpact.sim.mujoco._gl import mujoco
 from simpact.sim.mujoco.flex_rope import add_flex_rope, flex_rope_centerline, max_stable_young_pa
 
