@@ -138,7 +138,8 @@ class OfflineBackend:
             shape = q.shape or ("other" if q.kind == "rigid" else None)
             out.append({"name": q.name, "kind": q.kind, "simulator": q.kind, "shape": q.shape,
                         "wire_shape": {"open_box": "box", "mesh": "other", None: "other"}.get(shape, shape),
-                        "role": q.role, "colors": [w for w in q.name.split()[:-1]]})
+                        "role": q.role, "plural": q.plural, "similar_to": q.similar_to,
+                        "max_members": q.max_members, "colors": [w for w in q.name.split()[:-1]]})
         return {"objects": out, "reasoning": f"{TAG} object phrases parsed from the instruction"}
 
     def _physics(self, ctx: Mapping[str, Any]) -> dict:
