@@ -21,6 +21,10 @@ PIVOT_SUPPORT_GAP_M = 0.03
 # shape_rope: the paper's opening-ratio range (simpact.sim.measures.rope.U_RATIO_RANGE is the definition).
 # shape_dough: footprint side ratio (long / short side of the minimum-area rectangle of the keypoints).
 DOUGH_MAX_SIDE_RATIO = 1.5
+# Default closing widths of the two squeezes: the first over the footprint's mean side, the second over the
+# short side (a little under the sides, because the dough springs back).
+DOUGH_FIRST_CLOSE = 0.72
+DOUGH_SECOND_CLOSE = 0.95
 # sweeping: the fraction of bean keypoints inside the box footprint ("all beans in the box").
 SWEEP_MIN_FRACTION = 1.0
 # avoid_obstacle: past the obstacle by this much along the image's bottom-right direction, no contact, upright.

@@ -364,6 +364,19 @@ def _rope_line(obj: Mapping[str, Any]) -> np.ndarray:
     return K[order]
 
 
+def _free_end(view: SceneView, rope: str, ends: np.ndarray) -> int:
+    """Index of the rope's free end: perception's ``free_end`` if given, else the end farther from the nearest
+    rigid object (the clamp holding the other end), else end 1."""
+    o = view.objects[rope]
+    if "free_end" in o:
+        return int(o["free_end"])
+    rigid = [np.asarray(r["position"], float)[:2] for r in view.objects.values() if r.get("kind") == "rigid"]
+    if not rigid:
+        return 1
+    gap = [min(float(np.linalg.norm(e[:2] - r)) for r in rigid) for e in ends]
+    return int(np.argmax(gap))
+
+
 class RopeTask(OfflineTask):
     """Drag the rope's free end round a corner to the fixed end's side: a U of opening ``ratio`` (width / depth).
 
@@ -373,7 +386,7 @@ class RopeTask(OfflineTask):
     name = "shape_rope"
     pattern = re.compile(r"\brope\b.*\bU\s*shape", re.I | re.S)
     defaults = {"ratio": 1.0, "side": 1.0}
-    ranges = {"ratio": (0.7, 1.5), "side": (-1.0, 1.0)}
+    ranges = {"ratio": (0.8, 1.5), "side": (-1.0, 1.0)}  # measured: a planned ratio under 0.8 can fold to < 0.5
 
     def _rope(self, view):
         ropes = [n for n, o in view.objects.items() if o.get("kind") == "deformable"]
@@ -386,7 +399,7 @@ class RopeTask(OfflineTask):
         o = view.objects[rope]
         line = _rope_line(o)
         ends = np.asarray(o.get("ends") or [line[0], line[-1]], float)
-        k = int(o.get("free_end", 1))
+        k = _free_end(view, rope, ends)
         free, fixed = ends[k], ends[1 - k]
         L = float(np.sum(np.linalg.norm(np.diff(line[:, :2], axis=0), axis=1)))
         u = unit(free[:2] - fixed[:2])
@@ -459,16 +472,18 @@ def footprint_sides(points_xy) -> tuple[float, float, float]:
 
 
 class DoughTask(OfflineTask):
-    """Squeeze the dough between the fingers along its footprint's long side, down to the short side's length.
+    """Two perpendicular squeezes between the paddles: across the long side down to ``close`` x the mean side
+    (the dough springs back and bulges sideways), then across the other side to ``second`` x the short side,
+    evening out what the first made longer (a single squeeze only swaps the long axis).
 
-    Parameters: ``close`` the closing width as a fraction of the short side, ``z_frac`` the finger height as a
-    fraction of the dough's height.
+    Parameters: ``close`` the first closing width over the footprint's mean side, ``second`` the second
+    closing width over the short side, ``z_frac`` the paddle height as a fraction of the dough's height.
     """
 
     name = "shape_dough"
     pattern = re.compile(r"\bsqueeze\b.*\bsquare\b", re.I | re.S)
-    defaults = {"close": 1.0, "z_frac": 0.5}
-    ranges = {"close": (0.85, 1.15), "z_frac": (0.3, 0.6)}
+    defaults = {"close": gates.DOUGH_FIRST_CLOSE, "second": gates.DOUGH_SECOND_CLOSE, "z_frac": 0.4}
+    ranges = {"close": (0.62, 0.78), "second": (0.85, 1.05), "z_frac": (0.3, 0.5)}
 
     def _dough(self, view):
         ds = [n for n, o in view.objects.items() if o.get("kind") == "deformable"]
@@ -483,12 +498,19 @@ class DoughTask(OfflineTask):
         long_, short, a = footprint_sides(K)
         c = np.asarray(o["position"], float)
         h = float(o["bbox"]["max"][2])
-        axis = np.array([math.cos(a), math.sin(a)])
+        z = max(p["z_frac"] * h, 0.008)
+        first = min(p["close"] * 0.5 * (long_ + short), 0.1)
         hi = view.safe_z()
-        plan = view.plan(f"squeeze {dough} along its long side ({long_ * 100:.1f} cm) to {short * 100:.1f} cm")
-        plan.rotate(opening_yaw(axis), "close the fingers along the long side").release("open wide")
-        plan.to([*plan.p[:2], hi]).to(c[:2], "above the dough").z(max(p["z_frac"] * h, 0.008), "fingers beside it")
-        plan.grip(min(p["close"] * short, 0.1), "squeeze the long side to the short side's length")
+        plan = view.plan(f"squeeze {dough} across its long side ({long_ * 100:.1f} cm) to {first * 100:.1f} cm, "
+                         f"then across the other side")
+        plan.rotate(opening_yaw([math.cos(a), math.sin(a)]), "close the paddles along the long side").release("open wide")
+        plan.to([*plan.p[:2], hi]).to(c[:2], "above the dough").z(z, "paddles beside it")
+        plan.grip(first, "squeeze the long side below the mean side")
+        plan.grip(first, "hold: plastic flow needs time").grip(first, "hold")
+        plan.release("open").z(z + 0.06, "up")
+        plan.rotate(opening_yaw([-math.sin(a), math.cos(a)]), "turn a quarter").z(z, "paddles beside it again")
+        second = min(max(p["second"] * short, first), 0.1)
+        plan.grip(second, "squeeze the side the first squeeze widened").grip(second, "hold").grip(second, "hold")
         plan.release("open").z(hi, "retract")
         return plan
 
@@ -513,8 +535,9 @@ class DoughTask(OfflineTask):
         p = dict(params)
         r = j.metrics.get("side_ratio", 1.0)
         if r > gates.DOUGH_MAX_SIDE_RATIO:
-            # still long along the original axis: squeeze tighter; the other way round: squeezed too far.
-            p["close"] *= (1.0 / r) ** 0.5 if j.metrics.get("same_axis", 1.0) else r ** 0.5
+            # still long along the original axis: the first squeeze was too weak; long across it: the second was.
+            k = "close" if j.metrics.get("same_axis", 1.0) else "second"
+            p[k] *= (1.0 / r) ** 0.5
         return self.clip(p)
 
 
