@@ -27,6 +27,11 @@ DOUGH_FIRST_CLOSE = 0.72
 DOUGH_SECOND_CLOSE = 0.95
 # sweeping: the fraction of bean keypoints inside the box footprint ("all beans in the box").
 SWEEP_MIN_FRACTION = 1.0
+# Sweep strokes: TCP height (the closed paddle 1.5 mm above the table), the paddle's half width, and the rise
+# onto the box floor at its mouth.
+SWEEP_Z_M = 0.0115
+SWEEP_PADDLE_HALF_M = 0.04
+SWEEP_FLOOR_STEP_M = 0.003
 # avoid_obstacle: past the obstacle by this much along the image's bottom-right direction, no contact, upright.
 AVOID_PAST_MARGIN_M = 0.02
 AVOID_TILT_DEG = 30.0

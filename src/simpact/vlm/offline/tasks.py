@@ -550,16 +550,19 @@ def _inside_footprint(points, centre, size, yaw, margin=0.0) -> np.ndarray:
 
 
 class SweepTask(OfflineTask):
-    """Sweep the beans towards the box's centre in parallel strokes with the closed fingers held low.
+    """Sweep the beans into the box as with a broom: the closed paddle just above the table, four strokes from
+    behind the pile up the box's entry ramp and deep into it (centre, each side, centre again), backing off
+    before each lift (lifting out of a jammed heap flings beans).
 
-    Parameters: ``reach`` how far past the box centre each stroke ends (fraction of the box's half size),
-    ``spread`` the lateral spacing of the strokes as a fraction of the pile's width, ``z`` the stroke height.
+    Parameters: ``reach`` how far past the box centre each stroke ends (fraction of the box's half depth),
+    ``spread`` the side strokes' offset as a fraction of the box's half width less the paddle's half width,
+    ``z`` the TCP height of the strokes (the paddle reaches 1 cm below the TCP).
     """
 
     name = "sweeping"
     pattern = re.compile(r"\bsweep\b.*\binto\b.*\bbox\b", re.I | re.S)
-    defaults = {"reach": 0.3, "spread": 0.6, "z": 0.008}
-    ranges = {"reach": (0.0, 0.6), "spread": (0.4, 0.9), "z": (0.006, 0.015)}
+    defaults = {"reach": 0.3, "spread": 0.9, "z": gates.SWEEP_Z_M}
+    ranges = {"reach": (0.1, 0.5), "spread": (0.6, 1.0), "z": (gates.SWEEP_Z_M - 0.001, gates.SWEEP_Z_M + 0.002)}
 
     def _objects(self, view, instruction):
         beans = [n for n, o in view.objects.items() if o.get("kind") == "deformable"]
@@ -576,17 +579,27 @@ class SweepTask(OfflineTask):
         c = K[:, :2].mean(0)
         u = unit(cb[:2] - c)
         q = _perp(u)
-        along, across = (K[:, :2] - c) @ u, (K[:, :2] - c) @ q
-        half_box = 0.5 * float(min(view.size(box)[:2]))
-        hi = view.safe_z()
-        plan = view.plan(f"sweep {beans} into {box} in three strokes")
-        plan.rotate(opening_yaw(q), "jaws side by side across the stroke").grip(0.0, "closed fingers as a broom")
+        along = (K[:, :2] - c) @ u
+        sx, sy = view.size(box)[:2]
+        dy = view.yaw(box) - math.atan2(u[1], u[0])
+        aligned = abs(math.cos(dy)) >= abs(math.sin(dy))  # which box axis runs along the sweep
+        half_len, half_w = (0.5 * sx, 0.5 * sy) if aligned else (0.5 * sy, 0.5 * sx)
+        lat_max = max(half_w - gates.SWEEP_PADDLE_HALF_M - 0.005, 0.0)
+        hi, z, up = view.safe_z(), p["z"], gates.SWEEP_FLOOR_STEP_M
+        plan = view.plan(f"sweep {beans} into {box}: centre, sides, centre")
+        plan.rotate(opening_yaw(u), "paddle face normal along the stroke").grip(0.0, "closed paddle as a broom")
         plan.to([*plan.p[:2], hi])
-        for off in (0.0, -1.0, 1.0):
-            lat = off * p["spread"] * max(float(np.ptp(across)) / 2, 0.01)
-            start = c + u * (along.min() - 0.03) + q * lat
-            end = cb[:2] + u * (p["reach"] * half_box) + q * lat * 0.3
-            plan.to(start, "behind the pile").z(p["z"], "low").push(end, "stroke into the box").z(hi, "lift")
+        for i, off in enumerate((0.0, 1.0, -1.0, 0.0)):
+            lat = q * (off * p["spread"] * lat_max)
+            back = 0.03 + (0.02 if i == 3 else 0.0)
+            start = c + u * (along.min() - back) + lat
+            foot = cb[:2] - u * (half_len + 0.04) + lat  # before the entry ramp
+            lip = cb[:2] - u * (half_len - 0.004) + lat  # on the floor just inside the mouth
+            end = cb[:2] + u * (p["reach"] * half_len) + lat
+            plan.to(start, "behind the pile").z(z + 0.04).z(z, "paddle just above the table")
+            plan.push(foot, "sweep to the ramp").to([*lip, z + up], "up the ramp").push(end, "deep into the box")
+            plan.push(end - u * 0.01, "back off before lifting").z(z + 0.05, "lift")
+        plan.z(hi, "retract")
         return plan
 
     def judge(self, view, instruction, entry):
@@ -605,7 +618,7 @@ class SweepTask(OfflineTask):
 
     def correct(self, view, instruction, params, j):
         p = dict(params)
-        p["reach"] += 0.15
+        p["reach"] += 0.1
         p["spread"] += 0.1
         return self.clip(p)
 
