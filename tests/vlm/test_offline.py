@@ -246,3 +246,16 @@ def test_physics_questions_come_from_the_material_table():
     assert q2.parsed.mass_kg > 0 and "not a VLM" in json.loads(q2.text)["reasoning"]
     q5 = ask("physics", MPMAnswer, question="Q5", object_name="play-doh", instruction="")
     assert q5.parsed.material == "plasticine"
+
+
+def test_rope_free_end_defaults_to_the_end_away_from_the_clamp():
+    """Without perception's free_end, the end farther from the nearest rigid object (the clamp) is grabbed."""
+    from simpact.vlm.offline.plan import SceneView
+    from simpact.vlm.offline.tasks import _free_end
+
+    ends = np.array([[0.3, 0.0, 0.005], [0.75, 0.0, 0.005]])
+    for clamp_x, want in ((0.28, 1), (0.77, 0)):
+        view = SceneView({"objects": {"rope": {"kind": "deformable", "ends": ends.tolist()},
+                                      "clamp": {"kind": "rigid", "position": [clamp_x, 0.0, 0.02]}},
+                          "workspace": {"x": [0, 1], "y": [-1, 1], "z": [0, 1]}, "gripper": {"position": [0.4, 0, 0.25]}})
+        assert _free_end(view, "rope", ends) == want

@@ -561,8 +561,8 @@ class SweepTask(OfflineTask):
 
     name = "sweeping"
     pattern = re.compile(r"\bsweep\b.*\binto\b.*\bbox\b", re.I | re.S)
-    defaults = {"reach": 0.3, "spread": 0.9, "z": gates.SWEEP_Z_M}
-    ranges = {"reach": (0.1, 0.5), "spread": (0.6, 1.0), "z": (gates.SWEEP_Z_M - 0.001, gates.SWEEP_Z_M + 0.002)}
+    defaults = {"reach": 0.45, "spread": 1.0, "z": gates.SWEEP_Z_M}
+    ranges = {"reach": (0.3, 0.6), "spread": (0.8, 1.0), "z": (gates.SWEEP_Z_M - 0.001, gates.SWEEP_Z_M + 0.002)}
 
     def _objects(self, view, instruction):
         beans = [n for n, o in view.objects.items() if o.get("kind") == "deformable"]
