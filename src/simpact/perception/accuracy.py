@@ -72,12 +72,30 @@ def _centreline_distance(a: np.ndarray, b: np.ndarray) -> float:
     return float(0.5 * (cKDTree(b[:, :2]).query(a[:, :2])[0].mean() + cKDTree(a[:, :2]).query(b[:, :2])[0].mean()))
 
 
+def truth_centre(rec: Mapping) -> np.ndarray:
+    """The centre (3,) of a ground-truth record: a rigid object's pose, a container given by its footprint centre
+    and size (``center_xy_m``, resting on the table: the lab's dustpan), or a deformable's particle centroid."""
+    if rec["kind"] != "rigid":
+        return np.asarray(rec["points_m"], float).mean(0)
+    if "pose" in rec:
+        return np.array(rec["pose"].position, float)
+    return np.array([*rec["center_xy_m"], rec["size_m"][2] / 2], float)
+
+
+def truth_yaw(rec: Mapping) -> float:
+    """Yaw (rad) of a rigid ground-truth record (its pose, or ``yaw_rad``)."""
+    if "pose" in rec:
+        return float(geo.quat_to_rpy(np.array(rec["pose"].quat_wxyz))[2])
+    return float(rec["yaw_rad"])
+
+
 def compare(scene: SceneSpec, truth: Mapping[str, Mapping], distractors_xy_m: Mapping[str, Sequence[float]] = {},
             rope_free_end_m: Mapping[str, Sequence[float]] = {}, gate_m: float = 0.08,
             distractor_gate_m: float = 0.04) -> SceneAccuracy:
     """Errors of a perceived ``scene`` against ``truth`` (name -> the lab's ground-truth record).
 
-    ``truth`` records: rigid ``{"kind": "rigid", "shape", "size_m", "pose"}``; deformable ``{"kind":
+    ``truth`` records: rigid ``{"kind": "rigid", "shape", "size_m", "pose"}`` (or ``center_xy_m`` and ``yaw_rad``
+    in place of ``pose`` for a container resting on the table); deformable ``{"kind":
     "deformable", "points_m": (N, 3)}`` with optional ``volume_m3`` and, for ropes, ``free_end_m``.
     ``distractors_xy_m`` maps each distractor to its true (x, y); ``rope_free_end_m`` is the perceived free end
     per deformable (``PerceivedScene.rope_free_end``).
@@ -86,8 +104,7 @@ def compare(scene: SceneSpec, truth: Mapping[str, Mapping], distractors_xy_m: Ma
     est += [(d.name, "deformable", d.points.mean(0)) for d in scene.deformables]
     names = list(truth)
 
-    def centre(rec) -> np.ndarray:
-        return np.array(rec["pose"].position) if rec["kind"] == "rigid" else np.asarray(rec["points_m"]).mean(0)
+    centre = truth_centre
 
     big = 1e3
     cost = np.full((len(names), len(est)), big)
@@ -112,17 +129,16 @@ def compare(scene: SceneSpec, truth: Mapping[str, Mapping], distractors_xy_m: Ma
         en = est[match[n]][0]
         if rec["kind"] == "rigid":
             o = rigid[en]
-            pos = float(np.linalg.norm(np.array(o.pose.position) - np.array(rec["pose"].position)))
+            pos = float(np.linalg.norm(np.array(o.pose.position) - truth_centre(rec)))
             size = size_error_rel(o.size_m, rec["size_m"])
             yaw = None
-            if rec["shape"] == "box" and o.shape in ("box", "mesh"):
+            if rec["shape"] in ("box", "dustpan") and o.shape in ("box", "mesh"):
                 gs = np.asarray(rec["size_m"], float)
                 period = 90.0 if abs(gs[0] - gs[1]) < 0.05 * max(gs[0], gs[1]) else 180.0
                 es = np.asarray(o.size_m, float)
                 # The same box with its x/y labels swapped is the same box turned by 90 degrees.
                 swap = np.pi / 2 if (es[0] > es[1]) != (gs[0] > gs[1]) and period == 180.0 else 0.0
-                yaw = yaw_error_deg(geo.quat_to_rpy(np.array(o.pose.quat_wxyz))[2] + swap,
-                                    geo.quat_to_rpy(np.array(rec["pose"].quat_wxyz))[2], period)
+                yaw = yaw_error_deg(geo.quat_to_rpy(np.array(o.pose.quat_wxyz))[2] + swap, truth_yaw(rec), period)
             out.append(ObjectError(n, en, position_m=pos, yaw_deg=yaw, size_rel=size))
         else:
             d = deform[en]

@@ -155,6 +155,7 @@ class Cluster:
     height_m: float  # top above the table
     footprint_area_m2: float
     rect_size_m: tuple[float, float]  # min-area rectangle (long, short)
+    base_m: float = 0.0  # bottom (2nd percentile) above the table: about 0 for anything resting on it
 
     @property
     def circularity(self) -> float:
@@ -286,7 +287,8 @@ def find_clusters(obs: Observation, cfg: SegmenterConfig) -> TableScene:
         bright = lab[sel][lab[sel][:, 0] >= np.median(lab[sel][:, 0])]  # lit faces carry the true colour
         clusters.append(Cluster(index=len(clusters), points_world=pts, pixel_index=pix[sel],
                                 lab=np.median(bright, axis=0), height_m=float(np.percentile(hA[sel], 98)),
-                                footprint_area_m2=area, rect_size_m=rect))
+                                footprint_area_m2=area, rect_size_m=rect,
+                                base_m=float(np.percentile(hA[sel], 2))))
     return TableScene(plane, tuple(clusters), bounds)
 
 
@@ -296,7 +298,17 @@ def _shape_cost(q: ObjectQuery, c: Cluster) -> float:
     if q.kind == "deformable":
         if any(w in name for w in ("rope", "cable", "string", "cord")):
             return float(np.clip(1.0 - (c.elongation - 2.0) / 6.0, 0.0, 1.0))  # long and thin
-        return 0.3 * float(np.clip((c.elongation - 2.5) / 3.0, 0.0, 1.0))  # blobs and piles: not long
+        # Blobs and piles (dough, beans): not long, resting on the table, and low and flat (lower than wide),
+        # unlike the upright primitives around them. A heuristic of the offline path, which matters most when
+        # the name has no colour word ("the Play-Doh"); a VLM or foundation segmenter would name the object.
+        grounded = float(np.clip((c.base_m - 0.01) / 0.02, 0.0, 1.0))
+        flat = float(np.clip((c.height_m / max(c.rect_size_m[1], 1e-6) - 0.9) / 0.3, 0.0, 1.0))
+        cost = 0.3 * float(np.clip((c.elongation - 2.5) / 3.0, 0.0, 1.0)) + grounded + 0.5 * flat
+        if name_colour(q.name) is None:
+            # No colour to go by: a hand-rolled lump or log is not the near-square or round footprint of a
+            # manufactured block, can or ball (the primitives around it).
+            cost += 0.4 * float(np.clip((1.6 - c.elongation) / 0.3, 0.0, 1.0))
+        return cost
     if q.shape in ("cylinder", "bowl", "sphere"):
         return float(np.clip(abs(c.circularity - np.pi / 4) / 0.2, 0.0, 1.0))
     if q.shape in ("box", "open_box"):
@@ -358,8 +370,11 @@ def assign(queries: Sequence[ObjectQuery], clusters: Sequence[Cluster], absorb_c
         if q.kind != "deformable" or q.name not in out:
             continue
         lab0 = clusters[out[q.name][0]].lab
+        # Only pieces that look like the same stuff (a rope's other part, a stray pile of beans), not an
+        # upright object that happens to share the colour.
         extra = tuple(c.index for c in clusters
-                      if c.index not in claimed and colour_distance(lab0, c.lab) < absorb_colour)
+                      if c.index not in claimed and colour_distance(lab0, c.lab) < absorb_colour
+                      and _shape_cost(q, c) <= 0.25)
         out[q.name] += extra
         claimed.update(extra)
     return out, costs

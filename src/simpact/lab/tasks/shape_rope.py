@@ -18,7 +18,7 @@ from __future__ import annotations
 import numpy as np
 
 from simpact.core.scene import GripperSpec, RigidObject, SceneSpec
-from simpact.core.types import Pose, Waypoint
+from simpact.core.types import Pose, Waypoint, WorkspaceLimits
 from simpact.lab.camera import tripod_camera
 from simpact.lab.registry import register
 from simpact.lab.tasks._common import distractors, down_quat, wp
@@ -70,10 +70,11 @@ class ShapeRope(TaskWorld):
         self.rope_yaw = float(rng.uniform(-0.5, 0.5)) + (np.pi if rng.random() < 0.5 else 0.0)
         d = np.array([np.cos(self.rope_yaw), np.sin(self.rope_yaw)])
         mid = np.array([rng.uniform(0.45, 0.55), rng.uniform(-0.06, 0.06)])
-        self.anchor_xy = mid - d * self.length / 2
         # The U opens to the side with more table room; the reference bends toward it.
         nrm = np.array([-d[1], d[0]])
         self.bend_side = 1.0 if np.dot(nrm, [0.5, 0.0] - mid) + rng.normal(0, 0.02) >= 0 else -1.0
+        mid = self._fit_in_workspace(mid, d, self.bend_side * nrm)
+        self.anchor_xy = mid - d * self.length / 2
         # Nearly straight: a gentle random bow of up to 1.5 cm.
         s = np.linspace(0.0, 1.0, self.n_vert)
         bow = rng.uniform(-0.015, 0.015) * np.sin(np.pi * s)
@@ -94,6 +95,26 @@ class ShapeRope(TaskWorld):
         grip = GripperSpec(start=Pose(position=(*(mid - 0.1 * d), 0.25), quat_wxyz=down_quat(self.rope_yaw)),
                            start_width_m=0.08)
         return SceneSpec(objects=(clamp, *objs), gripper=grip, cameras=(tripod_camera(rng),))
+
+    def _fit_in_workspace(self, mid: np.ndarray, d: np.ndarray, side: np.ndarray, margin_m: float = 0.015
+                          ) -> np.ndarray:
+        """``mid`` shifted (as little as possible) so that the area the U sweeps, the rope's length along ``d``
+        by the U's width (see reference_solution) toward ``side``, lies inside the workspace with a margin."""
+        ws = WorkspaceLimits()
+        width = 1.05 * self.length / (2.0 + (np.pi / 2 - 1.0))
+        corners = np.array([mid + al * d + ac * side for al in (-self.length / 2, self.length / 2)
+                            for ac in (0.0, width)])
+        shift = np.zeros(2)
+        for k, (lo, hi) in enumerate((ws.x, ws.y)):
+            lo, hi = lo + margin_m, hi - margin_m
+            c_lo, c_hi = corners[:, k].min(), corners[:, k].max()
+            if c_hi - c_lo > hi - lo:  # cannot fit: centre it
+                shift[k] = (lo + hi) / 2 - (c_lo + c_hi) / 2
+            elif c_lo < lo:
+                shift[k] = lo - c_lo
+            elif c_hi > hi:
+                shift[k] = hi - c_hi
+        return mid + shift
 
     def add_extras(self, spec: mujoco.MjSpec) -> None:
         spec.option.integrator = mujoco.mjtIntegrator.mjINT_EULER  # the flex rope's equality needs Euler or RK4
@@ -160,7 +181,7 @@ class ShapeRope(TaskWorld):
         out = super().ground_truth()
         out["rope"].update(radius_m=ROPE_RADIUS_M, length_m=self.length, mass_kg=self.rope_mass,
                            young_pa=self.rope_young, friction=self.rope_friction, colour=self.colour,
-                           fixed_end="first point (in the clamp)")
+                           fixed_end="first point (in the clamp)", free_end_m=tuple(out["rope"]["points_m"][-1]))
         return out
 
     def verdict(self) -> Verdict:
