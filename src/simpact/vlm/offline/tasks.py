@@ -364,6 +364,19 @@ def _rope_line(obj: Mapping[str, Any]) -> np.ndarray:
     return K[order]
 
 
+def _free_end(view: SceneView, rope: str, ends: np.ndarray) -> int:
+    """Index of the rope's free end: perception's ``free_end`` if given, else the end farther from the nearest
+    rigid object (the clamp holding the other end), else end 1."""
+    o = view.objects[rope]
+    if "free_end" in o:
+        return int(o["free_end"])
+    rigid = [np.asarray(r["position"], float)[:2] for r in view.objects.values() if r.get("kind") == "rigid"]
+    if not rigid:
+        return 1
+    gap = [min(float(np.linalg.norm(e[:2] - r)) for r in rigid) for e in ends]
+    return int(np.argmax(gap))
+
+
 class RopeTask(OfflineTask):
     """Drag the rope's free end round a corner to the fixed end's side: a U of opening ``ratio`` (width / depth).
 
@@ -373,7 +386,7 @@ class RopeTask(OfflineTask):
     name = "shape_rope"
     pattern = re.compile(r"\brope\b.*\bU\s*shape", re.I | re.S)
     defaults = {"ratio": 1.0, "side": 1.0}
-    ranges = {"ratio": (0.7, 1.5), "side": (-1.0, 1.0)}
+    ranges = {"ratio": (0.8, 1.5), "side": (-1.0, 1.0)}  # measured: a planned ratio under 0.8 can fold to < 0.5
 
     def _rope(self, view):
         ropes = [n for n, o in view.objects.items() if o.get("kind") == "deformable"]
@@ -386,7 +399,7 @@ class RopeTask(OfflineTask):
         o = view.objects[rope]
         line = _rope_line(o)
         ends = np.asarray(o.get("ends") or [line[0], line[-1]], float)
-        k = int(o.get("free_end", 1))
+        k = _free_end(view, rope, ends)
         free, fixed = ends[k], ends[1 - k]
         L = float(np.sum(np.linalg.norm(np.diff(line[:, :2], axis=0), axis=1)))
         u = unit(free[:2] - fixed[:2])
@@ -459,16 +472,18 @@ def footprint_sides(points_xy) -> tuple[float, float, float]:
 
 
 class DoughTask(OfflineTask):
-    """Squeeze the dough between the fingers along its footprint's long side, down to the short side's length.
+    """Two perpendicular squeezes between the paddles: across the long side down to ``close`` x the mean side
+    (the dough springs back and bulges sideways), then across the other side to ``second`` x the short side,
+    evening out what the first made longer (a single squeeze only swaps the long axis).
 
-    Parameters: ``close`` the closing width as a fraction of the short side, ``z_frac`` the finger height as a
-    fraction of the dough's height.
+    Parameters: ``close`` the first closing width over the footprint's mean side, ``second`` the second
+    closing width over the short side, ``z_frac`` the paddle height as a fraction of the dough's height.
     """
 
     name = "shape_dough"
     pattern = re.compile(r"\bsqueeze\b.*\bsquare\b", re.I | re.S)
-    defaults = {"close": 1.0, "z_frac": 0.5}
-    ranges = {"close": (0.85, 1.15), "z_frac": (0.3, 0.6)}
+    defaults = {"close": gates.DOUGH_FIRST_CLOSE, "second": gates.DOUGH_SECOND_CLOSE, "z_frac": 0.4}
+    ranges = {"close": (0.62, 0.78), "second": (0.85, 1.05), "z_frac": (0.3, 0.5)}
 
     def _dough(self, view):
         ds = [n for n, o in view.objects.items() if o.get("kind") == "deformable"]
@@ -483,12 +498,19 @@ class DoughTask(OfflineTask):
         long_, short, a = footprint_sides(K)
         c = np.asarray(o["position"], float)
         h = float(o["bbox"]["max"][2])
-        axis = np.array([math.cos(a), math.sin(a)])
+        z = max(p["z_frac"] * h, 0.008)
+        first = min(p["close"] * 0.5 * (long_ + short), 0.1)
         hi = view.safe_z()
-        plan = view.plan(f"squeeze {dough} along its long side ({long_ * 100:.1f} cm) to {short * 100:.1f} cm")
-        plan.rotate(opening_yaw(axis), "close the fingers along the long side").release("open wide")
-        plan.to([*plan.p[:2], hi]).to(c[:2], "above the dough").z(max(p["z_frac"] * h, 0.008), "fingers beside it")
-        plan.grip(min(p["close"] * short, 0.1), "squeeze the long side to the short side's length")
+        plan = view.plan(f"squeeze {dough} across its long side ({long_ * 100:.1f} cm) to {first * 100:.1f} cm, "
+                         f"then across the other side")
+        plan.rotate(opening_yaw([math.cos(a), math.sin(a)]), "close the paddles along the long side").release("open wide")
+        plan.to([*plan.p[:2], hi]).to(c[:2], "above the dough").z(z, "paddles beside it")
+        plan.grip(first, "squeeze the long side below the mean side")
+        plan.grip(first, "hold: plastic flow needs time").grip(first, "hold")
+        plan.release("open").z(z + 0.06, "up")
+        plan.rotate(opening_yaw([-math.sin(a), math.cos(a)]), "turn a quarter").z(z, "paddles beside it again")
+        second = min(max(p["second"] * short, first), 0.1)
+        plan.grip(second, "squeeze the side the first squeeze widened").grip(second, "hold").grip(second, "hold")
         plan.release("open").z(hi, "retract")
         return plan
 
@@ -513,8 +535,9 @@ class DoughTask(OfflineTask):
         p = dict(params)
         r = j.metrics.get("side_ratio", 1.0)
         if r > gates.DOUGH_MAX_SIDE_RATIO:
-            # still long along the original axis: squeeze tighter; the other way round: squeezed too far.
-            p["close"] *= (1.0 / r) ** 0.5 if j.metrics.get("same_axis", 1.0) else r ** 0.5
+            # still long along the original axis: the first squeeze was too weak; long across it: the second was.
+            k = "close" if j.metrics.get("same_axis", 1.0) else "second"
+            p[k] *= (1.0 / r) ** 0.5
         return self.clip(p)
 
 
@@ -527,16 +550,19 @@ def _inside_footprint(points, centre, size, yaw, margin=0.0) -> np.ndarray:
 
 
 class SweepTask(OfflineTask):
-    """Sweep the beans towards the box's centre in parallel strokes with the closed fingers held low.
+    """Sweep the beans into the box as with a broom: the closed paddle just above the table, four strokes from
+    behind the pile up the box's entry ramp and deep into it (centre, each side, centre again), backing off
+    before each lift (lifting out of a jammed heap flings beans).
 
-    Parameters: ``reach`` how far past the box centre each stroke ends (fraction of the box's half size),
-    ``spread`` the lateral spacing of the strokes as a fraction of the pile's width, ``z`` the stroke height.
+    Parameters: ``reach`` how far past the box centre each stroke ends (fraction of the box's half depth),
+    ``spread`` the side strokes' offset as a fraction of the box's half width less the paddle's half width,
+    ``z`` the TCP height of the strokes (the paddle reaches 1 cm below the TCP).
     """
 
     name = "sweeping"
     pattern = re.compile(r"\bsweep\b.*\binto\b.*\bbox\b", re.I | re.S)
-    defaults = {"reach": 0.3, "spread": 0.6, "z": 0.008}
-    ranges = {"reach": (0.0, 0.6), "spread": (0.4, 0.9), "z": (0.006, 0.015)}
+    defaults = {"reach": 0.45, "spread": 1.0, "z": gates.SWEEP_Z_M}
+    ranges = {"reach": (0.3, 0.6), "spread": (0.8, 1.0), "z": (gates.SWEEP_Z_M - 0.001, gates.SWEEP_Z_M + 0.002)}
 
     def _objects(self, view, instruction):
         beans = [n for n, o in view.objects.items() if o.get("kind") == "deformable"]
@@ -553,17 +579,27 @@ class SweepTask(OfflineTask):
         c = K[:, :2].mean(0)
         u = unit(cb[:2] - c)
         q = _perp(u)
-        along, across = (K[:, :2] - c) @ u, (K[:, :2] - c) @ q
-        half_box = 0.5 * float(min(view.size(box)[:2]))
-        hi = view.safe_z()
-        plan = view.plan(f"sweep {beans} into {box} in three strokes")
-        plan.rotate(opening_yaw(q), "jaws side by side across the stroke").grip(0.0, "closed fingers as a broom")
+        along = (K[:, :2] - c) @ u
+        sx, sy = view.size(box)[:2]
+        dy = view.yaw(box) - math.atan2(u[1], u[0])
+        aligned = abs(math.cos(dy)) >= abs(math.sin(dy))  # which box axis runs along the sweep
+        half_len, half_w = (0.5 * sx, 0.5 * sy) if aligned else (0.5 * sy, 0.5 * sx)
+        lat_max = max(half_w - gates.SWEEP_PADDLE_HALF_M - 0.005, 0.0)
+        hi, z, up = view.safe_z(), p["z"], gates.SWEEP_FLOOR_STEP_M
+        plan = view.plan(f"sweep {beans} into {box}: centre, sides, centre")
+        plan.rotate(opening_yaw(u), "paddle face normal along the stroke").grip(0.0, "closed paddle as a broom")
         plan.to([*plan.p[:2], hi])
-        for off in (0.0, -1.0, 1.0):
-            lat = off * p["spread"] * max(float(np.ptp(across)) / 2, 0.01)
-            start = c + u * (along.min() - 0.03) + q * lat
-            end = cb[:2] + u * (p["reach"] * half_box) + q * lat * 0.3
-            plan.to(start, "behind the pile").z(p["z"], "low").push(end, "stroke into the box").z(hi, "lift")
+        for i, off in enumerate((0.0, 1.0, -1.0, 0.0)):
+            lat = q * (off * p["spread"] * lat_max)
+            back = 0.03 + (0.02 if i == 3 else 0.0)
+            start = c + u * (along.min() - back) + lat
+            foot = cb[:2] - u * (half_len + 0.04) + lat  # before the entry ramp
+            lip = cb[:2] - u * (half_len - 0.004) + lat  # on the floor just inside the mouth
+            end = cb[:2] + u * (p["reach"] * half_len) + lat
+            plan.to(start, "behind the pile").z(z + 0.04).z(z, "paddle just above the table")
+            plan.push(foot, "sweep to the ramp").to([*lip, z + up], "up the ramp").push(end, "deep into the box")
+            plan.push(end - u * 0.01, "back off before lifting").z(z + 0.05, "lift")
+        plan.z(hi, "retract")
         return plan
 
     def judge(self, view, instruction, entry):
@@ -582,7 +618,7 @@ class SweepTask(OfflineTask):
 
     def correct(self, view, instruction, params, j):
         p = dict(params)
-        p["reach"] += 0.15
+        p["reach"] += 0.1
         p["spread"] += 0.1
         return self.clip(p)
 
