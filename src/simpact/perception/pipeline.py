@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from scipy.spatial import cKDTree
 
 from simpact.core import geometry as geo
 from simpact.core.observation import Observation
@@ -158,6 +159,67 @@ def identify_objects(observation: Observation, vlm: VLMBackend | None) -> tuple[
         return offline_objects_answer(observation.instruction), "offline-fallback: reply not usable"
 
 
+_ROPE_WORDS = ("rope", "cable", "string", "cord")
+
+
+def rope_end_supports(observation: Observation, queries: tuple[ObjectQuery, ...], segs, ts, touch_m: float = 0.04,
+                      ) -> tuple[tuple[ObjectQuery, ...], tuple]:
+    """Support queries and segments for objects holding a rope's end.
+
+    "The free end" in the instruction implies that the other end is held: every unclaimed object resting on the
+    table (seen below 5 cm) whose points come within ``touch_m`` (xy) of a rope end becomes a support named "clamp" (a heavy
+    block holding the rope; 4 cm, since a tall holder hides the rope just beside it). Without that phrase
+    nothing is added.
+    """
+    from simpact.perception.segment import Segment
+
+    if "free end" not in observation.instruction.lower():
+        return (), ()
+    claimed = {j for v in ts.assignment.values() for j in v}
+    H, W = observation.depth_m.shape
+    out_q, out_s = [], []
+    for q in queries:
+        if q.kind != "deformable" or not any(w in q.name.lower() for w in _ROPE_WORDS) or q.name not in ts.assignment:
+            continue
+        pts = np.vstack([ts.clusters[j].points_world for j in ts.assignment[q.name]])
+        ends = rope_centreline(pts, 0.012, 0.0).points_m[[0, -1], :2]
+        for c in ts.clusters:
+            if c.index in claimed or c.base_m > 0.05:  # not the gripper hanging above
+                continue
+            if float(cKDTree(c.points_world[:, :2]).query(ends)[0].min()) < touch_m:
+                mask = np.zeros(H * W, bool)
+                mask[c.pixel_index] = True
+                name = "clamp" if not out_q else f"clamp_{len(out_q)}"
+                out_q.append(ObjectQuery(name=name, kind="rigid", shape="box", role="support"))
+                out_s.append(Segment(name, mask.reshape(H, W), 1.0))
+                claimed.add(c.index)
+    return tuple(out_q), tuple(out_s)
+
+
+def _extend_under_holder(X: np.ndarray, spacing_m: float, holders: list[RigidObject], reach_m: float = 0.04
+                         ) -> np.ndarray:
+    """The rope (free end first) continued along its last tangent under the fixed object it runs into, until one
+    particle lies inside that object's footprint: the visible rope stops at the holder's face, the rope does not."""
+    for o in holders:
+        R = geo.quat_to_matrix(np.array(o.pose.quat_wxyz))[:2, :2]
+        half = np.array(o.size_m[:2]) / 2
+
+        def inside(p):
+            return bool(np.all(np.abs((p[:2] - o.pose.position[:2]) @ R) < half))
+
+        t = X[-1, :2] - X[-2, :2]
+        t = t / max(float(np.linalg.norm(t)), 1e-9)
+        added = []
+        p = X[-1].copy()
+        for _ in range(int(reach_m / spacing_m)):
+            p = p.copy()
+            p[:2] += spacing_m * t
+            added.append(p)
+            if inside(p):
+                return np.vstack([X, added])
+    return X
+
+
 def perceive(observation: Observation, vlm: VLMBackend | None = None, config: PerceptionConfig | None = None,
              segmenter: Segmenter | None = None, reconstructor: Reconstructor | None = None) -> PerceivedScene:
     """Build the simulation scene from one observation (see the module docstring)."""
@@ -189,6 +251,8 @@ def perceive(observation: Observation, vlm: VLMBackend | None = None, config: Pe
     dz = float(plane.offset_m / plane.normal[2])
     del table_z
 
+    extra_q, extra_s = rope_end_supports(observation, queries, segs, ts)
+    queries, segs = queries + extra_q, tuple(segs) + extra_s
     P_all = observation.points_world().reshape(-1, 3)
     items: list[tuple[ObjectQuery, object, str]] = []  # (query, segment, scene name)
     for q in queries:
@@ -211,6 +275,7 @@ def perceive(observation: Observation, vlm: VLMBackend | None = None, config: Pe
     rigid, deform, diags, clamps = [], [], [], []
     masks, meshes, parts, fits, free_ends = {}, {}, {}, {}, {}
     t_rec = t_part = t_phys = 0.0
+    items.sort(key=lambda it: it[0].kind != "rigid")  # rigid first: a rope's holder shapes its fixed end
     for q, seg, name in items:
         pts = object_points(observation, seg.mask, cfg.depth_median_px) if cfg.depth_median_px >= 2 else \
             P_all[seg.mask.ravel()]
@@ -241,7 +306,8 @@ def perceive(observation: Observation, vlm: VLMBackend | None = None, config: Pe
             rigid.append(RigidObject(
                 name=name, shape=fit.shape, size_m=tuple(float(v) for v in fit.size_m), pose=Pose.from_matrix(T),
                 mass_kg=phys.mass_kg, friction=phys.friction, com_offset_m=phys.com_offset_m, mesh_file=mesh_file,
-                convex_parts=part_files, fixed=(q.role == "support" and q.shape == "open_box"), rgba=(*rgb, 1.0),
+                convex_parts=part_files, fixed=(q.role == "support" and (q.shape == "open_box" or q.name == "clamp")),
+                rgba=(*rgb, 1.0),
                 wall_thickness_m=min(0.006, 0.2 * float(min(fit.size_m[0], fit.size_m[2]))),
             ))
             diags.append(ObjectDiagnostics(
@@ -262,6 +328,7 @@ def perceive(observation: Observation, vlm: VLMBackend | None = None, config: Pe
                                      np.array(observation.gripper.pose.position))
                 X, radius, note = cl.points_m + shift, min(cl.radius_m, 0.45 * cfg.rope_spacing_m), \
                     f"rope length {cl.length_m:.3f} m; particle 0 is the free end ({cl.rule})"
+                X = _extend_under_holder(X, cfg.rope_spacing_m, [r for r in rigid if r.fixed])
                 free_ends[name] = tuple(float(v) for v in X[0])
             else:
                 X = fill_to_table(pts, cfg.mpm_spacing_m, float(np.median(plane.z_at(pts[:, :2])))) + shift

@@ -296,12 +296,12 @@ def _shape_cost(q: ObjectQuery, c: Cluster) -> float:
     """0 for a cluster that looks like the query's class, up to about 1 for one that does not."""
     name = q.name.lower()
     if q.kind == "deformable":
+        grounded = float(np.clip((c.base_m - 0.01) / 0.02, 0.0, 1.0))  # lies on the table, not hangs above it
         if any(w in name for w in ("rope", "cable", "string", "cord")):
-            return float(np.clip(1.0 - (c.elongation - 2.0) / 6.0, 0.0, 1.0))  # long and thin
+            return float(np.clip(1.0 - (c.elongation - 2.0) / 6.0, 0.0, 1.0)) + grounded  # long and thin
         # Blobs and piles (dough, beans): not long, resting on the table, and low and flat (lower than wide),
         # unlike the upright primitives around them. A heuristic of the offline path, which matters most when
         # the name has no colour word ("the Play-Doh"); a VLM or foundation segmenter would name the object.
-        grounded = float(np.clip((c.base_m - 0.01) / 0.02, 0.0, 1.0))
         flat = float(np.clip((c.height_m / max(c.rect_size_m[1], 1e-6) - 0.9) / 0.3, 0.0, 1.0))
         cost = 0.3 * float(np.clip((c.elongation - 2.5) / 3.0, 0.0, 1.0)) + grounded + 0.5 * flat
         if name_colour(q.name) is None:

@@ -44,6 +44,7 @@ class RopeConfig(BaseModel):
     grasp_margin_m: Annotated[float, Field(ge=0)] = 0.002  # closing below 2 r + this grasps
     release_margin_m: Annotated[float, Field(ge=0)] = 0.004  # opening beyond 2 r + this releases
     static_obstacles: bool = True  # box-shaped rigid objects push the rope out (they never move)
+    clamp_under_objects: bool = True  # particles a rigid object rests on are held fixed (see clamped_particles)
     settle_s: Annotated[float, Field(ge=0)] = 0.25  # extra time after the last waypoint, gripper held
     voxel_m: Annotated[float, Field(gt=0)] = 0.02  # keypoint voxel size in snapshots
     max_stretch_ratio: Annotated[float, Field(gt=1)] = 1.5  # divergence: an edge longer than this x rest
@@ -100,6 +101,9 @@ class RopeSimulator:
         self._obstacles = (
             [_box_of(o) for o in scene.objects if o.shape == "box"] if config.static_obstacles else []
         )
+        self._clamped = (clamped_particles(self.model.x0_m, self.model.radius_m, scene.objects)
+                         if config.clamp_under_objects else np.zeros(self.model.n, bool))
+        self._x_clamped = self.model.x0_m.copy()
         t = scene.table
         lo = np.array([t.center_xy_m[0] - t.size_xy_m[0] / 2, t.center_xy_m[1] - t.size_xy_m[1] / 2, -0.5])
         hi = np.array([t.center_xy_m[0] + t.size_xy_m[0] / 2, t.center_xy_m[1] + t.size_xy_m[1] / 2, 1.0])
@@ -254,13 +258,15 @@ class RopeSimulator:
                 attached = attached | inside
                 offsets = offsets.copy()
                 offsets[inside] = (x[inside] - p) @ R
+        held = attached  # by the gripper; ``attached`` below also holds the clamped particles
+        attached = held | self._clamped
         pinned = bool(attached.any())
         solver = self._solver_for(attached) if pinned else self._free_solver
         x_prev = x
         y = x + h * v + (h * h) * self.gravity
         base = self._m_h2 * y
         if pinned:
-            target = p + offsets @ R.T
+            target = np.where(self._clamped[:, None], self._x_clamped, p + offsets @ R.T)
             base = base + solver.pinned_offset(target)
             xt = target[attached]
         if pinned:
@@ -312,8 +318,8 @@ class RopeSimulator:
             xk[attached] = xt
         v = (xk - x_prev) * (self._damp / h)
         if record.contact_pairs:
-            self._note_contacts(touched, record, contact, jaw_hit, attached)
-        return xk, v, attached, offsets
+            self._note_contacts(touched, record, contact, jaw_hit, held)
+        return xk, v, held, offsets
 
     def _jaw_candidates(self, x, p, R, w, free) -> np.ndarray | None:
         """(N,) mask of free particles inside the jaws' bounding region (TCP frame), or None if there are none."""
@@ -425,6 +431,24 @@ def grasp_region(
         & (local[:, 2] >= jaw.z_center_m - hz - r)
         & (local[:, 2] <= jaw.z_center_m + hz + r)
     )
+
+
+def clamped_particles(x_m: np.ndarray, radius_m: np.ndarray, objects) -> np.ndarray:
+    """(N,) bool: rope particles pinned under a rigid object, as a heavy object on a rope holds it by friction.
+
+    A particle is clamped when its centre lies inside an object's footprint (its upright bounding box in the
+    object frame, xy) and no higher than the object's bottom plus the particle's radius, i.e. the object rests
+    on it or on the table right over it. These particles are kinematic: the rope solver treats rigid objects as
+    static, so they stay where they start.
+    """
+    out = np.zeros(len(x_m), bool)
+    for o in objects:
+        R = geo.quat_to_matrix(o.pose.q)
+        local = (x_m - o.pose.p) @ R  # object frame
+        half = np.array(o.size_m) / 2
+        bottom = float(o.pose.p[2] - np.abs(R[2]) @ half)  # lowest point of the bounding box, world z
+        out |= (np.abs(local[:, 0]) <= half[0]) & (np.abs(local[:, 1]) <= half[1]) & (x_m[:, 2] <= bottom + radius_m + 1e-6)
+    return out
 
 
 def _box_of(obj) -> OrientedBox:
