@@ -14,10 +14,12 @@ BOWL_RIM_MARGIN_M = 0.005
 BOWL_TILT_DEG = 25.0
 RELEASED_WIDTH_M = 0.05
 RELEASED_CLEARANCE_M = 0.02
-# pivoting: "vertical" = the long axis within 20 degrees of vertical (tilt of the lying box > 70 deg),
-# leaning on the support: its centre within this distance of the support's footprint.
-PIVOT_MIN_TILT_DEG = 70.0
-PIVOT_SUPPORT_GAP_M = 0.03
+# pivoting: "vertical" = the long axis within this many degrees of vertical (the lab allows 20: a margin of 3
+# for the sim-to-lab gap), leaning on the support (the box's nearest point within this distance of the
+# support's near face: touching), its foot on the table.
+PIVOT_VERTICAL_DEG = 17.0
+PIVOT_SUPPORT_GAP_M = 0.004
+PIVOT_FOOT_Z_M = 0.008
 # shape_rope: the paper's opening-ratio range (simpact.sim.measures.rope.U_RATIO_RANGE is the definition).
 # shape_dough: footprint side ratio (long / short side of the minimum-area rectangle of the keypoints).
 DOUGH_MAX_SIDE_RATIO = 1.5
