@@ -334,8 +334,8 @@ class PivotTask(OfflineTask):
 
     name = "pivoting"
     pattern = re.compile(r"\blean\b.*\bvertical\w*\b.*\bagainst\b", re.I | re.S)
-    defaults = {"lean_deg": 7.0, "arc_deg": 90.0, "tip_frac": 0.85}
-    ranges = {"lean_deg": (5.0, 9.0), "arc_deg": (86.0, 96.0), "tip_frac": (0.7, 1.0)}
+    defaults = {"lean_deg": 9.0, "arc_deg": 90.0, "tip_frac": 0.75}
+    ranges = {"lean_deg": (7.0, 11.0), "arc_deg": (86.0, 96.0), "tip_frac": (0.65, 0.85)}
     GRASP_IN_M = 0.015  # the pinch this far in from the near end, 5 mm below its top face
     GRASP_BELOW_TOP_M = 0.005
     APPROACH_DEG = 30.0  # the pinch approaches along the box, this far below horizontal
