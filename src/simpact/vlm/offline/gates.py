@@ -25,9 +25,12 @@ PIVOT_FOOT_Z_M = 0.008
 DOUGH_MAX_SIDE_RATIO = 1.5
 # sweeping: the fraction of bean keypoints inside the box footprint ("all beans in the box").
 SWEEP_MIN_FRACTION = 1.0
-# avoid_obstacle: past the obstacle by this much along the image's bottom-right direction, no contact, upright.
-AVOID_PAST_MARGIN_M = 0.02
-AVOID_TILT_DEG = 30.0
+# avoid_obstacle: the bottle's base projects into the image's bottom-right quadrant (inset from the centre
+# lines and the border) with a margin, no contact with the obstacle, which stays put, and upright.
+AVOID_INSET_PX = 40.0
+AVOID_MARGIN_PX = 20.0
+AVOID_TILT_DEG = 12.0
+AVOID_OBSTACLE_MOVE_M = 0.008
 # Plans keep the TCP this far inside every workspace limit.
 WORKSPACE_MARGIN_M = 0.005
 # Finger geometry the plans assume: closed jaws reach this far ahead of the TCP along the push direction.
