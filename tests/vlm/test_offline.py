@@ -42,7 +42,8 @@ def rope(e0, e1, n=20):
             "centerline": P, "ends": [P[0], P[-1]], "free_end": 1}
 
 
-CAMERA = {"T_world_cam": geo.look_at(np.array([1.1, 0.0, 0.62]), np.array([0.48, 0.0, 0.0])).tolist()}
+CAMERA = {"T_world_cam": geo.look_at(np.array([1.1, 0.0, 0.62]), np.array([0.48, 0.0, 0.0])).tolist(),
+          "intrinsics": {"fx": 600.0, "fy": 600.0, "cx": 320.0, "cy": 240.0, "width": 640, "height": 480}}
 TASKS = {
     "non_toppling_push": ("Push the white carton forward to align horizontally with the others.", {
         "white_carton": box([0.45, 0.0, 0.1], [0.07, 0.07, 0.2]), "carton_1": box([0.56, 0.13, 0.1], [0.07, 0.07, 0.2]),
@@ -142,13 +143,41 @@ def test_bowl_gate_needs_the_centre_inside_the_rim_and_a_release(dx, width, ok):
     assert judge("bowl_stacking", bowls(dx), width=width).success is ok
 
 
-@pytest.mark.parametrize("tilt,ok", [(69.0, False), (71.0, True)])
-def test_pivot_gate_needs_more_than_seventy_degrees(tilt, ok):
-    """The box must tilt past 70 degrees while touching the support's side."""
-    q = geo.rpy_to_quat(0.0, math.radians(tilt), 0.0)
-    objs = {"red_pocky_box": {"position": [0.52, 0.0, 0.07], "orientation": list(q)},
+def standing_box(from_vertical_deg, gap):
+    """The 15 x 4 x 2 cm box standing on its end, leaning towards +x, its nearest point ``gap`` from the support's
+    near face (x = 0.53)."""
+    a = math.radians(from_vertical_deg)
+    q = geo.rpy_to_quat(0.0, -(math.pi / 2 - a), 0.0)  # long (x) axis tilted up to ``a`` from vertical
+    R = geo.quat_to_matrix(q)
+    half = np.array([0.075, 0.02, 0.01])
+    reach = float(np.abs(R[0]) @ half)
+    lift = float(np.abs(R[2]) @ half)
+    return {"red_pocky_box": {"position": [0.53 - gap - reach, 0.0, lift], "orientation": list(q)},
             "brown_box": {"position": [0.58, 0.0, 0.08], "orientation": [1, 0, 0, 0]}}
-    assert judge("pivoting", objs).success is ok
+
+
+@pytest.mark.parametrize("deg,gap,ok", [(16.0, 0.0, True), (18.0, 0.0, False), (10.0, 0.01, False), (80.0, 0.0, False)])
+def test_pivot_gate_needs_the_long_axis_within_seventeen_degrees_of_vertical_touching_the_support(deg, gap, ok):
+    """Long axis within 17 deg of vertical (the lab's 20 minus a 3 deg margin) and touching the support."""
+    assert judge("pivoting", standing_box(deg, gap)).success is ok
+
+
+def test_pivot_optimizer_plan_pitches_the_gripper_with_the_box():
+    """The optimizer's move format pitches the TCP: 60 deg from down on the approach, back to down for the tip."""
+    instr, objs = TASKS["pivoting"]
+    from simpact.vlm.offline.plan import SceneView
+    from simpact.vlm.offline.tasks import match_task
+
+    task = match_task(instr)
+    plan = task.build(SceneView(scene(objs)), instr, task.defaults)
+    acts = parse_proposals({"action_proposals": [plan.proposal("optimize")]}).action_proposals[0].action_sequence
+    start = GripperState(pose=Pose(position=(0.35, 0.0, 0.3), quat_wxyz=tuple(DOWN)), width_m=0.08)
+    wps = action_to_waypoints(acts, start, workspace=WorkspaceLimits(**WS))
+    down = np.array([0.0, 0.0, -1.0])
+    tilts = [math.degrees(math.acos(np.clip(geo.quat_to_matrix(np.asarray(w.pose.quat_wxyz))[:, 2] @ down, -1, 1)))
+             for w in wps]
+    np.testing.assert_allclose(max(tilts), 60.0, atol=0.05)
+    np.testing.assert_allclose(tilts[-1], 0.0, atol=0.05)
 
 
 def u_rope(width, depth, n=30):
@@ -194,12 +223,24 @@ def test_sweep_gate_needs_every_bean_keypoint_in_the_box_footprint(cx, ok):
     assert judge("sweeping", {"coffee_beans": cloud([cx, -0.05], [0.03, 0.03], z=0.006)}).success is ok
 
 
-def test_avoid_gate_fails_on_contact_with_the_obstacle_and_passes_past_it():
-    """Far enough towards the image's bottom-right without contact passes; the same with contact fails."""
-    far = {"orange_bottle": {"position": [0.62, 0.12, 0.06], "orientation": [1, 0, 0, 0]},
-           "box": {"position": [0.5, 0.0, 0.05], "orientation": [1, 0, 0, 0]}}
-    assert judge("avoid_obstacle", far).success  # the tripod at +x looks back: bottom-right is +x and +y here
-    assert not judge("avoid_obstacle", far, contacts={"orange_bottle|box": True}).success
+def bottle_at_pixel(u, v):
+    from simpact.vlm.offline.plan import SceneView
+    from simpact.vlm.offline.tasks import image_table_point
+
+    p = image_table_point(SceneView(scene({})), u, v)
+    return {"orange_bottle": {"position": [p[0], p[1], 0.06], "orientation": [1, 0, 0, 0]},
+            "box": {"position": [0.5, 0.0, 0.05], "orientation": [1, 0, 0, 0]}}
+
+
+@pytest.mark.parametrize("u,v,ok", [(480, 360, True), (381, 360, True), (379, 360, False), (480, 441, False)])
+def test_avoid_gate_needs_the_bottle_base_in_the_bottom_right_quadrant_with_a_margin(u, v, ok):
+    """The base pixel inside the quadrant inset 40 px from the centre lines and 20 px from the border, 20 px more."""
+    assert judge("avoid_obstacle", bottle_at_pixel(u, v)).success is ok
+
+
+def test_avoid_gate_fails_on_contact_with_the_obstacle():
+    """At the quadrant's centre but having touched the obstacle fails."""
+    assert not judge("avoid_obstacle", bottle_at_pixel(480, 360), contacts={"orange_bottle|box": True}).success
 
 
 def test_avoid_obstacle_without_a_camera_names_the_field_it_needs():
