@@ -7,7 +7,7 @@ and the table top at z = 0.
 from __future__ import annotations
 
 import math
-from typing import Annotated
+from typing import Annotated, Literal
 
 import numpy as np
 from pydantic import AfterValidator, BaseModel, ConfigDict, Field, field_validator, model_validator
@@ -102,10 +102,12 @@ class Waypoint(Frozen):
 
 
 class GripperState(Frozen):
-    """Proprioception: the TCP pose (between the fingertips) and the opening width in metres."""
+    """Proprioception: the TCP pose (between the fingertips), the opening width in metres and the mounted tool
+    ("fingers", or "paddle": flat plates for squeezing); the robot knows its end effector, the camera need not."""
 
     pose: Pose
     width_m: Annotated[float, Field(ge=0.0, le=GRIPPER_MAX_WIDTH_M + 1e-3)]
+    tool: Literal["fingers", "paddle"] = "fingers"
 
 
 class WorkspaceLimits(Frozen):

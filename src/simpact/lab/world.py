@@ -137,7 +137,8 @@ class TaskWorld(ABC):
         d, ix = self.data, self.index
         width = float(np.clip(d.qpos[list(ix.finger_qpos)].sum(), 0.0, 0.1))
         return GripperState(
-            pose=Pose(position=tuple(d.xpos[ix.hand_body]), quat_wxyz=tuple(d.xquat[ix.hand_body])), width_m=width
+            pose=Pose(position=tuple(d.xpos[ix.hand_body]), quat_wxyz=tuple(d.xquat[ix.hand_body])), width_m=width,
+            tool=self.scene.gripper.tool,
         )
 
     def ground_truth(self) -> dict[str, dict]:

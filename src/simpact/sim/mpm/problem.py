@@ -205,7 +205,8 @@ def build_problem(scene: SceneSpec, cfg: MPMConfig) -> Problem:
         gravity_m_s2=np.array(scene.gravity_m_s2, float) if cfg.gravity else np.zeros(3),
         table=cfg.table,
         table_friction=cfg.table_friction if cfg.table_friction is not None else friction,
-        tool_friction=cfg.tool_friction if cfg.tool_friction is not None else friction,
+        # MuJoCo combines two surfaces' friction by their maximum; the lab's paddles (1.0) grip the dough.
+        tool_friction=cfg.tool_friction if cfg.tool_friction is not None else max(friction, scene.gripper.finger_friction),
         static_boxes=static_boxes(scene, cfg, friction),
         rgba=tuple(rgba),
     )
@@ -214,13 +215,30 @@ def build_problem(scene: SceneSpec, cfg: MPMConfig) -> Problem:
 def tool_boxes(problem: Problem, pos_m, quat_wxyz, width_m: float, tool: gg.Tool, palm: bool) -> list[Box]:
     """The moving colliders for a TCP pose: the two jaws (and the palm) of the shared gripper geometry."""
     # finger_boxes lists the +y jaw first: its inner face is -y (2), the other jaw's +y (3).
-    out = [Box(b.center_m, b.R_world_box, b.half_extents_m, problem.tool_friction, face)
+    out = [Box(*close_table_gap(b.center_m, b.R_world_box, b.half_extents_m, problem), problem.tool_friction, face)
            for b, face in zip(gg.finger_boxes(pos_m, quat_wxyz, width_m, tool), (2, 3))]
     if palm:
         R = geo.quat_to_matrix(np.asarray(quat_wxyz, float))
         c = np.asarray(pos_m, float) + R @ np.array([0.0, 0.0, gg.PALM_Z_CENTER_M])
         out.append(Box(c, R, np.array(gg.PALM_HALF_EXTENTS_M), problem.tool_friction))
     return out
+
+
+def close_table_gap(center_m, R_world_box, half_extents_m, problem: Problem):
+    """(centre, R, half extents) of a jaw, its vertical extent reaching down to the table when its lower edge is
+    less than one particle spacing above it. No particle fits through such a gap (in the lab the dough's
+    collision spheres cannot either), but the grid sees the jaw only within a quarter cell, so a jaw 3 mm up on
+    a 12 mm grid let the bottom layer stream under it and the squeezed dough spread sideways."""
+    c, R, h = np.asarray(center_m, float), np.asarray(R_world_box, float), np.asarray(half_extents_m, float)
+    a = int(np.argmax(np.abs(R[2])))
+    if not problem.table or abs(R[2, a]) < 0.9:
+        return c, R, h
+    gap = float(c[2] - h[a] * abs(R[2, a]))
+    if not 0.0 < gap < problem.spacing_m:
+        return c, R, h
+    h = h.copy()
+    h[a] += 0.5 * gap / abs(R[2, a])
+    return c - np.array([0.0, 0.0, 0.5 * gap]), R, h
 
 
 def _box_corners(b: Box) -> np.ndarray:
