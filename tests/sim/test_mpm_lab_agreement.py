@@ -38,15 +38,14 @@ def test_the_mpm_tool_friction_is_the_larger_of_the_material_and_the_jaws():
 
 
 def test_the_lab_reports_its_tool_and_the_planner_scene_carries_it():
-    """shape_dough's proprioception says "paddle", and the perceived scene used for simulation has the paddle."""
+    """shape_dough's proprioception says "paddle", and perception copies it into the scene's gripper."""
     from simpact.lab import make
     from simpact.perception.pipeline import perceive
-    from simpact.planning.planner import with_observed_tool
 
     with make("shape_dough", seed=1) as w:
         obs = w.observe()
         assert obs.gripper.tool == "paddle"
-        assert with_observed_tool(perceive(obs), obs).scene.gripper.tool == "paddle"
+        assert perceive(obs).scene.gripper.tool == "paddle"
 
 
 def test_the_reference_two_squeeze_plan_ends_about_as_square_in_the_mpm_as_in_the_lab():
@@ -55,13 +54,12 @@ def test_the_reference_two_squeeze_plan_ends_about_as_square_in_the_mpm_as_in_th
     from simpact.lab import make
     from simpact.lab.tasks.shape_dough import SIDE_RATIO_MAX
     from simpact.perception.pipeline import perceive
-    from simpact.planning.planner import with_observed_tool
     from simpact.sim.factory import make_simulator
     from simpact.sim.measures.particles import dough_side_ratio
 
     with make("shape_dough", seed=1) as w:
         obs = w.observe()
-        scene = with_observed_tool(perceive(obs), obs).scene
+        scene = perceive(obs).scene
         plan = w.reference_solution()
         w.execute(plan)
         lab = dough_side_ratio(w.deformable_points()["play_doh"])["ratio"]

@@ -348,7 +348,7 @@ def perceive(observation: Observation, vlm: VLMBackend | None = None, config: Pe
     g = observation.gripper
     scene = SceneSpec(
         table=table, objects=tuple(rigid), deformables=tuple(deform),
-        gripper=GripperSpec(start=g.pose, start_width_m=min(g.width_m, GRIPPER_MAX_WIDTH_M)),
+        gripper=GripperSpec(start=g.pose, start_width_m=min(g.width_m, GRIPPER_MAX_WIDTH_M), tool=g.tool),
         cameras=(observation.camera,), workspace=observation.workspace,
     )
     timings["total"] = time.perf_counter() - t0

@@ -407,20 +407,7 @@ class PolicyBackend:
 def _perceive(observation: Observation, vlm: VLMBackend | None):
     from simpact.perception.pipeline import perceive
 
-    perceived = perceive(observation, vlm=PolicyBackend(vlm) if vlm is not None else None)
-    return with_observed_tool(perceived, observation)
-
-
-def with_observed_tool(perceived: Any, observation: Observation) -> Any:
-    """``perceived`` with the scene's gripper carrying the tool the robot reports (``observation.gripper.tool``).
-
-    The simulators collide the scene's tool (a paddle is 8 cm wide, fingers 2 cm); perception builds the gripper
-    from proprioception but does not yet copy the tool, so it is set here (a no-op once perception does)."""
-    g = perceived.scene.gripper
-    if g.tool == observation.gripper.tool:
-        return perceived
-    scene = perceived.scene.model_copy(update={"gripper": g.model_copy(update={"tool": observation.gripper.tool})})
-    return dataclasses.replace(perceived, scene=scene)
+    return perceive(observation, vlm=PolicyBackend(vlm) if vlm is not None else None)
 
 
 def plan(observation: Observation, vlm: VLMBackend | None = None, config: PlannerConfig | None = None, *,
