@@ -31,6 +31,7 @@ FOOT_TOL_M = 0.01
 REST_LIN_M_S = 0.02
 REST_ANG_RAD_S = 0.5
 LEAN_DEG = 12.0  # how far from vertical the reference leaves the box, resting on the support
+LEAN_MARGIN_DEG = 3.0  # the least lean beyond the box's tipping angle atan(T / L)
 APPROACH_PITCH_RAD = np.radians(30.0)  # the grasp approaches the box's end 30 degrees below horizontal
 RED = np.array([0.85, 0.12, 0.12])
 BROWN = np.array([0.55, 0.35, 0.18])
@@ -146,27 +147,31 @@ class Pivoting(TaskWorld):
         pre = grasp - 0.06 * approach
         out = [w(pre + [0, 0, 0.12], 0.1, 1.5, pitch0), w(pre, 0.1, 1.0, pitch0), w(grasp, 0.1, 0.7, pitch0),
                w(grasp, 0.0, 0.5, pitch0)]
-        # Leave room to lean LEAN_DEG: the box must tip past its foot's edge (atan(T / L), about 9 degrees)
-        # to rest on the support instead of standing back up.
+        # Slide (or pull) the box so that, stood on its end, it leans `lean` onto the support's top edge. The
+        # lean must clear the tipping angle atan(T / L) (8-10 degrees), past which the box rests on the support
+        # instead of standing back up, by a margin the push can hit without driving the box into the support.
         Hb = self.scene.object("brown_box").size_m[2]
-        gap_target = T + min(Hb, L) * np.tan(np.radians(LEAN_DEG))
-        shift = max(0.0, self._gap(origin, u, L) - gap_target)
-        out.append(w(at(d + shift, zg + 0.002), 0.0, max(0.6, shift / 0.08), pitch0))
+        tip_over = np.arctan(T / L)
+        lean = max(np.radians(LEAN_DEG), tip_over + np.radians(LEAN_MARGIN_DEG))
+        gap_target = T + min(Hb, L) * np.tan(lean)
+        shift = self._gap(origin, u, L) - gap_target
+        out.append(w(at(d + shift, zg + 0.002), 0.0, max(0.6, abs(shift) / 0.08), pitch0))
         pivot_s = L + shift  # far bottom edge
-        lean = 0.0
         r0 = np.array([d - L, zg])  # TCP relative to the pivot in (s, z)
-        for a in np.linspace(0, np.pi / 2 + lean, 11)[1:]:
+        for a in np.linspace(0, np.pi / 2, 11)[1:]:
             s = r0[0] * np.cos(a) + r0[1] * np.sin(a)
             z = -r0[0] * np.sin(a) + r0[1] * np.cos(a)
             out.append(w(at(pivot_s + s, z), 0.0, 0.3, pitch0 + a))
         last = out[-1].pose.p
-        pitch = pitch0 + np.pi / 2 + lean
+        pitch = pitch0 + np.pi / 2
         out += [w(last, 0.0, 0.4, pitch), w(last, 0.1, 0.5, pitch), w(last + [0, 0, 0.04], 0.1, 0.5, pitch)]
-        # The box now stands on its end: tip its top over onto the support with the closed jaws' front face
-        # (1 cm ahead of the TCP), pushing along u just below the top end.
+        # The box now stands on its end: tip its top over with the closed jaws' front face (1 cm ahead of the
+        # TCP), pushing along u just below the top end, to halfway between the tipping angle and the lean. Gravity
+        # lays it on the support; pushing it further would lever its foot back about the support's edge.
         z_push = L - 0.015
-        tip = max(np.radians(LEAN_DEG - 2.0), np.arctan(T / L) + np.radians(1.5))
-        tip_s = pivot_s + z_push * np.tan(tip) - 0.01
+        tip = (tip_over + lean) / 2 + np.radians(0.5)
+        s0 = pivot_s + T  # the standing box's far bottom edge, about which it tips
+        tip_s = s0 - T * np.cos(tip) + (z_push - T * np.sin(tip)) * np.tan(tip) - 0.01
         out += [wp(at(pivot_s - 0.035, L + 0.05), 0.0, 1.0, yaw), wp(at(pivot_s - 0.035, z_push), 0.0, 0.6, yaw),
                 wp(at(tip_s, z_push), 0.0, 1.0, yaw), wp(at(tip_s, z_push), 0.0, 0.3, yaw),
                 wp(at(pivot_s - 0.04, z_push), 0.0, 0.6, yaw), wp(at(pivot_s - 0.04, L + 0.08), 0.0, 0.6, yaw)]
