@@ -127,12 +127,15 @@ class Pivoting(TaskWorld):
         return float(np.dot(b[:2] - origin[:2], u[:2]) - D / 2 - L)
 
     def reference_solution(self) -> list[Waypoint]:
-        """Pinch the near end across its width (approaching along the box, 30 degrees down), slide the box to
-        just short of the support, then swing the held end up on a circle about the far bottom edge (turning the
-        gripper with it) until the box tips onto the brown box; release and lift away."""
+        """Pinch the near end across its width (approaching along the box, 30 degrees down), slide or pull the
+        box to the distance from the support that gives a stable lean, swing the held end up on a circle about
+        the far bottom edge (turning the gripper with it) until the box stands, release, and push its top just
+        past its tipping angle so that it falls onto the brown box."""
         origin, u, yaw, (L, W, T) = self._frame()
         beta = APPROACH_PITCH_RAD
-        d, zg = 0.015, T - 0.005  # grasp 1.5 cm in from the end, 5 mm below the top face
+        # Grasp 1.5 cm in from the end at mid-thickness, where the pads bear on the most of the side faces; 5 mm
+        # below the top face, a thick box (2.5 cm) slipped out of the pinch during the swing.
+        d, zg = 0.015, T / 2
         approach = np.array([u[0] * np.cos(beta), u[1] * np.cos(beta), -np.sin(beta)])
         pitch0 = np.pi / 2 + beta
 
