@@ -351,11 +351,42 @@ def perceive(observation: Observation, vlm: VLMBackend | None = None, config: Pe
         gripper=GripperSpec(start=g.pose, start_width_m=min(g.width_m, GRIPPER_MAX_WIDTH_M)),
         cameras=(observation.camera,), workspace=observation.workspace,
     )
+    if meshes:
+        scene = scene.model_copy(update={"base_dir": str(cache_meshes(meshes, parts))})
     timings["total"] = time.perf_counter() - t0
     if q1_source != "offline":
         warnings.append(f"Q1 source: {q1_source}")
     return PerceivedScene(scene, tuple(diags), tuple(clamps), timings, tuple(float(v) for v in plane.normal), dz,
                           tuple(warnings), queries, masks, meshes, parts, fits, free_ends, observation.rgb)
+
+
+def mesh_cache_root() -> Path:
+    """Where perceived meshes are cached: ``$SIMPACT_CACHE/meshes`` (default ``~/.cache/simpact/meshes``)."""
+    import os
+
+    return Path(os.environ.get("SIMPACT_CACHE", Path.home() / ".cache" / "simpact")) / "meshes"
+
+
+def cache_meshes(meshes: dict[str, object], parts: dict[str, tuple]) -> Path:
+    """Write ``meshes/<name>.obj`` and ``meshes/<name>_part<i>.obj`` under a folder named by their content hash
+    and return that folder: a scene with ``base_dir`` set to it resolves its mesh files without a scene dir."""
+    import hashlib
+
+    blobs = {}
+    for name, mesh in meshes.items():
+        blobs[f"{name}.obj"] = mesh.export(file_type="obj").encode()
+        for i, part in enumerate(parts.get(name, ())):
+            blobs[f"{name}_part{i}.obj"] = part.export(file_type="obj").encode()
+    h = hashlib.sha256()
+    for k in sorted(blobs):
+        h.update(k.encode() + b"\0" + blobs[k])
+    root = mesh_cache_root() / h.hexdigest()[:16]
+    if not (root / ".complete").exists():
+        (root / "meshes").mkdir(parents=True, exist_ok=True)
+        for k, b in blobs.items():
+            (root / "meshes" / k).write_bytes(b)
+        (root / ".complete").touch()  # written last: a folder without it is rewritten
+    return root
 
 
 # --- output -------------------------------------------------------------------------------------------------
@@ -417,11 +448,15 @@ def write_scene_dir(perceived: PerceivedScene, out_dir: str | Path) -> Path:
     d = Path(out_dir)
     d.mkdir(parents=True, exist_ok=True)
     if perceived.meshes:
+        import shutil
+
         (d / "meshes").mkdir(exist_ok=True)
-    for name, mesh in perceived.meshes.items():
-        mesh.export(d / "meshes" / f"{name}.obj")
-        for i, part in enumerate(perceived.parts.get(name, ())):
-            part.export(d / "meshes" / f"{name}_part{i}.obj")
+        src = Path(perceived.scene.base_dir) if perceived.scene.base_dir else cache_meshes(perceived.meshes,
+                                                                                          perceived.parts)
+        for o in perceived.scene.objects:
+            for rel in (o.mesh_file, *o.convex_parts):
+                if rel is not None:
+                    shutil.copyfile(src / rel, d / rel)
     perceived.scene.save(d / "scene.json")
     if perceived.rgb is not None:
         Image.fromarray(render_overlay(perceived)).save(d / "overlay.png")

@@ -183,6 +183,108 @@ def completed_hull_mesh(points_obj: np.ndarray, table_z_obj: float, view_dir_obj
     return trimesh.convex.convex_hull(np.vstack([Q, mirrored]))
 
 
+def _box_part(extents, centre, yaw_rad: float = 0.0, pitch_rad: float = 0.0):
+    import trimesh
+
+    R = geo.rpy_to_matrix(0.0, pitch_rad, yaw_rad)
+    return trimesh.creation.box(extents=np.asarray(extents, float), transform=geo.make_transform(R, np.asarray(centre, float)))
+
+
+@dataclass(frozen=True, eq=False)
+class ContainerFit:
+    """An open container seen from above: the tray (floor + walls), and where it is open, a ramp and guide wings.
+
+    ``T_world_obj`` sits at the tray's bounding-box centre with +x from the open side (if any) to the back wall;
+    ``size_m`` is the tray's (depth along x, width along y, wall height). ``parts`` are convex trimesh boxes in the
+    object frame: floor, walls, then ramp and wings.
+    """
+
+    T_world_obj: np.ndarray  # (4, 4)
+    size_m: np.ndarray  # (3,)
+    open_side: bool
+    floor_m: float
+    ramp_length_m: float
+    wings: int
+    parts: tuple
+
+
+def fit_container(points_world: np.ndarray, table_z_m: float, wall_m: float = 0.005, high_frac: float = 0.85,
+                  ) -> ContainerFit:
+    """An open-top container (a box, or a dustpan: a tray open on one side with a ramp and flared wings) from the
+    points of its mask (N, 3), world metres.
+
+    The tray is the minimum-area rectangle of the points above ``high_frac`` of the top height (wall tops; a
+    dustpan's wings are lower, about half the wall height). A side is open when mask points lie beyond it: a
+    ramp (low points) and wings (raised points) are then fitted from those points.
+    """
+    P = np.asarray(points_world, float)
+    z = P[:, 2] - table_z_m
+    top = float(np.percentile(z, 99.5))
+    high = z > high_frac * top
+    c, (a, b), yaw, _ = min_area_rectangle(P[high, :2])
+    half = np.array([a, b]) / 2
+    Rz = geo.rpy_to_matrix(0.0, 0.0, yaw)[:2, :2]
+    L = (P[:, :2] - c) @ Rz  # tray frame (N, 2)
+    # Mask points beyond each side (within the side's span): the open side has the ramp and the wings.
+    beyond = []
+    for ax in (0, 1):
+        for sgn in (1.0, -1.0):
+            d = sgn * L[:, ax] - half[ax]
+            span = np.abs(L[:, 1 - ax]) < half[1 - ax] + 0.03
+            beyond.append(int(np.sum((d > 0.005) & (d < 0.1) & span)))
+    k = int(np.argmax(beyond))
+    open_side = beyond[k] >= 30 and beyond[k] >= 0.05 * len(P)
+    if open_side:
+        ax, sgn = divmod(k, 2)
+        sgn = 1.0 if sgn == 0 else -1.0
+        # Turn the frame so that the open side is -x.
+        turn = {(0, 1.0): np.pi, (0, -1.0): 0.0, (1, 1.0): -np.pi / 2, (1, -1.0): np.pi / 2}[(ax, sgn)]
+        yaw = yaw + turn
+        Rz = geo.rpy_to_matrix(0.0, 0.0, yaw)[:2, :2]
+        L = (P[:, :2] - c) @ Rz
+        half = np.abs(np.array([[np.cos(turn), -np.sin(turn)], [np.sin(turn), np.cos(turn)]]) @ half)
+    sx, sy = 2 * half
+    h = top
+    inside = (np.abs(L[:, 0]) < half[0] - 1.5 * wall_m) & (np.abs(L[:, 1]) < half[1] - 1.5 * wall_m) & (z < 0.5 * h)
+    floor = float(np.clip(np.median(z[inside]) if inside.sum() > 20 else 0.003, 0.002, 0.25 * h))
+    parts = [_box_part((sx, sy, floor), (0, 0, -h / 2 + floor / 2)),
+             _box_part((sx - 2 * wall_m * (not open_side), wall_m, h), (0, half[1] - wall_m / 2, 0)),
+             _box_part((sx - 2 * wall_m * (not open_side), wall_m, h), (0, -half[1] + wall_m / 2, 0)),
+             _box_part((wall_m, sy, h), (half[0] - wall_m / 2, 0, 0))]
+    ramp_len, wings = 0.0, 0
+    if not open_side:
+        parts.append(_box_part((wall_m, sy, h), (-half[0] + wall_m / 2, 0, 0)))
+    else:
+        out = -L[:, 0] - half[0]  # distance in front of the mouth
+        mouth = (out > 0.002) & (out < 0.1)
+        low = mouth & (np.abs(L[:, 1]) < half[1] - wall_m) & (z < floor + 0.006)
+        ramp_len = float(np.clip(np.percentile(out[low], 95) if low.sum() > 10 else 0.03, 0.01, 0.06))
+        t = 0.002
+        slope = float(np.arctan2(floor, ramp_len))
+        # A thin plate whose top runs from the table at the ramp's foot to the floor's top at the mouth.
+        parts.append(_box_part((np.hypot(ramp_len, floor), sy, t),
+                               (-half[0] - ramp_len / 2, 0, -h / 2 + floor / 2 - t / 2 * np.cos(slope)),
+                               pitch_rad=-slope))  # rising towards +x
+        for s in (1.0, -1.0):
+            raised = mouth & (s * L[:, 1] > 0) & (z > 0.25 * h) & (z < high_frac * h)
+            if raised.sum() < 15:
+                continue
+            Q = np.column_stack([-half[0] - out[raised], L[raised, 1]])
+            far = Q[np.argmax(out[raised])] if raised.sum() else None
+            root = np.array([-half[0], s * (half[1] - wall_m / 2)])
+            v = far - root
+            length = float(np.linalg.norm(v))
+            if length < 0.02:
+                continue
+            wh = float(np.percentile(z[raised], 95))
+            mid = (root + far) / 2
+            parts.append(_box_part((length, wall_m, wh), (mid[0], mid[1], -h / 2 + wh / 2),
+                                   yaw_rad=float(np.arctan2(v[1], v[0]))))
+            wings += 1
+    T = geo.make_transform(geo.rpy_to_matrix(0.0, 0.0, yaw), np.array([c[0], c[1], table_z_m + h / 2]))
+    return ContainerFit(T, np.array([sx, sy, h]), open_side, floor, ramp_len, wings, tuple(parts))
+
+
 # --- the reconstruction result ------------------------------------------------------------------------------
 @dataclass(frozen=True, eq=False)
 class RigidFit:
@@ -253,8 +355,17 @@ class PrimitiveReconstructor:
         else:
             size, T = box.size_m.copy(), box.T_world_obj
         rmse = float("nan")
-        if self.icp and shape in ("box", "cylinder", "sphere", "open_box"):
-            model = _surface_samples("box" if shape == "open_box" else shape, size)
+        if shape == "open_box":
+            import trimesh
+
+            cf = fit_container(P, z0)
+            what = (f"open on one side: ramp {cf.ramp_length_m * 100:.1f} cm, {cf.wings} wings" if cf.open_side
+                    else "open top")
+            return RigidFit("mesh", cf.size_m, cf.T_world_obj, box, float("nan"),
+                            mesh=trimesh.util.concatenate(list(cf.parts)), convex_parts=cf.parts,
+                            note=f"container (tray size; {what})")
+        if self.icp and shape in ("box", "cylinder", "sphere"):
+            model = _surface_samples(shape, size)
             # Observed points into the model frame: T_model_obs = inv(T) first, refined.
             src = P if len(P) <= 2500 else P[np.random.default_rng(0).choice(len(P), 2500, replace=False)]
             T_mo, rmse = icp_point_to_point(src, model, geo.invert_transform(T), max_iterations=15, upright=True)
@@ -266,12 +377,6 @@ class PrimitiveReconstructor:
                     T[:3, :3] = np.eye(3)  # round: yaw is meaningless
             else:
                 note = "ICP moved the fit by over 2 cm; kept the box fit"
-        if shape == "open_box":
-            import trimesh  # noqa: F401  (meshes need trimesh, a core dependency)
-
-            mesh = open_box_mesh(size)
-            return RigidFit("mesh", size, T, box, rmse, mesh=mesh, convex_parts=tuple(open_box_parts(size)),
-                            note=note or "open-top container")
         if shape in ("box", "cylinder", "sphere", "bowl"):
             return RigidFit(shape, size, T, box, rmse, note=note)
         # Fallback: completed, mirrored hull in the box frame, scaled by object-frame diagonals.

@@ -367,6 +367,26 @@ def assign(queries: Sequence[ObjectQuery], clusters: Sequence[Cluster], absorb_c
             costs[q.name] = 0.0
             claimed.update(out[q.name])
     for q in single:
+        if q.shape != "open_box" or q.name not in out:
+            continue
+        # A container seen from above can fall apart into pieces (a dustpan's wing beside its shaded tray): its
+        # unclaimed pieces of the same hue within 3 cm join it. Hue (the a*b* angle), since shading changes
+        # lightness and chroma between a lit wing and a shaded tray.
+        first = clusters[out[q.name][0]]
+        tree = cKDTree(first.points_world[:, :2])
+
+        def same_hue(lab_a, lab_b, tol_deg: float = 15.0) -> bool:
+            if min(np.hypot(*lab_a[1:]), np.hypot(*lab_b[1:])) < 15.0:  # greyish: hue undefined
+                return colour_distance(lab_a, lab_b) < absorb_colour
+            d = np.degrees(np.arctan2(lab_a[2], lab_a[1]) - np.arctan2(lab_b[2], lab_b[1]))
+            return abs((d + 180.0) % 360.0 - 180.0) < tol_deg
+
+        extra = tuple(c.index for c in clusters
+                      if c.index not in claimed and same_hue(first.lab, c.lab)
+                      and float(tree.query(c.points_world[:, :2])[0].min()) < 0.03)
+        out[q.name] += extra
+        claimed.update(extra)
+    for q in single:
         if q.kind != "deformable" or q.name not in out:
             continue
         lab0 = clusters[out[q.name][0]].lab
