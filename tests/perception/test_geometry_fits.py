@@ -164,3 +164,60 @@ def test_foundation_segmenter_turns_boxes_into_depth_valid_masks():
         obs, [ObjectQuery(name="red box", kind="rigid"), ObjectQuery(name="cup", kind="rigid")])
     assert [s.name for s in segs] == ["red box"] and segs[0].score == 0.9
     assert segs[0].mask.sum() == 90 * 90
+
+
+def _dustpan_points(yaw_rad: float, centre_xy, size=(0.12, 0.15, 0.035), wing_h=0.02, rng=None) -> np.ndarray:
+    """Top-view samples (N, 3) of a dustpan (floor, three walls, a 3 cm ramp on -x, two 25-degree wings), world."""
+    rng = rng or np.random.default_rng(0)
+    L, W, H = size
+    pts = []
+
+    def plate(x0, x1, y0, y1, z, n):
+        pts.append(np.column_stack([rng.uniform(x0, x1, n), rng.uniform(y0, y1, n), np.broadcast_to(z, n)]))
+
+    plate(-L / 2, L / 2, -W / 2, W / 2, 0.003, 3000)  # floor
+    plate(L / 2 - 0.005, L / 2, -W / 2, W / 2, H, 300)  # back wall top
+    for s in (1, -1):
+        plate(-L / 2, L / 2, s * (W / 2 - 0.0025) - 0.0025, s * (W / 2 - 0.0025) + 0.0025, H, 300)
+    x = rng.uniform(0, 0.03, 600)
+    pts.append(np.column_stack([-L / 2 - x, rng.uniform(-W / 2, W / 2, 600), 0.003 * (1 - x / 0.03)]))  # ramp
+    for s in (1, -1):
+        t = rng.uniform(0, 0.08, 200)
+        a = np.radians(25)
+        pts.append(np.column_stack([-L / 2 - t * np.cos(a), s * (W / 2 + t * np.sin(a)), np.full(200, wing_h)]))
+    P = np.vstack(pts)
+    R = geo.rpy_to_matrix(0, 0, yaw_rad)
+    P = P @ R.T
+    P[:, :2] += centre_xy
+    return P + rng.normal(0, 0.001, P.shape)
+
+
+@pytest.mark.parametrize("yaw_deg", [0.0, 40.0, 130.0, -100.0])
+def test_container_fit_finds_a_dustpans_tray_open_side_ramp_and_wings(yaw_deg):
+    """The tray of a yawed dustpan comes out within 5 % in size and 1 cm in place, +x toward the back wall, with a
+    ramp and both wings in front of the open side."""
+    from simpact.perception.reconstruct import fit_container
+
+    P = _dustpan_points(np.radians(yaw_deg), (0.5, 0.1))
+    cf = fit_container(P, 0.0)
+    np.testing.assert_allclose(cf.size_m, [0.12, 0.15, 0.035], rtol=0.05)
+    np.testing.assert_allclose(cf.T_world_obj[:2, 3], [0.5, 0.1], atol=0.01)
+    assert cf.open_side and cf.wings == 2
+    np.testing.assert_allclose(cf.ramp_length_m, 0.03, atol=0.005)
+    x_axis = cf.T_world_obj[:3, 0]
+    np.testing.assert_allclose(x_axis[:2], [np.cos(np.radians(yaw_deg)), np.sin(np.radians(yaw_deg))], atol=0.03)
+    assert len(cf.parts) == 7 and all(p.is_convex for p in cf.parts)
+
+
+def test_container_fit_of_a_closed_box_has_four_walls_and_no_ramp():
+    """Points of an open-top box with four walls give a container with no open side: floor plus four walls."""
+    from simpact.perception.reconstruct import fit_container
+
+    rng = np.random.default_rng(2)
+    floor = np.column_stack([rng.uniform(-0.06, 0.06, 2000), rng.uniform(-0.05, 0.05, 2000), np.full(2000, 0.004)])
+    rim = open_box_mesh(np.array([0.12, 0.1, 0.04])).vertices + [0, 0, 0.02]
+    rim = rim[rim[:, 2] > 0.03]
+    P = np.vstack([floor, np.repeat(rim, 50, axis=0) + rng.normal(0, 0.001, (len(rim) * 50, 3))])
+    cf = fit_container(P, 0.0)
+    assert not cf.open_side and len(cf.parts) == 5 and cf.ramp_length_m == 0.0
+    np.testing.assert_allclose(np.sort(cf.size_m[:2]), [0.1, 0.12], rtol=0.05)

@@ -237,3 +237,37 @@ def test_sweeping_scene_treats_a_low_box_as_an_open_container():
 
     p = build_problem(sweeping_scene(), MPMConfig())
     assert len(p.static_boxes) == 5
+
+
+def test_a_mesh_with_convex_parts_becomes_one_box_collider_per_part(tmp_path):
+    """Each convex part of a mesh object is its own static box collider at its place in the world, so an open
+    container stays open for the particles (not one solid box)."""
+    import trimesh
+
+    from simpact.core.scene import RigidObject
+    from simpact.core.types import Pose
+    from simpact.sim.mpm.problem import static_boxes
+
+    (tmp_path / "meshes").mkdir()
+    floor = trimesh.creation.box(extents=(0.1, 0.08, 0.004), transform=geo_translate((0, 0, -0.018)))
+    wall = trimesh.creation.box(extents=(0.005, 0.08, 0.04), transform=geo_translate((0.0475, 0, 0)))
+    for i, m in enumerate((floor, wall)):
+        m.export(tmp_path / "meshes" / f"pan_part{i}.obj")
+    trimesh.util.concatenate([floor, wall]).export(tmp_path / "meshes" / "pan.obj")
+    yaw = np.radians(30)
+    pan = RigidObject(name="pan", shape="mesh", size_m=(0.1, 0.08, 0.04), mesh_file="meshes/pan.obj",
+                      convex_parts=("meshes/pan_part0.obj", "meshes/pan_part1.obj"), fixed=True,
+                      pose=Pose(position=(0.5, 0.0, 0.02), quat_wxyz=(np.cos(yaw / 2), 0, 0, np.sin(yaw / 2))))
+    scene = SceneSpec(objects=(pan,), base_dir=str(tmp_path))
+    boxes = static_boxes(scene, MPMConfig(), 0.5)
+    assert len(boxes) == 2
+    np.testing.assert_allclose(sorted(boxes[0].half_extents_m * 2), [0.004, 0.08, 0.1], atol=1e-6)
+    np.testing.assert_allclose(boxes[0].center_m, [0.5, 0.0, 0.002], atol=1e-6)
+    wall_c = np.array([0.5 + 0.0475 * np.cos(yaw), 0.0475 * np.sin(yaw), 0.02])
+    np.testing.assert_allclose(boxes[1].center_m, wall_c, atol=1e-6)
+
+
+def geo_translate(t):
+    T = np.eye(4)
+    T[:3, 3] = t
+    return T

@@ -184,6 +184,13 @@ class Sweeping(TaskWorld):
         out["purple_box"] = {"kind": "rigid", "shape": "dustpan", "size_m": (self.box_d, self.box_w, self.box_h),
                              "center_xy_m": tuple(xy), "yaw_rad": yaw, "ramp_length_m": RAMP_LEN_M,
                              "mass_kg": self.box_mass}
+        # The heap's body extents and the beans' solid volume: the centres alone span one bean less than the heap.
+        ids = self._bean_bodies()
+        R = np.asarray(self.data.xmat[ids]).reshape(-1, 3, 3)
+        half = np.sqrt(np.einsum("nij,j->ni", R**2, np.square(BEAN_HALF_M)))  # (n, 3) world half extents
+        c = np.asarray(self.data.xpos[ids])
+        out["coffee_beans"]["size_m"] = tuple(float(v) for v in (c + half).max(0) - (c - half).min(0))
+        out["coffee_beans"]["volume_m3"] = float(self.n_beans * 4 / 3 * np.pi * np.prod(BEAN_HALF_M))
         out["coffee_beans"]["mass_kg_each"] = self.bean_mass
         out["coffee_beans"]["friction"] = self.bean_friction
         return out

@@ -123,8 +123,27 @@ def container_names(scene: SceneSpec, cfg: MPMConfig) -> set[str]:
     return {o.name for o in scene.objects if o.shape == "box" and o.size_m[2] <= 0.5 * min(o.size_m[:2])}
 
 
+def convex_part_boxes(scene: SceneSpec, obj, friction: float) -> list[Box]:
+    """One oriented box collider (world frame) per convex part of a mesh object: each part's minimum-volume
+    oriented bounding box (exact for box parts, such as a perceived container's floor, walls, ramp and wings)."""
+    import trimesh
+
+    T_world_obj = geo.make_transform(geo.quat_to_matrix(obj.pose.q), obj.pose.p)
+    out = []
+    for rel in obj.convex_parts:
+        path = scene.resolve(rel)
+        if not path.exists():
+            raise ConfigError(f"object '{obj.name}': convex part {path} does not exist; load the scene from its "
+                              "directory (SceneSpec.load) or set base_dir")
+        obb = trimesh.load(path, force="mesh").bounding_box_oriented
+        T = T_world_obj @ np.asarray(obb.primitive.transform, float)
+        out.append(Box(T[:3, 3], T[:3, :3], np.asarray(obb.primitive.extents, float) / 2, friction))
+    return out
+
+
 def static_boxes(scene: SceneSpec, cfg: MPMConfig, friction: float) -> tuple[Box, ...]:
-    """Rigid objects as static colliders: containers as floor + four walls, other shapes as solid boxes."""
+    """Rigid objects as static colliders: containers as floor + four walls, meshes with convex parts as one box
+    per part, other shapes as solid boxes."""
     boxes: list[Box] = []
     open_top = container_names(scene, cfg)
     for o in scene.objects:
@@ -142,8 +161,10 @@ def static_boxes(scene: SceneSpec, cfg: MPMConfig, friction: float) -> tuple[Box
                     he[ax] = t / 2
                     parts.append((off, he))
             boxes += [Box(c + R @ off, R, he, friction) for off, he in parts]
+        elif o.shape == "mesh" and o.convex_parts:
+            boxes += convex_part_boxes(scene, o, friction)
         else:
-            # Cylinders, spheres, bowls and meshes are approximated by their bounding box.
+            # Cylinders, spheres, bowls and meshes without convex parts are approximated by their bounding box.
             boxes.append(Box(c, R, h, friction))
     return tuple(boxes)
 
