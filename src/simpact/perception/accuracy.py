@@ -8,8 +8,8 @@ perceived object named like the true one is preferred), gated at ``gate_m``. Err
 - yaw: degrees, modulo the shape's symmetry (90 for a square footprint box, 180 for other boxes, none for round
   shapes);
 - size: the mean relative error of the three extents, the footprint's two sides compared sorted (a box's x/y
-  labels are arbitrary); for a deformable whose record gives its body extents ``size_m`` (grains given by their
-  centres), those against the particles' body extents (centre extents plus one particle spacing);
+  labels are arbitrary); for a deformable whose record gives its world-axis body extents ``extent_m`` (grains given by
+  their centres), those against the particles' body extents (centre extents plus one particle spacing);
 - volume (deformables other than ropes): particle count times spacing cubed against the true volume;
 - rope: the symmetric mean distance between the perceived and true centrelines, and the free end's error.
 """
@@ -97,7 +97,7 @@ def compare(scene: SceneSpec, truth: Mapping[str, Mapping], distractors_xy_m: Ma
 
     ``truth`` records: rigid ``{"kind": "rigid", "shape", "size_m", "pose"}`` (or ``center_xy_m`` and ``yaw_rad``
     in place of ``pose`` for a container resting on the table); deformable ``{"kind":
-    "deformable", "points_m": (N, 3)}`` with optional ``volume_m3``, ``size_m`` (body extents) and, for ropes, ``free_end_m``.
+    "deformable", "points_m": (N, 3)}`` with optional ``volume_m3``, ``extent_m`` (world-axis body extents) and, for ropes, ``free_end_m``.
     ``distractors_xy_m`` maps each distractor to its true (x, y); ``rope_free_end_m`` is the perceived free end
     per deformable (``PerceivedScene.rope_free_end``).
     """
@@ -146,8 +146,8 @@ def compare(scene: SceneSpec, truth: Mapping[str, Mapping], distractors_xy_m: Ma
             X, G = d.points, np.asarray(rec["points_m"], float)
             pos = float(np.linalg.norm(X.mean(0) - G.mean(0)))
             ext_e, ext_t = np.ptp(X, axis=0), np.ptp(G, axis=0)
-            if "size_m" in rec:  # true body extents (grains given by their centres): compare the particles' too
-                ext_e, ext_t = ext_e + 2 * d.radius_m, np.asarray(rec["size_m"], float)
+            if "extent_m" in rec:  # true world-axis body extents (grains given by their centres): the particles' too
+                ext_e, ext_t = ext_e + 2 * d.radius_m, np.asarray(rec["extent_m"], float)
             size = size_error_rel(np.r_[np.sort(ext_e[:2])[::-1], ext_e[2]], np.r_[np.sort(ext_t[:2])[::-1], ext_t[2]])
             vol = cl = fe = None
             if d.solver == "pd" or "free_end_m" in rec:

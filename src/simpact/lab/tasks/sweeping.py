@@ -189,7 +189,7 @@ class Sweeping(TaskWorld):
         R = np.asarray(self.data.xmat[ids]).reshape(-1, 3, 3)
         half = np.sqrt(np.einsum("nij,j->ni", R**2, np.square(BEAN_HALF_M)))  # (n, 3) world half extents
         c = np.asarray(self.data.xpos[ids])
-        out["coffee_beans"]["size_m"] = tuple(float(v) for v in (c + half).max(0) - (c - half).min(0))
+        out["coffee_beans"]["extent_m"] = tuple(float(v) for v in (c + half).max(0) - (c - half).min(0))
         out["coffee_beans"]["volume_m3"] = float(self.n_beans * 4 / 3 * np.pi * np.prod(BEAN_HALF_M))
         out["coffee_beans"]["mass_kg_each"] = self.bean_mass
         out["coffee_beans"]["friction"] = self.bean_friction
