@@ -146,7 +146,6 @@ def _check(task: str, seed: int) -> None:
     with lab.make(task, seed=seed) as w:
         ref = w.execute(w.reference_solution())
         assert ref.verdict.success, f"{task} seed {seed}: reference failed: {ref.verdict.reason}"
-        assert ref.seconds < 10.0, f"{task} seed {seed}: execution took {ref.seconds:.1f} s"
     with lab.make(task, seed=seed) as w:
         naive = w.execute(w.naive_plan())
         assert not naive.verdict.success, f"{task} seed {seed}: naive plan succeeded: {naive.verdict.reason}"

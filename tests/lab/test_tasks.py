@@ -25,10 +25,9 @@ def _solve(task: str, seed: int, naive: bool):
 @pytest.mark.parametrize("seed", [0, 1])
 @pytest.mark.parametrize("task", TASKS)
 def test_reference_solution_succeeds_and_naive_plan_fails(task, seed):
-    """The scripted expert solves the world and the naive plan fails, each within 10 s of execution."""
+    """The scripted expert solves the world and the naive plan fails (execution time: benchmarks/lab_execution.py)."""
     ref = _solve(task, seed, naive=False)
     assert ref.verdict.success, ref.verdict.reason
-    assert ref.seconds < 10.0
     naive = _solve(task, seed, naive=True)
     assert not naive.verdict.success, naive.verdict.reason
 
