@@ -153,7 +153,7 @@ def _check(task: str, seed: int) -> None:
 
 @pytest.mark.parametrize("task", TASKS)
 def test_the_reference_succeeds_and_the_naive_plan_fails_on_seed_0(task):
-    """The scripted expert solves seed 0 of every deformable task in under 10 s; the naive plan does not."""
+    """The scripted expert solves seed 0 of every deformable task; the naive plan does not."""
     _check(task, 0)
 
 

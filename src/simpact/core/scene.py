@@ -47,7 +47,7 @@ class RigidObject(Frozen):
 
     ``size_m`` means, per shape: box (x, y, z) extents; cylinder (diameter, diameter, height);
     sphere (d, d, d); bowl (outer diameter, outer diameter, height); mesh: the mesh's own extents after
-    scaling (informational). The body frame sits at the shape's geometric centre, z up for cylinders and
+    scaling, or for a container built from ``convex_parts`` (an open box, a dustpan) its tray's extents. The body frame sits at the shape's geometric centre, z up for cylinders and
     bowls. ``com_offset_m`` is the centre of mass in the body frame.
     """
 
