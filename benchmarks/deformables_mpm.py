@@ -12,7 +12,14 @@ import time
 import numpy as np
 
 from simpact.sim.measures.particles import dough_side_ratio, fraction_inside_box
-from simpact.sim.mpm import MPMConfig, MPMSimulator, dough_scene, dough_squeeze_plan, sweep_plan, sweeping_scene
+from simpact.sim.mpm import (
+    MPMConfig,
+    MPMSimulator,
+    dough_scene,
+    dough_squeeze_plan,
+    sweep_plan,
+    sweeping_scene,
+)
 from simpact.sim.protocol import RecordOptions
 
 NO_SHOTS = RecordOptions(screenshots=False)

@@ -11,9 +11,9 @@ last row, screenshots).
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
 import numpy as np
-from pathlib import Path
 
 from simpact.actions.plan_file import load_plan, plan_waypoints
 from simpact.bench import print_figures, print_table, timeit

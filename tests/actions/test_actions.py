@@ -4,7 +4,17 @@ import numpy as np
 import pytest
 
 from simpact.actions import (
-    Descend, Grasp, GripperControl, Lift, Move, MoveDelta, Push, Release, Rotate, action_to_waypoints, parse_proposals,
+    Descend,
+    Grasp,
+    GripperControl,
+    Lift,
+    Move,
+    MoveDelta,
+    Push,
+    Release,
+    Rotate,
+    action_to_waypoints,
+    parse_proposals,
 )
 from simpact.actions.action2pose import MotionLimits
 from simpact.actions.plan_file import load_plan

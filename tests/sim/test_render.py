@@ -1,5 +1,4 @@
 import numpy as np
-import pytest
 
 from simpact.core.scene import RigidObject, SceneSpec, Table
 from simpact.core.types import CameraIntrinsics, CameraSpec, Pose

@@ -14,7 +14,6 @@ from simpact.core import geometry as geo
 from simpact.core.types import GripperState, Pose, WorkspaceLimits
 from simpact.errors import SimpactError
 from simpact.vlm.backends.offline import OfflineBackend
-from simpact.vlm.offline import gates
 from simpact.vlm.offline.tasks import footprint_sides
 from simpact.vlm.protocol import VLMRequest
 from simpact.vlm.schemas import JudgeWire, OptimizeProposalSetWire, SampleProposalSetWire, SelectWire

@@ -13,7 +13,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from simpact.sim.mpm.problem import DRUCKER_PRAGER, FIXED_COROTATED, VON_MISES, Grid, Problem, table_node_layer
+from simpact.sim.mpm.problem import (
+    DRUCKER_PRAGER,
+    FIXED_COROTATED,
+    VON_MISES,
+    Grid,
+    Problem,
+    table_node_layer,
+)
 
 OFFSETS = np.array(list(itertools.product(range(3), repeat=3)), dtype=np.int64)  # (27, 3)
 SIGMA_MIN = 1e-4

@@ -11,7 +11,14 @@ import math
 import numpy as np
 
 from simpact.core import geometry as geo
-from simpact.core.scene import DOWNWARD_QUAT_WXYZ, DeformableObject, GripperSpec, Material, RigidObject, SceneSpec
+from simpact.core.scene import (
+    DOWNWARD_QUAT_WXYZ,
+    DeformableObject,
+    GripperSpec,
+    Material,
+    RigidObject,
+    SceneSpec,
+)
 from simpact.core.types import Pose, Waypoint
 
 PLAY_DOH = Material(model="plasticine", youngs_modulus_pa=2.0e5, poisson_ratio=0.3, density_kg_m3=1400.0,

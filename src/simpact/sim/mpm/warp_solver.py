@@ -61,7 +61,7 @@ def push_out(p_old: wp.vec3, p: wp.vec3, c_old: wp.vec3, c: wp.vec3, R: wp.mat33
     if wp.max(qo[0], wp.max(qo[1], qo[2])) >= 0.0:
         ref = lo
         qq = qo
-    a = int(2)
+    a = 2
     if qq[0] >= qq[1] and qq[0] >= qq[2]:
         a = 0
     elif qq[1] >= qq[2]:
@@ -107,7 +107,7 @@ def return_mapping(F: wp.mat33, model: int, mu: float, lam: float, tau_y: float,
     dev = e - wp.vec3(tr / 3.0)
     dn = wp.length(dev)
     dirn = dev / wp.max(dn, 1e-20)
-    dgamma = float(0.0)
+    dgamma = 0.0
     ne = e
     if model == 1:
         g = dn - wp.sqrt(2.0 / 3.0) * tau_y / (2.0 * mu)

@@ -94,7 +94,7 @@ def mesh_parts(mesh_path: Path, convex_part_paths: tuple[Path, ...] = ()) -> lis
     (``simpact[geometry]``), cached by the file's hash; without CoACD the convex hull is used with a warning."""
     import trimesh
 
-    def part(m: "trimesh.Trimesh") -> GeomPart:
+    def part(m: trimesh.Trimesh) -> GeomPart:
         return GeomPart("mesh", (), vertices=np.asarray(m.vertices), faces=np.asarray(m.faces),
                         volume_m3=float(abs(m.convex_hull.volume)))
 
