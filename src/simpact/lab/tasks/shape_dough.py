@@ -24,7 +24,7 @@ from simpact.lab.verdict import Verdict
 from simpact.lab.world import TaskWorld
 from simpact.sim.measures.particles import dough_side_ratio
 from simpact.sim.mujoco._gl import mujoco
-from simpact.sim.mujoco.flex_dough import flex_dough_vertices
+from simpact.sim.mujoco.flex_dough import VERTEX_RADIUS_M, add_flex_dough, flex_dough_vertices
 
 SIDE_RATIO_MAX = 1.5
 DOUGH_COLOURS = {"yellow": (0.97, 0.82, 0.15, 1.0), "pink": (0.95, 0.45, 0.65, 1.0),
@@ -32,28 +32,7 @@ DOUGH_COLOURS = {"yellow": (0.97, 0.82, 0.15, 1.0), "pink": (0.95, 0.45, 0.65, 1
 PADDLE_Z_M = 0.0115  # TCP height when squeezing: the paddles' lower edges (1 cm below the TCP) 1.5 mm above the table
 # Collision radius of the dough's vertices: the bottom row's spheres (centres 3 mm up) reach above the paddles'
 # lower edges, so a paddle cannot slide under the bottom row and trap the dough.
-VERTEX_RADIUS_M = 0.003
 OPEN_M = 0.1
-
-
-def _add_dough(spec: mujoco.MjSpec, name: str, center_m, yaw_rad: float, size_m, *, mass_kg: float,
-               young_pa: float, poisson: float, yield_pa: float, friction: float, rgba,
-               count: tuple[int, int, int] = (7, 4, 4)) -> str:
-    """A soft plastic block (3D flexcomp, trilinear dofs) centred at ``center_m``, turned by ``yaw_rad``; returns
-    the flex's name. The pose goes into the flexcomp itself: ``sim.mujoco.flex_dough.add_flex_dough`` attaches
-    under an offset frame, and a trilinear flex attached that way falls through the table (MuJoCo 4.0.1)."""
-    spacing = np.asarray(size_m, float) / (np.asarray(count) - 1)
-    xml = f"""<mujoco><compiler angle="radian"/><worldbody>
-<flexcomp name="{name}" type="grid" dim="3" dof="trilinear" count="{count[0]} {count[1]} {count[2]}"
-  spacing="{spacing[0]:.6g} {spacing[1]:.6g} {spacing[2]:.6g}" pos="{center_m[0]:.6g} {center_m[1]:.6g} {center_m[2]:.6g}"
-  axisangle="0 0 1 {yaw_rad:.6g}" mass="{mass_kg:.6g}" radius="{VERTEX_RADIUS_M}" rgba="{' '.join(f'{c:.3g}' for c in rgba)}">
- <contact condim="3" friction="{friction:.3g}" solref="0.004 1" solimp="0.95 0.99 0.0001" selfcollide="none"/>
- <edge damping="1"/>
- <elasticity young="{young_pa:.6g}" poisson="{poisson:.4g}" damping="0.001" yield="{yield_pa:.6g}"/>
-</flexcomp></worldbody></mujoco>"""
-    child = mujoco.MjSpec.from_string(xml)
-    spec.attach(child, frame=spec.worldbody.add_frame(), prefix=f"{name}_")
-    return f"{name}_{name}"
 
 
 def dough_verdict(points_m: np.ndarray) -> Verdict:
@@ -98,9 +77,10 @@ class ShapeDough(TaskWorld):
 
     def add_extras(self, spec: mujoco.MjSpec) -> None:
         spec.option.integrator = mujoco.mjtIntegrator.mjINT_EULER  # flex elasticity is explicit in MuJoCo 4
-        self._flex = _add_dough(spec, "play_doh", (*self.center, self.size[2] / 2 + VERTEX_RADIUS_M + 0.001), self.yaw, self.size,
-                                mass_kg=self.mass, young_pa=self.young, poisson=self.poisson, yield_pa=self.yield_pa,
-                                friction=self.friction, rgba=DOUGH_COLOURS[self.colour])
+        self._flex = add_flex_dough(
+            spec, "play_doh", (*self.center, self.size[2] / 2 + VERTEX_RADIUS_M + 0.001), self.size, yaw_rad=self.yaw,
+            mass_kg=self.mass, young_pa=self.young, poisson=self.poisson, yield_pa=self.yield_pa,
+            friction=self.friction, rgba=DOUGH_COLOURS[self.colour])
 
     # --- plasticity --------------------------------------------------------------------------------------
     def _nodes(self) -> np.ndarray:

@@ -1,42 +1,42 @@
 """The lab's ground-truth dough: a MuJoCo 3D flexcomp soft block with von Mises plasticity (``yield``).
 
-MuJoCo 4's ``<flexcomp dim="3">`` with ``<elasticity young poisson yield>`` keeps a squeezed shape. With
-``dof="trilinear"`` the block's motion is interpolated from 8 corner bodies, which keeps it fast (about
-1-4k steps/s here for an 8^3 vertex mesh); full vertex dofs are ill-conditioned and ~100 steps/s.
+MuJoCo 4's ``<flexcomp dim="3">`` with ``dof="trilinear"``: the block's motion is interpolated from 8 corner
+bodies, which keeps it fast; full vertex dofs are ill-conditioned and ~100 steps/s.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+VERTEX_RADIUS_M = 0.003  # contact radius of the flex vertices
 
-def add_flex_dough(spec, name: str, center_m, size_m, count: tuple[int, int, int] = (8, 8, 8),
-                   mass_kg: float = 0.1, youngs_modulus_pa: float = 5e4, poisson_ratio: float = 0.3,
-                   yield_stress_pa: float = 2e3, damping: float = 1e-3, friction: float = 0.8,
-                   rgba=(0.95, 0.8, 0.2, 1.0), dof: str = "trilinear") -> str:
-    """Attach a soft plastic block (centre ``center_m``, full extents ``size_m``, metres) to ``spec``.
 
-    ``spec`` is a ``mujoco.MjSpec``; the block is built from an MJCF flexcomp and attached under a frame at
-    ``center_m``. Returns the flex's full name in the compiled model (for ``flex_dough_vertices``).
+def add_flex_dough(spec, name: str, center_m, size_m, *, yaw_rad: float = 0.0, count: tuple[int, int, int] = (7, 4, 4),
+                   mass_kg: float = 0.1, young_pa: float = 1e4, poisson: float = 0.3, yield_pa: float = 2e3,
+                   friction: float = 0.8, rgba=(0.95, 0.8, 0.2, 1.0)) -> str:
+    """Attach a soft plastic block (3D flexcomp, trilinear dofs) to the ``mujoco.MjSpec`` ``spec``: centre
+    ``center_m`` and full extents ``size_m`` in metres, turned by ``yaw_rad`` about world z. Returns the flex's
+    name in the compiled model (for ``flex_dough_vertices``).
+
+    The pose goes into the flexcomp itself: a trilinear flex attached under an offset frame falls through the
+    table (MuJoCo 4.0.1). Young's modulus above ~15 kPa diverges at a 2 ms explicit step, and MuJoCo's
+    ``yield`` has no effect on trilinear flexes, so a world that needs plasticity applies it itself (see
+    ``simpact.lab.tasks.shape_dough``).
     """
     import mujoco
 
-    size = np.asarray(size_m, float)
-    spacing = size / (np.asarray(count) - 1)
-    xml = f"""<mujoco><worldbody>
-<flexcomp name="{name}" type="grid" dim="3" dof="{dof}" count="{count[0]} {count[1]} {count[2]}"
-  spacing="{spacing[0]:.6g} {spacing[1]:.6g} {spacing[2]:.6g}" pos="0 0 0" mass="{mass_kg:.6g}" radius="0.001"
-  rgba="{' '.join(f'{c:.3g}' for c in rgba)}">
- <contact condim="3" friction="{friction:.3g}" solref="0.01 1" solimp="0.95 0.99 0.0001" selfcollide="none"/>
+    spacing = np.asarray(size_m, float) / (np.asarray(count) - 1)
+    xml = f"""<mujoco><compiler angle="radian"/><worldbody>
+<flexcomp name="{name}" type="grid" dim="3" dof="trilinear" count="{count[0]} {count[1]} {count[2]}"
+  spacing="{spacing[0]:.6g} {spacing[1]:.6g} {spacing[2]:.6g}" pos="{center_m[0]:.6g} {center_m[1]:.6g} {center_m[2]:.6g}"
+  axisangle="0 0 1 {yaw_rad:.6g}" mass="{mass_kg:.6g}" radius="{VERTEX_RADIUS_M}" rgba="{' '.join(f'{c:.3g}' for c in rgba)}">
+ <contact condim="3" friction="{friction:.3g}" solref="0.004 1" solimp="0.95 0.99 0.0001" selfcollide="none"/>
  <edge damping="1"/>
- <elasticity young="{youngs_modulus_pa:.6g}" poisson="{poisson_ratio:.4g}" damping="{damping:.6g}"
-   yield="{yield_stress_pa:.6g}"/>
+ <elasticity young="{young_pa:.6g}" poisson="{poisson:.4g}" damping="0.001" yield="{yield_pa:.6g}"/>
 </flexcomp></worldbody></mujoco>"""
     child = mujoco.MjSpec.from_string(xml)
-    frame = spec.worldbody.add_frame(pos=[float(v) for v in center_m])
-    prefix = f"{name}_"
-    spec.attach(child, frame=frame, prefix=prefix)
-    return prefix + name
+    spec.attach(child, frame=spec.worldbody.add_frame(), prefix=f"{name}_")
+    return f"{name}_{name}"
 
 
 def flex_dough_vertices(model, data, flex_name: str) -> np.ndarray:
