@@ -41,6 +41,7 @@ from simpact.planning.rollouts import RolloutRunner, StartMethod, default_worker
 from simpact.planning.rundir import JournaledBackend, RunDir
 from simpact.sim.protocol import RecordOptions, Rollout
 from simpact.vlm.protocol import VLMBackend, VLMReply, VLMRequest
+from simpact.vlm.schemas import drop_nulls
 
 Stage = Literal["sample", "gaussian", "optimize", "cem"]
 
@@ -305,7 +306,7 @@ class Session:
                 items = []
         for item in items[:expected]:
             try:
-                p = parse_proposals({"action_proposals": [_drop_nulls(item)]}).action_proposals[0]
+                p = parse_proposals({"action_proposals": [drop_nulls(item)]}).action_proposals[0]
                 out.append(self.add(stage, p, iteration=iteration))
             except _ACTION_FAILURES as exc:
                 out.append(self.add(stage, None, error=f"{type(exc).__name__}: {exc}", iteration=iteration))
@@ -379,14 +380,6 @@ class Session:
         if feasible:
             return feasible[-1].index, "nothing simulated: the latest feasible proposal"
         return None, "no usable proposal"
-
-
-def _drop_nulls(obj: Any) -> Any:
-    if isinstance(obj, dict):
-        return {k: _drop_nulls(v) for k, v in obj.items() if v is not None}
-    if isinstance(obj, list):
-        return [_drop_nulls(v) for v in obj]
-    return obj
 
 
 class PolicyBackend:

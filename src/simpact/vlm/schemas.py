@@ -208,11 +208,12 @@ def schema_json(schema: type[BaseModel] | None) -> str:
 
 
 # ---- converters -----------------------------------------------------------------------------------------------
-def _drop_nulls(obj: Any) -> Any:
+def drop_nulls(obj: Any) -> Any:
+    """``obj`` without null fields: wire schemas send every field, nullable where a primitive does not use it."""
     if isinstance(obj, dict):
-        return {k: _drop_nulls(v) for k, v in obj.items() if v is not None}
+        return {k: drop_nulls(v) for k, v in obj.items() if v is not None}
     if isinstance(obj, list):
-        return [_drop_nulls(v) for v in obj]
+        return [drop_nulls(v) for v in obj]
     return obj
 
 
@@ -225,7 +226,7 @@ def to_proposal_set(wire: BaseModel | dict | str) -> ProposalSet:
     data: Any = wire.model_dump() if isinstance(wire, BaseModel) else wire
     if isinstance(data, str):
         return parse_proposals(data)
-    return parse_proposals(_drop_nulls(data))
+    return parse_proposals(drop_nulls(data))
 
 
 def action_validator(
