@@ -477,6 +477,14 @@ def _free_end(view: SceneView, rope: str, ends: np.ndarray) -> int:
     return int(np.argmax(gap))
 
 
+def _the_deformable(view, words: str, what: str) -> str:
+    """The scene's only deformable object, or the one whose name matches ``words`` when there are several."""
+    names = [n for n, o in view.objects.items() if o.get("kind") == "deformable"]
+    if not names:
+        raise SimpactError(f"the offline backend found no deformable {what} in the scene context")
+    return view.find(words, role="target", kind="deformable") if len(names) > 1 else names[0]
+
+
 class RopeTask(OfflineTask):
     """Drag the rope's free end round a corner to the fixed end's side: a U of opening ``ratio`` (width / depth).
 
@@ -489,10 +497,7 @@ class RopeTask(OfflineTask):
     ranges = {"ratio": (0.8, 1.5), "side": (-1.0, 1.0)}  # measured: a planned ratio under 0.8 can fold to < 0.5
 
     def _rope(self, view):
-        ropes = [n for n, o in view.objects.items() if o.get("kind") == "deformable"]
-        if not ropes:
-            raise SimpactError("the offline backend found no deformable rope in the scene context")
-        return view.find("rope", role="target", kind="deformable") if len(ropes) > 1 else ropes[0]
+        return _the_deformable(view, "rope", "rope")
 
     def build(self, view, instruction, p):
         rope = self._rope(view)
@@ -586,10 +591,7 @@ class DoughTask(OfflineTask):
     ranges = {"close": (0.62, 0.78), "second": (0.85, 1.05), "z_frac": (0.3, 0.5)}
 
     def _dough(self, view):
-        ds = [n for n, o in view.objects.items() if o.get("kind") == "deformable"]
-        if not ds:
-            raise SimpactError("the offline backend found no deformable dough in the scene context")
-        return view.find("dough play doh", role="target", kind="deformable") if len(ds) > 1 else ds[0]
+        return _the_deformable(view, "dough play doh", "dough")
 
     def build(self, view, instruction, p):
         dough = self._dough(view)
