@@ -299,3 +299,36 @@ def test_rope_free_end_defaults_to_the_end_away_from_the_clamp():
                                       "clamp": {"kind": "rigid", "position": [clamp_x, 0.0, 0.02]}},
                           "workspace": {"x": [0, 1], "y": [-1, 1], "z": [0, 1]}, "gripper": {"position": [0.4, 0, 0.25]}})
         assert _free_end(view, "rope", ends) == want
+
+
+def _sweep_tcp_path(objs):
+    """The TCP positions (world, m) of a sweeping proposal, in order."""
+    reply = ask("sample", SampleProposalSetWire, instruction=TASKS["sweeping"][0], scene=scene(objs), n_proposals=1,
+                call_index=0, seed=0)
+    start = GripperState(pose=Pose(position=(0.35, 0.0, 0.3), quat_wxyz=tuple(DOWN)), width_m=0.08)
+    seq = parse_proposals(reply.text).action_proposals[0].action_sequence
+    return np.array([w.pose.position for w in action_to_waypoints(seq, start, workspace=WorkspaceLimits(**WS))])
+
+
+def test_sweep_strokes_stay_inside_the_box_walls_past_the_mouth():
+    """Every low TCP point inside the box footprint keeps the 8 cm paddle 3 mm clear of the 5 mm side walls."""
+    objs = {"coffee_beans": cloud([0.4, -0.04], [0.03, 0.03], z=0.006), "purple_box": TASKS["sweeping"][1]["purple_box"]}
+    P = _sweep_tcp_path(objs)  # the box (14 x 14 cm at (0.55, -0.05)) lies along +x from the pile
+    local = P[:, :2] - np.array([0.55, -0.05])
+    low_inside = (P[:, 2] < 0.03) & (np.abs(local[:, 0]) < 0.07) & (np.abs(local[:, 1]) < 0.07)
+    assert low_inside.sum() >= 3  # the centre stroke and both flanks end deep in the box
+    assert np.abs(local[low_inside, 1]).max() <= 0.07 - 0.005 - 0.04 - 0.003 + 2e-4  # actions carry 0.1 mm
+    flank = np.abs(local[P[:, 2] < 0.03, 1]).max()
+    assert flank + 0.04 > 0.07 + 0.02  # before the mouth the paddle's end reaches 2 cm past the walls (the funnel)
+
+
+def test_a_replan_after_a_partial_sweep_goes_for_the_beans_left_outside():
+    """With most keypoints already in the box, the strokes start behind the two left in front of it."""
+    K = [[0.55 + dx, -0.05 + dy, 0.006] for dx in (-0.03, 0.0, 0.03) for dy in (-0.03, 0.0, 0.03)]
+    K += [[0.43, -0.05, 0.006], [0.44, -0.04, 0.006]]
+    beans = {"kind": "deformable", "solver": "mpm", "material": "sand", "position": np.mean(K, 0).tolist(),
+             "keypoints": K, "bbox": {"min": np.min(K, 0).tolist(), "max": np.max(K, 0).tolist()}}
+    P = _sweep_tcp_path({"coffee_beans": beans, "purple_box": TASKS["sweeping"][1]["purple_box"]})
+    first_low = P[np.argmax(P[:, 2] < 0.03)]
+    assert first_low[0] < 0.43 - 0.02  # behind the stragglers (the box lies along +x from them)
+    assert abs(first_low[1] - (-0.045)) < 0.01  # in line with them

@@ -22,7 +22,9 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import ConvexHull, cKDTree
 
+from simpact.core import geometry as geo
 from simpact.core.observation import Observation
+from simpact.core.types import GripperState
 from simpact.errors import ConfigError, PerceptionError
 from simpact.perception.objects import ObjectQuery
 
@@ -210,7 +212,19 @@ class SegmenterConfig(BaseModel):
     max_chroma_step: float = Field(0.05, gt=0)
     max_lightness_step: float = Field(35.0, gt=0)
     min_cluster_voxels: int = Field(12, ge=1)
+    # Components smaller than min_cluster_voxels (but at least this many voxels) are fragments: fragments of
+    # one colour together form one scattered cluster (beans strewn over a box floor or left on the table).
+    min_fragment_voxels: int = Field(2, ge=1)
+    fragment_reach_m: float = Field(0.15, gt=0)  # a scatter's pieces lie within this of its largest piece
+    min_scatter_voxels: int = Field(4, ge=1)  # a scatter needs this many voxels in all
+    # A query that names a colour ("purple box") never takes a cluster farther than this from it (Lab
+    # distance); without the cap the assignment hands a missing object the best of the wrong clusters.
+    max_named_colour_distance: float = Field(45.0, gt=0)
     region_xy_m: tuple[tuple[float, float], tuple[float, float]] | None = None  # optional ((x0,x1),(y0,y1))
+    # Robot self-filter: points within this distance of the gripper (palm and jaws at the observation's
+    # proprioceptive pose and width, and the wrist column above the palm) are the robot, not the scene.
+    # None: off (a gripper above a dark pile otherwise joins it as "beans").
+    self_filter_margin_m: float | None = Field(0.01, ge=0)
     absorb_colour: float = Field(20.0, gt=0)  # deformables also take unclaimed clusters this close in colour
     # A plural group's member matches its reference's cluster within these ratios of height and footprint.
     group_height_ratio: float = Field(1.45, gt=1)
@@ -230,10 +244,33 @@ class TableScene:
     costs: dict[str, float] = field(default_factory=dict)
 
 
+def robot_points(points_world: np.ndarray, gripper: GripperState, margin_m: float = 0.01,
+                 wrist_m: float = 0.5) -> np.ndarray:
+    """Which points (N, 3), world metres, lie on the robot: within ``margin_m`` of the palm or a jaw at the
+    proprioceptive TCP pose and width, or in the column ``wrist_m`` long above the palm (the wrist and arm)."""
+    from simpact.sim import gripper_geometry as gg
+
+    P = np.asarray(points_world, float)
+    R = geo.quat_to_matrix(np.asarray(gripper.pose.quat_wxyz, float))
+    p = np.asarray(gripper.pose.position, float)
+    palm = np.asarray(gg.PALM_HALF_EXTENTS_M, float)
+    wrist_half = np.array([palm[0], palm[1], wrist_m / 2])
+    boxes = [*gg.finger_boxes(p, gripper.pose.quat_wxyz, gripper.width_m, gripper.tool),
+             gg.OrientedBox(p + R @ np.array([0.0, 0.0, gg.PALM_Z_CENTER_M]), R, palm),
+             gg.OrientedBox(p + R @ np.array([0.0, 0.0, gg.PALM_Z_CENTER_M - palm[2] - wrist_m / 2]), R, wrist_half)]
+    hit = np.zeros(len(P), bool)
+    for b in boxes:
+        local = (P - b.center_m) @ b.R_world_box
+        hit |= np.all(np.abs(local) <= b.half_extents_m + margin_m, axis=1)
+    return hit
+
+
 def find_clusters(obs: Observation, cfg: SegmenterConfig) -> TableScene:
-    """Table plane, then colour-coherent connected clusters of the points above it."""
+    """Table plane, then colour-coherent connected clusters of the points above it (the robot filtered out)."""
     P = obs.points_world().reshape(-1, 3)
     valid = np.isfinite(P[:, 2])
+    if cfg.self_filter_margin_m is not None:
+        valid &= ~robot_points(np.nan_to_num(P), obs.gripper, cfg.self_filter_margin_m)
     idx = np.flatnonzero(valid)
     Pv = P[valid]
     plane, inl = fit_table_plane(Pv, cfg.plane_threshold_m, seed=cfg.seed)
@@ -279,8 +316,25 @@ def find_clusters(obs: Observation, cfg: SegmenterConfig) -> TableScene:
     sizes = np.bincount(comp, minlength=ncomp)
     clusters = []
     hA = plane.height(A)
-    for c in np.flatnonzero(sizes >= cfg.min_cluster_voxels):
-        sel = comp[vox_of] == c
+    comp_of_point = comp[vox_of]
+    groups = [comp_of_point == c for c in np.flatnonzero(sizes >= cfg.min_cluster_voxels)]
+    frag = np.flatnonzero((sizes >= cfg.min_fragment_voxels) & (sizes < cfg.min_cluster_voxels))
+    if len(frag):
+        # Scattered pieces of one colour near each other: greedy grouping, largest fragment first, by median
+        # colour and distance to that fragment. Pieces of the table's own colour are depth noise, not objects.
+        flab = np.array([np.median(lab[comp_of_point == c], axis=0) for c in frag])
+        fxy = np.array([np.median(A[comp_of_point == c, :2], axis=0) for c in frag])
+        table_lab = rgb_to_lab(np.median(obs.rgb.reshape(-1, 3)[idx[inl]].astype(float), axis=0))
+        left = colour_distance(flab, table_lab) >= cfg.absorb_colour / 2
+        for i in np.argsort(-sizes[frag]):
+            if not left[i]:
+                continue
+            same = left & (colour_distance(flab, flab[i]) < cfg.absorb_colour / 2) & (
+                np.linalg.norm(fxy - fxy[i], axis=1) < cfg.fragment_reach_m)
+            left &= ~same
+            if sizes[frag[same]].sum() >= cfg.min_scatter_voxels:
+                groups.append(np.isin(comp_of_point, frag[same]))
+    for sel in groups:
         pts = A[sel]
         xy = pts[:, :2]
         _, rect, _, area = min_area_rectangle(xy)
@@ -346,9 +400,15 @@ def assign(queries: Sequence[ObjectQuery], clusters: Sequence[Cluster], absorb_c
             col = 0.0 if ref is None else float(colour_distance(ref, c.lab)) / 40.0
             size_bonus = -0.05 * np.log1p(len(c.points_world) / 500.0)  # prefer larger clusters on ties
             cost[i, j] = col + 0.5 * _shape_cost(q, c) + size_bonus
-    rows, cols = linear_sum_assignment(cost)
-    out = {single[i].name: (int(clusters[j].index),) for i, j in zip(rows, cols, strict=True)}
-    costs = {single[i].name: float(cost[i, j]) for i, j in zip(rows, cols, strict=True)}
+    far = np.zeros_like(cost, bool)
+    for i, q in enumerate(single):
+        ref = name_colour(q.name)
+        if ref is not None:
+            far[i] = [float(colour_distance(ref, c.lab)) > cfg.max_named_colour_distance for c in clusters]
+    rows, cols = linear_sum_assignment(np.where(far, cost + 1e3, cost))
+    pairs = [(i, j) for i, j in zip(rows, cols, strict=True) if not far[i, j]]
+    out = {single[i].name: (int(clusters[j].index),) for i, j in pairs}
+    costs = {single[i].name: float(cost[i, j]) for i, j in pairs}
     claimed = {j for v in out.values() for j in v}
     manipulated = next((q.name for q in single if q.role == "manipulated"), single[0].name if single else None)
     for q in queries:

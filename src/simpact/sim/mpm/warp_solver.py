@@ -18,7 +18,11 @@ from simpact.sim.mpm.numpy_reference import ToolFrame
 from simpact.sim.mpm.problem import Grid, Problem, table_node_layer
 
 wp = require("warp", "the MPM simulator")
-wp.config.quiet = True
+# Warp prints its banner and module loads to stdout, which would break `--json` output (one JSON object).
+if hasattr(wp, "LOG_WARNING"):
+    wp.config.log_level = wp.LOG_WARNING  # Warp >= 1.19; `quiet` is deprecated there and no longer silences
+else:
+    wp.config.quiet = True
 
 SIGMA_MIN = 1e-4
 

@@ -652,19 +652,23 @@ def _inside_footprint(points, centre, size, yaw, margin=0.0) -> np.ndarray:
 
 
 class SweepTask(OfflineTask):
-    """Sweep the beans into the box as with a broom: the closed paddle just above the table, four strokes from
-    behind the pile up the box's entry ramp and deep into it (centre, each side, centre again), backing off
-    before each lift (lifting out of a jammed heap flings beans).
+    """Sweep the beans into the box as with a broom: the closed paddle just above the table, strokes along the
+    box's axis (from its open side to its back wall) up the entry ramp and deep into it, backing off before each
+    lift (lifting out of a jammed heap flings beans). First a centre stroke from behind the pile; then one stroke
+    down each flank that converges on the mouth's corner along a funnel (a dustpan's flared wings, or simply the
+    beans that spilled past the paddle's ends and gather at the corners), the paddle's outer end just inside the
+    side wall once in the box; last a longer centre stroke for the stragglers. Only the beans outside the box
+    footprint are swept (a replan after a partial sweep goes for what is left).
 
-    Parameters: ``reach`` how far past the box centre each stroke ends (fraction of the box's half depth),
-    ``spread`` the side strokes' offset as a fraction of the box's half width less the paddle's half width,
-    ``z`` the TCP height of the strokes (the paddle reaches 1 cm below the TCP).
+    Parameters: ``reach`` how far past the box centre each stroke ends (fraction of the box's half depth less
+    the back wall), ``spread`` the flank strokes' outward offset as a fraction of the funnel's width, ``z`` the
+    TCP height of the strokes (the paddle reaches 1 cm below the TCP).
     """
 
     name = "sweeping"
     pattern = re.compile(r"\bsweep\b.*\binto\b.*\bbox\b", re.I | re.S)
-    defaults = {"reach": 0.45, "spread": 1.0, "z": gates.SWEEP_Z_M}
-    ranges = {"reach": (0.3, 0.6), "spread": (0.8, 1.0), "z": (gates.SWEEP_Z_M - 0.001, gates.SWEEP_Z_M + 0.002)}
+    defaults = {"reach": 0.65, "spread": 1.0, "z": gates.SWEEP_Z_M}
+    ranges = {"reach": (0.55, 0.75), "spread": (0.9, 1.0), "z": (gates.SWEEP_Z_M - 0.0006, gates.SWEEP_Z_M + 0.0006)}
 
     def _objects(self, view, instruction):
         beans = [n for n, o in view.objects.items() if o.get("kind") == "deformable"]
@@ -674,33 +678,75 @@ class SweepTask(OfflineTask):
         box = view.find(n.group(1) if n else "box", role="support", kind="rigid")
         return beans[0], box
 
+    @staticmethod
+    def _box_frame(view, box, toward_xy):
+        """(centre xy, u, q, half length along u, half width along q): u is the box axis that points most nearly
+        along ``toward_xy`` (from the beans to the box: into the open side, to the back wall), q across it."""
+        cb = view.pos(box)[:2]
+        sx, sy = view.size(box)[:2]
+        a = view.yaw(box)
+        axes = [(np.array([math.cos(a), math.sin(a)]), 0.5 * sx, 0.5 * sy),
+                (np.array([-math.sin(a), math.cos(a)]), 0.5 * sy, 0.5 * sx)]
+        d = unit(toward_xy)
+        u, half_len, half_w = max(axes, key=lambda ax: abs(float(ax[0] @ d)))
+        u = u if u @ d >= 0 else -u
+        return cb, u, _perp(u), half_len, half_w
+
     def build(self, view, instruction, p):
         beans, box = self._objects(view, instruction)
         K = np.asarray(view.objects[beans]["keypoints"], float)
-        cb = view.pos(box)
-        c = K[:, :2].mean(0)
-        u = unit(cb[:2] - c)
-        q = _perp(u)
-        along = (K[:, :2] - c) @ u
-        sx, sy = view.size(box)[:2]
-        dy = view.yaw(box) - math.atan2(u[1], u[0])
-        aligned = abs(math.cos(dy)) >= abs(math.sin(dy))  # which box axis runs along the sweep
-        half_len, half_w = (0.5 * sx, 0.5 * sy) if aligned else (0.5 * sy, 0.5 * sx)
-        lat_max = max(half_w - gates.SWEEP_PADDLE_HALF_M - 0.005, 0.0)
+        out = ~_inside_footprint(K, view.pos(box), view.size(box), view.yaw(box))
+        K = K[out] if out.any() else K  # after a partial sweep: only what is still outside
+        cb0 = view.pos(box)[:2]
+        cb, u, q, half_len, half_w = self._box_frame(view, box, cb0 - K[:, :2].mean(0))
+        along = (K[:, :2] - cb) @ u  # < 0: in front of the box
+        lat = (K[:, :2] - cb) @ q
+        W = gates.SWEEP_WALL_M
+        half = gates.SWEEP_PADDLE_HALF_M + gates.SWEEP_WALL_CLEAR_M  # paddle half width plus clearance
+        lat_max = max(half_w - W - half, 0.0)
+        spread = min(p["spread"], 1.0)  # wider runs the paddle into the funnel's wings
         hi, z, up = view.safe_z(), p["z"], gates.SWEEP_FLOOR_STEP_M
-        plan = view.plan(f"sweep {beans} into {box}: centre, sides, centre")
+        foot_a = -half_len - gates.SWEEP_RAMP_M - gates.FINGER_HALF_DEPTH_M  # the paddle's face at the ramp's foot
+        lip_a = -half_len - 0.004  # on the floor just inside the mouth
+        deep_a = p["reach"] * (half_len - W - 0.025)
+        tip_a = -half_len - gates.SWEEP_FUNNEL_M
+        tan_f = math.tan(math.radians(gates.SWEEP_FUNNEL_DEG))
+
+        def inner(a):  # the funnel's inner line (box frame lateral), 0 at or past the mouth
+            return half_w - W + max(-half_len - a, 0.0) * tan_f
+
+        def xy(a, b):  # box frame (along u, across along q) to world xy
+            return cb + a * u + b * q
+
+        a0 = float(along.min()) - 0.03
+        l0 = float(np.clip(np.median(lat), -lat_max, lat_max))
+        plan = view.plan(f"sweep {beans} into {box}: centre, both flanks along the funnel, centre again")
         plan.rotate(opening_yaw(u), "paddle face normal along the stroke").grip(0.0, "closed paddle as a broom")
         plan.to([*plan.p[:2], hi])
-        for i, off in enumerate((0.0, 1.0, -1.0, 0.0)):
-            lat = q * (off * p["spread"] * lat_max)
-            back = 0.03 + (0.02 if i == 3 else 0.0)
-            start = c + u * (along.min() - back) + lat
-            foot = cb[:2] - u * (half_len + 0.04) + lat  # before the entry ramp
-            lip = cb[:2] - u * (half_len - 0.004) + lat  # on the floor just inside the mouth
-            end = cb[:2] + u * (p["reach"] * half_len) + lat
-            plan.to(start, "behind the pile").z(z + 0.04).z(z, "paddle just above the table")
-            plan.push(foot, "sweep to the ramp").to([*lip, z + up], "up the ramp").push(end, "deep into the box")
-            plan.push(end - u * 0.01, "back off before lifting").z(z + 0.05, "lift")
+
+        def stroke(points, why):
+            """points: (along, lateral, on the floor) in the box frame; the first is where the paddle goes down."""
+            (sa, sb, _), rest = points[0], points[1:]
+            plan.to(xy(sa, sb), "behind the beans").z(z + 0.04).z(z, "paddle just above the table")
+            for a, b, floor in rest:
+                tz = z + (up if floor else 0.0)
+                plan.push(xy(a, b), why) if abs(tz - plan.p[2]) < 1e-9 else plan.to([*xy(a, b), tz], why)
+            ea, el, floor = points[-1]
+            pa, pl = points[-2][:2]
+            d = unit(np.array([ea - pa, el - pl]))
+            plan.to([*xy(ea - 0.01 * d[0], el - 0.01 * d[1]), z + (up if floor else 0.0)], "back off before lifting")
+            plan.z(z + 0.05 + (up if floor else 0.0), "lift")
+
+        into = [(foot_a, l0, False), (lip_a, l0, True), (deep_a, l0, True)]
+        stroke([(a0, l0, False), *into], "centre stroke up the ramp deep into the box")
+        for sgn in (1.0, -1.0):
+            def wide(a, sgn=sgn):
+                return sgn * (lat_max + spread * (inner(a) - (half_w - W)))
+
+            pts = [(min(a0 + 0.01, tip_a - 0.03), wide(tip_a - 0.02), False), (tip_a - 0.02, wide(tip_a - 0.02), False)]
+            pts += [(a, wide(a + 0.008), floor) for a, floor in ((foot_a, False), (lip_a, True), (deep_a, True))]
+            stroke(pts, "flank stroke along the funnel into the mouth's corner")
+        stroke([(a0 - 0.02, l0, False), *into], "a longer centre stroke for the stragglers")
         plan.z(hi, "retract")
         return plan
 
@@ -720,8 +766,8 @@ class SweepTask(OfflineTask):
 
     def correct(self, view, instruction, params, j):
         p = dict(params)
-        p["reach"] += 0.1
-        p["spread"] += 0.1
+        if not j.success:  # beans left outside: strokes that end deeper in the box keep more of them in
+            p["reach"] = min(p["reach"] + 0.1, self.ranges["reach"][1])
         return self.clip(p)
 
 

@@ -1,0 +1,55 @@
+"""The tabletop segmenter ignores the robot's own gripper and gathers scattered bits of one colour (strewn beans)."""
+
+from __future__ import annotations
+
+import numpy as np
+from synthetic import Prim, render
+
+from simpact.core.types import GripperState, Pose
+from simpact.perception.segment import (
+    SegmenterConfig,
+    colour_distance,
+    find_clusters,
+    rgb_to_lab,
+    robot_points,
+)
+
+
+def _with_gripper(obs, position, width=0.0, tool="paddle"):
+    g = GripperState(pose=Pose(position=position, quat_wxyz=(0.0, 1.0, 0.0, 0.0)), width_m=width, tool=tool)
+    return type(obs)(rgb=obs.rgb, depth_m=obs.depth_m, camera=obs.camera, instruction=obs.instruction, gripper=g)
+
+
+def test_robot_points_cover_the_jaws_and_the_palm_but_not_the_table_beside_them():
+    g = GripperState(pose=Pose(position=(0.5, 0.0, 0.05), quat_wxyz=(0.0, 1.0, 0.0, 0.0)), width_m=0.0, tool="paddle")
+    pts = np.array([[0.5, 0.0, 0.05], [0.5, 0.0, 0.12], [0.5, 0.0, 0.4], [0.5, 0.2, 0.05], [0.5, 0.0, 0.035]])
+    # the TCP between the jaws, the palm, the wrist column above it, 20 cm beside, 1.5 cm below the TCP
+    # (the paddle reaches 1 cm below it: 5 mm beyond its tips, inside the 1 cm margin, outside a zero one)
+    np.testing.assert_array_equal(robot_points(pts, g, 0.01), [True, True, True, False, True])
+    np.testing.assert_array_equal(robot_points(pts, g, 0.0), [True, True, True, False, False])
+
+
+def test_a_dark_gripper_above_the_table_is_not_a_scene_object():
+    """A dark plate hanging at the gripper's proprioceptive pose is found only with the self-filter off."""
+    jaw = Prim("box", (0.08, 0.02, 0.06), (0.5, 0.0), rgb=(0.1, 0.1, 0.1), z_m=0.08)
+    obs = _with_gripper(render([jaw]), (0.5, 0.0, 0.06))
+    on = find_clusters(obs, SegmenterConfig())
+    off = find_clusters(obs, SegmenterConfig(self_filter_margin_m=None))
+    assert len(off.clusters) == 1 and len(on.clusters) == 0
+
+
+def test_scattered_bits_of_one_colour_form_one_cluster():
+    """Nine 9 mm brown cubes 4 cm apart are each too small to be an object; together they are one scatter."""
+    bits = [Prim("box", (0.009, 0.009, 0.009), (0.46 + 0.04 * i, -0.04 + 0.04 * j), rgb=(0.35, 0.2, 0.1))
+            for i in range(3) for j in range(3)]
+    red = Prim("box", (0.05, 0.05, 0.05), (0.5, 0.15), rgb=(0.8, 0.1, 0.1))
+    obs = render([*bits, red])
+    brown = rgb_to_lab(np.array([0.35, 0.2, 0.1]))
+
+    def brown_clusters(cfg):
+        return [c for c in find_clusters(obs, cfg).clusters if colour_distance(c.lab, brown) < 15]
+
+    (scatter,) = brown_clusters(SegmenterConfig())
+    xy = scatter.points_world[:, :2]
+    assert xy[:, 0].max() - xy[:, 0].min() > 0.07 and xy[:, 1].max() - xy[:, 1].min() > 0.07  # spans all nine
+    assert brown_clusters(SegmenterConfig(min_fragment_voxels=12)) == []  # without fragments they are lost
