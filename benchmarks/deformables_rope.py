@@ -159,7 +159,73 @@ def planner_rope_follow(scene: SceneSpec, waypoints, config: RopeConfig | None =
     return ro, steps
 
 
-def run_rope_benchmarks() -> dict:
+def _resample(P, n: int = 50) -> np.ndarray:
+    """``n`` points evenly spaced by arc length along the polyline ``P`` (N, 3)."""
+    P = np.asarray(P, float)
+    s = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(P, axis=0), axis=1))]
+    t = np.linspace(0.0, s[-1], n)
+    return np.column_stack([np.interp(t, s, P[:, k]) for k in range(3)])
+
+
+def _centerline_distance(a, b) -> float:
+    """Mean distance of corresponding arc-length points, the polylines taken in the orientation that matches."""
+    a, b = _resample(a), _resample(b)
+    if np.linalg.norm(a[0] - b[0]) > np.linalg.norm(a[0] - b[-1]):
+        b = b[::-1]
+    return float(np.linalg.norm(a - b, axis=1).mean())
+
+
+def lab_rope_agreement(seeds) -> dict:
+    """The planner rope against the lab's own flex rope (elastic, clamped, randomized) on lab worlds.
+
+    Per seed: perceive the lab observation (the planner's scene: rope particles, clamp, free end), plan the
+    offline backend's default U (grab the free end, carry it round, release), simulate it on the planner rope,
+    execute the same waypoints in the lab, and compare the final centrelines. Twice: with the material
+    perception gives the planner (the offline physics table), and with the lab rope's true stiffness,
+    friction, density and radius (the solvers' agreement alone).
+    """
+    from simpact.actions.action2pose import action_to_waypoints
+    from simpact.actions.parse import parse_sequence
+    from simpact.lab import make
+    from simpact.planning.context import perceived_free_ends, perceived_roles, scene_context
+    from simpact.planning.planner import PlannerConfig, _perceive
+    from simpact.vlm.offline.plan import SceneView
+    from simpact.vlm.offline.tasks import RopeTask
+    from simpact.vlm.registry import get
+
+    task, per_seed = RopeTask(), []
+    for seed in seeds:
+        with make("shape_rope", seed=seed) as world:
+            obs = world.observe()
+            per = _perceive(obs, get("offline"))
+            ctx = scene_context(per.scene, obs, roles=perceived_roles(per), free_ends=perceived_free_ends(per))
+            plan = task._plan(SceneView(ctx), world.instruction, dict(task.defaults))
+            wps = action_to_waypoints(parse_sequence(plan.proposal("sample")["action_sequence"]), obs.gripper,
+                                      workspace=per.scene.workspace, limits=PlannerConfig().motion)
+            gt = world.ground_truth()["rope"]
+            rope = per.scene.deformables[0]
+            rho = gt["mass_kg"] / (np.pi * gt["radius_m"] ** 2 * gt["length_m"])
+            true_mat = rope.material.model_copy(update={"youngs_modulus_pa": gt["young_pa"], "friction": gt["friction"],
+                                                        "density_kg_m3": rho})
+            truth_scene = per.scene.model_copy(update={"deformables": (
+                rope.model_copy(update={"material": true_mat, "radius_m": gt["radius_m"]}),)})
+            finals = {}
+            for key, scene in (("perceived", per.scene), ("true", truth_scene)):
+                sim = RopeSimulator(scene)
+                finals[key] = sim.rope_points(sim.rollout(sim.initial_state(), list(wps), NO_SHOTS).final_state,
+                                              rope.name)
+            world.execute(list(wps))
+            lab = world.deformable_points()["rope"]
+        per_seed.append({k: _centerline_distance(v, lab) for k, v in finals.items()})
+    return {
+        "rope_vs_lab_flex_seeds": f"{min(seeds)}-{max(seeds)}",
+        "rope_vs_lab_flex_true_material_mean_m": float(np.mean([r["true"] for r in per_seed])),
+        "rope_vs_lab_flex_true_material_max_m": float(np.max([r["true"] for r in per_seed])),
+        "rope_vs_lab_flex_perceived_material_mean_m": float(np.mean([r["perceived"] for r in per_seed])),
+    }
+
+
+def run_rope_benchmarks(lab_seeds=range(100, 105)) -> dict:
     """Measure the planner rope and compare it with the MuJoCo flex rope; returns the figures."""
     out: dict = {}
     # 1. speed: 60-particle rope, a grasp-and-pull (gripper near the rope most of the time)
@@ -207,6 +273,11 @@ def run_rope_benchmarks() -> dict:
     out["pd_rope_length_m"] = float(np.sum(np.linalg.norm(np.diff(pd_final, axis=0), axis=1)))
     out["pd_rope_ratio_after_pull"] = rope_metrics(pd_final)["ratio"]
     out["flex_rope_ratio_after_pull"] = rope_metrics(flex_final)["ratio"]
+    # 4. against the lab's own (elastic) flex rope on lab worlds: the acceptance figure is this one, with the
+    # lab rope's material, since the question is whether the two solvers agree on the same rope.
+    out.update(lab_rope_agreement(list(lab_seeds)))
+    out["rope_vs_inelastic_flex_centerline_mean_m"] = out["rope_vs_flex_centerline_mean_m"]
+    out["rope_vs_flex_centerline_mean_m"] = out["rope_vs_lab_flex_true_material_mean_m"]
     return out
 
 

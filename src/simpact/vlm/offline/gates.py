@@ -29,10 +29,10 @@ DOUGH_FIRST_CLOSE = 0.72
 DOUGH_SECOND_CLOSE = 0.95
 # sweeping: the fraction of bean keypoints inside the box footprint ("all beans in the box").
 SWEEP_MIN_FRACTION = 1.0
-# Sweep strokes: TCP height (the closed paddle 2.7 mm above the table: beans are 5-6 mm thick; measured on lab
-# seeds 0-9, 1.2-3.5 mm above the table keeps 97-98 % of the beans in, 1 mm or 4 mm under 90 %), the paddle's
-# half width, and the rise onto the box floor at its mouth.
-SWEEP_Z_M = 0.0127
+# Sweep strokes: TCP height (the closed paddle 3 mm above the table: beans are 5-6 mm thick; measured on lab
+# seeds 0-9, 1.5-3.5 mm above the table keeps 96-98 % of the beans in on average, 1 mm or 4 mm under 90 %),
+# the paddle's half width, and the rise onto the box floor at its mouth.
+SWEEP_Z_M = 0.013
 SWEEP_PADDLE_HALF_M = 0.04
 SWEEP_FLOOR_STEP_M = 0.003
 # The box's side walls (thickness), the paddle's clearance from them, the entry ramp's length assumed in front

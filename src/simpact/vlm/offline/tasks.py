@@ -667,8 +667,22 @@ class SweepTask(OfflineTask):
 
     name = "sweeping"
     pattern = re.compile(r"\bsweep\b.*\binto\b.*\bbox\b", re.I | re.S)
-    defaults = {"reach": 0.65, "spread": 1.0, "z": gates.SWEEP_Z_M}
-    ranges = {"reach": (0.55, 0.75), "spread": (0.9, 1.0), "z": (gates.SWEEP_Z_M - 0.0006, gates.SWEEP_Z_M + 0.0006)}
+    defaults = {"reach": 0.7, "spread": 1.0, "z": gates.SWEEP_Z_M}
+    ranges = {"reach": (0.65, 0.75), "spread": (0.95, 1.0), "z": (gates.SWEEP_Z_M - 0.0002, gates.SWEEP_Z_M + 0.0002)}
+
+    def sample(self, view, instruction, rng, n):
+        """The nominal plan first, then perturbations: the MPM proxy cannot resolve single beans, so every
+        variant usually passes its gate, and the first of equals (the nominal one) is what gets refined."""
+        first = [self._plan(view, instruction, dict(self.defaults))] if n > 0 else []
+        return first + super().sample(view, instruction, rng, n - len(first))
+
+    def clip(self, p):
+        """Height and spread stay inside their ranges: a paddle 0.5 mm higher or wider measurably loses beans
+        in the lab (the paddle rides over flat beans; a wider flank hits the funnel's wing)."""
+        out = super().clip(p)
+        for k in ("z", "spread"):
+            out[k] = float(np.clip(out[k], *self.ranges[k]))
+        return out
 
     def _objects(self, view, instruction):
         beans = [n for n, o in view.objects.items() if o.get("kind") == "deformable"]
