@@ -271,3 +271,21 @@ def geo_translate(t):
     T = np.eye(4)
     T[:3, 3] = t
     return T
+
+
+def test_contacts_report_the_paddle_on_the_dough_and_not_a_box_it_never_reaches(warp):
+    """Squeezing the dough: dough|gripper and dough|table touch; a box 20 cm away touches neither."""
+    from simpact.core.scene import RigidObject
+    from simpact.core.types import Pose
+
+    base = dough_scene(spacing_m=0.008)
+    far = RigidObject(name="far_box", shape="box", size_m=(0.04, 0.04, 0.04), fixed=True,
+                      pose=Pose(position=(0.5, 0.2, 0.02)))
+    scene = base.model_copy(update={"objects": (far,)})
+    sim = MPMSimulator(scene)
+    pairs = (("gripper", "dough"), ("dough", "table"), ("dough", "far_box"), ("gripper", "far_box"))
+    r = sim.rollout(sim.initial_state(), dough_squeeze_plan()[:3], RecordOptions(screenshots=False, contact_pairs=pairs))
+    assert r.ok, r.failure
+    assert r.contacts == {"gripper|dough": True, "dough|table": True, "dough|far_box": False, "gripper|far_box": False}
+    none = sim.rollout(sim.initial_state(), dough_squeeze_plan()[:1], RecordOptions(screenshots=False, contact_pairs=pairs))
+    assert none.contacts["gripper|dough"] is False  # above the dough: no contact yet

@@ -6,7 +6,7 @@ Pure numpy, shared by the Warp solver and the numpy reference so both integrate 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -39,6 +39,7 @@ class Box:
     half_extents_m: np.ndarray
     friction: float
     inner_face: int = -1
+    owner: str = ""  # the scene object this collider belongs to (contact reporting)
 
 
 @dataclass(frozen=True)
@@ -147,6 +148,7 @@ def static_boxes(scene: SceneSpec, cfg: MPMConfig, friction: float) -> tuple[Box
     boxes: list[Box] = []
     open_top = container_names(scene, cfg)
     for o in scene.objects:
+        first = len(boxes)
         R = geo.quat_to_matrix(o.pose.q)
         c = o.pose.p
         h = np.array(o.size_m) / 2
@@ -166,6 +168,7 @@ def static_boxes(scene: SceneSpec, cfg: MPMConfig, friction: float) -> tuple[Box
         else:
             # Cylinders, spheres, bowls and meshes without convex parts are approximated by their bounding box.
             boxes.append(Box(c, R, h, friction))
+        boxes[first:] = [replace(b, owner=o.name) for b in boxes[first:]]
     return tuple(boxes)
 
 

@@ -18,11 +18,15 @@ from simpact.core import geometry as geo
 from simpact.core.scene import SceneSpec
 from simpact.core.types import Pose, Waypoint
 from simpact.errors import SimulationError
+from simpact.sim import gripper_geometry as gg
 from simpact.sim.mpm.config import MPMConfig
 from simpact.sim.mpm.numpy_reference import NumpyMPM, ToolFrame
 from simpact.sim.mpm.problem import Box, Problem, build_problem, make_grid, tool_boxes
 from simpact.sim.protocol import ObjectSnapshot, RecordOptions, Rollout, Snapshot, deformable_snapshot
 from simpact.sim.trajectory import GripperTrajectory
+
+
+CONTACT_EVERY_FRAMES = 2  # contact checks every this many frames (of substeps_per_frame substeps)
 
 
 @dataclass(frozen=True, eq=False)
@@ -146,6 +150,7 @@ class MPMSimulator:
                                  state.gripper_width_m, record)
         snaps: list[Snapshot] = []
         traj_rows: list[np.ndarray] = []
+        touched: dict[str, bool] = {f"{a}|{b}": False for a, b in record.contact_pairs}
         last_good = state
         failure = None
         sim_time = 0.0
@@ -177,8 +182,11 @@ class MPMSimulator:
                     failure = (f"MPM diverged during waypoint {i} at t={sim_time:.3f} s simulated: {bad} particle "
                                f"updates were NaN/Inf or faster than {cfg.max_speed_m_s} m/s (dt={dt:.2e} s, "
                                f"CFL dt={prob.dt_cfl_s:.2e} s)")
-                elif record.trajectory and frame_i % record.trajectory_every == 0:
-                    traj_rows.append(be.positions().ravel())
+                else:
+                    if record.trajectory and frame_i % record.trajectory_every == 0:
+                        traj_rows.append(be.positions().ravel())
+                    if touched and frame_i % CONTACT_EVERY_FRAMES == 0 and not all(touched.values()):
+                        self._note_contacts(be.positions(), b1, touched)
             if failure is not None:
                 break
             t_cmd0 += wp_i.duration_s
@@ -194,8 +202,40 @@ class MPMSimulator:
         return Rollout(
             ok=failure is None, waypoints=wps, snapshots=tuple(snaps), initial=initial, failure=failure,
             final_state=last_good, trajectory=np.array(traj_rows) if traj_rows else None,
-            sim_time_s=sim_time, wall_time_s=time.perf_counter() - t_wall, solver=self.name,
+            sim_time_s=sim_time, wall_time_s=time.perf_counter() - t_wall, solver=self.name, contacts=touched,
         )
+
+    def _note_contacts(self, x: np.ndarray, tool: list[Box], touched: dict[str, bool]) -> None:
+        """Mark the pairs in contact now: a deformable touches the gripper, a rigid object (its colliders) or
+        the table when one of its particles lies within one particle spacing of it; the gripper touches a rigid
+        object when a jaw's corner or centre lies inside one of its colliders. Names: the deformables', the
+        objects', "gripper", "table"; "*" matches any."""
+        d = self.problem.spacing_m
+        near: dict[str, set[str]] = {}
+        owners = sorted({b.owner for b in self.problem.static_boxes if b.owner})
+        for name, (a, b) in zip(self.problem.names, self.problem.ranges):
+            P = x[a:b]
+            hits = set()
+            if min(float(gg.box_sdf(P, t)[0].min()) for t in tool) <= d:
+                hits.add("gripper")
+            if float(P[:, 2].min()) <= d:
+                hits.add("table")
+            for o in owners:
+                if min(float(gg.box_sdf(P, c)[0].min()) for c in self.problem.static_boxes if c.owner == o) <= d:
+                    hits.add(o)
+            near[name] = hits
+        pts = np.concatenate([np.vstack([t.center_m, _corners(t)]) for t in tool])
+        near["gripper"] = {o for o in owners if min(float(gg.box_sdf(pts, c)[0].min())
+                                                    for c in self.problem.static_boxes if c.owner == o) <= 0.0}
+        for key in touched:
+            a, b = key.split("|")
+            if touched[key]:
+                continue
+            if a == "*" or b == "*":
+                other = b if a == "*" else a
+                touched[key] = bool(near.get(other)) or any(other in v for v in near.values())
+            else:
+                touched[key] = b in near.get(a, set()) or a in near.get(b, set())
 
     # --- snapshots and screenshots ----------------------------------------------------------------------
     def _snapshot(self, index: int, t: float, x: np.ndarray, p, q, w, record: RecordOptions) -> Snapshot:
