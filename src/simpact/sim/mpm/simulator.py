@@ -25,7 +25,6 @@ from simpact.sim.mpm.problem import Box, Problem, build_problem, make_grid, tool
 from simpact.sim.protocol import ObjectSnapshot, RecordOptions, Rollout, Snapshot, deformable_snapshot
 from simpact.sim.trajectory import GripperTrajectory
 
-
 CONTACT_EVERY_FRAMES = 2  # contact checks every this many frames (of substeps_per_frame substeps)
 
 
