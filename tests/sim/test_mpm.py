@@ -289,3 +289,13 @@ def test_contacts_report_the_paddle_on_the_dough_and_not_a_box_it_never_reaches(
     assert r.contacts == {"gripper|dough": True, "dough|table": True, "dough|far_box": False, "gripper|far_box": False}
     none = sim.rollout(sim.initial_state(), dough_squeeze_plan()[:1], RecordOptions(screenshots=False, contact_pairs=pairs))
     assert none.contacts["gripper|dough"] is False  # above the dough: no contact yet
+
+
+def test_starting_warp_prints_nothing_on_stdout_so_json_output_stays_one_object(warp):
+    """Warp's banner and module-load lines would precede a command's `--json` object on stdout."""
+    code = ("from simpact.sim.mpm import MPMConfig, MPMSimulator, dough_scene, dough_squeeze_plan\n"
+            "from simpact.sim.protocol import RecordOptions\n"
+            "sim = MPMSimulator(dough_scene(spacing_m=0.01))\n"
+            "sim.rollout(sim.initial_state(), dough_squeeze_plan()[:1], RecordOptions(screenshots=False))\n")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert r.stdout == ""
