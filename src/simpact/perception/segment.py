@@ -411,8 +411,14 @@ def assign(queries: Sequence[ObjectQuery], clusters: Sequence[Cluster], absorb_c
     far = np.zeros_like(cost, bool)
     for i, q in enumerate(single):
         ref = name_colour(q.name)
-        if ref is not None:
-            far[i] = [float(colour_distance(ref, c.lab)) > cfg.max_named_colour_distance for c in clusters]
+        if ref is None:
+            continue
+        d = np.array([float(colour_distance(ref, c.lab)) for c in clusters])
+        far[i] = d > cfg.max_named_colour_distance
+        if q.kind == "deformable" and not any(w in q.name.lower() for w in ("rope", "cable", "string", "cord")):
+            # A pile or lump is lower than wide: an upright object of a merely similar colour is not it.
+            upright = np.array([c.height_m > 1.2 * max(c.rect_size_m[1], 1e-6) for c in clusters])
+            far[i] |= upright & (d > absorb_colour)
     rows, cols = linear_sum_assignment(np.where(far, cost + 1e3, cost))
     pairs = [(i, j) for i, j in zip(rows, cols, strict=True) if not far[i, j]]
     out = {single[i].name: (int(clusters[j].index),) for i, j in pairs}
