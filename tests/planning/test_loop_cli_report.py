@@ -85,18 +85,19 @@ def test_demo_runs_the_full_loop_on_a_lab_world_and_replans_until_the_judge_is_s
 class _Exec:
     observation: object
     verdict: object = None
+    failure: str | None = None
 
 
 class _FakeWorld:
-    def __init__(self, obs):
-        self.obs, self.executed = obs, 0
+    def __init__(self, obs, failure=None):
+        self.obs, self.executed, self.failure = obs, 0, failure
 
     def observe(self):
         return self.obs
 
     def execute(self, waypoints):
         self.executed += 1
-        return _Exec(self.obs)
+        return _Exec(self.obs, failure=self.failure)
 
 
 def test_replanning_stops_after_three_attempts_when_the_judge_never_says_done(scene, observation, monkeypatch):
@@ -117,6 +118,25 @@ def test_replanning_stops_after_three_attempts_when_the_judge_never_says_done(sc
     r = plan_and_execute(world, be, cfg)
     assert len(r.attempts) == 3 and world.executed == 3 and not r.done
     assert all(a.judge is not None and not a.judge.success for a in r.attempts)
+
+
+def test_an_executor_fault_ends_the_loop_without_judging_or_replanning(scene, observation, monkeypatch, tmp_path):
+    """A faulted execution (the lab's ground truth diverged, a robot error) is reported, not replanned from."""
+
+    @dataclass
+    class _Perceived:
+        scene: object
+
+        def summary(self):
+            return {}
+
+    monkeypatch.setattr("simpact.planning.planner._perceive", lambda obs, vlm: _Perceived(scene))
+    world = _FakeWorld(observation, failure="the ground-truth simulation diverged")
+    cfg = ReplanConfig(planner=PlannerConfig(k=2, k_max=3, workers=0, record={"width": 160, "height": 120}))
+    r = plan_and_execute(world, RoleBackend(_handlers(None)), cfg, run_dir=tmp_path)
+    assert len(r.attempts) == 1 and world.executed == 1 and r.attempts[0].judge is None
+    assert r.attempts[0].note == "execution failed: the ground-truth simulation diverged"
+    assert "execution failed" in (tmp_path / "attempt_1" / "attempt.json").read_text()
 
 
 def test_plan_command_prints_one_json_object_and_writes_the_run_dir(observation, tmp_path):

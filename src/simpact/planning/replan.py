@@ -33,7 +33,7 @@ class Executor(Protocol):
 
     def observe(self) -> Observation: ...
 
-    def execute(self, waypoints) -> Any:  # returns an object with .observation (and optionally .verdict)
+    def execute(self, waypoints) -> Any:  # returns .observation (optionally .verdict, and .failure on a fault)
         ...
 
 
@@ -153,6 +153,14 @@ def plan_and_execute(executor: Executor, vlm: VLMBackend, config: ReplanConfig |
         execution = executor.execute(list(result.waypoints))
         seconds["execution"] += time.perf_counter() - t
         after_obs: Observation = execution.observation
+        fault = getattr(execution, "failure", None)
+        if fault:  # the executor faulted (a robot error; the lab's ground truth diverging): nothing to replan from
+            attempts.append(Attempt(k, result, True, None, getattr(execution, "verdict", None),
+                                    time.perf_counter() - t0, f"execution failed: {fault}"))
+            if adir is not None:
+                RunDir(adir).write_json("attempt.json", {"attempt": k, "judge": None, "note": f"execution failed: {fault}",
+                                                         "world_verdict": _verdict_json(getattr(execution, "verdict", None))})
+            break
         t = time.perf_counter()
         run = RunDir(adir) if adir is not None else None
         journal = JournaledBackend(vlm, run)
