@@ -3,10 +3,14 @@
 Run: ``PYTHONPATH=src python benchmarks/deformables_rope.py``. Prints a table, then one JSON line with
 ``rope_steps_per_s``, ``rope_rollout_seconds`` and ``rope_vs_flex_centerline_mean_m`` (and more).
 
-The comparison drives both ropes with the same ``GripperTrajectory`` from the same straight centreline:
-in MuJoCo a mocap body follows the commanded TCP and, while the jaws are closed, connect equalities tie
-it to the vertices that lie between the jaws at closing (the same ``grasp_region`` rule the planner rope
-uses); the mean distance between corresponding centreline points is reported after the release.
+Two comparisons. (1) A synthetic one: both ropes driven by the same ``GripperTrajectory`` from the same
+straight centreline (in MuJoCo a mocap body follows the commanded TCP and, while the jaws are closed, connect
+equalities tie it to the vertices between the jaws at closing, the planner rope's ``grasp_region`` rule),
+against the inelastic and the elastic flex rope. (2) The acceptance figure, ``rope_vs_flex_centerline_mean_m``:
+the lab's own shape_rope worlds (elastic flex rope, clamped, randomized; evaluation seeds 100-104), a
+grasp-and-pull of the perceived free end executed in the lab and simulated on the planner rope with the lab
+rope's material; the offline U plan is reported beside it. Distances: mean over arc-length-matched points after
+the release.
 """
 
 from __future__ import annotations
@@ -175,14 +179,28 @@ def _centerline_distance(a, b) -> float:
     return float(np.linalg.norm(a - b, axis=1).mean())
 
 
+def lab_pull_plan(free_end, other_end, start_quat_wxyz) -> list[Waypoint]:
+    """Grasp the free end, lift it 3 cm, pull it 15 cm sideways and 5 cm toward the fixed end, lower, release."""
+    e, o = np.asarray(free_end, float), np.asarray(other_end, float)
+    d = (o - e)[:2] / max(float(np.linalg.norm((o - e)[:2])), 1e-9)
+    n = np.array([-d[1], d[0]])
+    yaw = float(np.arctan2(d[1], d[0]))  # the jaws close across the rope
+    g = np.array([e[0], e[1], 0.01])
+    to = g + np.r_[0.15 * n + 0.05 * d, 0.0]
+    return [_wp(g + [0, 0, 0.1], 0.1, 1.2, yaw), _wp(g, 0.1, 0.8, yaw), _wp(g, 0.0, 0.4, yaw),
+            _wp(g + [0, 0, 0.03], 0.0, 0.5, yaw), _wp(to + [0, 0, 0.03], 0.0, 2.0, yaw), _wp(to, 0.0, 0.5, yaw),
+            _wp(to, 0.1, 0.4, yaw), _wp(to + [0, 0, 0.1], 0.1, 0.6, yaw)]
+
+
 def lab_rope_agreement(seeds) -> dict:
     """The planner rope against the lab's own flex rope (elastic, clamped, randomized) on lab worlds.
 
-    Per seed: perceive the lab observation (the planner's scene: rope particles, clamp, free end), plan the
-    offline backend's default U (grab the free end, carry it round, release), simulate it on the planner rope,
-    execute the same waypoints in the lab, and compare the final centrelines. Twice: with the material
-    perception gives the planner (the offline physics table), and with the lab rope's true stiffness,
-    friction, density and radius (the solvers' agreement alone).
+    Per seed: perceive the lab observation (the planner's scene: rope particles, clamp, free end), then two
+    plans, each simulated on the planner rope and executed in the lab, and the final centrelines compared:
+    ``pull`` (grasp the free end, pull it 15 cm sideways, release) and ``u`` (the offline backend's default U:
+    carry the free end round beside the fixed end). The planner rope gets the lab rope's true stiffness,
+    friction, density and radius (the solvers' agreement alone); the U also with the material perception
+    gives the planner (the offline physics table).
     """
     from simpact.actions.action2pose import action_to_waypoints
     from simpact.actions.parse import parse_sequence
@@ -193,35 +211,50 @@ def lab_rope_agreement(seeds) -> dict:
     from simpact.vlm.offline.tasks import RopeTask
     from simpact.vlm.registry import get
 
-    task, per_seed = RopeTask(), []
+    task, rows = RopeTask(), []
     for seed in seeds:
-        with make("shape_rope", seed=seed) as world:
-            obs = world.observe()
-            per = _perceive(obs, get("offline"))
-            ctx = scene_context(per.scene, obs, roles=perceived_roles(per), free_ends=perceived_free_ends(per))
-            plan = task._plan(SceneView(ctx), world.instruction, dict(task.defaults))
-            wps = action_to_waypoints(parse_sequence(plan.proposal("sample")["action_sequence"]), obs.gripper,
-                                      workspace=per.scene.workspace, limits=PlannerConfig().motion)
-            gt = world.ground_truth()["rope"]
-            rope = per.scene.deformables[0]
-            rho = gt["mass_kg"] / (np.pi * gt["radius_m"] ** 2 * gt["length_m"])
-            true_mat = rope.material.model_copy(update={"youngs_modulus_pa": gt["young_pa"], "friction": gt["friction"],
-                                                        "density_kg_m3": rho})
-            truth_scene = per.scene.model_copy(update={"deformables": (
-                rope.model_copy(update={"material": true_mat, "radius_m": gt["radius_m"]}),)})
-            finals = {}
-            for key, scene in (("perceived", per.scene), ("true", truth_scene)):
-                sim = RopeSimulator(scene)
-                finals[key] = sim.rope_points(sim.rollout(sim.initial_state(), list(wps), NO_SHOTS).final_state,
-                                              rope.name)
-            world.execute(list(wps))
-            lab = world.deformable_points()["rope"]
-        per_seed.append({k: _centerline_distance(v, lab) for k, v in finals.items()})
+        row = {}
+        for kind in ("pull", "u"):
+            with make("shape_rope", seed=seed) as world:
+                obs = world.observe()
+                per = _perceive(obs, get("offline"))
+                rope = per.scene.deformables[0]
+                if kind == "u":
+                    ctx = scene_context(per.scene, obs, roles=perceived_roles(per), free_ends=perceived_free_ends(per))
+                    plan = task._plan(SceneView(ctx), world.instruction, dict(task.defaults))
+                    wps = action_to_waypoints(parse_sequence(plan.proposal("sample")["action_sequence"]), obs.gripper,
+                                              workspace=per.scene.workspace, limits=PlannerConfig().motion)
+                else:
+                    P = rope.points  # particle 0 is the free end (perception's rule)
+                    wps = lab_pull_plan(P[0], P[-1], obs.gripper.pose.quat_wxyz)
+                gt = world.ground_truth()["rope"]
+                rho = gt["mass_kg"] / (np.pi * gt["radius_m"] ** 2 * gt["length_m"])
+                true_mat = rope.material.model_copy(update={"youngs_modulus_pa": gt["young_pa"],
+                                                            "friction": gt["friction"], "density_kg_m3": rho})
+                scenes = {"true": per.scene.model_copy(update={"deformables": (
+                    rope.model_copy(update={"material": true_mat, "radius_m": gt["radius_m"]}),)})}
+                if kind == "u":
+                    scenes["perceived"] = per.scene
+                finals = {}
+                for key, scene in scenes.items():
+                    sim = RopeSimulator(scene)
+                    finals[key] = sim.rope_points(
+                        sim.rollout(sim.initial_state(), list(wps), NO_SHOTS).final_state, rope.name)
+                world.execute(list(wps))
+                lab = world.deformable_points()["rope"]
+            row.update({f"{kind}_{k}": _centerline_distance(v, lab) for k, v in finals.items()})
+        rows.append(row)
+
+    def agg(key, f):
+        return float(f([r[key] for r in rows]))
+
     return {
         "rope_vs_lab_flex_seeds": f"{min(seeds)}-{max(seeds)}",
-        "rope_vs_lab_flex_true_material_mean_m": float(np.mean([r["true"] for r in per_seed])),
-        "rope_vs_lab_flex_true_material_max_m": float(np.max([r["true"] for r in per_seed])),
-        "rope_vs_lab_flex_perceived_material_mean_m": float(np.mean([r["perceived"] for r in per_seed])),
+        "rope_vs_lab_flex_pull_mean_m": agg("pull_true", np.mean),
+        "rope_vs_lab_flex_pull_max_m": agg("pull_true", np.max),
+        "rope_vs_lab_flex_u_mean_m": agg("u_true", np.mean),
+        "rope_vs_lab_flex_u_max_m": agg("u_true", np.max),
+        "rope_vs_lab_flex_u_perceived_material_mean_m": agg("u_perceived", np.mean),
     }
 
 
@@ -276,8 +309,9 @@ def run_rope_benchmarks(lab_seeds=range(100, 105)) -> dict:
     # 4. against the lab's own (elastic) flex rope on lab worlds: the acceptance figure is this one, with the
     # lab rope's material, since the question is whether the two solvers agree on the same rope.
     out.update(lab_rope_agreement(list(lab_seeds)))
-    out["rope_vs_inelastic_flex_centerline_mean_m"] = out["rope_vs_flex_centerline_mean_m"]
-    out["rope_vs_flex_centerline_mean_m"] = out["rope_vs_lab_flex_true_material_mean_m"]
+    out["rope_vs_inelastic_flex_centerline_mean_m"] = out.pop("rope_vs_flex_centerline_mean_m")
+    out["rope_vs_inelastic_flex_centerline_max_m"] = out.pop("rope_vs_flex_centerline_max_m")
+    out["rope_vs_flex_centerline_mean_m"] = out["rope_vs_lab_flex_pull_mean_m"]  # the acceptance figure
     return out
 
 
