@@ -139,6 +139,45 @@ def test_an_executor_fault_ends_the_loop_without_judging_or_replanning(scene, ob
     assert "execution failed" in (tmp_path / "attempt_1" / "attempt.json").read_text()
 
 
+def test_a_replan_that_cannot_be_planned_keeps_the_executed_attempt_and_its_verdict(scene, observation, monkeypatch):
+    """Attempt 2's planning raises (an object no longer seen): the loop ends, attempt 1's world verdict stands."""
+    from simpact.errors import PerceptionError
+    from simpact.lab.verdict import Verdict
+    from simpact.planning.replan import demo_summary
+
+    @dataclass
+    class _Perceived:
+        scene: object
+
+        def summary(self):
+            return {}
+
+    monkeypatch.setattr(replan_mod, "_perceive", lambda obs, vlm: _Perceived(scene))
+    monkeypatch.setattr("simpact.planning.planner._perceive", lambda obs, vlm: _Perceived(scene))
+    real_plan, calls = replan_mod.plan, []
+
+    def plan_once(*a, **kw):
+        calls.append(1)
+        if len(calls) > 1:
+            raise PerceptionError("no segment found for 'blue bowl'")
+        return real_plan(*a, **kw)
+
+    monkeypatch.setattr(replan_mod, "plan", plan_once)
+
+    class _World(_FakeWorld):
+        def execute(self, waypoints):
+            self.executed += 1
+            return _Exec(self.obs, verdict=Verdict(True, "stacked", {}))
+
+    world = _World(observation)
+    cfg = ReplanConfig(planner=PlannerConfig(k=2, k_max=3, workers=0, record={"width": 160, "height": 120}))
+    r = plan_and_execute(world, RoleBackend(_handlers(None)), cfg)
+    assert [a.executed for a in r.attempts] == [True, False] and world.executed == 1
+    assert r.attempts[1].note.startswith("replanning failed: no segment found")
+    d = demo_summary(r)
+    assert d["success"] is True and d["verdict"]["reason"] == "stacked"
+
+
 def test_plan_command_prints_one_json_object_and_writes_the_run_dir(observation, tmp_path):
     """`simpact plan OBS --out RUN --json` with a given scene prints exactly one JSON object."""
     obs_dir = observation.save(tmp_path / "obs")

@@ -46,7 +46,7 @@ class ReplanConfig(BaseModel):
 @dataclass(frozen=True, eq=False)
 class Attempt:
     index: int
-    plan: PlanResult
+    plan: PlanResult | None  # None when planning this attempt failed
     executed: bool
     judge: StepVerdict | None  # the VLM's verdict on the real outcome
     world_verdict: Any = None  # the executor's own verdict (lab ground truth), never shown to the planner
@@ -69,7 +69,9 @@ class ReplanResult:
 
     @property
     def world_success(self) -> bool | None:
-        last = self.attempts[-1] if self.attempts else None
+        """The executor's verdict after the last executed attempt (None without one)."""
+        done = [a for a in self.attempts if a.executed]
+        last = done[-1] if done else None
         v = getattr(last.world_verdict, "success", None) if last else None
         return None if v is None else bool(v)
 
@@ -141,7 +143,15 @@ def plan_and_execute(executor: Executor, vlm: VLMBackend, config: ReplanConfig |
         t0 = time.perf_counter()
         say(f"attempt {k}: planning")
         adir = root / f"attempt_{k}" if root is not None else None
-        result = plan(obs, vlm=vlm, config=cfg.planner, scene=scene, run_dir=adir, progress=say, perceived=perceived)
+        try:
+            result = plan(obs, vlm=vlm, config=cfg.planner, scene=scene, run_dir=adir, progress=say,
+                          perceived=perceived)
+        except SimpactError as exc:
+            if not attempts:
+                raise  # nothing was executed: the caller gets the error itself
+            # A replan from the new observation failed (an object no longer seen, ...): what was executed stands.
+            attempts.append(Attempt(k, None, False, None, None, time.perf_counter() - t0, f"replanning failed: {exc}"))
+            break
         for key in ("perception", "sampling", "rollouts", "optimization", "judging", "overhead"):
             seconds[key] += result.seconds.get(key, 0.0)
         calls, rollouts = calls + result.vlm_calls, rollouts + result.rollouts
@@ -203,7 +213,8 @@ def _verdict_json(v: Any) -> Any:
 def demo_summary(result: ReplanResult) -> dict[str, Any]:
     """The demo's JSON: success (the world's verdict when it has one, else the judge's), attempts, counts, seconds."""
     ws = result.world_success
-    last = result.attempts[-1] if result.attempts else None
+    executed = [a for a in result.attempts if a.executed]
+    last = executed[-1] if executed else None
     return {
         "success": bool(ws) if ws is not None else result.done,
         "judge_success": result.done,
