@@ -55,12 +55,13 @@ def test_scattered_bits_of_one_colour_form_one_cluster():
     assert brown_clusters(SegmenterConfig(min_fragment_voxels=12)) == []  # without fragments they are lost
 
 
-def _cluster(index, lab, height, rect, base=0.0, n=200):
+def _cluster(index, lab, height, rect, base=0.0, n=200, scatter=False):
     from simpact.perception.segment import Cluster
 
     pts = np.zeros((n, 3))
     return Cluster(index=index, points_world=pts, pixel_index=np.arange(n), lab=np.asarray(lab, float),
-                   height_m=height, footprint_area_m2=rect[0] * rect[1], rect_size_m=rect, base_m=base)
+                   height_m=height, footprint_area_m2=rect[0] * rect[1], rect_size_m=rect, base_m=base,
+                   scatter=scatter)
 
 
 def test_a_missing_pile_is_reported_missing_not_matched_to_an_upright_object_of_a_similar_colour():
@@ -77,3 +78,15 @@ def test_a_missing_pile_is_reported_missing_not_matched_to_an_upright_object_of_
     pile = _cluster(2, (23.0, 13.0, 21.0), 0.011, (0.057, 0.045))
     out, _ = assign([beans], [grey_block, far_colour, pile])
     assert out["coffee beans"] == (2,)
+
+
+def test_a_rigid_object_is_never_a_scatter_of_fragments_even_of_a_closer_colour():
+    """A few stray red fragments match "red" better than the shaded red box; the box is still the box."""
+    from simpact.perception.objects import ObjectQuery
+    from simpact.perception.segment import assign
+
+    box = ObjectQuery(name="red pocky box", kind="rigid", shape="box")
+    whole = _cluster(0, (54.0, 78.0, 59.0), 0.028, (0.15, 0.04), n=5900)
+    bits = _cluster(1, (53.0, 67.0, 46.0), 0.026, (0.01, 0.005), n=5, scatter=True)
+    out, _ = assign([box], [bits, whole])
+    assert out["red pocky box"] == (0,)

@@ -166,6 +166,7 @@ class Cluster:
     footprint_area_m2: float
     rect_size_m: tuple[float, float]  # min-area rectangle (long, short)
     base_m: float = 0.0  # bottom (2nd percentile) above the table: about 0 for anything resting on it
+    scatter: bool = False  # gathered from fragments (strewn pieces): only a deformable can be one
 
     @property
     def circularity(self) -> float:
@@ -325,7 +326,7 @@ def find_clusters(obs: Observation, cfg: SegmenterConfig) -> TableScene:
     clusters = []
     hA = plane.height(A)
     comp_of_point = comp[vox_of]
-    groups = [comp_of_point == c for c in np.flatnonzero(sizes >= cfg.min_cluster_voxels)]
+    groups = [(comp_of_point == c, False) for c in np.flatnonzero(sizes >= cfg.min_cluster_voxels)]
     frag = np.flatnonzero((sizes >= cfg.min_fragment_voxels) & (sizes < cfg.min_cluster_voxels))
     if len(frag):
         # Scattered pieces of one colour near each other: greedy grouping, largest fragment first, by median
@@ -341,8 +342,8 @@ def find_clusters(obs: Observation, cfg: SegmenterConfig) -> TableScene:
                 np.linalg.norm(fxy - fxy[i], axis=1) < cfg.fragment_reach_m)
             left &= ~same
             if sizes[frag[same]].sum() >= cfg.min_scatter_voxels:
-                groups.append(np.isin(comp_of_point, frag[same]))
-    for sel in groups:
+                groups.append((np.isin(comp_of_point, frag[same]), True))
+    for sel, scattered in groups:
         pts = A[sel]
         xy = pts[:, :2]
         _, rect, _, area = min_area_rectangle(xy)
@@ -350,7 +351,7 @@ def find_clusters(obs: Observation, cfg: SegmenterConfig) -> TableScene:
         clusters.append(Cluster(index=len(clusters), points_world=pts, pixel_index=pix[sel],
                                 lab=np.median(bright, axis=0), height_m=float(np.percentile(hA[sel], 98)),
                                 footprint_area_m2=area, rect_size_m=rect,
-                                base_m=float(np.percentile(hA[sel], 2))))
+                                base_m=float(np.percentile(hA[sel], 2)), scatter=scattered))
     return TableScene(plane, tuple(clusters), bounds)
 
 
@@ -410,11 +411,13 @@ def assign(queries: Sequence[ObjectQuery], clusters: Sequence[Cluster], absorb_c
             cost[i, j] = col + 0.5 * _shape_cost(q, c) + size_bonus
     far = np.zeros_like(cost, bool)
     for i, q in enumerate(single):
+        if q.kind != "deformable":  # a rigid object is one connected piece, never a scatter of fragments
+            far[i] = [c.scatter for c in clusters]
         ref = name_colour(q.name)
         if ref is None:
             continue
         d = np.array([float(colour_distance(ref, c.lab)) for c in clusters])
-        far[i] = d > cfg.max_named_colour_distance
+        far[i] |= d > cfg.max_named_colour_distance
         if q.kind == "deformable" and not any(w in q.name.lower() for w in ("rope", "cable", "string", "cord")):
             # A pile or lump is lower than wide: an upright object of a merely similar colour is not it.
             upright = np.array([c.height_m > 1.2 * max(c.rect_size_m[1], 1e-6) for c in clusters])
@@ -432,7 +435,7 @@ def assign(queries: Sequence[ObjectQuery], clusters: Sequence[Cluster], absorb_c
         if like not in out:
             continue
         ref = clusters[out[like][0]]
-        members = [c for c in clusters if c.index not in claimed and similar_class(
+        members = [c for c in clusters if c.index not in claimed and not c.scatter and similar_class(
             ref, c, cfg.group_height_ratio, cfg.group_width_ratio, cfg.group_circularity_step)]
         members.sort(key=lambda c: float(np.median(c.points_world[:, 1])))  # a stable order: along world y
         members = members[: q.max_members]
