@@ -10,7 +10,8 @@ claims are distractors and are left out.
 Two details matter after the robot has acted. The robot's own gripper (palm, jaws and the wrist column above
 them, at the observation's proprioceptive pose) is filtered out before clustering, as a robot self-filter
 does. And components too small to be an object, of one colour and within 15 cm of each other, together form
-one *scattered* cluster (beans strewn over a box floor); pieces of the table's colour are depth noise. A query
+one *scattered* cluster (beans strewn over a box floor), which only a deformable query can take; pieces of
+the table's colour are depth noise. A query
 that names a colour never takes a cluster of a very different colour, so an object that is not visible is
 reported missing instead of being matched to the wrong thing. Known limit: a single flat bean (5.6 mm) lying
 on the table is below the 6 mm above-table threshold that keeps the depth noise out, so strays are invisible.
