@@ -6,6 +6,7 @@ import json
 import re
 from dataclasses import dataclass
 
+import pytest
 from click.testing import CliRunner
 
 from simpact.cli.main import main
@@ -100,37 +101,35 @@ class _FakeWorld:
         return _Exec(self.obs, failure=self.failure)
 
 
-def test_replanning_stops_after_three_attempts_when_the_judge_never_says_done(scene, observation, monkeypatch):
+@dataclass
+class _Perceived:
+    scene: object
+
+    def summary(self):
+        return {}
+
+
+@pytest.fixture
+def perceived_as_scene(scene, monkeypatch):
+    """Perception (first and after each execution) returns the given scene."""
+    monkeypatch.setattr(replan_mod, "_perceive", lambda obs, vlm: _Perceived(scene))
+    monkeypatch.setattr("simpact.planning.planner._perceive", lambda obs, vlm: _Perceived(scene))
+
+
+def test_replanning_stops_after_three_attempts_when_the_judge_never_says_done(perceived_as_scene, scene, observation, monkeypatch):
     """The judge keeps saying 'not done': three plans, three executions, each later plan from the new scene."""
 
-    @dataclass
-    class _Perceived:
-        scene: object
-
-        def summary(self):
-            return {}
-
-    monkeypatch.setattr(replan_mod, "_perceive", lambda obs, vlm: _Perceived(scene))
     world = _FakeWorld(observation)
     be = RoleBackend(_handlers(None))
     cfg = ReplanConfig(planner=PlannerConfig(k=2, k_max=3, workers=0, record={"width": 160, "height": 120}))
-    monkeypatch.setattr("simpact.planning.planner._perceive", lambda obs, vlm: _Perceived(scene))
     r = plan_and_execute(world, be, cfg)
     assert len(r.attempts) == 3 and world.executed == 3 and not r.done
     assert all(a.judge is not None and not a.judge.success for a in r.attempts)
 
 
-def test_an_executor_fault_ends_the_loop_without_judging_or_replanning(scene, observation, monkeypatch, tmp_path):
+def test_an_executor_fault_ends_the_loop_without_judging_or_replanning(perceived_as_scene, scene, observation, monkeypatch, tmp_path):
     """A faulted execution (the lab's ground truth diverged, a robot error) is reported, not replanned from."""
 
-    @dataclass
-    class _Perceived:
-        scene: object
-
-        def summary(self):
-            return {}
-
-    monkeypatch.setattr("simpact.planning.planner._perceive", lambda obs, vlm: _Perceived(scene))
     world = _FakeWorld(observation, failure="the ground-truth simulation diverged")
     cfg = ReplanConfig(planner=PlannerConfig(k=2, k_max=3, workers=0, record={"width": 160, "height": 120}))
     r = plan_and_execute(world, RoleBackend(_handlers(None)), cfg, run_dir=tmp_path)
@@ -139,21 +138,12 @@ def test_an_executor_fault_ends_the_loop_without_judging_or_replanning(scene, ob
     assert "execution failed" in (tmp_path / "attempt_1" / "attempt.json").read_text()
 
 
-def test_a_replan_that_cannot_be_planned_keeps_the_executed_attempt_and_its_verdict(scene, observation, monkeypatch):
+def test_a_replan_that_cannot_be_planned_keeps_the_executed_attempt_and_its_verdict(perceived_as_scene, scene, observation, monkeypatch):
     """Attempt 2's planning raises (an object no longer seen): the loop ends, attempt 1's world verdict stands."""
     from simpact.errors import PerceptionError
     from simpact.lab.verdict import Verdict
     from simpact.planning.replan import demo_summary
 
-    @dataclass
-    class _Perceived:
-        scene: object
-
-        def summary(self):
-            return {}
-
-    monkeypatch.setattr(replan_mod, "_perceive", lambda obs, vlm: _Perceived(scene))
-    monkeypatch.setattr("simpact.planning.planner._perceive", lambda obs, vlm: _Perceived(scene))
     real_plan, calls = replan_mod.plan, []
 
     def plan_once(*a, **kw):

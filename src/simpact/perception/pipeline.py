@@ -26,7 +26,7 @@ from simpact.perception.objects import ObjectQuery, ObjectsAnswer, offline_objec
 from simpact.perception.particles import fill_to_table, rope_centreline
 from simpact.perception.physics import Clamp, physical_parameters
 from simpact.perception.reconstruct import PrimitiveReconstructor, Reconstructor, RigidFit
-from simpact.perception.segment import Segmenter, SegmenterConfig, TabletopSegmenter
+from simpact.perception.segment import Segmenter, SegmenterConfig, TabletopSegmenter, is_rope_name
 from simpact.vlm.protocol import VLMBackend, VLMRequest
 
 
@@ -159,7 +159,6 @@ def identify_objects(observation: Observation, vlm: VLMBackend | None) -> tuple[
         return offline_objects_answer(observation.instruction), "offline-fallback: reply not usable"
 
 
-_ROPE_WORDS = ("rope", "cable", "string", "cord")
 
 
 def rope_end_supports(observation: Observation, queries: tuple[ObjectQuery, ...], segs, ts, touch_m: float = 0.04,
@@ -179,7 +178,7 @@ def rope_end_supports(observation: Observation, queries: tuple[ObjectQuery, ...]
     H, W = observation.depth_m.shape
     out_q, out_s = [], []
     for q in queries:
-        if q.kind != "deformable" or not any(w in q.name.lower() for w in _ROPE_WORDS) or q.name not in ts.assignment:
+        if q.kind != "deformable" or not is_rope_name(q.name) or q.name not in ts.assignment:
             continue
         pts = np.vstack([ts.clusters[j].points_world for j in ts.assignment[q.name]])
         ends = rope_centreline(pts, 0.012, 0.0).points_m[[0, -1], :2]

@@ -356,12 +356,20 @@ def find_clusters(obs: Observation, cfg: SegmenterConfig) -> TableScene:
     return TableScene(plane, tuple(clusters), bounds)
 
 
+ROPE_WORDS = ("rope", "cable", "string", "cord")
+
+
+def is_rope_name(name: str) -> bool:
+    """Whether an object name means a rope-like (long, thin) deformable."""
+    return any(w in name.lower() for w in ROPE_WORDS)
+
+
 def _shape_cost(q: ObjectQuery, c: Cluster) -> float:
     """0 for a cluster that looks like the query's class, up to about 1 for one that does not."""
     name = q.name.lower()
     if q.kind == "deformable":
         grounded = float(np.clip((c.base_m - 0.01) / 0.02, 0.0, 1.0))  # lies on the table, not hangs above it
-        if any(w in name for w in ("rope", "cable", "string", "cord")):
+        if is_rope_name(name):
             return float(np.clip(1.0 - (c.elongation - 2.0) / 6.0, 0.0, 1.0)) + grounded  # long and thin
         # Blobs and piles (dough, beans): not long, resting on the table, and low and flat (lower than wide),
         # unlike the upright primitives around them. A heuristic of the offline path, which matters most when
@@ -419,7 +427,7 @@ def assign(queries: Sequence[ObjectQuery], clusters: Sequence[Cluster], absorb_c
             continue
         d = np.array([float(colour_distance(ref, c.lab)) for c in clusters])
         far[i] |= d > cfg.max_named_colour_distance
-        if q.kind == "deformable" and not any(w in q.name.lower() for w in ("rope", "cable", "string", "cord")):
+        if q.kind == "deformable" and not is_rope_name(q.name):
             # A pile or lump is lower than wide: an upright object of a merely similar colour is not it.
             upright = np.array([c.height_m > 1.2 * max(c.rect_size_m[1], 1e-6) for c in clusters])
             far[i] |= upright & (d > absorb_colour)

@@ -74,6 +74,11 @@ class MPMSimulator:
         self.scene = scene
         self.config = config
         self.problem: Problem = build_problem(scene, config)
+        # Each rigid object's colliders, for contact reporting.
+        self._colliders: dict[str, list[Box]] = {}
+        for b in self.problem.static_boxes:
+            if b.owner:
+                self._colliders.setdefault(b.owner, []).append(b)
         self.tool = scene.gripper.tool
         self._renderer = None
         self.device = "cpu"
@@ -210,22 +215,21 @@ class MPMSimulator:
         object when a jaw's corner or centre lies inside one of its colliders. Names: the deformables', the
         objects', "gripper", "table"; "*" matches any."""
         d = self.problem.spacing_m
+
+        def closest(points, boxes) -> float:
+            return min(float(gg.box_sdf(points, b)[0].min()) for b in boxes)
+
         near: dict[str, set[str]] = {}
-        owners = sorted({b.owner for b in self.problem.static_boxes if b.owner})
         for name, (a, b) in zip(self.problem.names, self.problem.ranges):
             P = x[a:b]
-            hits = set()
-            if min(float(gg.box_sdf(P, t)[0].min()) for t in tool) <= d:
+            hits = {o for o, boxes in self._colliders.items() if closest(P, boxes) <= d}
+            if closest(P, tool) <= d:
                 hits.add("gripper")
             if float(P[:, 2].min()) <= d:
                 hits.add("table")
-            for o in owners:
-                if min(float(gg.box_sdf(P, c)[0].min()) for c in self.problem.static_boxes if c.owner == o) <= d:
-                    hits.add(o)
             near[name] = hits
         pts = np.concatenate([np.vstack([t.center_m, _corners(t)]) for t in tool])
-        near["gripper"] = {o for o in owners if min(float(gg.box_sdf(pts, c)[0].min())
-                                                    for c in self.problem.static_boxes if c.owner == o) <= 0.0}
+        near["gripper"] = {o for o, boxes in self._colliders.items() if closest(pts, boxes) <= 0.0}
         for key in touched:
             a, b = key.split("|")
             if touched[key]:
