@@ -207,8 +207,8 @@ def lab_rope_agreement(seeds) -> dict:
     from simpact.lab import make
     from simpact.planning.context import perceived_free_ends, perceived_roles, scene_context
     from simpact.planning.planner import PlannerConfig, _perceive
-    from simpact.vlm.offline.plan import SceneView
-    from simpact.vlm.offline.tasks import RopeTask
+    from simpact.offline.plan import SceneView
+    from simpact.offline.strategies.rope import RopeTask
     from simpact.vlm.registry import get
 
     task, rows = RopeTask(), []

@@ -17,8 +17,8 @@ from simpact.errors import ActionError
 from simpact.lab.registry import make
 from simpact.sim.mujoco.simulator import MujocoSimulator
 from simpact.sim.protocol import RecordOptions
-from simpact.vlm.backends.offline import OfflineBackend
-from simpact.vlm.offline.testing import rollout_entry, scene_context
+from simpact.offline.backend import OfflineBackend
+from simpact.planning.context import rollout_entry, scene_context
 from simpact.vlm.protocol import VLMRequest
 from simpact.vlm.schemas import to_proposal_set
 
@@ -30,24 +30,26 @@ def run(task: str, seed: int, k: int = 10, k_max: int = 13) -> dict:
     world = make(task, seed)
     names = list(world.task_objects)
     scene = world.scene
-    sctx = scene_context(scene, ROLES.get(task), names)
+    scene = scene.model_copy(update={"objects": tuple(o for o in scene.objects if o.name in names),
+                                     "deformables": tuple(d for d in scene.deformables if d.name in names)})
+    sctx = scene_context(scene, roles=ROLES.get(task))  # the planner's own context builder
     vlm = OfflineBackend()
-    sim = MujocoSimulator(scene)
+    sim = MujocoSimulator(world.scene)  # distractors stay in the simulation, out of the context
     s0 = sim.initial_state()
     start = GripperState(pose=scene.gripper.start, width_m=scene.gripper.start_width_m)
     rec = RecordOptions(screenshots=False)
     entries, plans = [], []
 
     def simulate(prop: dict) -> tuple[dict, bool]:
-        ps = to_proposal_set({"action_proposals": [prop]})
+        proposal = to_proposal_set({"action_proposals": [prop]}).action_proposals[0]
         try:
-            wps = action_to_waypoints(ps.action_proposals[0].action_sequence, start, workspace=scene.workspace)
+            wps = action_to_waypoints(proposal.action_sequence, start, workspace=scene.workspace)
         except ActionError as exc:
-            e = rollout_entry(len(entries), prop, None, names, str(exc))
+            e = rollout_entry(len(entries), proposal, None, scene, error=str(exc))
             entries.append(e)
             plans.append(None)
             return e, False
-        e = rollout_entry(len(entries), prop, sim.rollout(s0, wps, rec), names)
+        e = rollout_entry(len(entries), proposal, sim.rollout(s0, wps, rec), scene)
         j = vlm.complete(VLMRequest("judge", "", "", context={"instruction": world.instruction, "scene": sctx,
                                                                "rollout": e})).text
         e["verdict"] = json.loads(j)

@@ -9,8 +9,9 @@ from synthetic import Prim, render
 
 from simpact.core.scene import SceneSpec
 from simpact.errors import PerceptionError, VLMError
-from simpact.perception.objects import ObjectQuery, offline_objects_answer
-from simpact.perception.physics import MPMAnswer, RigidAnswer, offline_physics_answer, physical_parameters
+from simpact.perception.objects import ObjectQuery
+from simpact.perception.physics import MPMAnswer, RigidAnswer, physical_parameters
+from simpact.perception.pipeline import identify_objects
 from simpact.perception.pipeline import perceive, write_scene_dir
 from simpact.vlm.protocol import VLMReply
 
@@ -28,6 +29,25 @@ TASKS = {
     "Sweep the coffee beans into the purple box.": [("coffee beans", "deformable", None),
                                                     ("purple box", "rigid", "open_box")],
 }
+
+
+def offline_objects_answer(instruction: str):
+    """Q1 as perception asks it without a VLM: through the default backend (the offline stand-in)."""
+    from types import SimpleNamespace
+
+    ans, src = identify_objects(SimpleNamespace(instruction=instruction, rgb=None), None)  # type: ignore[arg-type]
+    assert src == "offline"
+    return ans
+
+
+def offline_physics_answer(question: str, name: str):
+    """Q2-Q5 as perception asks them without a VLM."""
+    from simpact.perception.physics import ask
+
+    kind = "rigid" if question == "Q2" else "deformable"
+    ans, src = ask(question, ObjectQuery(name=name, kind=kind), None, None)  # type: ignore[arg-type]
+    assert src == "offline"
+    return ans
 
 
 @pytest.mark.parametrize("instruction", list(TASKS))

@@ -4,8 +4,9 @@ Each question has a strict reply schema (finite numbers, closed choices, ``extra
 their physically valid range are clamped into it, and every clamp is recorded (:class:`Clamp`).
 
 Where the answers come from:
-- ``vlm=None``: the offline table, :func:`offline_physics_answer` (also what the offline VLM backend calls);
-- a backend whose reply is *unusable* falls back to the table, with the reason recorded. Unusable means:
+- ``vlm=None``: the same request goes to the default backend (the offline stand-in, whose answers are a table of
+  common materials, ``simpact.offline.answers``);
+- a backend whose reply is *unusable* falls back to the default backend, with the reason recorded. Unusable means:
   ``reply.parsed`` is not an instance of the question's schema and ``reply.text`` does not validate against it
   either, or the backend raised a :class:`~simpact.errors.VLMError` (retries and repairs exhausted). Any other
   exception (a programming error, a transport error the backend chose not to wrap) propagates.
@@ -14,7 +15,6 @@ Where the answers come from:
 from __future__ import annotations
 
 import math
-import re
 from dataclasses import dataclass
 from typing import Annotated, Literal
 
@@ -104,53 +104,6 @@ SYSTEM_PROMPT = (
     "that follows the given schema, in SI units."
 )
 
-# Offline answers: (name pattern, rigid Q2, deformable (Q3 solver, Q4/Q5 answer)). First match wins, so the
-# specific entries come before the generic ones.
-_RIGID_TABLE: list[tuple[str, RigidAnswer]] = [
-    (r"pocky", RigidAnswer(mass_kg=0.07, friction=0.4)),
-    (r"carton", RigidAnswer(mass_kg=0.2, friction=0.45)),
-    (r"bowl", RigidAnswer(mass_kg=0.15, friction=0.45)),
-    (r"bottle", RigidAnswer(mass_kg=0.3, friction=0.4)),
-    (r"can\b|cup|mug|jar", RigidAnswer(mass_kg=0.25, friction=0.45)),
-    (r"brown box|cardboard", RigidAnswer(mass_kg=0.35, friction=0.55)),
-    (r"box|block|cube|book", RigidAnswer(mass_kg=0.25, friction=0.5)),
-    (r"ball|sphere|apple", RigidAnswer(mass_kg=0.15, friction=0.6)),
-]
-_RIGID_DEFAULT = RigidAnswer(mass_kg=0.2, friction=0.5)
-_PD_TABLE: list[tuple[str, PDAnswer]] = [
-    (r"rope|cable|string|cord", PDAnswer(youngs_modulus_pa=1e6, poisson_ratio=0.3, density_kg_m3=1100.0)),
-]
-_MPM_TABLE: list[tuple[str, MPMAnswer]] = [
-    (r"play-?doh|dough|clay|plasticine", MPMAnswer(material="plasticine", youngs_modulus_pa=2e5, poisson_ratio=0.4,
-                                                   density_kg_m3=1500.0, yield_stress_pa=3e3)),
-    (r"bean|rice|sand|grain|sugar|salt", MPMAnswer(material="sand", youngs_modulus_pa=3e5, poisson_ratio=0.3,
-                                                   density_kg_m3=650.0, friction_angle_deg=30.0)),
-    (r"foam|sponge", MPMAnswer(material="foam", youngs_modulus_pa=5e4, poisson_ratio=0.2, density_kg_m3=100.0)),
-    (r"metal|wire|foil", MPMAnswer(material="metal", youngs_modulus_pa=1e9, poisson_ratio=0.3,
-                                   density_kg_m3=2700.0, yield_stress_pa=1e6)),
-]
-_MPM_DEFAULT = MPMAnswer(material="jelly", youngs_modulus_pa=1e5, poisson_ratio=0.35, density_kg_m3=1000.0)
-_PD_DEFAULT = _PD_TABLE[0][1]
-
-
-def _lookup(table, name: str, default):
-    return next((ans for pat, ans in table if re.search(pat, name, re.IGNORECASE)), default)
-
-
-def offline_physics_answer(question: Question, object_name: str) -> BaseModel:
-    """The offline answer to ``question`` (Q2 to Q5) for ``object_name``, from a table of common materials."""
-    if question == "Q2":
-        return _lookup(_RIGID_TABLE, object_name, _RIGID_DEFAULT)
-    if question == "Q3":
-        pd_match = any(re.search(p, object_name, re.IGNORECASE) for p, _ in _PD_TABLE)
-        return SolverAnswer(solver="pd" if pd_match else "mpm")
-    if question == "Q4":
-        return _lookup(_PD_TABLE, object_name, _PD_DEFAULT)
-    if question == "Q5":
-        return _lookup(_MPM_TABLE, object_name, _MPM_DEFAULT)
-    raise ValueError(f"unknown question {question!r}; valid: Q2, Q3, Q4, Q5 (Q1 is offline_objects_answer)")
-
-
 @dataclass(frozen=True)
 class Clamp:
     """One out-of-range answer and the value it was clamped to."""
@@ -201,25 +154,34 @@ def ask(question: Question, query: ObjectQuery, vlm: VLMBackend | None, image: n
         instruction: str = "") -> tuple[BaseModel, str]:
     """Ask one question about one object; returns the (unclamped) answer and its source."""
     schema = SCHEMAS[question]
-    if vlm is None:
-        return offline_physics_answer(question, query.name), "offline"
     req = VLMRequest(
         role="physics", system=SYSTEM_PROMPT, text=QUESTIONS[question].format(obj=f"'{query.name}'"),
         images=(image,) if image is not None else (), schema=schema,
         context={"question": question, "object_name": query.name, "object_kind": query.kind,
                  "instruction": instruction},
     )
+    if vlm is None:
+        return fallback_answer(req, schema), "offline"
     try:
         reply = vlm.complete(req)
     except VLMError as exc:
-        return offline_physics_answer(question, query.name), f"offline-fallback: backend failed ({exc})"
+        return fallback_answer(req, schema), f"offline-fallback: backend failed ({exc})"
     if isinstance(reply.parsed, schema):
         return reply.parsed, "vlm"
     try:
         return schema.model_validate_json(reply.text), "vlm"
     except (ValidationError, ValueError) as exc:
         why = str(exc).splitlines()[0]
-        return offline_physics_answer(question, query.name), f"offline-fallback: reply not usable ({why})"
+        return fallback_answer(req, schema), f"offline-fallback: reply not usable ({why})"
+
+
+def fallback_answer(request: VLMRequest, schema: type[BaseModel]) -> BaseModel:
+    """The default backend's (the offline stand-in's) answer to ``request``: what perception uses without a VLM
+    or when a VLM's reply cannot be used. Resolved through the backend registry, so perception imports no backend."""
+    from simpact.vlm.registry import default_backend
+
+    reply = default_backend().complete(request)
+    return reply.parsed if isinstance(reply.parsed, schema) else schema.model_validate_json(reply.text)
 
 
 def physical_parameters(query: ObjectQuery, vlm: VLMBackend | None = None, image: np.ndarray | None = None,

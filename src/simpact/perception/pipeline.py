@@ -22,9 +22,9 @@ from simpact.core.observation import Observation
 from simpact.core.scene import DeformableObject, GripperSpec, RigidObject, SceneSpec, Table
 from simpact.core.types import GRIPPER_MAX_WIDTH_M, Pose
 from simpact.errors import PerceptionError, VLMError
-from simpact.perception.objects import ObjectQuery, ObjectsAnswer, offline_objects_answer
+from simpact.perception.objects import ObjectQuery, ObjectsAnswer
 from simpact.perception.particles import fill_to_table, rope_centreline
-from simpact.perception.physics import Clamp, physical_parameters
+from simpact.perception.physics import Clamp, fallback_answer, physical_parameters
 from simpact.perception.reconstruct import PrimitiveReconstructor, Reconstructor, RigidFit
 from simpact.perception.segment import Segmenter, SegmenterConfig, TabletopSegmenter, is_rope_name
 from simpact.vlm.protocol import VLMBackend, VLMRequest
@@ -133,9 +133,8 @@ def object_points(observation: Observation, mask: np.ndarray, median_px: int) ->
 
 
 def identify_objects(observation: Observation, vlm: VLMBackend | None) -> tuple[ObjectsAnswer, str]:
-    """Q1 through the VLM (role "objects"), or offline from the instruction; unusable replies fall back."""
-    if vlm is None:
-        return offline_objects_answer(observation.instruction), "offline"
+    """Q1 through the VLM (role "objects"), or through the default backend (the offline stand-in) without one;
+    unusable replies fall back to the default backend too."""
     req = VLMRequest(
         role="objects",
         system="You identify the objects a robot instruction involves, for building a physics simulation.",
@@ -147,18 +146,18 @@ def identify_objects(observation: Observation, vlm: VLMBackend | None) -> tuple[
               "with similar_to naming the object whose kind its members share."),
         images=(observation.rgb,), schema=ObjectsAnswer, context={"instruction": observation.instruction},
     )
+    if vlm is None:
+        return fallback_answer(req, ObjectsAnswer), "offline"  # type: ignore[return-value]
     try:
         reply = vlm.complete(req)
     except VLMError as exc:
-        return offline_objects_answer(observation.instruction), f"offline-fallback: backend failed ({exc})"
+        return fallback_answer(req, ObjectsAnswer), f"offline-fallback: backend failed ({exc})"  # type: ignore[return-value]
     if isinstance(reply.parsed, ObjectsAnswer):
         return reply.parsed, "vlm"
     try:
         return ObjectsAnswer.model_validate_json(reply.text), "vlm"
     except (ValidationError, ValueError):
-        return offline_objects_answer(observation.instruction), "offline-fallback: reply not usable"
-
-
+        return fallback_answer(req, ObjectsAnswer), "offline-fallback: reply not usable"  # type: ignore[return-value]
 
 
 def rope_end_supports(observation: Observation, queries: tuple[ObjectQuery, ...], segs, ts, touch_m: float = 0.04,

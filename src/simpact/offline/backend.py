@@ -4,7 +4,8 @@ It is NOT a VLM and never claims to be: every reply's reasoning starts with "[of
 It reads only ``request.context`` (the structured twin of the prompt, never the images): it proposes
 parameterized primitive sequences for the instruction patterns of the seven lab tasks, improves the best
 rollouts by local search, and judges rollouts with gates measured on the simulated final state. Any other
-instruction raises a ``SimpactError`` saying that a VLM backend is needed. See docs/offline_backend.md.
+instruction raises a ``SimpactError`` saying that a VLM backend is needed. See docs/offline_backend.md. It lives in its own package, above ``simpact.vlm``, and
+registers through the same entry-point group as every other backend.
 """
 
 from __future__ import annotations
@@ -19,8 +20,9 @@ import numpy as np
 from pydantic import BaseModel, ValidationError
 
 from simpact.errors import SimpactError, VLMError
-from simpact.vlm.offline.plan import SceneView
-from simpact.vlm.offline.tasks import Judgement, OfflineTask, match_task, read_params
+from simpact.offline import answers
+from simpact.offline.plan import SceneView
+from simpact.offline.strategies import Judgement, OfflineTask, match_task, read_params
 from simpact.vlm.protocol import VLMReply, VLMRequest
 
 TAG = "[offline heuristic, not a VLM]"
@@ -130,27 +132,20 @@ class OfflineBackend:
         return {"reasoning": f"{TAG} {j.reasoning}", "success": bool(j.success), "score": round(float(j.score), 4)}
 
     def _objects(self, ctx: Mapping[str, Any]) -> dict:
-        from simpact.perception.objects import offline_objects_answer
-
-        ans = offline_objects_answer(ctx.get("instruction", ""))
         out = []
-        for q in ans.objects:
-            shape = q.shape or ("other" if q.kind == "rigid" else None)
-            out.append({"name": q.name, "kind": q.kind, "simulator": q.kind, "shape": q.shape,
+        for q in answers.objects_answer(ctx.get("instruction", "")):
+            shape = q["shape"] or ("other" if q["kind"] == "rigid" else None)
+            out.append({**q, "simulator": q["kind"],
                         "wire_shape": {"open_box": "box", "mesh": "other", None: "other"}.get(shape, shape),
-                        "role": q.role, "plural": q.plural, "similar_to": q.similar_to,
-                        "max_members": q.max_members, "colors": [w for w in q.name.split()[:-1]]})
+                        "colors": [w for w in q["name"].split()[:-1]]})
         return {"objects": out, "reasoning": f"{TAG} object phrases parsed from the instruction"}
 
     def _physics(self, ctx: Mapping[str, Any]) -> dict:
-        from simpact.perception.physics import offline_physics_answer
-
         q = str(ctx.get("question", "")).upper()
         if q == "Q1":
             return self._objects(ctx)
         name = ctx.get("object_name") or ctx.get("object") or ""
-        ans = offline_physics_answer(q, name)
-        return {**ans.model_dump(), "reasoning": f"{TAG} table of common materials (perception.physics)"}
+        return {**answers.physics_answer(q, name), "reasoning": f"{TAG} table of common materials (offline.answers)"}
 
 
 def _fit(data: Any, schema: type[BaseModel]) -> Any:

@@ -1,6 +1,7 @@
 """Q1 through the offline backend keeps everything the offline parser knows (plural reference groups too)."""
 
-from simpact.perception.objects import ObjectsAnswer, offline_objects_answer
+from simpact.offline.answers import objects_answer
+from simpact.perception.objects import ObjectQuery, ObjectsAnswer
 from simpact.vlm import get
 from simpact.vlm.protocol import VLMRequest
 
@@ -10,5 +11,5 @@ def test_q1_through_the_offline_backend_matches_the_offline_parser_including_gro
     instr = "Push the white carton forward to align horizontally with the others."
     reply = get("offline").complete(VLMRequest(role="objects", system="", text=instr, schema=ObjectsAnswer,
                                                context={"instruction": instr}))
-    assert reply.parsed == offline_objects_answer(instr)
+    assert reply.parsed == ObjectsAnswer(objects=[ObjectQuery(**q) for q in objects_answer(instr)])
     assert any(q.plural for q in reply.parsed.objects)

@@ -13,8 +13,8 @@ from simpact.actions.parse import parse_proposals
 from simpact.core import geometry as geo
 from simpact.core.types import GripperState, Pose, WorkspaceLimits
 from simpact.errors import SimpactError
-from simpact.vlm.backends.offline import OfflineBackend
-from simpact.vlm.offline.tasks import footprint_sides
+from simpact.offline.backend import OfflineBackend
+from simpact.offline.strategies.dough import footprint_sides
 from simpact.vlm.protocol import VLMRequest
 from simpact.vlm.schemas import JudgeWire, OptimizeProposalSetWire, SampleProposalSetWire, SelectWire
 
@@ -164,8 +164,8 @@ def test_pivot_gate_needs_the_long_axis_within_seventeen_degrees_of_vertical_tou
 def test_pivot_optimizer_plan_pitches_the_gripper_with_the_box():
     """The optimizer's move format pitches the TCP: 60 deg from down on the approach, back to down for the tip."""
     instr, objs = TASKS["pivoting"]
-    from simpact.vlm.offline.plan import SceneView
-    from simpact.vlm.offline.tasks import match_task
+    from simpact.offline.plan import SceneView
+    from simpact.offline.strategies import match_task
 
     task = match_task(instr)
     plan = task.build(SceneView(scene(objs)), instr, task.defaults)
@@ -223,8 +223,8 @@ def test_sweep_gate_needs_every_bean_keypoint_in_the_box_footprint(cx, ok):
 
 
 def bottle_at_pixel(u, v):
-    from simpact.vlm.offline.plan import SceneView
-    from simpact.vlm.offline.tasks import image_table_point
+    from simpact.offline.plan import SceneView
+    from simpact.offline.strategies.avoid import image_table_point
 
     p = image_table_point(SceneView(scene({})), u, v)
     return {"orange_bottle": {"position": [p[0], p[1], 0.06], "orientation": [1, 0, 0, 0]},
@@ -257,7 +257,7 @@ def _best_push(x_final, tilt, z_frac=0.3, reach=1.0):
     e = entry(push_final(x_final, tilt), proposal=prop)
     r = ask("optimize", OptimizeProposalSetWire, instruction=instr, scene=scene(objs), rollouts=[e], iteration=0, seed=0)
     p = parse_proposals(r.text).action_proposals[0]
-    from simpact.vlm.offline.tasks import read_params
+    from simpact.offline.strategies import read_params
 
     return read_params(p.description), p
 
@@ -279,7 +279,7 @@ def test_select_picks_the_rollout_closest_to_success():
 
 
 def test_physics_questions_come_from_the_material_table():
-    """Q2 for a carton and Q5 for Play-Doh come from perception's offline table, marked as not a VLM."""
+    """Q2 for a carton and Q5 for Play-Doh come from the stand-in's table of common materials, marked as not a VLM."""
     from simpact.perception.physics import MPMAnswer, RigidAnswer
 
     q2 = ask("physics", RigidAnswer, question="Q2", object_name="white carton", instruction="")
@@ -290,8 +290,8 @@ def test_physics_questions_come_from_the_material_table():
 
 def test_rope_free_end_defaults_to_the_end_away_from_the_clamp():
     """Without perception's free_end, the end farther from the nearest rigid object (the clamp) is grabbed."""
-    from simpact.vlm.offline.plan import SceneView
-    from simpact.vlm.offline.tasks import _free_end
+    from simpact.offline.plan import SceneView
+    from simpact.offline.strategies.rope import _free_end
 
     ends = np.array([[0.3, 0.0, 0.005], [0.75, 0.0, 0.005]])
     for clamp_x, want in ((0.28, 1), (0.77, 0)):

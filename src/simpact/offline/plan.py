@@ -18,7 +18,7 @@ import numpy as np
 
 from simpact.core import geometry as geo
 from simpact.errors import SimpactError
-from simpact.vlm.offline import gates
+from simpact.offline import gates
 
 StepKind = Literal["move", "push", "lift", "descend", "grasp", "release", "rotate"]
 
@@ -160,7 +160,7 @@ def unit(v) -> np.ndarray:
 
 
 class SceneView:
-    """Read access to the request's scene context (docs: /work/briefs/context_format.md, simpact.planning.context)."""
+    """Read access to the request's scene context (docs/vlm.md, "The scene context"; built by the planner)."""
 
     def __init__(self, scene: Mapping[str, Any]):
         if not isinstance(scene, Mapping) or "objects" not in scene or "gripper" not in scene:
