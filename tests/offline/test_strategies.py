@@ -15,6 +15,7 @@ from simpact.core.types import GripperState, Pose, WorkspaceLimits
 from simpact.errors import SimpactError
 from simpact.offline.backend import OfflineBackend
 from simpact.offline.strategies.dough import footprint_sides
+from simpact.vlm.prompts import judge_outcome
 from simpact.vlm.protocol import VLMRequest
 from simpact.vlm.schemas import JudgeWire, OptimizeProposalSetWire, SampleProposalSetWire, SelectWire
 
@@ -85,8 +86,11 @@ def entry(objs_final, proposal=None, width=0.1, contacts=None, gripper_z=0.3):
 
 
 def judge(task, objs_final, **kw):
+    """The judge role with exactly what the judge prompt carries: the scene before and the outcome."""
     instr, objs = TASKS[task]
-    r = ask("judge", JudgeWire, instruction=instr, scene=scene(objs), rollout=entry(objs_final, **kw))
+    e = entry(objs_final, **kw)
+    out = judge_outcome(e["initial"], e["context"]["snapshots"][-1], e["context"]["contacts"])
+    r = ask("judge", JudgeWire, instruction=instr, scene=scene(objs), outcome=out)
     return r.parsed
 
 
@@ -162,7 +166,10 @@ def test_pivot_gate_needs_the_long_axis_within_seventeen_degrees_of_vertical_tou
 
 
 def test_pivot_optimizer_plan_pitches_the_gripper_with_the_box():
-    """The optimizer's move format pitches the TCP: 60 deg from down on the approach, back to down for the tip."""
+    """The optimizer's move format pitches the TCP: 90 deg less the approach angle from down on the approach,
+    back to down for the tip."""
+    from simpact.offline import gates
+
     instr, objs = TASKS["pivoting"]
     from simpact.offline.plan import SceneView
     from simpact.offline.strategies import match_task
@@ -175,7 +182,7 @@ def test_pivot_optimizer_plan_pitches_the_gripper_with_the_box():
     down = np.array([0.0, 0.0, -1.0])
     tilts = [math.degrees(math.acos(np.clip(geo.quat_to_matrix(np.asarray(w.pose.quat_wxyz))[:, 2] @ down, -1, 1)))
              for w in wps]
-    np.testing.assert_allclose(max(tilts), 60.0, atol=0.05)
+    np.testing.assert_allclose(max(tilts), 90.0 - gates.PIVOT_APPROACH_DEG, atol=0.05)
     np.testing.assert_allclose(tilts[-1], 0.0, atol=0.05)
 
 

@@ -88,9 +88,9 @@ def judge_from_state(max_tilt_deg: float = 15.0, min_dx: float = 0.08) -> Callab
     from simpact.core.geometry import tilt_angle
 
     def f(req: VLMRequest, n: int) -> str:
-        e = req.context["rollout"]
+        e = req.context["outcome"]  # exactly what the judge prompt shows
         o0 = e["initial"]["objects"]["white_carton"]
-        o1 = e["context"]["snapshots"][-1]["objects"]["white_carton"]
+        o1 = e["final"]["objects"]["white_carton"]
         tilt = float(np.degrees(tilt_angle(np.array(o1["orientation"]))))
         dx = o1["position"][0] - o0["position"][0]
         ok = tilt < max_tilt_deg and dx > min_dx

@@ -27,7 +27,7 @@ def _handlers(real_done_at: int | None):
     sim_judge = judge_from_state()
 
     def judge(r, n):
-        if r.context["rollout"]["context"].get("source") == "real":
+        if r.context["outcome"]["source"] == "real":
             real["n"] += 1
             done = real_done_at is not None and real["n"] >= real_done_at
             return json.dumps({"reasoning": f"real outcome {real['n']}", "success": done, "score": 0.5})

@@ -121,7 +121,7 @@ def test_no_optimizer_selects_the_best_initial_rollout_and_judges_it(scene, obse
     r = plan(observation, vlm=be, config=PlannerConfig(variant="no_optimizer", k=4, k_max=7, **FAST), scene=scene)
     assert be.counts == {"sample": 2, "select": 1, "judge": 1}
     assert len(be.requests[2].context["rollouts"]) == 4 and r.chosen_index == 1
-    assert r.verdict is not None and r.verdict.source == "judge" and be.requests[3].context["rollout"]["index"] == 1
+    assert r.verdict is not None and r.verdict.source == "judge" and be.requests[3].context["outcome"]["rollout_index"] == 1
 
 
 def test_no_sampler_draws_five_times_k_gaussian_samples_then_optimizes(scene, observation):

@@ -141,9 +141,11 @@ def test_the_optimization_prompt_has_the_three_steps_screenshot_names_and_format
 
 def test_judge_select_verify_prompts_fill_their_fields():
     """The other roles' prompts render with their fields and name their JSON keys."""
-    s, u = prompts.judge_prompt("stack the bowls", {"objects": {}})
+    out = prompts.judge_outcome({"objects": {}}, {"objects": {"bowl": {"position": [0.5, 0, 0.03]}}}, {"a|b": True})
+    s, u = prompts.judge_prompt("stack the bowls", {"objects": {"bowl": {"size": [0.12, 0.12, 0.06]}}}, out)
     assert '"success"' in s and "stack the bowls" in u
-    s, u = prompts.select_prompt("x", [{}] * 6)
+    assert '"size"' in u and '"a|b": true' in u and '"final"' in u  # the scene before, the outcome, contacts
+    s, u = prompts.select_prompt("x", {"objects": {}}, [{}] * 6)
     assert "group of 6" in s and "from 0 to 5" in s and '"best_index"' in s
     s, u = prompts.verify_prompt("x", {}, {"description": "d", "action_sequence": []})
     assert "Without any simulation" in s and '"description": "d"' in u

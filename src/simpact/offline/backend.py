@@ -1,7 +1,8 @@
 """The ``offline`` backend: a deterministic, documented stand-in so that simpact runs end to end with no key.
 
 It is NOT a VLM and never claims to be: every reply's reasoning starts with "[offline heuristic, not a VLM]".
-It reads only ``request.context`` (the structured twin of the prompt, never the images): it proposes
+It reads only ``request.context``, the structured twin of the prompt (the very JSON the prompt shows; never the
+images): it proposes
 parameterized primitive sequences for the instruction patterns of the seven lab tasks, improves the best
 rollouts by local search, and judges rollouts with gates measured on the simulated final state. Any other
 instruction raises a ``SimpactError`` saying that a VLM backend is needed. See docs/offline_backend.md. It lives in its own package, above ``simpact.vlm``, and
@@ -85,7 +86,15 @@ class OfflineBackend:
         return task, task.judge(view, instr, entry)
 
     def _judge(self, ctx: Mapping[str, Any]) -> dict:
-        _, j = self._judgement(ctx, ctx["rollout"])
+        """Only what the judge prompt carries: the scene before the actions and the outcome (initial and final
+        snapshots, contacts; ``simpact.vlm.prompts.judge_outcome``)."""
+        out = ctx.get("outcome")
+        if not isinstance(out, Mapping) or "final" not in out:
+            raise SimpactError("the judge role needs context['outcome'] = {'initial', 'final', 'contacts'} "
+                               "(simpact.vlm.prompts.judge_outcome), as the judge prompt shows it")
+        entry = {"initial": out.get("initial") or {}, "error": None,
+                 "context": {"snapshots": [out["final"]], "contacts": out.get("contacts") or {}}}
+        _, j = self._judgement(ctx, entry)
         return {"reasoning": f"{TAG} {j.reasoning}", "success": bool(j.success), "score": round(float(j.score), 4)}
 
     def _select(self, ctx: Mapping[str, Any]) -> dict:

@@ -191,6 +191,7 @@ class PlanResult:
     resumed_rollouts: int = 0
     reason: str = ""
     run_dir: str | None = None
+    context: Mapping[str, Any] = dataclasses.field(default_factory=dict)  # the scene context the VLM was sent
 
     def summary(self) -> dict[str, Any]:
         return {
@@ -335,7 +336,7 @@ class Session:
 
     def judge(self, i: int) -> StepVerdict | None:
         """VLM role "judge" on step ``i``'s rollout; a rollout that diverged fails without a call."""
-        from simpact.vlm.prompts import judge_prompt
+        from simpact.vlm.prompts import judge_outcome, judge_prompt
         from simpact.vlm.schemas import JudgeWire
 
         s = self.history[i]
@@ -348,11 +349,13 @@ class Session:
         figures = self.figures()
         entry = self.entry(i, figures, final_only=True)
         snaps = entry["context"]["snapshots"]
-        final_state = {"initial": entry["initial"], "final": snaps[-1] if snaps else entry["initial"]}
-        system, text = judge_prompt(self.instruction, final_state, image_names=figures.names or ("(no image)",))
+        outcome = judge_outcome(entry["initial"], snaps[-1] if snaps else entry["initial"],
+                                entry["context"].get("contacts"), rollout_index=s.index)
+        system, text = judge_prompt(self.instruction, self.context, outcome,
+                                    image_names=figures.names or ("(no image)",))
         req = VLMRequest(role="judge", system=system, text=text, images=tuple(figures.images),
                          image_names=tuple(figures.names), schema=JudgeWire,
-                         context={"instruction": self.instruction, "scene": self.context, "rollout": entry})
+                         context={"instruction": self.instruction, "scene": self.context, "outcome": outcome})
         reply, _, _ = self.ask(req)
         if reply is None or reply.parsed is None:
             return None
@@ -474,7 +477,7 @@ def plan(observation: Observation, vlm: VLMBackend | None = None, config: Planne
         history=tuple(session.history), scene=scene, seconds=seconds, tokens=tokens,
         vlm_calls=journal.stats.calls + journal.stats.resumed, rollouts=session.runner.count + session.runner.resumed,
         resumed_calls=journal.stats.resumed, resumed_rollouts=session.runner.resumed, reason=reason,
-        run_dir=str(run.root) if run is not None else None,
+        run_dir=str(run.root) if run is not None else None, context=session.context,
     )
     if run is not None:
         run.write_json("plan.json", {"proposal": proposal_json(result.proposal) if result.proposal else None,

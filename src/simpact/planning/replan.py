@@ -12,7 +12,7 @@ and ``attempt_N/after/scene/`` its perceived scene; the judge's call is journale
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Protocol
@@ -22,7 +22,7 @@ from pydantic import BaseModel, ConfigDict, Field
 from simpact.core.observation import Observation
 from simpact.core.scene import SceneSpec
 from simpact.errors import SimpactError
-from simpact.planning.context import Figures, proposal_json, scene_context
+from simpact.planning.context import Figures, scene_context
 from simpact.planning.planner import PlannerConfig, PlanResult, StepVerdict, plan
 from simpact.planning.rundir import JournaledBackend, RunDir
 from simpact.vlm.protocol import VLMBackend, VLMRequest
@@ -89,28 +89,27 @@ def _objects_snapshot(scene: SceneSpec, gripper, waypoint_index: int) -> dict[st
 
 
 def judge_real(vlm: VLMBackend, instruction: str, before: SceneSpec, before_obs: Observation, after: SceneSpec,
-               after_obs: Observation, result: PlanResult, image_max_side: int = 512) -> StepVerdict | None:
-    """Ask the judge whether the real (executed) outcome fulfils the instruction: the perceived state after
-    execution is the rollout's final snapshot, the one before it the initial snapshot."""
+               after_obs: Observation, result: PlanResult, image_max_side: int = 512,
+               contacts: Mapping[str, bool] | None = None) -> StepVerdict | None:
+    """Ask the judge whether the real (executed) outcome fulfils the instruction, exactly as it judges a rollout:
+    the scene context the planner was given (before execution), the perceived state before execution as the
+    initial snapshot and after it as the final one, and the contacts the world reported during execution
+    (only pairs between the gripper and objects of the perceived scene; a world names bodies its own way)."""
     from simpact.vlm.policy import complete_validated
-    from simpact.vlm.prompts import judge_prompt
+    from simpact.vlm.prompts import judge_outcome, judge_prompt
     from simpact.vlm.schemas import JudgeWire
 
     n = max(0, len(result.waypoints) - 1)
     final = _objects_snapshot(after, after_obs.gripper, n)
     figs = Figures(image_max_side)
     final["screenshot"] = figs.add(after_obs.rgb)
-    entry = {
-        "index": -1, "proposal": proposal_json(result.proposal) if result.proposal is not None else None,
-        "context": {"timestamp": "real", "object_names": after.object_names,
-                    "waypoints": [w.to_context() for w in result.waypoints], "snapshots": [final], "ok": True,
-                    "failure": None, "contacts": {}, "source": "real"},
-        "initial": _objects_snapshot(before, before_obs.gripper, -1), "verdict": None, "error": None,
-    }
-    system, text = judge_prompt(instruction, {"initial": entry["initial"], "final": final}, image_names=figs.names)
+    known = {"gripper", *before.object_names}
+    seen = {k: bool(v) for k, v in (contacts or {}).items() if set(k.split("|")) <= known}
+    outcome = judge_outcome(_objects_snapshot(before, before_obs.gripper, -1), final, seen, source="real")
+    scene_before = dict(result.context) or scene_context(before, before_obs)
+    system, text = judge_prompt(instruction, scene_before, outcome, image_names=figs.names)
     req = VLMRequest(role="judge", system=system, text=text, images=tuple(figs.images), image_names=tuple(figs.names),
-                     schema=JudgeWire, context={"instruction": instruction, "scene": scene_context(after, after_obs),
-                                                "rollout": entry})
+                     schema=JudgeWire, context={"instruction": instruction, "scene": scene_before, "outcome": outcome})
     try:
         reply = complete_validated(vlm, req)
     except SimpactError:
@@ -185,7 +184,7 @@ def plan_and_execute(executor: Executor, vlm: VLMBackend, config: ReplanConfig |
                 if run is not None:
                     run.save_scene(after_scene, "after/scene", extra=perceived.summary())
             verdict = judge_real(journal, obs.instruction, result.scene, obs, after_scene, after_obs, result,
-                                 cfg.planner.image_max_side)
+                                 cfg.planner.image_max_side, contacts=getattr(execution, "contacts", None))
             note = "judged" if verdict is not None else "the judge gave no usable answer"
         except SimpactError as exc:
             note = f"could not perceive the outcome: {exc}"

@@ -152,7 +152,7 @@ def select(s: Session, indices: Sequence[int]) -> int | None:
         return indices[0]
     figs = s.figures()
     entries = _entries(s, indices, figs, final_only=True)
-    system, text = select_prompt(s.instruction, entries)
+    system, text = select_prompt(s.instruction, s.context, entries)
     req = VLMRequest(role="select", system=system, text=text, images=tuple(figs.images),
                      image_names=tuple(figs.names), schema=SelectWire,
                      context={"instruction": s.instruction, "scene": s.context, "rollouts": entries})

@@ -91,19 +91,34 @@ def optimize_prompt(instruction: str, scene_context: Mapping[str, Any], rollouts
     return load("optimize"), user
 
 
-def judge_prompt(instruction: str, final_state: Mapping[str, Any], image_names: Sequence[str] = ("fig_0.png",)) -> tuple[str, str]:
-    return load("judge"), render("judge_user", instruction=instruction, final_state=final_state,
-                                 image_names=_names(image_names))
+def judge_outcome(initial: Mapping[str, Any], final: Mapping[str, Any], contacts: Mapping[str, bool] | None = None,
+                  *, source: str = "simulation", rollout_index: int | None = None) -> dict[str, Any]:
+    """The judge's evidence about one rollout (``source="simulation"``, with its index) or one real execution
+    (``source="real"``, the perceived states before and after): initial and final snapshot, contacts."""
+    out: dict[str, Any] = {"source": source}
+    if rollout_index is not None:
+        out["rollout_index"] = int(rollout_index)
+    return {**out, "initial": dict(initial), "final": dict(final), "contacts": dict(contacts or {})}
 
 
-def select_prompt(instruction: str, rollouts: Sequence[Mapping[str, Any]]) -> tuple[str, str]:
+def judge_prompt(instruction: str, scene_context: Mapping[str, Any], outcome: Mapping[str, Any],
+                 image_names: Sequence[str] = ("fig_0.png",)) -> tuple[str, str]:
+    """The judge call: the scene before the actions (the planning prompt's scene context) and the ``outcome``
+    (:func:`judge_outcome`). A backend's request context should carry exactly these two, nothing more."""
+    return load("judge"), render("judge_user", instruction=instruction, scene_context=scene_context,
+                                 outcome=outcome, image_names=_names(image_names))
+
+
+def select_prompt(instruction: str, scene_context: Mapping[str, Any],
+                  rollouts: Sequence[Mapping[str, Any]]) -> tuple[str, str]:
     """Pick the best of a group; each rollout mapping should name its screenshot (fig_i.png) and final state."""
     if not rollouts:
         raise ConfigError("select_prompt needs at least one rollout")
     n = len(rollouts)
     blocks = "\n\n".join(f"Rollout {i}:\n```json\n{to_json(r)}\n```" for i, r in enumerate(rollouts))
     system = render("select", group_size=str(n), last_index=str(n - 1))
-    return system, render("select_user", instruction=instruction, group_size=str(n), rollouts=blocks)
+    return system, render("select_user", instruction=instruction, scene_context=scene_context, group_size=str(n),
+                          rollouts=blocks)
 
 
 def verify_prompt(instruction: str, scene_context: Mapping[str, Any], proposal: Mapping[str, Any] | Any,
