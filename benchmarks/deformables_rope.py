@@ -100,8 +100,8 @@ def flex_rope_follow(
     scene: SceneSpec, waypoints, dt_s: float = 0.002, young_pa: float | None = YOUNG_PA
 ) -> tuple[np.ndarray, float, int]:
     """Run the MuJoCo flex rope under the commanded trajectory; (final centreline (N, 3), wall s, steps)."""
-    from simpact.sim.mujoco._gl import mujoco
     from simpact.sim.mujoco.flex_rope import add_flex_rope, flex_rope_centerline, flex_rope_vertex_body
+    from simpact.sim.mujoco.gl import mujoco
 
     rope = scene.deformables[0]
     P = rope.points
@@ -205,10 +205,10 @@ def lab_rope_agreement(seeds) -> dict:
     from simpact.actions.action2pose import action_to_waypoints
     from simpact.actions.parse import parse_sequence
     from simpact.lab import make
-    from simpact.planning.context import perceived_free_ends, perceived_roles, scene_context
-    from simpact.planning.planner import PlannerConfig, _perceive
     from simpact.offline.plan import SceneView
     from simpact.offline.strategies.rope import RopeTask
+    from simpact.planning.context import perceived_free_ends, perceived_roles, scene_context
+    from simpact.planning.planner import PlannerConfig, _perceive
     from simpact.vlm.registry import get
 
     task, rows = RopeTask(), []

@@ -20,7 +20,7 @@ from simpact.bench import print_figures, print_table, timeit
 from simpact.core.scene import SceneSpec
 from simpact.core.types import GripperState
 from simpact.sim.mujoco import MujocoSimulator
-from simpact.sim.mujoco._gl import mujoco
+from simpact.sim.mujoco.gl import mujoco
 from simpact.sim.protocol import RecordOptions
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 
 from simpact.sim.measures.particles import dough_side_ratio
-from simpact.sim.mujoco._gl import mujoco
 from simpact.sim.mujoco.flex_dough import VERTEX_RADIUS_M, add_flex_dough, flex_dough_vertices
+from simpact.sim.mujoco.gl import mujoco
 
 
 def test_flex_dough_rests_on_the_table_with_its_built_size():

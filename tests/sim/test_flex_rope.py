@@ -6,13 +6,13 @@ import numpy as np
 import pytest
 
 from simpact.errors import ConfigError
-from simpact.sim.mujoco._gl import mujoco  # sets MUJOCO_GL before mujoco's first import
 from simpact.sim.mujoco.flex_rope import (
     add_flex_rope,
     flex_rope_centerline,
     flex_rope_vertex_body,
     max_stable_young_pa,
 )
+from simpact.sim.mujoco.gl import mujoco  # sets MUJOCO_GL before mujoco's first import
 
 R = 0.005
 N = 40

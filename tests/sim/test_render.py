@@ -2,8 +2,8 @@ import numpy as np
 
 from simpact.core.scene import RigidObject, SceneSpec, Table
 from simpact.core.types import CameraIntrinsics, CameraSpec, Pose
-from simpact.sim.mujoco._gl import mujoco
 from simpact.sim.mujoco.builder import compile_scene
+from simpact.sim.mujoco.gl import mujoco
 from simpact.sim.mujoco.render import OffscreenRenderer, SceneRenderer
 
 

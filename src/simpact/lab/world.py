@@ -22,8 +22,8 @@ from simpact.core.scene import SceneSpec
 from simpact.core.types import GripperState, Pose, Waypoint
 from simpact.lab.camera import add_depth_noise
 from simpact.lab.verdict import Verdict
-from simpact.sim.mujoco._gl import mujoco
 from simpact.sim.mujoco.builder import build_spec, index_model
+from simpact.sim.mujoco.gl import mujoco
 from simpact.sim.mujoco.render import OffscreenRenderer
 from simpact.sim.trajectory import GripperTrajectory, sample_many
 

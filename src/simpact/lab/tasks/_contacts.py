@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from simpact.sim.mujoco._gl import mujoco
+from simpact.sim.mujoco.gl import mujoco
 
 GRIPPER_BODIES = ("hand", "finger_right", "finger_left")
 

@@ -23,8 +23,8 @@ from simpact.lab.tasks._common import distractors, down_quat, wp
 from simpact.lab.verdict import Verdict
 from simpact.lab.world import TaskWorld
 from simpact.sim.measures.particles import dough_side_ratio
-from simpact.sim.mujoco._gl import mujoco
 from simpact.sim.mujoco.flex_dough import VERTEX_RADIUS_M, add_flex_dough, flex_dough_vertices
+from simpact.sim.mujoco.gl import mujoco
 
 SIDE_RATIO_MAX = 1.5
 DOUGH_COLOURS = {"yellow": (0.97, 0.82, 0.15, 1.0), "pink": (0.95, 0.45, 0.65, 1.0),

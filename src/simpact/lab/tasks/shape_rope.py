@@ -26,8 +26,8 @@ from simpact.lab.verdict import Verdict
 from simpact.lab.world import TaskWorld
 from simpact.sim.gripper_geometry import JAWS
 from simpact.sim.measures.rope import U_RATIO_RANGE, rope_metrics
-from simpact.sim.mujoco._gl import mujoco
 from simpact.sim.mujoco.flex_rope import add_flex_rope, flex_rope_centerline, max_stable_young_pa
+from simpact.sim.mujoco.gl import mujoco
 
 ROPE_RADIUS_M = 0.0045
 ROPE_COLOURS = {"red": (0.85, 0.15, 0.15, 1.0), "orange": (0.95, 0.5, 0.1, 1.0), "blue": (0.15, 0.35, 0.9, 1.0),

@@ -30,7 +30,7 @@ from simpact.lab.tasks._common import distractors, down_quat, wp
 from simpact.lab.verdict import Verdict
 from simpact.lab.world import TaskWorld
 from simpact.sim.measures.particles import fraction_inside_box
-from simpact.sim.mujoco._gl import mujoco
+from simpact.sim.mujoco.gl import mujoco
 
 FLOOR_T_M = 0.003  # floor plate thickness
 WALL_T_M = 0.005

@@ -17,7 +17,7 @@ from simpact.core.types import CameraSpec
 from simpact.errors import SimulationError
 from simpact.sim import gripper_geometry as gg
 from simpact.sim.mujoco import shapes
-from simpact.sim.mujoco._gl import mujoco
+from simpact.sim.mujoco.gl import mujoco
 
 FINGER_KP = 2000.0  # N/m; with armature 0.1 kg and damping 20 N s/m the finger servo is well damped
 FINGER_DAMPING = 20.0

@@ -53,7 +53,7 @@ def add_flex_rope(
     ``edge_damping`` damps edge motion; ``young_pa`` must stay under ``max_stable_young_pa``.
     The flex is named ``f"{name}/flex"`` and vertex ``i`` is the body ``f"{name}/flex_{i}"``; read the centreline with ``flex_rope_centerline``.
     """
-    from simpact.sim.mujoco._gl import mujoco
+    from simpact.sim.mujoco.gl import mujoco
 
     P = np.asarray(points_m, float)
     if P.ndim != 2 or P.shape[1] != 3 or len(P) < 3:
@@ -113,7 +113,7 @@ def max_stable_young_pa(points_m, radius_m: float, mass_kg: float, dt_s: float, 
 
 def flex_rope_id(model, name: str) -> int:
     """Index of the flex ``name`` in a compiled ``mujoco.MjModel``."""
-    from simpact.sim.mujoco._gl import mujoco
+    from simpact.sim.mujoco.gl import mujoco
 
     i = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_FLEX, f"{name}/flex")
     if i < 0:

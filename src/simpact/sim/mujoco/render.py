@@ -13,7 +13,7 @@ import numpy as np
 
 from simpact.core.scene import SceneSpec
 from simpact.errors import RenderError
-from simpact.sim.mujoco._gl import DEBIAN_GL_PACKAGES, GL_BACKEND, mujoco
+from simpact.sim.mujoco.gl import DEBIAN_GL_PACKAGES, GL_BACKEND, mujoco
 
 _FAST_OFF = ("mjRND_SHADOW", "mjRND_REFLECTION", "mjRND_SKYBOX", "mjRND_FOG", "mjRND_HAZE")
 

@@ -11,8 +11,8 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from simpact.core.scene import SceneSpec
 from simpact.core.types import Waypoint
-from simpact.sim.mujoco._gl import mujoco
 from simpact.sim.mujoco.builder import compile_scene
+from simpact.sim.mujoco.gl import mujoco
 from simpact.sim.mujoco.render import OffscreenRenderer
 from simpact.sim.protocol import ObjectSnapshot, RecordOptions, Rollout, Snapshot
 from simpact.sim.trajectory import GripperTrajectory, sample_many
