@@ -5,6 +5,8 @@ Lengths in metres, angles in degrees where the name ends in _DEG.
 
 from __future__ import annotations
 
+from simpact.sim.gripper_geometry import JAWS
+
 # non_toppling_push (the paper: does not topple, aligned within +-2 cm of the row).
 PUSH_TOPPLE_DEG = 15.0
 PUSH_ALIGN_TOL_M = 0.02
@@ -52,5 +54,23 @@ AVOID_TILT_DEG = 12.0
 AVOID_OBSTACLE_MOVE_M = 0.008
 # Plans keep the TCP this far inside every workspace limit.
 WORKSPACE_MARGIN_M = 0.005
-# Finger geometry the plans assume: closed jaws reach this far ahead of the TCP along the push direction.
-FINGER_HALF_DEPTH_M = 0.01
+
+# The tool, from the simulated gripper's own geometry (simpact.sim.gripper_geometry, the Franka hand): the
+# planner knows its robot, not the lab. Closed jaws reach FINGER_HALF_DEPTH_M ahead of the TCP across their
+# width; the fingertips reach FINGERTIP_REACH_M beyond the TCP along the approach; a finger is FINGER_LENGTH_M long.
+FINGER_HALF_DEPTH_M = float(JAWS["fingers"].half_extents_m[0])
+FINGERTIP_REACH_M = float(JAWS["fingers"].z_center_m + JAWS["fingers"].half_extents_m[2])
+FINGER_LENGTH_M = float(2 * JAWS["fingers"].half_extents_m[2])
+# Generic clearances: fingertips this far above the table when pushing low, a moving tool this far from a face
+# it approaches.
+TABLE_CLEARANCE_M = 0.002
+FACE_CLEARANCE_M = 0.005
+# Pushing (non_toppling_push): start behind the target by half its depth along the push (room to build speed
+# without a run-up into the row), and back off the same distance before lifting.
+PUSH_STANDOFF_FRAC = 0.5
+# Pivoting: the pinch approaches along the box, tilted down by PIVOT_APPROACH_DEG (a choice: steep enough for
+# the lower fingertip to stay above the table at a 2 cm pinch height, shallow enough to hold the end face);
+# the pads' centres one pad width in from the end and a quarter of the thickness below the top; the swing is
+# tracked by a waypoint every PIVOT_ARC_STEP_DEG.
+PIVOT_APPROACH_DEG = 35.0
+PIVOT_ARC_STEP_DEG = 7.5

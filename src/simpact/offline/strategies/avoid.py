@@ -19,6 +19,7 @@ from simpact.offline.strategies.base import (
     half_extent_along,
     perp,
     sign,
+    size_in,
     tilt_deg,
 )
 
@@ -126,7 +127,7 @@ class AvoidTask(OfflineTask):
         if tgt not in objs:
             return Judgement(False, f"{tgt} is missing from the final state", 0.0)
         o = objs[tgt]
-        h = view.size(tgt)[2]
+        h = size_in(view, objs, tgt)[2]
         base = np.asarray(o["position"], float) - geo.quat_to_matrix(np.asarray(o["orientation"], float))[:, 2] * h / 2
         u, v = image_pixel(view, base)
         (u0, u1), (v0, v1) = self._region(view)

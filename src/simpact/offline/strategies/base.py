@@ -54,6 +54,13 @@ def final_objects(entry: Mapping[str, Any]) -> Mapping[str, Any]:
     return (snaps[-1] if snaps else entry.get("initial") or {}).get("objects", {})
 
 
+def size_in(view: SceneView, objs: Mapping[str, Any], name: str) -> np.ndarray:
+    """An object's size in a snapshot: the snapshot's own ``size`` where it has one (a real outcome is perceived
+    anew, with a new object frame), else the scene context's."""
+    o = objs.get(name) or {}
+    return np.asarray(o["size"], float) if "size" in o else view.size(name)
+
+
 def final_gripper(entry: Mapping[str, Any]) -> Mapping[str, Any]:
     snaps = entry["context"].get("snapshots") or []
     return (snaps[-1] if snaps else entry.get("initial") or {}).get("gripper", {})

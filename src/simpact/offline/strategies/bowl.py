@@ -14,6 +14,7 @@ from simpact.offline.strategies.base import (
     final_objects,
     released,
     sign,
+    size_in,
     tilt_deg,
 )
 
@@ -65,7 +66,8 @@ class BowlTask(OfflineTask):
         if pink not in objs or blue not in objs:
             return Judgement(False, "a bowl is missing from the final state", 0.0)
         pp, pb = np.asarray(objs[pink]["position"]), np.asarray(objs[blue]["position"])
-        rb, hb = view.size(blue)[0] / 2, view.size(blue)[2]
+        sb = size_in(view, objs, blue)
+        rb, hb = sb[0] / 2, sb[2]
         dist = float(np.linalg.norm(pp[:2] - pb[:2]))
         above = float(pp[2] - (pb[2] - hb / 2))
         tilt = tilt_deg(objs[pink]["orientation"])

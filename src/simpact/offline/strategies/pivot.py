@@ -19,6 +19,7 @@ from simpact.offline.strategies.base import (
     half_extent_along,
     perp,
     released,
+    size_in,
 )
 
 
@@ -74,9 +75,6 @@ class PivotTask(OfflineTask):
     pattern = re.compile(r"\blean\b.*\bvertical\w*\b.*\bagainst\b", re.I | re.S)
     defaults = {"lean_deg": 9.0, "arc_deg": 90.0, "tip_frac": 0.75}
     ranges = {"lean_deg": (7.0, 11.0), "arc_deg": (86.0, 96.0), "tip_frac": (0.65, 0.85)}
-    GRASP_IN_M = 0.015  # the pinch this far in from the near end, 5 mm below its top face
-    GRASP_BELOW_TOP_M = 0.005
-    APPROACH_DEG = 30.0  # the pinch approaches along the box, this far below horizontal
 
     def _objects(self, view, instruction):
         m = re.search(r"make (?:the )?(.*?) lean", instruction, re.I)
@@ -103,10 +101,11 @@ class PivotTask(OfflineTask):
         lean = math.radians(p["lean_deg"])
         gap = min(view.size(sup)[2], L) * math.tan(lean)  # the top comes to rest on the support's top edge
         shift = max(0.0, gap0 - (T + gap))
-        zg = max(T - self.GRASP_BELOW_TOP_M, 0.008)
+        zg = max(0.75 * T, gates.TABLE_CLEARANCE_M + 0.25 * T)  # the pads a quarter of the thickness below the top
+        grasp_in = 2 * gates.FINGER_HALF_DEPTH_M  # the pads' centres one pad width in from the end
         hi = view.safe_z()
         heading = math.atan2(v[1], v[0])
-        beta = math.radians(self.APPROACH_DEG)
+        beta = math.radians(gates.PIVOT_APPROACH_DEG)
         pitch0 = math.pi / 2 + beta
         approach = np.array([v[0] * math.cos(beta), v[1] * math.cos(beta), -math.sin(beta)])
 
@@ -119,30 +118,33 @@ class PivotTask(OfflineTask):
         plan = PitchPlan(base.start_p, base.start_yaw, base.start_width, base.workspace, base.description)
         plan.heading, plan.pitches = heading, []
         plan.rotate(opening_yaw(perp(v)), "fingers across the box's width").grip(0.1, "open")
-        grasp = at(self.GRASP_IN_M, zg)
-        pre = grasp - 0.06 * approach
-        plan.to([*plan.p[:2], hi]).pitch_to([*pre[:2], pre[2] + 0.12], pitch0, "above the near end, tilted along it")
+        grasp = at(grasp_in, zg)
+        pre = grasp - (gates.FINGER_LENGTH_M + gates.FACE_CLEARANCE_M) * approach  # a finger length back
+        plan.to([*plan.p[:2], hi]).pitch_to([*pre[:2], max(hi, pre[2] + 2 * gates.FINGER_LENGTH_M)], pitch0,
+                                            "above the near end, tilted along it")
         plan.pitch_to(pre, pitch0, "in line with the near end").pitch_to(grasp, pitch0, "fingers around the near end")
         plan.grip(0.0, "pinch the near end")
-        plan.pitch_to(at(self.GRASP_IN_M + shift, zg + 0.002), pitch0, "slide it towards the support")
+        plan.pitch_to(at(grasp_in + shift, zg + gates.TABLE_CLEARANCE_M), pitch0, "slide it towards the support")
         pivot = L + shift  # the far bottom edge, along v from the original near end
-        r0 = np.array([self.GRASP_IN_M + shift - pivot, zg])  # the pinch relative to the pivot in (s, z)
-        for a in np.linspace(0.0, math.radians(p["arc_deg"]), 11)[1:]:
+        r0 = np.array([grasp_in + shift - pivot, zg])  # the pinch relative to the pivot in (s, z)
+        n_arc = max(2, math.ceil(p["arc_deg"] / gates.PIVOT_ARC_STEP_DEG))
+        for a in np.linspace(0.0, math.radians(p["arc_deg"]), n_arc + 1)[1:]:
             s_ = r0[0] * math.cos(a) + r0[1] * math.sin(a)
             z_ = -r0[0] * math.sin(a) + r0[1] * math.cos(a)
             plan.pitch_to(at(pivot + s_, z_), pitch0 + a, f"swing the near end up ({math.degrees(a):.0f} deg)")
         top = plan.p.copy()
         plan.release("let the box stand on its far end")
-        plan.pitch_to(top + [0, 0, 0.04], pitch0 + math.radians(p["arc_deg"]), "lift off its top")
-        z_push = L - 0.015
+        plan.pitch_to(top + [0, 0, gates.FINGER_LENGTH_M], pitch0 + math.radians(p["arc_deg"]), "lift off its top")
+        z_push = L - 2 * gates.FINGER_HALF_DEPTH_M  # the whole jaw face on the box, just below its top
         # Past its foot's edge (atan(T / L)) the box falls onto the support instead of standing back up.
         tip = max(p["tip_frac"] * lean, math.atan(T / L) + math.radians(1.5))
         tip_s = pivot + z_push * math.tan(tip) - gates.FINGER_HALF_DEPTH_M
         plan.grip(0.0, "closed jaws as a pusher (their 2 cm side ahead)")
-        plan.pitch_to(at(pivot - 0.035, L + 0.05), math.pi, "behind the standing box's top, pointing down")
-        plan.pitch_to(at(pivot - 0.035, z_push), math.pi, "just below its top")
+        behind = pivot - T - gates.FINGER_HALF_DEPTH_M - gates.FACE_CLEARANCE_M  # jaws a clearance off its near face
+        plan.pitch_to(at(behind, L + gates.FINGER_LENGTH_M + 0.01), math.pi, "behind the standing box's top, pointing down")
+        plan.pitch_to(at(behind, z_push), math.pi, "just below its top")
         plan.pitch_to(at(tip_s, z_push), math.pi, "tip its top onto the support")
-        plan.pitch_to(at(pivot - 0.04, z_push), math.pi, "back off").z(hi, "retract").release("open")
+        plan.pitch_to(at(behind, z_push), math.pi, "back off").z(hi, "retract").release("open")
         return plan
 
     def judge(self, view, instruction, entry):
@@ -150,7 +152,7 @@ class PivotTask(OfflineTask):
         objs = final_objects(entry)
         if box not in objs:
             return Judgement(False, f"{box} is missing from the final state", 0.0)
-        size = view.size(box)
+        size = size_in(view, objs, box)
         R = geo.quat_to_matrix(np.asarray(objs[box]["orientation"], float))
         long_axis = R[:, int(np.argmax(size))]
         from_vertical = float(np.degrees(np.arccos(min(1.0, abs(long_axis[2])))))
@@ -159,7 +161,7 @@ class PivotTask(OfflineTask):
         ys = yaw_of(objs[sup]["orientation"]) if sup in objs and "orientation" in objs[sup] else view.yaw(sup)
         v = unit(ps[:2] - pb[:2])
         corners = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)]) * size / 2 @ R.T + pb
-        face = float((ps[:2] - pb[:2]) @ v) - half_extent_along(view.size(sup), ys, v)
+        face = float((ps[:2] - pb[:2]) @ v) - half_extent_along(size_in(view, objs, sup), ys, v)
         gap = max(face - float(np.max((corners[:, :2] - pb[:2]) @ v)), 0.0)
         foot = float(corners[:, 2].min())
         rel = released(entry)

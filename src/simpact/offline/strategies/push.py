@@ -49,16 +49,18 @@ class PushTask(OfflineTask):
         c, size = view.pos(target), view.size(target)
         half = 0.5 * max(size[0], size[1])
         row_x = float(np.mean([view.pos(r)[0] for r in refs]))
-        x_start = c[0] - half - gates.FINGER_HALF_DEPTH_M - 0.03
-        x_goal = row_x - half - gates.FINGER_HALF_DEPTH_M
+        standoff = gates.PUSH_STANDOFF_FRAC * 2 * half
+        x_start = c[0] - half - gates.FINGER_HALF_DEPTH_M - standoff
+        x_goal = row_x - half - gates.FINGER_HALF_DEPTH_M  # the target's centre on the row's mean x
         x_end = x_start + p["reach"] * (x_goal - x_start)
-        z_push = float(np.clip(p["z_frac"] * size[2], 0.012, size[2] - 0.01))
+        z_low = gates.FINGERTIP_REACH_M + gates.TABLE_CLEARANCE_M
+        z_push = float(np.clip(p["z_frac"] * size[2], z_low, max(size[2] - gates.FINGER_HALF_DEPTH_M, z_low)))
         hi = view.safe_z()
         plan = view.plan(f"close the fingers and push {target} forward at {z_push * 100:.1f} cm height to the row")
         plan.grip(0.0, "closed fingers make a flat pusher")
         plan.to([plan.p[0], plan.p[1], max(hi, plan.p[2])], "clear the objects").to([x_start, c[1]], "behind the target")
         plan.z(z_push, "push low so friction cannot tip it").push([x_end, c[1]], "slide it level with the row")
-        plan.push([x_end - 0.05, c[1]], "back off").z(hi, "retract")
+        plan.push([x_end - standoff, c[1]], "back off").z(hi, "retract")
         return plan
 
     def judge(self, view, instruction, entry):
@@ -88,8 +90,9 @@ class PushTask(OfflineTask):
         err = j.metrics.get("alignment_error_m", 0.0)
         target, refs = self._objects(view, instruction)
         row_x = float(np.mean([view.pos(r)[0] for r in refs]))
-        x_start = view.pos(target)[0] - 0.5 * max(view.size(target)[:2]) - gates.FINGER_HALF_DEPTH_M - 0.03
-        span = max(row_x - 0.5 * max(view.size(target)[:2]) - gates.FINGER_HALF_DEPTH_M - x_start, 0.02)
+        half = 0.5 * max(view.size(target)[:2])
+        x_start = view.pos(target)[0] - half - gates.FINGER_HALF_DEPTH_M - gates.PUSH_STANDOFF_FRAC * 2 * half
+        span = max(row_x - half - gates.FINGER_HALF_DEPTH_M - x_start, 0.02)
         p["reach"] = p["reach"] - err / span  # short (err < 0) -> push further
         return self.clip(p)
 

@@ -15,6 +15,7 @@ from simpact.offline.strategies.base import (
     OfflineTask,
     final_objects,
     perp,
+    size_in,
 )
 
 
@@ -148,7 +149,7 @@ class SweepTask(OfflineTask):
         pos = ob.get("position", view.pos(box))
         yaw = yaw_of(ob["orientation"]) if "orientation" in ob else view.yaw(box)
         K = np.asarray(objs[beans]["keypoints"], float)
-        frac = float(np.mean(_inside_footprint(K, pos, view.size(box), yaw))) if len(K) else 0.0
+        frac = float(np.mean(_inside_footprint(K, pos, size_in(view, objs, box), yaw))) if len(K) else 0.0
         ok = frac >= gates.SWEEP_MIN_FRACTION
         return Judgement(ok, f"{frac * 100:.0f} % of the bean keypoints inside the box footprint "
                          f"(needs {gates.SWEEP_MIN_FRACTION * 100:.0f} %)", 1.0 if ok else 0.95 * frac, {"fraction": frac})
