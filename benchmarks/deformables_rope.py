@@ -208,7 +208,7 @@ def lab_rope_agreement(seeds) -> dict:
     from simpact.offline.plan import SceneView
     from simpact.offline.strategies.rope import RopeTask
     from simpact.planning.context import perceived_free_ends, perceived_roles, scene_context
-    from simpact.planning.planner import PlannerConfig, _perceive
+    from simpact.planning.planner import PlannerConfig, perceive_scene
     from simpact.vlm.registry import get
 
     task, rows = RopeTask(), []
@@ -217,7 +217,7 @@ def lab_rope_agreement(seeds) -> dict:
         for kind in ("pull", "u"):
             with make("shape_rope", seed=seed) as world:
                 obs = world.observe()
-                per = _perceive(obs, get("offline"))
+                per = perceive_scene(obs, get("offline"))
                 rope = per.scene.deformables[0]
                 if kind == "u":
                     ctx = scene_context(per.scene, obs, roles=perceived_roles(per), free_ends=perceived_free_ends(per))

@@ -244,9 +244,9 @@ class Session:
             validate: Callable[[Any], None] | None = None) -> tuple[VLMReply | None, str | None, str | None]:
         """(validated reply, None, None), or (None, error, the model's last raw answer). Nothing the model returns
         raises out of here; a backend's own configuration error (e.g. the offline stand-in refusing a task) does."""
-        from simpact.vlm.policy import RetryPolicy, _policy_for, complete_validated
+        from simpact.vlm.policy import RetryPolicy, complete_validated, policy_for
 
-        base = _policy_for(self.vlm)
+        base = policy_for(self.vlm)
         policy = RetryPolicy(**{**base.model_dump(), "max_repairs": self.config.max_repairs})
         try:
             return complete_validated(self.vlm, request, validate=validate, policy=policy), None, None
@@ -395,12 +395,13 @@ class PolicyBackend:
         self.options = getattr(inner, "options", None)
 
     def complete(self, request: VLMRequest) -> VLMReply:
-        from simpact.vlm.policy import _policy_for, complete_with_retries
+        from simpact.vlm.policy import complete_with_retries, policy_for
 
-        return complete_with_retries(self.inner, request, _policy_for(self.inner))
+        return complete_with_retries(self.inner, request, policy_for(self.inner))
 
 
-def _perceive(observation: Observation, vlm: VLMBackend | None):
+def perceive_scene(observation: Observation, vlm: VLMBackend | None):
+    """``simpact.perception.perceive`` with the VLM's calls (if any) under the failure policy's retries."""
     from simpact.perception.pipeline import perceive
 
     return perceive(observation, vlm=PolicyBackend(vlm) if vlm is not None else None)
@@ -439,7 +440,7 @@ def plan(observation: Observation, vlm: VLMBackend | None = None, config: Planne
             labels = run.read_json("scene/labels.json")  # a resumed run rebuilds the very same context
     if scene is None:
         say("perceiving the scene")
-        perceived = _perceive(observation, journal if cfg.perceive_with_vlm else None)
+        perceived = perceive_scene(observation, journal if cfg.perceive_with_vlm else None)
         scene = perceived.scene
         labels = {"roles": perceived_roles(perceived), "free_ends": perceived_free_ends(perceived)}
         if run is not None:

@@ -23,7 +23,7 @@ from simpact.core.observation import Observation
 from simpact.core.scene import SceneSpec
 from simpact.errors import SimpactError
 from simpact.planning.context import Figures, scene_context
-from simpact.planning.planner import PlannerConfig, PlanResult, StepVerdict, plan
+from simpact.planning.planner import PlannerConfig, PlanResult, StepVerdict, perceive_scene, plan
 from simpact.planning.rundir import JournaledBackend, RunDir
 from simpact.vlm.protocol import VLMBackend, VLMRequest
 
@@ -118,12 +118,6 @@ def judge_real(vlm: VLMBackend, instruction: str, before: SceneSpec, before_obs:
     return None if p is None else StepVerdict(bool(p.success), str(p.reasoning), float(p.score), "judge")  # type: ignore[attr-defined]
 
 
-def _perceive(observation: Observation, vlm: VLMBackend | None):
-    from simpact.planning.planner import _perceive as perceive
-
-    return perceive(observation, vlm)
-
-
 def plan_and_execute(executor: Executor, vlm: VLMBackend, config: ReplanConfig | None = None, *,
                      run_dir: str | Path | None = None, progress: Callable[[str], None] | None = None) -> ReplanResult:
     """Observe, plan, execute, judge the real outcome, and replan from the new observation until done."""
@@ -179,7 +173,7 @@ def plan_and_execute(executor: Executor, vlm: VLMBackend, config: ReplanConfig |
                 run.save_observation(after_obs, "after")
             after_scene = run.load_scene("after/scene") if run is not None else None
             if after_scene is None:
-                perceived = _perceive(after_obs, journal if cfg.planner.perceive_with_vlm else None)
+                perceived = perceive_scene(after_obs, journal if cfg.planner.perceive_with_vlm else None)
                 after_scene = perceived.scene
                 if run is not None:
                     run.save_scene(after_scene, "after/scene", extra=perceived.summary())

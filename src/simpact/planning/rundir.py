@@ -38,7 +38,7 @@ from simpact.core.scene import SceneSpec
 from simpact.core.types import Waypoint
 from simpact.sim.context import SCREENSHOT_NAME, write_rollout_dir
 from simpact.sim.protocol import RecordOptions, Rollout
-from simpact.vlm.backends._common import redact
+from simpact.vlm.policy import redact
 from simpact.vlm.protocol import VLMReply, VLMRequest
 from simpact.vlm.schemas import schema_json
 

@@ -23,7 +23,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from simpact.actions.parse import extract_json
 from simpact.errors import ActionError, SimpactError, VLMError
-from simpact.vlm.backends._common import redact
+from simpact.vlm.backends._common import redact  # public here: run directories redact through the policy
 from simpact.vlm.protocol import VLMBackend, VLMReply, VLMRequest
 
 log = logging.getLogger("simpact.vlm")
@@ -212,7 +212,8 @@ def repair_request(request: VLMRequest, bad_text: str, error: str, attempt: int,
     return dataclasses.replace(request, text=text, context=ctx)
 
 
-def _policy_for(backend: VLMBackend) -> RetryPolicy:
+def policy_for(backend: VLMBackend) -> RetryPolicy:
+    """The default policy for ``backend``: its own ``options.max_retries`` if it has one."""
     opts = getattr(backend, "options", None)
     n = getattr(opts, "max_retries", None)
     return RetryPolicy(max_retries=n) if isinstance(n, int) else RetryPolicy()
@@ -233,7 +234,7 @@ def complete_validated(
     answer) when transport retries or repairs are exhausted; configuration errors surface as themselves.
     ``policy`` defaults to ``RetryPolicy(max_retries=backend.options.max_retries)``.
     """
-    policy = policy or _policy_for(backend)
+    policy = policy or policy_for(backend)
     name = f"{getattr(backend, 'name', type(backend).__name__)}:{getattr(backend, 'model', '')}"
     req, tokens_in, tokens_out, latency, last_text, last_error = request, 0, 0, 0.0, None, ""
     for repair in range(policy.max_repairs + 1):
