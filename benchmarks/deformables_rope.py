@@ -207,8 +207,9 @@ def lab_rope_agreement(seeds) -> dict:
     from simpact.lab import make
     from simpact.offline.plan import SceneView
     from simpact.offline.strategies.rope import RopeTask
+    from simpact.planning.config import PlannerConfig
     from simpact.planning.context import perceived_free_ends, perceived_roles, scene_context
-    from simpact.planning.planner import PlannerConfig, perceive_scene
+    from simpact.planning.session import perceive_scene
     from simpact.vlm.registry import get
 
     task, rows = RopeTask(), []

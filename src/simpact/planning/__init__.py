@@ -4,16 +4,9 @@
     result = plan(observation, vlm=backend, config=PlannerConfig(k=10, k_max=13), run_dir="runs/x")
 """
 
-from simpact.planning.planner import (
-    CEMConfig,
-    GaussianConfig,
-    PlannerConfig,
-    PlanResult,
-    PlanStep,
-    RecordSettings,
-    StepVerdict,
-    plan,
-)
+from simpact.planning.config import CEMConfig, GaussianConfig, PlannerConfig, RecordSettings
+from simpact.planning.planner import plan
+from simpact.planning.results import PlanResult, PlanStep, StepVerdict
 
 __all__ = ["CEMConfig", "GaussianConfig", "PlanResult", "PlanStep", "PlannerConfig", "RecordSettings", "StepVerdict",
            "plan"]

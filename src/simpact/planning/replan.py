@@ -22,9 +22,12 @@ from pydantic import BaseModel, ConfigDict, Field
 from simpact.core.observation import Observation
 from simpact.core.scene import SceneSpec
 from simpact.errors import SimpactError
+from simpact.planning.config import PlannerConfig
 from simpact.planning.context import Figures, scene_context
-from simpact.planning.planner import PlannerConfig, PlanResult, StepVerdict, perceive_scene, plan
+from simpact.planning.planner import plan
+from simpact.planning.results import PlanResult, StepVerdict
 from simpact.planning.rundir import JournaledBackend, RunDir
+from simpact.planning.session import perceive_scene
 from simpact.vlm.protocol import VLMBackend, VLMRequest
 
 
@@ -80,7 +83,10 @@ def _objects_snapshot(scene: SceneSpec, gripper, waypoint_index: int) -> dict[st
     ctx = scene_context(scene)
     objs = {}
     for name, o in ctx["objects"].items():
-        objs[name] = ({"position": o["position"], "orientation": o["orientation"]} if o["kind"] == "rigid" else
+        # Rigid objects keep their perceived size: perception fits each observation anew, so an object frame
+        # (and which side is "size x") is only meaningful with the size that came with it.
+        objs[name] = ({"position": o["position"], "orientation": o["orientation"], "size": o["size"]}
+                      if o["kind"] == "rigid" else
                       {k: o[k] for k in ("position", "keypoints", "bbox", "centerline") if k in o})
     return {"waypoint_index": waypoint_index,
             "gripper": {"position": [round(v, 4) for v in gripper.pose.position],

@@ -18,7 +18,8 @@ import numpy as np
 
 from simpact.actions.primitives import ActionProposal, MoveDelta
 from simpact.planning.context import Figures, proposal_json
-from simpact.planning.planner import Session, StepVerdict
+from simpact.planning.results import StepVerdict
+from simpact.planning.session import Session
 from simpact.vlm.protocol import VLMRequest
 
 Say = Callable[[str], None]

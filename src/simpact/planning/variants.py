@@ -8,8 +8,17 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 from simpact.errors import RegistryError
-from simpact.planning import stages
-from simpact.planning.planner import Session
+from simpact.planning.session import Session
+from simpact.planning.stages import (
+    cem,
+    gaussian_sampling,
+    judge_all,
+    simulate_all,
+    vlm_optimization,
+    vlm_sampling,
+    vlm_selection,
+    vlm_verification,
+)
 
 StageFn = Callable[[Session, Callable[[str], None]], object]
 
@@ -22,14 +31,14 @@ class Variant:
 
     def run(self, session: Session, say: Callable[[str], None]) -> None:
         for stage in self.stages:
-            if session.stop and stage is not stages.simulate_all:
+            if session.stop and stage is not simulate_all:
                 break
             stage(session, say)
 
 
 def _judge_initial(s: Session, say: Callable[[str], None]) -> None:
     if s.config.judge_initial:
-        stages.judge_all(s, say, [st.index for st in s.history if st.rollout is not None])
+        judge_all(s, say, [st.index for st in s.history if st.rollout is not None])
 
 
 _VARIANTS: dict[str, Variant] = {}
@@ -56,12 +65,12 @@ def _builtin(name: str, description: str, parts: Sequence[StageFn]) -> None:
 
 
 _builtin("simpact", "Algorithm 1: VLM sampling, parallel rollouts, VLM optimization with judging",
-         [stages.vlm_sampling, stages.simulate_all, _judge_initial, stages.vlm_optimization])
+         [vlm_sampling, simulate_all, _judge_initial, vlm_optimization])
 _builtin("no_sampler", "ablation: Gaussian pose-delta samples (5x K) instead of the VLM sampler, then the VLM optimizer",
-         [stages.gaussian_sampling, stages.simulate_all, _judge_initial, stages.vlm_optimization])
+         [gaussian_sampling, simulate_all, _judge_initial, vlm_optimization])
 _builtin("no_sim", "ablation (proposer-verifier): the VLM proposes and verifies its own proposals, no rollouts",
-         [stages.vlm_sampling, stages.vlm_verification])
+         [vlm_sampling, vlm_verification])
 _builtin("no_optimizer", "ablation: the VLM selects the best of the K initial rollouts",
-         [stages.vlm_sampling, stages.simulate_all, _judge_initial, stages.vlm_selection])
+         [vlm_sampling, simulate_all, _judge_initial, vlm_selection])
 _builtin("cem", "baseline (Prompting-with-the-Future): Gaussian 6-D deltas, CEM with the VLM picking group winners",
-         [stages.cem])
+         [cem])
