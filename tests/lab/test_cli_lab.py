@@ -4,11 +4,13 @@ from __future__ import annotations
 
 import json
 
+import pytest
 from click.testing import CliRunner
 
 from simpact import lab
 from simpact.cli.main import main
 from simpact.core.observation import Observation
+from simpact.errors import RegistryError
 
 
 def _json(args):
@@ -20,6 +22,15 @@ def _json(args):
 def test_lab_list_names_every_registered_task():
     """`lab list --json` lists every registered task with its instruction."""
     assert sorted(_json(["lab", "list", "--json"])["tasks"]) == lab.names()
+
+
+def test_the_seven_builtin_tasks_are_registered_from_the_explicit_list_and_names_stay_unique():
+    """lab.tasks.TASKS is what the registry holds; registering a built-in name again raises, naming it."""
+    from simpact.lab.tasks import TASKS
+
+    assert len(TASKS) == 7 and lab.names() == sorted(world.name for world in TASKS)
+    with pytest.raises(RegistryError, match="'pivoting' is already registered"):
+        lab.register("pivoting", TASKS[0])
 
 
 def test_lab_observe_writes_a_loadable_observation_directory(tmp_path):

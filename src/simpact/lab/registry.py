@@ -1,4 +1,8 @@
-"""Explicit registry of lab task worlds: ``register`` raises on duplicates, ``make`` builds a fresh world."""
+"""Explicit registry of lab task worlds: ``register`` raises on duplicates, ``make`` builds a fresh world.
+
+The built-in tasks (``simpact.lab.tasks.TASKS``) are registered once, on the registry's first use, through
+``register`` like any third-party task; so a third-party name that clashes with a built-in one fails at once.
+"""
 
 from __future__ import annotations
 
@@ -10,17 +14,23 @@ _TASKS: dict[str, Callable[..., object]] = {}
 _BUILTINS_LOADED = False
 
 
+def _load_builtins() -> None:
+    global _BUILTINS_LOADED
+    if _BUILTINS_LOADED:
+        return
+    _BUILTINS_LOADED = True  # before registering: register() calls back here
+    from simpact.lab.tasks import TASKS  # the task worlds import MuJoCo: only when a task is first asked for
+
+    for world in TASKS:
+        register(world.name, world)
+
+
 def register(name: str, factory: Callable[..., object]) -> None:
+    """Add task ``name``, built by ``factory(seed=..., **options)``; a name already taken raises."""
+    _load_builtins()
     if name in _TASKS:
         raise RegistryError(f"lab task '{name}' is already registered")
     _TASKS[name] = factory
-
-
-def _load_builtins() -> None:
-    global _BUILTINS_LOADED
-    if not _BUILTINS_LOADED:
-        _BUILTINS_LOADED = True
-        import simpact.lab.tasks  # noqa: F401  (registers the seven tasks)
 
 
 def names() -> list[str]:

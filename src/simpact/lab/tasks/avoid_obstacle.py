@@ -22,7 +22,6 @@ from simpact.core import geometry as geo
 from simpact.core.scene import GripperSpec, RigidObject, SceneSpec
 from simpact.core.types import CameraSpec, Pose, Waypoint
 from simpact.lab.camera import tripod_camera
-from simpact.lab.registry import register
 from simpact.lab.tasks._common import distractors, down_quat, wp
 from simpact.lab.verdict import Verdict
 from simpact.lab.world import TaskWorld, tilt_deg
@@ -172,6 +171,3 @@ class AvoidObstacle(TaskWorld):
         """One straight push from the bottle to the target: the bottle runs into the box."""
         start, goal, _, _ = self._layout()
         return self._push_path([start, goal])
-
-
-register("avoid_obstacle", AvoidObstacle)

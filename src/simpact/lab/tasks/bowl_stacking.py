@@ -21,7 +21,6 @@ from simpact.core import geometry as geo
 from simpact.core.scene import GripperSpec, RigidObject, SceneSpec
 from simpact.core.types import Pose, Waypoint
 from simpact.lab.camera import tripod_camera
-from simpact.lab.registry import register
 from simpact.lab.tasks._common import distractors, down_quat, wp
 from simpact.lab.tasks._contacts import held_by_gripper, speeds
 from simpact.lab.verdict import Verdict
@@ -151,6 +150,3 @@ class BowlStacking(TaskWorld):
         pink = self.object_pose("pink_bowl").p
         grasp_z = pink[2] + o.size_m[2] / 2 - GRASP_DEPTH_M
         return self._pick_and_place(pink[:2], 0.0, 0.08, grasp_z)
-
-
-register("bowl_stacking", BowlStacking)

@@ -13,7 +13,6 @@ import numpy as np
 from simpact.core.scene import GripperSpec, RigidObject, SceneSpec
 from simpact.core.types import Pose, Waypoint
 from simpact.lab.camera import tripod_camera
-from simpact.lab.registry import register
 from simpact.lab.tasks._common import distractors, down_quat, wp
 from simpact.lab.verdict import Verdict
 from simpact.lab.world import TaskWorld, tilt_deg
@@ -95,6 +94,3 @@ class NonTopplingPush(TaskWorld):
         """Push near the top: the friction torque at the base tips the carton over."""
         h = self.scene.object("white_carton").size_m[2]
         return self._push(h - 0.025)
-
-
-register("non_toppling_push", NonTopplingPush)

@@ -20,7 +20,6 @@ from simpact.core import geometry as geo
 from simpact.core.scene import GripperSpec, RigidObject, SceneSpec
 from simpact.core.types import Pose, Waypoint
 from simpact.lab.camera import tripod_camera
-from simpact.lab.registry import register
 from simpact.lab.tasks._common import distractors, down_quat, wp
 from simpact.lab.tasks._contacts import held_by_gripper, in_contact, speeds
 from simpact.lab.verdict import Verdict
@@ -190,6 +189,3 @@ class Pivoting(TaskWorld):
         return [wp(start + [0, 0, 0.15], 0.0, 1.5, jaw_yaw), wp(start, 0.0, 1.0, jaw_yaw),
                 wp(end, 0.0, 1.5, jaw_yaw), wp(end - u * 0.05, 0.0, 0.6, jaw_yaw),
                 wp(end - u * 0.05 + [0, 0, 0.15], 0.0, 0.8, jaw_yaw)]
-
-
-register("pivoting", Pivoting)

@@ -18,7 +18,6 @@ import numpy as np
 from simpact.core.scene import GripperSpec, SceneSpec
 from simpact.core.types import Pose, Waypoint
 from simpact.lab.camera import tripod_camera
-from simpact.lab.registry import register
 from simpact.lab.tasks._common import distractors, down_quat, wp
 from simpact.lab.verdict import Verdict
 from simpact.lab.world import TaskWorld
@@ -153,6 +152,3 @@ class ShapeDough(TaskWorld):
         fp = self._footprint()
         c = self.deformable_points()["play_doh"][:, :2].mean(axis=0)
         return self._squeeze(c, fp["yaw_rad"] + np.pi / 2, fp["b_m"] * 0.6) + [wp((c[0] - 0.1, c[1], 0.25), OPEN_M, 0.6)]
-
-
-register("shape_dough", ShapeDough)

@@ -20,7 +20,6 @@ import numpy as np
 from simpact.core.scene import GripperSpec, RigidObject, SceneSpec
 from simpact.core.types import Pose, Waypoint, WorkspaceLimits
 from simpact.lab.camera import tripod_camera
-from simpact.lab.registry import register
 from simpact.lab.tasks._common import distractors, down_quat, wp
 from simpact.lab.verdict import Verdict
 from simpact.lab.world import TaskWorld
@@ -236,6 +235,3 @@ class ShapeRope(TaskWorld):
         return plan + [wp((*end, GRASP_Z_M + 0.02), HOLD_WIDTH_M, 0.4, yaw),
                        wp((*p, GRASP_Z_M + 0.02), HOLD_WIDTH_M, 2.0, yaw)] + \
             self._release(p, yaw)
-
-
-register("shape_rope", ShapeRope)

@@ -25,7 +25,6 @@ import numpy as np
 from simpact.core.scene import GripperSpec, SceneSpec
 from simpact.core.types import Pose, Waypoint
 from simpact.lab.camera import tripod_camera
-from simpact.lab.registry import register
 from simpact.lab.tasks._common import distractors, down_quat, wp
 from simpact.lab.verdict import Verdict
 from simpact.lab.world import TaskWorld
@@ -281,6 +280,3 @@ class Sweeping(TaskWorld):
         stop = self._reach() - self.box_d / 2 - RAMP_LEN_M - 0.03
         return self._stroke((-self.pile_radius - 0.03, 0.0), (stop, 0.0)) + [
             wp((*(self.pile_xy - 0.1 * u), 0.3), 0.0, 0.6, self.sweep_yaw + np.pi / 2)]
-
-
-register("sweeping", Sweeping)
