@@ -67,12 +67,12 @@ def _cluster(index, lab, height, rect, base=0.0, n=200, scatter=False):
 def test_a_missing_pile_is_reported_missing_not_matched_to_an_upright_object_of_a_similar_colour():
     """After a sweep the beans hide in the box: a grey 8.5 cm block is not "coffee beans"; a low brown pile is."""
     from simpact.perception.objects import ObjectQuery
-    from simpact.perception.segment import assign, name_colour
+    from simpact.perception.segment import assign, name_colour, named_colour_distance
 
     beans = ObjectQuery(name="coffee beans", kind="deformable")
     grey_block = _cluster(0, (60.0, 2.0, -5.0), 0.085, (0.064, 0.057))
     far_colour = _cluster(1, (97.0, -21.0, 89.0), 0.02, (0.06, 0.05))  # a flat lime thing: colour far off
-    assert float(colour_distance(name_colour("coffee beans"), grey_block.lab)) < 45  # only the shape rules it out
+    assert named_colour_distance(name_colour("coffee beans"), grey_block.lab) < 45  # only the shape rules it out
     out, _ = assign([beans], [grey_block, far_colour])
     assert "coffee beans" not in out
     pile = _cluster(2, (23.0, 13.0, 21.0), 0.011, (0.057, 0.045))

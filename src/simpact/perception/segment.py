@@ -2,10 +2,11 @@
 
 The offline default, :class:`TabletopSegmenter`, needs no model: the table plane by RANSAC, the points above it
 voxelized and linked into clusters only between neighbours of similar colour (so touching objects of different
-colours separate), then each query ("pink bowl") assigned to one cluster by colour words and shape cues
-(Hungarian assignment). A plural group query ("the other cartons") then takes every unclaimed cluster of the
-same shape and size class as its ``similar_to`` object's cluster, one segment per member. Clusters no query
-claims are distractors and are left out.
+colours separate), then each query ("pink bowl") assigned to one cluster by colour words (standard CSS named
+colours, several shades per word, the nearest in Lab with lightness down-weighted) and shape cues (Hungarian
+assignment). A plural group query ("the other cartons") then takes every unclaimed cluster of the same shape and
+size class as its ``similar_to`` object's cluster, one segment per member. Clusters no query claims are
+distractors and are left out.
 
 Two details matter after the robot has acted. The robot's own gripper (palm, jaws and the wrist column above
 them, at the observation's proprioceptive pose) is filtered out before clustering, as a robot self-filter
@@ -130,13 +131,42 @@ def rgb_to_lab(rgb: np.ndarray) -> np.ndarray:
     return np.stack([116 * f[..., 1] - 16, 500 * (f[..., 0] - f[..., 1]), 200 * (f[..., 1] - f[..., 2])], -1)
 
 
-# Reference colours (sRGB 0..1) for the colour words of object names. Materials with a typical colour too.
-COLOUR_WORDS: dict[str, tuple[float, float, float]] = {
-    "white": (0.92, 0.92, 0.90), "black": (0.08, 0.08, 0.08), "grey": (0.5, 0.5, 0.5), "gray": (0.5, 0.5, 0.5),
-    "red": (0.8, 0.1, 0.1), "pink": (0.95, 0.55, 0.7), "orange": (0.95, 0.5, 0.1), "yellow": (0.95, 0.85, 0.15),
-    "green": (0.2, 0.65, 0.25), "blue": (0.15, 0.3, 0.8), "purple": (0.5, 0.2, 0.65), "violet": (0.55, 0.3, 0.8),
-    "brown": (0.55, 0.35, 0.2), "beige": (0.85, 0.78, 0.62), "cyan": (0.1, 0.75, 0.8),
-    "coffee": (0.3, 0.18, 0.1),
+# Standard named colours, sRGB 0..255 as published: the CSS Color Module Level 4 named colours (W3C, section 6.1,
+# https://www.w3.org/TR/css-color-4/#named-colors; the X11 names as the web fixed them), and one entry of the xkcd
+# colour survey (https://xkcd.com/color/rgb.txt, CC0), since CSS names no dark brown.
+STANDARD_COLOURS: dict[str, tuple[int, int, int]] = {
+    "white": (255, 255, 255), "whitesmoke": (245, 245, 245), "ghostwhite": (248, 248, 255), "snow": (255, 250, 250),
+    "ivory": (255, 255, 240), "black": (0, 0, 0), "gray": (128, 128, 128), "dimgray": (105, 105, 105),
+    "darkgray": (169, 169, 169), "silver": (192, 192, 192), "red": (255, 0, 0), "darkred": (139, 0, 0),
+    "firebrick": (178, 34, 34), "crimson": (220, 20, 60), "hotpink": (255, 105, 180), "deeppink": (255, 20, 147),
+    "palevioletred": (219, 112, 147), "orange": (255, 165, 0), "darkorange": (255, 140, 0), "coral": (255, 127, 80),
+    "yellow": (255, 255, 0), "gold": (255, 215, 0), "green": (0, 128, 0), "darkgreen": (0, 100, 0),
+    "forestgreen": (34, 139, 34), "seagreen": (46, 139, 87), "mediumseagreen": (60, 179, 113),
+    "limegreen": (50, 205, 50), "blue": (0, 0, 255), "mediumblue": (0, 0, 205), "royalblue": (65, 105, 225),
+    "dodgerblue": (30, 144, 255), "cornflowerblue": (100, 149, 237), "steelblue": (70, 130, 180),
+    "purple": (128, 0, 128), "rebeccapurple": (102, 51, 153), "mediumpurple": (147, 112, 219),
+    "darkmagenta": (139, 0, 139), "violet": (238, 130, 238), "darkviolet": (148, 0, 211),
+    "blueviolet": (138, 43, 226), "brown": (165, 42, 42), "saddlebrown": (139, 69, 19), "sienna": (160, 82, 45),
+    "chocolate": (210, 105, 30), "peru": (205, 133, 63), "beige": (245, 245, 220), "tan": (210, 180, 140),
+    "wheat": (245, 222, 179), "cyan": (0, 255, 255), "darkcyan": (0, 139, 139), "darkturquoise": (0, 206, 209),
+    "xkcd:dark brown": (52, 28, 2),
+}
+# The colour words of object names ("pink bowl"), each with the standard shades a person calls by that word: its
+# own keyword and its darker or deeper variants, so that a shaded surface finds one near it. The chromatic words
+# leave out the pale tints (L* over 70 with CIE chroma under 30, as CSS "pink" itself, L* 84 and chroma 24): a
+# grey surface in light reaches them.
+# A material with a typical colour counts as a word too ("coffee": roasted beans are dark brown).
+COLOUR_WORDS: dict[str, tuple[str, ...]] = {
+    "white": ("white", "whitesmoke", "ghostwhite", "snow", "ivory"), "black": ("black",),
+    "grey": ("gray", "dimgray", "darkgray", "silver"), "gray": ("gray", "dimgray", "darkgray", "silver"),
+    "red": ("red", "darkred", "firebrick", "crimson"), "pink": ("hotpink", "deeppink", "palevioletred"),
+    "orange": ("orange", "darkorange", "coral"), "yellow": ("yellow", "gold"),
+    "green": ("green", "darkgreen", "forestgreen", "seagreen", "mediumseagreen", "limegreen"),
+    "blue": ("blue", "mediumblue", "royalblue", "dodgerblue", "cornflowerblue", "steelblue"),
+    "purple": ("purple", "rebeccapurple", "mediumpurple", "darkmagenta"),
+    "violet": ("violet", "darkviolet", "blueviolet"),
+    "brown": ("brown", "saddlebrown", "sienna", "chocolate", "peru"), "beige": ("beige", "tan", "wheat"),
+    "cyan": ("cyan", "darkcyan", "darkturquoise"), "coffee": ("saddlebrown", "xkcd:dark brown"),
 }
 # Down-weight lightness: shading changes L much more than hue.
 _LAB_WEIGHTS = np.array([0.35, 1.0, 1.0])
@@ -147,11 +177,16 @@ def colour_distance(lab_a: np.ndarray, lab_b: np.ndarray) -> np.ndarray:
 
 
 def name_colour(name: str) -> np.ndarray | None:
-    """Lab colour named in an object name ("pink bowl"), or None."""
+    """Lab shades (S, 3) of the first colour word in an object name ("pink bowl"), or None."""
     for w in name.lower().replace("-", " ").split():
         if w in COLOUR_WORDS:
-            return rgb_to_lab(np.array(COLOUR_WORDS[w]))
+            return rgb_to_lab(np.array([STANDARD_COLOURS[s] for s in COLOUR_WORDS[w]], float) / 255.0)
     return None
+
+
+def named_colour_distance(shades_lab: np.ndarray, lab: np.ndarray) -> float:
+    """Distance of a colour (Lab, 3) to the nearest of a colour word's shades (S, 3), as :func:`colour_distance`."""
+    return float(np.min(colour_distance(np.atleast_2d(shades_lab), np.asarray(lab))))
 
 
 # --- clusters --------------------------------------------------------------------------------------------
@@ -415,7 +450,7 @@ def assign(queries: Sequence[ObjectQuery], clusters: Sequence[Cluster], absorb_c
     for i, q in enumerate(single):
         ref = name_colour(q.name)
         for j, c in enumerate(clusters):
-            col = 0.0 if ref is None else float(colour_distance(ref, c.lab)) / 40.0
+            col = 0.0 if ref is None else named_colour_distance(ref, c.lab) / 40.0
             size_bonus = -0.05 * np.log1p(len(c.points_world) / 500.0)  # prefer larger clusters on ties
             cost[i, j] = col + 0.5 * _shape_cost(q, c) + size_bonus
     far = np.zeros_like(cost, bool)
@@ -425,7 +460,7 @@ def assign(queries: Sequence[ObjectQuery], clusters: Sequence[Cluster], absorb_c
         ref = name_colour(q.name)
         if ref is None:
             continue
-        d = np.array([float(colour_distance(ref, c.lab)) for c in clusters])
+        d = np.array([named_colour_distance(ref, c.lab) for c in clusters])
         far[i] |= d > cfg.max_named_colour_distance
         if q.kind == "deformable" and not is_rope_name(q.name):
             # A pile or lump is lower than wide: an upright object of a merely similar colour is not it.
