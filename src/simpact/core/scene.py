@@ -42,13 +42,54 @@ class Table(Frozen):
     rgba: RGBA = (0.55, 0.45, 0.35, 1.0)
 
 
+class ContainerSpec(Frozen):
+    """An open-top container's measured geometry (a tray, or a dustpan: a tray open on one side, with a ramp up to
+    its floor and guide wings flaring out of the opening), in its object's body frame (z up, at the tray's
+    bounding-box centre). Lengths in metres, angles in degrees.
+
+    ``open_side`` is the body-frame axis the opening (the mouth) faces, None for a tray walled on all four sides.
+    ``floor_height_m`` is the floor's top above the object's bottom (the table). ``ramp_length_m`` is the ramp's
+    run in front of the mouth, from its foot on the table to the floor's edge. The wings start at the ends of the
+    side walls at the mouth; ``wing_angle_deg`` is their outward flare from straight out of the mouth (0: the side
+    walls continued, positive: spreading apart), ``wing_length_m`` their length from the wall's end (both the mean
+    over the ``wing_count`` wings seen). Descriptive: simulators build the body from its mesh or convex parts.
+    """
+
+    open_side: Literal["+x", "-x", "+y", "-y"] | None = None
+    wall_thickness_m: Positive
+    floor_height_m: Annotated[float, Field(ge=0)] = 0.0
+    ramp_length_m: Annotated[float, Field(ge=0)] = 0.0
+    wing_count: Annotated[int, Field(ge=0, le=2)] = 0
+    wing_length_m: Annotated[float, Field(ge=0)] = 0.0
+    wing_angle_deg: Annotated[float, Field(gt=-90, lt=90)] | None = None
+
+    @model_validator(mode="after")
+    def _check(self) -> ContainerSpec:
+        if self.open_side is None and (self.ramp_length_m > 0 or self.wing_count > 0):
+            raise ValueError("a container closed on all sides (open_side None) has no ramp and no wings")
+        if (self.wing_count > 0) != (self.wing_angle_deg is not None) or (self.wing_count == 0) != (
+                self.wing_length_m == 0):
+            raise ValueError("wing_length_m and wing_angle_deg are set exactly when wing_count > 0")
+        return self
+
+    @property
+    def open_axis_obj(self) -> tuple[float, float, float] | None:
+        """The unit vector (body frame) the opening faces, or None."""
+        if self.open_side is None:
+            return None
+        v = [0.0, 0.0, 0.0]
+        v["xy".index(self.open_side[1])] = 1.0 if self.open_side[0] == "+" else -1.0
+        return (v[0], v[1], v[2])
+
+
 class RigidObject(Frozen):
     """A rigid body.
 
     ``size_m`` means, per shape: box (x, y, z) extents; cylinder (diameter, diameter, height);
     sphere (d, d, d); bowl (outer diameter, outer diameter, height); mesh: the mesh's own extents after
-    scaling, or for a container built from ``convex_parts`` (an open box, a dustpan) its tray's extents. The body frame sits at the shape's geometric centre, z up for cylinders and
-    bowls. ``com_offset_m`` is the centre of mass in the body frame.
+    scaling, or for a container built from ``convex_parts`` (an open box, a dustpan) its tray's extents. The body
+    frame sits at the shape's geometric centre, z up for cylinders and bowls. ``com_offset_m`` is the centre of
+    mass in the body frame. ``container`` (optional) describes an open container's opening, floor, ramp and wings.
     """
 
     name: str = Field(pattern=r"^[A-Za-z0-9_\-]+$")
@@ -63,6 +104,7 @@ class RigidObject(Frozen):
     convex_parts: tuple[str, ...] = ()  # optional precomputed convex decomposition (mesh files)
     fixed: bool = False  # welded to the world (a heavy support that cannot move)
     rgba: RGBA = (0.8, 0.8, 0.8, 1.0)
+    container: ContainerSpec | None = None
 
     @model_validator(mode="after")
     def _check(self) -> RigidObject:
@@ -70,6 +112,9 @@ class RigidObject(Frozen):
             raise ValueError(f"object '{self.name}': shape 'mesh' needs mesh_file")
         if self.shape == "bowl" and 2 * self.wall_thickness_m >= min(self.size_m[0], self.size_m[2]):
             raise ValueError(f"object '{self.name}': bowl wall thickness is larger than the bowl")
+        c = self.container
+        if c is not None and (2 * c.wall_thickness_m >= min(self.size_m[:2]) or c.floor_height_m >= self.size_m[2]):
+            raise ValueError(f"object '{self.name}': container walls or floor are larger than the object")
         return self
 
 
