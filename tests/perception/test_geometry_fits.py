@@ -195,7 +195,8 @@ def _dustpan_points(yaw_rad: float, centre_xy, size=(0.12, 0.15, 0.035), wing_h=
 @pytest.mark.parametrize("yaw_deg", [0.0, 40.0, 130.0, -100.0])
 def test_container_fit_finds_a_dustpans_tray_open_side_ramp_and_wings(yaw_deg):
     """The tray of a yawed dustpan comes out within 5 % in size and 1 cm in place, +x toward the back wall, with a
-    ramp and both wings in front of the open side."""
+    ramp and both wings (25 degrees, 8 cm) in front of the open side and its 5 mm walls measured within 1.5 mm (the
+    points' 1 mm noise widens the wall tops' band)."""
     from simpact.perception.reconstruct import fit_container
 
     P = _dustpan_points(np.radians(yaw_deg), (0.5, 0.1))
@@ -204,6 +205,10 @@ def test_container_fit_finds_a_dustpans_tray_open_side_ramp_and_wings(yaw_deg):
     np.testing.assert_allclose(cf.T_world_obj[:2, 3], [0.5, 0.1], atol=0.01)
     assert cf.open_side and cf.wings == 2
     np.testing.assert_allclose(cf.ramp_length_m, 0.03, atol=0.005)
+    np.testing.assert_allclose(cf.wall_m, 0.005, atol=0.0015)
+    np.testing.assert_allclose(cf.wing_angle_deg, 25.0, atol=2.0)
+    np.testing.assert_allclose(cf.wing_length_m, 0.08, atol=0.008)
+    assert cf.spec().open_side == "-x" and cf.spec().wing_count == 2
     x_axis = cf.T_world_obj[:3, 0]
     np.testing.assert_allclose(x_axis[:2], [np.cos(np.radians(yaw_deg)), np.sin(np.radians(yaw_deg))], atol=0.03)
     assert len(cf.parts) == 7 and all(p.is_convex for p in cf.parts)
@@ -220,4 +225,5 @@ def test_container_fit_of_a_closed_box_has_four_walls_and_no_ramp():
     P = np.vstack([floor, np.repeat(rim, 50, axis=0) + rng.normal(0, 0.001, (len(rim) * 50, 3))])
     cf = fit_container(P, 0.0)
     assert not cf.open_side and len(cf.parts) == 5 and cf.ramp_length_m == 0.0
+    assert cf.spec().open_side is None and cf.spec().wing_count == 0
     np.testing.assert_allclose(np.sort(cf.size_m[:2]), [0.1, 0.12], rtol=0.05)

@@ -18,6 +18,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from simpact.core import geometry as geo
+from simpact.core.scene import ContainerSpec
 from simpact.perception.segment import Plane, min_area_rectangle
 
 
@@ -196,7 +197,8 @@ class ContainerFit:
 
     ``T_world_obj`` sits at the tray's bounding-box centre with +x from the open side (if any) to the back wall;
     ``size_m`` is the tray's (depth along x, width along y, wall height). ``parts`` are convex trimesh boxes in the
-    object frame: floor, walls, then ramp and wings.
+    object frame: floor, walls, then ramp and wings. The wings' angle is their outward flare from straight out of
+    the mouth (-x), degrees; length and angle are the means over the ``wings`` fitted, None / 0 without wings.
     """
 
     T_world_obj: np.ndarray  # (4, 4)
@@ -206,16 +208,59 @@ class ContainerFit:
     ramp_length_m: float
     wings: int
     parts: tuple
+    wall_m: float = 0.0  # the walls' thickness, measured from their tops (or the prior when they show too little)
+    wing_length_m: float = 0.0
+    wing_angle_deg: float | None = None
+
+    def spec(self) -> ContainerSpec:
+        """The scene's description of this container (its frame is ``T_world_obj``'s: the opening faces -x)."""
+        return ContainerSpec(open_side="-x" if self.open_side else None, wall_thickness_m=self.wall_m,
+                             floor_height_m=self.floor_m, ramp_length_m=self.ramp_length_m, wing_count=self.wings,
+                             wing_length_m=self.wing_length_m, wing_angle_deg=self.wing_angle_deg)
 
 
-def fit_container(points_world: np.ndarray, table_z_m: float, wall_m: float = 0.005, high_frac: float = 0.85,
+def wall_thickness(L: np.ndarray, z: np.ndarray, half: np.ndarray, h: float, walls, prior_m: float,
+                   min_points: int = 20) -> float:
+    """Thickness of thin walls from their tops seen from above: points in the tray frame ``L`` (N, 2) with heights
+    ``z`` (N,), the tray's half extents, wall height ``h``, and the walls as (axis, sign) of their outward normals.
+
+    Along each wall the tops form a band as wide as the wall; for a uniform band (p90 - p10) / 0.8 is its width,
+    whatever the band's offset from the fitted outline (the inner deciles: depth noise widens the band's tails).
+    The median over walls showing ``min_points`` top points, else ``prior_m``.
+    """
+    top = z > h - 0.004
+    widths = []
+    for ax, sgn in walls:
+        inward = half[ax] - sgn * L[:, ax]
+        band = top & (np.abs(L[:, 1 - ax]) < half[1 - ax] - 0.01) & (inward > -0.005) & (inward < 0.02)
+        if band.sum() >= min_points:
+            p10, p90 = np.percentile(inward[band], [10, 90])
+            widths.append((p90 - p10) / 0.8)
+    return float(np.clip(np.median(widths), 0.001, 0.02)) if widths else prior_m
+
+
+def _line_fit(Q: np.ndarray, iterations: int = 3, band_m: float = 0.003) -> np.ndarray:
+    """Unit direction (2,) of the points (N, 2) along a thin strip: PCA, twice refit on the points within ``band_m``
+    (or the closer half) of the line, so that stray points at the strip's root do not tilt it."""
+    keep = np.ones(len(Q), bool)
+    u = np.array([1.0, 0.0])
+    for _ in range(iterations):
+        c = Q[keep].mean(0)
+        u = np.linalg.eigh(np.cov((Q[keep] - c).T))[1][:, -1]
+        r = np.abs((Q - c) @ np.array([-u[1], u[0]]))
+        keep = r < max(band_m, float(np.median(r)))
+    return u
+
+
+def fit_container(points_world: np.ndarray, table_z_m: float, wall_prior_m: float = 0.004, high_frac: float = 0.85,
                   ) -> ContainerFit:
     """An open-top container (a box, or a dustpan: a tray open on one side with a ramp and flared wings) from the
     points of its mask (N, 3), world metres.
 
     The tray is the minimum-area rectangle of the points above ``high_frac`` of the top height (wall tops; a
     dustpan's wings are lower, about half the wall height). A side is open when mask points lie beyond it: a
-    ramp (low points) and wings (raised points) are then fitted from those points.
+    ramp (low points) and wings (raised points, each a line fit) are then fitted from those points. The wall
+    thickness is measured from the wall tops (:func:`wall_thickness`; ``wall_prior_m`` when they show too little).
     """
     P = np.asarray(points_world, float)
     z = P[:, 2] - table_z_m
@@ -245,20 +290,24 @@ def fit_container(points_world: np.ndarray, table_z_m: float, wall_m: float = 0.
         half = np.abs(np.array([[np.cos(turn), -np.sin(turn)], [np.sin(turn), np.cos(turn)]]) @ half)
     sx, sy = 2 * half
     h = float(np.median(z[z > top - 0.004]))  # the wall tops; the 99.5th percentile rides on the depth noise
+    walls = [(0, 1.0), (1, 1.0), (1, -1.0)] + ([] if open_side else [(0, -1.0)])
+    wall_m = wall_thickness(L, z, half, h, walls, wall_prior_m)
     inside = (np.abs(L[:, 0]) < half[0] - 1.5 * wall_m) & (np.abs(L[:, 1]) < half[1] - 1.5 * wall_m) & (z < 0.5 * h)
-    floor = float(np.clip(np.median(z[inside]) if inside.sum() > 20 else 0.003, 0.002, 0.25 * h))
+    # An unseen floor is taken as thick as the walls.
+    floor = float(np.clip(np.median(z[inside]) if inside.sum() > 20 else wall_m, 0.002, 0.25 * h))
     parts = [_box_part((sx, sy, floor), (0, 0, -h / 2 + floor / 2)),
              _box_part((sx - 2 * wall_m * (not open_side), wall_m, h), (0, half[1] - wall_m / 2, 0)),
              _box_part((sx - 2 * wall_m * (not open_side), wall_m, h), (0, -half[1] + wall_m / 2, 0)),
              _box_part((wall_m, sy, h), (half[0] - wall_m / 2, 0, 0))]
-    ramp_len, wings = 0.0, 0
+    ramp_len, wing_lengths, wing_angles = 0.0, [], []
     if not open_side:
         parts.append(_box_part((wall_m, sy, h), (-half[0] + wall_m / 2, 0, 0)))
     else:
         out = -L[:, 0] - half[0]  # distance in front of the mouth
         mouth = (out > 0.002) & (out < 0.1)
         low = mouth & (np.abs(L[:, 1]) < half[1] - wall_m) & (z < floor + 0.006)
-        ramp_len = float(np.clip(np.percentile(out[low], 95) if low.sum() > 10 else 0.03, 0.01, 0.06))
+        # A ramp too low to be seen is taken at a 1:8 slope up to the floor.
+        ramp_len = float(np.clip(np.percentile(out[low], 95) if low.sum() > 10 else 8 * floor, 0.01, 0.06))
         t = 0.002
         slope = float(np.arctan2(floor, ramp_len))
         # A thin plate whose top runs from the table at the ramp's foot to the floor's top at the mouth.
@@ -269,20 +318,23 @@ def fit_container(points_world: np.ndarray, table_z_m: float, wall_m: float = 0.
             raised = mouth & (s * L[:, 1] > 0) & (z > 0.25 * h) & (z < high_frac * h)
             if raised.sum() < 15:
                 continue
-            Q = np.column_stack([-half[0] - out[raised], L[raised, 1]])
-            far = Q[np.argmax(out[raised])] if raised.sum() else None
-            root = np.array([-half[0], s * (half[1] - wall_m / 2)])
-            v = far - root
-            length = float(np.linalg.norm(v))
+            Q = L[raised]
+            u = _line_fit(Q)
+            u = -u if u[0] > 0 else u  # pointing out of the mouth
+            root = np.array([-half[0], s * (half[1] - wall_m / 2)])  # the side wall's end at the mouth
+            length = float(np.percentile((Q - root) @ u, 99))
             if length < 0.02:
                 continue
             wh = float(np.percentile(z[raised], 95))
-            mid = (root + far) / 2
+            mid = root + u * length / 2
             parts.append(_box_part((length, wall_m, wh), (mid[0], mid[1], -h / 2 + wh / 2),
-                                   yaw_rad=float(np.arctan2(v[1], v[0]))))
-            wings += 1
+                                   yaw_rad=float(np.arctan2(u[1], u[0]))))
+            wing_lengths.append(length)
+            wing_angles.append(float(np.degrees(np.arctan2(s * u[1], -u[0]))))  # outward flare from -x
     T = geo.make_transform(geo.rpy_to_matrix(0.0, 0.0, yaw), np.array([c[0], c[1], table_z_m + h / 2]))
-    return ContainerFit(T, np.array([sx, sy, h]), open_side, floor, ramp_len, wings, tuple(parts))
+    return ContainerFit(T, np.array([sx, sy, h]), open_side, floor, ramp_len, len(wing_lengths), tuple(parts),
+                        wall_m=wall_m, wing_length_m=float(np.mean(wing_lengths)) if wing_lengths else 0.0,
+                        wing_angle_deg=float(np.mean(wing_angles)) if wing_angles else None)
 
 
 # --- the reconstruction result ------------------------------------------------------------------------------
@@ -299,6 +351,7 @@ class RigidFit:
     convex_parts: tuple = ()
     alpha: float = 1.0
     note: str = ""
+    container: ContainerFit | None = None  # for an open container (shape hint "open_box")
 
 
 class Reconstructor(Protocol):
@@ -363,7 +416,7 @@ class PrimitiveReconstructor:
                     else "open top")
             return RigidFit("mesh", cf.size_m, cf.T_world_obj, box, float("nan"),
                             mesh=trimesh.util.concatenate(list(cf.parts)), convex_parts=cf.parts,
-                            note=f"container (tray size; {what})")
+                            note=f"container (tray size; {what})", container=cf)
         if self.icp and shape in ("box", "cylinder", "sphere"):
             model = _surface_samples(shape, size)
             # Observed points into the model frame: T_model_obs = inv(T) first, refined.
