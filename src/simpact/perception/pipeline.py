@@ -26,7 +26,7 @@ from simpact.perception.objects import ObjectQuery, ObjectsAnswer
 from simpact.perception.particles import fill_to_table, rope_centreline
 from simpact.perception.physics import Clamp, fallback_answer, physical_parameters
 from simpact.perception.reconstruct import PrimitiveReconstructor, Reconstructor, RigidFit
-from simpact.perception.segment import Segmenter, SegmenterConfig, TabletopSegmenter, is_rope_name
+from simpact.perception.segment import Plane, Segmenter, SegmenterConfig, TabletopSegmenter, is_rope_name
 from simpact.vlm.protocol import VLMBackend, VLMRequest
 
 
@@ -130,6 +130,19 @@ def object_points(observation: Observation, mask: np.ndarray, median_px: int) ->
     Pc = np.column_stack([(u - K.cx) * z[ok] / K.fx, (v - K.cy) * z[ok] / K.fy, z[ok]])
     T = observation.camera.T
     return Pc @ T[:3, :3].T + T[:3, 3]
+
+
+def container_points(observation: Observation, mask: np.ndarray, plane: Plane, split_m: float,
+                     median_px: int) -> np.ndarray:
+    """World points (N, 3) of an open container's mask, its table-level part (at most ``split_m`` above the table
+    plane: a floor, a ramp) median-filtered apart from the rest (walls, wings), so that a wall top's median does not
+    take in the floor beside it."""
+    P = observation.points_world().reshape(-1, 3)
+    ok = np.isfinite(P[:, 2])
+    low = np.zeros(len(P), bool)
+    low[ok] = plane.height(P[ok]) <= split_m
+    low = mask & low.reshape(mask.shape)
+    return np.vstack([object_points(observation, mask & ~low, median_px), object_points(observation, low, median_px)])
 
 
 def identify_objects(observation: Observation, vlm: VLMBackend | None) -> tuple[ObjectsAnswer, str]:
@@ -275,8 +288,12 @@ def perceive(observation: Observation, vlm: VLMBackend | None = None, config: Pe
     t_rec = t_part = t_phys = 0.0
     items.sort(key=lambda it: it[0].kind != "rigid")  # rigid first: a rope's holder shapes its fixed end
     for q, seg, name in items:
-        pts = object_points(observation, seg.mask, cfg.depth_median_px) if cfg.depth_median_px >= 2 else \
-            P_all[seg.mask.ravel()]
+        if cfg.depth_median_px >= 2 and q.shape == "open_box":  # floor and ramp filtered apart from the walls
+            pts = container_points(observation, seg.mask, plane, cfg.segmenter.above_table_m, cfg.depth_median_px)
+        elif cfg.depth_median_px >= 2:
+            pts = object_points(observation, seg.mask, cfg.depth_median_px)
+        else:
+            pts = P_all[seg.mask.ravel()]
         pts = pts[np.isfinite(pts[:, 2])]
         masks[name] = seg.mask
         t = time.perf_counter()
@@ -307,6 +324,7 @@ def perceive(observation: Observation, vlm: VLMBackend | None = None, config: Pe
                 convex_parts=part_files, fixed=(q.role == "support" and (q.shape == "open_box" or q.name == "clamp")),
                 rgba=(*rgb, 1.0),
                 wall_thickness_m=min(0.006, 0.2 * float(min(fit.size_m[0], fit.size_m[2]))),
+                container=fit.container.spec() if fit.container is not None else None,
             ))
             diags.append(ObjectDiagnostics(
                 name, q.name, q.kind, q.role, fit.shape, len(pts), int(seg.mask.sum()), seg.score,

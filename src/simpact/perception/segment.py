@@ -189,6 +189,17 @@ def named_colour_distance(shades_lab: np.ndarray, lab: np.ndarray) -> float:
     return float(np.min(colour_distance(np.atleast_2d(shades_lab), np.asarray(lab))))
 
 
+MIN_HUE_CHROMA = 15.0  # below this CIE chroma a colour is greyish and its hue means nothing
+
+
+def hue_difference_deg(lab_a: np.ndarray, lab_b: np.ndarray) -> np.ndarray:
+    """Absolute difference (0..180) of the a*b* hue angles of Lab colours (..., 3): shading changes lightness and
+    chroma, much less the hue."""
+    a, b = np.asarray(lab_a, float), np.asarray(lab_b, float)
+    d = np.degrees(np.arctan2(a[..., 2], a[..., 1]) - np.arctan2(b[..., 2], b[..., 1]))
+    return np.abs((d + 180.0) % 360.0 - 180.0)
+
+
 # --- clusters --------------------------------------------------------------------------------------------
 @dataclass(frozen=True, eq=False)
 class Cluster:
@@ -271,6 +282,9 @@ class SegmenterConfig(BaseModel):
     # None: off (a gripper above a dark pile otherwise joins it as "beans").
     self_filter_margin_m: float | None = Field(0.01, ge=0)
     absorb_colour: float = Field(20.0, gt=0)  # deformables also take unclaimed clusters this close in colour
+    # An open container's parts too low to clear above_table_m (a tray's floor, a dustpan's ramp) join its mask:
+    # table-level pixels of its hue (within this many degrees) within its footprint's rectangle + 1 cm.
+    container_low_hue_deg: float | None = Field(15.0, gt=0)  # None: off
     # A plural group's member matches its reference's cluster within these ratios of height and footprint.
     group_height_ratio: float = Field(1.45, gt=1)
     group_width_ratio: float = Field(1.6, gt=1)
@@ -496,11 +510,10 @@ def assign(queries: Sequence[ObjectQuery], clusters: Sequence[Cluster], absorb_c
         first = clusters[out[q.name][0]]
         tree = cKDTree(first.points_world[:, :2])
 
-        def same_hue(lab_a, lab_b, tol_deg: float = 15.0) -> bool:
-            if min(np.hypot(*lab_a[1:]), np.hypot(*lab_b[1:])) < 15.0:  # greyish: hue undefined
+        def same_hue(lab_a, lab_b) -> bool:
+            if min(np.hypot(*lab_a[1:]), np.hypot(*lab_b[1:])) < MIN_HUE_CHROMA:  # greyish: hue undefined
                 return colour_distance(lab_a, lab_b) < absorb_colour
-            d = np.degrees(np.arctan2(lab_a[2], lab_a[1]) - np.arctan2(lab_b[2], lab_b[1]))
-            return abs((d + 180.0) % 360.0 - 180.0) < tol_deg
+            return bool(hue_difference_deg(lab_a, lab_b) < 15.0)
 
         extra = tuple(c.index for c in clusters
                       if c.index not in claimed and same_hue(first.lab, c.lab)
@@ -519,6 +532,35 @@ def assign(queries: Sequence[ObjectQuery], clusters: Sequence[Cluster], absorb_c
         out[q.name] += extra
         claimed.update(extra)
     return out, costs
+
+
+def container_low_pixels(obs: Observation, plane: Plane, container: Sequence[Cluster], cfg: SegmenterConfig,
+                         margin_m: float = 0.01) -> np.ndarray:
+    """Flat pixel indices of an open container's parts at table level: its floor and a ramp, thinner than the
+    ``above_table_m`` that keeps depth noise out of the clusters, found by colour instead of height.
+
+    The pixels lie within ``plane_threshold_m`` below to ``above_table_m`` above the table, inside the
+    minimum-area rectangle of the container's clusters (its walls, wings) grown by ``margin_m``, and share its hue
+    (within ``container_low_hue_deg``; the table's own colour differs). A greyish container has no usable hue and
+    gets none.
+    """
+    pts = np.vstack([c.points_world for c in container])
+    lab_ref = np.median(np.vstack([c.lab for c in container]), axis=0)
+    if cfg.container_low_hue_deg is None or np.hypot(*lab_ref[1:]) < MIN_HUE_CHROMA:
+        return np.zeros(0, np.int64)
+    centre, (a, b), theta, _ = min_area_rectangle(pts[:, :2])
+    P = obs.points_world().reshape(-1, 3)
+    idx = np.flatnonzero(np.isfinite(P[:, 2]))
+    c, s = np.cos(theta), np.sin(theta)
+    local = (P[idx, :2] - centre) @ np.array([[c, -s], [s, c]])  # into the rectangle's frame
+    near = np.all(np.abs(local) <= np.array([a, b]) / 2 + margin_m, axis=1)
+    idx = idx[near]
+    h = plane.height(P[idx])
+    idx = idx[(h > -cfg.plane_threshold_m) & (h <= cfg.above_table_m)]
+    lab = rgb_to_lab(obs.rgb.reshape(-1, 3)[idx].astype(float))
+    same = (np.hypot(lab[:, 1], lab[:, 2]) >= MIN_HUE_CHROMA) & (
+        hue_difference_deg(lab, lab_ref) < cfg.container_low_hue_deg)
+    return idx[same]
 
 
 class TabletopSegmenter:
@@ -547,6 +589,9 @@ class TabletopSegmenter:
             mask = np.zeros(H * W, bool)
             for j in amap[q.name]:
                 mask[ts.clusters[j].pixel_index] = True
+            if q.shape == "open_box":
+                mask[container_low_pixels(observation, ts.plane, [ts.clusters[j] for j in amap[q.name]],
+                                          self.config)] = True
             segs.append(Segment(q.name, mask.reshape(H, W), score))
         return tuple(segs)
 

@@ -17,8 +17,8 @@ import numpy as np
 from simpact.actions.primitives import ActionProposal
 from simpact.core import geometry as geo
 from simpact.core.observation import Observation
-from simpact.core.scene import DeformableObject, SceneSpec
-from simpact.core.types import GripperState
+from simpact.core.scene import ContainerSpec, DeformableObject, SceneSpec
+from simpact.core.types import GripperState, Pose
 from simpact.sim.context import rollout_context
 from simpact.sim.protocol import Rollout, Snapshot, voxel_downsample
 
@@ -55,11 +55,27 @@ def _deformable_context(d: DeformableObject, free_end: int | None) -> dict[str, 
     return out
 
 
+def _container_context(c: ContainerSpec, pose: Pose) -> dict[str, Any]:
+    """An open container's geometry (metres, degrees; frames as ``ContainerSpec``), with the way its opening faces
+    as a world-frame unit direction in xy (``mouth_direction``; None for a tray walled on all sides)."""
+    out: dict[str, Any] = {
+        "open_side": c.open_side, "wall_thickness": round(c.wall_thickness_m, 4),
+        "floor_height": round(c.floor_height_m, 4), "ramp_length": round(c.ramp_length_m, 4),
+        "wing_count": c.wing_count, "wing_length": round(c.wing_length_m, 4),
+        "wing_angle_deg": None if c.wing_angle_deg is None else round(c.wing_angle_deg, 2), "mouth_direction": None,
+    }
+    if c.open_axis_obj is not None:
+        d = (geo.quat_to_matrix(pose.q) @ np.asarray(c.open_axis_obj))[:2]
+        out["mouth_direction"] = _r(d / max(float(np.linalg.norm(d)), 1e-9))
+    return out
+
+
 def scene_context(scene: SceneSpec, observation: Observation | None = None, *,
                   roles: Mapping[str, str] | None = None, free_ends: Mapping[str, int] | None = None) -> dict[str, Any]:
     """The "scene" context: gripper (from the observation's proprioception, else the scene's start), workspace,
     table height, every object and the camera (``T_world_cam``, OpenCV axes; an addition to the binding format);
-    ``roles`` maps object names to target/support/obstacle/reference."""
+    ``roles`` maps object names to target/support/obstacle/reference. An open container also gets ``container``
+    (its opening, walls, floor, ramp and wings; an addition to the binding format)."""
     g = observation.gripper if observation is not None else GripperState(pose=scene.gripper.start,
                                                                          width_m=scene.gripper.start_width_m)
     objects: dict[str, Any] = {}
@@ -68,6 +84,8 @@ def scene_context(scene: SceneSpec, observation: Observation | None = None, *,
             "kind": "rigid", "shape": o.shape, "position": _r(o.pose.position), "orientation": _r(o.pose.quat_wxyz),
             "yaw": round(float(geo.quat_to_rpy(o.pose.q)[2]), 4), "size": _r(o.size_m),
         }
+        if o.container is not None:
+            objects[o.name]["container"] = _container_context(o.container, o.pose)
     for d in scene.deformables:
         objects[d.name] = _deformable_context(d, (free_ends or {}).get(d.name))
     ws = observation.workspace if observation is not None else scene.workspace
