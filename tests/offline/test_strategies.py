@@ -317,16 +317,39 @@ def _sweep_tcp_path(objs):
     return np.array([w.pose.position for w in action_to_waypoints(seq, start, workspace=WorkspaceLimits(**WS))])
 
 
+DUSTPAN = {"open_side": "-x", "wall_thickness": 0.006, "floor_height": 0.004, "ramp_length": 0.035,
+           "wing_count": 2, "wing_length": 0.07, "wing_angle_deg": 30.0, "mouth_direction": [-1.0, 0.0]}
+
+
+def _dustpan(**over):
+    return {**TASKS["sweeping"][1]["purple_box"], "container": {**DUSTPAN, **over}}
+
+
 def test_sweep_strokes_stay_inside_the_box_walls_past_the_mouth():
-    """Every low TCP point inside the box footprint keeps the 8 cm paddle 3 mm clear of the 5 mm side walls."""
-    objs = {"coffee_beans": cloud([0.4, -0.04], [0.03, 0.03], z=0.006), "purple_box": TASKS["sweeping"][1]["purple_box"]}
-    P = _sweep_tcp_path(objs)  # the box (14 x 14 cm at (0.55, -0.05)) lies along +x from the pile
+    """Every low TCP point inside the box footprint keeps the 8 cm paddle 3 mm clear of the perceived 6 mm walls."""
+    objs = {"coffee_beans": cloud([0.4, -0.04], [0.03, 0.03], z=0.006), "purple_box": _dustpan()}
+    P = _sweep_tcp_path(objs)  # the box (14 x 14 cm at (0.55, -0.05)) opens towards the pile (-x)
     local = P[:, :2] - np.array([0.55, -0.05])
     low_inside = (P[:, 2] < 0.03) & (np.abs(local[:, 0]) < 0.07) & (np.abs(local[:, 1]) < 0.07)
     assert low_inside.sum() >= 3  # the centre stroke and both flanks end deep in the box
-    assert np.abs(local[low_inside, 1]).max() <= 0.07 - 0.005 - 0.04 - 0.003 + 2e-4  # actions carry 0.1 mm
+    assert np.abs(local[low_inside, 1]).max() <= 0.07 - 0.006 - 0.04 - 0.003 + 2e-4  # actions carry 0.1 mm
     flank = np.abs(local[P[:, 2] < 0.03, 1]).max()
     assert flank + 0.04 > 0.07 + 0.02  # before the mouth the paddle's end reaches 2 cm past the walls (the funnel)
+
+
+def test_sweep_strokes_follow_the_perceived_container_not_fixed_dimensions():
+    """Wider wings widen the flank strokes; a longer ramp starts the strokes' climb farther out; a box with no
+    container geometry gets straight flanks. The stand-in measures, it does not know the lab's dustpan."""
+    beans = cloud([0.4, -0.04], [0.03, 0.03], z=0.006)
+
+    def widest(box):
+        P = _sweep_tcp_path({"coffee_beans": beans, "purple_box": box})
+        return float(np.abs(P[P[:, 2] < 0.03, 1] + 0.05).max())
+
+    assert widest(_dustpan(wing_angle_deg=40.0)) > widest(_dustpan(wing_angle_deg=20.0)) + 0.005
+    assert widest(_dustpan(wing_length=0.1)) > widest(_dustpan(wing_length=0.05))
+    plain = dict(TASKS["sweeping"][1]["purple_box"])
+    assert widest(plain) < widest(_dustpan())
 
 
 def test_a_replan_after_a_partial_sweep_goes_for_the_beans_left_outside():

@@ -31,21 +31,17 @@ DOUGH_FIRST_CLOSE = 0.72
 DOUGH_SECOND_CLOSE = 0.95
 # sweeping: the fraction of bean keypoints inside the box footprint ("all beans in the box").
 SWEEP_MIN_FRACTION = 1.0
-# Sweep strokes: TCP height (the closed paddle 3 mm above the table: beans are 5-6 mm thick; measured on lab
-# seeds 0-9, 1.5-3.5 mm above the table keeps 96-98 % of the beans in on average, 1 mm or 4 mm under 90 %),
-# the paddle's half width, and the rise onto the box floor at its mouth.
-SWEEP_Z_M = 0.013
-SWEEP_PADDLE_HALF_M = 0.04
-SWEEP_FLOOR_STEP_M = 0.003
-# The box's side walls (thickness), the paddle's clearance from them, the entry ramp's length assumed in front
-# of the mouth, and the funnel the flank strokes follow into the mouth's corners: it starts this far in front
-# of the mouth and flares out at this angle (a dustpan's wings; without wings the strokes just gather the
-# beans that spilled past the paddle's ends).
-SWEEP_WALL_M = 0.005
+# Sweep strokes: the closed paddle SWEEP_PADDLE_CLEARANCE_M above the table (beans are 5-6 mm thick; measured on
+# lab dev seeds 0-9, 1.5-3.5 mm keeps 96-98 % of the beans in on average, 1 mm or 4 mm under 90 %), so the TCP is
+# that plus the paddle's reach below it (the tool's geometry); the paddle's half width is the tool's too. The
+# container (walls, floor step at the mouth, ramp, wings) is what perception measured (scene context
+# "container"); the flank strokes start SWEEP_FUNNEL_LEAD_M beyond the wings' far ends and keep
+# SWEEP_WALL_CLEAR_M from the side walls.
+SWEEP_PADDLE_CLEARANCE_M = 0.003
+SWEEP_Z_M = round(JAWS["paddle"].z_center_m + JAWS["paddle"].half_extents_m[2] + SWEEP_PADDLE_CLEARANCE_M, 6)
+SWEEP_PADDLE_HALF_M = float(JAWS["paddle"].half_extents_m[0])
 SWEEP_WALL_CLEAR_M = 0.003
-SWEEP_RAMP_M = 0.03
-SWEEP_FUNNEL_M = 0.09
-SWEEP_FUNNEL_DEG = 25.0
+SWEEP_FUNNEL_LEAD_M = 0.02
 # avoid_obstacle: the bottle's base projects into the image's bottom-right quadrant (inset from the centre
 # lines and the border) with a margin, no contact with the obstacle, which stays put, and upright.
 AVOID_INSET_PX = 40.0

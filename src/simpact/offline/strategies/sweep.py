@@ -20,6 +20,16 @@ from simpact.offline.strategies.base import (
 
 
 # ---- sweeping ---------------------------------------------------------------------------------------------------
+def container(view, name: str) -> dict:
+    """The perceived container geometry of object ``name`` from the scene context (empty for a plain box), with
+    lengths keyed ``*_m`` (the context states metres once, for the whole scene)."""
+    c = dict(view.objects[name].get("container") or {})
+    for k in ("wall_thickness", "floor_height", "ramp_length", "wing_length"):
+        if k in c and f"{k}_m" not in c:
+            c[f"{k}_m"] = c.pop(k)
+    return c
+
+
 def _inside_footprint(points, centre, size, yaw, margin=0.0) -> np.ndarray:
     d = np.asarray(points, float)[:, :2] - np.asarray(centre, float)[:2]
     c, s = math.cos(yaw), math.sin(yaw)
@@ -70,14 +80,16 @@ class SweepTask(OfflineTask):
 
     @staticmethod
     def _box_frame(view, box, toward_xy):
-        """(centre xy, u, q, half length along u, half width along q): u is the box axis that points most nearly
-        along ``toward_xy`` (from the beans to the box: into the open side, to the back wall), q across it."""
+        """(centre xy, u, q, half length along u, half width along q): u points into the box through its mouth
+        (the perceived container's open side; for a box without one, the box axis most nearly along
+        ``toward_xy``, from the beans to the box), q across it."""
         cb = view.pos(box)[:2]
         sx, sy = view.size(box)[:2]
         a = view.yaw(box)
         axes = [(np.array([math.cos(a), math.sin(a)]), 0.5 * sx, 0.5 * sy),
                 (np.array([-math.sin(a), math.cos(a)]), 0.5 * sy, 0.5 * sx)]
-        d = unit(toward_xy)
+        mouth = container(view, box).get("mouth_direction")
+        d = -unit(np.asarray(mouth, float)[:2]) if mouth is not None else unit(toward_xy)
         u, half_len, half_w = max(axes, key=lambda ax: abs(float(ax[0] @ d)))
         u = u if u @ d >= 0 else -u
         return cb, u, perp(u), half_len, half_w
@@ -91,16 +103,21 @@ class SweepTask(OfflineTask):
         cb, u, q, half_len, half_w = self._box_frame(view, box, cb0 - K[:, :2].mean(0))
         along = (K[:, :2] - cb) @ u  # < 0: in front of the box
         lat = (K[:, :2] - cb) @ q
-        W = gates.SWEEP_WALL_M
+        # The container as perception measured it: walls, the floor's step at the mouth, the ramp, the wings.
+        c = container(view, box)
+        W = float(c.get("wall_thickness_m", 0.0))
+        ramp = float(c.get("ramp_length_m", 0.0))
+        wing_deg = float(c.get("wing_angle_deg") or 0.0)
+        funnel = float(c.get("wing_length_m", 0.0)) * math.cos(math.radians(wing_deg)) + gates.SWEEP_FUNNEL_LEAD_M
         half = gates.SWEEP_PADDLE_HALF_M + gates.SWEEP_WALL_CLEAR_M  # paddle half width plus clearance
         lat_max = max(half_w - W - half, 0.0)
         spread = min(p["spread"], 1.0)  # wider runs the paddle into the funnel's wings
-        hi, z, up = view.safe_z(), p["z"], gates.SWEEP_FLOOR_STEP_M
-        foot_a = -half_len - gates.SWEEP_RAMP_M - gates.FINGER_HALF_DEPTH_M  # the paddle's face at the ramp's foot
+        hi, z, up = view.safe_z(), p["z"], float(c.get("floor_height_m", 0.0))
+        foot_a = -half_len - ramp - gates.FINGER_HALF_DEPTH_M  # the paddle's face at the ramp's foot
         lip_a = -half_len - 0.004  # on the floor just inside the mouth
         deep_a = p["reach"] * (half_len - W - 0.025)
-        tip_a = -half_len - gates.SWEEP_FUNNEL_M
-        tan_f = math.tan(math.radians(gates.SWEEP_FUNNEL_DEG))
+        tip_a = -half_len - funnel
+        tan_f = math.tan(math.radians(wing_deg))
 
         def inner(a):  # the funnel's inner line (box frame lateral), 0 at or past the mouth
             return half_w - W + max(-half_len - a, 0.0) * tan_f
