@@ -1,6 +1,7 @@
 """`simpact demo` success over lab seeds (default: the evaluation seeds 100-109) for the given tasks.
 
-Usage: python benchmarks/demo_success.py [--vlm offline] [--seeds 100-109] TASK [TASK ...]
+Usage: python benchmarks/demo_success.py [--vlm offline] [--seeds 100-109] [--move X,Y,Z[,YAW_DEG]] TASK [TASK ...]
+``--move`` runs every demo in a moved world frame (simpact.worlds.moved): the frame test.
 Prints one row per run, then one JSON object (successes per task, mean seconds) as the last line.
 """
 
@@ -13,7 +14,7 @@ import time
 
 
 def main() -> dict:
-    from simpact.lab import make
+    from simpact.lab.registry import make_world
     from simpact.planning.replan import ReplanConfig, demo_summary, plan_and_execute
     from simpact.vlm.registry import get
 
@@ -21,6 +22,7 @@ def main() -> dict:
     ap.add_argument("tasks", nargs="+")
     ap.add_argument("--vlm", default="offline")
     ap.add_argument("--seeds", default="100-109")
+    ap.add_argument("--move", default=None, help="x,y,z[,yaw_deg]: plan and execute in a moved world frame")
     a = ap.parse_args()
     lo, hi = (int(v) for v in a.seeds.split("-"))
     out: dict = {}
@@ -29,7 +31,7 @@ def main() -> dict:
         wins, secs = 0, []
         for seed in range(lo, hi + 1):
             t = time.perf_counter()
-            with tempfile.TemporaryDirectory() as d, make(task, seed=seed) as world:
+            with tempfile.TemporaryDirectory() as d, make_world(task, seed=seed, move=a.move) as world:
                 try:
                     s = demo_summary(plan_and_execute(world, get(a.vlm), ReplanConfig(), run_dir=d))
                 except Exception as exc:  # noqa: BLE001 - a failed run is a row, not the end of the benchmark
@@ -38,7 +40,8 @@ def main() -> dict:
             wins += bool(s["success"])
             print(f"{task:20s} {seed:4d} {str(s['success']):>7s} {s['attempts']:8d} {s['vlm_calls']:5d} "
                   f"{s['rollouts']:8d} {secs[-1]:7.1f} {s.get('error', '')}", flush=True)
-        out[task] = {"successes": wins, "runs": hi - lo + 1, "mean_seconds": round(sum(secs) / len(secs), 2)}
+        out[task] = {"successes": wins, "runs": hi - lo + 1, "mean_seconds": round(sum(secs) / len(secs), 2),
+                     "move": a.move}
     return out
 
 

@@ -1,7 +1,8 @@
 """The house: imports flow one way between simpact's packages, and no module imports itself round a circle.
 
 The layers, lowest first (a package may import only from lower layers; packages of one layer are independent):
-errors <- core (with _optional) <- actions <- sim <- vlm <- {offline, perception, lab} <- planning <- bench <- cli.
+errors <- core (with _optional) <- actions <- sim <- {vlm, worlds} <- {offline, perception, lab} <- planning <- bench
+<- cli.
 Function-level imports count as much as top-level ones: a lazy import is still an arrow.
 """
 
@@ -18,7 +19,7 @@ LAYERS: dict[str, int] = {
     "_optional": 0, "core": 0,
     "actions": 1,
     "sim": 2,
-    "vlm": 3,
+    "vlm": 3, "worlds": 3,
     "offline": 4, "perception": 4, "lab": 4,
     "planning": 5,
     "bench": 6,

@@ -80,9 +80,10 @@ def test_randomization_is_seeded_and_deterministic(task):
 
 
 def test_observation_carries_only_camera_robot_and_instruction_fields():
-    """An Observation holds rgb, depth, camera, instruction, gripper and workspace, nothing of the ground truth."""
+    """An Observation holds rgb, depth, camera, instruction, gripper, workspace and the robot base pose, nothing
+    of the ground truth."""
     assert {f.name for f in dataclasses.fields(Observation)} == {
-        "rgb", "depth_m", "camera", "instruction", "gripper", "workspace"}
+        "rgb", "depth_m", "camera", "instruction", "gripper", "workspace", "robot_base"}
     with lab.make(TASKS[0], 0) as w:
         obs = w.observe()
     assert set(vars(obs)) == {"rgb", "depth_m", "camera", "instruction", "gripper", "workspace"}

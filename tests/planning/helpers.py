@@ -23,7 +23,7 @@ def carton_scene() -> SceneSpec:
 
 
 def observation_of(scene: SceneSpec, instruction: str = INSTRUCTION) -> Observation:
-    """A calibrated frame of ``scene``: the simulator's own render from the scene camera, flat 1 m depth."""
+    """A calibrated frame of ``scene``: the simulator's own RGB-D render from the scene camera."""
     from simpact.sim.mujoco import MujocoSimulator
     from simpact.sim.protocol import RecordOptions
 
@@ -32,7 +32,8 @@ def observation_of(scene: SceneSpec, instruction: str = INSTRUCTION) -> Observat
     with MujocoSimulator(scene) as sim:
         sim.set_state(sim.initial_state())
         rgb = sim.screenshot(RecordOptions(width=K.width, height=K.height, camera=cam.name))
-    return Observation(rgb=rgb, depth_m=np.ones((K.height, K.width), np.float32), camera=cam,
+        depth = sim.renderer(K.width, K.height).depth(sim.data, cam.name)
+    return Observation(rgb=rgb, depth_m=depth, camera=cam,
                        instruction=instruction,
                        gripper=GripperState(pose=scene.gripper.start, width_m=scene.gripper.start_width_m),
                        workspace=scene.workspace)

@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import math
 
+import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
@@ -36,7 +37,10 @@ def test_the_planner_stops_at_the_first_judged_success(scene, observation):
     assert isinstance(r, PlanResult) and r.success
     assert be.counts == {"sample": 2, "optimize": 1, "judge": 1}
     assert len(r.history) == 5 and r.chosen_index == 4 and r.history[4].stage == "optimize"
-    assert r.rollout is r.history[4].rollout and r.waypoints == r.history[4].waypoints
+    assert r.rollout is r.history[4].rollout and r.waypoints_table == r.history[4].waypoints
+    # The world frame is the table frame up to the measured plane (a rendered, noise-free depth: micrometres).
+    np.testing.assert_allclose([w.pose.position for w in r.waypoints], [w.pose.position for w in r.waypoints_table],
+                               atol=1e-4)
     assert r.vlm_calls == 4 and r.rollouts == 5
 
 

@@ -1,5 +1,5 @@
-"""``simpact demo TASK --seed N --out RUN_DIR``: the whole loop on a lab world (observe, perceive, plan, execute,
-judge, replan if needed)."""
+"""``simpact demo [TASK] [--world NAME:TASK] --seed N --out RUN_DIR``: the whole loop on a world (observe,
+perceive, plan, execute, judge, replan if needed); the lab is the default world."""
 
 from __future__ import annotations
 
@@ -10,25 +10,42 @@ from simpact.cli._planning import Progress, make_backend, make_config, planner_o
 
 
 @click.command()
-@click.argument("task")
-@click.option("--seed", type=int, default=100, show_default=True, help="Lab seed (0-99 development, others evaluation).")
+@click.argument("task", required=False)
+@click.option("--world", "world_spec", default=None,
+              help="World NAME:TASK (e.g. lab:pivoting, example:push); default: the lab, with TASK.")
+@click.option("--move", default=None, metavar="X,Y,Z[,YAW_DEG]",
+              help="Show the world in a moved world frame (metres, degrees): the frame test.")
+@click.option("--seed", type=int, default=100, show_default=True, help="Seed (lab: 0-99 development, others evaluation).")
 @click.option("--out", "out_dir", type=click.Path(), required=True, help="Run directory.")
 @click.option("--attempts", "max_attempts", type=int, default=3, show_default=True, help="Planning attempts at most.")
 @vlm_options
 @planner_options
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
 @handle_errors
-def demo(task, seed, out_dir, max_attempts, vlm_spec, base_url, variant, k, k_max, workers, as_json):
-    """Run the full loop on the lab world TASK and print whether it succeeded."""
-    from simpact.lab import make
+def demo(task, world_spec, move, seed, out_dir, max_attempts, vlm_spec, base_url, variant, k, k_max, workers,
+         as_json):
+    """Run the full loop on a world's TASK and print whether it succeeded."""
+    from simpact.errors import ConfigError
     from simpact.planning.replan import ReplanConfig, demo_summary, plan_and_execute
     from simpact.planning.rundir import RunDir
+    from simpact.worlds import registry
+    from simpact.worlds.moved import MovedFrame, parse_move
 
+    if (task is None) == (world_spec is None):
+        raise ConfigError("name the task once: `simpact demo TASK` (a lab task) or `simpact demo --world NAME:TASK`")
+    spec = world_spec or task
     config = ReplanConfig(max_attempts=max_attempts, planner=make_config(variant, k, k_max, workers))
     backend = make_backend(vlm_spec, base_url)
-    with make(task, seed=seed) as world, Progress(not as_json) as say:
-        result = plan_and_execute(world, backend, config, run_dir=out_dir, progress=say)
-    summary = {"task": task, "seed": seed, **demo_summary(result), "run_dir": out_dir}
+    world = registry.make(spec, seed=seed)
+    if move:
+        world = MovedFrame(world, parse_move(move))
+    try:
+        with Progress(not as_json) as say:
+            result = plan_and_execute(world, backend, config, run_dir=out_dir, progress=say)
+    finally:
+        world.close()
+    name, task = registry.parse_spec(spec)
+    summary = {"world": name, "task": task, "seed": seed, "move": move, **demo_summary(result), "run_dir": out_dir}
     RunDir(out_dir).write_json("demo.json", summary)
     human = (f"{task} seed {seed}: {'SUCCESS' if summary['success'] else 'failure'} after {summary['attempts']} "
              f"attempt(s); {summary['vlm_calls']} VLM calls, {summary['rollouts']} rollouts, "

@@ -27,17 +27,23 @@ def list_(as_json):
     emit({"tasks": tasks}, as_json, "\n".join(f"{n}: {i}" for n, i in tasks.items()))
 
 
+_MOVE = click.option("--move", default=None, metavar="X,Y,Z[,YAW_DEG]",
+                     help="See the world in a moved world frame (metres, degrees): camera, gripper, base, workspace "
+                          "and waypoints all move with it.")
+
+
 @lab.command()
 @click.argument("task")
 @click.option("--seed", type=int, default=0, show_default=True)
 @click.option("--out", "out_dir", type=click.Path(), required=True, help="Observation directory to write.")
+@_MOVE
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
 @handle_errors
-def observe(task, seed, out_dir, as_json):
+def observe(task, seed, out_dir, move, as_json):
     """Write TASK's observation (rgb.png, depth.npy, camera.json, instruction.txt, robot.json) to --out."""
-    from simpact import lab as lab_
+    from simpact.lab.registry import make_world
 
-    with lab_.make(task, seed) as w:
+    with make_world(task, seed, move=move) as w:
         obs = w.observe()
         obs.save(out_dir)
     emit({"task": task, "seed": seed, "out": str(out_dir), "instruction": obs.instruction}, as_json,
@@ -66,14 +72,15 @@ def _report(task, seed, ex, as_json, out_dir, extra=None):
               help="Plan file: action format or {\"waypoints\": [...]}.")
 @click.option("--proposal", default=0, show_default=True, help="Which proposal of the plan file to run.")
 @click.option("--out", "out_dir", type=click.Path(), default=None, help="Write the final observation here.")
+@_MOVE
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
 @handle_errors
-def execute(task, seed, plan_path, proposal, out_dir, as_json):
-    """Execute PLAN in TASK's ground-truth world and judge the result."""
-    from simpact import lab as lab_
+def execute(task, seed, plan_path, proposal, out_dir, move, as_json):
+    """Execute PLAN (in the world frame, moved with --move) in TASK's ground-truth world and judge the result."""
     from simpact.actions.plan_file import load_plan, plan_waypoints
+    from simpact.lab.registry import make_world
 
-    with lab_.make(task, seed) as w:
+    with make_world(task, seed, move=move) as w:
         obs = w.observe()
         waypoints = plan_waypoints(load_plan(plan_path, proposal), obs.gripper, obs.workspace)
         ex = _run(w, waypoints, out_dir)

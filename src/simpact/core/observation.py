@@ -7,7 +7,10 @@ This is the input of the whole system, from the lab or from a real camera. On di
     depth.npy          float32 metres, H x W (or depth.png: 16-bit millimetres); 0 or NaN = missing
     camera.json        {"intrinsics": {fx, fy, cx, cy, width, height}, "T_world_cam": 4x4, "name": ...}
     instruction.txt    the language instruction
-    robot.json         {"gripper": {"pose": {...}, "width_m": ...}, "workspace": {...}}
+    robot.json         {"gripper": {"pose": {...}, "width_m": ...}, "workspace": {...}, "base_pose": {...}}
+
+``base_pose`` (optional) is the robot base in the world frame; its x axis is the robot's forward, the direction
+"forward", "left" and "right" in instructions refer to. Without it the world frame's +x is taken as forward.
 """
 
 from __future__ import annotations
@@ -20,7 +23,7 @@ import numpy as np
 from PIL import Image
 from pydantic import ValidationError
 
-from simpact.core.types import CameraIntrinsics, CameraSpec, GripperState, WorkspaceLimits
+from simpact.core.types import CameraIntrinsics, CameraSpec, GripperState, Pose, WorkspaceLimits
 from simpact.errors import ObservationError
 
 # A depth image whose valid median exceeds this is almost surely millimetres passed as metres.
@@ -67,6 +70,7 @@ class Observation:
     instruction: str
     gripper: GripperState
     workspace: WorkspaceLimits = field(default_factory=WorkspaceLimits)
+    robot_base: Pose | None = None  # the robot base in the world frame (x = forward); None: world +x is forward
 
     def __post_init__(self) -> None:
         rgb, depth = self.rgb, self.depth_m
@@ -131,6 +135,8 @@ class Observation:
         (d / "camera.json").write_text(self.camera.model_dump_json(indent=1))
         (d / "instruction.txt").write_text(self.instruction.strip() + "\n")
         robot = {"gripper": self.gripper.model_dump(mode="json"), "workspace": self.workspace.model_dump(mode="json")}
+        if self.robot_base is not None:
+            robot["base_pose"] = self.robot_base.model_dump(mode="json")
         (d / "robot.json").write_text(json.dumps(robot, indent=1))
         return d
 
@@ -160,6 +166,7 @@ class Observation:
             robot = json.loads((d / "robot.json").read_text())
             gripper = GripperState.model_validate(robot["gripper"])
             workspace = WorkspaceLimits.model_validate(robot.get("workspace", {}))
+            base = Pose.model_validate(robot["base_pose"]) if robot.get("base_pose") is not None else None
         except (ValidationError, KeyError, json.JSONDecodeError) as exc:
             raise ObservationError(f"{d}: invalid camera.json or robot.json: {exc}") from exc
         return cls(
@@ -169,4 +176,5 @@ class Observation:
             instruction=(d / "instruction.txt").read_text().strip(),
             gripper=gripper,
             workspace=workspace,
+            robot_base=base,
         )

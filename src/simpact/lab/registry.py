@@ -44,3 +44,17 @@ def make(name: str, seed: int = 0, **options):
     if name not in _TASKS:
         raise RegistryError(f"unknown lab task '{name}'; valid tasks: {', '.join(sorted(_TASKS))}")
     return _TASKS[name](seed=seed, **options)
+
+
+def make_world(task: str, seed: int = 0, move: str | None = None, **options):
+    """The lab as a world kind (``--world lab:TASK``, entry point ``simpact.worlds: lab``): task ``task`` at
+    ``seed``, optionally seen in a moved world frame (``move="x,y,z[,yaw_deg]"``, see ``simpact.worlds.moved``)."""
+    world = make(task, seed, **options)
+    if move:
+        from simpact.worlds.moved import MovedFrame, parse_move
+
+        return MovedFrame(world, parse_move(move))
+    return world
+
+
+make_world.tasks = names  # type: ignore[attr-defined]

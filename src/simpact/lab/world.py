@@ -11,7 +11,7 @@ from __future__ import annotations
 import time
 from abc import ABC, abstractmethod
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import ClassVar
 
 import numpy as np
@@ -21,11 +21,11 @@ from simpact.core.observation import Observation
 from simpact.core.scene import SceneSpec
 from simpact.core.types import GripperState, Pose, Waypoint
 from simpact.lab.camera import add_depth_noise
-from simpact.lab.verdict import Verdict
 from simpact.sim.mujoco.builder import build_spec, index_model
 from simpact.sim.mujoco.gl import mujoco
 from simpact.sim.mujoco.render import OffscreenRenderer
 from simpact.sim.trajectory import GripperTrajectory, sample_many
+from simpact.worlds.protocol import Execution, Verdict
 
 
 @dataclass(frozen=True)
@@ -36,20 +36,6 @@ class TrackingGains:
     zeta: float = 0.75  # < 1: a little overshoot
     max_speed_m_s: float = 0.6
     orientation_rate: float = 25.0  # 1/s, first-order lag of the orientation
-
-
-@dataclass(frozen=True, eq=False)
-class Execution:
-    observation: Observation
-    verdict: Verdict
-    seconds: float
-    sim_time_s: float
-    contacts: dict[str, bool] = field(default_factory=dict)
-    failure: str | None = None
-
-    def to_json(self) -> dict:
-        return {**self.verdict.to_json(), "seconds": round(self.seconds, 3), "sim_time_s": round(self.sim_time_s, 3),
-                "contacts": self.contacts, "failure": self.failure}
 
 
 class TaskWorld(ABC):
@@ -166,7 +152,7 @@ class TaskWorld(ABC):
         rgb, depth = self._render()
         depth = add_depth_noise(depth, self._noise_rng)
         return Observation(rgb=rgb, depth_m=depth, camera=self.camera, instruction=self.instruction,
-                           gripper=self.gripper_state(), workspace=self.scene.workspace)
+                           gripper=self.gripper_state(), workspace=self.scene.workspace, robot_base=Pose())
 
     # --- acting ------------------------------------------------------------------------------------------
     def execute(self, waypoints: Sequence[Waypoint]) -> Execution:

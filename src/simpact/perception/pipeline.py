@@ -18,10 +18,12 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 from scipy.spatial import cKDTree
 
 from simpact.core import geometry as geo
+from simpact.core.frames import TableFrame
 from simpact.core.observation import Observation
 from simpact.core.scene import DeformableObject, GripperSpec, RigidObject, SceneSpec, Table
 from simpact.core.types import GRIPPER_MAX_WIDTH_M, Pose
 from simpact.errors import PerceptionError, VLMError
+from simpact.perception.frame import check_frame, estimate_table_frame
 from simpact.perception.objects import ObjectQuery, ObjectsAnswer
 from simpact.perception.particles import fill_to_table, rope_centreline
 from simpact.perception.physics import Clamp, fallback_answer, physical_parameters
@@ -79,6 +81,8 @@ class PerceivedScene:
     fits: dict[str, RigidFit] = field(default_factory=dict)
     rope_free_end: dict[str, tuple[float, float, float]] = field(default_factory=dict)
     rgb: np.ndarray | None = None
+    frame: TableFrame = field(default_factory=TableFrame.identity)  # the scene's frame in the observation's world
+    observation: Observation | None = None  # the observation as perceived, in the scene's (table) frame
 
     def summary(self) -> dict:
         return {
@@ -89,6 +93,7 @@ class PerceivedScene:
             "table_offset_m": round(self.table_offset_m, 5),
             "rope_free_end_m": {k: [round(x, 4) for x in v] for k, v in self.rope_free_end.items()},
             "warnings": list(self.warnings),
+            "frame": self.frame.to_json(),
         }
 
 
@@ -232,11 +237,19 @@ def _extend_under_holder(X: np.ndarray, spacing_m: float, holders: list[RigidObj
 
 
 def perceive(observation: Observation, vlm: VLMBackend | None = None, config: PerceptionConfig | None = None,
-             segmenter: Segmenter | None = None, reconstructor: Reconstructor | None = None) -> PerceivedScene:
-    """Build the simulation scene from one observation (see the module docstring)."""
+             segmenter: Segmenter | None = None, reconstructor: Reconstructor | None = None,
+             frame: TableFrame | None = None) -> PerceivedScene:
+    """Build the simulation scene from one observation (see the module docstring).
+
+    The scene is in the planning (table) frame: ``frame`` (measured from the depth when not given; the planner
+    passes the identity for an observation it has already moved into that frame). ``PerceivedScene.frame`` and
+    ``observation`` say which frame and how the observation looked in it."""
     cfg = config or PerceptionConfig()
     timings: dict[str, float] = {}
     warnings: list[str] = []
+    frame = frame if frame is not None else estimate_table_frame(observation)
+    observation = frame.observation_to_table(observation)
+    check_frame(observation, frame)
     t0 = time.perf_counter()
     answer, q1_source = identify_objects(observation, vlm)
     queries = tuple(answer.objects)
@@ -373,7 +386,8 @@ def perceive(observation: Observation, vlm: VLMBackend | None = None, config: Pe
     if q1_source != "offline":
         warnings.append(f"Q1 source: {q1_source}")
     return PerceivedScene(scene, tuple(diags), tuple(clamps), timings, tuple(float(v) for v in plane.normal), dz,
-                          tuple(warnings), queries, masks, meshes, parts, fits, free_ends, observation.rgb)
+                          tuple(warnings), queries, masks, meshes, parts, fits, free_ends, observation.rgb, frame,
+                          observation)
 
 
 def mesh_cache_root() -> Path:

@@ -1,4 +1,4 @@
-"""The structured request context (docs: /work/briefs/context_format.md) and the images that go with it.
+"""The structured request context (docs/vlm.md, "The scene context") and the images that go with it.
 
 ``scene_context`` describes the perceived scene as the VLM sees it (gripper, workspace, each object's pose and
 bounding-box size, deformables' keypoints); ``rollout_entry`` wraps the paper's rollout context of one proposal

@@ -13,8 +13,11 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from simpact.core.frames import TableFrame
 from simpact.core.observation import Observation
 from simpact.core.scene import SceneSpec
+from simpact.errors import SimpactError
+from simpact.perception.frame import check_frame, estimate_table_frame
 from simpact.planning.config import PlannerConfig
 from simpact.planning.context import perceived_free_ends, perceived_roles, proposal_json
 from simpact.planning.results import PlanResult
@@ -26,12 +29,17 @@ from simpact.vlm.protocol import VLMBackend
 
 def plan(observation: Observation, vlm: VLMBackend | None = None, config: PlannerConfig | None = None, *,
          scene: SceneSpec | None = None, run_dir: str | Path | None = None,
-         progress: Callable[[str], None] | None = None, perceived: Any = None) -> PlanResult:
+         progress: Callable[[str], None] | None = None, perceived: Any = None,
+         frame: TableFrame | None = None) -> PlanResult:
     """Plan one action sequence for ``observation`` (Algorithm 1 or the configured variant).
 
-    ``vlm`` defaults to ``simpact.vlm.default_backend()`` (the offline stand-in). ``scene`` skips perception;
-    ``perceived`` (a ``PerceivedScene``) does too and also gives the object roles for the context. With ``run_dir`` everything is
-    written there as it goes, and a run interrupted there resumes without repeating finished calls or rollouts.
+    ``observation`` may be in any z-up world frame: the table frame is measured from its depth (or given as
+    ``frame``, e.g. the first attempt's on a replan), the observation is moved into it, planned there, and the
+    chosen waypoints come back in the world frame (``PlanResult.waypoints``). ``vlm`` defaults to
+    ``simpact.vlm.default_backend()`` (the offline stand-in). ``scene`` (in the table frame) skips perception;
+    ``perceived`` (a ``PerceivedScene``) does too and also gives the object roles for the context. With
+    ``run_dir`` everything is written there as it goes, and a run interrupted there resumes without repeating
+    finished calls or rollouts.
     """
     cfg = config or PlannerConfig()
     variant = get_variant(cfg.variant)
@@ -50,7 +58,16 @@ def plan(observation: Observation, vlm: VLMBackend | None = None, config: Planne
     if perceived is not None:
         labels = {"roles": perceived_roles(perceived), "free_ends": perceived_free_ends(perceived)}
     if run is not None:
-        run.save_observation(observation)
+        run.save_observation(observation)  # as given, in the world frame
+        if frame is None and (saved := run.read_json("frame.json")) is not None:
+            frame = TableFrame.from_json(saved)
+    if frame is None:
+        frame = estimate_table_frame(observation)
+    if run is not None and not (run.root / "frame.json").exists():
+        run.write_json("frame.json", frame.to_json())
+    world_observation, observation = observation, frame.observation_to_table(observation)
+    check_frame(observation, frame)
+    if run is not None:
         if scene is None and (scene := run.load_scene()) is not None:
             labels = run.read_json("scene/labels.json")  # a resumed run rebuilds the very same context
     if scene is None:
@@ -86,19 +103,26 @@ def plan(observation: Observation, vlm: VLMBackend | None = None, config: Planne
     tokens = {"input": journal.stats.input_tokens, "output": journal.stats.output_tokens,
               "by_role": dict(journal.stats.tokens_by_role or {})}
     success = bool(step is not None and step.verdict is not None and step.verdict.success)
+    waypoints_table = step.waypoints if step else ()
+    waypoints = frame.waypoints_to_world(waypoints_table)
+    for w in waypoints:  # the planning box lies inside the world's; a waypoint outside it is a bug, never sent
+        if (why := world_observation.workspace.violation(w.pose.position)) is not None:
+            raise SimpactError(f"a planned waypoint maps outside the world's workspace ({why}); nothing was sent")
     result = PlanResult(
         variant=cfg.variant, instruction=observation.instruction, success=success,
-        proposal=step.proposal if step else None, waypoints=step.waypoints if step else (),
+        proposal=step.proposal if step else None, waypoints=waypoints,
         rollout=step.rollout if step else None, verdict=step.verdict if step else None, chosen_index=index,
         history=tuple(session.history), scene=scene, seconds=seconds, tokens=tokens,
         vlm_calls=journal.stats.calls + journal.stats.resumed, rollouts=session.runner.count + session.runner.resumed,
         resumed_calls=journal.stats.resumed, resumed_rollouts=session.runner.resumed, reason=reason,
-        run_dir=str(run.root) if run is not None else None, context=session.context,
+        run_dir=str(run.root) if run is not None else None, context=session.context, frame=frame,
+        waypoints_table=waypoints_table,
     )
     if run is not None:
         run.write_json("plan.json", {"proposal": proposal_json(result.proposal) if result.proposal else None,
                                      "waypoints": [w.to_context() for w in result.waypoints],
-                                     "chosen_index": index, "reason": reason})
+                                     "waypoints_table": [w.to_context() for w in waypoints_table],
+                                     "frame": frame.to_json(), "chosen_index": index, "reason": reason})
         run.write_json("result.json", {**result.to_json(), "errors": session.errors[:200],
                                        "config": cfg.model_dump(mode="json")})
         run.write_json("timings.json", result.summary()["seconds"])

@@ -15,13 +15,14 @@ import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Any
 
 from pydantic import BaseModel, ConfigDict, Field
 
 from simpact.core.observation import Observation
 from simpact.core.scene import SceneSpec
 from simpact.errors import SimpactError
+from simpact.perception.frame import estimate_table_frame
 from simpact.planning.config import PlannerConfig
 from simpact.planning.context import Figures, scene_context
 from simpact.planning.planner import plan
@@ -29,15 +30,7 @@ from simpact.planning.results import PlanResult, StepVerdict
 from simpact.planning.rundir import JournaledBackend, RunDir
 from simpact.planning.session import perceive_scene
 from simpact.vlm.protocol import VLMBackend, VLMRequest
-
-
-class Executor(Protocol):
-    """What replanning acts on: a lab world or a real robot driver."""
-
-    def observe(self) -> Observation: ...
-
-    def execute(self, waypoints) -> Any:  # returns .observation (optionally .verdict, and .failure on a fault)
-        ...
+from simpact.worlds.protocol import World
 
 
 class ReplanConfig(BaseModel):
@@ -124,9 +117,13 @@ def judge_real(vlm: VLMBackend, instruction: str, before: SceneSpec, before_obs:
     return None if p is None else StepVerdict(bool(p.success), str(p.reasoning), float(p.score), "judge")  # type: ignore[attr-defined]
 
 
-def plan_and_execute(executor: Executor, vlm: VLMBackend, config: ReplanConfig | None = None, *,
+def plan_and_execute(executor: World, vlm: VLMBackend, config: ReplanConfig | None = None, *,
                      run_dir: str | Path | None = None, progress: Callable[[str], None] | None = None) -> ReplanResult:
-    """Observe, plan, execute, judge the real outcome, and replan from the new observation until done."""
+    """Observe, plan, execute, judge the real outcome, and replan from the new observation until done.
+
+    ``executor`` is any :class:`~simpact.worlds.World`. The table frame is measured once, from the first
+    observation, and every later observation is planned and judged in it: the table does not move between
+    attempts, so objects keep their coordinates. Waypoints reach the world in its own frame."""
     cfg = config or ReplanConfig()
     say = progress or (lambda m: None)
     root = Path(run_dir) if run_dir is not None else None
@@ -136,6 +133,7 @@ def plan_and_execute(executor: Executor, vlm: VLMBackend, config: ReplanConfig |
     calls = rollouts = 0
     t_all = time.perf_counter()
     obs = executor.observe()
+    frame = estimate_table_frame(obs)
     scene: SceneSpec | None = None
     perceived: Any = None
     for k in range(1, cfg.max_attempts + 1):
@@ -144,7 +142,7 @@ def plan_and_execute(executor: Executor, vlm: VLMBackend, config: ReplanConfig |
         adir = root / f"attempt_{k}" if root is not None else None
         try:
             result = plan(obs, vlm=vlm, config=cfg.planner, scene=scene, run_dir=adir, progress=say,
-                          perceived=perceived)
+                          perceived=perceived, frame=frame)
         except SimpactError as exc:
             if not attempts:
                 raise  # nothing was executed: the caller gets the error itself
@@ -159,10 +157,16 @@ def plan_and_execute(executor: Executor, vlm: VLMBackend, config: ReplanConfig |
             break
         say(f"attempt {k}: executing {len(result.waypoints)} waypoints")
         t = time.perf_counter()
-        execution = executor.execute(list(result.waypoints))
+        try:
+            execution = executor.execute(list(result.waypoints))
+            fault = getattr(execution, "failure", None)
+            after_obs: Observation | None = getattr(execution, "observation", None)
+        except Exception as exc:  # noqa: BLE001 - a world that raises mid-motion is a fault, never a crashed loop
+            execution, after_obs = None, None
+            fault = f"the world raised {type(exc).__name__}: {exc}"
+        if not fault and after_obs is None:
+            fault = "the world returned no observation after executing"
         seconds["execution"] += time.perf_counter() - t
-        after_obs: Observation = execution.observation
-        fault = getattr(execution, "failure", None)
         if fault:  # the executor faulted (a robot error; the lab's ground truth diverging): nothing to replan from
             attempts.append(Attempt(k, result, True, None, getattr(execution, "verdict", None),
                                     time.perf_counter() - t0, f"execution failed: {fault}"))
@@ -178,12 +182,14 @@ def plan_and_execute(executor: Executor, vlm: VLMBackend, config: ReplanConfig |
             if run is not None:
                 run.save_observation(after_obs, "after")
             after_scene = run.load_scene("after/scene") if run is not None else None
+            after_table = frame.observation_to_table(after_obs)  # judged in the planning frame, as planned
             if after_scene is None:
-                perceived = perceive_scene(after_obs, journal if cfg.planner.perceive_with_vlm else None)
+                perceived = perceive_scene(after_table, journal if cfg.planner.perceive_with_vlm else None)
                 after_scene = perceived.scene
                 if run is not None:
                     run.save_scene(after_scene, "after/scene", extra=perceived.summary())
-            verdict = judge_real(journal, obs.instruction, result.scene, obs, after_scene, after_obs, result,
+            verdict = judge_real(journal, obs.instruction, result.scene, frame.observation_to_table(obs), after_scene,
+                                 after_table, result,
                                  cfg.planner.image_max_side, contacts=getattr(execution, "contacts", None))
             note = "judged" if verdict is not None else "the judge gave no usable answer"
         except SimpactError as exc:

@@ -8,6 +8,7 @@ from dataclasses import dataclass
 from typing import Any, Literal
 
 from simpact.actions.primitives import ActionProposal
+from simpact.core.frames import TableFrame
 from simpact.core.scene import SceneSpec
 from simpact.core.types import Waypoint
 from simpact.planning.context import proposal_json
@@ -59,7 +60,12 @@ class PlanStep:
 @dataclass(frozen=True, eq=False)
 class PlanResult:
     """The planner's answer and everything that led to it. ``seconds`` has perception, sampling, rollouts,
-    optimization, judging (VLM time by role), overhead (the rest) and total."""
+    optimization, judging (VLM time by role), overhead (the rest) and total.
+
+    Frames: ``waypoints`` are in the observation's world frame, ready to execute; everything else (``scene``,
+    ``history`` and its rollouts, ``context``, ``waypoints_table``) is in the planning (table) frame ``frame``
+    (``simpact.core.frames``), z = 0 on the table.
+    """
 
     variant: str
     instruction: str
@@ -80,6 +86,8 @@ class PlanResult:
     reason: str = ""
     run_dir: str | None = None
     context: Mapping[str, Any] = dataclasses.field(default_factory=dict)  # the scene context the VLM was sent
+    frame: TableFrame = dataclasses.field(default_factory=TableFrame.identity)
+    waypoints_table: tuple[Waypoint, ...] = ()  # the chosen waypoints in the planning frame
 
     def summary(self) -> dict[str, Any]:
         return {
@@ -94,6 +102,8 @@ class PlanResult:
             **self.summary(), "instruction": self.instruction,
             "proposal": proposal_json(self.proposal) if self.proposal is not None else None,
             "waypoints": [w.to_context() for w in self.waypoints],
+            "waypoints_table": [w.to_context() for w in self.waypoints_table],
+            "frame": self.frame.to_json(),
             "verdict": self.verdict.to_json() if self.verdict is not None else None,
             "history": [s.to_json() for s in self.history],
         }

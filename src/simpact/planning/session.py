@@ -219,7 +219,9 @@ class PolicyBackend:
 
 
 def perceive_scene(observation: Observation, vlm: VLMBackend | None):
-    """``simpact.perception.perceive`` with the VLM's calls (if any) under the failure policy's retries."""
+    """``simpact.perception.perceive`` of an observation already in the planning (table) frame, with the VLM's
+    calls (if any) under the failure policy's retries."""
+    from simpact.core.frames import TableFrame
     from simpact.perception.pipeline import perceive
 
-    return perceive(observation, vlm=PolicyBackend(vlm) if vlm is not None else None)
+    return perceive(observation, vlm=PolicyBackend(vlm) if vlm is not None else None, frame=TableFrame.identity())

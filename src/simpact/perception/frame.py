@@ -1,0 +1,87 @@
+"""The table frame of an observation, measured from its depth, and the checks that every part agrees with it.
+
+:func:`estimate_table_frame` fits the table plane (RANSAC, ``segment.fit_table_plane``) to the back-projected
+depth and builds the planning frame (``simpact.core.frames.TableFrame``: z = 0 on the table, x along the robot
+base's forward). A camera given in another convention shows up here first, so the errors name the conventions:
+a world-to-camera matrix, OpenGL axes, a world frame that is not z-up. :func:`check_frame` then checks that the
+gripper, the workspace and the camera of the observation, moved into that frame, agree with the table.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from simpact.core.frames import TableFrame
+from simpact.core.observation import Observation
+from simpact.errors import ObservationError, PerceptionError
+from simpact.perception.segment import fit_table_plane
+
+MAX_TABLE_TILT_DEG = 10.0  # beyond this the world frame is not z-up, or T_world_cam is wrong
+CONVENTIONS = ("T_world_cam must be camera-to-world (invert a world-to-camera matrix) with OpenCV axes "
+               "(x right, y down, z forward; from OpenGL axes use T @ diag(1, -1, -1, 1)) in a right-handed world "
+               "frame whose z points up (see docs/observation_format.md)")
+
+
+def _points(observation: Observation, stride: int = 2) -> np.ndarray:
+    P = observation.points_world()[::stride, ::stride].reshape(-1, 3)
+    return P[np.all(np.isfinite(P), axis=1)]
+
+
+def estimate_table_frame(observation: Observation, *, seed: int = 0) -> TableFrame:
+    """The planning frame of ``observation``: the table plane measured from its depth, x along the robot base's
+    forward (world +x without a base pose). Raises ``ObservationError`` naming the camera conventions when the
+    table is not found below the camera as a near-horizontal plane."""
+    P = _points(observation)
+    if len(P) < 100:
+        raise ObservationError("too few valid depth points to find the table: check the depth image")
+    cam = observation.camera.T[:3, 3]
+    try:
+        plane, _ = fit_table_plane(P, max_tilt_deg=MAX_TABLE_TILT_DEG, seed=seed)
+    except PerceptionError:
+        plane = None
+    if plane is None or plane.inlier_fraction < 0.05:
+        try:  # what is the dominant plane, then? Its tilt tells which convention is off.
+            any_plane, _ = fit_table_plane(P, max_tilt_deg=89.0, seed=seed)
+            tilt = f"the dominant plane in the depth is {any_plane.tilt_deg:.0f} deg from horizontal"
+        except PerceptionError:
+            tilt = "the depth has no dominant plane"
+        raise ObservationError(f"no table found: {tilt} in the world frame (a table must be within "
+                               f"{MAX_TABLE_TILT_DEG:.0f} deg of horizontal). {CONVENTIONS}")
+    table_at_cam = float(plane.z_at(cam[None, :2])[0])
+    if table_at_cam >= cam[2] - 0.02:
+        raise ObservationError(f"the table plane (z = {table_at_cam:.3f} m under the camera) is not below the camera "
+                               f"(z = {cam[2]:.3f} m): the depth points lie above or behind it. {CONVENTIONS}")
+    axis = observation.camera.T[:3, 2]
+    if axis @ plane.normal > 0:
+        raise ObservationError(f"the camera's optical axis points away from the table ({np.round(axis, 3).tolist()} "
+                               f"in the world frame). {CONVENTIONS}")
+    return TableFrame.from_plane(plane.normal, plane.offset_m, observation.robot_base)
+
+
+def check_frame(observation_table: Observation, frame: TableFrame, *, tolerance_m: float = 0.01) -> None:
+    """Refuse an observation (already in the table frame) whose parts disagree about the frame: a gripper below
+    the table or outside the workspace, a workspace that does not reach the table, a camera under the table.
+    Each error names the part and the world-frame numbers, so the file to fix is clear."""
+    g = np.asarray(observation_table.gripper.pose.position, float)
+    ws = observation_table.workspace
+    z0 = float(frame.T_world_table[2, 3])
+    to_w = frame.point_to_world
+    if g[2] < -tolerance_m:
+        raise ObservationError(
+            f"the gripper (robot.json, world {np.round(to_w(g), 3).tolist()}) is {-g[2] * 100:.1f} cm below the "
+            f"table top the camera sees (world z = {z0:.3f} m): robot.json's gripper pose and camera.json's "
+            "T_world_cam are in different frames")
+    if ws.z[1] < 0.02 or ws.z[0] > 0.05:
+        raise ObservationError(
+            f"the workspace (robot.json) spans {ws.z[0]:+.3f} to {ws.z[1]:+.3f} m above the table top the camera "
+            f"sees (world z = {z0:.3f} m), so no motion near the table is allowed: robot.json's workspace and "
+            "camera.json's T_world_cam are in different frames")
+    lo, hi = np.array([ws.x[0], ws.y[0], ws.z[0]]), np.array([ws.x[1], ws.y[1], ws.z[1]])
+    violation = ws.violation(g)
+    if violation is not None and float(np.linalg.norm(g - np.clip(g, lo, hi))) > tolerance_m:
+        raise ObservationError(
+            f"the gripper's start pose is outside the workspace ({violation}, in the planning frame; world "
+            f"{np.round(to_w(g), 3).tolist()}): fix robot.json's gripper pose or workspace before planning")
+    cam = observation_table.camera.T[:3, 3]
+    if cam[2] < 0.05:
+        raise ObservationError(f"the camera is {cam[2] * 100:.1f} cm above the table it sees: {CONVENTIONS}")
