@@ -15,10 +15,10 @@ from simpact.actions.action2pose import action_to_waypoints
 from simpact.core.types import GripperState
 from simpact.errors import ActionError
 from simpact.lab.registry import make
-from simpact.sim.mujoco.simulator import MujocoSimulator
-from simpact.sim.protocol import RecordOptions
 from simpact.offline.backend import OfflineBackend
 from simpact.planning.context import rollout_entry, scene_context
+from simpact.sim.mujoco.simulator import MujocoSimulator
+from simpact.sim.protocol import RecordOptions
 from simpact.vlm.protocol import VLMRequest
 from simpact.vlm.schemas import to_proposal_set
 

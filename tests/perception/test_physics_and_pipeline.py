@@ -11,8 +11,7 @@ from simpact.core.scene import SceneSpec
 from simpact.errors import PerceptionError, VLMError
 from simpact.perception.objects import ObjectQuery
 from simpact.perception.physics import MPMAnswer, RigidAnswer, physical_parameters
-from simpact.perception.pipeline import identify_objects
-from simpact.perception.pipeline import perceive, write_scene_dir
+from simpact.perception.pipeline import identify_objects, perceive, write_scene_dir
 from simpact.vlm.protocol import VLMReply
 
 TASKS = {

@@ -16,7 +16,7 @@ Every action may carry a free-text ``reasoning``.
 
 from __future__ import annotations
 
-from typing import Annotated, Literal, Union
+from typing import Annotated, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
@@ -91,10 +91,10 @@ class GripperControl(_Action):
     width: Width
 
 
-SamplingAction = Annotated[Union[Push, Lift, Descend, Grasp, Release, Rotate, Move], Field(discriminator="type")]
-OptimizerAction = Annotated[Union[MoveDelta, GripperControl], Field(discriminator="type")]
+SamplingAction = Annotated[Push | Lift | Descend | Grasp | Release | Rotate | Move, Field(discriminator="type")]
+OptimizerAction = Annotated[MoveDelta | GripperControl, Field(discriminator="type")]
 Action = Annotated[
-    Union[Push, Lift, Descend, Grasp, Release, Rotate, Move, MoveDelta, GripperControl], Field(discriminator="type")
+    Push | Lift | Descend | Grasp | Release | Rotate | Move | MoveDelta | GripperControl, Field(discriminator="type")
 ]
 
 ACTION_TYPES: dict[str, type[_Action]] = {

@@ -221,7 +221,7 @@ def _extend_under_holder(X: np.ndarray, spacing_m: float, holders: list[RigidObj
         half = np.array(o.size_m[:2]) / 2
 
         def inside(p):
-            return bool(np.all(np.abs((p[:2] - o.pose.position[:2]) @ R) < half))
+            return bool(np.all(np.abs((p[:2] - o.pose.position[:2]) @ R) < half))  # noqa: B023 - used in this iteration only
 
         t = X[-1, :2] - X[-2, :2]
         t = t / max(float(np.linalg.norm(t)), 1e-9)
