@@ -131,19 +131,23 @@ def test_perceive_builds_a_scene_of_the_task_objects_only(tmp_path):
     red = sc.object("red_pocky_box")
     np.testing.assert_allclose(red.pose.position, [0.5, 0.0, 0.06], atol=0.004)
     np.testing.assert_allclose(sorted(red.size_m), [0.06, 0.1, 0.12], rtol=0.05)
-    assert sc.cameras[0] == _two_box_obs().camera
+    # The scene is in the table frame: the camera moved by the measured frame (the identity up to depth noise).
+    obs = _two_box_obs()
+    np.testing.assert_allclose(sc.cameras[0].T, perceived.frame.T_table_world @ obs.camera.T, atol=1e-9)
+    np.testing.assert_allclose(sc.cameras[0].T, obs.camera.T, atol=1e-3)
     d = write_scene_dir(perceived, tmp_path / "scene")
     assert SceneSpec.load(d).object_names == sc.object_names
     assert (d / "overlay.png").exists() and json.loads((d / "perception.json").read_text())["objects"]
     assert perceived.timings_s["total"] < 5.0
 
 
-def test_a_table_offset_is_reported_and_removed():
-    """A table rendered 2 cm below z = 0 gives a warning, and objects still rest on z = 0 in the scene."""
+def test_a_table_offset_becomes_the_table_frame():
+    """A table rendered 2 cm below z = 0: the table frame sits on it, and the box rests on z = 0 in the scene."""
     obs = render([Prim("box", (0.06, 0.1, 0.1), (0.5, 0.0), 0.0, (0.8, 0.1, 0.1))], table_z_m=-0.02,
                  instruction="Push the red box to the left.")
     p = perceive(obs)
-    assert any("z=-0.02" in w for w in p.warnings)
+    np.testing.assert_allclose(p.frame.T_world_table[2, 3], -0.02, atol=0.001)
+    assert p.summary()["frame"]["table_origin_world_m"][2] == pytest.approx(-0.02, abs=0.001)
     np.testing.assert_allclose(p.scene.object("red_box").pose.position[2], 0.05, atol=0.003)
 
 

@@ -172,3 +172,21 @@ def test_a_gripper_outside_the_workspace_is_an_up_front_error(lab_obs):
                                                 width_m=g.width_m))
     with pytest.raises(ObservationError, match="outside the workspace"):
         plan(bad)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("task", RIGID + DEFORMABLE)
+def test_every_tasks_offline_plan_in_a_moved_frame_is_the_moved_plan(task):
+    """All seven tasks (slow: MPM rollouts): the chosen waypoints in the translated and rotated frame are the
+    lab-frame ones moved, within 2 mm."""
+    from simpact.planning import PlannerConfig, plan
+
+    cfg = PlannerConfig(k=2, k_max=3, workers=0, record={"screenshots": False})
+    with make(task, seed=100) as world:
+        obs = world.observe()
+        ref = plan(obs, config=cfg)
+        T = MOVES["rotated"]
+        got = plan(MovedFrame(world, T).move_observation(obs), config=cfg)
+    assert len(got.waypoints) == len(ref.waypoints) > 0
+    for a, b in zip(got.waypoints, ref.waypoints):
+        np.testing.assert_allclose(a.pose.position, (T @ b.pose.as_matrix())[:3, 3], atol=0.002)

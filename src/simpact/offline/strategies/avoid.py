@@ -22,6 +22,7 @@ from simpact.offline.strategies.base import (
     size_in,
     tilt_deg,
 )
+from simpact.sim.gripper_geometry import PALM_HALF_EXTENTS_M
 
 
 # ---- avoid_obstacle ---------------------------------------------------------------------------------------------
@@ -73,9 +74,11 @@ class AvoidTask(OfflineTask):
     pattern = re.compile(r"\bpush\b.*\baround\b.*\bbottom[- ]right", re.I | re.S)
     defaults = {"clear": 0.02, "over": 0.0, "side": 1.0}
     ranges = {"clear": (0.01, 0.035), "over": (-0.5, 0.5), "side": (0.2, 1.0)}
-    CRADLE_W_M = 0.04  # jaw opening while pushing: the bottle sits between the fingertips
-    PUSH_Z_M = 0.02
-    PALM_HALF_M = 0.1
+    CRADLE_FRAC = 0.6  # jaw opening while pushing, as a fraction of the bottle's diameter: it sits between them
+    PUSH_HEIGHT_FRAC = 0.1  # TCP height while pushing, as a fraction of the bottle's height (a low, stable push)
+    PALM_HALF_M = float(PALM_HALF_EXTENTS_M[1])  # the palm spans the push line (the tool's geometry)
+    PALM_AHEAD_M = float(PALM_HALF_EXTENTS_M[0])  # the palm reaches this far ahead of the TCP along the push
+    PALM_CLEARANCE_M = 0.02  # the palm's front this far from the bottle where a push starts (a tracking arm overshoots)
 
     def _objects(self, view, instruction):
         m = re.search(r"push (?:the )?(.*?) around", instruction, re.I)
@@ -110,15 +113,20 @@ class AvoidTask(OfflineTask):
 
     def build(self, view, instruction, p):
         tgt, obs, pts, r = self._route(view, instruction, p)
-        lead = 0.01 + math.sqrt(max(r * r - (self.CRADLE_W_M / 2) ** 2, 0.0))  # TCP behind the bottle's centre
+        cradle = float(np.clip(self.CRADLE_FRAC * 2 * r, 0.02, 0.08))
+        # The fingertips touch the bottle's circle where the jaws' gap meets it; the TCP sits their depth behind.
+        lead = gates.FINGER_HALF_DEPTH_M + math.sqrt(max(r * r - (cradle / 2) ** 2, 0.0))
+        # Each push starts and ends where the palm's front face is a clearance away from the bottle's side.
+        standoff = r + self.PALM_AHEAD_M + self.PALM_CLEARANCE_M - lead
+        z_push = max(self.PUSH_HEIGHT_FRAC * view.size(tgt)[2], gates.FINGERTIP_REACH_M + gates.TABLE_CLEARANCE_M)
         hi = view.safe_z()
         plan = view.plan(f"push {tgt} round {obs} in a U to the image's bottom-right")
         plan.to([*plan.p[:2], hi])
         for a, b in zip(pts[:-1], pts[1:], strict=False):
             e = unit(b - a)
-            plan.rotate(opening_yaw(perp(e)), "jaws side by side behind the bottle").grip(self.CRADLE_W_M, "cradle")
-            plan.to(a - e * (lead + 0.05), "behind the bottle").z(self.PUSH_Z_M, "push low")
-            plan.push(b - e * lead, "push").push(b - e * (lead + 0.05), "back off").z(hi, "lift over everything")
+            plan.rotate(opening_yaw(perp(e)), "jaws side by side behind the bottle").grip(cradle, "cradle")
+            plan.to(a - e * (lead + standoff), "behind the bottle").z(z_push, "push low")
+            plan.push(b - e * lead, "push").push(b - e * (lead + standoff), "back off").z(hi, "lift over everything")
         return plan
 
     def judge(self, view, instruction, entry):
