@@ -163,3 +163,26 @@ def test_the_reference_succeeds_and_the_naive_plan_fails_on_seed_0(task):
 def test_the_reference_succeeds_and_the_naive_plan_fails_on_seeds_1_to_9(task, seed):
     """The same on development seeds 1-9 (with seed 0 above: the ten-seed sweep)."""
     _check(task, seed)
+
+
+def test_the_dough_rest_shape_ignores_rigid_motion_and_keeps_only_the_yield_strain():
+    """A block that only turns and slides is not strained (its rest shape stays put); one squeezed by 40 % keeps
+    all but the yield strain (the rest shape takes the plastic part), measured against the analytic strain."""
+    from types import SimpleNamespace
+
+    from simpact.core import geometry as geo
+    from simpact.lab.tasks.shape_dough import plastic_rest_update
+
+    X0 = np.array([[x, y, z] for x in (-0.04, 0.04) for y in (-0.02, 0.02) for z in (0.0, 0.03)]) + [0.5, 0.0, 0.0]
+    m = SimpleNamespace(flex_node0=X0.copy())
+    R = geo.rpy_to_matrix(0.0, 0.0, 0.6)
+    turned = (X0 - X0.mean(0)) @ R.T + X0.mean(0) + [0.02, -0.01, 0.0]
+    assert plastic_rest_update(m, 0, 8, turned, 0.02) < 1e-12
+    np.testing.assert_array_equal(m.flex_node0, X0)
+    squeezed = X0.copy()
+    squeezed[:, 0] = 0.5 + 0.6 * (X0[:, 0] - 0.5)
+    eps = plastic_rest_update(m, 0, 8, squeezed, 0.02)
+    A = X0 - X0.mean(0)
+    np.testing.assert_allclose(eps, np.max(0.4 * np.abs(A[:, 0]) / np.linalg.norm(A, axis=1)), rtol=1e-9)
+    left = np.max(np.linalg.norm(squeezed - m.flex_node0, axis=1) / np.linalg.norm(A, axis=1))
+    np.testing.assert_allclose(left, 0.02, rtol=1e-6)

@@ -46,6 +46,22 @@ def dough_verdict(points_m: np.ndarray) -> Verdict:
                           f"(ratio {r['ratio']:.2f} > {SIDE_RATIO_MAX})", metrics)
 
 
+def plastic_rest_update(model, adr: int, n: int, X: np.ndarray, eps_yield: float) -> float:
+    """Move the flex's rest nodes ``model.flex_node0[adr:adr+n]`` towards the current nodes ``X`` (n, 3) so that
+    the remaining (elastic) strain is at most ``eps_yield``; returns the strain before the update."""
+    X0 = model.flex_node0[adr:adr + n]
+    c, c0 = X.mean(axis=0), X0.mean(axis=0)
+    A, B = X0 - c0, X - c
+    U, _, Vt = np.linalg.svd(B.T @ A)  # the rotation R minimising |R A - B| (Kabsch)
+    R = U @ np.diag([1.0, 1.0, float(np.sign(np.linalg.det(U @ Vt)))]) @ Vt
+    D = B @ R - A  # deformation in the rest shape's own frame, rigid motion removed
+    ref = np.maximum(np.linalg.norm(A, axis=1), 1e-9)
+    eps = float(np.max(np.linalg.norm(D, axis=1) / ref))
+    if eps > eps_yield:
+        model.flex_node0[adr:adr + n] = X0 + (1.0 - eps_yield / eps) * D
+    return eps
+
+
 class ShapeDough(TaskWorld):
     name = "shape_dough"
     instruction = "Squeeze the Play-Doh to a square shape with equal sides."
@@ -99,18 +115,14 @@ class ShapeDough(TaskWorld):
     def on_control(self, width_cmd_m: float) -> None:
         """Von Mises-like plastic flow of the block's rest shape: MuJoCo 4.0.1's ``yield`` has no effect on a
         trilinear flex (measured: a block squeezed by 35 % springs fully back), so here the rest positions of the
-        8 nodes (``flex_node0``) follow the current ones wherever a node's strain (its displacement from the rest
-        shape, translation removed, over its rest distance from the centre) exceeds the yield strain
-        ``yield / young``; the elastic part that remains is exactly the yield strain."""
-        _, a, nb = self._nodes()
-        X = self.data.xpos[nb]
-        X0 = self.model.flex_node0[a:a + len(nb)]
-        D = (X - X.mean(axis=0)) - (X0 - X0.mean(axis=0))
-        ref = np.linalg.norm(X0 - X0.mean(axis=0), axis=1)
-        eps = float(np.max(np.linalg.norm(D, axis=1) / ref))
-        eps_y = self.yield_pa / self.young
-        if eps > eps_y:
-            self.model.flex_node0[a:a + len(nb)] = X0 + (1.0 - eps_y / eps) * (X - X0)
+        8 nodes (``flex_node0``) follow the current ones wherever a node's strain exceeds the yield strain
+        ``yield / young``; the elastic part that remains is exactly the yield strain. Strain is the nodes'
+        displacement from the rest shape with the block's rigid motion removed (translation and the best-fit
+        rotation, Kabsch), over their rest distance from the centre: a block that only turns (the paddles close
+        off its axis, or it spins as they open) is not strained, and its rest shape is never sheared by a
+        rotation taken in part."""
+        plastic_rest_update(self.model, self._nodes()[1], len(self._nodes()[2]), self.data.xpos[self._nodes()[2]],
+                            self.yield_pa / self.young)
 
     def deformable_points(self) -> dict[str, np.ndarray]:
         return {"play_doh": flex_dough_vertices(self.model, self.data, self._flex)}
