@@ -31,8 +31,8 @@ def test_a_table_frame_round_trips_points_poses_and_an_axis_aligned_workspace_ro
     p = np.array([[0.5, 0.1, 0.2], [0.2, -0.3, 0.05]])
     np.testing.assert_allclose(f.point_to_world(f.point_to_table(p)), p, atol=1e-12)
     pose = Pose.from_xyz_rpy((0.4, 0.1, 0.3), roll=0.2, yaw=1.0)
-    back = f.pose_to_world(f.pose_to_table(pose))
-    np.testing.assert_allclose(back.as_matrix(), pose.as_matrix(), atol=1e-12)
+    back = f.pose_to_world(f.pose_to_table(pose))  # poses are rounded to a nanometre at the boundary
+    np.testing.assert_allclose(back.as_matrix(), pose.as_matrix(), atol=1e-8)
     ws = WorkspaceLimits(x=(0.2, 0.8), y=(-0.4, 0.4), z=(0.005, 0.5))
     moved = TableFrame(frame_move(0.3, -0.2, 0.8, 90.0)).workspace_to_table(ws)
     # table x = world y - (-0.2), table y = -(world x - 0.3), table z = world z - 0.8
@@ -68,7 +68,8 @@ def test_perception_finds_the_same_objects_in_a_moved_frame(task):
 
 @pytest.mark.parametrize("task", ["non_toppling_push", "avoid_obstacle"])
 def test_the_offline_plan_in_a_moved_frame_is_the_moved_plan(task):
-    """The chosen waypoints for the moved observation are the lab-frame ones moved (within 2 mm, 0.5 deg)."""
+    """The chosen waypoints for the moved observation are the lab-frame ones moved (within 2 mm, 0.5 deg; in
+    fact to a nanometre: the planning-frame observation is the same bits in both)."""
     from simpact.planning import PlannerConfig, plan
 
     cfg = PlannerConfig(k=4, k_max=5, workers=0, record={"screenshots": False})

@@ -28,6 +28,11 @@ from simpact.core import geometry as geo
 from simpact.core.types import GripperState, Pose, Waypoint, WorkspaceLimits
 from simpact.errors import ObservationError
 
+# Quantities are rounded to this many decimals (a nanometre, a nano-radian) when they cross the frame boundary, so
+# that the planning-frame observation, and so the whole plan, is the same bits whichever world frame it came
+# from: float noise of a frame's choice would otherwise flip voxel boundaries in perception.
+DECIMALS = 9
+
 
 @dataclass(frozen=True, eq=False)
 class TableFrame:
@@ -95,10 +100,10 @@ class TableFrame:
         return geo.transform_points(self.T_world_table, np.asarray(p_table, float))
 
     def pose_to_table(self, pose: Pose) -> Pose:
-        return Pose.from_matrix(self.T_table_world @ pose.as_matrix())
+        return _rounded(Pose.from_matrix(self.T_table_world @ pose.as_matrix()))
 
     def pose_to_world(self, pose: Pose) -> Pose:
-        return Pose.from_matrix(self.T_world_table @ pose.as_matrix())
+        return _rounded(Pose.from_matrix(self.T_world_table @ pose.as_matrix()))
 
     def waypoints_to_world(self, waypoints: Sequence[Waypoint]) -> tuple[Waypoint, ...]:
         """Planned (table-frame) waypoints as the world executes them; widths and durations unchanged."""
@@ -136,7 +141,7 @@ class TableFrame:
         cands.append(h0 * min(1.0, float(np.min(half_w / np.maximum(A @ h0, 1e-12)))))
         h = max(cands, key=lambda v: float(np.prod(v)))
         h = h * min(1.0, float(np.min(half_w / np.maximum(A @ h, 1e-12))))  # numerical safety: never outside
-        lo, hi = c_t - h, c_t + h
+        lo, hi = np.round(c_t - h, DECIMALS), np.round(c_t + h, DECIMALS)
         return WorkspaceLimits(x=(float(lo[0]), float(hi[0])), y=(float(lo[1]), float(hi[1])),
                                z=(float(lo[2]), float(hi[2])))
 
@@ -146,7 +151,7 @@ class TableFrame:
         if self.is_identity:
             return observation
         cam = observation.camera
-        T_table_cam = self.T_table_world @ cam.T
+        T_table_cam = np.round(self.T_table_world @ cam.T, DECIMALS)
         camera = type(cam).from_matrix(cam.intrinsics, T_table_cam, cam.name)
         g = observation.gripper
         gripper = GripperState(pose=self.pose_to_table(g.pose), width_m=g.width_m)
@@ -164,3 +169,8 @@ class TableFrame:
     @classmethod
     def from_json(cls, d: dict[str, Any]) -> TableFrame:
         return cls(np.asarray(d["T_world_table"], float), float(d.get("tilt_deg", 0.0)), str(d.get("source", "")))
+
+
+def _rounded(pose: Pose) -> Pose:
+    q = np.round(np.asarray(pose.quat_wxyz, float), DECIMALS)
+    return Pose(position=tuple(float(v) for v in np.round(pose.position, DECIMALS)), quat_wxyz=tuple(float(v) for v in q))
