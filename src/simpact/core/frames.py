@@ -42,6 +42,7 @@ class TableFrame:
     T_world_table: np.ndarray
     tilt_deg: float = 0.0
     source: str = "identity"
+    decimals: int | None = DECIMALS  # rounding at the boundary (None: exact, for a test harness moving a world)
 
     @classmethod
     def identity(cls) -> TableFrame:
@@ -59,14 +60,16 @@ class TableFrame:
         if n[2] < 0:
             n, offset_m = -n, -offset_m
         tilt = math.degrees(math.acos(float(np.clip(n[2], -1.0, 1.0))))
-        if tilt <= snap_deg:
-            offset_m = offset_m / n[2]  # the plane's height where it crosses the world z axis
-            n, tilt = np.array([0.0, 0.0, 1.0]), 0.0
         if base_pose is not None:
             origin_w = np.asarray(base_pose.position, float)
             fwd = geo.quat_to_matrix(np.asarray(base_pose.quat_wxyz, float))[:, 0]
         else:
             origin_w, fwd = np.zeros(3), np.array([1.0, 0.0, 0.0])
+        if tilt <= snap_deg:
+            # Level: the plane's height under the frame's origin (the robot base), a physical point, so that the
+            # same table gives the same frame whatever world frame it is described in.
+            offset_m = float((offset_m - n[0] * origin_w[0] - n[1] * origin_w[1]) / n[2])
+            n, tilt = np.array([0.0, 0.0, 1.0]), 0.0
         x = fwd - (fwd @ n) * n
         if np.linalg.norm(x) < 1e-6:
             raise ObservationError("the robot base's x axis (forward) is perpendicular to the table: check the base "
@@ -100,10 +103,10 @@ class TableFrame:
         return geo.transform_points(self.T_world_table, np.asarray(p_table, float))
 
     def pose_to_table(self, pose: Pose) -> Pose:
-        return _rounded(Pose.from_matrix(self.T_table_world @ pose.as_matrix()))
+        return _rounded(Pose.from_matrix(self.T_table_world @ pose.as_matrix()), self.decimals)
 
     def pose_to_world(self, pose: Pose) -> Pose:
-        return _rounded(Pose.from_matrix(self.T_world_table @ pose.as_matrix()))
+        return _rounded(Pose.from_matrix(self.T_world_table @ pose.as_matrix()), self.decimals)
 
     def waypoints_to_world(self, waypoints: Sequence[Waypoint]) -> tuple[Waypoint, ...]:
         """Planned (table-frame) waypoints as the world executes them; widths and durations unchanged."""
@@ -141,7 +144,7 @@ class TableFrame:
         cands.append(h0 * min(1.0, float(np.min(half_w / np.maximum(A @ h0, 1e-12)))))
         h = max(cands, key=lambda v: float(np.prod(v)))
         h = h * min(1.0, float(np.min(half_w / np.maximum(A @ h, 1e-12))))  # numerical safety: never outside
-        lo, hi = np.round(c_t - h, DECIMALS), np.round(c_t + h, DECIMALS)
+        lo, hi = _round(c_t - h, self.decimals), _round(c_t + h, self.decimals)
         return WorkspaceLimits(x=(float(lo[0]), float(hi[0])), y=(float(lo[1]), float(hi[1])),
                                z=(float(lo[2]), float(hi[2])))
 
@@ -151,7 +154,7 @@ class TableFrame:
         if self.is_identity:
             return observation
         cam = observation.camera
-        T_table_cam = np.round(self.T_table_world @ cam.T, DECIMALS)
+        T_table_cam = _round(self.T_table_world @ cam.T, self.decimals)
         camera = type(cam).from_matrix(cam.intrinsics, T_table_cam, cam.name)
         g = observation.gripper
         gripper = GripperState(pose=self.pose_to_table(g.pose), width_m=g.width_m)
@@ -171,6 +174,12 @@ class TableFrame:
         return cls(np.asarray(d["T_world_table"], float), float(d.get("tilt_deg", 0.0)), str(d.get("source", "")))
 
 
-def _rounded(pose: Pose) -> Pose:
-    q = np.round(np.asarray(pose.quat_wxyz, float), DECIMALS)
-    return Pose(position=tuple(float(v) for v in np.round(pose.position, DECIMALS)), quat_wxyz=tuple(float(v) for v in q))
+def _round(a, decimals: int | None) -> np.ndarray:
+    return np.asarray(a, float) if decimals is None else np.round(np.asarray(a, float), decimals)
+
+
+def _rounded(pose: Pose, decimals: int | None) -> Pose:
+    if decimals is None:
+        return pose
+    q = _round(pose.quat_wxyz, decimals)
+    return Pose(position=tuple(float(v) for v in _round(pose.position, decimals)), quat_wxyz=tuple(float(v) for v in q))

@@ -14,7 +14,7 @@ import numpy as np
 from simpact.core.frames import TableFrame
 from simpact.core.observation import Observation
 from simpact.errors import ObservationError, PerceptionError
-from simpact.perception.segment import fit_table_plane
+from simpact.perception.segment import Plane, fit_table_plane
 
 MAX_TABLE_TILT_DEG = 10.0  # beyond this the world frame is not z-up, or T_world_cam is wrong
 CONVENTIONS = ("T_world_cam must be camera-to-world (invert a world-to-camera matrix) with OpenCV axes "
@@ -22,8 +22,10 @@ CONVENTIONS = ("T_world_cam must be camera-to-world (invert a world-to-camera ma
                "frame whose z points up (see docs/observation_format.md)")
 
 
-def _points(observation: Observation, stride: int = 2) -> np.ndarray:
-    P = observation.points_world()[::stride, ::stride].reshape(-1, 3)
+def _points_cam(observation: Observation, stride: int = 2) -> np.ndarray:
+    """Back-projected depth in the camera's own frame (N, 3): the same numbers whichever world frame the camera
+    is given in, so the plane found (and the table frame) does not depend on that choice, not even in its bits."""
+    P = observation.camera.intrinsics.backproject(observation.depth_m)[::stride, ::stride].reshape(-1, 3)
     return P[np.all(np.isfinite(P), axis=1)]
 
 
@@ -31,22 +33,27 @@ def estimate_table_frame(observation: Observation, *, seed: int = 0) -> TableFra
     """The planning frame of ``observation``: the table plane measured from its depth, x along the robot base's
     forward (world +x without a base pose). Raises ``ObservationError`` naming the camera conventions when the
     table is not found below the camera as a near-horizontal plane."""
-    P = _points(observation)
+    P = _points_cam(observation)
     if len(P) < 100:
         raise ObservationError("too few valid depth points to find the table: check the depth image")
-    cam = observation.camera.T[:3, 3]
+    T = observation.camera.T
+    R, cam = T[:3, :3], T[:3, 3]
+    up_cam = R.T @ np.array([0.0, 0.0, 1.0])  # the world's up in the camera frame
     try:
-        plane, _ = fit_table_plane(P, max_tilt_deg=MAX_TABLE_TILT_DEG, seed=seed)
+        plane_c, _ = fit_table_plane(P, max_tilt_deg=MAX_TABLE_TILT_DEG, seed=seed, up=up_cam)
     except PerceptionError:
-        plane = None
-    if plane is None or plane.inlier_fraction < 0.05:
+        plane_c = None
+    if plane_c is None or plane_c.inlier_fraction < 0.05:
         try:  # what is the dominant plane, then? Its tilt tells which convention is off.
-            any_plane, _ = fit_table_plane(P, max_tilt_deg=89.0, seed=seed)
-            tilt = f"the dominant plane in the depth is {any_plane.tilt_deg:.0f} deg from horizontal"
+            any_c, _ = fit_table_plane(P, max_tilt_deg=89.0, seed=seed, up=up_cam)
+            tilt_any = float(np.degrees(np.arccos(np.clip(abs(float(R @ any_c.normal @ [0.0, 0.0, 1.0])), 0, 1))))
+            tilt = f"the dominant plane in the depth is {tilt_any:.0f} deg from horizontal"
         except PerceptionError:
             tilt = "the depth has no dominant plane"
         raise ObservationError(f"no table found: {tilt} in the world frame (a table must be within "
                                f"{MAX_TABLE_TILT_DEG:.0f} deg of horizontal). {CONVENTIONS}")
+    n_w = R @ plane_c.normal  # the plane in the world frame: n . x = offset
+    plane = Plane(normal=n_w, offset_m=float(plane_c.offset_m + n_w @ cam), inlier_fraction=plane_c.inlier_fraction)
     table_at_cam = float(plane.z_at(cam[None, :2])[0])
     if table_at_cam >= cam[2] - 0.02:
         raise ObservationError(f"the table plane (z = {table_at_cam:.3f} m under the camera) is not below the camera "

@@ -76,18 +76,23 @@ class Plane:
         return (self.offset_m - xy[..., 0] * n[0] - xy[..., 1] * n[1]) / n[2]
 
 
-def _svd_plane(P: np.ndarray) -> tuple[np.ndarray, float]:
+_Z_UP = np.array([0.0, 0.0, 1.0])
+
+
+def _svd_plane(P: np.ndarray, up: np.ndarray = _Z_UP) -> tuple[np.ndarray, float]:
     c = P.mean(0)
     Q = P - c
     n = np.linalg.eigh(Q.T @ Q)[1][:, 0]  # smallest-eigenvalue direction: the SVD's last row, 50x cheaper
-    if n[2] < 0:
+    if n @ up < 0:
         n = -n
     return n, float(n @ c)
 
 
 def fit_table_plane(points_world: np.ndarray, threshold_m: float = 0.005, iterations: int = 200,
-                    subset: int = 5000, max_tilt_deg: float = 30.0, seed: int = 0) -> tuple[Plane, np.ndarray]:
-    """RANSAC for the dominant roughly-horizontal plane among points (N, 3).
+                    subset: int = 5000, max_tilt_deg: float = 30.0, seed: int = 0,
+                    up: np.ndarray = _Z_UP) -> tuple[Plane, np.ndarray]:
+    """RANSAC for the dominant plane among points (N, 3) whose normal is within ``max_tilt_deg`` of ``up`` (the
+    world's z by default; the world's up expressed in the points' own frame otherwise, e.g. a camera's).
 
     Hypotheses are scored on a random subset of ``subset`` points (scoring all 250k costs seconds), the best is
     refit by SVD on all its inliers (twice). Returns the plane and the inlier mask (N,).
@@ -102,8 +107,9 @@ def fit_table_plane(points_world: np.ndarray, threshold_m: float = 0.005, iterat
     norm = np.linalg.norm(n, axis=1)
     ok = norm > 1e-9
     n[ok] /= norm[ok, None]
-    n[n[:, 2] < 0] *= -1
-    ok &= n[:, 2] > np.cos(np.radians(max_tilt_deg))  # the table is near-horizontal in the world frame
+    up = np.asarray(up, float)
+    n[n @ up < 0] *= -1
+    ok &= n @ up > np.cos(np.radians(max_tilt_deg))  # the table is near-horizontal in the world frame
     if not ok.any():
         raise PerceptionError("no horizontal plane found in the depth: check T_world_cam (is z up?)")
     n, tri = n[ok], tri[ok]
@@ -113,7 +119,7 @@ def fit_table_plane(points_world: np.ndarray, threshold_m: float = 0.005, iterat
     normal, off = n[best], float(d[best])
     for _ in range(2):
         inl = np.abs(P @ normal - off) < threshold_m
-        normal, off = _svd_plane(P[inl])
+        normal, off = _svd_plane(P[inl], up)
     inl = np.abs(P @ normal - off) < threshold_m
     return Plane(normal=normal, offset_m=off, inlier_fraction=float(inl.mean())), inl
 

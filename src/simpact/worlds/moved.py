@@ -51,7 +51,7 @@ class MovedFrame:
         if not geo.is_rigid_transform(self.T_new_old):
             raise ConfigError("a frame move must be a rigid 4x4 transform")
         # A TableFrame whose "world" is the inner (old) frame and whose "table" is the moved (new) one.
-        self._frame = TableFrame(geo.invert_transform(self.T_new_old), source="moved frame")
+        self._frame = TableFrame(geo.invert_transform(self.T_new_old), source="moved frame", decimals=None)
 
     @property
     def instruction(self) -> str:
