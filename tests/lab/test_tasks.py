@@ -86,7 +86,7 @@ def test_observation_carries_only_camera_robot_and_instruction_fields():
         "rgb", "depth_m", "camera", "instruction", "gripper", "workspace", "robot_base"}
     with lab.make(TASKS[0], 0) as w:
         obs = w.observe()
-    assert set(vars(obs)) == {"rgb", "depth_m", "camera", "instruction", "gripper", "workspace"}
+    assert set(vars(obs)) == {"rgb", "depth_m", "camera", "instruction", "gripper", "workspace", "robot_base"}
 
 
 @pytest.mark.parametrize("task", TASKS)

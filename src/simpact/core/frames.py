@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 
 from simpact.core import geometry as geo
-from simpact.core.types import GripperState, Pose, Waypoint, WorkspaceLimits
+from simpact.core.types import Pose, Waypoint, WorkspaceLimits
 from simpact.errors import ObservationError
 
 # Quantities are rounded to this many decimals (a nanometre, a nano-radian) when they cross the frame boundary, so
@@ -157,7 +157,7 @@ class TableFrame:
         T_table_cam = _round(self.T_table_world @ cam.T, self.decimals)
         camera = type(cam).from_matrix(cam.intrinsics, T_table_cam, cam.name)
         g = observation.gripper
-        gripper = GripperState(pose=self.pose_to_table(g.pose), width_m=g.width_m)
+        gripper = g.model_copy(update={"pose": self.pose_to_table(g.pose)})  # width and tool unchanged
         base = getattr(observation, "robot_base", None)
         return replace(observation, camera=camera, gripper=gripper,
                        workspace=self.workspace_to_table(observation.workspace),

@@ -80,7 +80,7 @@ class MovedFrame:
 
     def gripper_state(self) -> GripperState:
         g = self.inner.gripper_state()
-        return GripperState(pose=self._frame.pose_to_table(g.pose), width_m=g.width_m)
+        return g.model_copy(update={"pose": self._frame.pose_to_table(g.pose)})
 
     def close(self) -> None:
         self.inner.close()
