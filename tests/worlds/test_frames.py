@@ -191,3 +191,20 @@ def test_every_tasks_offline_plan_in_a_moved_frame_is_the_moved_plan(task):
     assert len(got.waypoints) == len(ref.waypoints) > 0
     for a, b in zip(got.waypoints, ref.waypoints):
         np.testing.assert_allclose(a.pose.position, (T @ b.pose.as_matrix())[:3, 3], atol=0.002)
+
+
+def test_moving_an_observation_keeps_the_gripper_width_and_tool():
+    """The paddle tool and the opening width survive the move into the table frame (only the pose moves)."""
+    from dataclasses import replace
+
+    from simpact.core.observation import Observation
+    from simpact.core.types import CameraIntrinsics, CameraSpec
+
+    K = CameraIntrinsics(fx=500.0, fy=500.0, cx=32.0, cy=24.0, width=64, height=48)
+    obs = Observation(rgb=np.zeros((48, 64, 3), np.uint8), depth_m=np.ones((48, 64), np.float32),
+                      camera=CameraSpec.look_at((1.0, 0.0, 0.6), (0.5, 0.0, 0.0), K), instruction="x",
+                      gripper=GripperState(pose=Pose(position=(0.4, 0.0, 0.3), quat_wxyz=(0.0, 1.0, 0.0, 0.0)),
+                                           width_m=0.07, tool="paddle"))
+    moved = TableFrame(frame_move(0.3, -0.2, 0.8, 90.0)).observation_to_table(replace(obs))
+    assert moved.gripper.tool == "paddle" and moved.gripper.width_m == 0.07
+    assert moved.gripper.pose != obs.gripper.pose
