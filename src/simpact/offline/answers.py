@@ -39,7 +39,8 @@ _NOUNS: list[tuple[str, str, str | None]] = [
     (r"carton", "rigid", "box"),
     (r"box|block|cube|book", "rigid", "box"),
     (r"bowl", "rigid", "bowl"),
-    (r"bottle|can|cup|mug|cylinder|jar", "rigid", "cylinder"),
+    (r"bottle|can|cup|mug|cylinder|jar|puck|disc|disk", "rigid", "cylinder"),
+    (r"wall|barrier|peg", "rigid", "box"),
     (r"ball|sphere|apple", "rigid", "sphere"),  # not "orange": a colour word
 ]
 _NOUN_RE = re.compile(

@@ -1,0 +1,125 @@
+"""The simpact side of a benchmark bridge: a server process in the benchmark's own venv, spoken to in JSON lines.
+
+Protocol (version 1): each request is one JSON object on a line, ``{"op": NAME, ...}``; each reply one JSON object,
+``{"ok": true, ...}`` or ``{"ok": false, "error": ..., "traceback": ...}``. Arrays travel as ``{"__npy__": base64}``
+(an ``.npy`` file, no pickle). The server writes nothing else to stdout; its stderr is kept as a log so a crash
+names its cause. Ops every server offers: ``hello``, ``reset``, ``observe``, ``objects`` (ground truth),
+``execute``, ``verdict``, ``close``.
+"""
+
+from __future__ import annotations
+
+import base64
+import io
+import json
+import os
+import subprocess
+import tempfile
+import threading
+from collections import deque
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from simpact.errors import SimulationError
+from simpact.worlds.bridge import venvs
+
+PROTOCOL_VERSION = 1
+
+
+def decode(value: Any) -> Any:
+    """Replies with ``{"__npy__": ...}`` leaves turned back into arrays."""
+    if isinstance(value, dict):
+        if set(value) == {"__npy__"}:
+            return np.load(io.BytesIO(base64.b64decode(value["__npy__"])), allow_pickle=False)
+        return {k: decode(v) for k, v in value.items()}
+    if isinstance(value, list):
+        return [decode(v) for v in value]
+    return value
+
+
+class BridgeClient:
+    """One server process. ``call(op, **fields)`` returns the decoded reply or raises SimulationError."""
+
+    def __init__(self, benchmark: str, *, env_vars: dict[str, str] | None = None, timeout_s: float = 600.0):
+        exe = venvs.python(benchmark)
+        self.benchmark = benchmark
+        self.timeout_s = timeout_s
+        self._stderr_tail: deque[str] = deque(maxlen=60)
+        env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "VIRTUAL_ENV")}
+        env.update(env_vars or {})
+        self._proc = subprocess.Popen([str(exe), "-u", str(venvs.server_path(benchmark))], stdin=subprocess.PIPE,
+                                      stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
+                                      cwd=tempfile.gettempdir())
+        self._reader = threading.Thread(target=self._drain_stderr, daemon=True)
+        self._reader.start()
+        self._lock = threading.Lock()
+        hello = self.call("hello")
+        if hello.get("protocol") != PROTOCOL_VERSION:
+            raise SimulationError(f"the {benchmark} bridge speaks protocol {hello.get('protocol')}, simpact "
+                                  f"{PROTOCOL_VERSION}: reinstall with `simpact worlds install {benchmark}`")
+        self.info = hello
+
+    def _drain_stderr(self) -> None:
+        assert self._proc.stderr is not None
+        for line in self._proc.stderr:
+            self._stderr_tail.append(line.rstrip())
+
+    def log_tail(self, n: int = 15) -> str:
+        return "\n".join(list(self._stderr_tail)[-n:])
+
+    def call(self, op: str, **fields: Any) -> dict:
+        with self._lock:
+            if self._proc.poll() is not None:
+                raise SimulationError(f"the {self.benchmark} bridge has exited (code {self._proc.returncode}):\n"
+                                      f"{self.log_tail()}")
+            assert self._proc.stdin is not None and self._proc.stdout is not None
+            try:
+                self._proc.stdin.write(json.dumps({"op": op, **fields}) + "\n")
+                self._proc.stdin.flush()
+            except BrokenPipeError as exc:
+                raise SimulationError(f"the {self.benchmark} bridge closed its input:\n{self.log_tail()}") from exc
+            line = _readline(self._proc, self.timeout_s)
+            if not line:
+                self._proc.wait(timeout=5)
+                raise SimulationError(f"the {self.benchmark} bridge died during {op!r} (code "
+                                      f"{self._proc.returncode}):\n{self.log_tail()}")
+        reply = json.loads(line)
+        if not reply.get("ok"):
+            raise SimulationError(f"{self.benchmark} bridge, {op}: {reply.get('error')}")
+        return decode(reply)
+
+    def close(self) -> None:
+        if self._proc.poll() is None:
+            try:
+                self.call("close")
+            except SimulationError:
+                pass
+            try:
+                self._proc.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                self._proc.kill()
+        for f in (self._proc.stdin, self._proc.stdout):
+            if f is not None:
+                f.close()
+
+
+def _readline(proc: subprocess.Popen, timeout_s: float) -> str:
+    out: list[str] = []
+
+    def read():
+        assert proc.stdout is not None
+        out.append(proc.stdout.readline())
+
+    t = threading.Thread(target=read, daemon=True)
+    t.start()
+    t.join(timeout_s)
+    if t.is_alive():
+        proc.kill()
+        raise SimulationError(f"the bridge did not answer within {timeout_s:.0f} s and was stopped")
+    return out[0]
+
+
+def server_file(benchmark: str) -> Path:
+    return venvs.server_path(benchmark)
