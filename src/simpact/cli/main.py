@@ -17,6 +17,7 @@ _COMMANDS = {
     "demo": ("simpact.cli.demo", "demo"),
     "report": ("simpact.cli.report", "report"),
     "perceive": ("simpact.cli.perceive", "perceive_cmd"),
+    "worlds": ("simpact.cli.worlds", "worlds"),
 }
 
 
