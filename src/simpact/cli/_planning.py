@@ -8,6 +8,11 @@ import click
 
 
 def vlm_options(fn: Callable) -> Callable:
+    fn = click.option("--record", "record", type=click.Path(dir_okay=False), default=None,
+                      help="Append every VLM exchange to this transcript (JSON Lines) for `--vlm replay`.")(fn)
+    fn = click.option("--vlm-option", "vlm_option", multiple=True, metavar="KEY=VALUE",
+                      help="A backend option, repeatable: timeout_s=60, temperature=0, directory=DIR, "
+                           "image_max_side_px=1024, max_retries=2 (values parse as JSON, else text).")(fn)
     fn = click.option("--base-url", default=None, help="Server URL for OpenAI-compatible backends (vLLM, Ollama, ...).")(fn)
     fn = click.option("--vlm", "vlm_spec", default="offline", show_default=True,
                       help="VLM backend NAME[:MODEL], e.g. gemini:MODEL, openai:MODEL --base-url URL.")(fn)
@@ -23,10 +28,37 @@ def planner_options(fn: Callable) -> Callable:
     return fn
 
 
-def make_backend(vlm_spec: str, base_url: str | None):
+def parse_vlm_options(pairs) -> dict:
+    """``("timeout_s=60", "directory=runs/q")`` -> ``{"timeout_s": 60, "directory": "runs/q"}``."""
+    import json
+
+    from simpact.errors import ConfigError
+
+    out: dict = {}
+    for pair in pairs or ():
+        key, sep, value = str(pair).partition("=")
+        if not sep or not key.strip():
+            raise ConfigError(f"--vlm-option takes KEY=VALUE (e.g. timeout_s=60), got {pair!r}")
+        try:
+            out[key.strip()] = json.loads(value)
+        except ValueError:
+            out[key.strip()] = value
+    return out
+
+
+def make_backend(vlm_spec: str, base_url: str | None, vlm_option=(), record: str | None = None):
+    """The backend NAME[:MODEL] with its options; wrapped to record a replayable transcript with ``record``."""
     from simpact.vlm.registry import get
 
-    return get(vlm_spec, **({"base_url": base_url} if base_url else {}))
+    options = parse_vlm_options(vlm_option)
+    if base_url:
+        options["base_url"] = base_url
+    backend = get(vlm_spec, **options)
+    if record:
+        from simpact.vlm.backends.replay import RecordingBackend
+
+        backend = RecordingBackend(backend, record)
+    return backend
 
 
 def make_config(variant: str, k: int | None, k_max: int | None, workers: int | None):

@@ -22,8 +22,8 @@ from simpact.cli._planning import Progress, make_backend, make_config, planner_o
 @planner_options
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
 @handle_errors
-def demo(task, world_spec, move, seed, out_dir, max_attempts, vlm_spec, base_url, variant, k, k_max, workers,
-         as_json):
+def demo(task, world_spec, move, seed, out_dir, max_attempts, vlm_spec, base_url, vlm_option, record, variant, k,
+         k_max, workers, as_json):
     """Run the full loop on a world's TASK and print whether it succeeded."""
     from simpact.errors import ConfigError
     from simpact.planning.replan import ReplanConfig, demo_summary, plan_and_execute
@@ -35,7 +35,7 @@ def demo(task, world_spec, move, seed, out_dir, max_attempts, vlm_spec, base_url
         raise ConfigError("name the task once: `simpact demo TASK` (a lab task) or `simpact demo --world NAME:TASK`")
     spec = world_spec or task
     config = ReplanConfig(max_attempts=max_attempts, planner=make_config(variant, k, k_max, workers))
-    backend = make_backend(vlm_spec, base_url)
+    backend = make_backend(vlm_spec, base_url, vlm_option, record)
     world = registry.make(spec, seed=seed)
     if move:
         world = MovedFrame(world, parse_move(move))

@@ -17,7 +17,7 @@ from simpact.cli._planning import Progress, make_backend, make_config, planner_o
 @planner_options
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
 @handle_errors
-def plan(obs_dir, out_dir, scene_path, vlm_spec, base_url, variant, k, k_max, workers, as_json):
+def plan(obs_dir, out_dir, scene_path, vlm_spec, base_url, vlm_option, record, variant, k, k_max, workers, as_json):
     """Plan an action sequence for the observation in OBS_DIR (Algorithm 1 or an ablation)."""
     from simpact.core.observation import Observation
     from simpact.core.scene import SceneSpec
@@ -25,7 +25,7 @@ def plan(obs_dir, out_dir, scene_path, vlm_spec, base_url, variant, k, k_max, wo
 
     observation = Observation.load(obs_dir)
     config = make_config(variant, k, k_max, workers)
-    backend = make_backend(vlm_spec, base_url)
+    backend = make_backend(vlm_spec, base_url, vlm_option, record)
     scene = SceneSpec.load(scene_path) if scene_path else None
     with Progress(not as_json) as say:
         result = run_plan(observation, vlm=backend, config=config, scene=scene, run_dir=out_dir, progress=say)
