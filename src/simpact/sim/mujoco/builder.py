@@ -3,6 +3,12 @@
 The gripper is a floating hand whose body frame is the TCP (see ``simpact.sim.gripper_geometry``), pulled
 toward a mocap target by a soft weld (it is driven, not teleported: it lags under load and contacts push
 back), with two position-controlled slide fingers whose force is capped at ``max_grip_force_n``.
+
+Contact friction (docs/contacts.md): an object's ``friction`` is its coefficient against the table (Q2 asks for it
+"against a wooden table"), two objects touching take the lower of their two coefficients, and the gripper's pads
+and palm bring ``finger_friction`` to every contact they make. MuJoCo takes a contact's friction from the geom of
+higher ``priority`` (the element-wise maximum on a tie), so the builder ranks geoms: the table lowest, objects by
+``contact_priority`` (the lower the friction, the higher), the gripper highest.
 """
 
 from __future__ import annotations
@@ -24,6 +30,20 @@ FINGER_DAMPING = 20.0
 FINGER_ARMATURE = 0.1
 WELD_SOLREF = (0.02, 1.0)  # time constant of the hand's pull toward its target (s), damping ratio
 _T_CV_TO_MJ = np.diag([1.0, -1.0, -1.0])  # OpenCV camera axes -> MuJoCo camera axes (looks along -z)
+TABLE_PRIORITY = 0
+GRIPPER_PRIORITY = 10_000  # above every contact_priority: the pads' friction wins against anything
+_PRIORITY_STEPS_PER_UNIT = 1000  # frictions closer than 1e-3 tie (and then take their maximum)
+_MAX_FRICTION = 5.0  # the scene's upper bound on any friction coefficient
+
+
+def contact_priority(friction: float) -> int:
+    """MuJoCo geom priority for a body of Coulomb coefficient ``friction`` (0 to 5): 1 for 5, up to 5001 for 0.
+
+    A contact takes the friction of its higher-priority geom, so two bodies touching take the lower of their
+    coefficients and any body beats the table (priority 0); the gripper (``GRIPPER_PRIORITY``) beats them all.
+    """
+    f = min(max(float(friction), 0.0), _MAX_FRICTION)
+    return 1 + int(round((_MAX_FRICTION - f) * _PRIORITY_STEPS_PER_UNIT))
 
 
 @dataclass(frozen=True)
@@ -55,6 +75,7 @@ def _add_part(body, part: shapes.GeomPart, obj_name: str, i: int, spec, rgba, fr
     g = body.add_geom(name=f"{obj_name}_g{i}", pos=list(part.pos), quat=list(part.quat_wxyz), rgba=list(rgba))
     g.friction = [friction, 0.005, 0.0001]
     g.condim = 4
+    g.priority = contact_priority(friction)
     if part.kind == "box":
         g.type, g.size = mujoco.mjtGeom.mjGEOM_BOX, list(part.size)
     elif part.kind == "cylinder":
@@ -129,7 +150,8 @@ def build_spec(scene: SceneSpec, *, include_gripper: bool = True) -> mujoco.MjSp
         size=[t.size_xy_m[0] / 2, t.size_xy_m[1] / 2, t.thickness_m / 2],
         pos=[t.center_xy_m[0], t.center_xy_m[1], -t.thickness_m / 2], rgba=list(t.rgba),
     )
-    tg.friction = [t.friction, 0.005, 0.0001]
+    tg.friction = [t.friction, 0.005, 0.0001]  # only reached by bodies without a coefficient of their own
+    tg.priority = TABLE_PRIORITY
     # A floor far below, visual only, so screenshots have a neutral background instead of black.
     wb.add_geom(name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[5, 5, 0.1], pos=[0, 0, -0.75],
                 rgba=[0.62, 0.64, 0.66, 1.0], contype=0, conaffinity=0)
@@ -173,6 +195,7 @@ def _add_gripper(spec: mujoco.MjSpec, scene: SceneSpec) -> None:
         pos=[0, 0, gg.PALM_Z_CENTER_M], rgba=[0.92, 0.92, 0.95, 1.0], mass=gg.HAND_MASS_KG,
     )
     palm.friction = [g.finger_friction, 0.005, 0.0001]
+    palm.priority = GRIPPER_PRIORITY
     hx, hy, hz = jaw.half_extents_m
     for side, sign in (("right", 1.0), ("left", -1.0)):
         f = hand.add_body(name=f"finger_{side}", pos=[0, 0, jaw.z_center_m])
@@ -189,7 +212,7 @@ def _add_gripper(spec: mujoco.MjSpec, scene: SceneSpec) -> None:
         )
         fg.friction = [g.finger_friction, 0.02, 0.0001]
         fg.condim = 4
-        fg.priority = 1  # the finger's friction wins in its contacts
+        fg.priority = GRIPPER_PRIORITY  # the pad's friction wins in its contacts
         a = spec.add_actuator(name=f"finger_{side}_act", target=f"finger_{side}_slide")
         a.trntype = mujoco.mjtTrn.mjTRN_JOINT
         a.set_to_position(kp=FINGER_KP)
