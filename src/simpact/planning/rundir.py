@@ -4,7 +4,8 @@ Layout::
 
     run.json                      created time (the rollouts' timestamp), planner name, status
     observation/                  Observation.save
-    scene/scene.json              the perceived (or given) scene
+    scene/scene.json              the perceived (or given) scene; scene/meshes/ every file it names, by a
+                                  relative path: the directory is self-contained (copy it anywhere, resume)
     calls/NNNN_<role>/            request.json (system, text, image names, schema name, role, key),
                                   fig_i.png, reply.json (text, parsed, tokens, latency, model) or error.json
     rollouts/NNNN/                write_rollout_dir output, key.txt, rollout.pkl (to resume)
@@ -36,6 +37,7 @@ from PIL import Image
 from simpact.core.observation import Observation
 from simpact.core.scene import SceneSpec
 from simpact.core.types import Waypoint
+from simpact.errors import SimpactError
 from simpact.sim.context import SCREENSHOT_NAME, write_rollout_dir
 from simpact.sim.protocol import RecordOptions, Rollout
 from simpact.vlm.policy import redact
@@ -82,9 +84,11 @@ def _json_or_none(text: str) -> Any:
 
 
 def rollout_key(scene: SceneSpec, waypoints: Sequence[Waypoint], record: RecordOptions) -> str:
-    """sha256 of the scene JSON, the waypoints and the record options: equal keys give equal rollouts."""
+    """sha256 of the scene JSON, the waypoints and the record options: equal keys give equal rollouts. Files the
+    scene names enter by the name the run directory gives them (``bring_scene_files``), so a scene and its copy
+    saved in a run directory have the same key."""
     h = hashlib.sha256()
-    h.update(scene.model_dump_json().encode())
+    h.update(_portable(scene).model_dump_json().encode())
     h.update(json.dumps([w.model_dump(mode="json") for w in waypoints]).encode())
     h.update(json.dumps(asdict(record), default=str).encode())
     return h.hexdigest()
@@ -141,15 +145,23 @@ class RunDir:
         return d
 
     def load_scene(self, name: str = "scene") -> SceneSpec | None:
+        """The run's scene ``name``, or None when it is missing or names a file the run directory lacks (a run
+        written before scenes were self-contained: the caller perceives again, and ``save_scene`` repairs it)."""
         p = self.root / name / "scene.json"
-        return SceneSpec.load(p) if p.is_file() else None
+        if not p.is_file():
+            return None
+        scene = SceneSpec.load(p)
+        return None if missing_scene_files(scene) else scene
 
     def save_scene(self, scene: SceneSpec, name: str = "scene", extra: dict | None = None) -> Path:
-        p = self.root / name / "scene.json"
-        _atomic_write(p, scene.model_dump_json(indent=1))
+        """``name/scene.json`` with every file the scene names copied beside it (``name/meshes/``) and named by
+        a relative path: the run directory resumes, re-simulates and moves to another machine on its own."""
+        d = self.root / name
+        local = bring_scene_files(scene, d)
+        _atomic_write(d / "scene.json", local.model_dump_json(indent=1))
         if extra:
-            _atomic_write(p.with_name("perception.json"), _json(extra))
-        return p
+            _atomic_write(d / "perception.json", _json(extra))
+        return d / "scene.json"
 
     # --- VLM calls ---------------------------------------------------------------------------------------
     def image_hash(self, img) -> str:
@@ -270,6 +282,50 @@ class RunDir:
         p = self.root / name
         _atomic_write(p, _json(obj))
         return p
+
+
+def scene_files(scene: SceneSpec) -> list[tuple[str, str, Path]]:
+    """(object name, path as the scene names it, where it resolves) for every file the scene names."""
+    return [(o.name, rel, scene.resolve(rel)) for o in scene.objects for rel in (o.mesh_file, *o.convex_parts)
+            if rel is not None]
+
+
+def missing_scene_files(scene: SceneSpec) -> list[Path]:
+    return [p for _, _, p in scene_files(scene) if not p.is_file()]
+
+
+def _local_name(obj: str, rel: str) -> str:
+    """A relative path that stays below the scene's folder: relative paths without '..' are kept, any other
+    (absolute, or leaving the folder) becomes meshes/<object>__<file name>."""
+    p = Path(rel)
+    if not p.is_absolute() and ".." not in p.parts:
+        return p.as_posix()
+    return f"meshes/{obj}__{p.name}"
+
+
+def _portable(scene: SceneSpec) -> SceneSpec:
+    """``scene`` naming its files as a run directory does (unchanged, the same object, when it already does)."""
+    if all(_local_name(o, rel) == rel for o, rel, _ in scene_files(scene)):
+        return scene
+    objects = tuple(o.model_copy(update={
+        "mesh_file": _local_name(o.name, o.mesh_file) if o.mesh_file is not None else None,
+        "convex_parts": tuple(_local_name(o.name, r) for r in o.convex_parts)}) for o in scene.objects)
+    return scene.model_copy(update={"objects": objects})
+
+
+def bring_scene_files(scene: SceneSpec, directory: str | Path) -> SceneSpec:
+    """Copy every file ``scene`` names into ``directory`` (under the same relative path, or meshes/ for paths that
+    leave it) and return the scene naming them relatively, with ``base_dir`` set to ``directory``."""
+    d = Path(directory)
+    for obj, rel, src in scene_files(scene):
+        dst = d / _local_name(obj, rel)
+        if dst.is_file() and (not src.is_file() or os.path.samefile(src, dst)):
+            continue  # already in place (a scene loaded from this very directory)
+        if not src.is_file():
+            raise SimpactError(f"object '{obj}': the scene names {rel}, which is not at {src}; nothing to copy "
+                               "into the run directory")
+        _atomic_write(dst, src.read_bytes())
+    return _portable(scene).model_copy(update={"base_dir": str(d.resolve())})
 
 
 def save_rollout_dir(d: Path, key: str, rollout: Rollout, object_names: Sequence[str], timestamp: str,
