@@ -1,8 +1,8 @@
 """The house: imports flow one way between simpact's packages, and no module imports itself round a circle.
 
 The layers, lowest first (a package may import only from lower layers; packages of one layer are independent):
-errors <- core (with _optional) <- actions <- sim <- {vlm, worlds} <- {offline, perception, lab} <- planning <- bench
-<- cli.
+errors <- core (with _optional) <- actions <- sim <- {vlm, worlds} <- {offline, perception, lab, robot} <- planning
+<- bench <- cli.
 Function-level imports count as much as top-level ones: a lazy import is still an arrow.
 """
 
@@ -20,7 +20,7 @@ LAYERS: dict[str, int] = {
     "actions": 1,
     "sim": 2,
     "vlm": 3, "worlds": 3,
-    "offline": 4, "perception": 4, "lab": 4,
+    "offline": 4, "perception": 4, "lab": 4, "robot": 4,
     "planning": 5,
     "bench": 6,
     "cli": 7, "__init__": 7, "__main__": 7,
