@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
-# System packages simpact needs on Debian/Ubuntu: EGL (preferred) and OSMesa for headless MuJoCo rendering.
+# System packages simpact needs on Debian/Ubuntu: EGL (preferred) and OSMesa for headless MuJoCo rendering,
+# libusb for pyrealsense2.
 # Safe to re-run; does nothing when the packages are already there.
 set -euo pipefail
-pkgs=(libegl1 libegl-mesa0 libgl1-mesa-dri libgles2 libosmesa6)
+pkgs=(libegl1 libegl-mesa0 libgl1-mesa-dri libgles2 libosmesa6 libusb-1.0-0)  # libusb: pyrealsense2 (simpact[realsense])
 missing=()
 for p in "${pkgs[@]}"; do
   dpkg -s "$p" >/dev/null 2>&1 || missing+=("$p")

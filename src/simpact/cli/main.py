@@ -18,6 +18,8 @@ _COMMANDS = {
     "report": ("simpact.cli.report", "report"),
     "perceive": ("simpact.cli.perceive", "perceive_cmd"),
     "worlds": ("simpact.cli.worlds", "worlds"),
+    "capture": ("simpact.cli.capture", "capture"),
+    "calibrate": ("simpact.cli.calibrate", "calibrate"),
 }
 
 
