@@ -169,7 +169,7 @@ class FrankaWorld:
         self.camera = camera
         self.T_world_cam = T_world_cam
         self.out = out
-        self.history: list[dict] = []  # one entry per execute(): the outcome, per-waypoint tracking errors
+        self.history: list[dict] = []  # per execute(): the fault, each waypoint's TCP error and the hand's width
 
     # --- the World protocol ----------------------------------------------------------------------------------
     def observe(self) -> Observation:
@@ -217,6 +217,7 @@ class FrankaWorld:
     # --- internals --------------------------------------------------------------------------------------------
     def _run(self, plan: SafePlan, t0: float) -> Execution:
         errors: list[float] = []
+        self._widths: list[float] = []
         for seg in plan.segments:
             try:
                 self.arm.move(seg)
@@ -232,6 +233,7 @@ class FrankaWorld:
                                       f"{type(exc).__name__}: {exc}", errors)
             err = float(np.linalg.norm(reached.p - seg.target.p))
             errors.append(err)
+            self._widths.append(float(self.arm.width()))
             if err > self.config.max_tracking_error_m:
                 self.arm.stop()
                 return self._done(t0, f"waypoint {seg.index + 1}/{len(plan.segments)}: the TCP stopped {err * 1000:.0f} mm "
@@ -239,7 +241,8 @@ class FrankaWorld:
         return self._done(t0, None, errors)
 
     def _done(self, t0: float, failure: str | None, errors: list[float], observe: bool = True) -> Execution:
-        self.history.append({"failure": failure, "tracking_m": errors})
+        self.history.append({"failure": failure, "tracking_m": errors, "widths_m": list(getattr(self, "_widths", []))})
+        self._widths = []
         obs = None
         if observe and self.camera is not None and self.T_world_cam is not None:
             try:
