@@ -48,6 +48,8 @@ class BridgeClient:
         self.timeout_s = timeout_s
         self._stderr_tail: deque[str] = deque(maxlen=60)
         env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "VIRTUAL_ENV")}
+        if venvs.env(benchmark).vulkan:  # a CPU Vulkan driver for SAPIEN's renderer (lavapipe's env.sh)
+            env.update(venvs.vulkan_env(env))
         env.update(env_vars or {})
         self._proc = subprocess.Popen([str(exe), "-u", str(venvs.server_path(benchmark))], stdin=subprocess.PIPE,
                                       stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
