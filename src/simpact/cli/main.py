@@ -18,6 +18,7 @@ _COMMANDS = {
     "report": ("simpact.cli.report", "report"),
     "perceive": ("simpact.cli.perceive", "perceive_cmd"),
     "worlds": ("simpact.cli.worlds", "worlds"),
+    "bench": ("simpact.cli.bench", "bench"),
     "capture": ("simpact.cli.capture", "capture"),
     "calibrate": ("simpact.cli.calibrate", "calibrate"),
 }

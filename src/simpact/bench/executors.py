@@ -1,0 +1,139 @@
+"""Where trials run: in this process or a local process pool (``local``), or as Ray tasks (``ray``).
+
+Every executor calls ``on_record(record)`` in the calling thread as each trial finishes, in finishing order.
+A trial that raises is recorded by ``run_trial`` itself; a trial whose process dies (or that Ray cannot run) is
+recorded here with that error, and the others go on.
+
+Ray: ``ray.init()`` connects to the cluster named by ``RAY_ADDRESS`` (else starts a local one); at most
+``workers`` trials are in flight, each a task of one CPU. With ``ray_storage="copy"`` (the default) a worker runs
+its trial in a folder of its own, starting from the run directory the head sends (a resumed trial), and sends the
+finished run directory back as a tar archive, so no shared filesystem is needed; with ``"shared"`` it writes
+straight into the bench directory, which must then be the same path on every node.
+"""
+
+from __future__ import annotations
+
+import io
+import multiprocessing as mp
+import shutil
+import tarfile
+import tempfile
+from collections.abc import Callable, Sequence
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from pathlib import Path
+from typing import Any
+
+from simpact.bench.spec import BenchConfig, TrialSpec
+from simpact.bench.trial import error_record, run_trial
+
+OnRecord = Callable[[dict[str, Any]], None]
+
+
+def _safe(spec: TrialSpec, bench_dir: str) -> dict[str, Any]:
+    try:
+        return run_trial(spec, bench_dir)
+    except Exception as exc:  # noqa: BLE001 - the bench goes on; the trial is recorded with the error
+        return error_record(spec, bench_dir, exc)
+
+
+def run_local(specs: Sequence[TrialSpec], bench_dir: str | Path, workers: int, on_record: OnRecord) -> None:
+    """One trial after another in this process (``workers`` 1), else a pool of ``workers`` processes
+    (forkserver: a parent that rendered must not fork a GL context)."""
+    bench_dir = str(bench_dir)
+    if workers <= 1 or len(specs) <= 1:
+        for spec in specs:
+            on_record(_safe(spec, bench_dir))
+        return
+    ctx = mp.get_context("forkserver")
+    ctx.set_forkserver_preload(["simpact.bench.trial"])
+    pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx)
+    pending = {pool.submit(run_trial, spec, bench_dir): spec for spec in specs}
+    try:
+        while pending:
+            done, _ = wait(pending, return_when=FIRST_COMPLETED)
+            for fut in done:
+                spec = pending.pop(fut)
+                try:
+                    rec = fut.result()
+                except Exception as exc:  # noqa: BLE001 - a worker that died (BrokenProcessPool) or raised
+                    rec = error_record(spec, bench_dir, exc)
+                on_record(rec)
+    except BaseException:
+        for p in list(getattr(pool, "_processes", {}).values()):
+            p.terminate()  # a kill of the bench stops its trials; their run directories resume
+        pool.shutdown(wait=False, cancel_futures=True)
+        raise
+    pool.shutdown(wait=True)
+
+
+# --- Ray -----------------------------------------------------------------------------------------------------
+def _pack(directory: Path) -> bytes:
+    buf = io.BytesIO()
+    with tarfile.open(fileobj=buf, mode="w:gz", compresslevel=1) as tar:
+        tar.add(directory, arcname=".")
+    return buf.getvalue()
+
+
+def _unpack(data: bytes, directory: Path) -> None:
+    """Replace ``directory`` with the archive's contents (unpacked beside it, then moved in place)."""
+    tmp = directory.with_name(f".{directory.name}.incoming")
+    shutil.rmtree(tmp, ignore_errors=True)
+    tmp.mkdir(parents=True)
+    with tarfile.open(fileobj=io.BytesIO(data), mode="r:gz") as tar:
+        kwargs = {"filter": "data"} if hasattr(tarfile, "data_filter") else {}
+        tar.extractall(tmp, **kwargs)  # noqa: S202 - our own archive; the data filter refuses links out of it
+    shutil.rmtree(directory, ignore_errors=True)
+    tmp.rename(directory)
+
+
+def _ray_trial(spec_json: str, bench_dir: str | None, partial: bytes | None) -> tuple[dict[str, Any], bytes | None]:
+    """A Ray task: the trial in ``bench_dir`` (shared storage) or in a temporary folder of the worker's own,
+    seeded with ``partial`` (copy storage); returns the record and, for copy storage, the run directory."""
+    spec = TrialSpec.model_validate_json(spec_json)
+    if bench_dir is not None:
+        return _safe(spec, bench_dir), None
+    with tempfile.TemporaryDirectory(prefix="simpact-bench-") as tmp:
+        root = Path(tmp) / spec.run_dir
+        if partial is not None:
+            _unpack(partial, root)
+        rec = _safe(spec, tmp)
+        return rec, _pack(root)
+
+
+def run_ray(specs: Sequence[TrialSpec], bench_dir: str | Path, config: BenchConfig, on_record: OnRecord) -> None:
+    from simpact._optional import require
+
+    ray = require("ray", "ray")
+    bench = Path(bench_dir).resolve()
+    if not ray.is_initialized():
+        ray.init(log_to_driver=False)
+    remote = ray.remote(num_cpus=1, max_retries=0)(_ray_trial)
+    queue = list(specs)
+    running: dict[Any, TrialSpec] = {}
+
+    def submit(spec: TrialSpec) -> None:
+        if config.ray_storage == "shared":
+            running[remote.remote(spec.model_dump_json(), str(bench), None)] = spec
+        else:
+            root = bench / spec.run_dir
+            running[remote.remote(spec.model_dump_json(), None, _pack(root) if root.is_dir() else None)] = spec
+
+    try:
+        while queue or running:
+            while queue and len(running) < max(1, config.workers):
+                submit(queue.pop(0))
+            done, _ = ray.wait(list(running), num_returns=1)
+            for ref in done:
+                spec = running.pop(ref)
+                try:
+                    rec, archive = ray.get(ref)
+                    if archive is not None:
+                        _unpack(archive, bench / spec.run_dir)
+                    rec = {**rec, "run_dir": spec.run_dir}
+                except Exception as exc:  # noqa: BLE001 - a task Ray could not run (a node lost, a worker killed)
+                    rec = error_record(spec, bench, exc)
+                on_record(rec)
+    except BaseException:
+        for ref in running:
+            ray.cancel(ref, force=True)
+        raise

@@ -1,0 +1,87 @@
+"""``simpact bench``: tasks x methods x seeds on a world, resumable, with the paper's tables as a report;
+``simpact bench --recompute DIR`` rebuilds the tables from the run directories alone."""
+
+from __future__ import annotations
+
+import click
+
+from simpact.cli._common import emit, handle_errors
+
+DEFAULT_FIRST_SEED = 100  # lab seeds 0-99 are for development; the bench starts where `simpact demo` does
+
+
+@click.command()
+@click.option("--world", default="lab", show_default=True, help="World kind (simpact worlds list): lab, example, ...")
+@click.option("--tasks", default=None, help="Comma-separated task names, or 'all' (the tasks the world lists).")
+@click.option("--methods", default="simpact", show_default=True,
+              help="Comma-separated planner variants (simpact, no_sampler, no_sim, no_optimizer, cem), with "
+                   "overrides as VARIANT:k=3[,k_max=6][,seed=N].")
+@click.option("--trials", type=int, default=None, help="Seeds 100 .. 100+N-1 per task and method (default 10).")
+@click.option("--seeds", default=None, help="Seeds instead of --trials: N, A-B or a comma list (avoid 0-99, "
+                                            "the lab's development seeds).")
+@click.option("--vlm", "vlm_spec", default="offline", show_default=True, help="VLM backend NAME[:MODEL].")
+@click.option("--vlm-option", "vlm_option", multiple=True, metavar="KEY=VALUE",
+              help="A backend option, repeatable (e.g. transcript=PATH for replay, timeout_s=60).")
+@click.option("--out", "out_dir", type=click.Path(file_okay=False), default=None,
+              help="Bench directory (results.jsonl, runs/, report/); rerunning the command resumes it.")
+@click.option("--workers", type=int, default=1, show_default=True, help="Trials at once.")
+@click.option("--rollout-workers", type=int, default=None,
+              help="Rollout processes per trial (default: the cores left per trial).")
+@click.option("--executor", type=click.Choice(["local", "ray"]), default="local", show_default=True,
+              help="local: this process or a process pool; ray: one Ray task per trial (RAY_ADDRESS, else local).")
+@click.option("--ray-storage", type=click.Choice(["copy", "shared"]), default="copy", show_default=True,
+              help="copy: run directories travel to and from Ray workers; shared: --out is on every node.")
+@click.option("--attempts", "max_attempts", type=int, default=3, show_default=True, help="Planning attempts per trial.")
+@click.option("--retry-errors", is_flag=True, help="Run again the trials recorded with an error.")
+@click.option("--recompute", "recompute_dir", type=click.Path(exists=True, file_okay=False), default=None,
+              help="Rebuild results and report of this bench directory from its run directories; runs nothing.")
+@click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
+@handle_errors
+def bench(world, tasks, methods, trials, seeds, vlm_spec, vlm_option, out_dir, workers, rollout_workers, executor,
+          ray_storage, max_attempts, retry_errors, recompute_dir, as_json):
+    """Run every task x method x seed trial (observe, perceive, plan, execute, judge, replan) and report."""
+    from simpact.bench.harness import recompute, run_bench
+    from simpact.errors import ConfigError
+
+    if recompute_dir is not None:
+        summary = recompute(recompute_dir)
+        emit(summary, as_json, _human(summary))
+        return
+    if out_dir is None or tasks is None:
+        raise ConfigError("name --tasks and --out (or --recompute DIR)")
+    config = _config(world, tasks, methods, trials, seeds, vlm_spec, vlm_option, workers, rollout_workers, executor,
+                     ray_storage, max_attempts, retry_errors)
+    say = (lambda m: None) if as_json else (lambda m: click.echo(m, err=True))
+    summary = run_bench(config, out_dir, progress=say)
+    emit(summary, as_json, _human(summary))
+
+
+def _config(world, tasks, methods, trials, seeds, vlm_spec, vlm_option, workers, rollout_workers, executor,
+            ray_storage, max_attempts, retry_errors):
+    from simpact.bench.spec import BenchConfig, parse_methods, parse_seeds
+    from simpact.cli._planning import parse_vlm_options
+    from simpact.errors import ConfigError
+    from simpact.worlds import registry
+
+    if trials is not None and seeds is not None:
+        raise ConfigError("give --trials or --seeds, not both")
+    if trials is not None and trials < 1:
+        raise ConfigError(f"--trials must be at least 1, got {trials}")
+    seed_list = parse_seeds(seeds) if seeds else tuple(range(DEFAULT_FIRST_SEED, DEFAULT_FIRST_SEED + (trials or 10)))
+    task_list = registry.tasks(world) if tasks.strip() == "all" else [t.strip() for t in tasks.split(",") if t.strip()]
+    if not task_list:
+        raise ConfigError(f"world {world!r} lists no tasks: name them with --tasks")
+    try:
+        return BenchConfig(world=world, tasks=tuple(task_list), methods=parse_methods(methods), seeds=seed_list,
+                           vlm=vlm_spec, vlm_options=parse_vlm_options(vlm_option), max_attempts=max_attempts,
+                           workers=workers, rollout_workers=rollout_workers, executor=executor,
+                           ray_storage=ray_storage, retry_errors=retry_errors)
+    except ValueError as exc:
+        raise ConfigError(f"invalid bench options: {exc}") from exc
+
+
+def _human(s: dict) -> str:
+    lines = [f"{s['successes']}/{s['trials']} trials succeeded ({s['errors']} raised); report: {s['report']['html']}"]
+    for task, by in s["by_task"].items():
+        lines.append(f"  {task}: " + ", ".join(f"{m} {c['successes']}/{c['trials']}" for m, c in by.items()))
+    return "\n".join(lines)
