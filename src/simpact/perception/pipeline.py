@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import time
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -28,7 +29,14 @@ from simpact.perception.objects import ObjectQuery, ObjectsAnswer
 from simpact.perception.particles import fill_to_table, rope_centreline
 from simpact.perception.physics import Clamp, fallback_answer, physical_parameters
 from simpact.perception.reconstruct import PrimitiveReconstructor, Reconstructor, RigidFit
-from simpact.perception.segment import Plane, Segmenter, SegmenterConfig, TabletopSegmenter, is_rope_name
+from simpact.perception.segment import (
+    Plane,
+    Segmenter,
+    SegmenterConfig,
+    TabletopSegmenter,
+    is_rope_name,
+    mask_support,
+)
 from simpact.vlm.protocol import VLMBackend, VLMRequest
 
 
@@ -42,8 +50,11 @@ class PerceptionConfig(BaseModel):
     max_table_offset_m: float = Field(0.005, ge=0)  # a larger |plane z| is reported
     max_table_tilt_deg: float = Field(2.0, ge=0)
     # Median of the depth over this many pixels square, within each object's mask, before fitting: the hull
-    # extremes of raw D435-like noise (sigma 2-3 mm) make boxes about 1 cm too long along the view.
+    # extremes of raw D435-like noise (sigma 2-3 mm) make boxes about 1 cm too long along the view. Only for depth
+    # at least this noisy on the table (``Plane.residual_m``): on clean depth (a benchmark's render) the window
+    # mixes a small object's top with its sides (a 4 cm puck comes out 5 cm wide).
     depth_median_px: int = Field(5, ge=0)
+    depth_median_min_noise_m: float = Field(0.0005, ge=0)
 
 
 @dataclass(frozen=True)
@@ -63,6 +74,10 @@ class ObjectDiagnostics:
     icp_rmse_m: float | None = None
     sources: tuple[tuple[str, str], ...] = ()
     note: str = ""
+    # What it rests on: "table", another scene object's name (a bin it lies in), or "surface" (one not in the
+    # scene), and that surface's height above the table (the object's bottom in the scene).
+    support: str = "table"
+    support_height_m: float = 0.0
 
 
 @dataclass(frozen=True, eq=False)
@@ -212,6 +227,16 @@ def rope_end_supports(observation: Observation, queries: tuple[ObjectQuery, ...]
     return tuple(out_q), tuple(out_s)
 
 
+def _support_owner(pixels: np.ndarray, masks: dict[str, np.ndarray], own: str) -> str:
+    """The scene object whose mask holds most of a support's pixels, else "surface" (a support not in the scene)."""
+    best, best_n = "surface", 0
+    for name, m in masks.items():
+        n = int(m.ravel()[pixels].sum()) if name != own else 0
+        if n > best_n:
+            best, best_n = name, n
+    return best if best_n > 0.5 * len(pixels) else "surface"
+
+
 def _extend_under_holder(X: np.ndarray, spacing_m: float, holders: list[RigidObject], reach_m: float = 0.04
                          ) -> np.ndarray:
     """The rope (free end first) continued along its last tangent under the fixed object it runs into, until one
@@ -238,12 +263,13 @@ def _extend_under_holder(X: np.ndarray, spacing_m: float, holders: list[RigidObj
 
 def perceive(observation: Observation, vlm: VLMBackend | None = None, config: PerceptionConfig | None = None,
              segmenter: Segmenter | None = None, reconstructor: Reconstructor | None = None,
-             frame: TableFrame | None = None) -> PerceivedScene:
+             frame: TableFrame | None = None, queries: Sequence[ObjectQuery] | None = None) -> PerceivedScene:
     """Build the simulation scene from one observation (see the module docstring).
 
     The scene is in the planning (table) frame: ``frame`` (measured from the depth when not given; the planner
     passes the identity for an observation it has already moved into that frame). ``PerceivedScene.frame`` and
-    ``observation`` say which frame and how the observation looked in it."""
+    ``observation`` say which frame and how the observation looked in it. ``queries`` gives Q1's answer (the
+    task objects) directly; without it Q1 asks ``vlm`` (or the offline stand-in)."""
     cfg = config or PerceptionConfig()
     timings: dict[str, float] = {}
     warnings: list[str] = []
@@ -251,8 +277,12 @@ def perceive(observation: Observation, vlm: VLMBackend | None = None, config: Pe
     observation = frame.observation_to_table(observation)
     check_frame(observation, frame)
     t0 = time.perf_counter()
-    answer, q1_source = identify_objects(observation, vlm)
-    queries = tuple(answer.objects)
+    if queries is not None:
+        queries = tuple(ObjectsAnswer(objects=list(queries)).objects)  # validated as a Q1 reply would be
+        q1_source = "given"
+    else:
+        answer, q1_source = identify_objects(observation, vlm)
+        queries = tuple(answer.objects)
     timings["objects_q1"] = time.perf_counter() - t0
 
     t = time.perf_counter()
@@ -300,11 +330,15 @@ def perceive(observation: Observation, vlm: VLMBackend | None = None, config: Pe
     masks, meshes, parts, fits, free_ends = {}, {}, {}, {}, {}
     t_rec = t_part = t_phys = 0.0
     items.sort(key=lambda it: it[0].kind != "rigid")  # rigid first: a rope's holder shapes its fixed end
+    median_px = cfg.depth_median_px if plane.residual_m >= cfg.depth_median_min_noise_m else 0
+    supports = {name: mask_support(observation, plane, seg.mask, cfg.segmenter, ts.robot_pixels)
+                for q, seg, name in items if q.kind == "rigid"}
+    masks_all = {name: seg.mask for _, seg, name in items}
     for q, seg, name in items:
-        if cfg.depth_median_px >= 2 and q.shape == "open_box":  # floor and ramp filtered apart from the walls
-            pts = container_points(observation, seg.mask, plane, cfg.segmenter.above_table_m, cfg.depth_median_px)
-        elif cfg.depth_median_px >= 2:
-            pts = object_points(observation, seg.mask, cfg.depth_median_px)
+        if median_px >= 2 and q.shape == "open_box":  # floor and ramp filtered apart from the walls
+            pts = container_points(observation, seg.mask, plane, cfg.segmenter.above_table_m, median_px)
+        elif median_px >= 2:
+            pts = object_points(observation, seg.mask, median_px)
         else:
             pts = P_all[seg.mask.ravel()]
         pts = pts[np.isfinite(pts[:, 2])]
@@ -317,9 +351,16 @@ def perceive(observation: Observation, vlm: VLMBackend | None = None, config: Pe
         # so every object's bottom is at z = 0 in the scene even on a slightly tilted fitted plane.
         shift = np.array([0.0, 0.0, -float(np.median(plane.z_at(pts[:, :2])))])
         if q.kind == "rigid":
+            # The object stands on its local support (a bin's floor, a raised part of the table), not the table.
+            sup_h, sup_pix = supports[name]
+            on = Plane(plane.normal, plane.offset_m + sup_h, plane.inlier_fraction, plane.residual_m)
             t = time.perf_counter()
-            fit = rec.reconstruct(pts, q.shape, plane, cam_pos, None)
+            fit = rec.reconstruct(pts, q.shape, on, cam_pos, None)
             t_rec += time.perf_counter() - t
+            support = "table" if sup_h == 0.0 else _support_owner(sup_pix, masks_all, name)
+            if support == "surface":
+                warnings.append(f"'{q.name}' rests on a surface {sup_h * 100:.1f} cm above the table that is not in "
+                                "the scene (a bin's or tray's floor?): name it among the objects to simulate it")
             T = fit.T_world_obj.copy()
             T[:3, 3] += shift
             fits[name] = fit
@@ -345,7 +386,7 @@ def perceive(observation: Observation, vlm: VLMBackend | None = None, config: Pe
                 position_m=tuple(round(float(v), 4) for v in T[:3, 3]),
                 yaw_deg=round(float(np.degrees(geo.matrix_to_rpy(T[:3, :3])[2])), 2),
                 icp_rmse_m=None if not np.isfinite(fit.icp_rmse_m) else round(fit.icp_rmse_m, 5),
-                sources=phys.sources, note=fit.note))
+                sources=phys.sources, note=fit.note, support=support, support_height_m=round(sup_h, 4)))
         else:
             t = time.perf_counter()
             rgb = tuple(float(v) for v in np.median(observation.rgb[seg.mask], axis=0) / 255.0)
@@ -383,7 +424,7 @@ def perceive(observation: Observation, vlm: VLMBackend | None = None, config: Pe
     if meshes:
         scene = scene.model_copy(update={"base_dir": str(cache_meshes(meshes, parts))})
     timings["total"] = time.perf_counter() - t0
-    if q1_source != "offline":
+    if q1_source not in ("offline", "given"):
         warnings.append(f"Q1 source: {q1_source}")
     return PerceivedScene(scene, tuple(diags), tuple(clamps), timings, tuple(float(v) for v in plane.normal), dz,
                           tuple(warnings), queries, masks, meshes, parts, fits, free_ends, observation.rgb, frame,

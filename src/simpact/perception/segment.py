@@ -21,7 +21,7 @@ on the table is below the 6 mm above-table threshold that keeps the depth noise 
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Protocol, runtime_checkable
 
@@ -62,6 +62,7 @@ class Plane:
     normal: np.ndarray  # (3,)
     offset_m: float
     inlier_fraction: float
+    residual_m: float = 0.0  # robust spread (1.4826 MAD) of the inliers' distances: the depth noise on the table
 
     def height(self, points: np.ndarray) -> np.ndarray:
         """Signed distance of points (..., 3) above the plane, metres."""
@@ -90,12 +91,14 @@ def _svd_plane(P: np.ndarray, up: np.ndarray = _Z_UP) -> tuple[np.ndarray, float
 
 def fit_table_plane(points_world: np.ndarray, threshold_m: float = 0.005, iterations: int = 200,
                     subset: int = 5000, max_tilt_deg: float = 30.0, seed: int = 0,
-                    up: np.ndarray = _Z_UP) -> tuple[Plane, np.ndarray]:
+                    up: np.ndarray = _Z_UP, min_band_m: float = 0.001) -> tuple[Plane, np.ndarray]:
     """RANSAC for the dominant plane among points (N, 3) whose normal is within ``max_tilt_deg`` of ``up`` (the
     world's z by default; the world's up expressed in the points' own frame otherwise, e.g. a camera's).
 
     Hypotheses are scored on a random subset of ``subset`` points (scoring all 250k costs seconds), the best is
-    refit by SVD on all its inliers (twice). Returns the plane and the inlier mask (N,).
+    refit by SVD on all its inliers (twice). Where the depth is much cleaner than the threshold (four robust
+    sigmas of the inliers' distances, at least ``min_band_m``, below it) the refit uses that narrower band, so that
+    things lying within the threshold of the table do not tilt it. Returns the plane and the inlier mask (N,).
     """
     P = np.asarray(points_world, float)
     if len(P) < 3:
@@ -120,8 +123,19 @@ def fit_table_plane(points_world: np.ndarray, threshold_m: float = 0.005, iterat
     for _ in range(2):
         inl = np.abs(P @ normal - off) < threshold_m
         normal, off = _svd_plane(P[inl], up)
-    inl = np.abs(P @ normal - off) < threshold_m
-    return Plane(normal=normal, offset_m=off, inlier_fraction=float(inl.mean())), inl
+    r = P @ normal - off
+    inl = np.abs(r) < threshold_m
+    sigma = 1.4826 * float(np.median(np.abs(r[inl])))
+    band = max(4.0 * sigma, min_band_m)
+    if band < threshold_m:
+        # Clean depth (a rendered or a very good sensor): the threshold's band takes in what lies on the table
+        # (a robot's base plate, a rim's foot) and tilts the refit; refit on the table's own spread instead.
+        for _ in range(2):
+            normal, off = _svd_plane(P[np.abs(P @ normal - off) < band], up)
+        r = P @ normal - off
+        sigma = 1.4826 * float(np.median(np.abs(r[np.abs(r) < band])))
+        inl = np.abs(r) < threshold_m
+    return Plane(normal=normal, offset_m=off, inlier_fraction=float(inl.mean()), residual_m=sigma), inl
 
 
 # --- colour --------------------------------------------------------------------------------------------------
@@ -220,6 +234,13 @@ class Cluster:
     rect_size_m: tuple[float, float]  # min-area rectangle (long, short)
     base_m: float = 0.0  # bottom (2nd percentile) above the table: about 0 for anything resting on it
     scatter: bool = False  # gathered from fragments (strewn pieces): only a deformable can be one
+    support_m: float = 0.0  # height above the table of the surface it rests on (a bin's floor); 0: the table
+    support_index: int | None = None  # the cluster that surface belongs to, None for the table or an unseen one
+    robot: str = ""  # for the robot's clusters (TableScene.robot): why it is the robot
+
+    @property
+    def height_above_support_m(self) -> float:
+        return self.height_m - self.support_m
 
     @property
     def circularity(self) -> float:
@@ -282,11 +303,26 @@ class SegmenterConfig(BaseModel):
     # A query that names a colour ("purple box") never takes a cluster farther than this from it (Lab
     # distance); without the cap the assignment hands a missing object the best of the wrong clusters.
     max_named_colour_distance: float = Field(45.0, gt=0)
+    # A query whose noun has a typical size (``NOUN_PRIORS``: "can", "puck", "wall") never takes a cluster more
+    # than 2**this times outside its ranges (2.5 times).
+    max_size_excess: float = Field(1.32, gt=0)
     region_xy_m: tuple[tuple[float, float], tuple[float, float]] | None = None  # optional ((x0,x1),(y0,y1))
     # Robot self-filter: points within this distance of the gripper (palm and jaws at the observation's
     # proprioceptive pose and width, and the wrist column above the palm) are the robot, not the scene.
     # None: off (a gripper above a dark pile otherwise joins it as "beans").
     self_filter_margin_m: float | None = Field(0.01, ge=0)
+    # The robot's other parts in view (with the self-filter on): clusters connected to the hand or the base, or
+    # hanging unsupported, are the robot (``robot_reason``). The base's column is this wide around robot_base.
+    robot_rules: bool = True
+    robot_base_radius_m: float = Field(0.08, gt=0)
+    unsupported_gap_m: float = Field(0.02, gt=0)  # a cluster this far above its support may be hanging
+    # Supports: the surface an object rests on is looked for this far around its footprint; a level needs this
+    # many points.
+    support_reach_m: float = Field(0.03, gt=0)
+    support_min_points: int = Field(15, ge=1)
+    # A cluster at least this long with 90 % of its points within 3 cm of the table top's outline is the table's
+    # own rim or fence, not an object. None: off.
+    rim_min_length_m: float | None = Field(0.1, gt=0)
     absorb_colour: float = Field(20.0, gt=0)  # deformables also take unclaimed clusters this close in colour
     # An open container's parts too low to clear above_table_m (a tray's floor, a dustpan's ramp) join its mask:
     # table-level pixels of its hue (within this many degrees) within its footprint's rectangle + 1 cm.
@@ -307,35 +343,220 @@ class TableScene:
     table_xy_bounds_m: tuple[tuple[float, float], tuple[float, float]]
     assignment: dict[str, tuple[int, ...]] = field(default_factory=dict)  # query name -> cluster indices
     costs: dict[str, float] = field(default_factory=dict)
+    robot: tuple[Cluster, ...] = ()  # the clusters found to be the robot (never assigned to a query)
+    robot_pixels: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))  # flat: self-filter + robot
+    rim: tuple[Cluster, ...] = ()  # the table's own rim or fence along its outline (never assigned to a query)
+
+
+def _gripper_boxes(gripper: GripperState, wrist_m: float = 0.5) -> tuple[list, list]:
+    """The jaws' boxes and the palm's and wrist column's boxes at the proprioceptive TCP pose and width."""
+    from simpact.sim import gripper_geometry as gg
+
+    R = geo.quat_to_matrix(np.asarray(gripper.pose.quat_wxyz, float))
+    p = np.asarray(gripper.pose.position, float)
+    palm = np.asarray(gg.PALM_HALF_EXTENTS_M, float)
+    wrist_half = np.array([palm[0], palm[1], wrist_m / 2])
+    jaws = gg.finger_boxes(p, gripper.pose.quat_wxyz, gripper.width_m, gripper.tool)
+    hand = [gg.OrientedBox(p + R @ np.array([0.0, 0.0, gg.PALM_Z_CENTER_M]), R, palm),
+            gg.OrientedBox(p + R @ np.array([0.0, 0.0, gg.PALM_Z_CENTER_M - palm[2] - wrist_m / 2]), R, wrist_half)]
+    return jaws, hand
+
+
+def _in_boxes(P: np.ndarray, boxes, margin_m: float) -> np.ndarray:
+    hit = np.zeros(len(P), bool)
+    for b in boxes:
+        D = P - b.center_m
+        inside = np.ones(len(P), bool)
+        for k in range(3):  # one axis at a time: (N, 3) @ (3, 3) is slow in numpy
+            inside &= np.abs(np.einsum("ij,j->i", D, b.R_world_box[:, k])) <= b.half_extents_m[k] + margin_m
+        hit |= inside
+    return hit
 
 
 def robot_points(points_world: np.ndarray, gripper: GripperState, margin_m: float = 0.01,
                  wrist_m: float = 0.5) -> np.ndarray:
     """Which points (N, 3), world metres, lie on the robot: within ``margin_m`` of the palm or a jaw at the
     proprioceptive TCP pose and width, or in the column ``wrist_m`` long above the palm (the wrist and arm)."""
+    jaws, hand = _gripper_boxes(gripper, wrist_m)
+    return _in_boxes(np.asarray(points_world, float), [*jaws, *hand], margin_m)
+
+
+def grip_box(gripper: GripperState, margin_m: float = 0.01):
+    """The space between the jaws (an oriented box, grown by ``margin_m`` along the fingers), where a held object
+    is."""
     from simpact.sim import gripper_geometry as gg
 
-    P = np.asarray(points_world, float)
+    jaw = gg.JAWS[gripper.tool]
     R = geo.quat_to_matrix(np.asarray(gripper.pose.quat_wxyz, float))
-    p = np.asarray(gripper.pose.position, float)
-    palm = np.asarray(gg.PALM_HALF_EXTENTS_M, float)
-    wrist_half = np.array([palm[0], palm[1], wrist_m / 2])
-    boxes = [*gg.finger_boxes(p, gripper.pose.quat_wxyz, gripper.width_m, gripper.tool),
-             gg.OrientedBox(p + R @ np.array([0.0, 0.0, gg.PALM_Z_CENTER_M]), R, palm),
-             gg.OrientedBox(p + R @ np.array([0.0, 0.0, gg.PALM_Z_CENTER_M - palm[2] - wrist_m / 2]), R, wrist_half)]
-    hit = np.zeros(len(P), bool)
-    for b in boxes:
-        local = (P - b.center_m) @ b.R_world_box
-        hit |= np.all(np.abs(local) <= b.half_extents_m + margin_m, axis=1)
-    return hit
+    c = np.asarray(gripper.pose.position, float) + R @ np.array([0.0, 0.0, jaw.z_center_m])
+    half = np.array([jaw.half_extents_m[0] + margin_m, gripper.width_m / 2, jaw.half_extents_m[2] + margin_m])
+    return gg.OrientedBox(c, R, half)
+
+
+def palm_top_z(gripper: GripperState) -> float:
+    """The highest point of the palm box (world z): an arm link reaches above it, an object beside the jaws does
+    not."""
+    _, hand = _gripper_boxes(gripper)
+    b = hand[0]
+    return float(b.center_m[2] + np.abs(b.R_world_box[2]) @ b.half_extents_m)
+
+
+def _voxel_components(A: np.ndarray, voxel_m: float, link_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """Geometric (colour-blind) connected components of points (N, 3): voxel of each point and component of each
+    voxel."""
+    key = np.floor(A / voxel_m).astype(np.int64)
+    key -= key.min(0)
+    span = key.max(0) + 1
+    flat = (key[:, 0] * span[1] + key[:, 1]) * span[2] + key[:, 2]
+    _, vox_of, counts = np.unique(flat, return_inverse=True, return_counts=True)
+    vox_of = vox_of.ravel()
+    centre = np.zeros((len(counts), 3))
+    np.add.at(centre, vox_of, A)
+    centre /= counts[:, None]
+    pairs = cKDTree(centre).query_pairs(link_m, output_type="ndarray")
+    n = len(counts)
+    g = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n)) if len(pairs) else coo_matrix((n, n))
+    return vox_of, connected_components(g, directed=False)[1]
+
+
+@dataclass(frozen=True, eq=False)
+class RobotComponents:
+    """Which points above the table (any height, colour ignored) are geometrically connected to the robot: to the
+    hand (palm and wrist column, the jaws themselves left out so that an object touching a jaw is not joined to
+    the arm) or to the base (a column of ``base_radius_m`` over the robot base, when the observation has one)."""
+
+    arm: np.ndarray  # (N,) bool over the points it was built from
+    base: np.ndarray  # (N,) bool
+
+
+def robot_components(P: np.ndarray, h: np.ndarray, gripper: GripperState, robot_base_xy: np.ndarray | None,
+                     cfg: SegmenterConfig) -> RobotComponents:
+    """:class:`RobotComponents` of points ``P`` (N, 3) with heights ``h`` (N,) above the table (the self-filtered
+    points already removed)."""
+    n = len(P)
+    up = np.flatnonzero(h > cfg.above_table_m)
+    arm, base = np.zeros(n, bool), np.zeros(n, bool)
+    if len(up) == 0:
+        return RobotComponents(arm, base)
+    A = P[up]
+    vox_of, comp = _voxel_components(A, cfg.voxel_m, cfg.link_m)
+    comp_pt = comp[vox_of]
+    _, hand = _gripper_boxes(gripper)
+    seed_arm = _in_boxes(A, hand, (cfg.self_filter_margin_m or 0.0) + cfg.link_m)
+    arm[up] = np.isin(comp_pt, np.unique(comp_pt[seed_arm]))
+    if robot_base_xy is not None:
+        seed_base = np.hypot(*(A[:, :2] - robot_base_xy).T) < cfg.robot_base_radius_m
+        base[up] = np.isin(comp_pt, np.unique(comp_pt[seed_base]))
+    return RobotComponents(arm, base)
+
+
+def support_level(xy_obj: np.ndarray, base_m: float, xy_all: np.ndarray, h_all: np.ndarray, own: np.ndarray,
+                  cfg: SegmenterConfig, noise_m: float = 0.0) -> tuple[float, np.ndarray]:
+    """The height above the table (m) of the surface an object rests on, and the indices (into ``xy_all``) of the
+    points on that surface; 0.0 and none for the table itself.
+
+    ``xy_obj`` (M, 2) is the object's footprint points, ``base_m`` its lowest visible height above the table,
+    ``xy_all`` (N, 2) and ``h_all`` (N,) all other points that may support it (``own`` (N,) bool marks the object's
+    own, left out). An object seen down to the clusters' cut (``above_table_m``) stands on the table. Otherwise the
+    support is the highest horizontal surface, no higher than the base, within ``support_reach_m`` of the
+    footprint: a peak of the heights' histogram (walls spread over many bins, a floor fills one), so a bin's or
+    tray's floor, a raised part of the table, or the top of what it is stacked on.
+    """
+    bw = max(0.003, 2.0 * noise_m)
+    if base_m <= cfg.above_table_m + bw or len(xy_obj) == 0:
+        return 0.0, np.zeros(0, np.int64)
+    r = cfg.support_reach_m
+    lo, hi = xy_obj.min(0) - r, xy_obj.max(0) + r
+    cand = np.all((xy_all >= lo) & (xy_all <= hi), axis=1) & ~own & (h_all <= base_m + bw) & (h_all > -bw)
+    ci = np.flatnonzero(cand)
+    if len(ci) < cfg.support_min_points:
+        return 0.0, np.zeros(0, np.int64)
+    src = xy_obj if len(xy_obj) <= 3000 else xy_obj[np.random.default_rng(0).choice(len(xy_obj), 3000, replace=False)]
+    d = cKDTree(src).query(xy_all[ci], distance_upper_bound=r)[0]
+    ci = ci[np.isfinite(d)]
+    if len(ci) < cfg.support_min_points:
+        return 0.0, np.zeros(0, np.int64)
+    hc = h_all[ci]
+    edges = np.arange(-bw, base_m + 2 * bw, bw)
+    count = np.histogram(hc, edges)[0]
+    for k in range(len(count) - 1, -1, -1):
+        if count[k] < cfg.support_min_points or count[k] < count[max(k - 1, 0)] or (
+                k + 1 < len(count) and count[k] < count[k + 1]):
+            continue  # too few, or the shoulder of a level just beside it
+        ring = np.r_[count[max(0, k - 7): max(0, k - 1)], count[k + 2: k + 8]]
+        if len(ring) and count[k] < 3.0 * max(float(np.median(ring)), 1.0):
+            continue  # part of a slope or a wall, not a level
+        sel = np.abs(hc - (edges[k] + edges[k + 1]) / 2) <= bw
+        Q = np.column_stack([xy_all[ci[sel]], hc[sel]])
+        normal = np.linalg.eigh(np.cov((Q - Q.mean(0)).T))[1][:, 0]
+        if abs(normal[2]) < np.cos(np.radians(35.0)):
+            continue  # a band of a vertical face (an object's foot in another colour), not a floor
+        level = float(np.median(hc[sel]))
+        if level <= cfg.above_table_m:
+            return 0.0, np.zeros(0, np.int64)
+        return level, ci[sel]
+    return 0.0, np.zeros(0, np.int64)
+
+
+def mask_support(obs: Observation, plane: Plane, mask: np.ndarray, cfg: SegmenterConfig,
+                 exclude_pixels: np.ndarray | None = None) -> tuple[float, np.ndarray]:
+    """:func:`support_level` of a segment given as an image mask (H, W) (any segmenter's): the height above the
+    table of the surface it rests on, and the flat pixel indices of that surface (none for the table). The robot's
+    own pixels (``exclude_pixels``: ``TableScene.robot_pixels``) never support anything."""
+    P = obs.points_world().reshape(-1, 3)
+    ok = np.isfinite(P[:, 2])
+    own = mask.ravel() & ok
+    if exclude_pixels is not None and len(exclude_pixels):
+        ok[exclude_pixels] = False
+    ok |= own
+    idx = np.flatnonzero(ok)
+    h = plane.height(P[idx])
+    mine = own[idx]
+    if not mine.any():
+        return 0.0, np.zeros(0, np.int64)
+    hm = h[mine]
+    hm = hm[hm > cfg.above_table_m]
+    if len(hm) == 0:
+        return 0.0, np.zeros(0, np.int64)
+    level, at = support_level(P[idx][mine & (h > cfg.above_table_m), :2], float(np.percentile(hm, 2)), P[idx, :2], h,
+                              mine, cfg, plane.residual_m)
+    return level, idx[at]
+
+
+def free_below(obs: Observation, low_points: np.ndarray, drops_m: Sequence[float], margin_m: float = 0.005,
+               min_known: int = 5) -> float | None:
+    """Fraction of the space ``drops_m`` below ``low_points`` (N, 3), an object's lowest visible points, that the
+    camera sees through (its ray ends farther away): near 1 for a thing hanging in the air, near 0 for one whose
+    underside is hidden by its support or an occluder. None when too little of it is in view."""
+    if len(low_points) == 0 or len(drops_m) == 0:
+        return None
+    S = np.vstack([np.asarray(low_points, float) - np.array([0.0, 0.0, d]) for d in drops_m])
+    T = obs.camera.T
+    Pc = (S - T[:3, 3]) @ T[:3, :3]
+    ok = Pc[:, 2] > 0.05
+    uv = obs.camera.intrinsics.project(Pc[ok])
+    H, W = obs.depth_m.shape
+    col, row = np.floor(uv[:, 0]).astype(int), np.floor(uv[:, 1]).astype(int)
+    inside = (col >= 0) & (col < W) & (row >= 0) & (row < H)
+    z = Pc[ok][inside, 2]
+    D = obs.depth_m[row[inside], col[inside]]
+    known = np.isfinite(D)
+    free = known & (D > z + margin_m)
+    hidden = known & (D < z - margin_m)
+    if free.sum() + hidden.sum() < min_known:
+        return None
+    return float(free.sum() / (free.sum() + hidden.sum()))
 
 
 def find_clusters(obs: Observation, cfg: SegmenterConfig) -> TableScene:
-    """Table plane, then colour-coherent connected clusters of the points above it (the robot filtered out)."""
+    """Table plane, then colour-coherent connected clusters of the points above it, each with the surface it rests
+    on; clusters that are the robot go to ``TableScene.robot`` (see :func:`robot_reason`)."""
     P = obs.points_world().reshape(-1, 3)
     valid = np.isfinite(P[:, 2])
+    self_hit = np.zeros(len(P), bool)
     if cfg.self_filter_margin_m is not None:
-        valid &= ~robot_points(np.nan_to_num(P), obs.gripper, cfg.self_filter_margin_m)
+        self_hit[valid] = robot_points(P[valid], obs.gripper, cfg.self_filter_margin_m)
+    valid &= ~self_hit
     idx = np.flatnonzero(valid)
     Pv = P[valid]
     plane, inl = fit_table_plane(Pv, cfg.plane_threshold_m, seed=cfg.seed)
@@ -349,9 +570,17 @@ def find_clusters(obs: Observation, cfg: SegmenterConfig) -> TableScene:
     if cfg.region_xy_m is not None:
         (x0, x1), (y0, y1) = cfg.region_xy_m
         above &= (Pv[:, 0] >= x0) & (Pv[:, 0] <= x1) & (Pv[:, 1] >= y0) & (Pv[:, 1] <= y1)
+    ia = np.flatnonzero(above)  # index into Pv of each point A
     A, pix = Pv[above], idx[above]
     if len(A) == 0:
-        return TableScene(plane, (), bounds)
+        return TableScene(plane, (), bounds, robot_pixels=np.flatnonzero(self_hit))
+    rules = cfg.self_filter_margin_m is not None and cfg.robot_rules
+    if rules:
+        base_xy = None if obs.robot_base is None else np.asarray(obs.robot_base.position[:2], float)
+        rc = robot_components(Pv, h, obs.gripper, base_xy, cfg)
+        on_robot = rc.arm | rc.base
+    else:
+        rc, on_robot = None, np.zeros(len(Pv), bool)
     lab = rgb_to_lab(obs.rgb.reshape(-1, 3)[pix].astype(float))
     key = np.floor(A / cfg.voxel_m).astype(np.int64)
     key -= key.min(0)
@@ -379,18 +608,26 @@ def find_clusters(obs: Observation, cfg: SegmenterConfig) -> TableScene:
         coo_matrix((nv, nv))
     ncomp, comp = connected_components(g, directed=False)
     sizes = np.bincount(comp, minlength=ncomp)
-    clusters = []
     hA = plane.height(A)
     comp_of_point = comp[vox_of]
     groups = [(comp_of_point == c, False) for c in np.flatnonzero(sizes >= cfg.min_cluster_voxels)]
     frag = np.flatnonzero((sizes >= cfg.min_fragment_voxels) & (sizes < cfg.min_cluster_voxels))
+    if len(frag) and rules:
+        # Bits of the robot (an arm seen in pieces between occluders) are never strewn stuff.
+        frag = np.array([c for c in frag if on_robot[ia[comp_of_point == c]].mean() < 0.5], np.int64)
     if len(frag):
         # Scattered pieces of one colour near each other: greedy grouping, largest fragment first, by median
-        # colour and distance to that fragment. Pieces of the table's own colour are depth noise, not objects.
+        # colour and distance to that fragment. Pieces of the table's own colour are depth noise, not objects:
+        # the colour of the table around each piece, so that a wood grain's dark and light stripes both count.
         flab = np.array([np.median(lab[comp_of_point == c], axis=0) for c in frag])
         fxy = np.array([np.median(A[comp_of_point == c, :2], axis=0) for c in frag])
-        table_lab = rgb_to_lab(np.median(obs.rgb.reshape(-1, 3)[idx[inl]].astype(float), axis=0))
-        left = colour_distance(flab, table_lab) >= cfg.absorb_colour / 2
+        table_xy, table_rgb = tb[:, :2], obs.rgb.reshape(-1, 3)[idx[inl]].astype(float)
+        near = cKDTree(table_xy).query_ball_point(fxy, 0.02)
+        table_lab_med = rgb_to_lab(np.median(table_rgb, axis=0))
+        tlab = np.array([rgb_to_lab(np.median(table_rgb[nb], axis=0)) if len(nb) >= 10 else table_lab_med
+                         for nb in near])
+        left = (colour_distance(flab, tlab) >= cfg.absorb_colour / 2) & (
+            colour_distance(flab, table_lab_med) >= cfg.absorb_colour / 2)
         for i in np.argsort(-sizes[frag]):
             if not left[i]:
                 continue
@@ -399,16 +636,99 @@ def find_clusters(obs: Observation, cfg: SegmenterConfig) -> TableScene:
             left &= ~same
             if sizes[frag[same]].sum() >= cfg.min_scatter_voxels:
                 groups.append((np.isin(comp_of_point, frag[same]), True))
-    for sel, scattered in groups:
+    group_of = np.full(len(Pv), -1)  # which group each point belongs to (for naming supports)
+    for k, (sel, _) in enumerate(groups):
+        group_of[ia[sel]] = k
+    xy_all = Pv[:, :2]
+    raw, supports = [], []
+    for k, (sel, scattered) in enumerate(groups):
         pts = A[sel]
         xy = pts[:, :2]
         _, rect, _, area = min_area_rectangle(xy)
         bright = lab[sel][lab[sel][:, 0] >= np.median(lab[sel][:, 0])]  # lit faces carry the true colour
-        clusters.append(Cluster(index=len(clusters), points_world=pts, pixel_index=pix[sel],
-                                lab=np.median(bright, axis=0), height_m=float(np.percentile(hA[sel], 98)),
-                                footprint_area_m2=area, rect_size_m=rect,
-                                base_m=float(np.percentile(hA[sel], 2)), scatter=scattered))
-    return TableScene(plane, tuple(clusters), bounds)
+        base = float(np.percentile(hA[sel], 2))
+        sup, sup_idx = support_level(xy, base, xy_all, h, (group_of == k) | on_robot, cfg, plane.residual_m)
+        owners = group_of[sup_idx]
+        owner = int(np.bincount(owners[owners >= 0]).argmax()) if (owners >= 0).sum() > 0.5 * len(owners) > 0 \
+            else None
+        supports.append(owner)
+        raw.append(Cluster(index=k, points_world=pts, pixel_index=pix[sel], lab=np.median(bright, axis=0),
+                           height_m=float(np.percentile(hA[sel], 98)), footprint_area_m2=area, rect_size_m=rect,
+                           base_m=base, scatter=scattered, support_m=sup))
+    outline = table_outline(tb[:, :2]) if cfg.rim_min_length_m is not None else None
+    robot, rim, kept = [], [], []
+    for k, (c, (sel, _)) in enumerate(zip(raw, groups, strict=True)):
+        why = robot_reason(obs, c, None if rc is None else (rc.arm[ia[sel]].mean(), rc.base[ia[sel]].mean()), cfg) \
+            if rules else ""
+        if why:
+            robot.append(replace(c, index=len(robot), robot=why))
+        elif outline is not None and c.rect_size_m[0] >= cfg.rim_min_length_m and \
+                on_outline(c.points_world[:, :2], outline).mean() >= 0.9:
+            rim.append(replace(c, index=len(rim)))
+        else:
+            kept.append(k)
+    new_index = {k: i for i, k in enumerate(kept)}
+    clusters = tuple(replace(raw[k], index=i, support_index=new_index.get(supports[k]) if supports[k] is not None
+                             else None) for i, k in enumerate(kept))
+    robot_pix = np.concatenate([np.flatnonzero(self_hit), *[c.pixel_index for c in robot]])
+    return TableScene(plane, clusters, bounds, robot=tuple(robot), robot_pixels=robot_pix, rim=tuple(rim))
+
+
+def table_outline(table_xy: np.ndarray, cell_m: float = 0.02) -> tuple[np.ndarray, tuple[float, float], float]:
+    """The table top's outline: the minimum-area rectangle (centre, size, angle) of the largest connected patch of
+    table-plane points (N, 2) on a grid of ``cell_m``, so that a robot's base plate or a floor patch at the table's
+    height elsewhere does not count."""
+    from scipy import ndimage
+
+    key = np.floor(table_xy / cell_m).astype(np.int64)
+    lo = key.min(0)
+    key -= lo
+    grid = np.zeros(tuple(key.max(0) + 1), bool)
+    grid[key[:, 0], key[:, 1]] = True
+    lab, n = ndimage.label(grid)
+    if n > 1:
+        grid = lab == (np.argmax(np.bincount(lab.ravel())[1:]) + 1)
+    cells = (np.argwhere(grid) + lo + 0.5) * cell_m
+    corners = (cells[:, None, :] + np.array([[-1, -1], [-1, 1], [1, -1], [1, 1]])[None] * cell_m / 2).reshape(-1, 2)
+    c, size, theta, _ = min_area_rectangle(corners)
+    return c, size, theta
+
+
+def on_outline(xy: np.ndarray, outline: tuple[np.ndarray, tuple[float, float], float], within_m: float = 0.03
+               ) -> np.ndarray:
+    """Which points (N, 2) lie within ``within_m`` of the table outline's edges (either side) or beyond it."""
+    c, (a, b), theta = outline
+    cs, sn = np.cos(theta), np.sin(theta)
+    L = (xy - c) @ np.array([[cs, -sn], [sn, cs]])
+    inner = np.minimum(a / 2 - np.abs(L[:, 0]), b / 2 - np.abs(L[:, 1]))  # distance inside the nearest edge
+    return inner < within_m
+
+
+def robot_reason(obs: Observation, c: Cluster, linked: tuple[float, float] | None, cfg: SegmenterConfig) -> str:
+    """Why cluster ``c`` is the robot, or "" when it may be a task object. Nothing held between the jaws at the
+    proprioceptive TCP is the robot. Otherwise, ``"base"``: mostly connected (colour-blind) to the robot base's
+    column; ``"arm"``: mostly connected to the hand and reaching above the palm (an arm link; an object touching
+    the hand stays below it); ``"unsupported"``: its lowest point is more than ``unsupported_gap_m`` above the surface
+    under it and the camera sees through the space below it (a link hanging in the air, not an object whose foot is
+    hidden behind something). ``linked`` is the fraction of its points connected to the hand and to the base."""
+    box = grip_box(obs.gripper)
+    if _in_boxes(c.points_world, [box], 0.0).sum() >= max(5, 0.02 * len(c.points_world)):
+        return ""
+    if linked is not None:
+        arm, base = linked
+        if base >= 0.5:
+            return "base"
+        if arm >= 0.5 and np.percentile(c.points_world[:, 2], 98) > palm_top_z(obs.gripper):
+            return "arm"
+    gap = c.base_m - c.support_m
+    if gap > cfg.unsupported_gap_m:
+        h = c.points_world[:, 2]
+        low = c.points_world[h <= max(np.percentile(h, 10), np.percentile(h, 2) + 0.005)]
+        low = low[:: max(1, len(low) // 300)]
+        frac = free_below(obs, low, [d for d in (0.01, 0.02) if d <= gap - 0.005])
+        if frac is not None and frac >= 0.6:
+            return "unsupported"
+    return ""
 
 
 ROPE_WORDS = ("rope", "cable", "string", "cord")
@@ -436,11 +756,72 @@ def _shape_cost(q: ObjectQuery, c: Cluster) -> float:
             # manufactured block, can or ball (the primitives around it).
             cost += 0.4 * float(np.clip((1.6 - c.elongation) / 0.3, 0.0, 1.0))
         return cost
-    if q.shape in ("cylinder", "bowl", "sphere"):
+    prior = noun_prior(q.name)
+    shape = q.shape or (prior.shape if prior is not None else None)
+    if shape in ("cylinder", "bowl", "sphere"):
         return float(np.clip(abs(c.circularity - np.pi / 4) / 0.2, 0.0, 1.0))
-    if q.shape in ("box", "open_box"):
+    if shape in ("box", "open_box"):
         return float(np.clip((1.0 - c.circularity) / 0.2, 0.0, 1.0))
     return 0.0
+
+
+@dataclass(frozen=True)
+class SizePrior:
+    """What a noun's object commonly measures: its shape class, its height above what it stands on and its
+    footprint's long side (ranges, metres), and for a thin thing (a wall) its footprint's short side at most."""
+
+    shape: str
+    height_m: tuple[float, float]
+    width_m: tuple[float, float]
+    max_thickness_m: float | None = None
+
+
+# Common objects with a typical size, ranges wide enough for their usual variants: a 330-500 ml drinks can is
+# 66 mm across and 115-168 mm tall (food cans up to about 100 mm across); an ice-hockey puck 76 x 25 mm (a
+# benchmark's toy puck is smaller, 40 mm); a mug 80 x 95 mm; a bottle 50-100 mm across, 15-35 cm tall; toy blocks
+# 2-10 cm; a wall on a table a panel a few centimetres thick. Nouns that name anything from a matchbox to a crate
+# ("box", "carton") or a bowl (small to serving) have no prior: their size says nothing.
+NOUN_PRIORS: dict[str, SizePrior] = {
+    "can": SizePrior("cylinder", (0.08, 0.20), (0.045, 0.11)),
+    "tin": SizePrior("cylinder", (0.04, 0.20), (0.045, 0.12)),
+    "puck": SizePrior("cylinder", (0.01, 0.05), (0.03, 0.10)),
+    "cup": SizePrior("cylinder", (0.05, 0.15), (0.05, 0.13)),
+    "mug": SizePrior("cylinder", (0.05, 0.15), (0.05, 0.13)),
+    "glass": SizePrior("cylinder", (0.05, 0.20), (0.04, 0.12)),
+    "bottle": SizePrior("cylinder", (0.10, 0.40), (0.04, 0.12)),
+    "jar": SizePrior("cylinder", (0.05, 0.25), (0.04, 0.15)),
+    "block": SizePrior("box", (0.01, 0.15), (0.01, 0.20)),
+    "cube": SizePrior("box", (0.01, 0.15), (0.01, 0.15)),
+    "brick": SizePrior("box", (0.02, 0.12), (0.05, 0.30)),
+    "wall": SizePrior("box", (0.03, 0.40), (0.08, 0.60), max_thickness_m=0.06),
+    "barrier": SizePrior("box", (0.03, 0.40), (0.08, 0.60), max_thickness_m=0.06),
+    "ball": SizePrior("sphere", (0.02, 0.30), (0.02, 0.30)),
+    "bin": SizePrior("open_box", (0.02, 0.40), (0.10, 0.80)),
+    "tray": SizePrior("open_box", (0.01, 0.15), (0.10, 0.80)),
+    "basket": SizePrior("open_box", (0.04, 0.40), (0.15, 0.80)),
+    "crate": SizePrior("open_box", (0.08, 0.50), (0.20, 0.80)),
+}
+
+
+def noun_prior(name: str) -> SizePrior | None:
+    """The :data:`NOUN_PRIORS` entry of the last noun in an object name that has one ("the soda can" -> can)."""
+    from simpact.perception.objects import singular
+
+    words = [singular(w) for w in name.lower().replace("-", " ").split()]
+    return next((NOUN_PRIORS[w] for w in reversed(words) if w in NOUN_PRIORS), None)
+
+
+def size_excess(prior: SizePrior, c: Cluster) -> float:
+    """How far a cluster's size falls outside a noun's ranges: the largest factor beyond a range as a power of 2 (0
+    inside every range, 1 at twice the range's bound). Heights are taken above the cluster's own support."""
+    def beyond(v: float, lo: float, hi: float) -> float:
+        v = max(v, 1e-4)
+        return max(np.log2(max(lo, 1e-4) / v), np.log2(v / hi), 0.0)
+
+    ex = [beyond(c.height_above_support_m, *prior.height_m), beyond(c.rect_size_m[0], *prior.width_m)]
+    if prior.max_thickness_m is not None:
+        ex.append(beyond(c.rect_size_m[1], 0.0, prior.max_thickness_m))
+    return float(max(ex))
 
 
 def similar_class(ref: Cluster, c: Cluster, height_ratio: float = 1.45, width_ratio: float = 1.6,
@@ -472,11 +853,16 @@ def assign(queries: Sequence[ObjectQuery], clusters: Sequence[Cluster], absorb_c
         for j, c in enumerate(clusters):
             col = 0.0 if ref is None else named_colour_distance(ref, c.lab) / 40.0
             size_bonus = -0.05 * np.log1p(len(c.points_world) / 500.0)  # prefer larger clusters on ties
-            cost[i, j] = col + 0.5 * _shape_cost(q, c) + size_bonus
+            prior = noun_prior(q.name) if q.kind == "rigid" else None
+            size = 0.0 if prior is None else min(size_excess(prior, c), 1.0)
+            cost[i, j] = col + 0.5 * _shape_cost(q, c) + size + size_bonus
     far = np.zeros_like(cost, bool)
     for i, q in enumerate(single):
         if q.kind != "deformable":  # a rigid object is one connected piece, never a scatter of fragments
             far[i] = [c.scatter for c in clusters]
+        prior = noun_prior(q.name) if q.kind == "rigid" else None
+        if prior is not None:  # "the soda can" is never a table-sized rim or a crumb
+            far[i] |= np.array([size_excess(prior, c) > cfg.max_size_excess for c in clusters])
         ref = name_colour(q.name)
         if ref is None:
             continue
@@ -579,7 +965,7 @@ class TabletopSegmenter:
     def segment(self, observation: Observation, queries: Sequence[ObjectQuery]) -> tuple[Segment, ...]:
         ts = find_clusters(observation, self.config)
         amap, costs = assign(queries, ts.clusters, self.config.absorb_colour, self.config)
-        self.last_scene = TableScene(ts.plane, ts.clusters, ts.table_xy_bounds_m, amap, costs)
+        self.last_scene = replace(ts, assignment=amap, costs=costs)
         H, W = observation.depth_m.shape
         segs = []
         for q in queries:
