@@ -140,3 +140,12 @@ def test_simpact_calibrate_writes_t_world_cam_from_a_capture_directory(camera, t
     assert summary["ok"] and summary["reprojection_error_px"] < 0.5 and summary["warnings"] == []
     mm, deg = pose_error(load_calibration(out).T_world_cam, camera.T)
     assert mm < 2.0 and deg < 0.2
+
+
+def test_the_printable_board_has_ten_pixels_per_millimetre(tmp_path):
+    """`simpact calibrate --write-board` (docs/real_robot.md) writes the board edge to edge at 254 dpi."""
+    out = tmp_path / "board.png"
+    res = CliRunner().invoke(main, ["calibrate", "--write-board", str(out), "--board", "7x5", "--square", "0.04",
+                                    "--marker", "0.03", "--json"], catch_exceptions=False)
+    assert res.exit_code == 0 and json.loads(res.output)["ok"]
+    assert Image.open(out).size == (2800, 2000)

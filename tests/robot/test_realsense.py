@@ -135,7 +135,8 @@ def test_simpact_capture_writes_an_observation_that_loads_back(tmp_path, frames)
 
 
 def test_a_capture_without_calibration_holds_images_and_intrinsics_only(tmp_path, frames):
-    """No calibration, instruction or robot: rgb, depth and the intrinsics in the camera frame, and it says so."""
+    """No calibration, instruction or robot: rgb, depth and the intrinsics in the camera frame, and it says so;
+    with a robot state (eye-to-hand calibration images) robot.json is written too."""
     rgb, depth, _ = frames
     rec = write_recording(tmp_path / "synthetic.db3", rgb, depth, K_COLOR)
     res = CliRunner().invoke(main, ["capture", "--out", str(tmp_path / "cap"), "--bag", str(rec), "--json"],
@@ -145,6 +146,13 @@ def test_a_capture_without_calibration_holds_images_and_intrinsics_only(tmp_path
     assert set(summary["missing"]) == {"calibration", "instruction", "robot state"}
     cam = json.loads((tmp_path / "cap" / "camera.json").read_text())
     assert cam["intrinsics"]["cx"] == 321.25 and np.allclose(cam["T_world_cam"], np.eye(4))
+    assert not (tmp_path / "cap" / "robot.json").exists()
+    robot = {"gripper": {"pose": {"position": [0.4, 0.0, 0.3], "quat_wxyz": [0, 1, 0, 0]}, "width_m": 0.08}}
+    (tmp_path / "robot.json").write_text(json.dumps(robot))
+    res = CliRunner().invoke(main, ["capture", "--out", str(tmp_path / "cap2"), "--bag", str(rec), "--robot-state",
+                                    str(tmp_path / "robot.json"), "--json"], catch_exceptions=False)
+    assert json.loads(res.output)["missing"] == ["calibration", "instruction"]
+    assert json.loads((tmp_path / "cap2" / "robot.json").read_text()) == robot
 
 
 def test_a_recording_must_be_a_ros2_bag():

@@ -66,4 +66,7 @@ def capture(out_dir, source, calibration, instruction, robot_host, robot_state, 
             else "images and intrinsics; missing: " + ", ".join(summary["missing"]))
     human = (f"wrote {summary['out']} ({held}), {summary['frames_averaged']} frames averaged, "
              f"{summary['valid_depth_fraction']:.0%} of pixels with depth")
+    if summary["gripper"]:
+        g = summary["gripper"]
+        human += f"\nTCP at {g['pose']['position']} m, quat_wxyz {g['pose']['quat_wxyz']}, width {g['width_m']:.3f} m"
     emit(summary, as_json, human)

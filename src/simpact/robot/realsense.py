@@ -62,32 +62,12 @@ class RealSenseCamera:
     def __init__(self, config: CaptureConfig = CaptureConfig()):
         rs = need("pyrealsense2", "RealSense capture")
         self.rs, self.config = rs, config
-        cfg = rs.config()
-        if config.source is not None:
-            path = Path(config.source).expanduser()
-            if not path.exists():
-                raise ConfigError(f"no recording at {path}")
-            cfg.enable_device_from_file(str(path), repeat_playback=False)
-        else:
-            if config.serial:
-                cfg.enable_device(config.serial)
-            cfg.enable_stream(rs.stream.depth, config.width, config.height, rs.format.z16, config.fps)
-            cfg.enable_stream(rs.stream.color, config.width, config.height, rs.format.rgb8, config.fps)
-        self.pipeline = rs.pipeline()
-        try:
-            self.profile = self.pipeline.start(cfg)
-        except RuntimeError as exc:
-            where = f"the recording {config.source}" if config.source else "a RealSense camera"
-            raise ConfigError(f"could not start {where} ({exc}): check the USB 3 cable and port, that no other program "
-                              f"holds the camera, and that {config.width}x{config.height} at {config.fps} fps is a "
-                              "mode of this camera (rs-enumerate-devices lists them)") from exc
-        dev = self.profile.get_device()
         self.live = config.source is None
-        if not self.live:
-            dev.as_playback().set_real_time(False)
-        self.depth_scale = float(f"{dev.first_depth_sensor().get_depth_scale():.7g}")  # a float32 in the SDK
-        color = self.profile.get_stream(rs.stream.color).as_video_stream_profile()
-        depth = self.profile.get_stream(rs.stream.depth).as_video_stream_profile()
+        self.pipeline = self.sensors = None
+        if self.live:
+            depth, color = self._start_live()
+        else:
+            depth, color = self._start_playback()
         self.intrinsics = rs_to_intrinsics(color.get_intrinsics())
         self.distortion = [float(c) for c in color.get_intrinsics().coeffs]
         self.registered = _registered(depth, color)
@@ -99,9 +79,88 @@ class RealSenseCamera:
             self.filters.append(rs.hole_filling_filter(_HOLE_FILLING[config.hole_filling]))
         self._warm = not self.live or config.warmup_frames == 0
 
+    def _start_live(self):
+        rs, config = self.rs, self.config
+        cfg = rs.config()
+        if config.serial:
+            cfg.enable_device(config.serial)
+        cfg.enable_stream(rs.stream.depth, config.width, config.height, rs.format.z16, config.fps)
+        cfg.enable_stream(rs.stream.color, config.width, config.height, rs.format.rgb8, config.fps)
+        self.pipeline = rs.pipeline()
+        try:
+            profile = self.pipeline.start(cfg)
+        except RuntimeError as exc:
+            raise ConfigError(f"could not start a RealSense camera ({exc}): check the USB 3 cable and port, that no "
+                              f"other program holds the camera, and that {config.width}x{config.height} at "
+                              f"{config.fps} fps is a mode of this camera (rs-enumerate-devices lists them)") from exc
+        self.depth_scale = _unit(profile.get_device().first_depth_sensor().get_depth_scale())
+        return (profile.get_stream(rs.stream.depth).as_video_stream_profile(),
+                profile.get_stream(rs.stream.color).as_video_stream_profile())
+
+    def _start_playback(self):
+        """A recording played frame by frame (not in real time) into a deep syncer, so no frame is dropped."""
+        rs = self.rs
+        path = Path(self.config.source).expanduser()
+        if not path.exists():
+            raise ConfigError(f"no recording at {path}")
+        try:
+            dev = rs.context().load_device(str(path))
+        except RuntimeError as exc:
+            raise ConfigError(f"could not read the recording {path} ({exc}): librealsense 2.59 reads ROS 2 .db3 "
+                              "recordings and ROS 1 .bag files") from exc
+        dev.set_real_time(False)
+        self.queue = rs.frame_queue(256, keep_frames=True)
+        self._pending: dict = {rs.stream.depth: [], rs.stream.color: []}
+        self._out = rs.frame_queue(4, keep_frames=True)
+        self.sensors, depth, color, self.depth_scale = [], None, None, None
+        for s in dev.query_sensors():
+            profiles = [p for p in s.get_stream_profiles() if p.stream_type() in (rs.stream.depth, rs.stream.color)]
+            if not profiles:
+                continue
+            for p in profiles:
+                if p.stream_type() == rs.stream.depth:
+                    depth = p.as_video_stream_profile()
+                    self.depth_scale = _unit(s.as_depth_sensor().get_depth_scale())
+                else:
+                    color = p.as_video_stream_profile()
+            s.open(profiles)
+            self.sensors.append(s)
+        if depth is None or color is None:
+            raise ConfigError(f"the recording {path} needs a depth and a colour stream")
+        self._tolerance_ms = 500.0 / max(1, color.fps())
+        for s in self.sensors:
+            s.start(self.queue)
+        return depth, color
+
     def _frameset(self):
-        ok, fs = self.pipeline.try_wait_for_frames(int(self.config.timeout_s * 1000))
-        return fs if ok else None
+        ms = int(self.config.timeout_s * 1000)
+        if self.pipeline is not None:
+            ok, fs = self.pipeline.try_wait_for_frames(ms)
+            return fs if ok else None
+        return self._next_pair(ms)
+
+    def _next_pair(self, ms: int):
+        """The next depth and colour frames of one instant (timestamps within half a frame period) as a frameset.
+        librealsense's syncer splits the first pair of a recording whose sensors started apart, so pair here."""
+        rs = self.rs
+        while True:
+            ok, f = self.queue.try_wait_for_frame(ms)
+            if not ok:
+                return None
+            kind = f.get_profile().stream_type()
+            other = rs.stream.color if kind == rs.stream.depth else rs.stream.depth
+            t = f.get_timestamp()
+            match = next((g for g in self._pending[other] if abs(g.get_timestamp() - t) <= self._tolerance_ms), None)
+            if match is None:
+                self._pending[kind].append(f)
+                continue
+            self._pending[other] = [g for g in self._pending[other] if g.get_timestamp() > match.get_timestamp()]
+            self._pending[kind] = [g for g in self._pending[kind] if g.get_timestamp() > t]
+            frames = [f, match] if kind == rs.stream.depth else [match, f]
+            block = rs.processing_block(lambda _f, src, fr=frames: src.frame_ready(src.allocate_composite_frame(fr)))
+            block.start(self._out)
+            block.invoke(frames[0])
+            return self._out.wait_for_frame().as_frameset()
 
     def capture(self) -> Frame:
         """Average ``frames`` aligned depth frames (and take the last colour image) into one Frame."""
@@ -145,12 +204,23 @@ class RealSenseCamera:
             except RuntimeError:
                 pass
             self.pipeline = None
+        for s in getattr(self, "sensors", None) or ():
+            try:
+                s.stop()
+                s.close()
+            except RuntimeError:
+                pass
+        self.sensors = None
 
     def __enter__(self) -> RealSenseCamera:
         return self
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+def _unit(scale: float) -> float:
+    return float(f"{scale:.7g}")  # the SDK keeps the depth unit as a float32: 0.001 comes back as 0.0010000000475
 
 
 def _registered(depth_profile, color_profile) -> bool:
@@ -250,8 +320,8 @@ def write_capture(frame: Frame, out: str | Path, *, T_world_cam: np.ndarray | No
 
     With the calibrated ``T_world_cam``, the instruction and the robot's state (``robot.json``'s fields: gripper,
     workspace, base_pose) it is a complete observation, checked by loading it back. Without them it holds the
-    images and the intrinsics only (``camera.json`` with T_world_cam the identity, the camera's own frame): what
-    ``simpact calibrate`` reads.
+    images and the intrinsics (``camera.json`` with T_world_cam the identity, the camera's own frame) and whatever
+    else was given (``robot.json`` for eye-to-hand): what ``simpact calibrate`` reads.
     """
     import json
 
@@ -277,8 +347,13 @@ def write_capture(frame: Frame, out: str | Path, *, T_world_cam: np.ndarray | No
         Image.fromarray(frame.rgb).save(d / "rgb.png")
         np.save(d / "depth.npy", np.nan_to_num(frame.depth_m, nan=0.0).astype(np.float32))
         (d / "camera.json").write_text(CameraSpec.from_matrix(frame.intrinsics, T, "realsense").model_dump_json(indent=1))
+        if robot is not None:  # eye-to-hand calibration reads each capture's TCP pose
+            (d / "robot.json").write_text(json.dumps(robot, indent=1))
+        if instruction is not None:
+            (d / "instruction.txt").write_text(instruction.strip() + "\n")
     (d / "capture.json").write_text(json.dumps(frame.meta or {}, indent=1))
     valid = float(np.mean(frame.depth_m > 0))
     return {"ok": True, "out": str(d), "complete": not missing, "missing": missing,
             "frame": "world" if T_world_cam is not None else "camera", "intrinsics": frame.intrinsics.model_dump(),
-            "valid_depth_fraction": round(valid, 4), **{k: v for k, v in (frame.meta or {}).items() if k != "seconds"}}
+            "valid_depth_fraction": round(valid, 4), "gripper": (robot or {}).get("gripper"),
+            **{k: v for k, v in (frame.meta or {}).items() if k != "seconds"}}
