@@ -62,5 +62,14 @@ class VLMError(SimpactError, RuntimeError):
         self.raw_text = raw_text
 
 
+class UnknownModelError(VLMError):
+    """The provider does not serve the requested model (unknown or retired); the message names the override."""
+
+
+class BudgetExceeded(SimpactError, RuntimeError):
+    """The next VLM call would exceed ``--max-calls`` or ``--max-cost-usd``: the run stopped before it, with
+    everything so far kept in its run directory (rerun with a higher limit to resume)."""
+
+
 class PerceptionError(SimpactError, RuntimeError):
     """Perception could not build a scene from an observation (an object not found, no table plane)."""

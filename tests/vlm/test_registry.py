@@ -87,7 +87,7 @@ def test_the_default_backend_is_offline_even_with_an_api_key_set(isolated, monke
 def test_default_model_names_follow_the_environment(monkeypatch, isolated):
     """SIMPACT_GEMINI_MODEL overrides the built-in default model; without it the default is not the retired 2.5-pro."""
     monkeypatch.setenv("GEMINI_API_KEY", "gm-test-key-000000")
-    assert isolated.get("gemini").model == "gemini-2.5-flash"
+    assert isolated.get("gemini").model == "gemini-3.8-flash"
     monkeypatch.setenv("SIMPACT_GEMINI_MODEL", "gemini-3-pro")
     assert isolated.get("gemini").model == "gemini-3-pro"
     assert isolated.get("gemini:gemini-x").model == "gemini-x"

@@ -21,6 +21,7 @@ _COMMANDS = {
     "bench": ("simpact.cli.bench", "bench"),
     "capture": ("simpact.cli.capture", "capture"),
     "calibrate": ("simpact.cli.calibrate", "calibrate"),
+    "vlm": ("simpact.cli.vlm", "vlm"),
 }
 
 

@@ -3,7 +3,7 @@
 Typical use::
 
     from simpact import vlm
-    backend = vlm.get("gemini:gemini-2.5-flash", timeout_s=60)    # or vlm.default_backend() ("offline")
+    backend = vlm.get("gemini:gemini-3.8-flash", timeout_s=60)    # or vlm.default_backend() ("offline")
     reply = vlm.complete_validated(backend, request, validate=vlm.action_validator("sample"))
     proposals = vlm.to_proposal_set(reply.parsed)
 

@@ -1,9 +1,10 @@
 """Request hashing and the response cache.
 
 ``request_key`` is the sha256 of (backend name, model, system, text, every image's shape and bytes, the strict
-schema JSON); ``role``, ``context`` and sampling settings are not part of it. ``CachedBackend`` stores one JSON
-file per key, ``CACHE_DIR/ab/abcdef....json``, holding the reply text and model (never a key or a header);
-a hit returns the stored text with zero tokens and zero latency, without calling the inner backend.
+schema JSON, and ``repeat`` when it is not 0); ``role``, ``context`` and sampling settings are not part of it.
+``CachedBackend`` stores one JSON file per key, ``CACHE_DIR/ab/abcdef....json``, holding the reply text and
+model (never a key or a header); a hit returns the stored text with zero tokens and zero latency, without
+calling the inner backend.
 """
 
 from __future__ import annotations
@@ -35,6 +36,8 @@ def request_key(request: VLMRequest, backend: str = "", model: str = "") -> str:
         a = np.ascontiguousarray(img)
         field(f"{a.shape}{a.dtype}".encode())
         field(a.tobytes())
+    if request.repeat:  # repetition 0 keeps the key it had before repetitions were keyed
+        field(f"repeat={request.repeat}".encode())
     return h.hexdigest()
 
 

@@ -1,7 +1,8 @@
 """Backend options: closed pydantic models, so a misspelt option fails loudly.
 
 Default model names come from ``SIMPACT_<BACKEND>_MODEL`` (e.g. ``SIMPACT_GEMINI_MODEL``) when set, else from
-``DEFAULT_MODELS``. API keys are never options: they are read from the environment by the backend only.
+``DEFAULT_MODELS`` (``simpact.vlm.models``, with the date they were chosen). API keys are never options: they are
+read from the environment by the backend only.
 """
 
 from __future__ import annotations
@@ -11,13 +12,7 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
-# Current, generally available defaults. The paper used gemini-2.5-pro, which is being retired: override with
-# SIMPACT_GEMINI_MODEL or --vlm gemini:MODEL rather than editing this table.
-DEFAULT_MODELS: dict[str, str] = {
-    "gemini": "gemini-2.5-flash",
-    "openai": "gpt-4.1-mini",
-    "anthropic": "claude-sonnet-4-5",
-}
+from simpact.vlm.models import DEFAULT_MODELS  # the paper's gemini-2.5-pro was shut down on 2026-12-01
 
 
 def default_model(backend: str, fallback: str = "") -> str:
@@ -34,7 +29,8 @@ class BackendOptions(BaseModel):
     base_url: str | None = None  # e.g. http://127.0.0.1:8000/v1 for vLLM, http://127.0.0.1:11434/v1 for Ollama
     timeout_s: float = Field(120.0, gt=0)
     max_retries: int = Field(4, ge=0)  # transport retries, applied by simpact.vlm.policy (SDK retries are off)
-    temperature: float | None = Field(None, ge=0.0, le=2.0)  # None: the request's, else the server's default
+    # None: the request's, else the server's default; never sent to a model that ignores or rejects it
+    temperature: float | None = Field(None, ge=0.0, le=2.0)
     image_max_side_px: int = Field(768, ge=16)  # images are downscaled to this longest side before sending
 
 

@@ -3,8 +3,12 @@
 ``complete_validated`` = transport retries (exponential backoff with jitter on 408/409/429/5xx, timeouts and
 connection errors, honouring Retry-After) + parse/validate/repair (JSON extraction incl. ``` fences, the
 request's schema, an optional action-space hook; each failure re-asks with the error and the bad output quoted)
-+ one typed error at the end (``VLMError`` keeping the last raw text). Exceptions of the openai, anthropic and
-google-genai SDKs and of httpx/httpx2/httpcore are classified here, and only here; backends let them raise.
++ one typed error at the end (``VLMError`` keeping the last raw text; ``UnknownModelError`` naming the override
+when the provider does not serve the model). Exceptions of the openai, anthropic and google-genai SDKs and of
+httpx/httpx2/httpcore are classified here, and only here; backends let them raise.
+
+Concurrent calls: a Retry-After (or Gemini's retryDelay) pauses every call to the same backend object until it
+has passed, not only the call that received it, so a burst of concurrent calls backs off together.
 """
 
 from __future__ import annotations
@@ -15,21 +19,27 @@ import logging
 import random
 import re
 import sys
+import threading
 import time
+import weakref
 from collections.abc import Callable
 from typing import Any
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from simpact.actions.parse import extract_json
-from simpact.errors import ActionError, SimpactError, VLMError
+from simpact.errors import ActionError, SimpactError, UnknownModelError, VLMError
 from simpact.vlm.backends._common import redact  # public here: run directories redact through the policy
+from simpact.vlm.models import unknown_model_message
 from simpact.vlm.protocol import VLMBackend, VLMReply, VLMRequest
 
 log = logging.getLogger("simpact.vlm")
 
 RETRYABLE_STATUS = frozenset({408, 409, 425, 429, 500, 502, 503, 504, 529})
 _sleep = time.sleep  # tests may patch this
+_clock = time.monotonic
+_pauses: weakref.WeakKeyDictionary[Any, float] = weakref.WeakKeyDictionary()  # backend -> no call before (clock)
+_pauses_lock = threading.Lock()
 
 
 class RetryPolicy(BaseModel):
@@ -147,10 +157,31 @@ def _describe(exc: BaseException) -> str:
 
 
 # ---- transport retries ------------------------------------------------------------------------------------
+def _pause_all(backend: Any, seconds: float) -> None:
+    """No call to ``backend`` starts before ``seconds`` from now (a Retry-After seen by one concurrent call)."""
+    with _pauses_lock:
+        try:
+            _pauses[backend] = max(_pauses.get(backend, 0.0), _clock() + seconds)
+        except TypeError:  # a backend that cannot be weakly referenced only pauses its own call
+            pass
+
+
+def _wait_for_pause(backend: Any) -> None:
+    with _pauses_lock:
+        try:
+            until = _pauses.get(backend, 0.0)
+        except TypeError:
+            until = 0.0
+    if (left := until - _clock()) > 0:
+        _sleep(left)
+
+
 def complete_with_retries(backend: VLMBackend, request: VLMRequest, policy: RetryPolicy) -> VLMReply:
     """``backend.complete`` under the retry policy. Raises ``VLMError`` (fatal or retries exhausted)."""
     name = f"{getattr(backend, 'name', type(backend).__name__)}:{getattr(backend, 'model', '')}"
     for attempt in range(policy.max_retries + 1):
+        if attempt == 0:
+            _wait_for_pause(backend)  # a retry has already slept at least as long
         t0 = time.perf_counter()
         try:
             reply = backend.complete(request)
@@ -163,13 +194,21 @@ def complete_with_retries(backend: VLMBackend, request: VLMRequest, policy: Retr
             what = _describe(exc)
             if f.retryable and attempt < policy.max_retries:
                 delay = backoff_s(attempt, policy, f.retry_after_s)
+                if f.retry_after_s is not None:
+                    _pause_all(backend, delay)
                 log.warning("VLM %s role=%s attempt %d failed (%s: %s); retrying in %.3fs",
                             name, request.role, attempt + 1, f.reason, what, delay)
                 _sleep(delay)
                 continue
             log.error("VLM %s role=%s attempt %d failed (%s: %s); giving up", name, request.role, attempt + 1,
                       f.reason, what)
-            hint = ("retries exhausted; check the server, raise --max-retries or the timeout" if f.retryable else
+            model_msg = unknown_model_message(str(getattr(backend, "name", "")), str(getattr(backend, "model", "")),
+                                              f.status, what)
+            if model_msg is not None:
+                raise UnknownModelError(f"VLM call to {name} failed: {f.reason}: {model_msg} ({what})",
+                                        raw_text=None) from None
+            hint = ("retries exhausted; check the server, raise max_retries (--vlm-option max_retries=N) or "
+                    "timeout_s" if f.retryable else
                     "not retryable; check the API key variable, the model name and the base URL")
             raise VLMError(f"VLM call to {name} failed after {attempt + 1} attempt(s): {f.reason}: {what} ({hint})",
                            raw_text=None) from None  # the SDK exception may quote headers: not chained
@@ -241,7 +280,7 @@ def complete_validated(
         try:
             reply = complete_with_retries(backend, req, policy)
         except VLMError as exc:
-            raise VLMError(str(exc), raw_text=last_text) from None
+            raise type(exc)(str(exc), raw_text=last_text) from None
         tokens_in, tokens_out, latency = tokens_in + reply.input_tokens, tokens_out + reply.output_tokens, latency + reply.latency_s
         last_text = reply.text
         try:

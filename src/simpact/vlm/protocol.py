@@ -14,7 +14,7 @@ from typing import Any, Literal, Protocol, runtime_checkable
 import numpy as np
 from pydantic import BaseModel
 
-Role = Literal["sample", "optimize", "judge", "select", "verify", "physics", "objects"]
+Role = Literal["sample", "optimize", "judge", "select", "verify", "physics", "objects", "check"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -26,8 +26,12 @@ class VLMRequest:
     image_names: tuple[str, ...] = ()  # e.g. "fig_0.png", referenced from the text
     schema: type[BaseModel] | None = None  # the reply must validate against this
     context: Mapping[str, Any] = field(default_factory=dict)  # structured twin of the prompt (JSON-able)
-    temperature: float | None = None
+    temperature: float | None = None  # dropped for models that ignore or reject it (simpact.vlm.models)
     max_output_tokens: int = 8192
+    # Which deliberate repetition of an identical request this is (sampling call i asks the same prompt again
+    # for more proposals). Never sent; part of every request key, so repetitions stay distinct answers while
+    # truly identical requests within a run are answered once.
+    repeat: int = 0
 
 
 @dataclass(frozen=True, eq=False)

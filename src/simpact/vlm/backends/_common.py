@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import os
+import threading
+from collections import OrderedDict
 from urllib.parse import urlparse
 
 from simpact.errors import ConfigError
@@ -53,12 +55,35 @@ def redact(text: str) -> str:
     return text
 
 
-def image_parts(request, max_side_px: int) -> list[tuple[str, bytes]]:
-    """``(name, PNG bytes)`` for each request image, downscaled to ``max_side_px``; unnamed ones get fig_i.png."""
+_PNG_MEMO: OrderedDict[tuple[int, int], tuple[object, bytes]] = OrderedDict()  # (id, max side) -> (image, PNG)
+_PNG_MEMO_SIZE = 128  # one optimizer request of K_max = 13 rollouts carries about 52
+_png_lock = threading.Lock()
+
+
+def _png(img, max_side_px: int) -> bytes:
+    """PNG bytes of ``img`` downscaled to ``max_side_px``, memoized by the image object: the optimizer's requests
+    resend every earlier screenshot, and encoding is the slow part of building them (request images are never
+    modified in place)."""
     from simpact.vlm.images import png_bytes
 
+    key = (id(img), max_side_px)
+    with _png_lock:
+        hit = _PNG_MEMO.get(key)
+        if hit is not None and hit[0] is img:
+            _PNG_MEMO.move_to_end(key)
+            return hit[1]
+    data = png_bytes(img, max_side_px)
+    with _png_lock:
+        _PNG_MEMO[key] = (img, data)  # the reference keeps the id from being reused while memoized
+        while len(_PNG_MEMO) > _PNG_MEMO_SIZE:
+            _PNG_MEMO.popitem(last=False)
+    return data
+
+
+def image_parts(request, max_side_px: int) -> list[tuple[str, bytes]]:
+    """``(name, PNG bytes)`` for each request image, downscaled to ``max_side_px``; unnamed ones get fig_i.png."""
     names = list(request.image_names) + [f"fig_{i}.png" for i in range(len(request.image_names), len(request.images))]
-    return [(names[i], png_bytes(img, max_side_px)) for i, img in enumerate(request.images)]
+    return [(names[i], _png(img, max_side_px)) for i, img in enumerate(request.images)]
 
 
 def describe(backend) -> str:

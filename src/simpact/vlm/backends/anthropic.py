@@ -16,6 +16,7 @@ from typing import Any
 
 from simpact._optional import require
 from simpact.vlm.backends._common import api_key, describe, image_parts
+from simpact.vlm.models import request_shape
 from simpact.vlm.options import AnthropicOptions, default_model
 from simpact.vlm.protocol import VLMReply, VLMRequest
 from simpact.vlm.schemas import strict_json_schema
@@ -51,9 +52,11 @@ class AnthropicBackend:
                                   "messages": [{"role": "user", "content": self.build_content(request)}]}
         if request.system:
             kwargs["system"] = request.system
+        # No temperature: anthropic 2.x's messages.create takes no sampling parameters (2.22: a TypeError), so
+        # request_shape says so for every Claude model and a temperature option is dropped here.
         temperature = request.temperature if request.temperature is not None else self.options.temperature
-        if temperature is not None:
-            kwargs["temperature"] = min(temperature, 1.0)  # Anthropic's range is [0, 1]
+        if temperature is not None and request_shape(self.model).sampling:
+            kwargs["temperature"] = min(temperature, 1.0)  # for a Claude-compatible server that still takes one
         if request.schema is not None and self.options.structured == "tool":
             kwargs["tools"] = [{"name": TOOL_NAME, "description": f"Return the {request.role} answer.",
                                 "input_schema": strict_json_schema(request.schema)}]

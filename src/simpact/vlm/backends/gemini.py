@@ -4,8 +4,10 @@ Key: ``GEMINI_API_KEY`` or ``GOOGLE_API_KEY``. ``timeout_s`` goes to ``HttpOptio
 the SDK does not retry unless told (we leave it so) and a timeout surfaces as the HTTP library's exception:
 ``simpact.vlm.policy`` classifies and retries both. Structured output: ``structured="json_schema"`` (default)
 sends the strict JSON Schema as ``response_json_schema``; ``"response_schema"`` sends it as the SDK's OpenAPI-subset
-``response_schema`` (older models/endpoints); ``"none"`` asks for JSON by MIME type only. Images are inline PNG parts, each
-preceded by its name. The default model is gemini-2.5-flash (``SIMPACT_GEMINI_MODEL`` overrides it).
+``response_schema`` (older models/endpoints); ``"none"`` asks for JSON by MIME type only. Images are inline PNG
+parts, each preceded by its name, in one user turn: the contents never end with a model turn (prefill), and no
+temperature, top-p, top-k or penalty is sent to Gemini 3.6 and later (``simpact.vlm.models.request_shape``).
+The default model is ``simpact.vlm.models.DEFAULT_MODELS["gemini"]`` (``SIMPACT_GEMINI_MODEL`` overrides it).
 """
 
 from __future__ import annotations
@@ -15,6 +17,7 @@ from typing import Any
 
 from simpact._optional import require
 from simpact.vlm.backends._common import api_key, describe, image_parts
+from simpact.vlm.models import request_shape
 from simpact.vlm.options import GeminiOptions, default_model
 from simpact.vlm.protocol import VLMReply, VLMRequest
 from simpact.vlm.schemas import strict_json_schema
@@ -57,7 +60,7 @@ class GeminiBackend:
         if request.system:
             cfg["system_instruction"] = request.system
         temperature = request.temperature if request.temperature is not None else self.options.temperature
-        if temperature is not None:
+        if temperature is not None and request_shape(self.model).sampling:  # 3.6+ ignore it: not sent
             cfg["temperature"] = temperature
         if request.schema is not None:
             cfg["response_mime_type"] = "application/json"

@@ -15,6 +15,7 @@ from typing import Any
 
 from simpact._optional import require
 from simpact.vlm.backends._common import LOCAL_PLACEHOLDER_KEY, api_key, describe, image_parts, is_local_url
+from simpact.vlm.models import request_shape
 from simpact.vlm.options import OpenAIOptions, default_model
 from simpact.vlm.protocol import VLMReply, VLMRequest
 from simpact.vlm.schemas import strict_json_schema
@@ -59,7 +60,7 @@ class OpenAIBackend:
         kwargs: dict[str, Any] = {"model": self.model, "messages": self.build_messages(request),
                                   self._tokens_field: request.max_output_tokens}
         temperature = request.temperature if request.temperature is not None else self.options.temperature
-        if temperature is not None:
+        if temperature is not None and request_shape(self.model).sampling:  # reasoning models reject it
             kwargs["temperature"] = temperature
         fmt = self._response_format(request)
         if fmt is not None:

@@ -1,7 +1,7 @@
 """The ``replay`` backend: answers from a recorded transcript; ``RecordingBackend`` writes one.
 
 Transcript format (JSON Lines, UTF-8), one exchange per line:
-    {"key": "<sha256>", "role": "sample", "model": "gemini-2.5-flash", "text": "<reply text>"}
+    {"key": "<sha256>", "role": "sample", "model": "gemini-3.8-flash", "text": "<reply text>"}
 ``key`` is ``simpact.vlm.cache.request_key(request)`` with an empty backend name and model, so a transcript
 recorded from any backend replays under any other. Repeated keys answer in recorded order (a repeated request,
 e.g. at temperature > 0, may have had different answers); past the last one the last answer repeats.
