@@ -20,6 +20,13 @@ def vlm_options(fn: Callable) -> Callable:
 
 
 def planner_options(fn: Callable) -> Callable:
+    fn = click.option("--max-cost-usd", "max_cost_usd", type=float, default=None,
+                      help="Stop cleanly before a VLM call would take the run's cost above this (USD, from the "
+                           "price table; resumable).")(fn)
+    fn = click.option("--max-calls", "max_calls", type=int, default=None,
+                      help="Stop cleanly before VLM call N + 1 (resumable with a higher limit).")(fn)
+    fn = click.option("--concurrency", type=int, default=None,
+                      help="VLM calls in flight at most (default 8; 1 asks one at a time).")(fn)
     fn = click.option("--workers", type=int, default=None, help="Rollout processes (default min(4, cores)).")(fn)
     fn = click.option("--k-max", "k_max", type=int, default=None, help="Proposals in all (default 13).")(fn)
     fn = click.option("--k", "k", type=int, default=None, help="Initial proposals (default 10).")(fn)
@@ -61,7 +68,8 @@ def make_backend(vlm_spec: str, base_url: str | None, vlm_option=(), record: str
     return backend
 
 
-def make_config(variant: str, k: int | None, k_max: int | None, workers: int | None):
+def make_config(variant: str, k: int | None, k_max: int | None, workers: int | None, concurrency: int | None = None,
+                max_calls: int | None = None, max_cost_usd: float | None = None):
     from simpact.planning import PlannerConfig
     from simpact.planning.variants import get as get_variant
 
@@ -72,8 +80,10 @@ def make_config(variant: str, k: int | None, k_max: int | None, workers: int | N
         fields["k_max"] = max(k, k_max if k_max is not None else k + 3)
     elif k_max is not None:
         fields["k_max"] = k_max
-    if workers is not None:
-        fields["workers"] = workers
+    for name, value in (("workers", workers), ("concurrency", concurrency), ("max_calls", max_calls),
+                        ("max_cost_usd", max_cost_usd)):
+        if value is not None:
+            fields[name] = value
     try:
         return PlannerConfig(**fields)
     except ValueError as exc:

@@ -23,7 +23,7 @@ from simpact.cli._planning import Progress, make_backend, make_config, planner_o
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
 @handle_errors
 def demo(task, world_spec, move, seed, out_dir, max_attempts, vlm_spec, base_url, vlm_option, record, variant, k,
-         k_max, workers, as_json):
+         k_max, workers, concurrency, max_calls, max_cost_usd, as_json):
     """Run the full loop on a world's TASK and print whether it succeeded."""
     from simpact.errors import ConfigError
     from simpact.planning.replan import ReplanConfig, demo_summary, plan_and_execute
@@ -34,7 +34,8 @@ def demo(task, world_spec, move, seed, out_dir, max_attempts, vlm_spec, base_url
     if (task is None) == (world_spec is None):
         raise ConfigError("name the task once: `simpact demo TASK` (a lab task) or `simpact demo --world NAME:TASK`")
     spec = world_spec or task
-    config = ReplanConfig(max_attempts=max_attempts, planner=make_config(variant, k, k_max, workers))
+    planner = make_config(variant, k, k_max, workers, concurrency, max_calls, max_cost_usd)
+    config = ReplanConfig(max_attempts=max_attempts, planner=planner)
     backend = make_backend(vlm_spec, base_url, vlm_option, record)
     world = registry.make(spec, seed=seed)
     if move:
@@ -48,6 +49,7 @@ def demo(task, world_spec, move, seed, out_dir, max_attempts, vlm_spec, base_url
     summary = {"world": name, "task": task, "seed": seed, "move": move, **demo_summary(result), "run_dir": out_dir}
     RunDir(out_dir).write_json("demo.json", summary)
     human = (f"{task} seed {seed}: {'SUCCESS' if summary['success'] else 'failure'} after {summary['attempts']} "
-             f"attempt(s); {summary['vlm_calls']} VLM calls, {summary['rollouts']} rollouts, "
-             f"{summary['seconds']['total']:.1f} s; see `simpact report {out_dir}`")
+             f"attempt(s); {summary['vlm_calls']} VLM calls (${summary['vlm'].get('cost_usd', 0.0):.4f}), "
+             f"{summary['rollouts']} rollouts, {summary['seconds']['total']:.1f} s; see `simpact report {out_dir}`"
+             + (f"\n{summary['stopped']}" if summary["stopped"] else ""))
     emit(summary, as_json, human)

@@ -17,21 +17,23 @@ from simpact.cli._planning import Progress, make_backend, make_config, planner_o
 @planner_options
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
 @handle_errors
-def plan(obs_dir, out_dir, scene_path, vlm_spec, base_url, vlm_option, record, variant, k, k_max, workers, as_json):
+def plan(obs_dir, out_dir, scene_path, vlm_spec, base_url, vlm_option, record, variant, k, k_max, workers, concurrency,
+         max_calls, max_cost_usd, as_json):
     """Plan an action sequence for the observation in OBS_DIR (Algorithm 1 or an ablation)."""
     from simpact.core.observation import Observation
     from simpact.core.scene import SceneSpec
     from simpact.planning import plan as run_plan
 
     observation = Observation.load(obs_dir)
-    config = make_config(variant, k, k_max, workers)
+    config = make_config(variant, k, k_max, workers, concurrency, max_calls, max_cost_usd)
     backend = make_backend(vlm_spec, base_url, vlm_option, record)
     scene = SceneSpec.load(scene_path) if scene_path else None
     with Progress(not as_json) as say:
         result = run_plan(observation, vlm=backend, config=config, scene=scene, run_dir=out_dir, progress=say)
     summary = {**result.summary(), "run_dir": out_dir,
                "waypoints": [w.to_context() for w in result.waypoints]}
+    cost = result.vlm.get("cost_usd", 0.0)
     human = (f"{'success' if result.success else 'no success'} ({result.reason}); chosen #{result.chosen_index}; "
-             f"{result.vlm_calls} VLM calls, {result.rollouts} rollouts, {result.seconds['total']:.1f} s; "
-             f"run directory {out_dir} (simpact report {out_dir})")
+             f"{result.vlm_calls} VLM calls (${cost:.4f}), {result.rollouts} rollouts, {result.seconds['total']:.1f} s; "
+             f"run directory {out_dir} (simpact report {out_dir})" + (f"\n{result.stopped}" if result.stopped else ""))
     emit(summary, as_json, human)

@@ -10,11 +10,17 @@ Where the answers come from:
   ``reply.parsed`` is not an instance of the question's schema and ``reply.text`` does not validate against it
   either, or the backend raised a :class:`~simpact.errors.VLMError` (retries and repairs exhausted). Any other
   exception (a programming error, a transport error the backend chose not to wrap) propagates.
+
+``physical_parameters_many`` asks about several objects at once: each distinct query once (the members of a
+plural reference share one query, so one Q2), the objects concurrently (each object's own Q3 -> Q4/Q5 chain in
+order). The caller's backend bounds how many calls are in flight.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Annotated, Literal
 
@@ -211,3 +217,15 @@ def physical_parameters(query: ObjectQuery, vlm: VLMBackend | None = None, image
                        yield_stress_pa=a.yield_stress_pa)
     return ObjectPhysics(query.name, "deformable", solver=solver, material=mat, clamps=tuple(clamps),
                          sources=tuple(sources))
+
+
+def physical_parameters_many(queries: Sequence[ObjectQuery], vlm: VLMBackend | None = None,
+                             image: np.ndarray | None = None, instruction: str = "",
+                             max_workers: int = 8) -> dict[str, ObjectPhysics]:
+    """:func:`physical_parameters` for every distinct query (by name), concurrently; keyed by the query's name."""
+    unique = list({q.name: q for q in queries}.values())
+    if len(unique) <= 1 or max_workers <= 1:
+        return {q.name: physical_parameters(q, vlm, image, instruction) for q in unique}
+    with ThreadPoolExecutor(max_workers=min(max_workers, len(unique)), thread_name_prefix="simpact-physics") as pool:
+        futures = {q.name: pool.submit(physical_parameters, q, vlm, image, instruction) for q in unique}
+    return {name: f.result() for name, f in futures.items()}

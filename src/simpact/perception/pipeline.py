@@ -27,7 +27,7 @@ from simpact.errors import PerceptionError, VLMError
 from simpact.perception.frame import check_frame, estimate_table_frame
 from simpact.perception.objects import ObjectQuery, ObjectsAnswer
 from simpact.perception.particles import fill_to_table, rope_centreline
-from simpact.perception.physics import Clamp, fallback_answer, physical_parameters
+from simpact.perception.physics import Clamp, fallback_answer, physical_parameters_many
 from simpact.perception.reconstruct import PrimitiveReconstructor, Reconstructor, RigidFit
 from simpact.perception.segment import (
     Plane,
@@ -343,9 +343,7 @@ def perceive(observation: Observation, vlm: VLMBackend | None = None, config: Pe
             pts = P_all[seg.mask.ravel()]
         pts = pts[np.isfinite(pts[:, 2])]
         masks[name] = seg.mask
-        t = time.perf_counter()
-        phys = physical_parameters(q, vlm, observation.rgb, observation.instruction)
-        t_phys += time.perf_counter() - t
+        phys = physics[q.name]
         clamps.extend(phys.clamps)
         # Re-reference to the table top under this object (the reconstruction stood it on exactly this height),
         # so every object's bottom is at z = 0 in the scene even on a slightly tilted fitted plane.
@@ -378,6 +376,9 @@ def perceive(observation: Observation, vlm: VLMBackend | None = None, config: Pe
                 convex_parts=part_files, fixed=(q.role == "support" and (q.shape == "open_box" or q.name == "clamp")),
                 rgba=(*rgb, 1.0),
                 wall_thickness_m=min(0.006, 0.2 * float(min(fit.size_m[0], fit.size_m[2]))),
+    t = time.perf_counter()  # the objects' questions concurrently, a plural group's members asked once
+    physics = physical_parameters_many([q for q, _, _ in items], vlm, observation.rgb, observation.instruction)
+    t_phys = time.perf_counter() - t
                 container=fit.container.spec() if fit.container is not None else None,
             ))
             diags.append(ObjectDiagnostics(

@@ -85,6 +85,13 @@ class PlannerConfig(BaseModel):
                                                    "(Algorithm 1 judges only optimized ones)")
     perceive_with_vlm: bool = Field(True, description="ask the VLM the physics questions Q1-Q5 during perception")
     max_repairs: int = Field(2, ge=0)
+    concurrency: int = Field(8, ge=1, description="VLM calls in flight at most: the independent ones (sampling "
+                             "calls, judges of initial rollouts, CEM groups, verifications, physics questions of "
+                             "different objects) run concurrently; 1 asks one at a time")
+    max_calls: int | None = Field(None, ge=0, description="stop the run cleanly before VLM call max_calls + 1 "
+                                  "(resumed calls count: the run directory made them)")
+    max_cost_usd: float | None = Field(None, ge=0, description="stop the run cleanly before a call that would take "
+                                       "the cost (simpact.vlm.prices) above this")
     motion: MotionLimits = MotionLimits()
     gaussian: GaussianConfig = GaussianConfig()
     cem: CEMConfig = CEMConfig()

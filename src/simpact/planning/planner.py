@@ -16,12 +16,14 @@ from typing import Any
 from simpact.core.frames import TableFrame
 from simpact.core.observation import Observation
 from simpact.core.scene import SceneSpec
-from simpact.errors import SimpactError
+from simpact.errors import BudgetExceeded, SimpactError
 from simpact.perception.frame import check_frame, estimate_table_frame
 from simpact.planning.config import PlannerConfig
 from simpact.planning.context import perceived_free_ends, perceived_roles, proposal_json
+from simpact.planning.journal import Budget, JournaledBackend
+from simpact.planning.memory import PerceptionMemory
 from simpact.planning.results import PlanResult
-from simpact.planning.rundir import JournaledBackend, RunDir
+from simpact.planning.rundir import RunDir
 from simpact.planning.session import Session, perceive_scene
 from simpact.planning.variants import get as get_variant
 from simpact.vlm.protocol import VLMBackend
@@ -30,7 +32,8 @@ from simpact.vlm.protocol import VLMBackend
 def plan(observation: Observation, vlm: VLMBackend | None = None, config: PlannerConfig | None = None, *,
          scene: SceneSpec | None = None, run_dir: str | Path | None = None,
          progress: Callable[[str], None] | None = None, perceived: Any = None,
-         frame: TableFrame | None = None) -> PlanResult:
+         frame: TableFrame | None = None, memory: PerceptionMemory | None = None,
+         budget: Budget | None = None) -> PlanResult:
     """Plan one action sequence for ``observation`` (Algorithm 1 or the configured variant).
 
     ``observation`` may be in any z-up world frame: the table frame is measured from its depth (or given as
@@ -40,6 +43,12 @@ def plan(observation: Observation, vlm: VLMBackend | None = None, config: Planne
     ``perceived`` (a ``PerceivedScene``) does too and also gives the object roles for the context. With
     ``run_dir`` everything is written there as it goes, and a run interrupted there resumes without repeating
     finished calls or rollouts.
+
+    VLM calls go through a ``JournaledBackend`` (``simpact.planning.journal``): independent calls run
+    concurrently (``config.concurrency``), identical requests are asked once, and ``config.max_calls`` /
+    ``config.max_cost_usd`` (or a ``budget`` shared with other runs) stop the run before a call would exceed
+    them: the result then carries ``stopped`` and the best plan so far, and the run directory resumes. Perception's
+    answers go into ``memory`` (a ``PerceptionMemory``, shared by a replanning loop) and come from it when known.
     """
     cfg = config or PlannerConfig()
     variant = get_variant(cfg.variant)
@@ -50,7 +59,9 @@ def plan(observation: Observation, vlm: VLMBackend | None = None, config: Planne
     say = progress or (lambda msg: None)
     t_start = time.perf_counter()
     run = RunDir(run_dir, cfg.variant) if run_dir is not None else None
-    journal = JournaledBackend(vlm, run)
+    journal = JournaledBackend(vlm, run, concurrency=cfg.concurrency,
+                               budget=budget or Budget(cfg.max_calls, cfg.max_cost_usd))
+    memory = memory if memory is not None else PerceptionMemory()
     if perceived is not None and scene is None:
         scene = perceived.scene
     t0 = time.perf_counter()
@@ -68,11 +79,19 @@ def plan(observation: Observation, vlm: VLMBackend | None = None, config: Planne
     world_observation, observation = observation, frame.observation_to_table(observation)
     check_frame(observation, frame)
     if run is not None:
+        memory.load(run.root / "scene" / "answers.json")
         if scene is None and (scene := run.load_scene()) is not None:
             labels = run.read_json("scene/labels.json")  # a resumed run rebuilds the very same context
     if scene is None:
         say("perceiving the scene")
-        perceived = perceive_scene(observation, journal if cfg.perceive_with_vlm else None)
+        try:
+            perceived = perceive_scene(observation, memory.wrap(journal) if cfg.perceive_with_vlm else None)
+        except BudgetExceeded as exc:
+            if run is not None:
+                run.set_status("stopped", stopped=str(exc), vlm=journal.stats.to_json())
+            raise
+        if run is not None and len(memory):
+            memory.save(run.root / "scene" / "answers.json")
         scene = perceived.scene
         labels = {"roles": perceived_roles(perceived), "free_ends": perceived_free_ends(perceived)}
         if run is not None:
@@ -83,14 +102,18 @@ def plan(observation: Observation, vlm: VLMBackend | None = None, config: Planne
         run.write_json("scene/labels.json", labels)
     t_perception = time.perf_counter() - t0
     session = Session(observation, scene, cfg, journal, run, labels)
+    stopped: str | None = None
     try:
         variant.run(session, say)
+    except BudgetExceeded as exc:  # every call started has finished and is journaled: the run resumes from here
+        stopped = str(exc)
+        say(stopped)
     finally:
         session.runner.close()
     index, reason = session.choose()
     step = session.history[index] if index is not None else None
     total = time.perf_counter() - t_start
-    by_role = dict(journal.stats.seconds_by_role or {})
+    by_role = journal.stats.wall_seconds_by_role()  # concurrent calls of a role counted once
     seconds = {
         "perception": t_perception,
         "sampling": by_role.get("sample", 0.0),
@@ -116,7 +139,7 @@ def plan(observation: Observation, vlm: VLMBackend | None = None, config: Planne
         vlm_calls=journal.stats.calls + journal.stats.resumed, rollouts=session.runner.count + session.runner.resumed,
         resumed_calls=journal.stats.resumed, resumed_rollouts=session.runner.resumed, reason=reason,
         run_dir=str(run.root) if run is not None else None, context=session.context, frame=frame,
-        waypoints_table=waypoints_table,
+        waypoints_table=waypoints_table, vlm=journal.stats.to_json(), stopped=stopped,
     )
     if run is not None:
         run.write_json("plan.json", {"proposal": proposal_json(result.proposal) if result.proposal else None,
@@ -126,5 +149,5 @@ def plan(observation: Observation, vlm: VLMBackend | None = None, config: Planne
         run.write_json("result.json", {**result.to_json(), "errors": session.errors[:200],
                                        "config": cfg.model_dump(mode="json")})
         run.write_json("timings.json", result.summary()["seconds"])
-        run.set_status("done")
+        run.set_status("stopped" if stopped else "done", vlm=result.vlm, stopped=stopped)
     return result

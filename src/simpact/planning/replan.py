@@ -7,13 +7,17 @@ recorded beside it but never shown to the planner.
 
 Run directory: ``attempt_N/`` is attempt N's planning run; ``attempt_N/after/`` the observation after execution
 and ``attempt_N/after/scene/`` its perceived scene; the judge's call is journaled in ``attempt_N/calls``.
+
+Perceiving the outcome asks the VLM only about objects it has not seen before: the objects (Q1) and physical
+parameters (Q2-Q5) found for the first observation are reused (``simpact.planning.memory``), so judging a rigid
+task's outcome is one call. One budget (``max_calls``, ``max_cost_usd``) covers every attempt.
 """
 
 from __future__ import annotations
 
 import time
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -21,13 +25,15 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from simpact.core.observation import Observation
 from simpact.core.scene import SceneSpec
-from simpact.errors import SimpactError
+from simpact.errors import BudgetExceeded, SimpactError
 from simpact.perception.frame import estimate_table_frame
 from simpact.planning.config import PlannerConfig
 from simpact.planning.context import Figures, scene_context
+from simpact.planning.journal import Budget, JournaledBackend, merge_vlm
+from simpact.planning.memory import PerceptionMemory
 from simpact.planning.planner import plan
 from simpact.planning.results import PlanResult, StepVerdict
-from simpact.planning.rundir import JournaledBackend, RunDir
+from simpact.planning.rundir import RunDir
 from simpact.planning.session import perceive_scene
 from simpact.vlm.protocol import VLMBackend, VLMRequest
 from simpact.worlds.protocol import World
@@ -56,6 +62,8 @@ class ReplanResult:
     seconds: dict[str, float]
     vlm_calls: int
     rollouts: int
+    vlm: dict[str, Any] = field(default_factory=dict)  # calls, tokens and cost per stage over all attempts
+    stopped: str | None = None  # a budget limit stopped the loop
 
     @property
     def done(self) -> bool:
@@ -111,6 +119,8 @@ def judge_real(vlm: VLMBackend, instruction: str, before: SceneSpec, before_obs:
                      schema=JudgeWire, context={"instruction": instruction, "scene": scene_before, "outcome": outcome})
     try:
         reply = complete_validated(vlm, req)
+    except BudgetExceeded:
+        raise
     except SimpactError:
         return None
     p = reply.parsed
@@ -131,6 +141,10 @@ def plan_and_execute(executor: World, vlm: VLMBackend, config: ReplanConfig | No
                                 "execution", "feedback")}
     attempts: list[Attempt] = []
     calls = rollouts = 0
+    usage: list[dict[str, Any]] = []
+    stopped: str | None = None
+    budget = Budget(cfg.planner.max_calls, cfg.planner.max_cost_usd)
+    memory = PerceptionMemory()
     t_all = time.perf_counter()
     obs = executor.observe()
     frame = estimate_table_frame(obs)
@@ -142,7 +156,11 @@ def plan_and_execute(executor: World, vlm: VLMBackend, config: ReplanConfig | No
         adir = root / f"attempt_{k}" if root is not None else None
         try:
             result = plan(obs, vlm=vlm, config=cfg.planner, scene=scene, run_dir=adir, progress=say,
-                          perceived=perceived, frame=frame)
+                          perceived=perceived, frame=frame, memory=memory, budget=budget)
+        except BudgetExceeded as exc:
+            attempts.append(Attempt(k, None, False, None, None, time.perf_counter() - t0, f"stopped: {exc}"))
+            stopped = str(exc)
+            break
         except SimpactError as exc:
             if not attempts:
                 raise  # nothing was executed: the caller gets the error itself
@@ -152,6 +170,12 @@ def plan_and_execute(executor: World, vlm: VLMBackend, config: ReplanConfig | No
         for key in ("perception", "sampling", "rollouts", "optimization", "judging", "overhead"):
             seconds[key] += result.seconds.get(key, 0.0)
         calls, rollouts = calls + result.vlm_calls, rollouts + result.rollouts
+        usage.append(dict(result.vlm))
+        if result.stopped:  # a search cut short by the budget is not executed: rerun with a higher limit
+            attempts.append(Attempt(k, result, False, None, None, time.perf_counter() - t0,
+                                    f"stopped: {result.stopped}"))
+            stopped = result.stopped
+            break
         if not result.waypoints:
             attempts.append(Attempt(k, result, False, None, None, time.perf_counter() - t0, "no feasible plan"))
             break
@@ -176,15 +200,15 @@ def plan_and_execute(executor: World, vlm: VLMBackend, config: ReplanConfig | No
             break
         t = time.perf_counter()
         run = RunDir(adir) if adir is not None else None
-        journal = JournaledBackend(vlm, run)
+        journal = JournaledBackend(vlm, run, concurrency=cfg.planner.concurrency, budget=budget)
         verdict, note, after_scene, perceived = None, "", None, None
         try:
             if run is not None:
                 run.save_observation(after_obs, "after")
             after_scene = run.load_scene("after/scene") if run is not None else None
             after_table = frame.observation_to_table(after_obs)  # judged in the planning frame, as planned
-            if after_scene is None:
-                perceived = perceive_scene(after_table, journal if cfg.planner.perceive_with_vlm else None)
+            if after_scene is None:  # the objects and their parameters are known: only new ones are asked about
+                perceived = perceive_scene(after_table, memory.wrap(journal) if cfg.planner.perceive_with_vlm else None)
                 after_scene = perceived.scene
                 if run is not None:
                     run.save_scene(after_scene, "after/scene", extra=perceived.summary())
@@ -192,21 +216,25 @@ def plan_and_execute(executor: World, vlm: VLMBackend, config: ReplanConfig | No
                                  after_table, result,
                                  cfg.planner.image_max_side, contacts=getattr(execution, "contacts", None))
             note = "judged" if verdict is not None else "the judge gave no usable answer"
+        except BudgetExceeded as exc:
+            note, stopped = f"stopped: {exc}", str(exc)
         except SimpactError as exc:
             note = f"could not perceive the outcome: {exc}"
         calls += journal.stats.calls + journal.stats.resumed
+        feedback = journal.stats.to_json()
+        usage.append(feedback)
         seconds["feedback"] += time.perf_counter() - t
         attempts.append(Attempt(k, result, True, verdict, getattr(execution, "verdict", None),
                                 time.perf_counter() - t0, note))
         if run is not None:
             run.write_json("attempt.json", {"attempt": k, "judge": verdict.to_json() if verdict else None,
                                             "world_verdict": _verdict_json(getattr(execution, "verdict", None)),
-                                            "note": note})
-        if (verdict is not None and verdict.success) or after_scene is None:
+                                            "note": note, "feedback_vlm": feedback})
+        if (verdict is not None and verdict.success) or after_scene is None or stopped:
             break
         obs, scene = after_obs, after_scene  # the simulation is rebuilt from the new observation (and its roles)
     seconds["total"] = time.perf_counter() - t_all
-    return ReplanResult(tuple(attempts), seconds, calls, rollouts)
+    return ReplanResult(tuple(attempts), seconds, calls, rollouts, merge_vlm(*usage), stopped)
 
 
 def _verdict_json(v: Any) -> Any:
@@ -225,6 +253,8 @@ def demo_summary(result: ReplanResult) -> dict[str, Any]:
         "judge_success": result.done,
         "attempts": len(result.attempts),
         "vlm_calls": result.vlm_calls,
+        "vlm": result.vlm,
+        "stopped": result.stopped,
         "rollouts": result.rollouts,
         "seconds": {k: round(v, 3) for k, v in result.seconds.items()},
         "verdict": _verdict_json(last.world_verdict) if last else None,

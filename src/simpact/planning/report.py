@@ -1,8 +1,8 @@
 """``simpact report RUN_DIR``: one self-contained HTML page of a planning (or demo) run directory.
 
 It shows the instruction and the initial image, every proposal with its description and actions, each rollout's
-screenshots per snapshot with an animation of them, the VLM's reasoning, the judge's verdicts, timings and token
-counts. Images are inlined as base64 data URLs; the page loads nothing from the network.
+screenshots per snapshot with an animation of them, the VLM's reasoning, the judge's verdicts, timings, and VLM calls,
+tokens and cost per stage. Images are inlined as base64 data URLs; the page loads nothing from the network.
 """
 
 from __future__ import annotations
@@ -118,8 +118,10 @@ def _calls(root: Path) -> str:
         parsed = (rep or {}).get("parsed") or {}
         reasoning = parsed.get("reasoning") or "; ".join(
             str(p.get("description", "")) for p in parsed.get("action_proposals", []) if isinstance(p, dict))
-        status = (f"{rep.get('input_tokens', 0)} in / {rep.get('output_tokens', 0)} out tokens, "
-                  f"{rep.get('latency_s', 0)} s") if rep else (f"ERROR {err.get('error')}: {err.get('message')}" if err
+        cost = (rep or {}).get("cost_usd")
+        status = (f"{rep.get('input_tokens', 0)} in / {rep.get('output_tokens', 0)} out tokens"
+                  f"{' (estimated)' if rep.get('tokens_estimated') else ''}, "
+                  f"{'' if cost is None else f'${cost:.4f}, '}{rep.get('latency_s', 0)} s") if rep else (f"ERROR {err.get('error')}: {err.get('message')}" if err
                                                                else "unfinished")
         rows.append(
             f"<details><summary><code>{_e(d.name)}</code> {_e(req.get('role'))} - {_e(status)} - "
@@ -137,7 +139,28 @@ def _timings(result: dict) -> str:
                       for r, t in (tok.get("by_role") or {}).items())
     return (f"<table><tr><th>stage</th><th>seconds</th></tr>{rows}</table><p>VLM calls: {_e(result.get('vlm_calls'))}, "
             f"rollouts: {_e(result.get('rollouts'))}, resumed calls: {_e(result.get('resumed_calls'))}</p>"
+            f"{_vlm_use(result.get('vlm') or {})}"
             f"<table><tr><th>role</th><th>input tokens</th><th>output tokens</th></tr>{by_role}</table>")
+
+
+def _vlm_use(vlm: dict) -> str:
+    """Calls, tokens and cost per stage (``CallStats.to_json``), with the totals."""
+    if not vlm:
+        return ""
+    rows = "".join(f"<tr><td>{_e(st)}</td><td>{_e(d.get('calls'))}</td><td>{_e(d.get('input_tokens'))}</td>"
+                   f"<td>{_e(d.get('output_tokens'))}</td><td>${float(d.get('cost_usd', 0.0)):.4f}</td></tr>"
+                   for st, d in (vlm.get("by_stage") or {}).items())
+    notes = []
+    if vlm.get("tokens_estimated_calls"):
+        notes.append(f"{vlm['tokens_estimated_calls']} call(s) with estimated tokens")
+    if vlm.get("unpriced_calls"):
+        notes.append(f"{vlm['unpriced_calls']} call(s) of an unpriced model (cost unknown)")
+    if vlm.get("deduplicated"):
+        notes.append(f"{vlm['deduplicated']} repeated request(s) answered without a call")
+    total = (f"<tr><th>total</th><th>{_e(vlm.get('calls'))}</th><th>{_e(vlm.get('input_tokens'))}</th>"
+             f"<th>{_e(vlm.get('output_tokens'))}</th><th>${float(vlm.get('cost_usd', 0.0)):.4f}</th></tr>")
+    return (f"<table><tr><th>stage</th><th>VLM calls</th><th>input tokens</th><th>output tokens</th><th>cost (USD)</th>"
+            f"</tr>{rows}{total}</table>" + (f"<p><small>{_e('; '.join(notes))}</small></p>" if notes else ""))
 
 
 def _plan_section(root: Path, title: str) -> str:
@@ -157,7 +180,8 @@ def _plan_section(root: Path, title: str) -> str:
                      f"</span>{'<span class=tag>chosen</span>' if mark else ''}</h3>{_actions(s.get('proposal'))}{err}"
                      f"{_verdict(v)}{_rollout(root, s.get('rollout_dir'))}</div>")
     head = (f"<p><b>variant</b> {_e(result.get('variant'))} &nbsp; <b>success</b> {_e(result.get('success'))} &nbsp; "
-            f"<b>chosen</b> #{_e(chosen)} ({_e(result.get('reason'))})</p>")
+            f"<b>chosen</b> #{_e(chosen)} ({_e(result.get('reason'))})</p>"
+            + (f"<p><b>stopped:</b> {_e(result['stopped'])}</p>" if result.get("stopped") else ""))
     return (f"<h2>{_e(title)}</h2>{head}<h3>timings and tokens</h3>{_timings(result)}<h3>proposals and rollouts</h3>"
             f"{''.join(steps)}<h3>VLM calls</h3>{_calls(root)}")
 

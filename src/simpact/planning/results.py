@@ -88,6 +88,9 @@ class PlanResult:
     context: Mapping[str, Any] = dataclasses.field(default_factory=dict)  # the scene context the VLM was sent
     frame: TableFrame = dataclasses.field(default_factory=TableFrame.identity)
     waypoints_table: tuple[Waypoint, ...] = ()  # the chosen waypoints in the planning frame
+    # The run's VLM use (``simpact.planning.journal.CallStats.to_json``): calls, tokens and cost per stage.
+    vlm: Mapping[str, Any] = dataclasses.field(default_factory=dict)
+    stopped: str | None = None  # why the run stopped early (a budget limit): the plan is the best so far
 
     def summary(self) -> dict[str, Any]:
         return {
@@ -95,6 +98,7 @@ class PlanResult:
             "vlm_calls": self.vlm_calls, "rollouts": self.rollouts, "resumed_calls": self.resumed_calls,
             "resumed_rollouts": self.resumed_rollouts, "proposals": len(self.history),
             "seconds": {k: round(v, 4) for k, v in self.seconds.items()}, "tokens": dict(self.tokens),
+            "vlm": dict(self.vlm), "stopped": self.stopped,
         }
 
     def to_json(self) -> dict[str, Any]:

@@ -12,10 +12,12 @@ Layout::
     plan.json, result.json        the final plan and the run summary
 
 Resuming: a VLM call is keyed by the sha256 of its request (backend, model, system, text, schema, the images'
-hashes) plus how many times that same request was made before in the run, so that repeated
-identical sampling calls stay distinct; a finished call is answered from ``reply.json`` without calling the
-backend. A rollout is keyed by the hash of scene + waypoints + record options and reloaded from ``rollout.pkl``.
-Nothing written here contains an API key: every text passes through the key redactor.
+hashes) plus its ``repeat`` (sampling call i repeats one prompt on purpose), so that repeated sampling calls stay
+distinct while truly identical requests share one answer; a finished call is answered from ``reply.json``
+without calling the backend (``simpact.planning.journal``). A rollout is keyed by the hash of scene + waypoints +
+record options and reloaded from ``rollout.pkl``. ``run.json`` also carries the run's VLM use (calls, tokens,
+cost per stage) once the run ends or stops. Nothing written here contains an API key: every text passes through
+the key redactor.
 """
 
 from __future__ import annotations
@@ -27,7 +29,7 @@ import pickle
 import threading
 import time
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
@@ -83,6 +85,18 @@ def _json_or_none(text: str) -> Any:
         return None
 
 
+def call_key(request: VLMRequest, backend: str, model: str, image_hash=_image_hash) -> str:
+    """sha256 of backend, model, system, text, schema and the images' hashes (``image_hash(img)``), then '#' and
+    the request's ``repeat``: the key of a call in a run directory and of the in-run deduplication."""
+    hsh = hashlib.sha256()
+    for part in (backend, model, request.system, request.text, schema_json(request.schema),
+                 *(image_hash(im) for im in request.images)):
+        b = part.encode("utf-8")
+        hsh.update(len(b).to_bytes(8, "little"))
+        hsh.update(b)
+    return f"{hsh.hexdigest()}#{request.repeat}"
+
+
 def rollout_key(scene: SceneSpec, waypoints: Sequence[Waypoint], record: RecordOptions) -> str:
     """sha256 of the scene JSON, the waypoints and the record options: equal keys give equal rollouts. Files the
     scene names enter by the name the run directory gives them (``bring_scene_files``), so a scene and its copy
@@ -113,7 +127,6 @@ class RunDir:
         self._images: dict[str, Path] = {}
         self._hash_memo: dict[int, tuple[Any, str]] = {}
         self._next_call = 0
-        self._seen: dict[str, int] = {}
         for d in sorted((self.root / "calls").glob("[0-9]*_*")) if (self.root / "calls").is_dir() else []:
             self._next_call = max(self._next_call, int(d.name.split("_", 1)[0]) + 1)
             if (d / "reply.json").is_file():
@@ -133,9 +146,11 @@ class RunDir:
         """The run's creation time: every rollout context of the run carries it, so resumed prompts match."""
         return str(self.meta["created"])
 
-    def set_status(self, status: str) -> None:
-        self.meta["status"] = status
-        _atomic_write(self.root / "run.json", json.dumps(self.meta, indent=1))
+    def set_status(self, status: str, **fields: Any) -> None:
+        """Write ``run.json`` with ``status`` and any other top-level ``fields`` (e.g. ``vlm``, ``stopped``)."""
+        with self._lock:
+            self.meta.update(fields, status=status)
+            _atomic_write(self.root / "run.json", _json(self.meta))
 
     # --- inputs ------------------------------------------------------------------------------------------
     def save_observation(self, observation: Observation, name: str = "observation") -> Path:
@@ -176,18 +191,15 @@ class RunDir:
         return h
 
     def call_key(self, request: VLMRequest, backend: str, model: str) -> str:
-        """sha256 of backend, model, system, text, schema and the images' hashes, then '#' and the occurrence."""
-        hsh = hashlib.sha256()
-        for part in (backend, model, request.system, request.text, schema_json(request.schema),
-                     *(self.image_hash(im) for im in request.images)):
-            b = part.encode("utf-8")
-            hsh.update(len(b).to_bytes(8, "little"))
-            hsh.update(b)
-        base = hsh.hexdigest()
+        """sha256 of backend, model, system, text, schema and the images' hashes, then '#' and ``repeat``."""
+        return call_key(request, backend, model, self.image_hash)
+
+    def next_call_number(self) -> int:
+        """Reserve the next ``calls/NNNN`` number (concurrent calls are numbered in the order they were asked)."""
         with self._lock:
-            n = self._seen.get(base, 0)
-            self._seen[base] = n + 1
-        return f"{base}#{n}"
+            n = self._next_call
+            self._next_call += 1
+        return n
 
     def finished_call(self, key: str) -> tuple[Path, dict] | None:
         d = self._calls.get(key)
@@ -195,10 +207,9 @@ class RunDir:
             return None
         return d, json.loads((d / "reply.json").read_text())
 
-    def start_call(self, request: VLMRequest, key: str, backend: str, model: str) -> Path:
-        with self._lock:
-            d = self.root / "calls" / f"{self._next_call:04d}_{request.role}"
-            self._next_call += 1
+    def start_call(self, request: VLMRequest, key: str, backend: str, model: str, number: int | None = None) -> Path:
+        n = self.next_call_number() if number is None else number
+        d = self.root / "calls" / f"{n:04d}_{request.role}"
         d.mkdir(parents=True, exist_ok=True)
         names = list(request.image_names) + [f"fig_{i}.png" for i in range(len(request.image_names), len(request.images))]
         for name, img in zip(names, request.images, strict=True):
@@ -227,11 +238,16 @@ class RunDir:
         with self._lock:
             self._images[h] = path
 
-    def finish_call(self, d: Path, key: str, reply: VLMReply) -> None:
+    def finish_call(self, d: Path, key: str, reply: VLMReply, usage: Any = None) -> None:
+        """``reply.json``; with ``usage`` (``simpact.vlm.prices.Usage``) its tokens, whether they are estimated,
+        and the cost."""
         parsed = reply.parsed.model_dump(mode="json") if reply.parsed is not None else _json_or_none(reply.text)
+        tokens = ({"input_tokens": usage.input_tokens, "output_tokens": usage.output_tokens,
+                   "tokens_estimated": usage.estimated, "cost_usd": usage.cost_usd} if usage is not None else
+                  {"input_tokens": reply.input_tokens, "output_tokens": reply.output_tokens})
         _atomic_write(d / "reply.json", _json({
-            "key": key, "text": reply.text, "parsed": parsed, "model": reply.model, "input_tokens": reply.input_tokens,
-            "output_tokens": reply.output_tokens, "latency_s": round(reply.latency_s, 4),
+            "key": key, "text": reply.text, "parsed": parsed, "model": reply.model, **tokens,
+            "latency_s": round(reply.latency_s, 4),
         }))
         with self._lock:
             self._calls[key] = d
@@ -334,69 +350,3 @@ def save_rollout_dir(d: Path, key: str, rollout: Rollout, object_names: Sequence
     write_rollout_dir(rollout, d, object_names, timestamp=timestamp, animation=animation)
     _atomic_write(d / "rollout.pkl", pickle.dumps(rollout, protocol=pickle.HIGHEST_PROTOCOL))
     _atomic_write(d / "key.txt", key)
-
-
-@dataclass
-class CallStats:
-    """What the journal measured: calls made and answered from the run dir, tokens, backend seconds per role."""
-
-    calls: int = 0
-    resumed: int = 0
-    input_tokens: int = 0
-    output_tokens: int = 0
-    seconds_by_role: dict[str, float] | None = None
-    tokens_by_role: dict[str, dict[str, int]] | None = None
-
-    def add(self, role: str, seconds: float, tin: int, tout: int) -> None:
-        self.seconds_by_role = self.seconds_by_role or {}
-        self.tokens_by_role = self.tokens_by_role or {}
-        self.seconds_by_role[role] = self.seconds_by_role.get(role, 0.0) + seconds
-        t = self.tokens_by_role.setdefault(role, {"input": 0, "output": 0})
-        t["input"] += tin
-        t["output"] += tout
-        self.input_tokens += tin
-        self.output_tokens += tout
-
-
-class JournaledBackend:
-    """A VLM backend wrapper that writes every request and reply into the run directory and answers requests
-    already finished in it (resume). Time spent inside the inner backend is measured per role."""
-
-    def __init__(self, inner: Any, run: RunDir | None):
-        self.inner = inner
-        self.name = getattr(inner, "name", type(inner).__name__)
-        self.model = getattr(inner, "model", "")
-        self.options = getattr(inner, "options", None)  # the failure policy reads max_retries from here
-        self.run = run
-        self.stats = CallStats()
-        self._lock = threading.Lock()
-
-    def complete(self, request: VLMRequest) -> VLMReply:
-        key = self.run.call_key(request, self.name, self.model) if self.run is not None else ""
-        if self.run is not None:
-            done = self.run.finished_call(key)
-            if done is not None:
-                rec = done[1]
-                with self._lock:
-                    self.stats.resumed += 1
-                    self.stats.add(request.role, 0.0, 0, 0)
-                return VLMReply(text=rec["text"], model=rec.get("model", ""), input_tokens=0, output_tokens=0)
-        d = self.run.start_call(request, key, self.name, self.model) if self.run is not None else None
-        t0 = time.perf_counter()
-        try:
-            reply = self.inner.complete(request)
-        except BaseException as exc:
-            with self._lock:
-                self.stats.calls += 1
-                self.stats.add(request.role, time.perf_counter() - t0, 0, 0)
-            if d is not None:
-                self.run.fail_call(d, exc)
-            raise
-        dt = time.perf_counter() - t0
-        with self._lock:
-            self.stats.calls += 1
-            self.stats.add(request.role, dt, int(getattr(reply, "input_tokens", 0) or 0),
-                           int(getattr(reply, "output_tokens", 0) or 0))
-        if d is not None and isinstance(reply, VLMReply) and isinstance(reply.text, str):
-            self.run.finish_call(d, key, reply)
-        return reply

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Callable, Mapping, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
 import numpy as np
@@ -23,14 +24,18 @@ from simpact.core.types import Waypoint
 from simpact.errors import SimpactError, VLMError
 from simpact.planning.config import PlannerConfig
 from simpact.planning.context import Figures, rollout_entry, scene_context
+from simpact.planning.journal import JournaledBackend
 from simpact.planning.results import PlanStep, Stage, StepVerdict
 from simpact.planning.rollouts import RolloutRunner
-from simpact.planning.rundir import JournaledBackend, RunDir
+from simpact.planning.rundir import RunDir
 from simpact.vlm.protocol import VLMBackend, VLMReply, VLMRequest
 from simpact.vlm.schemas import drop_nulls
 
 _ACTION_FAILURES = (SimpactError, ValueError, TypeError, KeyError, IndexError, AttributeError, ArithmeticError,
                     RecursionError)
+
+Validate = Callable[[Any], None]
+Answer = tuple[VLMReply | None, str | None, str | None]
 
 
 class Session:
@@ -58,10 +63,13 @@ class Session:
         self._downscaled: dict[int, tuple[Any, Any]] = {}  # id(image) -> (image, downscaled): each image once
 
     # --- VLM -----------------------------------------------------------------------------------------------
-    def ask(self, request: VLMRequest,
-            validate: Callable[[Any], None] | None = None) -> tuple[VLMReply | None, str | None, str | None]:
+    def ask(self, request: VLMRequest, validate: Validate | None = None) -> Answer:
         """(validated reply, None, None), or (None, error, the model's last raw answer). Nothing the model returns
-        raises out of here; a backend's own configuration error (e.g. the offline stand-in refusing a task) does."""
+        raises out of here; a backend's own configuration error (e.g. the offline stand-in refusing a task) and
+        ``BudgetExceeded`` do."""
+        return self.ask_many([(request, validate)])[0]
+
+    def _ask(self, request: VLMRequest, validate: Validate | None) -> Answer:
         from simpact.vlm.policy import RetryPolicy, complete_validated, policy_for
 
         base = policy_for(self.vlm)
@@ -69,8 +77,29 @@ class Session:
         try:
             return complete_validated(self.vlm, request, validate=validate, policy=policy), None, None
         except VLMError as exc:
-            self.errors.append(f"{request.role}: {exc}")
             return None, str(exc), exc.raw_text
+
+    def ask_many(self, items: Sequence[tuple[VLMRequest, Validate | None]]) -> list[Answer]:
+        """``ask`` for independent requests, at most ``config.concurrency`` at a time; answers in the given order.
+        Every call started is allowed to finish (and is journaled) before an exception of one of them is raised."""
+        items = list(items)
+        reserve = getattr(self.vlm, "reserve", None)
+        if reserve is not None and len(items) > 1:
+            reserve([r for r, _ in items])
+        workers = min(len(items), self.config.concurrency)
+        if workers <= 1:
+            answers = [self._ask(r, v) for r, v in items]
+        else:
+            with ThreadPoolExecutor(max_workers=workers, thread_name_prefix="simpact-vlm") as pool:
+                futures = [pool.submit(self._ask, r, v) for r, v in items]
+            failures = [f.exception() for f in futures if f.exception() is not None]
+            if failures:
+                raise failures[0]
+            answers = [f.result() for f in futures]
+        for (r, _), (_, err, _) in zip(items, answers, strict=True):
+            if err is not None:
+                self.errors.append(f"{r.role}: {err}")
+        return answers
 
     def figures(self) -> Figures:
         return Figures(self.config.image_max_side, self._downscaled)
@@ -154,16 +183,36 @@ class Session:
 
     def judge(self, i: int) -> StepVerdict | None:
         """VLM role "judge" on step ``i``'s rollout; a rollout that diverged fails without a call."""
+        return self.judge_many([i])[0]
+
+    def judge_many(self, indices: Sequence[int]) -> list[StepVerdict | None]:
+        """Judge the rollouts of ``indices`` (independent of each other: concurrently); verdicts in that order."""
+        from simpact.vlm.schemas import JudgeWire
+
+        out: list[StepVerdict | None] = [None] * len(indices)
+        asks: list[tuple[int, VLMRequest]] = []
+        for n, i in enumerate(indices):
+            s = self.history[i]
+            if s.rollout is None:
+                continue
+            if not s.rollout.ok:
+                out[n] = StepVerdict(False, f"the rollout failed: {s.rollout.failure}", 0.0, "rollout")
+                self.set_verdict(i, out[n])
+                continue
+            asks.append((n, self._judge_request(i)))
+        answers = self.ask_many([(req, None) for _, req in asks])
+        for (n, _), (reply, _, _) in zip(asks, answers, strict=True):
+            p = reply.parsed if reply is not None else None
+            if isinstance(p, JudgeWire):
+                out[n] = StepVerdict(bool(p.success), str(p.reasoning), float(p.score), "judge")
+                self.set_verdict(indices[n], out[n])
+        return out
+
+    def _judge_request(self, i: int) -> VLMRequest:
         from simpact.vlm.prompts import judge_outcome, judge_prompt
         from simpact.vlm.schemas import JudgeWire
 
         s = self.history[i]
-        if s.rollout is None:
-            return None
-        if not s.rollout.ok:
-            v = StepVerdict(False, f"the rollout failed: {s.rollout.failure}", 0.0, "rollout")
-            self.set_verdict(i, v)
-            return v
         figures = self.figures()
         entry = self.entry(i, figures, final_only=True)
         snaps = entry["context"]["snapshots"]
@@ -171,16 +220,9 @@ class Session:
                                 entry["context"].get("contacts"), rollout_index=s.index)
         system, text = judge_prompt(self.instruction, self.context, outcome,
                                     image_names=figures.names or ("(no image)",))
-        req = VLMRequest(role="judge", system=system, text=text, images=tuple(figures.images),
-                         image_names=tuple(figures.names), schema=JudgeWire,
-                         context={"instruction": self.instruction, "scene": self.context, "outcome": outcome})
-        reply, _, _ = self.ask(req)
-        if reply is None or reply.parsed is None:
-            return None
-        p = reply.parsed
-        v = StepVerdict(bool(p.success), str(p.reasoning), float(p.score), "judge")  # type: ignore[attr-defined]
-        self.set_verdict(i, v)
-        return v
+        return VLMRequest(role="judge", system=system, text=text, images=tuple(figures.images),
+                          image_names=tuple(figures.names), schema=JudgeWire,
+                          context={"instruction": self.instruction, "scene": self.context, "outcome": outcome})
 
     # --- the answer ------------------------------------------------------------------------------------------
     def choose(self) -> tuple[int | None, str]:

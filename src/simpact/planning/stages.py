@@ -1,13 +1,19 @@
 """The stages planner variants are built from. Each takes the ``Session`` and appends to its history.
 
-    vlm_sampling      K proposals from ceil(K / proposals_per_call) sampling calls (role "sample")
+    vlm_sampling      K proposals from ceil(K / proposals_per_call) sampling calls (role "sample"), concurrent
     gaussian_sampling n proposals of random 6-D gripper pose deltas (no VLM)
     simulate_all      roll out every step not yet simulated, in parallel
+    judge_all         judge rollouts that do not depend on each other (judge_initial), concurrent
     vlm_optimization  up to K_max - K optimizer calls (role "optimize") with every rollout so far, each result
-                      rolled out and judged (role "judge"), stopping at the first success
+                      rolled out and judged (role "judge"), stopping at the first success: sequential, since
+                      each optimizer call sees the verdicts before it
     vlm_selection     the VLM picks the best rollout of a group (role "select")
-    vlm_verification  the VLM predicts each proposal's success without simulation (role "verify")
-    cem               the cross-entropy method over 6-D deltas with the VLM picking each group's best
+    vlm_verification  the VLM predicts each proposal's success without simulation (role "verify"), concurrent
+    cem               the cross-entropy method over 6-D deltas with the VLM picking each group's best (the
+                      groups of one iteration concurrent)
+
+Concurrent calls are at most ``PlannerConfig.concurrency`` at a time (``Session.ask_many``); their results are
+used in the order they were asked, so a run does not depend on which answer arrives first.
 """
 
 from __future__ import annotations
@@ -30,23 +36,23 @@ def vlm_sampling(s: Session, say: Say) -> list[int]:
     from simpact.vlm.schemas import SampleProposalSetWire, action_validator
 
     cfg = s.config
-    out: list[int] = []
-    produced, call = 0, 0
     validate = action_validator("sample", start=s.start, workspace=s.workspace, limits=cfg.motion)
-    while produced < cfg.k:
-        n = min(cfg.proposals_per_call, cfg.k - produced)
-        say(f"sampling call {call + 1}: {n} proposal(s)")
+    counts = [min(cfg.proposals_per_call, cfg.k - produced) for produced in range(0, cfg.k, cfg.proposals_per_call)]
+    say(f"sampling: {len(counts)} call(s) for {cfg.k} proposal(s)")
+    asks = []
+    for call, n in enumerate(counts):
         figs = s.figures()
         s.image(figs)
         system, text = sample_prompt(s.instruction, s.context, n, image_names=figs.names)
+        # Every call may send the same prompt: ``repeat`` keeps them distinct requests (and answers).
         req = VLMRequest(role="sample", system=system, text=text, images=tuple(figs.images),
-                         image_names=tuple(figs.names), schema=SampleProposalSetWire,
+                         image_names=tuple(figs.names), schema=SampleProposalSetWire, repeat=call,
                          context={"instruction": s.instruction, "scene": s.context, "n_proposals": n,
                                   "call_index": call, "seed": cfg.seed + call})
-        reply, err, raw = s.ask(req, validate)
+        asks.append((req, validate))
+    out: list[int] = []
+    for n, (reply, err, raw) in zip(counts, s.ask_many(asks), strict=True):
         out += s.add_from_reply("sample", reply, err, raw, n)
-        produced += n
-        call += 1
     return out
 
 
@@ -92,9 +98,8 @@ def simulate_all(s: Session, say: Say) -> None:
 
 
 def judge_all(s: Session, say: Say, indices: Sequence[int]) -> bool:
-    """Judge ``indices`` in order; True (and ``s.stop``) at the first success."""
-    for i in indices:
-        v = s.judge(i)
+    """Judge ``indices`` (concurrently); True (and ``s.stop``) if one succeeds, the first in order reported."""
+    for i, v in zip(indices, s.judge_many(indices), strict=True):
         if v is not None and v.success:
             say(f"step {i} judged successful")
             s.stop = True
@@ -144,23 +149,31 @@ def vlm_optimization(s: Session, say: Say) -> None:
 
 def select(s: Session, indices: Sequence[int]) -> int | None:
     """The history index the VLM picks among ``indices`` (role "select"), or None if the call failed."""
+    return select_many(s, [indices])[0]
+
+
+def select_many(s: Session, groups: Sequence[Sequence[int]]) -> list[int | None]:
+    """``select`` for independent groups, concurrently; a group of one needs no call."""
     from simpact.vlm.prompts import select_prompt
     from simpact.vlm.schemas import SelectWire, select_validator
 
-    if not indices:
-        return None
-    if len(indices) == 1:
-        return indices[0]
-    figs = s.figures()
-    entries = _entries(s, indices, figs, final_only=True)
-    system, text = select_prompt(s.instruction, s.context, entries)
-    req = VLMRequest(role="select", system=system, text=text, images=tuple(figs.images),
-                     image_names=tuple(figs.names), schema=SelectWire,
-                     context={"instruction": s.instruction, "scene": s.context, "rollouts": entries})
-    reply, _, _ = s.ask(req, select_validator(len(indices)))
-    if reply is None or reply.parsed is None:
-        return None
-    return indices[int(reply.parsed.best_index)]  # type: ignore[attr-defined]
+    out: list[int | None] = [g[0] if len(g) == 1 else None for g in groups]
+    asks = []
+    for n, indices in enumerate(groups):
+        if len(indices) < 2:
+            continue
+        figs = s.figures()
+        entries = _entries(s, indices, figs, final_only=True)
+        system, text = select_prompt(s.instruction, s.context, entries)
+        req = VLMRequest(role="select", system=system, text=text, images=tuple(figs.images),
+                         image_names=tuple(figs.names), schema=SelectWire,
+                         context={"instruction": s.instruction, "scene": s.context, "rollouts": entries})
+        asks.append((n, req, select_validator(len(indices))))
+    answers = s.ask_many([(req, v) for _, req, v in asks])
+    for (n, _, _), (reply, _, _) in zip(asks, answers, strict=True):
+        if reply is not None and reply.parsed is not None:
+            out[n] = groups[n][int(reply.parsed.best_index)]  # type: ignore[attr-defined]
+    return out
 
 
 def vlm_selection(s: Session, say: Say) -> None:
@@ -181,16 +194,17 @@ def vlm_verification(s: Session, say: Say) -> None:
     from simpact.vlm.schemas import VerifyWire
 
     cands = [st.index for st in s.history if st.waypoints]
+    say(f"verifying {len(cands)} proposal(s)")
+    asks = []
     for i in cands:
-        say(f"verifying proposal {i}")
         figs = s.figures()
         s.image(figs)
         pj = proposal_json(s.history[i].proposal)  # type: ignore[arg-type]
         system, text = verify_prompt(s.instruction, s.context, pj, image_names=figs.names)
-        req = VLMRequest(role="verify", system=system, text=text, images=tuple(figs.images),
-                         image_names=tuple(figs.names), schema=VerifyWire,
-                         context={"instruction": s.instruction, "scene": s.context, "proposal": pj})
-        reply, _, _ = s.ask(req)
+        asks.append((VLMRequest(role="verify", system=system, text=text, images=tuple(figs.images),
+                                image_names=tuple(figs.names), schema=VerifyWire,
+                                context={"instruction": s.instruction, "scene": s.context, "proposal": pj}), None))
+    for i, (reply, _, _) in zip(cands, s.ask_many(asks), strict=True):
         if reply is not None and reply.parsed is not None:
             p = reply.parsed
             s.set_verdict(i, StepVerdict(bool(p.success), str(p.reasoning), float(p.score), "verify"))  # type: ignore[attr-defined]
@@ -220,11 +234,8 @@ def cem(s: Session, say: Say) -> None:
         rest = [i for i in idx if i not in set(ok) and s.history[i].rollout is not None]
         order = [int(v) for v in s.rng.permutation(ok)] + [int(v) for v in s.rng.permutation(rest)]
         shown = order[: c.shown]
-        winners = []
-        for g in range(0, len(shown), c.group_size):
-            w = select(s, shown[g : g + c.group_size])
-            if w is not None:
-                winners.append(w)
+        groups = [shown[g : g + c.group_size] for g in range(0, len(shown), c.group_size)]
+        winners = [w for w in select_many(s, groups) if w is not None]
         if len(winners) >= 2:
             P = np.array([s.history[w].params for w in winners])
             mu = P.mean(axis=0)
