@@ -334,6 +334,9 @@ def perceive(observation: Observation, vlm: VLMBackend | None = None, config: Pe
     supports = {name: mask_support(observation, plane, seg.mask, cfg.segmenter, ts.robot_pixels)
                 for q, seg, name in items if q.kind == "rigid"}
     masks_all = {name: seg.mask for _, seg, name in items}
+    t = time.perf_counter()  # the objects' questions concurrently, a plural group's members asked once
+    physics = physical_parameters_many([q for q, _, _ in items], vlm, observation.rgb, observation.instruction)
+    t_phys = time.perf_counter() - t
     for q, seg, name in items:
         if median_px >= 2 and q.shape == "open_box":  # floor and ramp filtered apart from the walls
             pts = container_points(observation, seg.mask, plane, cfg.segmenter.above_table_m, median_px)
@@ -376,9 +379,6 @@ def perceive(observation: Observation, vlm: VLMBackend | None = None, config: Pe
                 convex_parts=part_files, fixed=(q.role == "support" and (q.shape == "open_box" or q.name == "clamp")),
                 rgba=(*rgb, 1.0),
                 wall_thickness_m=min(0.006, 0.2 * float(min(fit.size_m[0], fit.size_m[2]))),
-    t = time.perf_counter()  # the objects' questions concurrently, a plural group's members asked once
-    physics = physical_parameters_many([q for q, _, _ in items], vlm, observation.rgb, observation.instruction)
-    t_phys = time.perf_counter() - t
                 container=fit.container.spec() if fit.container is not None else None,
             ))
             diags.append(ObjectDiagnostics(
