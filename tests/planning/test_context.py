@@ -30,7 +30,8 @@ def test_scene_context_has_the_binding_keys_and_object_frame_sizes(scene, observ
     ctx = scene_context(scene, observation, roles={"white_carton": "target"})
     assert set(ctx) == {"gripper", "workspace", "table_z", "objects", "object_roles", "camera"}
     np.testing.assert_allclose(ctx["camera"]["T_world_cam"], observation.camera.T, atol=1e-4)
-    assert set(ctx["gripper"]) == {"position", "orientation", "width"}
+    assert set(ctx["gripper"]) == {"position", "orientation", "yaw", "yaw_deg", "jaw_axis", "jaw_axis_yaw_deg",
+                                   "width"}
     assert ctx["workspace"]["x"] == [round(v, 4) for v in scene.workspace.x]
     o = ctx["objects"]["white_carton"]
     spec = scene.object("white_carton")
@@ -38,6 +39,7 @@ def test_scene_context_has_the_binding_keys_and_object_frame_sizes(scene, observ
     np.testing.assert_allclose(o["size"], spec.size_m, atol=1e-4)
     np.testing.assert_allclose(o["position"], spec.pose.position, atol=1e-4)
     assert len(o["orientation"]) == 4 and isinstance(o["yaw"], float)
+    assert {"yaw_deg", "top_z", "extent_along_jaw_axis"} <= set(o)
     assert ctx["object_roles"] == {"white_carton": "target"}
 
 
@@ -82,3 +84,59 @@ def test_figures_number_across_entries_and_final_only_attaches_the_last_screensh
     b = rollout_entry(1, prop, r, scene, figures=figs, final_only=True)
     assert [s.get("screenshot") for s in a["context"]["snapshots"]] == [None, None, None, "fig_0.png"]
     assert b["context"]["snapshots"][-1]["screenshot"] == "fig_1.png" and len(figs.images) == 2
+
+
+def _yawed_box_scene(box_yaw_deg: float, gripper_quat=(0.0, 1.0, 0.0, 0.0)) -> SceneSpec:
+    from simpact.core import geometry as geo
+    from simpact.core.scene import GripperSpec, RigidObject
+    from simpact.core.types import Pose
+
+    q = tuple(float(v) for v in geo.yaw_quat(np.radians(box_yaw_deg)))
+    box = RigidObject(name="cube", shape="box", size_m=(0.04, 0.10, 0.06), pose=Pose(position=(0.5, 0.0, 0.03),
+                                                                                        quat_wxyz=q))
+    return SceneSpec(objects=(box,), gripper=GripperSpec(start=Pose(position=(0.5, 0.0, 0.2), quat_wxyz=gripper_quat)))
+
+
+def test_the_stated_yaw_arithmetic_turns_the_jaws_across_a_rotated_boxs_x_size():
+    """Rotating by (object yaw_deg - jaw_axis_yaw_deg), as the prompt says, and rebuilding the context from the
+    waypoint action_to_waypoints computes gives the box's x size (4 cm) along the jaw axis; 90 degrees more, its y
+    size (10 cm); before turning, the width along the jaws is the rotated box's projection."""
+    from simpact.actions.action2pose import action_to_waypoints
+    from simpact.actions.primitives import Rotate
+    from simpact.core.types import GripperState
+
+    scene = _yawed_box_scene(30.0)
+    ctx = scene_context(scene)
+    g, o = ctx["gripper"], ctx["objects"]["cube"]
+    assert g["yaw_deg"] == 0.0 and g["jaw_axis_yaw_deg"] == 90.0 and o["yaw_deg"] == 30.0
+    np.testing.assert_allclose(g["jaw_axis"], [0.0, 1.0, 0.0], atol=1e-4)
+    np.testing.assert_allclose(o["extent_along_jaw_axis"], 0.04 * np.sin(np.radians(30)) + 0.10 * np.cos(np.radians(30)),
+                               atol=1e-4)
+    np.testing.assert_allclose(o["top_z"], 0.06, atol=1e-4)
+    for extra, size in ((0.0, 0.04), (90.0, 0.10)):
+        delta = (o["yaw_deg"] + extra - g["jaw_axis_yaw_deg"] + 90.0) % 180.0 - 90.0
+        start = GripperState(pose=scene.gripper.start, width_m=0.08)
+        wp = action_to_waypoints([Rotate(delta_yaw=float(np.radians(delta)))], start)[-1]
+        turned = scene.model_copy(update={"gripper": scene.gripper.model_copy(update={"start": wp.pose})})
+        np.testing.assert_allclose(scene_context(turned)["objects"]["cube"]["extent_along_jaw_axis"], size, atol=1e-4)
+
+
+def test_top_height_follows_the_orientation_and_a_deformables_extent_its_particles():
+    """A box tipped onto its side is as tall as its y size; a cylinder lying down as its diameter; a rope along x
+    spans nothing along the default jaw axis (y) and its top is its highest particle."""
+    from simpact.core import geometry as geo
+    from simpact.core.scene import RigidObject
+    from simpact.core.types import Pose
+
+    side = tuple(float(v) for v in geo.rpy_to_quat(np.pi / 2, 0.0, 0.0))
+    box = RigidObject(name="box", shape="box", size_m=(0.04, 0.10, 0.06), pose=Pose(position=(0.5, 0, 0.05),
+                                                                                     quat_wxyz=side))
+    can = RigidObject(name="can", shape="cylinder", size_m=(0.06, 0.06, 0.12), pose=Pose(position=(0.4, 0.2, 0.03),
+                                                                                          quat_wxyz=side))
+    xs = np.linspace(0.3, 0.6, 30)
+    rope = DeformableObject(name="rope", solver="pd", particles_m=tuple((x, 0.0, 0.005 + 0.01 * (x > 0.5)) for x in xs),
+                            material=Material(model="rope"))
+    objs = scene_context(SceneSpec(objects=(box, can), deformables=(rope,)))["objects"]
+    np.testing.assert_allclose([objs["box"]["top_z"], objs["can"]["top_z"]], [0.10, 0.06], atol=1e-4)
+    np.testing.assert_allclose(objs["can"]["extent_along_jaw_axis"], 0.12, atol=1e-4)  # its axis lies along y
+    assert objs["rope"]["extent_along_jaw_axis"] == 0.0 and objs["rope"]["top_z"] == 0.015

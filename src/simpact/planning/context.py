@@ -1,7 +1,12 @@
 """The structured request context (docs/vlm.md, "The scene context") and the images that go with it.
 
 ``scene_context`` describes the perceived scene as the VLM sees it (gripper, workspace, each object's pose and
-bounding-box size, deformables' keypoints); ``rollout_entry`` wraps the paper's rollout context of one proposal
+bounding-box size, deformables' keypoints) with the quantities a plan needs spelled out, so that a correct plan
+takes arithmetic rather than geometry: the gripper's yaw (radians and degrees) beside its quaternion and the axis
+its jaws close along (``jaw_axis``, a unit vector in the table frame, and ``jaw_axis_yaw_deg``, its angle from +x
+in [0, 180)), per rigid object its yaw in degrees too, and per object its highest point
+(``top_z``) and its extent along that jaw axis (``extent_along_jaw_axis``, what the opening must exceed to
+grasp it); ``rollout_entry`` wraps the paper's rollout context of one proposal
 with its proposal, initial snapshot, verdict and error. ``Figures`` collects the images of one request, downscaled
 to a maximum side, and names them fig_0.png, fig_1.png, ... in the order the text mentions them.
 Positions are metres in the world frame (z up, table top z = 0), quaternions (w, x, y, z), floats rounded to 4.
@@ -70,27 +75,70 @@ def _container_context(c: ContainerSpec, pose: Pose) -> dict[str, Any]:
     return out
 
 
+JAW_AXIS_LOCAL = np.array([0.0, 1.0, 0.0])  # the fingers open and close along the gripper's y axis (core.scene)
+
+
+def jaw_axis(q_wxyz) -> np.ndarray:
+    """The jaws' closing axis in the table frame, signed so that it points to +y (to +x when along x)."""
+    a = geo.quat_to_matrix(np.asarray(q_wxyz, float)) @ JAW_AXIS_LOCAL
+    if a[1] < -1e-9 or (abs(a[1]) <= 1e-9 and a[0] < 0):
+        a = -a
+    return a
+
+
+def rigid_extent_m(shape: str, q_wxyz, size_m, axis) -> float:
+    """Width of a rigid object along the unit ``axis`` (table frame): its oriented box for boxes and meshes,
+    the round body for cylinders, bowls and spheres."""
+    R = geo.quat_to_matrix(np.asarray(q_wxyz, float))
+    u, size = np.asarray(axis, float), np.asarray(size_m, float)
+    if shape == "sphere":
+        return float(size[0])
+    if shape in ("cylinder", "bowl"):
+        c = abs(float(u @ R[:, 2]))
+        return float(size[0] * np.sqrt(max(0.0, 1.0 - c * c)) + size[2] * c)
+    return float(np.sum(np.abs(u @ R) * size))
+
+
+def rigid_top_z(shape: str, position, q_wxyz, size_m) -> float:
+    """Height of a rigid object's highest point above the table (z up, table top z = 0)."""
+    up = np.array([0.0, 0.0, 1.0])
+    return float(np.asarray(position, float)[2] + rigid_extent_m(shape, q_wxyz, size_m, up) / 2)
+
+
 def scene_context(scene: SceneSpec, observation: Observation | None = None, *,
                   roles: Mapping[str, str] | None = None, free_ends: Mapping[str, int] | None = None) -> dict[str, Any]:
-    """The "scene" context: gripper (from the observation's proprioception, else the scene's start), workspace,
-    table height, every object and the camera (``T_world_cam``, OpenCV axes; an addition to the binding format);
+    """The "scene" context: gripper (from the observation's proprioception, else the scene's start; its yaw and
+    jaw axis as well as its quaternion), workspace, table height, every object (with ``top_z`` and
+    ``extent_along_jaw_axis``) and the camera (``T_world_cam``, OpenCV axes; an addition to the binding format);
     ``roles`` maps object names to target/support/obstacle/reference. An open container also gets ``container``
     (its opening, walls, floor, ramp and wings; an addition to the binding format)."""
     g = observation.gripper if observation is not None else GripperState(pose=scene.gripper.start,
                                                                          width_m=scene.gripper.start_width_m)
+    axis = jaw_axis(g.pose.quat_wxyz)
     objects: dict[str, Any] = {}
     for o in scene.objects:
+        yaw = float(geo.quat_to_rpy(o.pose.q)[2])
         objects[o.name] = {
             "kind": "rigid", "shape": o.shape, "position": _r(o.pose.position), "orientation": _r(o.pose.quat_wxyz),
-            "yaw": round(float(geo.quat_to_rpy(o.pose.q)[2]), 4), "size": _r(o.size_m),
+            "yaw": round(yaw, 4), "yaw_deg": round(float(np.degrees(yaw)), 2), "size": _r(o.size_m),
+            "top_z": round(rigid_top_z(o.shape, o.pose.position, o.pose.quat_wxyz, o.size_m), 4),
+            "extent_along_jaw_axis": round(rigid_extent_m(o.shape, o.pose.quat_wxyz, o.size_m, axis), 4),
         }
         if o.container is not None:
             objects[o.name]["container"] = _container_context(o.container, o.pose)
     for d in scene.deformables:
         objects[d.name] = _deformable_context(d, (free_ends or {}).get(d.name))
+        P = d.points
+        objects[d.name]["top_z"] = round(float(P[:, 2].max()), 4)
+        proj = P @ axis
+        objects[d.name]["extent_along_jaw_axis"] = round(float(proj.max() - proj.min()), 4)
     ws = observation.workspace if observation is not None else scene.workspace
+    gyaw = float(geo.quat_to_rpy(np.asarray(g.pose.quat_wxyz, float))[2])
     ctx: dict[str, Any] = {
-        "gripper": {"position": _r(g.pose.position), "orientation": _r(g.pose.quat_wxyz), "width": round(g.width_m, 4)},
+        "gripper": {"position": _r(g.pose.position), "orientation": _r(g.pose.quat_wxyz), "yaw": round(gyaw, 4),
+                    "yaw_deg": round(float(np.degrees(gyaw)), 2), "jaw_axis": _r(axis),
+                    "jaw_axis_yaw_deg": round(float(np.degrees(np.arctan2(axis[1], axis[0]))) % 180.0, 2),
+                    "width": round(g.width_m, 4)},
         "workspace": {k: _r(v) for k, v in ws.as_context().items()},
         "table_z": 0.0,
         "objects": objects,
