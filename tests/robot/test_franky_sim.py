@@ -66,3 +66,47 @@ def test_a_waypoint_under_the_floor_never_reaches_the_simulated_arm(tmp_path):
             world.close()
     assert "below the floor" in ex.failure
     np.testing.assert_allclose(after, before, atol=1e-4)
+
+
+@pytest.mark.parametrize("plan, success", [("reference_solution", True), ("naive_plan", False)])
+def test_a_lab_task_run_by_the_simulated_fr3_through_franky_gets_the_labs_verdict(plan, success, tmp_path):
+    """non_toppling_push (seed 0) rebuilt on franky-sim's floor (the lab's objects, poses, masses and frictions,
+    the lab's priority rule), the lab's own plan sent through franky, the final poses judged by the lab's own
+    verdict: the low push keeps the carton upright and aligned with the row, the high push topples it, as in the
+    lab. Limits for the lab's plan: 0.5 m/s, 2 m/s^2, 30 cm steps (its descent is 27 cm in 1 s)."""
+    from simpact.core.types import Pose, Waypoint
+    from simpact.lab import registry as lab
+    from simpact.robot.franka import make_franka
+    from simpact.sim.mujoco.builder import contact_priority
+    from simpact.sim.mujoco.gl import mujoco
+
+    task = lab.make("non_toppling_push", seed=0)
+    bodies = []
+    for o in task.scene.objects:
+        p = task.object_pose(o.name)
+        bodies.append({"name": o.name, "shape": o.shape, "size_m": list(o.size_m), "position": list(p.position),
+                       "quat_wxyz": list(p.quat_wxyz), "mass_kg": o.mass_kg, "friction": o.friction,
+                       "priority": contact_priority(o.friction)})
+    g = task.scene.gripper.start
+    to_start = [Waypoint(pose=Pose(position=(0.45, g.position[1], 0.42), quat_wxyz=g.quat_wxyz), gripper_width_m=0.0,
+                         duration_s=2.0), Waypoint(pose=g, gripper_width_m=0.0, duration_s=2.0)]
+    limits = LIMITS.model_copy(update={"workspace": WorkspaceLimits(x=(0.2, 0.8), y=(-0.4, 0.4), z=(0.0, 0.6)),
+                                       "max_speed_m_s": 0.5, "max_accel_m_s2": 2.0, "max_step_m": 0.3})
+    with frankysim.FrankySim(bodies=bodies, floor_friction=task.scene.table.friction) as sim:
+        world = make_franka("push", host=sim.host, realtime="ignore", dry_run=False, camera="none",
+                            safety=limits.model_dump(), state_dir=str(tmp_path))
+        try:
+            ex = world.execute(to_start + getattr(task, plan)())
+            end = sim.bodies()
+        finally:
+            world.close()
+    assert ex.ok, ex.failure
+    for name, b in end.items():
+        a = task.index.object_qpos[name]
+        task.data.qpos[a:a + 3], task.data.qpos[a + 3:a + 7] = b["position"], b["quat_wxyz"]
+    task.data.qvel[:] = 0.0
+    mujoco.mj_forward(task.model, task.data)
+    verdict = task.verdict()
+    print(plan, verdict, "tracking_mm", np.round(np.array(world.history[-1]["tracking_m"]) * 1000, 2).tolist())
+    assert verdict.success is success, verdict.reason
+    assert max(world.history[-1]["tracking_m"]) < 0.005

@@ -4,7 +4,8 @@ speaks the libfranka network protocol on a loopback address, so the real franky 
 It runs as its own process from its own venv under ``$SIMPACT_VENVS`` (default ``~/.cache/simpact/venvs``), like
 the benchmark worlds (``simpact.worlds.bridge.venvs``): it pulls Pinocchio and its C++ libraries, which simpact
 itself does not need. ``install()`` builds that venv (``pip install franky-sim``); :class:`FrankySim` starts
-the server (``servers/franky_sim_server.py``), optionally with free boxes on its floor, and stops it.
+the server (``servers/franky_sim_server.py``), optionally with free bodies on its floor (boxes, cylinders,
+spheres: a lab task's objects), and stops it.
 """
 
 from __future__ import annotations
@@ -49,10 +50,14 @@ def install(quiet: bool = True) -> Path:
 class FrankySim:
     """A running franky-sim server: ``host`` to connect franky to, ``bodies()`` the boxes' poses."""
 
-    def __init__(self, host: str = "127.0.0.1", boxes: tuple[str, ...] = (), timeout_s: float = 60.0):
+    def __init__(self, host: str = "127.0.0.1", boxes: tuple[str, ...] = (), bodies: list[dict] | None = None,
+                 floor_friction: float | None = None, timeout_s: float = 60.0):
         if not installed():
             raise MissingDependencyError(f"franky-sim is not installed; install it with: {INSTALL_HINT}")
-        cmd = [str(python()), str(SERVER), "--host", host, *sum((["--box", b] for b in boxes), [])]
+        cmd = [str(python()), str(SERVER), "--host", host, *sum((["--box", b] for b in boxes), []),
+               "--bodies", json.dumps(bodies or [])]
+        if floor_friction is not None:
+            cmd += ["--floor-friction", str(floor_friction)]
         self.proc = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                                      text=True)
         line = self._line(timeout_s)

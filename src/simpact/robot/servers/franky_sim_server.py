@@ -2,7 +2,12 @@
 a loopback address, optionally with free boxes on the floor. Run with the franky-sim venv's python; imports
 nothing from simpact.
 
-    python franky_sim_server.py --host 127.0.0.1 [--box NAME,x,y,z,sx,sy,sz,mass] ...
+    python franky_sim_server.py --host 127.0.0.1 [--box NAME,x,y,z,sx,sy,sz,mass] [--bodies JSON]
+        [--floor-friction MU]
+
+``--bodies`` is a JSON list of free bodies: {"name", "shape": box|cylinder|sphere, "size_m": full extents,
+"position", "quat_wxyz", "mass_kg", "friction", "priority"} (MuJoCo geom priority: the higher one's friction
+wins a contact, as simpact's lab sets it).
 
 Prints one JSON line {"ready": true, "host": ...} once clients may connect, then answers JSON lines on stdin:
 {"cmd": "bodies"} -> {"bodies": {NAME: {"position": [...], "quat_wxyz": [...]}}}; {"cmd": "quit"} ends it.
@@ -20,6 +25,8 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--host", default="127.0.0.1")
     ap.add_argument("--box", action="append", default=[], help="NAME,x,y,z,sx,sy,sz,mass (full sizes, metres, kg)")
+    ap.add_argument("--bodies", default="[]", help="a JSON list of free bodies (see the module docstring)")
+    ap.add_argument("--floor-friction", type=float, default=None)
     args = ap.parse_args()
 
     import mujoco
@@ -29,14 +36,25 @@ def main() -> None:
     boxes = []
     with MujocoSimulator() as sim:
         sim.add_robot()
+        bodies = json.loads(args.bodies)
         for spec in args.box:
             name, *v = spec.split(",")
             x, y, z, sx, sy, sz, m = (float(a) for a in v)
-            body = ET.SubElement(sim.worldbody, "body", name=name, pos=f"{x} {y} {z}")
+            bodies.append({"name": name, "shape": "box", "size_m": [sx, sy, sz], "position": [x, y, z], "mass_kg": m})
+        for b in bodies:
+            name, (sx, sy, sz) = b["name"], b["size_m"]
+            size = {"box": f"{sx / 2} {sy / 2} {sz / 2}", "cylinder": f"{sx / 2} {sz / 2}", "sphere": f"{sx / 2}"}
+            body = ET.SubElement(sim.worldbody, "body", name=name, pos=" ".join(map(str, b["position"])),
+                                 quat=" ".join(map(str, b.get("quat_wxyz", (1, 0, 0, 0)))))
             ET.SubElement(body, "freejoint", name=f"{name}_free")
-            ET.SubElement(body, "geom", type="box", size=f"{sx / 2} {sy / 2} {sz / 2}", mass=str(m),
-                          friction="0.5 0.005 0.0001", rgba="0.9 0.2 0.2 1")
+            ET.SubElement(body, "geom", type=b["shape"], size=size[b["shape"]], mass=str(b["mass_kg"]),
+                          friction=f"{b.get('friction', 0.5)} 0.005 0.0001", condim="4",
+                          priority=str(int(b.get("priority", 0))), rgba="0.9 0.2 0.2 1")
             boxes.append(name)
+        if args.floor_friction is not None:
+            for g in sim.worldbody.findall("geom"):
+                if g.get("name") == "ground":
+                    g.set("friction", f"{args.floor_friction} 0.005 0.0001")
         with SimulationServer(sim, hostname_candidates=[args.host]) as server:
             server.run_async()
             print(json.dumps({"ready": True, "host": args.host, "mujoco": mujoco.__version__}), flush=True)
