@@ -134,3 +134,18 @@ def test_a_floor_above_the_workspace_is_a_config_error():
     """A table height that leaves no room under the workspace top is refused when the limits are built."""
     with pytest.raises(ValueError, match="floor"):
         SafetyLimits(workspace=WorkspaceLimits(z=(0.0, 0.3)), table_z_m=0.3)
+
+
+@settings(max_examples=300, deadline=None)
+@given(d=st.floats(0.0, 0.3), turn=st.floats(0.0, 3.14), start=st.floats(0.0, 6.28))
+def test_the_default_limits_pass_waypoints_timed_at_the_planners_own_speeds(d, turn, start):
+    """A waypoint timed as simpact's planner times it (MotionLimits: 0.12 m/s, 0.8 rad/s, at least 0.3 s) passes
+    the default speed, acceleration, turn and step limits: the defaults never refuse an ordinary plan."""
+    from simpact.actions.action2pose import MotionLimits
+
+    m, lim = MotionLimits(), SafetyLimits()
+    a = wp(0.4, 0.0, 0.2, yaw=start)
+    b = wp(0.4 + d, 0.0, 0.2, yaw=start + turn)
+    ang = geo.quat_angle(a.pose.q, b.pose.q)
+    duration = max(d / m.linear_speed_m_s, ang / m.angular_speed_rad_s, m.min_duration_s)
+    check_plan(a.pose, [b.model_copy(update={"duration_s": duration})], lim)

@@ -49,11 +49,13 @@ class SafetyLimits(BaseModel):
     workspace: WorkspaceLimits = WorkspaceLimits(x=(0.25, 0.75), y=(-0.35, 0.35), z=(0.0, 0.5))
     table_z_m: float = 0.0  # the table top's height in the world frame
     table_margin_m: float = Field(0.01, ge=0.0)  # the TCP stays this far above the table top
+    # The defaults pass every waypoint the planner times at its own limits (simpact.actions.action2pose's
+    # MotionLimits: 0.12 m/s, 0.8 rad/s, at least 0.3 s) and stay far below the arm's (FR3: 3 m/s, 9 m/s^2).
     max_speed_m_s: float = Field(0.25, gt=0.0)
-    max_accel_m_s2: float = Field(1.0, gt=0.0)
-    max_angular_speed_rad_s: float = Field(1.0, gt=0.0)
-    max_angular_accel_rad_s2: float = Field(4.0, gt=0.0)
-    max_step_m: float = Field(0.2, gt=0.0)
+    max_accel_m_s2: float = Field(2.0, gt=0.0)
+    max_angular_speed_rad_s: float = Field(1.2, gt=0.0)
+    max_angular_accel_rad_s2: float = Field(12.0, gt=0.0)
+    max_step_m: float = Field(0.3, gt=0.0)
     gripper_max_width_m: float = Field(0.08, gt=0.0, le=GRIPPER_MAX_WIDTH_M)  # the hand's stroke (Franka Hand: 8 cm)
 
     @model_validator(mode="after")
