@@ -139,3 +139,37 @@ def test_the_observed_gripper_is_the_arms_tcp_and_width(tmp_path):
     arm = RecorderArm(Pose(position=(0.5, 0.1, 0.2), quat_wxyz=DOWN), width=0.031)
     g = make(arm, tmp_path).gripper_state()
     assert g.pose.position == (0.5, 0.1, 0.2) and g.width_m == pytest.approx(0.031)
+
+
+@pytest.mark.slow
+def test_the_planning_loop_plans_for_the_franka_world_dry_runs_first_then_moves(tmp_path):
+    """plan_and_execute on the Franka world (a lab observation as the camera's frames, a recorder arm): the first
+    run prints the plan and stops at the dry run with nothing sent; the second sends the planned waypoints."""
+    from simpact.lab import registry as lab
+    from simpact.offline.backend import OfflineBackend
+    from simpact.planning.config import PlannerConfig
+    from simpact.planning.replan import ReplanConfig, plan_and_execute
+    from simpact.robot.camera import Frame
+    from simpact.robot.safety import SafetyLimits
+
+    task = lab.make("non_toppling_push", seed=0)
+    obs = task.observe()
+
+    class Canned:
+        def capture(self):
+            return Frame(obs.rgb, obs.depth_m, obs.camera.intrinsics)
+
+        def close(self):
+            pass
+
+    arm = RecorderArm(obs.gripper.pose, width=obs.gripper.width_m)
+    cfg = FrankaConfig(host="lab", safety=SafetyLimits(workspace=obs.workspace), state_dir=str(tmp_path / "s"))
+    out = io.StringIO()
+    world = FrankaWorld(task.instruction, cfg, arm=arm, camera=Canned(), T_world_cam=obs.camera.T, out=out)
+    config = ReplanConfig(max_attempts=1, planner=PlannerConfig(k=2, k_max=2, workers=0))
+    first = plan_and_execute(world, OfflineBackend(), config)
+    assert first.attempts[0].note.startswith("execution failed: dry run") and arm.moves == []
+    assert out.getvalue().startswith("DRY RUN") and "motion(s) passed the safety layer" in out.getvalue()
+    second = plan_and_execute(world, OfflineBackend(), config)
+    planned = second.attempts[0].plan.waypoints
+    assert world.history[-1]["failure"] is None and [s.target for s in arm.moves] == [w.pose for w in planned]
