@@ -98,7 +98,8 @@ def test_three_board_poses_recover_the_lab_camera_more_tightly(camera):
 
 def test_a_board_held_by_the_gripper_recovers_the_camera_and_the_mount(camera):
     """Eye-to-hand: five gripper poses turning about different axes with an unknown mount; the camera within
-    2 mm and 0.2 deg, the mount within 2 mm."""
+    1 mm and 0.1 deg, the mount within 1 mm (the hand-eye solve alone is 1.9 mm off; the joint refinement on
+    the corners brings it to 0.2 mm)."""
     T_tcp_board = geo.make_transform(geo.rpy_to_matrix(np.pi, 0.0, 0.3), np.array([-0.12, -0.08, 0.03]))
     tcps = [geo.make_transform(geo.rpy_to_matrix(r, p, y), np.array(x)) for (x, (r, p, y)) in [
         ((0.45, 0.0, 0.25), (0.0, 0.0, 0.0)), ((0.5, 0.1, 0.22), (0.35, 0.0, 0.2)),
@@ -107,8 +108,8 @@ def test_a_board_held_by_the_gripper_recovers_the_camera_and_the_mount(camera):
     images = render_board(camera, [T @ T_tcp_board for T in tcps])
     cal = calibrate_board_in_gripper(images, camera.intrinsics, BOARD, tcps)
     mm, deg = pose_error(cal.T_world_cam, camera.T)
-    assert mm < 2.0 and deg < 0.2, (mm, deg)
-    assert np.linalg.norm(cal.T_tcp_board[:3, 3] - T_tcp_board[:3, 3]) < 0.002
+    assert mm < 1.0 and deg < 0.1, (mm, deg)
+    assert np.linalg.norm(cal.T_tcp_board[:3, 3] - T_tcp_board[:3, 3]) < 0.001
 
 
 def test_a_wrong_square_size_shows_up_as_a_scale_error_and_an_image_without_a_board_is_refused(camera):

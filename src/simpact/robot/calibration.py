@@ -7,7 +7,7 @@ Two set-ups, one result, ``T_world_cam`` (camera-to-world, OpenCV camera axes, d
   world point, and one PnP over all of them gives the camera pose.
 - **Board in the gripper, eye-to-hand** (:func:`calibrate_board_in_gripper`): the gripper holds the board at
   several poses ``T_world_tcp``; the board's mount on the hand is unknown. OpenCV's hand-eye solver gives the
-  camera in the robot base frame, then the mount follows.
+  camera in the robot base frame and the mount, then both are refined on every corner's reprojection error.
 
 The board frame is OpenCV's: origin at the board's first chessboard corner, x along ``squares_x``, y along
 ``squares_y`` (down the printed image), z = x cross y, into the board (a board lying face up has z pointing
@@ -212,7 +212,7 @@ def calibrate_board_in_gripper(images: Sequence[np.ndarray], K: CameraIntrinsics
                                 method=cv2.CALIB_HAND_EYE_PARK)
     T_world_cam = geo.make_transform(R, t.reshape(3))
     mounts = [geo.invert_transform(Tw) @ T_world_cam @ Tc for (_, Tw), Tc in zip(used, T_cam_board)]
-    T_tcp_board = _mean_transform(mounts)
+    T_world_cam, T_tcp_board = _refine_eye_to_hand(T_world_cam, _mean_transform(mounts), used, K)
     T_cam_world = geo.invert_transform(T_world_cam)
     per = [_rms(T_cam_world, geo.transform_points(Tw @ T_tcp_board, d.board_points), d.pixels, K) for d, Tw in used]
     P = np.concatenate([geo.transform_points(Tw @ T_tcp_board, d.board_points) for d, Tw in used])
@@ -221,6 +221,27 @@ def calibrate_board_in_gripper(images: Sequence[np.ndarray], K: CameraIntrinsics
     return Calibration(T_world_cam=T_world_cam, reprojection_error_px=rms, images=len(used), corners=len(px),
                        mode="gripper", board=board, T_tcp_board=T_tcp_board, per_image_error_px=tuple(per),
                        warnings=_warnings(rms, per, len(images) - len(used), warn_px))
+
+
+def _refine_eye_to_hand(T_world_cam, T_tcp_board, used, K: CameraIntrinsics):
+    """Both unknowns refined together by least squares on every corner's reprojection error (the hand-eye solve
+    treats each image's PnP pose as exact; this weighs the corners instead)."""
+    from scipy.optimize import least_squares
+    from scipy.spatial.transform import Rotation
+
+    def unpack(x):
+        return (geo.make_transform(Rotation.from_rotvec(x[:3]).as_matrix(), x[3:6]),
+                geo.make_transform(Rotation.from_rotvec(x[6:9]).as_matrix(), x[9:12]))
+
+    def residuals(x):
+        Twc, Ttb = unpack(x)
+        Tcw = geo.invert_transform(Twc)
+        return np.concatenate([(K.project(geo.transform_points(Tcw @ Tw @ Ttb, d.board_points)) - d.pixels).ravel()
+                               for d, Tw in used])
+
+    x0 = np.concatenate([Rotation.from_matrix(T_world_cam[:3, :3]).as_rotvec(), T_world_cam[:3, 3],
+                         Rotation.from_matrix(T_tcp_board[:3, :3]).as_rotvec(), T_tcp_board[:3, 3]])
+    return unpack(least_squares(residuals, x0, method="lm", xtol=1e-12, ftol=1e-12).x)
 
 
 def _mean_transform(Ts: Sequence[np.ndarray]) -> np.ndarray:
