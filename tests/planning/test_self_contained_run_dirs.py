@@ -83,17 +83,18 @@ def mesh_world(tmp_path):
 
 
 def test_a_killed_run_with_meshes_resumes_after_its_mesh_cache_is_gone(mesh_world, tmp_path):
-    """Killed at the fourth call, the cache the scene came from deleted, the run resumes from its own directory
-    (no scene given, as `simpact plan` reruns do) and ends as an uninterrupted run does."""
+    """Killed at the fourth call, moved to another folder, the cache the scene came from deleted, the run resumes
+    from its own directory (no scene given, as `simpact plan` reruns do) and ends as an uninterrupted run does."""
     scene, obs = mesh_world
     ref = plan(obs, vlm=_backend(), config=CFG, scene=scene, run_dir=tmp_path / "ref")
     first = _backend(fail_after=4, exc=Killed())
     with pytest.raises(Killed):
         plan(obs, vlm=first, config=CFG, scene=scene, run_dir=tmp_path / "run")
     assert any((tmp_path / "run" / "rollouts").glob("*/key.txt"))
+    shutil.move(tmp_path / "run", tmp_path / "elsewhere")
     shutil.rmtree(tmp_path / "cache")
     second = _backend()
-    r = plan(obs, vlm=second, config=CFG, run_dir=tmp_path / "run")
+    r = plan(obs, vlm=second, config=CFG, run_dir=tmp_path / "elsewhere")
     assert r.resumed_calls == len(first.requests) and r.resumed_rollouts > 0
     assert r.chosen_index == ref.chosen_index and r.success == ref.success and r.rollouts == ref.rollouts
     assert [w.to_context() for w in r.waypoints] == [w.to_context() for w in ref.waypoints]
