@@ -45,3 +45,12 @@ def test_a_recorded_exchange_replays(tmp_path):
     first = b.complete(req)
     again = ReplayBackend(path).complete(req)
     assert again.text == first.text and path.read_text().count("\n") == 1
+
+
+def test_a_world_option_the_world_does_not_take_is_refused_by_name(tmp_path):
+    r = CliRunner().invoke(main, ["demo", "--world", "example:push", "--out", str(tmp_path / "run"),
+                                  "--world-option", "colour=blue", "--json"])
+    assert r.exit_code == 2 and "colour" in json.loads(r.output)["message"]
+    r = CliRunner().invoke(main, ["demo", "--world", "example:push", "--out", str(tmp_path / "run"), "--dry-run",
+                                  "--json"])
+    assert r.exit_code == 2 and "dry_run" in json.loads(r.output)["message"]

@@ -45,7 +45,7 @@ def parse_vlm_options(pairs) -> dict:
     for pair in pairs or ():
         key, sep, value = str(pair).partition("=")
         if not sep or not key.strip():
-            raise ConfigError(f"--vlm-option takes KEY=VALUE (e.g. timeout_s=60), got {pair!r}")
+            raise ConfigError(f"options take KEY=VALUE (e.g. timeout_s=60), got {pair!r}")
         try:
             out[key.strip()] = json.loads(value)
         except ValueError:

@@ -6,7 +6,14 @@ from __future__ import annotations
 import click
 
 from simpact.cli._common import emit, handle_errors
-from simpact.cli._planning import Progress, make_backend, make_config, planner_options, vlm_options
+from simpact.cli._planning import (
+    Progress,
+    make_backend,
+    make_config,
+    parse_vlm_options,
+    planner_options,
+    vlm_options,
+)
 
 
 @click.command()
@@ -15,6 +22,12 @@ from simpact.cli._planning import Progress, make_backend, make_config, planner_o
               help="World NAME:TASK (e.g. lab:pivoting, example:push); default: the lab, with TASK.")
 @click.option("--move", default=None, metavar="X,Y,Z[,YAW_DEG]",
               help="Show the world in a moved world frame (metres, degrees): the frame test.")
+@click.option("--world-option", "world_option", multiple=True, metavar="KEY=VALUE",
+              help="An option of the world's factory, repeatable (values parse as JSON, else text), e.g. "
+                   "camera=corner3 for Meta-World, host=172.16.0.2 for the Franka.")
+@click.option("--dry-run/--no-dry-run", "dry_run", default=None,
+              help="Worlds that move a real robot (franka): print the motions and a top-down picture instead of "
+                   "moving (default: a dry run the first time per robot host).")
 @click.option("--seed", type=int, default=100, show_default=True, help="Seed (lab: 0-99 development, others evaluation).")
 @click.option("--out", "out_dir", type=click.Path(), required=True, help="Run directory.")
 @click.option("--attempts", "max_attempts", type=int, default=3, show_default=True, help="Planning attempts at most.")
@@ -22,8 +35,8 @@ from simpact.cli._planning import Progress, make_backend, make_config, planner_o
 @planner_options
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
 @handle_errors
-def demo(task, world_spec, move, seed, out_dir, max_attempts, vlm_spec, base_url, vlm_option, record, variant, k,
-         k_max, workers, concurrency, max_calls, max_cost_usd, as_json):
+def demo(task, world_spec, world_option, dry_run, move, seed, out_dir, max_attempts, vlm_spec, base_url, vlm_option,
+         record, variant, k, k_max, workers, concurrency, max_calls, max_cost_usd, as_json):
     """Run the full loop on a world's TASK and print whether it succeeded."""
     from simpact.errors import ConfigError
     from simpact.planning.replan import ReplanConfig, demo_summary, plan_and_execute
@@ -37,7 +50,10 @@ def demo(task, world_spec, move, seed, out_dir, max_attempts, vlm_spec, base_url
     planner = make_config(variant, k, k_max, workers, concurrency, max_calls, max_cost_usd)
     config = ReplanConfig(max_attempts=max_attempts, planner=planner)
     backend = make_backend(vlm_spec, base_url, vlm_option, record)
-    world = registry.make(spec, seed=seed)
+    world_options = parse_vlm_options(world_option)  # the same KEY=VALUE syntax
+    if dry_run is not None:
+        world_options["dry_run"] = dry_run
+    world = registry.make(spec, seed=seed, **world_options)
     if move:
         world = MovedFrame(world, parse_move(move))
     try:
