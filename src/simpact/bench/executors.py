@@ -20,6 +20,7 @@ import tarfile
 import tempfile
 from collections.abc import Callable, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
 from typing import Any
 
@@ -36,28 +37,72 @@ def _safe(spec: TrialSpec, bench_dir: str) -> dict[str, Any]:
         return error_record(spec, bench_dir, exc)
 
 
+class TrialProcessDied(RuntimeError):
+    """A trial's process died (a segfault in a native library, the out-of-memory killer) twice in a row."""
+
+
+def _pool(workers: int) -> ProcessPoolExecutor:
+    ctx = mp.get_context("forkserver")
+    ctx.set_forkserver_preload(["simpact.bench.trial"])
+    return ProcessPoolExecutor(max_workers=workers, mp_context=ctx)
+
+
 def run_local(specs: Sequence[TrialSpec], bench_dir: str | Path, workers: int, on_record: OnRecord) -> None:
     """One trial after another in this process (``workers`` 1), else a pool of ``workers`` processes
-    (forkserver: a parent that rendered must not fork a GL context)."""
+    (forkserver: a parent that rendered must not fork a GL context), at most ``workers`` trials in flight.
+
+    A process that dies breaks the whole pool: the trials in flight then go back to the queue and run again in a
+    fresh pool, each alone (their run directories resume); one that dies alone is recorded as
+    ``TrialProcessDied`` and the bench goes on in parallel.
+    """
     bench_dir = str(bench_dir)
     if workers <= 1 or len(specs) <= 1:
         for spec in specs:
             on_record(_safe(spec, bench_dir))
         return
-    ctx = mp.get_context("forkserver")
-    ctx.set_forkserver_preload(["simpact.bench.trial"])
-    pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx)
-    pending = {pool.submit(run_trial, spec, bench_dir): spec for spec in specs}
+    queue, running = list(specs), {}
+    deaths: dict[str, int] = {}
+    pool = _pool(workers)
+
+    def suspect(spec: TrialSpec) -> bool:
+        return deaths.get(spec.trial_id, 0) > 0
+
+    def lost(spec: TrialSpec) -> None:
+        deaths[spec.trial_id] = deaths.get(spec.trial_id, 0) + 1
+        if deaths[spec.trial_id] >= 2:
+            on_record(error_record(spec, bench_dir, TrialProcessDied(
+                "the trial's process died twice (a crash in native code or the out-of-memory killer); "
+                "the other trials went on")))
+        else:
+            queue.insert(0, spec)
+
     try:
-        while pending:
-            done, _ = wait(pending, return_when=FIRST_COMPLETED)
+        while queue or running:
+            while queue and len(running) < workers:
+                if any(map(suspect, running.values())) or (running and suspect(queue[0])):
+                    break  # a trial in flight at a death runs again alone: a second death is its own
+                spec = queue.pop(0)
+                running[pool.submit(_safe, spec, bench_dir)] = spec
+            done, _ = wait(running, return_when=FIRST_COMPLETED)
+            broken = False
             for fut in done:
-                spec = pending.pop(fut)
+                spec = running.pop(fut)
                 try:
-                    rec = fut.result()
-                except Exception as exc:  # noqa: BLE001 - a worker that died (BrokenProcessPool) or raised
-                    rec = error_record(spec, bench_dir, exc)
-                on_record(rec)
+                    on_record(fut.result())
+                except BrokenProcessPool:
+                    broken = True
+                    lost(spec)
+                except Exception as exc:  # noqa: BLE001 - e.g. a spec that does not pickle
+                    on_record(error_record(spec, bench_dir, exc))
+            if broken:
+                for fut, spec in list(running.items()):
+                    if fut.done() and fut.exception() is None:
+                        on_record(fut.result())
+                    else:
+                        lost(spec)
+                running.clear()
+                pool.shutdown(wait=False, cancel_futures=True)
+                pool = _pool(workers)
     except BaseException:
         for p in list(getattr(pool, "_processes", {}).values()):
             p.terminate()  # a kill of the bench stops its trials; their run directories resume

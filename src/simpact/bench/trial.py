@@ -109,7 +109,7 @@ def _execute(spec: TrialSpec, root: Path) -> None:
     error = None
     try:
         config = ReplanConfig(max_attempts=spec.max_attempts, planner=PlannerConfig(**spec.planner))
-        backend = get_backend(spec.vlm, **dict(spec.vlm_options))
+        backend = get_backend(spec.vlm, **trial_vlm_options(spec))
         world = registry.make(f"{spec.world}:{spec.task}", seed=spec.seed)
         try:
             result = plan_and_execute(world, backend, config, run_dir=root)
@@ -123,6 +123,19 @@ def _execute(spec: TrialSpec, root: Path) -> None:
     _write(root / "outcome.json", {"seconds": {k: round(v, 4) for k, v in seconds.items()},
                                    "wall_s": round(time.perf_counter() - t0, 3), "attempt_notes": notes,
                                    "error": error, "finished": time.strftime("%Y-%m-%dT%H:%M:%S")})
+
+
+def trial_vlm_options(spec: TrialSpec) -> dict[str, Any]:
+    """The backend options with ``{world}``, ``{task}``, ``{method}`` and ``{seed}`` in text values replaced by
+    the trial's (one replay transcript per trial: ``transcript=fixtures/{task}_{seed}.jsonl``)."""
+    fields = {"{world}": spec.world, "{task}": spec.task, "{method}": spec.method.slug, "{seed}": str(spec.seed)}
+    out = {}
+    for k, v in spec.vlm_options.items():
+        if isinstance(v, str):
+            for a, b in fields.items():
+                v = v.replace(a, b)
+        out[k] = v
+    return out
 
 
 def error_record(spec: TrialSpec, bench_dir: str | Path, error: BaseException) -> dict[str, Any]:
