@@ -72,11 +72,26 @@ def test_an_object_in_a_bin_rests_on_that_bin_when_the_bins_are_in_the_scene():
     assert not p.warnings, p.warnings
 
 
-def test_an_object_on_a_surface_not_in_the_scene_is_reported():
-    """Without the bins in the scene, the can still stands at the floor's height and a warning says on what."""
+def test_a_bin_no_query_names_joins_the_scene_under_its_object_and_the_scene_stays_at_rest():
+    """Queries for the can and the block only: each one's bin joins the scene as a fixed open box with its floor at
+    the measured height, and a rollout with the gripper held still moves neither object more than 3 mm."""
+    from simpact.core.types import Waypoint
+    from simpact.sim.mujoco import MujocoSimulator
+
     s = _bin_scene()
-    p = perceive(s.observation, queries=[RED_CAN])
-    assert any("rests on a surface 2.0 cm above the table" in w for w in p.warnings), p.warnings
+    p = perceive(s.observation, queries=[RED_CAN, YELLOW_BLOCK])
+    bins = {o.name: o for o in p.scene.objects if o.name.startswith("support_of_")}
+    assert set(bins) == {"support_of_red_can", "support_of_yellow_block"} and all(b.fixed for b in bins.values())
+    for name, key in (("support_of_red_can", "blue bin"), ("support_of_yellow_block", "green bin")):
+        assert abs(bins[name].container.floor_height_m - s.bins[key]["floor_m"]) < TOL_M
+        assert np.linalg.norm(np.subtract(bins[name].pose.position[:2], s.bins[key]["centre_xy_m"])) < TOL_M
+    g = p.scene.gripper
+    with MujocoSimulator(p.scene) as sim:
+        r = sim.rollout(sim.initial_state(), [Waypoint(pose=g.start, gripper_width_m=g.start_width_m, duration_s=0.5)])
+    assert r.ok, r.failure
+    for o in p.scene.objects:
+        moved = np.linalg.norm(np.subtract(r.final.objects[o.name].position_m, o.pose.position))
+        assert moved < 0.003, (o.name, moved)
 
 
 def test_a_soda_can_named_without_a_colour_is_found_by_its_shape_and_size():

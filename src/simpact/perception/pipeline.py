@@ -3,7 +3,8 @@
 Steps: Q1 (which objects, rigid or deformable), segmentation, table plane, per rigid object a shape and pose
 (``reconstruct``) and Q2; per deformable Q3 then Q4/Q5 and particles (``particles``). The scene's table top is
 z = 0: if the fitted plane lies elsewhere (a calibration offset) the objects are re-referenced to it and the
-offset is reported in ``warnings``.
+offset is reported in ``warnings``. Each rigid object stands on its local support (a bin's floor, a raised part
+of the table; ``segment.mask_support``), and a support no query names joins the scene ("support of <object>").
 """
 
 from __future__ import annotations
@@ -227,6 +228,47 @@ def rope_end_supports(observation: Observation, queries: tuple[ObjectQuery, ...]
     return tuple(out_q), tuple(out_s)
 
 
+def surface_supports(observation: Observation, queries: tuple[ObjectQuery, ...], segs, ts, cfg: SegmenterConfig,
+                     wall_m: float = 0.015) -> tuple[tuple[ObjectQuery, ...], tuple]:
+    """Support queries and segments for the surfaces rigid objects rest on that no query names (the bin a can lies
+    in when the instruction does not mention it), so the simulated object has its floor under it.
+
+    The support is the tabletop cluster holding most of the surface's points (``segment.mask_support``) when no
+    segment covers it yet; it is named "support of <object>", an open box (fixed) when it rises more than
+    ``wall_m`` above the surface (a bin's walls), else a box (a raised platform).
+    """
+    from simpact.perception.segment import Segment
+
+    H, W = observation.depth_m.shape
+    owner = np.full(H * W, -1)
+    for c in ts.clusters:
+        owner[c.pixel_index] = c.index
+    taken = np.zeros(H * W, bool)
+    for sg in segs:
+        taken |= sg.mask.ravel()
+    by_name = {q.name: q for q in queries}
+    out_q, out_s = [], []
+    for sg in segs:
+        q = by_name.get(sg.name)
+        if q is None or q.kind != "rigid" or q.role == "support" or sg.mask.sum() < 20:
+            continue
+        level, pix = mask_support(observation, ts.plane, sg.mask, cfg, ts.robot_pixels)
+        own = owner[pix]
+        if level == 0.0 or (own >= 0).sum() <= 0.5 * len(pix):
+            continue
+        c = ts.clusters[int(np.bincount(own[own >= 0]).argmax())]
+        if taken[c.pixel_index].mean() > 0.5:
+            continue  # already in the scene (a named bin, or another object's support)
+        mask = np.zeros(H * W, bool)
+        mask[c.pixel_index] = True
+        taken |= mask
+        name = f"support of {q.name}"[:60]
+        shape = "open_box" if c.height_m > level + wall_m else "box"
+        out_q.append(ObjectQuery(name=name, kind="rigid", shape=shape, role="support"))
+        out_s.append(Segment(name, mask.reshape(H, W), 1.0))
+    return tuple(out_q), tuple(out_s)
+
+
 def _support_owner(pixels: np.ndarray, masks: dict[str, np.ndarray], own: str) -> str:
     """The scene object whose mask holds most of a support's pixels, else "surface" (a support not in the scene)."""
     best, best_n = "surface", 0
@@ -307,6 +349,8 @@ def perceive(observation: Observation, vlm: VLMBackend | None = None, config: Pe
 
     extra_q, extra_s = rope_end_supports(observation, queries, segs, ts)
     queries, segs = queries + extra_q, tuple(segs) + extra_s
+    extra_q, extra_s = surface_supports(observation, queries, segs, ts, cfg.segmenter)
+    queries, segs = queries + extra_q, tuple(segs) + extra_s
     P_all = observation.points_world().reshape(-1, 3)
     items: list[tuple[ObjectQuery, object, str]] = []  # (query, segment, scene name)
     for q in queries:
@@ -361,7 +405,8 @@ def perceive(observation: Observation, vlm: VLMBackend | None = None, config: Pe
             support = "table" if sup_h == 0.0 else _support_owner(sup_pix, masks_all, name)
             if support == "surface":
                 warnings.append(f"'{q.name}' rests on a surface {sup_h * 100:.1f} cm above the table that is not in "
-                                "the scene (a bin's or tray's floor?): name it among the objects to simulate it")
+                                "the scene (it was not seen as a cluster): the simulated object will drop onto the "
+                                "table; name its support among the objects")
             T = fit.T_world_obj.copy()
             T[:3, 3] += shift
             fits[name] = fit

@@ -294,7 +294,7 @@ def fit_container(points_world: np.ndarray, table_z_m: float, wall_prior_m: floa
     wall_m = wall_thickness(L, z, half, h, walls, wall_prior_m)
     inside = (np.abs(L[:, 0]) < half[0] - 1.5 * wall_m) & (np.abs(L[:, 1]) < half[1] - 1.5 * wall_m) & (z < 0.5 * h)
     # An unseen floor is taken as thick as the walls.
-    floor = float(np.clip(np.median(z[inside]) if inside.sum() > 20 else wall_m, 0.002, 0.25 * h))
+    floor = float(np.clip(np.median(z[inside]) if inside.sum() > 20 else wall_m, 0.002, 0.5 * h))
     parts = [_box_part((sx, sy, floor), (0, 0, -h / 2 + floor / 2)),
              _box_part((sx - 2 * wall_m * (not open_side), wall_m, h), (0, half[1] - wall_m / 2, 0)),
              _box_part((sx - 2 * wall_m * (not open_side), wall_m, h), (0, -half[1] + wall_m / 2, 0)),

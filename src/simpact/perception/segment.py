@@ -16,6 +16,11 @@ the table's colour are depth noise. A query
 that names a colour never takes a cluster of a very different colour, so an object that is not visible is
 reported missing instead of being matched to the wrong thing. Known limit: a single flat bean (5.6 mm) lying
 on the table is below the 6 mm above-table threshold that keeps the depth noise out, so strays are invisible.
+
+Third-party scenes (docs/perception.md, "Scenes that are not the lab"): the rest of a robot in view (links
+connected to the hand above its palm or to the base's column, or hanging with the space under them seen empty)
+and the table's own rim are never objects; each cluster's support is the highest level surface under it (a bin's
+floor); a noun with a typical size ("can", "puck", "wall") matches by shape and size as well as colour.
 """
 
 from __future__ import annotations
