@@ -46,6 +46,18 @@ def test_the_configuration_hash_ignores_how_many_processes_roll_out():
     assert spec("simpact", 1).config_hash() != spec("simpact:k=3", 1).config_hash()
 
 
+def test_shared_planner_options_reach_every_trial_and_a_methods_own_override_wins():
+    """--max-calls for every method; simpact:k=3 keeps its K; concurrency, like workers, is not configuration."""
+    def specs(**planner):
+        return BenchConfig(tasks=("pivoting",), methods=parse_methods("simpact,simpact:k=3"), seeds=(100,),
+                           planner=planner).trial_specs()
+
+    a, b = specs(max_calls=40, k=7)
+    assert (a.planner["max_calls"], a.planner["k"], b.planner["max_calls"], b.planner["k"]) == (40, 7, 40, 3)
+    assert specs(concurrency=1)[0].config_hash() == specs(concurrency=8)[0].config_hash()
+    assert specs(max_calls=40)[0].config_hash() != specs(max_calls=41)[0].config_hash()
+
+
 @pytest.mark.parametrize("s, n, lo, hi", [(0, 10, 0.0, 0.27753), (10, 10, 0.72247, 1.0), (5, 10, 0.23659, 0.76341),
                                           (1, 3, 0.06149, 0.79234)])
 def test_the_wilson_interval_matches_the_closed_form_at_95_percent(s, n, lo, hi):

@@ -19,7 +19,7 @@ from simpact.errors import ConfigError
 
 EVALUATION_SEEDS_START = 1000  # lab seeds 0-99 are for development and tuning; the bench defaults above them
 _METHOD_KEYS = ("k", "k_max", "seed")
-_HOW_NOT_WHAT = ("workers", "start_method")
+_HOW_NOT_WHAT = ("workers", "start_method", "concurrency")
 
 
 class MethodSpec(BaseModel):
@@ -112,6 +112,8 @@ class TrialSpec(BaseModel):
     task: str
     method: MethodSpec
     seed: int
+    world_options: dict[str, Any] = Field(default_factory=dict)
+    move: str | None = None  # the world seen in a moved frame ("x,y,z[,yaw_deg]", simpact.worlds.moved)
     vlm: str
     vlm_options: dict[str, Any] = Field(default_factory=dict)
     max_attempts: int = Field(3, ge=1)
@@ -131,7 +133,7 @@ class TrialSpec(BaseModel):
         """sha256 of what decides the trial's outcome (not the provenance): a run directory holding another
         configuration is refused instead of resumed."""
         body = self.model_dump(mode="json", exclude={"provenance"})
-        for how in _HOW_NOT_WHAT:  # how many processes roll out does not change a trial's outcome
+        for how in _HOW_NOT_WHAT:  # how many processes roll out (calls in flight) does not change an outcome
             body["planner"].pop(how, None)
         return hashlib.sha256(json.dumps(body, sort_keys=True).encode()).hexdigest()
 
@@ -141,12 +143,16 @@ class BenchConfig(BaseModel):
 
     model_config = ConfigDict(frozen=True, extra="forbid")
     world: str = "lab"
+    world_options: dict[str, Any] = Field(default_factory=dict)
+    move: str | None = None
     tasks: tuple[str, ...]
     methods: tuple[MethodSpec, ...]
     seeds: tuple[int, ...]
     vlm: str = "offline"
     vlm_options: dict[str, Any] = Field(default_factory=dict)
     max_attempts: int = Field(3, ge=1)
+    planner: dict[str, Any] = Field(default_factory=dict, description="PlannerConfig fields every method shares "
+                                    "(concurrency, max_calls, max_cost_usd, ...); a method's own override wins")
     workers: int = Field(1, ge=1, description="trials at once")
     rollout_workers: int | None = Field(None, ge=0, description="rollout processes per trial; default: the cores "
                                                                 "left per trial (1 runs rollouts in the trial's process)")
@@ -179,11 +185,13 @@ class BenchConfig(BaseModel):
         for task in self.tasks:
             for m in self.methods:
                 try:
-                    planner = PlannerConfig(**m.planner_fields(), workers=rw).model_dump(mode="json")
+                    planner = PlannerConfig(**{"workers": rw, **self.planner, **m.planner_fields()}
+                                            ).model_dump(mode="json")
                 except ValueError as exc:
                     raise ConfigError(f"method {m.label!r}: {exc}") from exc
                 for seed in self.seeds:
-                    out.append(TrialSpec(world=self.world, task=task, method=m, seed=seed, vlm=self.vlm,
+                    out.append(TrialSpec(world=self.world, task=task, method=m, seed=seed,
+                                         world_options=dict(self.world_options), move=self.move, vlm=self.vlm,
                                          vlm_options=dict(self.vlm_options), max_attempts=self.max_attempts,
                                          planner=planner, provenance=dict(provenance or {})))
         return out

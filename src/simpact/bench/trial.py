@@ -110,7 +110,11 @@ def _execute(spec: TrialSpec, root: Path) -> None:
     try:
         config = ReplanConfig(max_attempts=spec.max_attempts, planner=PlannerConfig(**spec.planner))
         backend = get_backend(spec.vlm, **trial_vlm_options(spec))
-        world = registry.make(f"{spec.world}:{spec.task}", seed=spec.seed)
+        world = registry.make(f"{spec.world}:{spec.task}", seed=spec.seed, **spec.world_options)
+        if spec.move:
+            from simpact.worlds.moved import MovedFrame, parse_move
+
+            world = MovedFrame(world, parse_move(spec.move))
         try:
             result = plan_and_execute(world, backend, config, run_dir=root)
         finally:
@@ -261,7 +265,8 @@ def record_from_run_dir(root: str | Path, bench_dir: str | Path | None = None) -
         "run_dir": rel,
         "provenance": spec.get("provenance") or {},
         "config": {"planner": spec["planner"], "max_attempts": spec["max_attempts"],
-                   "vlm_options": spec.get("vlm_options") or {}},
+                   "vlm_options": spec.get("vlm_options") or {}, "world_options": spec.get("world_options") or {},
+                   "move": spec.get("move")},
     }
 
 

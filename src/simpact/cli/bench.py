@@ -12,6 +12,9 @@ DEFAULT_FIRST_SEED = 100  # lab seeds 0-99 are for development; the bench starts
 
 @click.command()
 @click.option("--world", default="lab", show_default=True, help="World kind (simpact worlds list): lab, example, ...")
+@click.option("--world-option", "world_option", multiple=True, metavar="KEY=VALUE",
+              help="An option of the world's factory, repeatable (values parse as JSON, else text).")
+@click.option("--move", default=None, metavar="X,Y,Z[,YAW_DEG]", help="Every world seen in a moved world frame.")
 @click.option("--tasks", default=None, help="Comma-separated task names, or 'all' (the tasks the world lists).")
 @click.option("--methods", default="simpact", show_default=True,
               help="Comma-separated planner variants (simpact, no_sampler, no_sim, no_optimizer, cem), with "
@@ -32,13 +35,17 @@ DEFAULT_FIRST_SEED = 100  # lab seeds 0-99 are for development; the bench starts
 @click.option("--ray-storage", type=click.Choice(["copy", "shared"]), default="copy", show_default=True,
               help="copy: run directories travel to and from Ray workers; shared: --out is on every node.")
 @click.option("--attempts", "max_attempts", type=int, default=3, show_default=True, help="Planning attempts per trial.")
+@click.option("--concurrency", type=int, default=None, help="VLM calls in flight per trial (default 8).")
+@click.option("--max-calls", type=int, default=None, help="Stop a trial cleanly before its VLM call N + 1.")
+@click.option("--max-cost-usd", type=float, default=None, help="Stop a trial cleanly before it costs more.")
 @click.option("--retry-errors", is_flag=True, help="Run again the trials recorded with an error.")
 @click.option("--recompute", "recompute_dir", type=click.Path(exists=True, file_okay=False), default=None,
               help="Rebuild results and report of this bench directory from its run directories; runs nothing.")
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
 @handle_errors
-def bench(world, tasks, methods, trials, seeds, vlm_spec, vlm_option, out_dir, workers, rollout_workers, executor,
-          ray_storage, max_attempts, retry_errors, recompute_dir, as_json):
+def bench(world, world_option, move, tasks, methods, trials, seeds, vlm_spec, vlm_option, out_dir, workers,
+          rollout_workers, executor, ray_storage, max_attempts, concurrency, max_calls, max_cost_usd, retry_errors,
+          recompute_dir, as_json):
     """Run every task x method x seed trial (observe, perceive, plan, execute, judge, replan) and report."""
     from simpact.bench.harness import recompute, run_bench
     from simpact.errors import ConfigError
@@ -49,15 +56,17 @@ def bench(world, tasks, methods, trials, seeds, vlm_spec, vlm_option, out_dir, w
         return
     if out_dir is None or tasks is None:
         raise ConfigError("name --tasks and --out (or --recompute DIR)")
-    config = _config(world, tasks, methods, trials, seeds, vlm_spec, vlm_option, workers, rollout_workers, executor,
-                     ray_storage, max_attempts, retry_errors)
+    planner = {k: v for k, v in (("concurrency", concurrency), ("max_calls", max_calls),
+                                 ("max_cost_usd", max_cost_usd)) if v is not None}
+    config = _config(world, world_option, move, tasks, methods, trials, seeds, vlm_spec, vlm_option, workers,
+                     rollout_workers, executor, ray_storage, max_attempts, planner, retry_errors)
     say = (lambda m: None) if as_json else (lambda m: click.echo(m, err=True))
     summary = run_bench(config, out_dir, progress=say)
     emit(summary, as_json, _human(summary))
 
 
-def _config(world, tasks, methods, trials, seeds, vlm_spec, vlm_option, workers, rollout_workers, executor,
-            ray_storage, max_attempts, retry_errors):
+def _config(world, world_option, move, tasks, methods, trials, seeds, vlm_spec, vlm_option, workers, rollout_workers,
+            executor, ray_storage, max_attempts, planner, retry_errors):
     from simpact.bench.spec import BenchConfig, parse_methods, parse_seeds
     from simpact.cli._planning import parse_vlm_options
     from simpact.errors import ConfigError
@@ -72,8 +81,9 @@ def _config(world, tasks, methods, trials, seeds, vlm_spec, vlm_option, workers,
     if not task_list:
         raise ConfigError(f"world {world!r} lists no tasks: name them with --tasks")
     try:
-        return BenchConfig(world=world, tasks=tuple(task_list), methods=parse_methods(methods), seeds=seed_list,
-                           vlm=vlm_spec, vlm_options=parse_vlm_options(vlm_option), max_attempts=max_attempts,
+        return BenchConfig(world=world, world_options=parse_vlm_options(world_option), move=move,
+                           tasks=tuple(task_list), methods=parse_methods(methods), seeds=seed_list, vlm=vlm_spec,
+                           vlm_options=parse_vlm_options(vlm_option), max_attempts=max_attempts, planner=planner,
                            workers=workers, rollout_workers=rollout_workers, executor=executor,
                            ray_storage=ray_storage, retry_errors=retry_errors)
     except ValueError as exc:
