@@ -58,13 +58,14 @@ def test_rope_context_has_an_ordered_centerline_ends_and_free_end():
 
 
 def test_rollout_entry_matches_the_papers_rollout_context(scene, observation):
-    """timestamp, object_names, waypoints and one snapshot per action with gripper, objects and screenshot name."""
+    """object_names, waypoints and one snapshot per action with gripper, objects and screenshot name; no wall-clock
+    timestamp (it would make every request unique, so no transcript could replay it)."""
     prop, r = _rollout(scene, observation)
     figs = Figures(200)
     e = rollout_entry(3, prop, r, scene, timestamp="20260101_000000", figures=figs)
     assert set(e) == {"index", "proposal", "context", "initial", "verdict", "error"} and e["index"] == 3
     c = e["context"]
-    assert c["timestamp"] == "20260101_000000" and c["object_names"] == ["white_carton"]
+    assert "timestamp" not in c and c["object_names"] == ["white_carton"]
     assert [set(w) for w in c["waypoints"]] == [{"position", "orientation", "gripper_width", "duration"}] * 4
     assert [s["waypoint_index"] for s in c["snapshots"]] == [0, 1, 2, 3]
     assert all(set(s["gripper"]) == {"position", "orientation", "width"} for s in c["snapshots"])

@@ -223,6 +223,9 @@ def rollout_entry(index: int, proposal: ActionProposal | None, rollout: Rollout 
     names = scene.object_names
     ropes = {d.name for d in scene.deformables if d.solver == "pd"}
     ctx = rollout_context(rollout, names, timestamp=timestamp or "0", screenshots=False)
+    # The prompt carries no wall-clock time: it tells a VLM nothing and made every optimizer request of a run
+    # unique, so a recorded transcript could never replay it (rollout.json on disk keeps the timestamp).
+    ctx.pop("timestamp", None)
     snaps = []
     for i, s in enumerate(rollout.snapshots):
         want = figures is not None and (not final_only or i == len(rollout.snapshots) - 1)
