@@ -166,16 +166,20 @@ class BandedSolver:
             )
         self.factor = c
         n = ab.shape[1]
-        self.gain = None
+        self.gain = self.compliance = None
         if n <= DENSE_GAIN_MAX_PARTICLES:
-            # gain = Q'^-1 A^T (free rows): the global step becomes x = x_inertial + gain @ p, one small GEMM
-            # per iteration instead of a scatter and a banded solve (Python overhead dominates at this size).
+            # compliance = Q'^-1 (free rows and columns, pinned ones 0) and gain = Q'^-1 A^T: the global step
+            # becomes x = x_inertial + gain @ p + compliance @ f for projections p and forces f, small GEMMs per
+            # iteration instead of a scatter and a banded solve (Python overhead dominates at this size).
+            eye = np.eye(n)
+            eye[self.pinned] = 0.0
+            self.compliance = np.ascontiguousarray(self.solve(eye))
             at = np.zeros((n, n - 1))
             e = np.arange(n - 1)
             at[e + 1, e] = 1.0
             at[e, e] = -1.0
             at[self.pinned] = 0.0
-            self.gain = np.ascontiguousarray(self.solve(at))
+            self.gain = np.ascontiguousarray(self.compliance @ at)
 
     def pinned_offset(self, x_pinned: np.ndarray) -> np.ndarray:
         """``-Q[:, pinned] @ x_pinned`` (N, 3): the pinned particles' pull on the free ones (pinned rows 0)."""

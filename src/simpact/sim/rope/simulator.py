@@ -4,10 +4,21 @@ One step (``dt_s``) of implicit Euler solved by projective dynamics (Bouaziz et 
 target ``y = x + h v + h^2 g``; ``iterations`` local-global rounds, where the local step projects every
 edge onto its rest length and the global step solves the prefactored banded system (see ``model.py``);
 then collisions are resolved by projection (jaw boxes and box obstacles along the SDF normal, the table
-plane last) with position-level Coulomb friction on the table, and velocities are the position change
-over the step, damped. Grasped particles are kinematic: they are eliminated from the global solve (the
-matrix is refactored only when the grasped set changes) and follow the TCP with fixed gripper-frame
-offsets. Frames: world, z up, table top z = 0; quaternions (w, x, y, z).
+plane last), and velocities are the position change over the step, damped. Grasped particles are
+kinematic: they are eliminated from the global solve (the matrix is refactored only when the pinned set
+changes) and follow the TCP with fixed gripper-frame offsets.
+
+Coulomb friction with the table is part of the solve (docs/rope.md, "Friction"): every particle touching the
+table carries a friction force, a force in the global step's right-hand side that is updated after each global
+step toward sticking (no slide over the step, an Uzawa step of M/h^2) and projected onto its cone
+``|f| <= mu f_n``, warm-started from the previous step (it is part of ``RopeState``); static friction holds
+particles whose elastic pull stays inside the cone, and sliding ones feel ``mu f_n`` against their motion.
+A rigid object resting on the rope (its footprint over particles at table level) presses those particles with
+its weight: their normal force grows by it and the object's underside grips them too (the lower of the rope's
+and the object's coefficients), so they are pinned where they lie while the pin's exact reaction (the row
+residual of the global system) stays inside that larger cone, and slide out when it does not. The object holds
+the rope through weight and friction, whatever it is called and whether or not it is ``fixed``. Frames: world,
+z up, table top z = 0; quaternions (w, x, y, z).
 """
 
 from __future__ import annotations
@@ -26,8 +37,10 @@ from simpact.core.types import Pose, Waypoint
 from simpact.errors import ConfigError
 from simpact.sim.gripper_geometry import JAWS, OrientedBox, box_sdf, finger_boxes
 from simpact.sim.protocol import ObjectSnapshot, RecordOptions, Rollout, Snapshot, deformable_snapshot
-from simpact.sim.rope.model import BandedSolver, RopeModel
+from simpact.sim.rope.model import BandedSolver, RopeModel, banded_matvec
 from simpact.sim.trajectory import GripperTrajectory
+
+TOUCH_TOL_M = 1e-4  # a particle this close above the table (centre at radius + this) touches it
 
 
 class RopeConfig(BaseModel):
@@ -44,7 +57,7 @@ class RopeConfig(BaseModel):
     grasp_margin_m: Annotated[float, Field(ge=0)] = 0.002  # closing below 2 r + this grasps
     release_margin_m: Annotated[float, Field(ge=0)] = 0.004  # opening beyond 2 r + this releases
     static_obstacles: bool = True  # box-shaped rigid objects push the rope out (they never move)
-    clamp_under_objects: bool = True  # particles a rigid object rests on are held fixed (see clamped_particles)
+    press_under_objects: bool = True  # a rigid object resting on rope particles presses them with its weight
     settle_s: Annotated[float, Field(ge=0)] = 0.25  # extra time after the last waypoint, gripper held
     voxel_m: Annotated[float, Field(gt=0)] = 0.02  # keypoint voxel size in snapshots
     max_stretch_ratio: Annotated[float, Field(gt=1)] = 1.5  # divergence: an edge longer than this x rest
@@ -65,6 +78,9 @@ class RopeState:
     gripper_pos_m: np.ndarray  # (3,)
     gripper_quat_wxyz: np.ndarray  # (4,)
     gripper_width_m: float
+    # (N, 3) per particle touching the table: the friction force (x, y) of the last step and its bound (z), N.
+    table_force_n: np.ndarray | None = None  # None: none yet (a rope just placed)
+    stuck: np.ndarray | None = None  # (N,) bool: under a resting object and in static friction (None: derive)
 
 
 class RopeSimulator:
@@ -99,11 +115,13 @@ class RopeSimulator:
         self._damp = np.exp(-self.model.damping_per_s * h)[:, None]
         self._active_edge = self.model.w_stretch > 0
         self._obstacles = (
-            [_box_of(o) for o in scene.objects if o.shape == "box"] if config.static_obstacles else []
+            [(i, _box_of(o)) for i, o in enumerate(scene.objects) if o.shape == "box"] if config.static_obstacles else []
         )
-        self._clamped = (clamped_particles(self.model.x0_m, self.model.radius_m, scene.objects)
-                         if config.clamp_under_objects else np.zeros(self.model.n, bool))
-        self._x_clamped = self.model.x0_m.copy()
+        self._holders = _holders(self.model, scene.objects, self.gravity) if config.press_under_objects else []
+        self._mg_n = self.model.mass_kg * max(-float(self.gravity[2]), 0.0)  # (N,) own weight on the table, N
+        self._mu = self.model.friction  # (N,) rope-table Coulomb coefficient: the rope material's own
+        self._cap_own = self._mu * self._mg_n  # (N,) friction bound of a particle carrying only its own weight
+        self._r_touch = self.model.radius_m + TOUCH_TOL_M
         t = scene.table
         lo = np.array([t.center_xy_m[0] - t.size_xy_m[0] / 2, t.center_xy_m[1] - t.size_xy_m[1] / 2, -0.5])
         hi = np.array([t.center_xy_m[0] + t.size_xy_m[0] / 2, t.center_xy_m[1] + t.size_xy_m[1] / 2, 1.0])
@@ -124,7 +142,15 @@ class RopeSimulator:
             gripper_pos_m=g.start.p,
             gripper_quat_wxyz=g.start.q,
             gripper_width_m=float(g.start_width_m),
+            table_force_n=np.zeros((n, 3)),
+            stuck=self._pressed(self.model.x0_m),
         )
+
+    def _pressed(self, x: np.ndarray) -> np.ndarray:
+        """(N,) bool: particles a resting object presses onto the table (they start in static friction)."""
+        if not self._holders:
+            return np.zeros(self.model.n, bool)
+        return self._object_loads(x)[0] > 0
 
     def rollout(
         self, state: RopeState, waypoints: Sequence[Waypoint], record: RecordOptions | None = None
@@ -151,6 +177,9 @@ class RopeSimulator:
 
         x, v = state.x_m.copy(), state.v_m_s.copy()
         attached, offsets = state.attached.copy(), state.offsets_tcp_m.copy()
+        f_tab = state.table_force_n.copy() if state.table_force_n is not None else np.zeros_like(x)
+        stuck = state.stuck.copy() if state.stuck is not None else self._pressed(x)
+        ct = (f_tab, stuck & ~attached)  # the contact state carried from step to step
         p, q, w = state.gripper_pos_m.copy(), state.gripper_quat_wxyz.copy(), state.gripper_width_m
         t0 = state.time_s
         initial = self._snapshot(-1, t0, x, p, q, w, record)
@@ -158,14 +187,14 @@ class RopeSimulator:
         frames: list[np.ndarray] = []
         traj_rows: list[np.ndarray] = []
         touched: dict[str, bool] = {}
-        good = (x.copy(), v.copy(), attached.copy(), offsets.copy(), 0, p.copy(), q.copy(), w)
+        good = (x.copy(), v.copy(), attached.copy(), offsets.copy(), 0, p.copy(), q.copy(), w, ct)
         failure = None
         wp_i = 0
         for k in range(1, total + 1):
             t_rel = k * h
             p_new, q_new, w_new = traj.sample(min(t_rel, traj.duration_s))
-            x, v, attached, offsets = self._step(
-                x, v, attached, offsets, p_new, q_new, w_new, w, touched, record
+            x, v, attached, offsets, ct = self._step(
+                x, v, attached, offsets, ct, p_new, q_new, w_new, w, touched, record
             )
             p, q, w = p_new, q_new, w_new
             boundary = wp_i < len(ends) and k == ends[wp_i] + (settle if wp_i == len(ends) - 1 else 0)
@@ -174,7 +203,7 @@ class RopeSimulator:
                 if failure is not None:
                     failure = f"{failure} at t={t0 + t_rel:.3f} s (waypoint {wp_i})"
                     break
-                good = (x.copy(), v.copy(), attached.copy(), offsets.copy(), k, p.copy(), q.copy(), w)
+                good = (x.copy(), v.copy(), attached.copy(), offsets.copy(), k, p.copy(), q.copy(), w, ct)
             if record.trajectory and k % record.trajectory_every == 0:
                 traj_rows.append(np.concatenate([x.ravel(), v.ravel()]))
             if frame_every and k % frame_every == 0:
@@ -182,10 +211,10 @@ class RopeSimulator:
             if boundary:
                 snaps.append(self._snapshot(wp_i, t0 + t_rel, x, p, q, w, record))
                 wp_i += 1
-        gx, gv, ga, go, gk, gp, gq, gw = good
+        gx, gv, ga, go, gk, gp, gq, gw, gf = good
         final_state = RopeState(
             x_m=gx, v_m_s=gv, attached=ga, offsets_tcp_m=go, time_s=t0 + gk * h,
-            gripper_pos_m=gp, gripper_quat_wxyz=gq, gripper_width_m=float(gw),
+            gripper_pos_m=gp, gripper_quat_wxyz=gq, gripper_width_m=float(gw), table_force_n=gf[0], stuck=gf[1],
         )  # fmt: skip
         return Rollout(
             ok=failure is None,
@@ -225,11 +254,16 @@ class RopeSimulator:
     def with_state(
         self, state: RopeState, x_m: np.ndarray | None = None, v_m_s: np.ndarray | None = None
     ) -> RopeState:
-        """A copy of ``state`` with positions and/or velocities replaced (for tests and perception updates)."""
+        """A copy of ``state`` with positions and/or velocities replaced (for tests and perception updates); the
+        contact state is derived afresh from them when either is given."""
+        if x_m is None and v_m_s is None:
+            return replace(state, x_m=state.x_m.copy(), v_m_s=state.v_m_s.copy())
         return replace(
             state,
             x_m=state.x_m.copy() if x_m is None else np.array(x_m, float),
             v_m_s=state.v_m_s.copy() if v_m_s is None else np.array(v_m_s, float),
+            table_force_n=None,
+            stuck=None,
         )
 
     # --- one step --------------------------------------------------------------------------------------
@@ -242,10 +276,11 @@ class RopeSimulator:
             s = self._solvers[key] = BandedSolver(self._ab, pinned)
         return s
 
-    def _step(self, x, v, attached, offsets, p, q, w, w_prev, touched, record):
+    def _step(self, x, v, attached, offsets, ct, p, q, w, w_prev, touched, record):
         cfg, h, mdl = self.config, self.config.dt_s, self.model
         r = mdl.radius_m
         R = geo.quat_to_matrix(q)
+        f_tab, stuck = ct
         # Grasp: closing through 2 r + margin catches the particles between the jaws; opening releases them.
         release = w > 2 * r + cfg.release_margin_m
         if attached.any() and (release & attached).any():
@@ -258,68 +293,145 @@ class RopeSimulator:
                 attached = attached | inside
                 offsets = offsets.copy()
                 offsets[inside] = (x[inside] - p) @ R
-        held = attached  # by the gripper; ``attached`` below also holds the clamped particles
-        attached = held | self._clamped
-        pinned = bool(attached.any())
-        solver = self._solver_for(attached) if pinned else self._free_solver
+        any_held = bool(attached.any())
+        any_stuck = bool(stuck.any())
+        if any_held and any_stuck:
+            stuck = stuck & ~attached
+        pins = attached | stuck if any_stuck else attached  # stuck: pressed by an object, in static friction
+        pinned = any_held or any_stuck
+        solver = self._solver_for(pins) if pinned else self._free_solver
         x_prev = x
         y = x + h * v + (h * h) * self.gravity
         base = self._m_h2 * y
+        free_base = base
         if pinned:
-            target = np.where(self._clamped[:, None], self._x_clamped, p + offsets @ R.T)
+            target = p + offsets @ R.T if not any_stuck else np.where(attached[:, None], p + offsets @ R.T, x_prev)
             base = base + solver.pinned_offset(target)
-            xt = target[attached]
+            xt = target[pins]
+            base[pins] = xt
+
+        # Table friction (Coulomb) inside the iteration: lam (C, 2) is the friction force (N) on each particle
+        # touching the table, updated after every global step toward sticking (no slide over the step) and
+        # projected onto its cone |lam| <= mu f_n; warm-started from the last step.
+        under = None
+        cap = self._cap_own
+        if self._holders:
+            load, top_cap, under = self._object_loads(x_prev)
+            cap = self._mu * (self._mg_n + load) + top_cap
+        touch = x_prev[:, 2] <= self._r_touch
         if pinned:
-            base[attached] = xt
+            touch &= ~pins
+        ci = np.flatnonzero(touch)
+        nc = len(ci)
+        if nc == mdl.n:
+            ci = slice(None)  # the whole rope lies on the table: views instead of gathers
+        if nc:
+            cap_c = cap[ci]
+            lam = f_tab[ci, :2].copy()
+            lam *= np.minimum(1.0, cap_c / np.sqrt(np.einsum("ij,ij->i", lam, lam) + 1e-300))[:, None]
+            step_c = self._m_h2[ci]  # M / h^2: below the system's stiffness in every mode, so the update is stable
+            xy_prev = x_prev[ci, :2]
+            comp = solver.compliance[:, ci] if solver.compliance is not None else None  # (N, C)
+
         wl = self._wl
         xb = solver.solve(base)  # the inertial part of every global solve
         xk = y  # warm start: the local step begins from the inertial prediction
         if pinned:
             xk = y.copy()
-            xk[attached] = xt
+            xk[pins] = xt
         gain = solver.gain
-        for _ in range(cfg.iterations):
+        pe = None
+        for it in range(cfg.iterations):
+            if nc and it:
+                lam -= step_c * (xk[ci, :2] - xy_prev)
+                lam *= np.minimum(1.0, cap_c / np.sqrt(np.einsum("ij,ij->i", lam, lam) + 1e-300))[:, None]
             d = xk[1:] - xk[:-1]
             pe = d * (wl / np.sqrt(np.einsum("ij,ij->i", d, d)))[:, None]  # w_e * projected edge
             if gain is not None:
                 xk = xb + gain @ pe
+                if nc:
+                    xk[:, :2] += comp @ lam
             else:
                 b = base.copy()
                 b[1:] += pe
                 b[:-1] -= pe
+                if nc:
+                    b[ci, :2] += lam
                 if pinned:
-                    b[attached] = xt
+                    b[pins] = xt
                 xk = solver.solve(b)
+        f_new = np.zeros_like(x)
+        stuck_next = np.zeros_like(attached)
+        if nc:
+            f_new[ci, :2] = lam
+            f_new[ci, 2] = cap_c  # the friction bound used (N)
+        if any_stuck:
+            # A pressed particle's pin reaction Q x - b (its row residual in the global system) against its cone:
+            # outside it (or pulling off the table against the object's weight), the particle slides from now on.
+            si = np.flatnonzero(stuck)
+            rhs = free_base.copy()
+            if pe is not None:
+                rhs[1:] += pe
+                rhs[:-1] -= pe
+            f = banded_matvec(self._ab, xk)[si] - rhs[si]  # (S, 3) the table's and the object's force
+            ok = (f[:, 2] + load[si] > 0.0) & (np.einsum("ij,ij->i", f[:, :2], f[:, :2]) <= cap[si] ** 2)
+            stuck_next[si] = ok
+            fxy = f[:, :2] * np.minimum(1.0, cap[si] / np.sqrt(np.einsum("ij,ij->i", f[:, :2], f[:, :2]) + 1e-300))[:, None]
+            f_new[si, :2] = fxy
+            f_new[si, 2] = cap[si]
 
         # Collisions: jaws and obstacles push out along the SDF normal; the table last.
         free = ~attached
+        pushed = np.zeros_like(attached)
         jaw_hit = self._jaw_candidates(xk, p, R, w, free)
         if jaw_hit is not None:
             idx = np.flatnonzero(jaw_hit)
             sub = xk[idx]
-            on_table = sub[:, 2] <= r[idx] + 1e-3
+            on_tab = sub[:, 2] <= r[idx] + 1e-3
             for box in finger_boxes(p, q, w, self.tool):
-                sub, hit = _push_out(sub, r[idx], box, np.ones(len(idx), bool), on_table)
+                sub, _ = _push_out(sub, r[idx], box, np.ones(len(idx), bool), on_tab)
             jaw_hit[idx] = np.any(sub != xk[idx], axis=1)
-            xk = xk.copy()
             xk[idx] = sub
-        for box in self._obstacles:
-            xk, _ = _push_out(xk, r, box, free)
-        pen = r - xk[:, 2]
-        contact = pen > 0
-        if contact.any():
-            xk = xk.copy()
-            xk[contact, 2] = r[contact]
-            dxy = xk[contact, :2] - x_prev[contact, :2]
-            slide = np.linalg.norm(dxy, axis=1)
-            keep = np.clip(1.0 - mdl.friction[contact] * pen[contact] / np.maximum(slide, 1e-15), 0.0, 1.0)
-            xk[contact, :2] = x_prev[contact, :2] + dxy * keep[:, None]
-        if pinned:
-            xk[attached] = xt
+            pushed |= jaw_hit
+        for k, box in self._obstacles:
+            xk, hit = _push_out(xk, r, box, free & ~under[k] if under is not None and k in under else free)
+            pushed |= hit
+        contact = xk[:, 2] < r
+        xk[contact, 2] = r[contact]
+        if under is not None:
+            pressed = load > 0  # a resting object keeps the particles it rests on down on the table
+            xk[pressed, 2] = r[pressed]
+            if nc:  # a pressed particle that friction brought to rest within its cone sticks again
+                inner = np.zeros_like(attached)
+                inner[ci] = np.einsum("ij,ij->i", lam, lam) < (0.99 * cap_c) ** 2
+                stuck_next |= pressed & inner
+            stuck_next &= pressed & ~pushed
+        if any_held:
+            xk[attached] = p + offsets[attached] @ R.T
         v = (xk - x_prev) * (self._damp / h)
         if record.contact_pairs:
-            self._note_contacts(touched, record, contact, jaw_hit, held)
-        return xk, v, held, offsets
+            self._note_contacts(touched, record, contact | touch, jaw_hit, attached)
+        return xk, v, attached, offsets, (f_new, stuck_next)
+
+    def _object_loads(self, x: np.ndarray):
+        """Per particle (N,): the downward force (N) of rigid objects resting on it, the friction bound (N) their
+        undersides add, and per holder the particles it rests on (or None without holders)."""
+        n = self.model.n
+        load, top = np.zeros(n), np.zeros(n)
+        if not self._holders:
+            return load, top, None
+        under = {}
+        for hd in self._holders:
+            local = (x - hd.center_m) @ hd.R_world_obj
+            inside = hd.threaded & (np.abs(local[:, 0]) <= hd.half_m[0]) & (np.abs(local[:, 1]) <= hd.half_m[1]) \
+                & (x[:, 2] <= hd.bottom_z_m + self.model.radius_m + TOUCH_TOL_M)
+            under[hd.obstacle] = inside
+            c = int(inside.sum())
+            if c:
+                share = hd.weight_n / c
+                load[inside] += share
+                top[inside] += hd.mu_top[inside] * share
+        return load, top, under
 
     def _jaw_candidates(self, x, p, R, w, free) -> np.ndarray | None:
         """(N,) mask of free particles inside the jaws' bounding region (TCP frame), or None if there are none."""
@@ -434,20 +546,54 @@ def grasp_region(
 
 
 def clamped_particles(x_m: np.ndarray, radius_m: np.ndarray, objects) -> np.ndarray:
-    """(N,) bool: rope particles pinned under a rigid object, as a heavy object on a rope holds it by friction.
-
-    A particle is clamped when its centre lies inside an object's footprint (its upright bounding box in the
-    object frame, xy) and no higher than the object's bottom plus the particle's radius, i.e. the object rests
-    on it or on the table right over it. These particles are kinematic: the rope solver treats rigid objects as
-    static, so they stay where they start.
-    """
+    """(N,) bool: rope particles that some rigid object in ``objects`` rests on (see ``particles_under``)."""
     out = np.zeros(len(x_m), bool)
     for o in objects:
+        out |= particles_under(x_m, radius_m, o)
+    return out
+
+
+def particles_under(x_m: np.ndarray, radius_m: np.ndarray, obj) -> np.ndarray:
+    """(N,) bool: rope particles (N, 3) that the rigid object ``obj`` rests on.
+
+    A particle is under the object when its centre lies inside the object's footprint (its upright bounding box in
+    the object frame, xy) and no higher than the object's bottom plus the particle's radius: the rope runs under
+    the object, which rests on it (the rope solver keeps rigid objects static).
+    """
+    R = geo.quat_to_matrix(obj.pose.q)
+    local = (x_m - obj.pose.p) @ R  # object frame
+    half = np.array(obj.size_m) / 2
+    bottom = float(obj.pose.p[2] - np.abs(R[2]) @ half)  # lowest point of the bounding box, world z
+    return (np.abs(local[:, 0]) <= half[0]) & (np.abs(local[:, 1]) <= half[1]) & (x_m[:, 2] <= bottom + radius_m + 1e-6)
+
+
+@dataclass(frozen=True, eq=False)
+class _Holder:
+    """A rigid object resting on rope particles: it presses them with its weight and grips them with its underside."""
+
+    obstacle: int  # the object's index in the scene
+    center_m: np.ndarray  # (3,)
+    R_world_obj: np.ndarray  # (3, 3)
+    half_m: np.ndarray  # (3,) half extents of its bounding box
+    bottom_z_m: float
+    weight_n: float  # its weight along the table normal, N
+    threaded: np.ndarray  # (N,) bool: the particles the rope runs under it with, at the start
+    mu_top: np.ndarray  # (N,) rope-object friction: the lower of the two coefficients (docs/contacts.md)
+
+
+def _holders(model: RopeModel, objects, gravity: np.ndarray) -> list[_Holder]:
+    out = []
+    for i, o in enumerate(objects):
+        threaded = particles_under(model.x0_m, model.radius_m, o)
+        if not threaded.any():
+            continue
         R = geo.quat_to_matrix(o.pose.q)
-        local = (x_m - o.pose.p) @ R  # object frame
         half = np.array(o.size_m) / 2
-        bottom = float(o.pose.p[2] - np.abs(R[2]) @ half)  # lowest point of the bounding box, world z
-        out |= (np.abs(local[:, 0]) <= half[0]) & (np.abs(local[:, 1]) <= half[1]) & (x_m[:, 2] <= bottom + radius_m + 1e-6)
+        out.append(_Holder(
+            obstacle=i, center_m=np.array(o.pose.p, float), R_world_obj=R, half_m=half,
+            bottom_z_m=float(o.pose.p[2] - np.abs(R[2]) @ half), weight_n=o.mass_kg * max(-float(gravity[2]), 0.0),
+            threaded=threaded, mu_top=np.minimum(model.friction, o.friction),
+        ))
     return out
 
 
