@@ -44,8 +44,8 @@ class MPMConfig(Frozen):
     gravity: bool = True
     table: bool = True
     grid_damping_per_s: Annotated[float, Field(ge=0)] = 0.0  # extra to each material's own damping
-    tool_friction: Annotated[float, Field(ge=0, le=5)] | None = None  # None: the material's friction
-    table_friction: Annotated[float, Field(ge=0, le=5)] | None = None  # None: the material's friction
+    tool_friction: Annotated[float, Field(ge=0, le=5)] | None = None  # None: the gripper pads' finger_friction
+    table_friction: Annotated[float, Field(ge=0, le=5)] | None = None  # None: the (first) material's friction
     include_palm: bool = True
     containers: tuple[str, ...] | None = None  # open-top boxes; None: boxes with height <= half their width
     max_speed_m_s: Positive = 20.0  # divergence guard: faster particles fail the rollout

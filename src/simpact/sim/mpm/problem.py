@@ -144,10 +144,13 @@ def convex_part_boxes(scene: SceneSpec, obj, friction: float) -> list[Box]:
 
 def static_boxes(scene: SceneSpec, cfg: MPMConfig, friction: float) -> tuple[Box, ...]:
     """Rigid objects as static colliders: containers as floor + four walls, meshes with convex parts as one box
-    per part, other shapes as solid boxes."""
+    per part, other shapes as solid boxes. Each collider's friction is the lower of ``friction`` (the
+    deformable's) and its object's (the object-object rule of docs/contacts.md)."""
     boxes: list[Box] = []
     open_top = container_names(scene, cfg)
+    deformable_friction = friction
     for o in scene.objects:
+        friction = min(deformable_friction, o.friction)
         first = len(boxes)
         R = geo.quat_to_matrix(o.pose.q)
         c = o.pose.p
@@ -228,9 +231,10 @@ def build_problem(scene: SceneSpec, cfg: MPMConfig) -> Problem:
         wave_speed_m_s=c_max,
         gravity_m_s2=np.array(scene.gravity_m_s2, float) if cfg.gravity else np.zeros(3),
         table=cfg.table,
+        # Contact friction as in every simpact solver (docs/contacts.md): the deformable's own against the table
+        # (one grid boundary, so the first MPM body's), the pads' against the gripper.
         table_friction=cfg.table_friction if cfg.table_friction is not None else friction,
-        # MuJoCo combines two surfaces' friction by their maximum; the lab's paddles (1.0) grip the dough.
-        tool_friction=cfg.tool_friction if cfg.tool_friction is not None else max(friction, scene.gripper.finger_friction),
+        tool_friction=cfg.tool_friction if cfg.tool_friction is not None else scene.gripper.finger_friction,
         static_boxes=static_boxes(scene, cfg, friction),
         rgba=tuple(rgba),
     )

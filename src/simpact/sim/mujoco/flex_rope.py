@@ -45,6 +45,7 @@ def add_flex_rope(
     edge_damping: float = 0.0,
     solref: tuple[float, float] = (0.004, 1.0),
     edge_solref: tuple[float, float] = (0.004, 1.0),
+    priority: int | None = None,
 ) -> None:
     """Add a rope through ``points_m`` (N, 3, world metres, ordered) to ``spec`` (a ``mujoco.MjSpec``).
 
@@ -52,9 +53,14 @@ def add_flex_rope(
     elasticity (None: none; keep ``damping`` 0, measured to freeze the rope's motion at 0.01);
     ``edge_damping`` damps edge motion; ``young_pa`` must stay under ``max_stable_young_pa``.
     The flex is named ``f"{name}/flex"`` and vertex ``i`` is the body ``f"{name}/flex_{i}"``; read the centreline with ``flex_rope_centerline``.
+    ``priority`` is the contact priority (None: ``builder.contact_priority(friction)``, so the rope's friction is
+    its own against the table and the lower of the two against an object, as for rigid objects).
     """
+    from simpact.sim.mujoco.builder import contact_priority
     from simpact.sim.mujoco.gl import mujoco
 
+    if priority is None:
+        priority = contact_priority(friction)
     P = np.asarray(points_m, float)
     if P.ndim != 2 or P.shape[1] != 3 or len(P) < 3:
         raise ConfigError(f"flex rope '{name}': points_m must be (N, 3) with N >= 3, got {P.shape}")
@@ -89,7 +95,7 @@ def add_flex_rope(
             radius="{radius_m:.6g}" mass="{mass_kg:.6g}" rgba="{_fmt(rgba)}">
     <edge equality="true" damping="{edge_damping:.6g}" solref="{_fmt(edge_solref)}"/>
     {elasticity}
-    <contact condim="{condim}" friction="{friction:.6g} 0.005 {rolling_friction_m:.6g}" solref="{_fmt(solref)}" selfcollide="none"/>
+    <contact condim="{condim}" priority="{int(priority)}" friction="{friction:.6g} 0.005 {rolling_friction_m:.6g}" solref="{_fmt(solref)}" selfcollide="none"/>
   </flexcomp>
 </worldbody></mujoco>"""
     child = mujoco.MjSpec.from_string(xml)
