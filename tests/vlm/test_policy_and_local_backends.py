@@ -138,6 +138,18 @@ def test_the_manual_backend_writes_the_request_and_reads_a_reply_file(tmp_path, 
     assert r.parsed.success is True and r.parsed.score == pytest.approx(0.9)
 
 
+def test_the_manual_backend_says_which_repetition_of_an_identical_request_it_is(tmp_path):
+    """Two identical sampling requests differ only in ``repeat``: the person answering is told, so the second gets
+    different plans and a re-run can be answered the same way."""
+    b = get("manual", directory=tmp_path, poll_s=0.02, timeout_s=10)
+    first = b.write_request(VLMRequest(role="sample", system="S", text="Propose 2 plans."))
+    second = b.write_request(VLMRequest(role="sample", system="S", text="Propose 2 plans.", repeat=1))
+    assert json.loads((first / "request.json").read_text())["repeat"] == 0
+    assert json.loads((second / "request.json").read_text())["repeat"] == 1
+    assert "repetition" not in (first / "prompt.md").read_text()
+    assert "repetition 1" in (second / "prompt.md").read_text()
+
+
 def test_the_manual_backend_times_out_with_the_folder_named(tmp_path, sleeps):
     """No reply file within timeout_s: VLMError naming req_0001."""
     b = get("manual", directory=tmp_path, poll_s=0.01, timeout_s=0.05)

@@ -4,7 +4,8 @@ For each request it creates ``DIRECTORY/req_NNNN/`` (NNNN = 0001, 0002, ...) hol
     prompt.md      the system prompt, then the user text, then the list of attached images
     fig_0.png ...  the images under the names the text refers to (downscaled to image_max_side_px)
     schema.json    the strict JSON Schema the answer must follow (absent when the request has none)
-    request.json   role, image names, max_output_tokens and the structured context (JSON)
+    request.json   role, repeat (0, or which repetition of an identical request this is), image names,
+                   max_output_tokens and the structured context (JSON)
 and then polls every ``poll_s`` seconds for ``reply.json`` or ``reply.txt`` in that folder (write it, or
 write elsewhere and rename it in; a file is read once its content is the same on two consecutive polls).
 Its whole content is the model's answer: the usual policy parses, validates and, if needed, asks again in
@@ -66,12 +67,15 @@ class ManualBackend:
         for name, png in images:
             (folder / Path(name).name).write_bytes(png)
         listing = "\n".join(f"- {Path(n).name}" for n, _ in images) or "(none)"
+        repeat = (f"This is repetition {request.repeat} of a request asked more than once in this run (a model "
+                  "sampled at temperature would answer each differently): give different plans.\n\n"
+                  if request.repeat else "")
         prompt = (f"# System\n\n{request.system}\n\n# User\n\n{request.text}\n\n# Attached images\n\n{listing}\n\n"
-                  f"# How to answer\n\nWrite the answer into {folder / 'reply.json'} (JSON) or reply.txt.\n")
+                  f"# How to answer\n\n{repeat}Write the answer into {folder / 'reply.json'} (JSON) or reply.txt.\n")
         (folder / "prompt.md").write_text(prompt, encoding="utf-8")
         if request.schema is not None:
             (folder / "schema.json").write_text(json.dumps(strict_json_schema(request.schema), indent=2), "utf-8")
-        meta = {"role": request.role, "images": [Path(n).name for n, _ in images],
+        meta = {"role": request.role, "repeat": request.repeat, "images": [Path(n).name for n, _ in images],
                 "max_output_tokens": request.max_output_tokens, "context": request.context}
         atomic_write_text(folder / "request.json", json.dumps(meta, indent=2, default=str))
         return folder
