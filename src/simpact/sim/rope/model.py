@@ -166,7 +166,7 @@ class BandedSolver:
             )
         self.factor = c
         n = ab.shape[1]
-        self.gain = self.compliance = None
+        self.gain = self.compliance = self.gain_compliance = None
         if n <= DENSE_GAIN_MAX_PARTICLES:
             # compliance = Q'^-1 (free rows and columns, pinned ones 0) and gain = Q'^-1 A^T: the global step
             # becomes x = x_inertial + gain @ p + compliance @ f for projections p and forces f, small GEMMs per
@@ -180,6 +180,7 @@ class BandedSolver:
             at[e, e] = -1.0
             at[self.pinned] = 0.0
             self.gain = np.ascontiguousarray(self.compliance @ at)
+            self.gain_compliance = np.ascontiguousarray(np.hstack([self.gain, self.compliance]))  # (N, 2N - 1)
 
     def pinned_offset(self, x_pinned: np.ndarray) -> np.ndarray:
         """``-Q[:, pinned] @ x_pinned`` (N, 3): the pinned particles' pull on the free ones (pinned rows 0)."""

@@ -37,7 +37,7 @@ from simpact.core.types import Pose, Waypoint
 from simpact.errors import ConfigError
 from simpact.sim.gripper_geometry import JAWS, OrientedBox, box_sdf, finger_boxes
 from simpact.sim.protocol import ObjectSnapshot, RecordOptions, Rollout, Snapshot, deformable_snapshot
-from simpact.sim.rope.model import BandedSolver, RopeModel, banded_matvec
+from simpact.sim.rope.model import BandedSolver, RopeModel
 from simpact.sim.trajectory import GripperTrajectory
 
 TOUCH_TOL_M = 1e-4  # a particle this close above the table (centre at radius + this) touches it
@@ -122,6 +122,7 @@ class RopeSimulator:
         self._mu = self.model.friction  # (N,) rope-table Coulomb coefficient: the rope material's own
         self._cap_own = self._mu * self._mg_n  # (N,) friction bound of a particle carrying only its own weight
         self._r_touch = self.model.radius_m + TOUCH_TOL_M
+        self._step_xy = self._m_h2 * np.array([1.0, 1.0, 0.0])  # (N, 3) the friction update's step, N/m
         t = scene.table
         lo = np.array([t.center_xy_m[0] - t.size_xy_m[0] / 2, t.center_xy_m[1] - t.size_xy_m[1] / 2, -0.5])
         hi = np.array([t.center_xy_m[0] + t.size_xy_m[0] / 2, t.center_xy_m[1] + t.size_xy_m[1] / 2, 1.0])
@@ -321,17 +322,18 @@ class RopeSimulator:
         touch = x_prev[:, 2] <= self._r_touch
         if pinned:
             touch &= ~pins
-        ci = np.flatnonzero(touch)
-        nc = len(ci)
-        if nc == mdl.n:
-            ci = slice(None)  # the whole rope lies on the table: views instead of gathers
+        nc = bool(touch.any())
         if nc:
-            cap_c = cap[ci]
-            lam = f_tab[ci, :2].copy()
-            lam *= np.minimum(1.0, cap_c / np.sqrt(np.einsum("ij,ij->i", lam, lam) + 1e-300))[:, None]
-            step_c = self._m_h2[ci]  # M / h^2: below the system's stiffness in every mode, so the update is stable
-            xy_prev = x_prev[ci, :2]
-            comp = solver.compliance[:, ci] if solver.compliance is not None else None  # (N, C)
+            # Every row carries a force (N, 3), zero in z and wherever the bound is 0 (not touching): no gathers.
+            cap2 = np.where(touch, cap, 0.0) ** 2
+            lam = f_tab.copy()
+            lam[:, 2] = 0.0
+            lam *= np.sqrt(np.minimum(1.0, cap2 / (np.einsum("ij,ij->i", lam, lam) + 1e-300)))[:, None]
+            step = self._step_xy  # M / h^2 in x and y: below the system's stiffness in every mode, so stable
+            step_xprev = step * x_prev
+            gc = solver.gain_compliance
+            if gc is not None:
+                stacked = np.empty((gc.shape[1], 3))  # [w p; f] for one product with [G | Q^-1]
 
         wl = self._wl
         xb = solver.solve(base)  # the inertial part of every global solve
@@ -341,44 +343,50 @@ class RopeSimulator:
             xk[pins] = xt
         gain = solver.gain
         pe = None
+        n1 = mdl.n - 1
         for it in range(cfg.iterations):
-            if nc and it:
-                lam -= step_c * (xk[ci, :2] - xy_prev)
-                lam *= np.minimum(1.0, cap_c / np.sqrt(np.einsum("ij,ij->i", lam, lam) + 1e-300))[:, None]
+            if nc and it % 2:  # every other round: the force converges across steps (warm start), at half the cost
+                lam += step_xprev - step * xk  # toward no slide over the step, then back onto the cone
+                lam *= np.sqrt(np.minimum(1.0, cap2 / (np.einsum("ij,ij->i", lam, lam) + 1e-300)))[:, None]
             d = xk[1:] - xk[:-1]
             pe = d * (wl / np.sqrt(np.einsum("ij,ij->i", d, d)))[:, None]  # w_e * projected edge
             if gain is not None:
-                xk = xb + gain @ pe
                 if nc:
-                    xk[:, :2] += comp @ lam
+                    stacked[:n1] = pe
+                    stacked[n1:] = lam
+                    xk = xb + gc @ stacked
+                else:
+                    xk = xb + gain @ pe
             else:
                 b = base.copy()
                 b[1:] += pe
                 b[:-1] -= pe
                 if nc:
-                    b[ci, :2] += lam
+                    b += lam
                 if pinned:
                     b[pins] = xt
                 xk = solver.solve(b)
-        f_new = np.zeros_like(x)
         stuck_next = np.zeros_like(attached)
         if nc:
-            f_new[ci, :2] = lam
-            f_new[ci, 2] = cap_c  # the friction bound used (N)
+            f_new = lam
+            f_new[:, 2] = np.sqrt(cap2)  # the friction bound used (N)
+        else:
+            f_new = np.zeros_like(x)
         if any_stuck:
             # A pressed particle's pin reaction Q x - b (its row residual in the global system) against its cone:
             # outside it (or pulling off the table against the object's weight), the particle slides from now on.
             si = np.flatnonzero(stuck)
-            rhs = free_base.copy()
-            if pe is not None:
-                rhs[1:] += pe
-                rhs[:-1] -= pe
-            f = banded_matvec(self._ab, xk)[si] - rhs[si]  # (S, 3) the table's and the object's force
-            ok = (f[:, 2] + load[si] > 0.0) & (np.einsum("ij,ij->i", f[:, :2], f[:, :2]) <= cap[si] ** 2)
-            stuck_next[si] = ok
-            fxy = f[:, :2] * np.minimum(1.0, cap[si] / np.sqrt(np.einsum("ij,ij->i", f[:, :2], f[:, :2]) + 1e-300))[:, None]
-            f_new[si, :2] = fxy
-            f_new[si, 2] = cap[si]
+            rhs = free_base[si]
+            if pe is not None:  # + (A^T w p) on these rows: w p of the edge into the particle minus the one out
+                pe_pad = np.zeros((mdl.n + 1, 3))
+                pe_pad[1:-1] = pe
+                rhs = rhs + pe_pad[si] - pe_pad[si + 1]
+            f = _banded_rows(self._ab, xk, si) - rhs  # (S, 3) the table's and the object's force
+            ft2, cs = np.einsum("ij,ij->i", f[:, :2], f[:, :2]), cap[si]
+            stuck_next[si] = (f[:, 2] + load[si] > 0.0) & (ft2 <= cs * cs)
+            f[:, :2] *= np.sqrt(np.minimum(1.0, cs * cs / (ft2 + 1e-300)))[:, None]
+            f[:, 2] = cs
+            f_new[si] = f
 
         # Collisions: jaws and obstacles push out along the SDF normal; the table last.
         free = ~attached
@@ -402,8 +410,7 @@ class RopeSimulator:
             pressed = load > 0  # a resting object keeps the particles it rests on down on the table
             xk[pressed, 2] = r[pressed]
             if nc:  # a pressed particle that friction brought to rest within its cone sticks again
-                inner = np.zeros_like(attached)
-                inner[ci] = np.einsum("ij,ij->i", lam, lam) < (0.99 * cap_c) ** 2
+                inner = touch & (np.einsum("ij,ij->i", f_new[:, :2], f_new[:, :2]) < 0.98 * cap2)
                 stuck_next |= pressed & inner
             stuck_next &= pressed & ~pushed
         if any_held:
@@ -422,11 +429,15 @@ class RopeSimulator:
             return load, top, None
         under = {}
         for hd in self._holders:
-            local = (x - hd.center_m) @ hd.R_world_obj
-            inside = hd.threaded & (np.abs(local[:, 0]) <= hd.half_m[0]) & (np.abs(local[:, 1]) <= hd.half_m[1]) \
-                & (x[:, 2] <= hd.bottom_z_m + self.model.radius_m + TOUCH_TOL_M)
+            idx = hd.threaded_idx
+            xi = x[idx]
+            local = (xi - hd.center_m) @ hd.R_world_obj
+            ok = (np.abs(local[:, 0]) <= hd.half_m[0]) & (np.abs(local[:, 1]) <= hd.half_m[1]) \
+                & (xi[:, 2] <= hd.bottom_z_m + self.model.radius_m[idx] + TOUCH_TOL_M)
+            inside = np.zeros(n, bool)
+            inside[idx[ok]] = True
             under[hd.obstacle] = inside
-            c = int(inside.sum())
+            c = int(ok.sum())
             if c:
                 share = hd.weight_n / c
                 load[inside] += share
@@ -577,7 +588,7 @@ class _Holder:
     half_m: np.ndarray  # (3,) half extents of its bounding box
     bottom_z_m: float
     weight_n: float  # its weight along the table normal, N
-    threaded: np.ndarray  # (N,) bool: the particles the rope runs under it with, at the start
+    threaded_idx: np.ndarray  # (T,) the particles the rope runs under it with, at the start
     mu_top: np.ndarray  # (N,) rope-object friction: the lower of the two coefficients (docs/contacts.md)
 
 
@@ -592,8 +603,20 @@ def _holders(model: RopeModel, objects, gravity: np.ndarray) -> list[_Holder]:
         out.append(_Holder(
             obstacle=i, center_m=np.array(o.pose.p, float), R_world_obj=R, half_m=half,
             bottom_z_m=float(o.pose.p[2] - np.abs(R[2]) @ half), weight_n=o.mass_kg * max(-float(gravity[2]), 0.0),
-            threaded=threaded, mu_top=np.minimum(model.friction, o.friction),
+            threaded_idx=np.flatnonzero(threaded), mu_top=np.minimum(model.friction, o.friction),
         ))
+    return out
+
+
+def _banded_rows(ab: np.ndarray, x: np.ndarray, rows: np.ndarray) -> np.ndarray:
+    """Rows ``rows`` of ``Q @ x`` (len(rows), 3) for the symmetric matrix ``Q`` in lower band storage ``ab`` (3, N)."""
+    n = ab.shape[1]
+    out = ab[0, rows][:, None] * x[rows]
+    for k in (1, 2):
+        up = rows + k < n  # Q[i, i + k] = ab[k, i]
+        out[up] += ab[k, rows[up]][:, None] * x[rows[up] + k]
+        dn = rows - k >= 0  # Q[i, i - k] = ab[k, i - k]
+        out[dn] += ab[k, rows[dn] - k][:, None] * x[rows[dn] - k]
     return out
 
 
