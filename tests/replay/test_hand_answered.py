@@ -1,0 +1,64 @@
+"""Runs answered by hand through the ``manual`` backend (a person reading each request's prompt and images and
+writing the reply a VLM would; never a model's output) replay to the same plan and the same verdict.
+
+Each fixture under tests/fixtures/hand_answered/NAME/ holds the first observation, the recorded transcript
+(``RecordingBackend``), ``expected.json`` (the world, seed, planner settings and what the run gave) and a README
+saying who answered, how, and what was confusing. A prompt, context or perception change that alters a request
+makes its replay fail with the request's role: re-record it (docs/vlm.md, "Hand-answered runs").
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from simpact.core.observation import Observation
+from simpact.planning import PlannerConfig, plan
+from simpact.vlm.backends.replay import ReplayBackend
+
+ROOT = Path(__file__).resolve().parents[1] / "fixtures" / "hand_answered"
+FIXTURES = sorted(p.name for p in ROOT.iterdir() if (p / "expected.json").exists()) if ROOT.exists() else []
+
+
+def _load(name: str) -> tuple[Path, dict]:
+    d = ROOT / name
+    return d, json.loads((d / "expected.json").read_text())
+
+
+def _config(exp: dict) -> PlannerConfig:
+    return PlannerConfig(k=exp["k"], k_max=exp["k_max"], variant=exp.get("variant", "simpact"))
+
+
+@pytest.mark.parametrize("name", FIXTURES)
+def test_the_first_plan_replays_to_the_recorded_waypoints(name, tmp_path):
+    d, exp = _load(name)
+    result = plan(Observation.load(d / "observation"), ReplayBackend(d / "transcript.jsonl"), _config(exp),
+                  run_dir=tmp_path / "run")
+    want = exp["first_plan"]
+    assert result.success == want["success"]
+    assert result.chosen_index == want["chosen_index"]
+    got = np.array([[*w.pose.position, *w.pose.quat_wxyz, w.gripper_width_m] for w in result.waypoints])
+    np.testing.assert_allclose(got, np.asarray(want["waypoints"]), atol=1e-4)  # result.json keeps 0.1 mm
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", FIXTURES)
+def test_the_whole_loop_replays_to_the_recorded_verdict(name, tmp_path):
+    from simpact.planning.replan import ReplanConfig, demo_summary, plan_and_execute
+    from simpact.worlds import registry
+    from simpact.worlds.bridge import venvs
+
+    d, exp = _load(name)
+    world_name, _ = registry.parse_spec(exp["world"])
+    if world_name in venvs.ENVS and not venvs.installed(world_name):
+        pytest.skip(f"simpact worlds install {world_name}")
+    with registry.make(exp["world"], seed=exp["seed"]) as world:
+        s = demo_summary(plan_and_execute(world, ReplayBackend(d / "transcript.jsonl"),
+                                          ReplanConfig(max_attempts=exp["attempts_max"], planner=_config(exp)),
+                                          run_dir=tmp_path / "run"))
+    want = exp["demo"]
+    assert (s["success"], s["attempts"], s["judge_success"]) == (want["success"], want["attempts"],
+                                                                  want["judge_success"])
