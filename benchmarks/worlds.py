@@ -105,25 +105,24 @@ def fixed_plan(kind: str, ps, obs_table) -> list:
             wp((p[0], p[1], z + 0.10), 0.0, 2.0)]
 
 
-def agreement(world_name: str, task: str, kind: str, seed: int) -> dict:
+def agreement(world, kind: str, seed: int) -> dict:
     from simpact.perception.pipeline import perceive
     from simpact.sim.factory import make_simulator
-    from simpact.worlds import registry
 
-    with registry.make(f"{world_name}:{task}", seed=seed) as world:
-        obs = world.observe()
-        ps = perceive(obs)
-        if not ps.scene.objects:
-            return {"error": "nothing perceived"}
-        name = ps.scene.objects[0].name
-        plan = fixed_plan(kind, ps, ps.observation)
-        sim = make_simulator(ps.scene)
-        ro = sim.rollout(sim.initial_state(), plan)
-        sim.close()
-        sim_end = ps.frame.point_to_world(ro.snapshots[-1].objects[name].position_m) if ro.snapshots else None
-        start = np.asarray(world.ground_truth()[0]["position_m"], float)
-        ex = world.execute(ps.frame.waypoints_to_world(plan))
-        end = np.asarray(world.ground_truth()[0]["position_m"], float)
+    world.reset(seed)
+    obs = world.observe()
+    ps = perceive(obs)
+    if not ps.scene.objects:
+        return {"error": "nothing perceived"}
+    name = ps.scene.objects[0].name
+    plan = fixed_plan(kind, ps, ps.observation)
+    sim = make_simulator(ps.scene)
+    ro = sim.rollout(sim.initial_state(), plan)
+    sim.close()
+    sim_end = ps.frame.point_to_world(ro.snapshots[-1].objects[name].position_m) if ro.snapshots else None
+    start = np.asarray(world.ground_truth()[0]["position_m"], float)
+    ex = world.execute(ps.frame.waypoints_to_world(plan))
+    end = np.asarray(world.ground_truth()[0]["position_m"], float)
     if sim_end is None or not ro.ok:
         return {"error": f"rollout failed: {ro.failure}"}
     return {"world_moved_m": float(np.linalg.norm(end - start)),
@@ -152,10 +151,11 @@ def main() -> dict:
             continue
         pos, size, missed, spurious = [], [], 0, 0
         for task in PERCEPTION_TASKS[wname]:
+            world = registry.make(f"{wname}:{task}", seed=seeds[0])
             for seed in seeds:
                 t0 = time.perf_counter()
-                with registry.make(f"{wname}:{task}", seed=seed) as world:
-                    obs, gt = world.observe(), world.ground_truth()
+                world.reset(seed)  # one bridge process per task: building ManiSkill's env costs 20 s or more
+                obs, gt = world.observe(), world.ground_truth()
                 try:
                     res = perception_errors(perceive(obs), gt)
                 except Exception as exc:  # noqa: BLE001 - a failed perception is a row (every object missed)
@@ -173,6 +173,7 @@ def main() -> dict:
                     se = "-" if r["size_error_m"] is None else f"{r['size_error_m'] * 1e3:.1f}"
                     print(f"{wname:10s} {task:18s} {seed:4d} {r['object']:8s} {str(r['matched'])[:14]:14s} {pe:>7s} "
                           f"{se:>7s} {len(res['spurious']):8d} {dt:5.1f}", flush=True)
+            world.close()
         out.update({f"{wname}_position_error_m_median": float(np.median(pos)) if pos else None,
                     f"{wname}_position_error_m_worst": float(np.max(pos)) if pos else None,
                     f"{wname}_size_error_m_median": float(np.median(size)) if size else None,
@@ -180,9 +181,10 @@ def main() -> dict:
                     f"{wname}_objects": len(pos) + missed, f"{wname}_missed": missed, f"{wname}_spurious": spurious})
         for kind, task in PLAN_TASKS[wname].items():
             errs = []
+            world = registry.make(f"{wname}:{task}", seed=seeds[0])
             for seed in seeds:
                 try:
-                    r = agreement(wname, task, kind, seed)
+                    r = agreement(world, kind, seed)
                 except Exception as exc:  # noqa: BLE001
                     r = {"error": f"{type(exc).__name__}: {exc}"[:120]}
                 if "error" in r:
@@ -192,6 +194,7 @@ def main() -> dict:
                 print(f"{wname:10s} {kind + ' plan':18s} {seed:4d} world moved {r['world_moved_m'] * 100:5.1f} cm, "
                       f"sim {r['sim_moved_m'] * 100:5.1f} cm, final positions {r['agreement_m'] * 100:5.2f} cm apart"
                       + (f" (world fault: {r['failure']})" if r["failure"] else ""), flush=True)
+            world.close()
             out[f"{wname}_{kind}_agreement_m_mean"] = float(np.mean(errs)) if errs else None
             out[f"{wname}_{kind}_agreement_m_max"] = float(np.max(errs)) if errs else None
             out[f"{wname}_{kind}_plans"] = len(errs)

@@ -59,17 +59,23 @@ class MetaWorldWorld:
                  height: int = 480, timeout_s: float = 600.0):
         if task not in TASKS:
             raise ConfigError(f"unknown Meta-World task {task!r}; tasks: {', '.join(TASKS)}")
-        self.task, self.seed = task, seed
+        self.task = task
+        self._view = {"camera": camera, "width": width, "height": height}
         self.client = BridgeClient("metaworld", timeout_s=timeout_s)
         try:
-            r = self.client.call("reset", task=task, seed=seed, camera=camera, width=width, height=height)
+            self.reset(seed)
         except Exception:
             self.client.close()
             raise
+
+    def reset(self, seed: int) -> None:
+        """A new episode at ``seed`` in the same bridge process (cheaper than a new world)."""
+        r = self.client.call("reset", task=self.task, seed=seed, **self._view)
+        self.seed = seed
         self.goal_m = np.asarray(r["goal_m"], float)
         self.start_objects = r["objects"]
         obj = np.asarray(self.start_objects[0]["position_m"], float)
-        self.instruction = instruction_for(task, obj, self.goal_m)
+        self.instruction = instruction_for(self.task, obj, self.goal_m)
         off = np.asarray(r["tcp_to_mocap_m"], float)
         lo, hi = np.asarray(r["workspace"]["low"]) - off, np.asarray(r["workspace"]["high"]) - off
         self.workspace = WorkspaceLimits(x=(float(lo[0]), float(hi[0])), y=(float(lo[1]), float(hi[1])),
