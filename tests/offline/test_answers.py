@@ -13,3 +13,13 @@ def test_q1_through_the_offline_backend_matches_the_offline_parser_including_gro
                                                context={"instruction": instr}))
     assert reply.parsed == ObjectsAnswer(objects=[ObjectQuery(**q) for q in objects_answer(instr)])
     assert any(q.plural for q in reply.parsed.objects)
+
+
+def test_a_two_coloured_object_keeps_both_colours_and_a_bin_is_a_container():
+    from simpact.offline.answers import objects_answer
+
+    peg = objects_answer("Lift the red and blue peg (24 cm long) and stand it upright on the table.")
+    assert [o["name"] for o in peg] == ["red and blue peg"] and peg[0]["shape"] == "box"
+    tray = objects_answer("Put the cup on the green tray.")
+    assert [(o["name"], o["shape"], o["role"]) for o in tray] == [("cup", "cylinder", "manipulated"),
+                                                                  ("green tray", "open_box", "support")]

@@ -215,3 +215,16 @@ def test_metaworld_with_the_offline_object_list_returns_no_robot_part(name):
     for o in p.scene.objects:
         w = p.frame.point_to_world(np.array(o.pose.position))
         assert min(np.linalg.norm(w - g["position_m"]) for g in truth) < 0.01, (o.name, w)
+
+
+def test_a_two_coloured_peg_is_one_object_within_5_mm_of_maniskills_truth():
+    """ManiSkill's LiftPegUpright peg is half red, half blue: the colour-coherent clusters split it in two, and the
+    query "red and blue peg" takes both halves (before, it took one half and missed the peg's centre by 6 cm)."""
+    d = Path(__file__).parents[1] / "fixtures" / "maniskill" / "lift_peg_upright_5"
+    obs = Observation.load(d)
+    truth = json.loads((d / "ground_truth.json").read_text())[0]
+    ps = perceive(obs)  # Q1 from the default backend, which reads the instruction
+    (peg,) = ps.scene.objects
+    pose = ps.frame.pose_to_world(peg.pose)
+    assert np.linalg.norm(np.asarray(pose.position) - truth["position_m"]) < 0.005
+    assert abs(max(peg.size_m) - max(truth["size_m"])) < 0.005

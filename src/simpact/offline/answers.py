@@ -39,12 +39,13 @@ _NOUNS: list[tuple[str, str, str | None]] = [
     (r"carton", "rigid", "box"),
     (r"box|block|cube|book", "rigid", "box"),
     (r"bowl", "rigid", "bowl"),
+    (r"bin|tray|basket", "rigid", "open_box"),
     (r"bottle|can|cup|mug|cylinder|jar|puck|disc|disk", "rigid", "cylinder"),
     (r"wall|barrier|peg", "rigid", "box"),
     (r"ball|sphere|apple", "rigid", "sphere"),  # not "orange": a colour word
 ]
 _NOUN_RE = re.compile(
-    r"\b(?:the|a|an)\s+((?:[a-z][\w'-]*\s+){0,2}?)(" + "|".join(n for n, _, _ in _NOUNS) + r")\b", re.IGNORECASE
+    r"\b(?:the|a|an)\s+((?:[a-z][\w'-]*\s+){0,3}?)(" + "|".join(n for n, _, _ in _NOUNS) + r")\b", re.IGNORECASE
 )
 _ROLE_BY_PREPOSITION: dict[str, str] = {
     "into": "support", "in": "support", "onto": "support", "on": "support", "against": "support",
@@ -57,6 +58,8 @@ _PLURAL_RE = re.compile(
     r"|\bthe\s+rest(?:\s+of\s+the\s+(" + "|".join(n for n, _, _ in _NOUNS) + r")(?:e?s))?\b",
     re.IGNORECASE,
 )
+_COLOURS = {"white", "black", "grey", "gray", "red", "pink", "orange", "yellow", "green", "blue", "purple", "violet",
+            "brown", "beige", "cyan"}
 _NOT_MODIFIERS = {"of", "and", "to", "at", "it", "its", "with", "into", "around", "free", "end", "edge"}
 
 
@@ -65,7 +68,11 @@ def objects_answer(instruction: str) -> list[dict[str, Any]]:
     found: list[_Query] = []
     seen: set[str] = set()
     for m in _NOUN_RE.finditer(instruction):
-        words = [w for w in m.group(1).split() if w.lower() not in _NOT_MODIFIERS]
+        raw = m.group(1).split()
+        # "and" stays between two colour words ("the red and blue peg": one two-coloured object)
+        words = [w for i, w in enumerate(raw) if w.lower() not in _NOT_MODIFIERS or (
+            w.lower() == "and" and 0 < i < len(raw) - 1 and raw[i - 1].lower() in _COLOURS
+            and raw[i + 1].lower() in _COLOURS)]
         noun = m.group(2)
         name = " ".join([*words, noun])
         key = name.lower()

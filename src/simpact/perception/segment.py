@@ -209,6 +209,15 @@ def name_colour(name: str) -> np.ndarray | None:
     return None
 
 
+def name_colours(name: str) -> list[np.ndarray]:
+    """Lab shades of every colour word in an object name, in order ("red and blue peg": red's, then blue's)."""
+    out = []
+    for w in name.lower().replace("-", " ").split():
+        if w in COLOUR_WORDS:
+            out.append(rgb_to_lab(np.array([STANDARD_COLOURS[s] for s in COLOUR_WORDS[w]], float) / 255.0))
+    return out
+
+
 def named_colour_distance(shades_lab: np.ndarray, lab: np.ndarray) -> float:
     """Distance of a colour (Lab, 3) to the nearest of a colour word's shades (S, 3), as :func:`colour_distance`."""
     return float(np.min(colour_distance(np.atleast_2d(shades_lab), np.asarray(lab))))
@@ -917,6 +926,26 @@ def assign(queries: Sequence[ObjectQuery], clusters: Sequence[Cluster], absorb_c
                       and float(tree.query(c.points_world[:, :2])[0].min()) < 0.03)
         out[q.name] += extra
         claimed.update(extra)
+    for q in single:
+        cols = name_colours(q.name)
+        if q.kind != "rigid" or len(cols) < 2 or q.name not in out:
+            continue
+        # A two-coloured object ("the red and blue peg") is split by the colour-coherent linking: its unclaimed
+        # pieces of the name's colours that touch it (within 1.5 cm) join it, repeatedly (a striped object).
+        grown = True
+        while grown:
+            grown = False
+            tree = cKDTree(np.vstack([clusters[j].points_world for j in out[q.name]]))
+            for c in clusters:
+                if c.index in claimed or c.scatter:
+                    continue
+                if min(named_colour_distance(col, c.lab) for col in cols) > cfg.max_named_colour_distance:
+                    continue
+                if float(tree.query(c.points_world)[0].min()) < 0.015:
+                    out[q.name] += (c.index,)
+                    claimed.add(c.index)
+                    grown = True
+                    break
     for q in single:
         if q.kind != "deformable" or q.name not in out:
             continue
