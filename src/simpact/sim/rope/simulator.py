@@ -9,8 +9,8 @@ kinematic: they are eliminated from the global solve (the matrix is refactored o
 changes) and follow the TCP with fixed gripper-frame offsets.
 
 Coulomb friction with the table is part of the solve (docs/rope.md, "Friction"): every particle touching the
-table carries a friction force, a force in the global step's right-hand side that is updated after each global
-step toward sticking (no slide over the step, an Uzawa step of M/h^2) and projected onto its cone
+table carries a friction force, a force in the global step's right-hand side that is updated between global
+steps toward sticking (no slide over the step, an Uzawa step of M/h^2) and projected onto its cone
 ``|f| <= mu f_n``, warm-started from the previous step (it is part of ``RopeState``); static friction holds
 particles whose elastic pull stays inside the cone, and sliding ones feel ``mu f_n`` against their motion.
 A rigid object resting on the rope (its footprint over particles at table level) presses those particles with
@@ -118,6 +118,7 @@ class RopeSimulator:
             [(i, _box_of(o)) for i, o in enumerate(scene.objects) if o.shape == "box"] if config.static_obstacles else []
         )
         self._holders = _holders(self.model, scene.objects, self.gravity) if config.press_under_objects else []
+        self._holder_bottom = {hd.obstacle: hd.bottom_z_m for hd in self._holders}
         self._mg_n = self.model.mass_kg * max(-float(self.gravity[2]), 0.0)  # (N,) own weight on the table, N
         self._mu = self.model.friction  # (N,) rope-table Coulomb coefficient: the rope material's own
         self._cap_own = self._mu * self._mg_n  # (N,) friction bound of a particle carrying only its own weight
@@ -311,8 +312,8 @@ class RopeSimulator:
             xt = target[pins]
             base[pins] = xt
 
-        # Table friction (Coulomb) inside the iteration: lam (C, 2) is the friction force (N) on each particle
-        # touching the table, updated after every global step toward sticking (no slide over the step) and
+        # Table friction (Coulomb) inside the iteration: lam (N, 3) is the friction force (N, in x and y) on each
+        # particle touching the table, updated between global steps toward sticking (no slide over the step) and
         # projected onto its cone |lam| <= mu f_n; warm-started from the last step.
         under = None
         cap = self._cap_own
@@ -402,7 +403,10 @@ class RopeSimulator:
             xk[idx] = sub
             pushed |= jaw_hit
         for k, box in self._obstacles:
-            xk, hit = _push_out(xk, r, box, free & ~under[k] if under is not None and k in under else free)
+            bottom = self._holder_bottom.get(k)
+            # An object the rope runs under rests on it: at table level the rope passes beneath it, not into it.
+            mask = free if bottom is None else free & (xk[:, 2] > bottom + 2 * r)
+            xk, hit = _push_out(xk, r, box, mask)
             pushed |= hit
         contact = xk[:, 2] < r
         xk[contact, 2] = r[contact]
@@ -433,7 +437,7 @@ class RopeSimulator:
             xi = x[idx]
             local = (xi - hd.center_m) @ hd.R_world_obj
             ok = (np.abs(local[:, 0]) <= hd.half_m[0]) & (np.abs(local[:, 1]) <= hd.half_m[1]) \
-                & (xi[:, 2] <= hd.bottom_z_m + self.model.radius_m[idx] + TOUCH_TOL_M)
+                & (xi[:, 2] <= hd.bottom_z_m + 2 * self.model.radius_m[idx])
             inside = np.zeros(n, bool)
             inside[idx[ok]] = True
             under[hd.obstacle] = inside
@@ -568,14 +572,16 @@ def particles_under(x_m: np.ndarray, radius_m: np.ndarray, obj) -> np.ndarray:
     """(N,) bool: rope particles (N, 3) that the rigid object ``obj`` rests on.
 
     A particle is under the object when its centre lies inside the object's footprint (its upright bounding box in
-    the object frame, xy) and no higher than the object's bottom plus the particle's radius: the rope runs under
-    the object, which rests on it (the rope solver keeps rigid objects static).
+    the object frame, xy) and less than its diameter above the object's bottom (a perceived rope floats a little
+    above its radius): the rope runs under the object, which rests on it (the rope solver keeps rigid objects
+    static). Such an object does not push rope
+    particles at table level out of its box (the rope passes beneath it), only higher ones.
     """
     R = geo.quat_to_matrix(obj.pose.q)
     local = (x_m - obj.pose.p) @ R  # object frame
     half = np.array(obj.size_m) / 2
     bottom = float(obj.pose.p[2] - np.abs(R[2]) @ half)  # lowest point of the bounding box, world z
-    return (np.abs(local[:, 0]) <= half[0]) & (np.abs(local[:, 1]) <= half[1]) & (x_m[:, 2] <= bottom + radius_m + 1e-6)
+    return (np.abs(local[:, 0]) <= half[0]) & (np.abs(local[:, 1]) <= half[1]) & (x_m[:, 2] <= bottom + 2 * radius_m)
 
 
 @dataclass(frozen=True, eq=False)
