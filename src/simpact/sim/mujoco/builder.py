@@ -195,6 +195,7 @@ def _add_gripper(spec: mujoco.MjSpec, scene: SceneSpec) -> None:
         pos=[0, 0, gg.PALM_Z_CENTER_M], rgba=[0.92, 0.92, 0.95, 1.0], mass=gg.HAND_MASS_KG,
     )
     palm.friction = [g.finger_friction, 0.005, 0.0001]
+    palm.condim = 4  # the higher-priority geom's condim rules its contacts: keep the torsional friction
     palm.priority = GRIPPER_PRIORITY
     hx, hy, hz = jaw.half_extents_m
     for side, sign in (("right", 1.0), ("left", -1.0)):
