@@ -38,7 +38,7 @@ class Table(Frozen):
     size_xy_m: tuple[Positive, Positive] = (1.2, 1.0)
     center_xy_m: tuple[Finite, Finite] = (0.5, 0.0)
     thickness_m: Positive = 0.04
-    friction: Annotated[float, Field(gt=0, le=5)] = 0.6
+    friction: Annotated[float, Field(gt=0, le=5)] = 0.6  # only for bodies without a coefficient (docs/contacts.md)
     rgba: RGBA = (0.55, 0.45, 0.35, 1.0)
 
 
@@ -97,7 +97,7 @@ class RigidObject(Frozen):
     size_m: tuple[Positive, Positive, Positive]
     pose: Pose
     mass_kg: Annotated[float, Field(gt=0, le=50)] = 0.2
-    friction: Annotated[float, Field(gt=0, le=5)] = 0.5
+    friction: Annotated[float, Field(gt=0, le=5)] = 0.5  # Coulomb, against the table (Q2; docs/contacts.md)
     com_offset_m: Vec3 = (0.0, 0.0, 0.0)
     wall_thickness_m: Annotated[float, Field(gt=0)] = 0.006  # bowls only
     mesh_file: str | None = None  # meshes only; relative to the scene file's folder
@@ -127,7 +127,7 @@ class Material(Frozen):
     density_kg_m3: Annotated[float, Field(gt=0)] = 1000.0
     friction_angle_deg: Annotated[float, Field(ge=0, lt=90)] | None = None
     yield_stress_pa: Annotated[float, Field(gt=0)] | None = None
-    friction: Annotated[float, Field(ge=0, le=5)] = 0.5  # against the table and the gripper
+    friction: Annotated[float, Field(ge=0, le=5)] = 0.5  # against the table (the pads bring their own; docs/contacts.md)
     damping: Annotated[float, Field(ge=0)] = 0.0
 
 
