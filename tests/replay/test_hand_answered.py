@@ -21,6 +21,9 @@ from simpact.vlm.backends.replay import ReplayBackend
 
 ROOT = Path(__file__).resolve().parents[1] / "fixtures" / "hand_answered"
 FIXTURES = sorted(p.name for p in ROOT.iterdir() if (p / "expected.json").exists()) if ROOT.exists() else []
+# A fixture whose first plan takes minutes (MPM rollouts on a CPU) replays in the slow suite only.
+FIRST_PLAN = [pytest.param(n, marks=pytest.mark.slow) if json.loads((ROOT / n / "expected.json").read_text()).get("slow")
+              else n for n in FIXTURES]
 
 
 def _load(name: str) -> tuple[Path, dict]:
@@ -32,7 +35,7 @@ def _config(exp: dict) -> PlannerConfig:
     return PlannerConfig(k=exp["k"], k_max=exp["k_max"], variant=exp.get("variant", "simpact"))
 
 
-@pytest.mark.parametrize("name", FIXTURES)
+@pytest.mark.parametrize("name", FIRST_PLAN)
 def test_the_first_plan_replays_to_the_recorded_waypoints(name, tmp_path):
     d, exp = _load(name)
     result = plan(Observation.load(d / "observation"), ReplayBackend(d / "transcript.jsonl"), _config(exp),
