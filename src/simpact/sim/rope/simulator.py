@@ -37,7 +37,7 @@ from simpact.core.types import Pose, Waypoint
 from simpact.errors import ConfigError
 from simpact.sim.gripper_geometry import JAWS, OrientedBox, box_sdf, finger_boxes
 from simpact.sim.protocol import ObjectSnapshot, RecordOptions, Rollout, Snapshot, deformable_snapshot
-from simpact.sim.rope.model import BandedSolver, RopeModel
+from simpact.sim.rope.model import DENSE_GAIN_MAX_PARTICLES, BandedSolver, RopeModel
 from simpact.sim.trajectory import GripperTrajectory
 
 TOUCH_TOL_M = 1e-4  # a particle this close above the table (centre at radius + this) touches it
@@ -119,6 +119,10 @@ class RopeSimulator:
         )
         self._holders = _holders(self.model, scene.objects, self.gravity) if config.press_under_objects else []
         self._holder_bottom = {hd.obstacle: hd.bottom_z_m for hd in self._holders}
+        self._threaded_all = np.unique(np.concatenate([hd.threaded_idx for hd in self._holders] or [np.zeros(0, int)]))
+        self._loads_cache = None
+        # The system matrix, dense, for the pressed particles' reactions (a few rows of Q x).
+        self._Q_dense = _dense_from_bands(self._ab) if self._holders and self.model.n <= DENSE_GAIN_MAX_PARTICLES else None
         self._mg_n = self.model.mass_kg * max(-float(self.gravity[2]), 0.0)  # (N,) own weight on the table, N
         self._mu = self.model.friction  # (N,) rope-table Coulomb coefficient: the rope material's own
         self._cap_own = self._mu * self._mg_n  # (N,) friction bound of a particle carrying only its own weight
@@ -382,7 +386,8 @@ class RopeSimulator:
                 pe_pad = np.zeros((mdl.n + 1, 3))
                 pe_pad[1:-1] = pe
                 rhs = rhs + pe_pad[si] - pe_pad[si + 1]
-            f = _banded_rows(self._ab, xk, si) - rhs  # (S, 3) the table's and the object's force
+            Qx = self._Q_dense[si] @ xk if self._Q_dense is not None else _banded_rows(self._ab, xk, si)
+            f = Qx - rhs  # (S, 3) the table's and the object's force
             ft2, cs = np.einsum("ij,ij->i", f[:, :2], f[:, :2]), cap[si]
             stuck_next[si] = (f[:, 2] + load[si] > 0.0) & (ft2 <= cs * cs)
             f[:, :2] *= np.sqrt(np.minimum(1.0, cs * cs / (ft2 + 1e-300)))[:, None]
@@ -428,9 +433,12 @@ class RopeSimulator:
         """Per particle (N,): the downward force (N) of rigid objects resting on it, the friction bound (N) their
         undersides add, and per holder the particles it rests on (or None without holders)."""
         n = self.model.n
-        load, top = np.zeros(n), np.zeros(n)
         if not self._holders:
-            return load, top, None
+            return np.zeros(n), np.zeros(n), None
+        key = x[self._threaded_all].tobytes()  # pressed particles at rest: the same answer as last step
+        if self._loads_cache is not None and self._loads_cache[0] == key:
+            return self._loads_cache[1]
+        load, top = np.zeros(n), np.zeros(n)
         under = {}
         for hd in self._holders:
             idx = hd.threaded_idx
@@ -446,6 +454,7 @@ class RopeSimulator:
                 share = hd.weight_n / c
                 load[inside] += share
                 top[inside] += hd.mu_top[inside] * share
+        self._loads_cache = (key, (load, top, under))
         return load, top, under
 
     def _jaw_candidates(self, x, p, R, w, free) -> np.ndarray | None:
@@ -612,6 +621,16 @@ def _holders(model: RopeModel, objects, gravity: np.ndarray) -> list[_Holder]:
             threaded_idx=np.flatnonzero(threaded), mu_top=np.minimum(model.friction, o.friction),
         ))
     return out
+
+
+def _dense_from_bands(ab: np.ndarray) -> np.ndarray:
+    """The symmetric matrix (N, N) stored in lower band storage ``ab`` (3, N)."""
+    n = ab.shape[1]
+    Q = np.diag(ab[0])
+    for k in (1, 2):
+        i = np.arange(n - k)
+        Q[i + k, i] = Q[i, i + k] = ab[k, : n - k]
+    return Q
 
 
 def _banded_rows(ab: np.ndarray, x: np.ndarray, rows: np.ndarray) -> np.ndarray:
