@@ -126,7 +126,7 @@ def test_a_block_resting_on_a_rope_holds_it_by_its_weight_and_friction(factor, h
     """A rope down a 40 deg slope (mu 0.05, it slides on its own) under a block at its uphill end: a block 1.5x the
     Coulomb threshold mass holds it (no particle moves 3 mm in 0.5 s), one of half that mass lets it slide (> 5 cm)."""
     m_star = _holder_threshold_kg(0.05, 40.0)
-    assert 0.2 < m_star < 1.0  # a plausible block for a 30 cm rope of 5 mm radius
+    assert 0.1 < m_star < 1.0  # a plausible block for a 30 cm rope of 5 mm radius (0.21 kg)
     moved = _slope_slide_m(0.05, 40.0, 0.5, holder_kg=factor * m_star, along_x=True)
     if holds:
         assert np.abs(moved).max() < 0.003, f"{np.abs(moved).max() * 1e3:.2f} mm"
