@@ -38,14 +38,6 @@ PLAN_TASKS = {
 MATCH_M = 0.03
 
 
-def parse_seeds(text: str) -> list[int]:
-    out: list[int] = []
-    for part in text.split(","):
-        lo, _, hi = part.strip().partition("-")
-        out += list(range(int(lo), int(hi or lo) + 1))
-    return out
-
-
 def _footprint_and_height(size, quat_wxyz) -> tuple[np.ndarray, float]:
     """Sorted horizontal extents and the vertical extent of an object of full ``size`` at ``quat``."""
     from simpact.core import geometry as geo
@@ -132,6 +124,7 @@ def agreement(world, kind: str, seed: int) -> dict:
 
 
 def main() -> dict:
+    from simpact.bench.spec import parse_seeds
     from simpact.perception.pipeline import perceive
     from simpact.worlds import registry
     from simpact.worlds.bridge import venvs
