@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 import threading
 from collections import OrderedDict
+from concurrent.futures import ThreadPoolExecutor
 from urllib.parse import urlparse
 
 from simpact.errors import ConfigError
@@ -58,6 +59,7 @@ def redact(text: str) -> str:
 _PNG_MEMO: OrderedDict[tuple[int, int], tuple[object, bytes]] = OrderedDict()  # (id, max side) -> (image, PNG)
 _PNG_MEMO_SIZE = 128  # one optimizer request of K_max = 13 rollouts carries about 52
 _png_lock = threading.Lock()
+_png_pool: ThreadPoolExecutor | None = None
 
 
 def _png(img, max_side_px: int) -> bytes:
@@ -83,7 +85,18 @@ def _png(img, max_side_px: int) -> bytes:
 def image_parts(request, max_side_px: int) -> list[tuple[str, bytes]]:
     """``(name, PNG bytes)`` for each request image, downscaled to ``max_side_px``; unnamed ones get fig_i.png."""
     names = list(request.image_names) + [f"fig_{i}.png" for i in range(len(request.image_names), len(request.images))]
-    return [(names[i], _png(img, max_side_px)) for i, img in enumerate(request.images)]
+    images = list(request.images)
+    if len(images) > 1:
+        # Pillow's zlib releases the GIL: the first optimizer request encodes about 40 screenshots, on the
+        # planner's critical path
+        global _png_pool
+        with _png_lock:
+            if _png_pool is None:
+                _png_pool = ThreadPoolExecutor(max(1, min(4, os.cpu_count() or 1)), thread_name_prefix="simpact-png")
+        data = list(_png_pool.map(lambda img: _png(img, max_side_px), images))
+    else:
+        data = [_png(img, max_side_px) for img in images]
+    return [(names[i], d) for i, d in enumerate(data)]
 
 
 def describe(backend) -> str:
