@@ -1,0 +1,499 @@
+"""Sim-versus-world agreement, as the paper measures it (issue 14).
+
+Every plan a planning run simulated (the K sampled ones and the optimized ones: ``rollouts/NNNN`` of the run
+directory) is executed in a fresh lab world built from the run's seed (the same initial state the planner
+observed), and two verdicts are compared, both by the lab's **own measured success condition**:
+
+- *sim*: the lab task's condition applied to the rollout's final simulated state (never the VLM judge). Rigid
+  tasks: the lab's ``verdict()`` method itself, run on a view of the planner's MuJoCo model in its final state
+  (``simulated_rigid_verdict``: bodies renamed to the lab's names, poses in the world frame, box axes put in
+  the lab's order). Deformable tasks: the lab's pure checks (``rope_verdict``, ``dough_verdict``,
+  ``sweep_verdict``) on the simulated particles.
+- *world*: the lab's verdict after executing the rollout's waypoints (mapped from the planning frame to the
+  world frame, as the planner executes them).
+
+Besides the confusion table it measures how far the simulated final state is from the world's: the mean
+final-position error of the task's rigid objects (metres, world frame, matched to the perceived objects by
+their initial positions) and, for deformables, a shape error (rope: mean distance of arc-length-matched
+centreline points; dough and beans: symmetric mean Chamfer distance of the point sets).
+
+Frames: rollouts and perceived scenes are in the planning (table) frame of ``frame.json``; everything compared
+here is first mapped to the world frame. Units: metres, seconds.
+"""
+
+from __future__ import annotations
+
+import json
+import pickle
+import time
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from simpact.core import geometry as geo
+from simpact.core.frames import TableFrame
+from simpact.core.scene import SceneSpec
+from simpact.core.types import Pose
+from simpact.sim.protocol import Rollout
+from simpact.worlds.protocol import Verdict
+
+RIGID_TASKS = ("non_toppling_push", "bowl_stacking", "pivoting", "avoid_obstacle")
+DEFORMABLE_TASKS = ("shape_rope", "shape_dough", "sweeping")
+MATCH_MAX_M = 0.05  # a perceived object further than this (xy) from every lab object is matched to none
+
+
+# --- results -------------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Confusion:
+    """Counts of (sim verdict, world verdict) pairs; ``agreement`` is the diagonal over the total."""
+
+    sim_ok_world_ok: int = 0
+    sim_ok_world_fail: int = 0
+    sim_fail_world_ok: int = 0
+    sim_fail_world_fail: int = 0
+
+    @classmethod
+    def of(cls, pairs: Iterable[tuple[bool, bool]]) -> Confusion:
+        c = {(a, b): 0 for a in (True, False) for b in (True, False)}
+        for sim, world in pairs:
+            c[(bool(sim), bool(world))] += 1
+        return cls(c[(True, True)], c[(True, False)], c[(False, True)], c[(False, False)])
+
+    @property
+    def total(self) -> int:
+        return self.sim_ok_world_ok + self.sim_ok_world_fail + self.sim_fail_world_ok + self.sim_fail_world_fail
+
+    @property
+    def agreement(self) -> float | None:
+        return (self.sim_ok_world_ok + self.sim_fail_world_fail) / self.total if self.total else None
+
+
+@dataclass(frozen=True)
+class PlannedRollout:
+    """One plan the planner simulated: ``rollouts/NNNN`` of a run directory."""
+
+    rollout_dir: str  # relative to the run directory, e.g. "rollouts/0003"
+    stage: str  # "sample", "optimize", ... (the run's history); "unknown" when the history does not name it
+    chosen: bool  # the plan the run chose (and, in a bench, executed)
+    rollout: Rollout  # as simulated, in the planning (table) frame
+
+
+@dataclass(frozen=True)
+class PlanCheck:
+    """One simulated plan against the world: both verdicts by the lab's condition, and the state errors."""
+
+    task: str
+    seed: int
+    rollout_dir: str
+    stage: str
+    chosen: bool
+    sim_success: bool | None  # None: the condition could not be applied (an object the check needs was not perceived)
+    sim_reason: str
+    world_success: bool
+    world_reason: str
+    rigid_error_m: float | None  # mean over matched task objects of |final position in sim - in world|, world frame
+    shape_error_m: float | None  # deformables: centreline distance (rope) or Chamfer distance (dough, beans)
+    world_seconds: float  # building the lab world and executing the plan
+    recorded_world_success: bool | None = None  # the run's own world verdict for its executed (chosen) plan
+
+    def to_json(self) -> dict[str, Any]:
+        return {k: (round(v, 5) if isinstance(v, float) else v) for k, v in self.__dict__.items()}
+
+
+# --- reading a run directory -----------------------------------------------------------------------------------
+def bench_attempt_dir(bench_dir: str | Path, task: str, seed: int, method: str = "simpact",
+                      world: str = "lab") -> Path:
+    """``attempt_1`` of a trial in a bench directory: the plan made from the world's initial observation."""
+    return Path(bench_dir) / "runs" / world / task / method / f"seed_{seed}" / "attempt_1"
+
+
+def is_planned(attempt_dir: str | Path) -> bool:
+    """Whether the planning run finished (``result.json`` is written last)."""
+    return (Path(attempt_dir) / "result.json").is_file()
+
+
+def load_frame(attempt_dir: str | Path) -> TableFrame:
+    p = Path(attempt_dir) / "frame.json"
+    return TableFrame.from_json(json.loads(p.read_text())) if p.is_file() else TableFrame.identity()
+
+
+def load_scene(attempt_dir: str | Path) -> SceneSpec:
+    """The perceived scene the planner simulated (planning frame); read only."""
+    return SceneSpec.load(Path(attempt_dir) / "scene" / "scene.json")
+
+
+def planned_rollouts(attempt_dir: str | Path) -> tuple[PlannedRollout, ...]:
+    """Every rollout the run recorded, in order, labelled with its stage from ``result.json``'s history.
+
+    The waypoints come from ``rollout.pkl`` (exact; ``rollout.json`` rounds them to 0.1 mm), so the chosen plan
+    is executed with the very waypoints the run executed."""
+    root = Path(attempt_dir)
+    result = _read_json(root / "result.json") or {}
+    stages: dict[str, str] = {}
+    chosen_dir = None
+    for h in result.get("history") or ():
+        if h.get("rollout_dir"):
+            stages.setdefault(str(h["rollout_dir"]), str(h.get("stage") or "unknown"))
+            if h.get("index") == result.get("chosen_index"):
+                chosen_dir = str(h["rollout_dir"])
+    out = []
+    for d in sorted((root / "rollouts").glob("[0-9]*")):
+        if not ((d / "rollout.pkl").is_file() and (d / "key.txt").is_file()):
+            continue  # unfinished (key.txt is written last)
+        with open(d / "rollout.pkl", "rb") as f:
+            rollout = pickle.load(f)
+        rel = f"rollouts/{d.name}"
+        out.append(PlannedRollout(rel, stages.get(rel, "unknown"), rel == chosen_dir, rollout))
+    return tuple(out)
+
+
+def recorded_world_success(attempt_dir: str | Path) -> bool | None:
+    """The world's verdict the run recorded after executing its chosen plan (``attempt.json``), if any."""
+    a = _read_json(Path(attempt_dir) / "attempt.json") or {}
+    v = (a.get("world_verdict") or {}).get("success")
+    return None if v is None else bool(v)
+
+
+def _read_json(p: Path) -> Any:
+    try:
+        return json.loads(p.read_text())
+    except (OSError, ValueError):
+        return None
+
+
+# --- matching perceived objects to the lab's bodies ------------------------------------------------------------
+def match_objects(perceived: Mapping[str, Sequence[float]], lab: Mapping[str, Sequence[float]],
+                  max_distance_m: float = MATCH_MAX_M) -> dict[str, str]:
+    """Perceived name -> lab name, pairing initial positions (world frame, compared in xy) greedily by increasing
+    distance, each name used once, pairs further apart than ``max_distance_m`` left out.
+
+    Perception names objects its own way ("other_carton_0" for the lab's "carton_2"), so names are never
+    compared: a pose is what both sides share."""
+    pairs = sorted((float(np.linalg.norm(np.asarray(p, float)[:2] - np.asarray(q, float)[:2])), a, b)
+                   for a, p in perceived.items() for b, q in lab.items())
+    out: dict[str, str] = {}
+    used: set[str] = set()
+    for dist, a, b in pairs:
+        if dist > max_distance_m or a in out or b in used:
+            continue
+        out[a] = b
+        used.add(b)
+    return out
+
+
+def match_scene_to_lab(scene: SceneSpec, frame: TableFrame, world: Any) -> dict[str, str]:
+    """The perceived scene's rigid objects matched to the lab world's rigid objects (task objects and distractors)
+    by their initial positions; call on a freshly built world."""
+    perceived = {o.name: frame.pose_to_world(o.pose).position for o in scene.objects}
+    lab = {o.name: world.object_pose(o.name).position for o in world.scene.objects}
+    return match_objects(perceived, lab)
+
+
+def axis_permutation(size_from: Sequence[float], size_to: Sequence[float]) -> np.ndarray:
+    """A rotation P (a signed permutation, det +1) with ``R_to = R_from @ P`` re-expressing a box's body axes so
+    that its axis j has, among its sizes, the rank that axis j of ``size_to`` has among those; the sizes in the
+    new axes are ``abs(P.T) @ size_from``.
+
+    The lab's checks read a box's axes by their role (pivoting: the red box's long axis is its x axis), while
+    perception orders a fitted box's axes its own way. Axis x takes the sign flip a reflection would need: the
+    checks read it only up to sign (pivoting takes ``abs``), whereas z is the upright axis of every tilt."""
+    order_from, order_to = np.argsort(np.asarray(size_from, float)), np.argsort(np.asarray(size_to, float))
+    perm = np.empty(3, int)
+    perm[order_to] = order_from
+    P = np.zeros((3, 3))
+    P[perm, np.arange(3)] = 1.0
+    if np.linalg.det(P) < 0:
+        P[:, 0] *= -1.0
+    return P
+
+
+# --- the lab's condition on a simulated state -------------------------------------------------------------------
+class _SimulatedState:
+    """Stands in for a lab world whose state is the planner's simulated one, so that the lab task's own
+    ``verdict()`` reads it: ``model``/``data``/``index`` are the planner's MuJoCo model in the rollout's final
+    state with bodies renamed to the lab's names; ``object_pose`` is in the world frame (box axes in the lab's
+    order); ``scene`` is the perceived scene in the world frame (perceived sizes: the simulation's own); contacts
+    over the execution are the rollout's. Ground truth of the lab world is not copied: a check that reads any
+    raises AttributeError instead of silently using it."""
+
+    def __init__(self, model, data, index, scene_world: SceneSpec, frame: TableFrame, axes: Mapping[str, np.ndarray],
+                 camera, contacts: Mapping[str, bool], seed: int):
+        self.model, self.data, self.index, self.scene = model, data, index, scene_world
+        self.frame, self.axes, self.camera, self._contacts = frame, dict(axes), camera, dict(contacts)
+        self.seed = seed
+        self._renderer = None
+
+    def object_pose(self, name: str) -> Pose:
+        b = self.index.object_body[name]
+        R = geo.quat_to_matrix(np.asarray(self.data.xquat[b], float)) @ self.axes.get(name, np.eye(3))
+        pose_table = Pose(position=tuple(float(v) for v in self.data.xpos[b]),
+                          quat_wxyz=tuple(float(v) for v in geo.matrix_to_quat(R)))
+        return self.frame.pose_to_world(pose_table)
+
+
+def simulated_rigid_verdict(world: Any, scene: SceneSpec, frame: TableFrame, rollout: Rollout,
+                            names: Mapping[str, str]) -> Verdict:
+    """The lab task's own ``verdict()`` on the rollout's final simulated state (a MuJoCo rollout).
+
+    ``world`` is a lab world of the task (only its class, camera and object shapes are used, never its state);
+    ``scene`` the perceived scene that was simulated (planning frame); ``names`` perceived -> lab names
+    (``match_scene_to_lab``). Raises KeyError or AttributeError when the check needs an object the perceived
+    scene does not hold."""
+    from simpact.sim.mujoco import MujocoSimulator
+
+    lab_names = {o.name for o in world.scene.objects}
+    rename = {o.name: names.get(o.name, o.name if o.name not in lab_names else f"sim_{o.name}") for o in scene.objects}
+    axes: dict[str, np.ndarray] = {}
+    objects = []
+    for o in scene.objects:
+        new = rename[o.name]
+        update: dict[str, Any] = {"name": new, "pose": frame.pose_to_world(o.pose)}
+        if new in lab_names and o.shape == "box" and world.scene.object(new).shape == "box":
+            P = axis_permutation(o.size_m, world.scene.object(new).size_m)
+            axes[new] = P
+            update["size_m"] = tuple(float(v) for v in np.abs(P.T) @ np.asarray(o.size_m, float))
+            R = geo.quat_to_matrix(np.asarray(update["pose"].quat_wxyz, float)) @ P
+            update["pose"] = Pose(position=update["pose"].position, quat_wxyz=tuple(geo.matrix_to_quat(R)))
+        objects.append(o.model_copy(update=update))
+    # The model is built from the scene as simulated (planning frame, perceived names renamed: the lab's contact
+    # queries look bodies up by name); the view's scene holds the same objects in the world frame.
+    sim_scene = scene.model_copy(update={"objects": tuple(o.model_copy(update={"name": rename[o.name]})
+                                                          for o in scene.objects)})
+    sim = MujocoSimulator(sim_scene)
+    try:
+        sim.set_state(rollout.final_state)
+        contacts = {}
+        for key, touched in rollout.contacts.items():
+            a, _, b = key.partition("|")
+            contacts[f"{rename.get(a, a)}|{rename.get(b, b)}"] = bool(touched)
+            contacts[f"{rename.get(b, b)}|{rename.get(a, a)}"] = bool(touched)
+        for a, b in world.contact_pairs():
+            if f"{a}|{b}" not in contacts:
+                raise KeyError(f"the rollout did not record contacts between {a} and {b}")
+        view_cls = type(f"Simulated{type(world).__name__}", (_SimulatedState, type(world)), {})
+        scene_world = scene.model_copy(update={"objects": tuple(objects)})
+        view = view_cls(sim.model, sim.data, sim.index, scene_world, frame, axes, world.camera, contacts, world.seed)
+        return type(world).verdict(view)
+    finally:
+        sim.close()
+
+
+def simulated_deformable_verdict(task: str, scene: SceneSpec, frame: TableFrame, rollout: Rollout) -> Verdict:
+    """The lab's pure check of a deformable task on the rollout's final simulated particles (world frame)."""
+    final = rollout.final
+    if task == "shape_rope":
+        from simpact.lab.tasks.shape_rope import rope_verdict
+
+        return rope_verdict(_deformable_points(scene, frame, final, solver="pd", ordered=True))
+    if task == "shape_dough":
+        from simpact.lab.tasks.shape_dough import dough_verdict
+
+        return dough_verdict(_deformable_points(scene, frame, final))
+    if task == "sweeping":
+        from simpact.lab.tasks.sweeping import sweep_verdict
+
+        xy, yaw, depth, width, height = _simulated_box(scene, frame, final)
+        return sweep_verdict(_deformable_points(scene, frame, final), xy, yaw, depth, width, height)
+    raise KeyError(f"no deformable check for task '{task}'")
+
+
+def _deformable_points(scene: SceneSpec, frame: TableFrame, snapshot, solver: str | None = None,
+                       ordered: bool = False) -> np.ndarray:
+    """The simulated particles (N, 3) of the scene's (first matching) deformable, world frame; a rope's in order."""
+    cands = [d for d in scene.deformables if solver is None or d.solver == solver] or list(scene.deformables)
+    if not cands:
+        raise KeyError("the perceived scene holds no deformable object")
+    o = snapshot.objects[cands[0].name]
+    P = o.particles_m if o.particles_m is not None else (o.centerline_m if ordered and o.centerline_m is not None
+                                                          else o.keypoints_m)
+    return frame.point_to_world(np.asarray(P, float))
+
+
+def _simulated_box(scene: SceneSpec, frame: TableFrame, snapshot) -> tuple[np.ndarray, float, float, float, float]:
+    """Centre (xy), yaw, inner depth and width and wall height of the perceived container (the purple box) at the
+    end of the rollout, world frame; depth is along its open side's axis, as the lab's box frame has it."""
+    boxes = [o for o in scene.objects if o.container is not None]
+    if not boxes:
+        raise KeyError("the perceived scene holds no container")
+    o = boxes[0]
+    s = snapshot.objects.get(o.name)
+    pose = Pose(position=tuple(float(v) for v in s.position_m), quat_wxyz=tuple(float(v) for v in s.quat_wxyz)) \
+        if s is not None and s.kind == "rigid" else o.pose
+    pose = frame.pose_to_world(pose)
+    R = geo.quat_to_matrix(np.asarray(pose.quat_wxyz, float))
+    depth, width, height = (float(v) for v in o.size_m)
+    axis = R[:, 0]
+    if o.container.open_side in ("+y", "-y"):
+        depth, width, axis = width, depth, R[:, 1]
+    return np.asarray(pose.position[:2]), float(np.arctan2(axis[1], axis[0])), depth, width, height
+
+
+# --- state errors -------------------------------------------------------------------------------------------------
+def resample_polyline(P: np.ndarray, n: int = 50) -> np.ndarray:
+    """``n`` points evenly spaced by arc length along the polyline ``P`` (N, 3)."""
+    P = np.asarray(P, float)
+    s = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(P, axis=0), axis=1))]
+    t = np.linspace(0.0, s[-1], n)
+    return np.column_stack([np.interp(t, s, P[:, k]) for k in range(P.shape[1])])
+
+
+def centerline_distance_m(a: np.ndarray, b: np.ndarray, n: int = 50) -> float:
+    """Mean distance of arc-length-matched points of two polylines, ``b`` taken in the direction that matches."""
+    a, b = resample_polyline(a, n), resample_polyline(b, n)
+    d = np.linalg.norm(a - b, axis=1).mean()
+    return float(min(d, np.linalg.norm(a - b[::-1], axis=1).mean()))
+
+
+def chamfer_distance_m(a: np.ndarray, b: np.ndarray) -> float:
+    """Symmetric mean Chamfer distance: the mean nearest-neighbour distance from a to b and from b to a, halved."""
+    from scipy.spatial import cKDTree
+
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    return float(0.5 * (cKDTree(b).query(a)[0].mean() + cKDTree(a).query(b)[0].mean()))
+
+
+def rigid_position_error_m(world: Any, frame: TableFrame, rollout: Rollout, names: Mapping[str, str]) -> float | None:
+    """Mean over the matched, movable task objects of the distance between the rollout's final position and the
+    world's (body origins, world frame); None when no task object was matched."""
+    final = rollout.final.objects
+    errs = []
+    for perceived, lab in names.items():
+        if lab not in world.task_objects or world.scene.object(lab).fixed or perceived not in final:
+            continue
+        p_sim = frame.point_to_world(np.asarray(final[perceived].position_m, float))
+        errs.append(float(np.linalg.norm(p_sim - np.asarray(world.object_pose(lab).position))))
+    return float(np.mean(errs)) if errs else None
+
+
+def deformable_shape_error_m(task: str, world: Any, scene: SceneSpec, frame: TableFrame, rollout: Rollout) -> float:
+    """Rope: centreline distance; dough and beans: Chamfer distance of the simulated particles to the lab's points."""
+    lab = next(iter(world.deformable_points().values()))
+    if task == "shape_rope":
+        return centerline_distance_m(_deformable_points(scene, frame, rollout.final, solver="pd", ordered=True), lab)
+    return chamfer_distance_m(_deformable_points(scene, frame, rollout.final), lab)
+
+
+# --- one run --------------------------------------------------------------------------------------------------
+def check_run(task: str, seed: int, attempt_dir: str | Path, *, progress=None) -> tuple[PlanCheck, ...]:
+    """Every rollout of one planning run, executed in a fresh lab world of ``seed`` and checked (see the module)."""
+    from simpact.lab import make
+
+    scene, frame = load_scene(attempt_dir), load_frame(attempt_dir)
+    recorded = recorded_world_success(attempt_dir)
+    out = []
+    for pr in planned_rollouts(attempt_dir):
+        t0 = time.perf_counter()
+        with make(task, seed=seed) as world:
+            names = match_scene_to_lab(scene, frame, world) if scene.objects else {}
+            sim_ok, sim_reason = _sim_verdict(task, world, scene, frame, pr.rollout, names)
+            execution = world.execute(list(frame.waypoints_to_world(pr.rollout.waypoints)))
+            seconds = time.perf_counter() - t0
+            v = execution.verdict
+            world_ok = bool(v.success) if v is not None else False
+            world_reason = v.reason if v is not None else (execution.failure or "no verdict")
+            rigid = rigid_position_error_m(world, frame, pr.rollout, names) if task not in DEFORMABLE_TASKS else None
+            shape = None
+            if task in DEFORMABLE_TASKS and scene.deformables:
+                try:
+                    shape = deformable_shape_error_m(task, world, scene, frame, pr.rollout)
+                except (KeyError, ValueError):
+                    shape = None
+        check = PlanCheck(task, seed, pr.rollout_dir, pr.stage, pr.chosen, sim_ok, sim_reason, world_ok,
+                          world_reason, rigid, shape, seconds, recorded if pr.chosen else None)
+        if progress is not None:
+            progress(check)
+        out.append(check)
+    return tuple(out)
+
+
+def _sim_verdict(task: str, world: Any, scene: SceneSpec, frame: TableFrame, rollout: Rollout,
+                 names: Mapping[str, str]) -> tuple[bool | None, str]:
+    """(success, reason) of the lab's condition on the simulated final state. A rollout the divergence guard
+    stopped has no final state: a failure, as the planner counts it."""
+    if not rollout.ok:
+        return False, f"the rollout stopped: {rollout.failure}"
+    try:
+        if task in DEFORMABLE_TASKS:
+            v = simulated_deformable_verdict(task, scene, frame, rollout)
+        else:
+            v = simulated_rigid_verdict(world, scene, frame, rollout, names)
+    except (KeyError, AttributeError, ValueError) as exc:
+        return None, f"the lab's check could not read the simulated state: {exc}"
+    return bool(v.success), v.reason
+
+
+# --- planning when no bench is given ------------------------------------------------------------------------------
+def plan_run(task: str, seed: int, out_dir: str | Path, method: str = "simpact") -> Path:
+    """Plan ``task`` at ``seed`` as ``simpact demo`` does (offline backend, the default planner configuration of
+    ``method``), first attempt only, into ``out_dir`` in a bench's layout; an existing finished run is reused."""
+    from simpact.lab import make
+    from simpact.planning.config import PlannerConfig
+    from simpact.planning.replan import ReplanConfig, plan_and_execute
+    from simpact.vlm.registry import get
+
+    attempt = bench_attempt_dir(out_dir, task, seed, method)
+    if not is_planned(attempt):
+        with make(task, seed=seed) as world:
+            plan_and_execute(world, get("offline"), ReplanConfig(max_attempts=1, planner=PlannerConfig(variant=method)),
+                             run_dir=attempt.parent)
+    return attempt
+
+
+# --- summaries -------------------------------------------------------------------------------------------------------
+def confusion_of(checks: Iterable[PlanCheck]) -> Confusion:
+    """The confusion counts of the checks whose simulated verdict could be measured."""
+    return Confusion.of((c.sim_success, c.world_success) for c in checks if c.sim_success is not None)
+
+
+def _mean(values: Iterable[float | None]) -> float | None:
+    v = [x for x in values if x is not None]
+    return float(np.mean(v)) if v else None
+
+
+def summary_rows(checks: Sequence[PlanCheck], tasks: Sequence[str]) -> list[list]:
+    """Table rows per task and overall: plans, the four cells, agreement, unmeasured sim verdicts, errors."""
+    rows = []
+    for t in [*tasks, None]:
+        cs = [c for c in checks if t is None or c.task == t]
+        if not cs and t is not None:
+            continue
+        c = confusion_of(cs)
+        a = c.agreement
+        rigid, shape = _mean(x.rigid_error_m for x in cs), _mean(x.shape_error_m for x in cs)
+        rows.append([t or "all", len(cs), c.sim_ok_world_ok, c.sim_ok_world_fail, c.sim_fail_world_ok,
+                     c.sim_fail_world_fail, f"{100 * a:.0f} %" if a is not None else "-",
+                     sum(1 for x in cs if x.sim_success is None),
+                     f"{100 * rigid:.1f}" if rigid is not None else "-", f"{100 * shape:.1f}" if shape is not None else "-"])
+    return rows
+
+
+SUMMARY_HEADERS = ["task", "plans", "sim ok / world ok", "sim ok / world fail", "sim fail / world ok",
+                   "sim fail / world fail", "agreement", "sim unmeasured", "rigid error cm", "shape error cm"]
+
+
+def figures(checks: Sequence[PlanCheck], tasks: Sequence[str]) -> dict[str, Any]:
+    """The figures for the JSON line: per task and overall counts, agreement, errors, replay checks."""
+    out: dict[str, Any] = {}
+    for t in [*tasks, None]:
+        cs = [c for c in checks if t is None or c.task == t]
+        if not cs and t is not None:
+            continue
+        p = f"{t}_" if t else "all_"
+        c = confusion_of(cs)
+        out.update({f"{p}plans": len(cs), f"{p}sim_ok_world_ok": c.sim_ok_world_ok,
+                    f"{p}sim_ok_world_fail": c.sim_ok_world_fail, f"{p}sim_fail_world_ok": c.sim_fail_world_ok,
+                    f"{p}sim_fail_world_fail": c.sim_fail_world_fail,
+                    f"{p}agreement": None if c.agreement is None else round(c.agreement, 4),
+                    f"{p}sim_unmeasured": sum(1 for x in cs if x.sim_success is None)})
+        rigid, shape = _mean(x.rigid_error_m for x in cs), _mean(x.shape_error_m for x in cs)
+        if rigid is not None:
+            out[f"{p}rigid_position_error_m_mean"] = round(rigid, 5)
+        if shape is not None:
+            out[f"{p}shape_error_m_mean"] = round(shape, 5)
+        chosen = [x for x in cs if x.chosen and x.recorded_world_success is not None]
+        out[f"{p}chosen_replays_matching_recorded"] = f"{sum(x.world_success == x.recorded_world_success for x in chosen)}/{len(chosen)}"
+    out["world_seconds_mean"] = round(float(np.mean([c.world_seconds for c in checks])), 3) if checks else None
+    return out
