@@ -110,6 +110,7 @@ def objects_answer(instruction: str) -> list[dict[str, Any]]:
 # specific entries come before the generic ones.
 _RIGID_TABLE: list[tuple[str, dict[str, Any]]] = [
     (r"pocky", dict(mass_kg=0.07, friction=0.4)),
+    (r"clamp|vise|vice|weight|anvil", dict(mass_kg=1.5, friction=0.6)),  # holders are heavy, metal
     (r"carton", dict(mass_kg=0.2, friction=0.45)),
     (r"bowl", dict(mass_kg=0.15, friction=0.45)),
     (r"bottle", dict(mass_kg=0.3, friction=0.4)),

@@ -421,7 +421,7 @@ def perceive(observation: Observation, vlm: VLMBackend | None = None, config: Pe
             rigid.append(RigidObject(
                 name=name, shape=fit.shape, size_m=tuple(float(v) for v in fit.size_m), pose=Pose.from_matrix(T),
                 mass_kg=phys.mass_kg, friction=phys.friction, com_offset_m=phys.com_offset_m, mesh_file=mesh_file,
-                convex_parts=part_files, fixed=(q.role == "support" and (q.shape == "open_box" or q.name == "clamp")),
+                convex_parts=part_files, fixed=(q.role == "support" and q.shape == "open_box"),
                 rgba=(*rgb, 1.0),
                 wall_thickness_m=min(0.006, 0.2 * float(min(fit.size_m[0], fit.size_m[2]))),
                 container=fit.container.spec() if fit.container is not None else None,
@@ -444,7 +444,8 @@ def perceive(observation: Observation, vlm: VLMBackend | None = None, config: Pe
                                      np.array(observation.gripper.pose.position))
                 X, radius, note = cl.points_m + shift, min(cl.radius_m, 0.45 * cfg.rope_spacing_m), \
                     f"rope length {cl.length_m:.3f} m; particle 0 is the free end ({cl.rule})"
-                X = _extend_under_holder(X, cfg.rope_spacing_m, [r for r in rigid if r.fixed])
+                # whatever holds the rope (its weight pins it in the solver, not a name or a flag)
+                X = _extend_under_holder(X, cfg.rope_spacing_m, rigid)
                 free_ends[name] = tuple(float(v) for v in X[0])
             else:
                 X = fill_to_table(pts, cfg.mpm_spacing_m, float(np.median(plane.z_at(pts[:, :2])))) + shift
