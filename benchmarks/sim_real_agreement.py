@@ -40,7 +40,8 @@ def _show(c) -> None:
     """One plan's row, and both reasons where sim and world disagree."""
     flag = "" if c.sim_success == c.world_success else "  <- disagree"
     print(f"{c.task:18s} {c.seed:4d} {c.rollout_dir:14s} {c.stage:9s} {'*' if c.chosen else ' '} "
-          f"sim {str(c.sim_success):5s} world {str(c.world_success):5s} rigid {_cm(c.rigid_error_m):>5s} cm "
+          f"sim {str(c.sim_success):5s} world {str(c.world_success):5s} rigid {_cm(c.rigid_error_m):>5s} "
+          f"(worst {_cm(c.rigid_error_max_m):>5s}) cm "
           f"shape {_cm(c.shape_error_m):>5s} cm {c.world_seconds:5.1f} s{flag}", flush=True)
     if flag:
         print(f"{'':24s}sim: {c.sim_reason}\n{'':24s}world: {c.world_reason}", flush=True)

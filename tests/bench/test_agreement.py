@@ -39,7 +39,9 @@ PERCEIVED_NAMES = {"white_carton": "white_carton", "carton_1": "other_carton_2",
 
 
 def _check(sim, world, task="t", chosen=False, recorded=None) -> PlanCheck:
-    return PlanCheck(task, 0, "rollouts/0000", "sample", chosen, sim, "", world, "", 0.01, None, 1.0, recorded)
+    return PlanCheck(task=task, seed=0, rollout_dir="rollouts/0000", stage="sample", chosen=chosen, sim_success=sim,
+                     sim_reason="", world_success=world, world_reason="", rigid_error_m=0.01, rigid_error_max_m=0.02,
+                     shape_error_m=None, world_seconds=1.0, recorded_world_success=recorded)
 
 
 def _perceived_scene(world, names: dict[str, str], poses: dict[str, Pose] | None = None) -> SceneSpec:
@@ -185,6 +187,6 @@ def test_every_rollout_of_a_run_is_executed_in_the_lab_and_compared_with_its_sim
     checks = check_run("non_toppling_push", seed, tmp_path)
     assert [(c.sim_success, c.world_success) for c in checks] == [(True, True), (False, False)]
     assert checks[1].chosen and checks[1].recorded_world_success is False
-    assert checks[0].rigid_error_m is not None and checks[0].rigid_error_m < 0.03
+    assert checks[0].rigid_error_m is not None and checks[0].rigid_error_m <= checks[0].rigid_error_max_m < 0.03
     c = confusion_of(checks)
     assert (c.sim_ok_world_ok, c.sim_fail_world_fail, c.agreement) == (1, 1, 1.0)

@@ -95,6 +95,7 @@ class PlanCheck:
     world_success: bool
     world_reason: str
     rigid_error_m: float | None  # mean over matched task objects of |final position in sim - in world|, world frame
+    rigid_error_max_m: float | None  # the largest of those (the object the plan moved, usually)
     shape_error_m: float | None  # deformables: centreline distance (rope) or Chamfer distance (dough, beans)
     world_seconds: float  # building the lab world and executing the plan
     recorded_world_success: bool | None = None  # the run's own world verdict for its executed (chosen) plan
@@ -355,17 +356,18 @@ def chamfer_distance_m(a: np.ndarray, b: np.ndarray) -> float:
     return float(0.5 * (cKDTree(b).query(a)[0].mean() + cKDTree(a).query(b)[0].mean()))
 
 
-def rigid_position_error_m(world: Any, frame: TableFrame, rollout: Rollout, names: Mapping[str, str]) -> float | None:
-    """Mean over the matched, movable task objects of the distance between the rollout's final position and the
-    world's (body origins, world frame); None when no task object was matched."""
+def rigid_position_errors_m(world: Any, frame: TableFrame, rollout: Rollout, names: Mapping[str, str]
+                            ) -> dict[str, float]:
+    """Lab name -> distance between the rollout's final position and the world's (body origins, world frame), for
+    every matched, movable task object."""
     final = rollout.final.objects
-    errs = []
+    out = {}
     for perceived, lab in names.items():
         if lab not in world.task_objects or world.scene.object(lab).fixed or perceived not in final:
             continue
         p_sim = frame.point_to_world(np.asarray(final[perceived].position_m, float))
-        errs.append(float(np.linalg.norm(p_sim - np.asarray(world.object_pose(lab).position))))
-    return float(np.mean(errs)) if errs else None
+        out[lab] = float(np.linalg.norm(p_sim - np.asarray(world.object_pose(lab).position)))
+    return out
 
 
 def deformable_shape_error_m(task: str, world: Any, scene: SceneSpec, frame: TableFrame, rollout: Rollout) -> float:
@@ -394,15 +396,16 @@ def check_run(task: str, seed: int, attempt_dir: str | Path, *, progress=None) -
             v = execution.verdict
             world_ok = bool(v.success) if v is not None else False
             world_reason = v.reason if v is not None else (execution.failure or "no verdict")
-            rigid = rigid_position_error_m(world, frame, pr.rollout, names) if task not in DEFORMABLE_TASKS else None
+            errs = rigid_position_errors_m(world, frame, pr.rollout, names) if task not in DEFORMABLE_TASKS else {}
             shape = None
             if task in DEFORMABLE_TASKS and scene.deformables:
                 try:
                     shape = deformable_shape_error_m(task, world, scene, frame, pr.rollout)
                 except (KeyError, ValueError):
                     shape = None
-        check = PlanCheck(task, seed, pr.rollout_dir, pr.stage, pr.chosen, sim_ok, sim_reason, world_ok,
-                          world_reason, rigid, shape, seconds, recorded if pr.chosen else None)
+        check = PlanCheck(task, seed, pr.rollout_dir, pr.stage, pr.chosen, sim_ok, sim_reason, world_ok, world_reason,
+                          float(np.mean(list(errs.values()))) if errs else None,
+                          max(errs.values()) if errs else None, shape, seconds, recorded if pr.chosen else None)
         if progress is not None:
             progress(check)
         out.append(check)
@@ -454,7 +457,8 @@ def _mean(values: Iterable[float | None]) -> float | None:
 
 
 def summary_rows(checks: Sequence[PlanCheck], tasks: Sequence[str]) -> list[list]:
-    """Table rows per task and overall: plans, the four cells, agreement, unmeasured sim verdicts, errors."""
+    """Table rows per task and overall: plans, the four cells, agreement, unmeasured sim verdicts, and the mean over
+    plans of the rigid position error (mean over objects, and the worst object) and of the shape error, in cm."""
     rows = []
     for t in [*tasks, None]:
         cs = [c for c in checks if t is None or c.task == t]
@@ -462,16 +466,20 @@ def summary_rows(checks: Sequence[PlanCheck], tasks: Sequence[str]) -> list[list
             continue
         c = confusion_of(cs)
         a = c.agreement
-        rigid, shape = _mean(x.rigid_error_m for x in cs), _mean(x.shape_error_m for x in cs)
+        rigid, worst = _mean(x.rigid_error_m for x in cs), _mean(x.rigid_error_max_m for x in cs)
+        shape = _mean(x.shape_error_m for x in cs)
         rows.append([t or "all", len(cs), c.sim_ok_world_ok, c.sim_ok_world_fail, c.sim_fail_world_ok,
                      c.sim_fail_world_fail, f"{100 * a:.0f} %" if a is not None else "-",
-                     sum(1 for x in cs if x.sim_success is None),
-                     f"{100 * rigid:.1f}" if rigid is not None else "-", f"{100 * shape:.1f}" if shape is not None else "-"])
+                     sum(1 for x in cs if x.sim_success is None), _cm(rigid), _cm(worst), _cm(shape)])
     return rows
 
 
 SUMMARY_HEADERS = ["task", "plans", "sim ok / world ok", "sim ok / world fail", "sim fail / world ok",
-                   "sim fail / world fail", "agreement", "sim unmeasured", "rigid error cm", "shape error cm"]
+                   "sim fail / world fail", "agreement", "sim unmeasured", "rigid err cm", "worst obj cm", "shape err cm"]
+
+
+def _cm(v: float | None) -> str:
+    return "-" if v is None else f"{100 * v:.1f}"
 
 
 def figures(checks: Sequence[PlanCheck], tasks: Sequence[str]) -> dict[str, Any]:
@@ -488,9 +496,11 @@ def figures(checks: Sequence[PlanCheck], tasks: Sequence[str]) -> dict[str, Any]
                     f"{p}sim_fail_world_fail": c.sim_fail_world_fail,
                     f"{p}agreement": None if c.agreement is None else round(c.agreement, 4),
                     f"{p}sim_unmeasured": sum(1 for x in cs if x.sim_success is None)})
-        rigid, shape = _mean(x.rigid_error_m for x in cs), _mean(x.shape_error_m for x in cs)
+        rigid, worst = _mean(x.rigid_error_m for x in cs), _mean(x.rigid_error_max_m for x in cs)
+        shape = _mean(x.shape_error_m for x in cs)
         if rigid is not None:
             out[f"{p}rigid_position_error_m_mean"] = round(rigid, 5)
+            out[f"{p}rigid_position_error_worst_object_m_mean"] = round(worst, 5)
         if shape is not None:
             out[f"{p}shape_error_m_mean"] = round(shape, 5)
         chosen = [x for x in cs if x.chosen and x.recorded_world_success is not None]
