@@ -5,7 +5,8 @@ the optimized ones: the rollouts of the run directory) is executed in a fresh la
 and the lab's own success condition on the rollout's final simulated state (not the VLM judge) is compared with
 the lab's verdict after execution (``simpact.bench.agreement``). Also measured: the mean final-position error of
 the task's rigid objects between rollout and world, and for deformables a shape error (rope: mean distance of
-arc-length-matched centreline points; dough, beans: symmetric Chamfer distance), both in the world frame.
+arc-length-matched centreline points; dough: mean difference of the footprint's sides; beans: symmetric Chamfer
+distance), both in the world frame.
 
     python benchmarks/sim_real_agreement.py [--tasks non_toppling_push,...] [--seeds 100-104] \
         [--from-runs BENCH_DIR [--method simpact]] [--out DIR] [--jsonl FILE]

@@ -19,6 +19,7 @@ from simpact.bench.agreement import (
     check_run,
     confusion_of,
     figures,
+    footprint_side_error_m,
     match_objects,
     planned_rollouts,
     simulated_rigid_verdict,
@@ -115,6 +116,8 @@ def test_centreline_and_chamfer_distances_measure_shapes_in_metres():
     a = np.column_stack([s, np.zeros_like(s), np.zeros_like(s)])
     assert centerline_distance_m(a, a[::-1] + [0, 0.01, 0]) == pytest.approx(0.01)  # either direction
     assert chamfer_distance_m(a, a + [0, 0, 0.02]) == pytest.approx(0.02)
+    block = np.array([[x, y, 0.01] for x in np.linspace(0, 0.06, 13) for y in np.linspace(0, 0.04, 9)])
+    assert footprint_side_error_m(block, block * [0.05 / 0.06, 1, 1]) == pytest.approx(0.005)  # 1 cm shorter
 
 
 # --- the lab's condition on the simulated state -------------------------------------------------------------------

@@ -15,7 +15,7 @@ observed), and two verdicts are compared, both by the lab's **own measured succe
 Besides the confusion table it measures how far the simulated final state is from the world's: the mean
 final-position error of the task's rigid objects (metres, world frame, matched to the perceived objects by
 their initial positions) and, for deformables, a shape error (rope: mean distance of arc-length-matched
-centreline points; dough and beans: symmetric mean Chamfer distance of the point sets).
+centreline points; dough: mean difference of the footprint's two sides; beans: symmetric mean Chamfer distance).
 
 Frames: rollouts and perceived scenes are in the planning (table) frame of ``frame.json``; everything compared
 here is first mapped to the world frame. Units: metres, seconds.
@@ -96,7 +96,7 @@ class PlanCheck:
     world_reason: str
     rigid_error_m: float | None  # mean over matched task objects of |final position in sim - in world|, world frame
     rigid_error_max_m: float | None  # the largest of those (the object the plan moved, usually)
-    shape_error_m: float | None  # deformables: centreline distance (rope) or Chamfer distance (dough, beans)
+    shape_error_m: float | None  # deformables: centreline distance (rope), side error (dough), Chamfer (beans)
     world_seconds: float  # building the lab world and executing the plan
     recorded_world_success: bool | None = None  # the run's own world verdict for its executed (chosen) plan
 
@@ -370,11 +370,24 @@ def rigid_position_errors_m(world: Any, frame: TableFrame, rollout: Rollout, nam
     return out
 
 
+def footprint_side_error_m(a: np.ndarray, b: np.ndarray) -> float:
+    """Mean absolute difference of the two footprint sides (``dough_side_ratio``'s minimum-area rectangle, the
+    shape_dough check's own measure) of two point sets."""
+    from simpact.sim.measures.particles import dough_side_ratio
+
+    ra, rb = dough_side_ratio(a), dough_side_ratio(b)
+    return float(0.5 * (abs(ra["a_m"] - rb["a_m"]) + abs(ra["b_m"] - rb["b_m"])))
+
+
 def deformable_shape_error_m(task: str, world: Any, scene: SceneSpec, frame: TableFrame, rollout: Rollout) -> float:
-    """Rope: centreline distance; dough and beans: Chamfer distance of the simulated particles to the lab's points."""
+    """The simulated deformable against the lab's after execution: rope, the centreline distance; dough, the
+    footprint side error (a Chamfer distance hides a 2 cm longer block: only its ends are far from the other);
+    beans, the Chamfer distance."""
     lab = next(iter(world.deformable_points().values()))
     if task == "shape_rope":
         return centerline_distance_m(_deformable_points(scene, frame, rollout.final, solver="pd", ordered=True), lab)
+    if task == "shape_dough":
+        return footprint_side_error_m(_deformable_points(scene, frame, rollout.final), lab)
     return chamfer_distance_m(_deformable_points(scene, frame, rollout.final), lab)
 
 
