@@ -168,28 +168,31 @@ def test_the_pivoting_check_reads_the_red_boxs_long_axis_whichever_axis_percepti
 
 
 # --- a whole run directory ----------------------------------------------------------------------------------
-def test_every_rollout_of_a_run_is_executed_in_the_lab_and_compared_with_its_simulated_verdict(tmp_path):
-    """A run directory written by hand (a perceived scene, the lab's reference and naive pushes as rollouts, the
-    second one chosen): both plans are executed in fresh lab worlds and land on the diagonal."""
+def test_every_plan_of_a_run_is_executed_in_the_lab_and_compared_with_its_simulated_verdict(tmp_path):
+    """A run directory written by hand (a perceived scene; the lab's reference push proposed twice and simulated
+    into two directories, as parallel workers do, then its naive push, chosen): each distinct plan is executed
+    once in a fresh lab world and both land on the diagonal."""
     seed = 3
     with make("non_toppling_push", seed=seed) as world:
         scene = _perceived_scene(world, PERCEIVED_NAMES)
-        plans = [world.reference_solution(), world.naive_plan()]
+        reference, naive = _rollout(scene, world.reference_solution()), _rollout(scene, world.naive_plan())
     (tmp_path / "scene").mkdir()
     scene.save(tmp_path / "scene" / "scene.json")
     (tmp_path / "frame.json").write_text(json.dumps(TableFrame.identity().to_json()))
-    history = []
-    for i, wps in enumerate(plans):
-        save_rollout_dir(tmp_path / "rollouts" / f"{i:04d}", f"key{i}", _rollout(scene, wps), scene.object_names,
-                         "20260101_000000", None)
-        history.append({"index": i, "stage": "sample" if i == 0 else "optimize", "rollout_dir": f"rollouts/{i:04d}"})
+    for i, (key, rollout) in enumerate([("ref", reference), ("naive", naive), ("ref", reference)]):
+        save_rollout_dir(tmp_path / "rollouts" / f"{i:04d}", key, rollout, scene.object_names, "20260101_000000", None)
+    history = [{"index": 0, "stage": "sample", "rollout_dir": "rollouts/0002"},
+               {"index": 1, "stage": "optimize", "rollout_dir": "rollouts/0001"},
+               {"index": 2, "stage": "sample", "rollout_dir": "rollouts/0002"}]
     (tmp_path / "result.json").write_text(json.dumps({"chosen_index": 1, "history": history}))
     (tmp_path / "attempt.json").write_text(json.dumps({"world_verdict": {"success": False}}))
 
-    assert [(r.stage, r.chosen) for r in planned_rollouts(tmp_path)] == [("sample", False), ("optimize", True)]
+    plans = planned_rollouts(tmp_path)
+    assert [(r.stage, r.chosen, r.proposals) for r in plans] == [("sample", False, 2), ("optimize", True, 1)]
     checks = check_run("non_toppling_push", seed, tmp_path)
     assert [(c.sim_success, c.world_success) for c in checks] == [(True, True), (False, False)]
     assert checks[1].chosen and checks[1].recorded_world_success is False
     assert checks[0].rigid_error_m is not None and checks[0].rigid_error_m <= checks[0].rigid_error_max_m < 0.03
     c = confusion_of(checks)
     assert (c.sim_ok_world_ok, c.sim_fail_world_fail, c.agreement) == (1, 1, 1.0)
+    assert figures(checks, ["non_toppling_push"])["all_proposals"] == 3

@@ -73,12 +73,13 @@ class Confusion:
 
 @dataclass(frozen=True)
 class PlannedRollout:
-    """One plan the planner simulated: ``rollouts/NNNN`` of a run directory."""
+    """One distinct plan the planner simulated: a ``rollouts/NNNN`` of the run directory."""
 
     rollout_dir: str  # relative to the run directory, e.g. "rollouts/0003"
     stage: str  # "sample", "optimize", ... (the run's history); "unknown" when the history does not name it
     chosen: bool  # the plan the run chose (and, in a bench, executed)
     rollout: Rollout  # as simulated, in the planning (table) frame
+    proposals: int = 1  # how many of the run's proposals were this very plan (the offline sampler repeats some)
 
 
 @dataclass(frozen=True)
@@ -99,6 +100,7 @@ class PlanCheck:
     shape_error_m: float | None  # deformables: centreline distance (rope), side error (dough), Chamfer (beans)
     world_seconds: float  # building the lab world and executing the plan
     recorded_world_success: bool | None = None  # the run's own world verdict for its executed (chosen) plan
+    proposals: int = 1  # how many of the run's proposals were this plan
 
     def to_json(self) -> dict[str, Any]:
         return {k: (round(v, 5) if isinstance(v, float) else v) for k, v in self.__dict__.items()}
@@ -127,27 +129,39 @@ def load_scene(attempt_dir: str | Path) -> SceneSpec:
 
 
 def planned_rollouts(attempt_dir: str | Path) -> tuple[PlannedRollout, ...]:
-    """Every rollout the run recorded, in order, labelled with its stage from ``result.json``'s history.
+    """Every distinct plan the run simulated, in order, labelled with its stage from ``result.json``'s history.
 
-    The waypoints come from ``rollout.pkl`` (exact; ``rollout.json`` rounds them to 0.1 mm), so the chosen plan
-    is executed with the very waypoints the run executed."""
+    A plan proposed twice is one plan (its rollout key, the hash of scene, waypoints and record options, is the
+    same, and so is its rollout), even where parallel workers simulated it into several directories: counting
+    each copy would weight the repeated plan. The waypoints come from ``rollout.pkl`` (exact; ``rollout.json``
+    rounds them to 0.1 mm), so the chosen plan is executed with the very waypoints the run executed."""
     root = Path(attempt_dir)
     result = _read_json(root / "result.json") or {}
-    stages: dict[str, str] = {}
-    chosen_dir = None
-    for h in result.get("history") or ():
-        if h.get("rollout_dir"):
-            stages.setdefault(str(h["rollout_dir"]), str(h.get("stage") or "unknown"))
-            if h.get("index") == result.get("chosen_index"):
-                chosen_dir = str(h["rollout_dir"])
-    out = []
+    dirs: dict[str, list[Path]] = {}  # key -> its directories, in order
+    key_of: dict[str, str] = {}
     for d in sorted((root / "rollouts").glob("[0-9]*")):
         if not ((d / "rollout.pkl").is_file() and (d / "key.txt").is_file()):
             continue  # unfinished (key.txt is written last)
-        with open(d / "rollout.pkl", "rb") as f:
+        key = (d / "key.txt").read_text().strip()
+        dirs.setdefault(key, []).append(d)
+        key_of[f"rollouts/{d.name}"] = key
+    stage: dict[str, str] = {}
+    proposals: dict[str, int] = {}
+    chosen_key = None
+    for h in result.get("history") or ():
+        key = key_of.get(str(h.get("rollout_dir")))
+        if key is None:
+            continue
+        stage.setdefault(key, str(h.get("stage") or "unknown"))
+        proposals[key] = proposals.get(key, 0) + 1
+        if h.get("index") == result.get("chosen_index"):
+            chosen_key = key
+    out = []
+    for key, ds in dirs.items():
+        with open(ds[0] / "rollout.pkl", "rb") as f:
             rollout = pickle.load(f)
-        rel = f"rollouts/{d.name}"
-        out.append(PlannedRollout(rel, stages.get(rel, "unknown"), rel == chosen_dir, rollout))
+        out.append(PlannedRollout(f"rollouts/{ds[0].name}", stage.get(key, "unknown"), key == chosen_key, rollout,
+                                  proposals.get(key, 0)))
     return tuple(out)
 
 
@@ -418,7 +432,8 @@ def check_run(task: str, seed: int, attempt_dir: str | Path, *, progress=None) -
                     shape = None
         check = PlanCheck(task, seed, pr.rollout_dir, pr.stage, pr.chosen, sim_ok, sim_reason, world_ok, world_reason,
                           float(np.mean(list(errs.values()))) if errs else None,
-                          max(errs.values()) if errs else None, shape, seconds, recorded if pr.chosen else None)
+                          max(errs.values()) if errs else None, shape, seconds, recorded if pr.chosen else None,
+                          pr.proposals)
         if progress is not None:
             progress(check)
         out.append(check)
@@ -504,7 +519,8 @@ def figures(checks: Sequence[PlanCheck], tasks: Sequence[str]) -> dict[str, Any]
             continue
         p = f"{t}_" if t else "all_"
         c = confusion_of(cs)
-        out.update({f"{p}plans": len(cs), f"{p}sim_ok_world_ok": c.sim_ok_world_ok,
+        out.update({f"{p}plans": len(cs), f"{p}proposals": sum(x.proposals for x in cs),
+                    f"{p}sim_ok_world_ok": c.sim_ok_world_ok,
                     f"{p}sim_ok_world_fail": c.sim_ok_world_fail, f"{p}sim_fail_world_ok": c.sim_fail_world_ok,
                     f"{p}sim_fail_world_fail": c.sim_fail_world_fail,
                     f"{p}agreement": None if c.agreement is None else round(c.agreement, 4),
