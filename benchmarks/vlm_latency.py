@@ -61,6 +61,8 @@ def _answer(body: dict[str, Any], state: dict[str, Any]) -> dict[str, Any]:
             {"type": "move", "delta_z": 0.1, "reasoning": ""}]}]}
     if schema == "JudgeWire":
         return {"reasoning": "fake judge", "success": state["judge_success"], "score": 0.5}
+    if schema == "CheckReply":  # `simpact vlm check` against this server
+        return {"ok": True, "sum": 5}
     if schema == "SelectWire":
         return {"reasoning": "fake select", "best_index": 0}
     return {"reasoning": "fake verify", "success": True, "score": 0.5}

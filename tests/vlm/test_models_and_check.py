@@ -156,6 +156,13 @@ def test_vlm_check_gives_up_at_its_timeout_without_retrying(server):
     assert len(server.requests) == 1
 
 
+def test_a_timeout_given_as_a_backend_option_wins_over_the_timeout_flag(server):
+    """``--vlm-option timeout_s=0.5`` (which once collided with --timeout and raised a TypeError) bounds the call."""
+    server.queue = [Canned(200, OPENAI.ok("{}"), delay_s=3.0)]
+    code, d = _check("openai:gpt-test", "--base-url", server.url + "/v1", "--vlm-option", "timeout_s=0.5")
+    assert code == 1 and "within 0.5 s" in d["message"]
+
+
 def test_vlm_check_of_an_unreachable_url_fails_with_a_clear_message():
     """Nothing listens on the port: a connection error naming the URL and what to check."""
     with socket.socket() as s:

@@ -32,6 +32,8 @@ def check(spec, base_url, vlm_option, timeout_s, as_json):
     options = parse_vlm_options(vlm_option)
     if base_url:
         options["base_url"] = base_url
+    if "timeout_s" in options:  # the backend option wins over --timeout, as the help says
+        timeout_s = float(options.pop("timeout_s"))
     r = run_check(spec, timeout_s=timeout_s, **options)
     took = f"{r.reply_s:.2f} s" if r.reply_s is not None else "-"
     human = "\n".join([
