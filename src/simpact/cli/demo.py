@@ -31,12 +31,15 @@ from simpact.cli._planning import (
 @click.option("--seed", type=int, default=100, show_default=True, help="Seed (lab: 0-99 development, others evaluation).")
 @click.option("--out", "out_dir", type=click.Path(), required=True, help="Run directory.")
 @click.option("--attempts", "max_attempts", type=int, default=3, show_default=True, help="Planning attempts at most.")
+@click.option("--identify/--no-identify", default=False, show_default=True,
+              help="Before replanning, fit friction/mass (rope: friction/stiffness) to the executed attempt's outcome "
+                   "where it disagrees with its rollout (attempt_N/identification.json).")
 @vlm_options
 @planner_options
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
 @handle_errors
-def demo(task, world_spec, world_option, dry_run, move, seed, out_dir, max_attempts, vlm_spec, base_url, vlm_option,
-         record, variant, k, k_max, workers, concurrency, max_calls, max_cost_usd, as_json):
+def demo(task, world_spec, world_option, dry_run, move, seed, out_dir, max_attempts, identify, vlm_spec, base_url,
+         vlm_option, record, variant, k, k_max, workers, concurrency, max_calls, max_cost_usd, as_json):
     """Run the full loop on a world's TASK and print whether it succeeded."""
     from simpact.errors import ConfigError
     from simpact.planning.replan import ReplanConfig, demo_summary, plan_and_execute
@@ -48,7 +51,7 @@ def demo(task, world_spec, world_option, dry_run, move, seed, out_dir, max_attem
         raise ConfigError("name the task once: `simpact demo TASK` (a lab task) or `simpact demo --world NAME:TASK`")
     spec = world_spec or task
     planner = make_config(variant, k, k_max, workers, concurrency, max_calls, max_cost_usd)
-    config = ReplanConfig(max_attempts=max_attempts, planner=planner)
+    config = ReplanConfig(max_attempts=max_attempts, planner=planner, identify=identify)
     backend = make_backend(vlm_spec, base_url, vlm_option, record)
     world_options = parse_vlm_options(world_option)  # the same KEY=VALUE syntax
     if dry_run is not None:

@@ -13,6 +13,11 @@ the image:
 
 Everything else passes through. Only answers that validate against the request's schema are remembered. The
 memory of a run directory is ``scene/answers.json`` (so a resumed demo remembers too).
+
+Identification (``simpact.planning.identify``, opt-in) adds parameters fitted to an executed attempt:
+``identified`` maps a scene object's name to {parameter: value}, and ``apply_identified(scene)`` sets them on every
+scene perceived afterwards, over the remembered Q2-Q5 answers (which stay as the VLM gave them; the fitted values
+are recorded in ``attempt_N/identification.json``).
 """
 
 from __future__ import annotations
@@ -41,6 +46,7 @@ class PerceptionMemory:
     def __init__(self) -> None:
         self.answers: dict[str, dict[str, str]] = {}  # question key -> {"text", "model"}
         self.hits = 0
+        self.identified: dict[str, dict[str, float]] = {}  # scene object name -> {parameter: fitted value}
         self._lock = threading.Lock()
 
     def __len__(self) -> int:
@@ -71,6 +77,20 @@ class PerceptionMemory:
             except ValueError:
                 parsed = None  # remembered from a reply whose text is not bare JSON: the caller parses it
         return VLMReply(text=rec["text"], parsed=parsed, model=rec["model"])
+
+    def identify(self, values: dict[str, dict[str, float]]) -> None:
+        """Remember fitted parameters (scene object name -> {parameter: value}); later fits of one replace it."""
+        with self._lock:
+            for name, params in values.items():
+                self.identified.setdefault(name, {}).update({k: float(v) for k, v in params.items()})
+
+    def apply_identified(self, scene: Any) -> Any:
+        """``scene`` (a ``SceneSpec``) with the fitted parameters set on the objects of those names."""
+        from simpact.planning.identify import apply_parameters
+
+        with self._lock:
+            values = {k: dict(v) for k, v in self.identified.items()}
+        return apply_parameters(scene, values)
 
     def save(self, path: str | Path) -> None:
         p = Path(path)

@@ -11,6 +11,11 @@ and ``attempt_N/after/scene/`` its perceived scene; the judge's call is journale
 Perceiving the outcome asks the VLM only about objects it has not seen before: the objects (Q1) and physical
 parameters (Q2-Q5) found for the first observation are reused (``simpact.planning.memory``), so judging a rigid
 task's outcome is one call. One budget (``max_calls``, ``max_cost_usd``) covers every attempt.
+
+With ``identify`` (opt-in), an executed attempt that the judge does not call done is also compared with its own
+prediction (``simpact.planning.identify``): where the re-perceived outcome disagrees with the chosen plan's rollout,
+a few rollouts of the same waypoints fit one parameter of one involved object, the fit joins the memory and every
+later scene carries it (``attempt_N/identification.json`` records the comparison, the candidates and the choice).
 """
 
 from __future__ import annotations
@@ -29,6 +34,7 @@ from simpact.errors import BudgetExceeded, SimpactError
 from simpact.perception.frame import estimate_table_frame
 from simpact.planning.config import PlannerConfig
 from simpact.planning.context import Figures, scene_context
+from simpact.planning.identify import Identification, IdentifyConfig, identify
 from simpact.planning.journal import Budget, JournaledBackend, merge_vlm
 from simpact.planning.memory import PerceptionMemory
 from simpact.planning.planner import plan
@@ -43,6 +49,8 @@ class ReplanConfig(BaseModel):
     model_config = ConfigDict(frozen=True, extra="forbid")
     max_attempts: int = Field(3, ge=1)
     planner: PlannerConfig = PlannerConfig()
+    identify: bool = False  # fit parameters to each executed attempt's outcome before replanning (opt-in)
+    identification: IdentifyConfig = IdentifyConfig()
 
 
 @dataclass(frozen=True, eq=False)
@@ -54,6 +62,7 @@ class Attempt:
     world_verdict: Any = None  # the executor's own verdict (lab ground truth), never shown to the planner
     seconds: float = 0.0
     note: str = ""
+    identification: Identification | None = None  # with ReplanConfig.identify, before the next attempt
 
 
 @dataclass(frozen=True, eq=False)
@@ -139,6 +148,8 @@ def plan_and_execute(executor: World, vlm: VLMBackend, config: ReplanConfig | No
     root = Path(run_dir) if run_dir is not None else None
     seconds = {k: 0.0 for k in ("perception", "sampling", "rollouts", "optimization", "judging", "overhead",
                                 "execution", "feedback")}
+    if cfg.identify:
+        seconds["identification"] = 0.0
     attempts: list[Attempt] = []
     calls = rollouts = 0
     usage: list[dict[str, Any]] = []
@@ -224,17 +235,49 @@ def plan_and_execute(executor: World, vlm: VLMBackend, config: ReplanConfig | No
         feedback = journal.stats.to_json()
         usage.append(feedback)
         seconds["feedback"] += time.perf_counter() - t
+        done = (verdict is not None and verdict.success) or after_scene is None or bool(stopped)
+        ident = None
+        if cfg.identify and not done and k < cfg.max_attempts and after_scene is not None:
+            t = time.perf_counter()
+            ident = _identify(result, after_scene, cfg, memory, run)
+            seconds["identification"] += time.perf_counter() - t
+            rollouts += len(ident.tried) if ident is not None else 0
         attempts.append(Attempt(k, result, True, verdict, getattr(execution, "verdict", None),
-                                time.perf_counter() - t0, note))
+                                time.perf_counter() - t0, note, ident))
         if run is not None:
             run.write_json("attempt.json", {"attempt": k, "judge": verdict.to_json() if verdict else None,
                                             "world_verdict": _verdict_json(getattr(execution, "verdict", None)),
                                             "note": note, "feedback_vlm": feedback})
-        if (verdict is not None and verdict.success) or after_scene is None or stopped:
+        if done:
             break
         obs, scene = after_obs, after_scene  # the simulation is rebuilt from the new observation (and its roles)
+        if cfg.identify:
+            scene = memory.apply_identified(scene)  # the parameters fitted so far, over the remembered answers
     seconds["total"] = time.perf_counter() - t_all
     return ReplanResult(tuple(attempts), seconds, calls, rollouts, merge_vlm(*usage), stopped)
+
+
+def _identify(result: PlanResult, observed: SceneSpec, cfg: ReplanConfig, memory: PerceptionMemory,
+              run: RunDir | None) -> Identification | None:
+    """Compare the executed attempt's prediction with its perceived outcome and fit (``simpact.planning.identify``);
+    the fit goes into ``memory``, the record into ``identification.json``. None when there is no prediction."""
+    r = result.rollout
+    if r is None or not r.ok:
+        if run is not None:
+            run.write_json("identification.json", {"reason": "the executed plan has no complete rollout to compare"})
+        return None
+    waypoints = result.waypoints_table or result.waypoints  # the rollout's (planning) frame, as simulated
+    try:
+        ident = identify(result.scene, waypoints, r, observed, cfg.identification, workers=cfg.planner.workers,
+                         start_method=cfg.planner.start_method)
+    except SimpactError as exc:  # a candidate scene the simulator refuses: the parameters stay as they were
+        if run is not None:
+            run.write_json("identification.json", {"reason": f"identification failed: {exc}"})
+        return None
+    memory.identify(ident.fitted)
+    if run is not None:
+        run.write_json("identification.json", ident.to_json())
+    return ident
 
 
 def _verdict_json(v: Any) -> Any:
@@ -259,4 +302,8 @@ def demo_summary(result: ReplanResult) -> dict[str, Any]:
         "seconds": {k: round(v, 3) for k, v in result.seconds.items()},
         "verdict": _verdict_json(last.world_verdict) if last else None,
         "attempt_notes": [a.note for a in result.attempts],
+        # only with ReplanConfig.identify, so the summary of a run without it is unchanged
+        **({"identification": [a.identification.summary() if a.identification is not None else None
+                               for a in result.attempts]}
+           if any(a.identification is not None for a in result.attempts) else {}),
     }

@@ -115,6 +115,17 @@ class RolloutRunner:
         self._pool = None  # the shared pool stays up for the next plan (replanning, benchmarks)
 
 
+def run_scenes(scenes: Sequence[SceneSpec], waypoints: Sequence[Waypoint], record: RecordOptions, *,
+               workers: int = 0, start_method: StartMethod = "forkserver") -> list[Rollout]:
+    """The same waypoints rolled out on each scene (variants of one scene: identification), in parallel through
+    the shared pool when ``workers > 1``; nothing is saved. One rollout per scene, in order."""
+    pool = shared_pool(workers, start_method) if workers > 1 and len(scenes) > 1 else None
+    if pool is None:
+        return [_run_local(s, list(waypoints), record, None) for s in scenes]
+    futs = [pool.submit(_run_one, s.model_dump_json(), s.base_dir, list(waypoints), record, None) for s in scenes]
+    return [f.result() for f in futs]
+
+
 _POOLS: dict[tuple[int, str], ProcessPoolExecutor] = {}
 
 

@@ -1,0 +1,332 @@
+"""Identification from the executed attempt: fit the physical parameters that matter to what the world did.
+
+After an attempt is executed and its outcome re-perceived, the observed final state (the new scene: rigid
+objects' positions and yaw, deformables' particles) is compared with the simulated prediction of the SAME executed
+waypoints (the chosen plan's rollout in the attempt's scene). Where they disagree beyond the thresholds of
+``IdentifyConfig``, at most ``max_rollouts`` rollouts of those waypoints on that scene, each with one parameter of
+one involved object scaled by a factor, run in parallel; the candidate whose final state matches the observation
+best is kept if it improves the match score by at least ``min_improvement`` (a fraction of the score before).
+
+Parameters varied (clamped into ``simpact.perception.physics.RANGES``):
+    rigid object       friction, mass_kg
+    rope (solver pd)   material.friction, material.youngs_modulus_pa
+    MPM body           material.youngs_modulus_pa, and material.yield_stress_pa if it has one (else friction)
+
+Errors, all in the planning (table) frame, objects matched by their scene names (re-perception keeps them):
+    rigid       position_m: distance between the simulated and the perceived body origins (metres);
+                yaw_deg: yaw difference modulo the shape's symmetry (box: 180 deg of its long side, 90 deg when its
+                footprint is square within 15 %; none for cylinders, spheres, bowls, and meshes, whose frame is
+                refitted on every observation)
+    deformable  shape_m: symmetric mean nearest-neighbour (Chamfer) distance between the particle sets (metres)
+
+The score of a final state is the sum over the compared objects of each error over its tolerance; a rollout that
+diverged scores infinity. Which objects are involved (their parameters varied): the non-fixed ones whose error is
+over a tolerance or that moved more than ``moved_m`` in the prediction or the observation, largest error first.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+from scipy.spatial import cKDTree
+
+from simpact.core import geometry as geo
+from simpact.core.scene import DeformableObject, RigidObject, SceneSpec
+from simpact.core.types import Waypoint
+from simpact.sim.protocol import RecordOptions, Rollout, Snapshot
+
+
+class IdentifyConfig(BaseModel):
+    """Thresholds and budget of identification (see the module docstring)."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+    position_tol_m: float = Field(0.015, gt=0, description="rigid final position disagreement (metres)")
+    yaw_tol_deg: float = Field(10.0, gt=0, description="rigid final yaw disagreement (degrees)")
+    shape_tol_m: float = Field(0.015, gt=0, description="deformable Chamfer distance disagreement (metres)")
+    moved_m: float = Field(0.005, ge=0, description="an object that moved this much (predicted or observed) is involved")
+    max_rollouts: int = Field(8, ge=1, le=32, description="candidate rollouts per identification")
+    factors: tuple[float, ...] = Field((0.5, 2.0, 0.25, 4.0), min_length=1,
+                                       description="scale factors tried on each parameter, in this order")
+    min_improvement: float = Field(0.25, gt=0, lt=1, description="the best candidate must cut the score by this fraction")
+
+    @model_validator(mode="after")
+    def _check(self) -> IdentifyConfig:
+        if any(not (math.isfinite(f) and f > 0 and f != 1) for f in self.factors):
+            raise ValueError("factors must be finite, positive and not 1")
+        return self
+
+
+@dataclass(frozen=True)
+class ObjectError:
+    """One object's disagreement between a simulated final state and the observed one."""
+
+    name: str
+    kind: str  # "rigid" | "deformable"
+    position_m: float | None = None
+    yaw_deg: float | None = None
+    shape_m: float | None = None
+
+    def score(self, cfg: IdentifyConfig) -> float:
+        s = 0.0
+        s += (self.position_m or 0.0) / cfg.position_tol_m
+        s += (self.yaw_deg or 0.0) / cfg.yaw_tol_deg
+        s += (self.shape_m or 0.0) / cfg.shape_tol_m
+        return s
+
+    def over(self, cfg: IdentifyConfig) -> bool:
+        return ((self.position_m or 0.0) > cfg.position_tol_m or (self.yaw_deg or 0.0) > cfg.yaw_tol_deg
+                or (self.shape_m or 0.0) > cfg.shape_tol_m)
+
+    def to_json(self) -> dict[str, Any]:
+        d: dict[str, Any] = {"kind": self.kind}
+        for k in ("position_m", "yaw_deg", "shape_m"):
+            v = getattr(self, k)
+            if v is not None:
+                d[k] = round(float(v), 4)
+        return d
+
+
+@dataclass(frozen=True)
+class Candidate:
+    """One parameter of one object scaled by ``factor``: ``before`` -> ``value``."""
+
+    object_name: str
+    parameter: str  # "friction", "mass_kg", "material.friction", "material.youngs_modulus_pa", ...
+    factor: float
+    before: float
+    value: float
+
+
+@dataclass(frozen=True, eq=False)
+class Identification:
+    """What one identification compared, tried and chose (``to_json`` is attempt_N/identification.json)."""
+
+    errors_before: dict[str, ObjectError]
+    score_before: float
+    disagrees: bool
+    tried: tuple[tuple[Candidate, float, dict[str, ObjectError], str | None], ...] = ()  # (candidate, score, errors, failure)
+    chosen: Candidate | None = None
+    score_after: float | None = None
+    seconds: float = 0.0
+    reason: str = ""
+    config: IdentifyConfig = field(default_factory=IdentifyConfig)
+
+    @property
+    def fitted(self) -> dict[str, dict[str, float]]:
+        """Scene object name -> {parameter: value} to carry into the next scene (empty when nothing was kept)."""
+        c = self.chosen
+        return {} if c is None else {c.object_name: {c.parameter: c.value}}
+
+    def to_json(self) -> dict[str, Any]:
+        cfg = self.config
+        return {
+            "thresholds": {"position_tol_m": cfg.position_tol_m, "yaw_tol_deg": cfg.yaw_tol_deg,
+                           "shape_tol_m": cfg.shape_tol_m, "min_improvement": cfg.min_improvement,
+                           "max_rollouts": cfg.max_rollouts},
+            "disagrees": self.disagrees,
+            "errors_before": {k: e.to_json() for k, e in self.errors_before.items()},
+            "score_before": _round(self.score_before),
+            "candidates": [{"object": c.object_name, "parameter": c.parameter, "factor": c.factor,
+                            "from": _round(c.before), "to": _round(c.value), "score": _round(s),
+                            "errors": {k: e.to_json() for k, e in errs.items()}, "failure": failure}
+                           for c, s, errs, failure in self.tried],
+            "chosen": None if self.chosen is None else {
+                "object": self.chosen.object_name, "parameter": self.chosen.parameter, "factor": self.chosen.factor,
+                "from": _round(self.chosen.before), "to": _round(self.chosen.value)},
+            "score_after": _round(self.score_after) if self.score_after is not None else None,
+            "fitted": self.fitted,
+            "seconds": round(self.seconds, 3),
+            "reason": self.reason,
+        }
+
+    def summary(self) -> dict[str, Any]:
+        """The demo JSON's line for this attempt."""
+        return {"disagrees": self.disagrees, "score_before": _round(self.score_before),
+                "score_after": _round(self.score_after) if self.score_after is not None else None,
+                "candidates": len(self.tried), "fitted": self.fitted, "reason": self.reason}
+
+
+def _round(v: float) -> float | None:
+    return round(float(v), 4) if math.isfinite(v) else None
+
+
+# --- errors ----------------------------------------------------------------------------------------------------
+def _yaw_period_deg(obj: RigidObject) -> float | None:
+    """The yaw symmetry of an upright shape (None: yaw not compared)."""
+    if obj.shape != "box":
+        return None
+    sx, sy = obj.size_m[:2]
+    return 90.0 if abs(sx - sy) <= 0.15 * max(sx, sy) else 180.0
+
+
+def _long_side_yaw_deg(quat_wxyz: Sequence[float], size_m: Sequence[float]) -> float:
+    """Yaw (degrees) of the footprint's long side: perception may name either side "x"."""
+    _, _, yaw = geo.quat_to_rpy(np.asarray(quat_wxyz, float))
+    return math.degrees(yaw) + (90.0 if size_m[1] > size_m[0] else 0.0)
+
+
+def _angle_diff_deg(a: float, b: float, period: float) -> float:
+    d = (a - b) % period
+    return float(min(d, period - d))
+
+
+def _chamfer_m(a: np.ndarray, b: np.ndarray, max_points: int = 2000) -> float:
+    a, b = a[:: max(1, len(a) // max_points)], b[:: max(1, len(b) // max_points)]
+    return 0.5 * float(cKDTree(b).query(a)[0].mean() + cKDTree(a).query(b)[0].mean())
+
+
+def outcome_errors(scene: SceneSpec, predicted: Snapshot, observed: SceneSpec) -> dict[str, ObjectError]:
+    """Per object of ``scene`` (not fixed) present in both the simulated final snapshot and the observed scene."""
+    out: dict[str, ObjectError] = {}
+    seen_rigid = {o.name: o for o in observed.objects}
+    seen_def = {d.name: d for d in observed.deformables}
+    for o in scene.objects:
+        snap, obs = predicted.objects.get(o.name), seen_rigid.get(o.name)
+        if o.fixed or snap is None or obs is None:
+            continue
+        pos = float(np.linalg.norm(np.asarray(snap.position_m) - np.asarray(obs.pose.position)))
+        period = _yaw_period_deg(o)
+        yaw = None
+        if period is not None:
+            yaw = _angle_diff_deg(_long_side_yaw_deg(snap.quat_wxyz, o.size_m),
+                                  _long_side_yaw_deg(obs.pose.quat_wxyz, obs.size_m), period)
+        out[o.name] = ObjectError(o.name, "rigid", position_m=pos, yaw_deg=yaw)
+    for d in scene.deformables:
+        snap, obs_d = predicted.objects.get(d.name), seen_def.get(d.name)
+        if snap is None or obs_d is None:
+            continue
+        P = snap.particles_m if snap.particles_m is not None else snap.keypoints_m
+        if P is None or len(P) == 0:
+            continue
+        out[d.name] = ObjectError(d.name, "deformable", shape_m=_chamfer_m(np.asarray(P, float), obs_d.points))
+    return out
+
+
+def total_score(errors: dict[str, ObjectError], cfg: IdentifyConfig) -> float:
+    return float(sum(e.score(cfg) for e in errors.values()))
+
+
+# --- candidates ------------------------------------------------------------------------------------------------
+def _parameters(scene: SceneSpec, name: str) -> list[tuple[str, float]]:
+    for o in scene.objects:
+        if o.name == name:
+            return [("friction", o.friction), ("mass_kg", o.mass_kg)]
+    for d in scene.deformables:
+        if d.name == name:
+            m = d.material
+            if d.solver == "pd":
+                return [("material.friction", m.friction), ("material.youngs_modulus_pa", m.youngs_modulus_pa)]
+            second = ("material.yield_stress_pa", m.yield_stress_pa) if m.yield_stress_pa is not None else \
+                ("material.friction", m.friction)
+            return [("material.youngs_modulus_pa", m.youngs_modulus_pa), second]  # type: ignore[list-item]
+    return []
+
+
+def _clamp(parameter: str, value: float) -> float:
+    from simpact.perception.physics import RANGES
+
+    lo, hi = RANGES.get(parameter.removeprefix("material."), (0.0, math.inf))
+    return float(min(max(value, lo), hi))
+
+
+def involved_objects(scene: SceneSpec, initial: Snapshot, predicted: Snapshot, observed: SceneSpec,
+                     errors: dict[str, ObjectError], cfg: IdentifyConfig) -> list[str]:
+    """Objects whose parameters are varied, largest error first (see the module docstring)."""
+    seen = {o.name: np.asarray(o.pose.position) for o in observed.objects}
+    seen.update({d.name: d.points.mean(0) for d in observed.deformables})
+    names = []
+    for name, e in errors.items():
+        start = initial.objects.get(name)
+        end = predicted.objects.get(name)
+        moved = 0.0
+        if start is not None and end is not None:
+            p0 = np.asarray(start.position_m)
+            moved = max(float(np.linalg.norm(np.asarray(end.position_m) - p0)),
+                        float(np.linalg.norm(seen[name] - p0)) if name in seen else 0.0)
+        if e.over(cfg) or moved > cfg.moved_m:
+            names.append(name)
+    return sorted(names, key=lambda n: -errors[n].score(cfg))
+
+
+def candidates(scene: SceneSpec, involved: Sequence[str], cfg: IdentifyConfig) -> list[Candidate]:
+    """Factor by factor (the nearest first), each involved object's parameters; at most ``max_rollouts``."""
+    out: list[Candidate] = []
+    seen: set[tuple[str, str, float]] = set()
+    for f in cfg.factors:
+        for name in involved:
+            for param, before in _parameters(scene, name):
+                v = _clamp(param, before * f)
+                if math.isclose(v, before, rel_tol=1e-6) or (name, param, round(v, 9)) in seen:
+                    continue  # clamped back onto a value already tried
+                seen.add((name, param, round(v, 9)))
+                out.append(Candidate(name, param, f, float(before), v))
+    return out[: cfg.max_rollouts]
+
+
+def apply_parameters(scene: SceneSpec, values: dict[str, dict[str, float]]) -> SceneSpec:
+    """``scene`` with the given parameters set (object name -> {parameter: value}); unknown names are ignored."""
+    if not values:
+        return scene
+
+    def rigid(o: RigidObject) -> RigidObject:
+        upd = {k: v for k, v in values.get(o.name, {}).items() if k in ("friction", "mass_kg")}
+        return o.model_copy(update=upd) if upd else o
+
+    def deformable(d: DeformableObject) -> DeformableObject:
+        upd = {k.removeprefix("material."): v for k, v in values.get(d.name, {}).items() if k.startswith("material.")}
+        if not upd:
+            return d
+        material = d.material.model_validate({**d.material.model_dump(), **upd})  # validated: in the model's ranges
+        return d.model_copy(update={"material": material})
+
+    return scene.model_copy(update={"objects": tuple(rigid(o) for o in scene.objects),
+                                    "deformables": tuple(deformable(d) for d in scene.deformables)})
+
+
+# --- the identification ----------------------------------------------------------------------------------------
+def identify(scene: SceneSpec, waypoints: Sequence[Waypoint], predicted: Rollout, observed: SceneSpec,
+             config: IdentifyConfig | None = None, *, workers: int = 0, start_method: str = "forkserver") -> Identification:
+    """Compare ``predicted`` (the rollout of ``waypoints`` in ``scene``) with ``observed`` (the scene perceived after
+    executing them) and, where they disagree, fit one parameter by a few parallel rollouts (module docstring)."""
+    from simpact.planning.rollouts import run_scenes
+
+    cfg = config or IdentifyConfig()
+    t0 = time.perf_counter()
+    errors = outcome_errors(scene, predicted.final, observed)
+    before = total_score(errors, cfg)
+    disagrees = any(e.over(cfg) for e in errors.values())
+    if not errors:
+        return Identification(errors, before, False, seconds=time.perf_counter() - t0,
+                              reason="no object to compare", config=cfg)
+    if not disagrees:
+        return Identification(errors, before, False, seconds=time.perf_counter() - t0,
+                              reason="prediction and observation agree within the thresholds", config=cfg)
+    involved = involved_objects(scene, predicted.initial, predicted.final, observed, errors, cfg)
+    cands = candidates(scene, involved, cfg)
+    if not cands:
+        return Identification(errors, before, True, seconds=time.perf_counter() - t0,
+                              reason="no parameter to vary", config=cfg)
+    scenes = [apply_parameters(scene, {c.object_name: {c.parameter: c.value}}) for c in cands]
+    rollouts = run_scenes(scenes, waypoints, RecordOptions(screenshots=False), workers=workers,
+                          start_method=start_method)  # type: ignore[arg-type]
+    tried = []
+    for c, r in zip(cands, rollouts, strict=True):
+        errs = outcome_errors(scene, r.final, observed)
+        score = total_score(errs, cfg) if r.ok else math.inf
+        tried.append((c, score, errs, r.failure))
+    best = min(tried, key=lambda t: t[1])
+    if best[1] <= (1.0 - cfg.min_improvement) * before:
+        chosen, after = best[0], best[1]
+        reason = (f"{chosen.object_name} {chosen.parameter} {chosen.before:.4g} -> {chosen.value:.4g} cuts the "
+                  f"score {before:.2f} -> {after:.2f}")
+    else:
+        chosen, after = None, None
+        reason = (f"no candidate cuts the score by {cfg.min_improvement:.0%} (best {best[1]:.2f} against "
+                  f"{before:.2f}): the parameters are kept")
+    return Identification(errors, before, True, tuple(tried), chosen, after, time.perf_counter() - t0, reason, cfg)
