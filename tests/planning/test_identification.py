@@ -212,3 +212,23 @@ def test_the_memory_sets_identified_parameters_on_later_scenes():
     memory.identify({"red_box": {"mass_kg": 0.4}})
     scene = memory.apply_identified(_box_scene(0.2))
     assert scene.object("red_box").friction == 0.8 and scene.object("red_box").mass_kg == 0.4
+
+
+def test_a_rope_lying_two_centimetres_from_its_prediction_disagrees_by_its_shape_and_varies_friction_and_stiffness():
+    import numpy as np
+
+    from simpact.core.scene import DeformableObject, Material
+    from simpact.planning.identify import candidates
+    from simpact.sim.protocol import Snapshot, deformable_snapshot
+
+    line = np.column_stack([np.linspace(0.35, 0.55, 17), np.zeros(17), np.full(17, 0.005)])
+    rope = DeformableObject(name="rope", solver="pd", particles_m=tuple(map(tuple, line)),
+                            material=Material(model="rope", youngs_modulus_pa=1e6, friction=0.5))
+    scene = SceneSpec(deformables=(rope,))
+    snap = Snapshot(0, 1.0, np.zeros(3), np.array([1.0, 0, 0, 0]), 0.0, {"rope": deformable_snapshot(line, ordered=True)})
+    seen = scene.model_copy(update={"deformables": (rope.model_copy(
+        update={"particles_m": tuple(map(tuple, line + [0.0, 0.02, 0.0]))}),)})
+    errors = outcome_errors(scene, snap, seen)
+    assert errors["rope"].shape_m == pytest.approx(0.02, abs=1e-3) and errors["rope"].over(IdentifyConfig())
+    tried = {(c.parameter, c.factor) for c in candidates(scene, ["rope"], IdentifyConfig())}
+    assert {("material.friction", 0.5), ("material.youngs_modulus_pa", 2.0)} <= tried and len(tried) == 8
