@@ -116,6 +116,31 @@ def test_json_text_reply_is_used_when_parsed_is_missing():
     assert dict(p.sources)["Q5"] == "vlm"
 
 
+@pytest.mark.parametrize("name,question,answer", [
+    ("orange rope", "Q4", dict(youngs_modulus_pa=5e5, poisson_ratio=0.3, density_kg_m3=600.0, friction=0.9)),
+    ("Play-Doh", "Q5", dict(material="plasticine", youngs_modulus_pa=2e5, poisson_ratio=0.4, density_kg_m3=1500.0,
+                            yield_stress_pa=3e3, friction=0.9)),
+])
+def test_a_deformables_friction_answer_reaches_its_material(name, question, answer):
+    """Q4 and Q5 ask for the friction against the table like Q2 does, and the answer is the material's (which the
+    rope and MPM solvers use: tests/sim/test_parameters_reach_rollouts.py), not the 0.5 default."""
+    from simpact.perception.physics import QUESTIONS
+
+    assert "friction coefficient against a wooden table" in QUESTIONS[question]
+    solver = "pd" if question == "Q4" else "mpm"
+
+    class _Answers:
+        name, model = "fake", "fake-1"
+
+        def complete(self, request):
+            if "decide whether to use" in request.text:
+                return VLMReply(text=json.dumps({"solver": solver}))
+            return VLMReply(text=json.dumps(answer))
+
+    p = physical_parameters(ObjectQuery(name=name, kind="deformable"), _Answers())
+    assert p.material.friction == 0.9 and dict(p.sources)[question] == "vlm"
+
+
 def _two_box_obs():
     return render([Prim("box", (0.06, 0.1, 0.12), (0.5, 0.0), 0.3, (0.8, 0.1, 0.1)),
                    Prim("box", (0.12, 0.14, 0.08), (0.5, 0.14), 0.0, (0.55, 0.35, 0.2)),

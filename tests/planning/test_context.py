@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from simpact.core.scene import DeformableObject, Material, SceneSpec
 from simpact.planning.context import Figures, rollout_entry, scene_context
@@ -31,7 +32,7 @@ def test_scene_context_has_the_binding_keys_and_object_frame_sizes(scene, observ
     assert set(ctx) == {"gripper", "workspace", "table_z", "objects", "object_roles", "camera"}
     np.testing.assert_allclose(ctx["camera"]["T_world_cam"], observation.camera.T, atol=1e-4)
     assert set(ctx["gripper"]) == {"position", "orientation", "yaw", "yaw_deg", "jaw_axis", "jaw_axis_yaw_deg",
-                                   "width"}
+                                   "width", "tool"}
     assert ctx["workspace"]["x"] == [round(v, 4) for v in scene.workspace.x]
     o = ctx["objects"]["white_carton"]
     spec = scene.object("white_carton")
@@ -141,3 +142,37 @@ def test_top_height_follows_the_orientation_and_a_deformables_extent_its_particl
     np.testing.assert_allclose([objs["box"]["top_z"], objs["can"]["top_z"]], [0.10, 0.06], atol=1e-4)
     np.testing.assert_allclose(objs["can"]["extent_along_jaw_axis"], 0.12, atol=1e-4)  # its axis lies along y
     assert objs["rope"]["extent_along_jaw_axis"] == 0.0 and objs["rope"]["top_z"] == 0.015
+
+
+def test_the_context_gives_the_hands_footprint_from_the_simulated_gripper(scene, observation):
+    """The palm is 20 cm along the jaw axis, 6 cm across, its underside 4 cm above the TCP (the Franka-like hand
+    the rollouts simulate); the paddle tool's jaws are 8 cm wide."""
+    from simpact.planning.context import tool_context
+
+    t = scene_context(scene, observation)["gripper"]["tool"]
+    assert t["kind"] == "fingers"
+    assert t["palm"] == {"length_along_jaw_axis": 0.2, "width_across_jaw_axis": 0.06, "bottom_above_tcp": 0.04}
+    assert t["fingers"] == {"width_across_jaw_axis": 0.02, "thickness_along_jaw_axis": 0.012, "tip_below_tcp": 0.01}
+    assert tool_context("paddle")["fingers"]["width_across_jaw_axis"] == 0.08
+
+
+@pytest.mark.parametrize("yaw_deg,want", [(180.0, {"+x": "down", "+y": "right"}), (0.0, {"+x": "up", "+y": "left"}),
+                                          (90.0, {"+x": "right", "+y": "up"})])
+def test_image_directions_follow_the_camera_around_the_table(yaw_deg, want):
+    """A camera 1 m out along the direction yaw_deg, tilted 45 degrees down onto the table centre: at 180 degrees
+    (behind the robot's base, looking forward) +x points up the image; facing the robot, down."""
+    from simpact.core.types import CameraIntrinsics
+    from simpact.planning.context import image_directions
+
+    a = np.radians(yaw_deg + 180.0)  # where the camera stands, seen from the target
+    target = np.array([0.5, 0.0, 0.0])
+    eye = target + np.array([np.cos(a), np.sin(a), 1.0])
+    f = (target - eye) / np.linalg.norm(target - eye)
+    r = np.cross(f, [0.0, 0.0, 1.0])
+    r /= np.linalg.norm(r)
+    d = np.cross(f, r)  # image down
+    T = np.eye(4)
+    T[:3, :3] = np.column_stack([r, d, f])
+    T[:3, 3] = eye
+    K = CameraIntrinsics(fx=600, fy=600, cx=320, cy=240, width=640, height=480)
+    assert image_directions(T, K, target) == want

@@ -121,18 +121,18 @@ _RIGID_TABLE: list[tuple[str, dict[str, Any]]] = [
 ]
 _RIGID_DEFAULT = dict(mass_kg=0.2, friction=0.5)
 _PD_TABLE: list[tuple[str, dict[str, Any]]] = [
-    (r"rope|cable|string|cord", dict(youngs_modulus_pa=1e6, poisson_ratio=0.3, density_kg_m3=1100.0)),
+    (r"rope|cable|string|cord", dict(youngs_modulus_pa=1e6, poisson_ratio=0.3, density_kg_m3=1100.0, friction=0.5)),
 ]
 _MPM_TABLE: list[tuple[str, dict[str, Any]]] = [
     (r"play-?doh|dough|clay|plasticine", dict(material="plasticine", youngs_modulus_pa=2e5, poisson_ratio=0.4,
-                                         density_kg_m3=1500.0, yield_stress_pa=3e3)),
+                                         density_kg_m3=1500.0, yield_stress_pa=3e3, friction=0.5)),
     (r"bean|rice|sand|grain|sugar|salt", dict(material="sand", youngs_modulus_pa=3e5, poisson_ratio=0.3,
-                                         density_kg_m3=650.0, friction_angle_deg=30.0)),
-    (r"foam|sponge", dict(material="foam", youngs_modulus_pa=5e4, poisson_ratio=0.2, density_kg_m3=100.0)),
+                                         density_kg_m3=650.0, friction_angle_deg=30.0, friction=0.5)),
+    (r"foam|sponge", dict(material="foam", youngs_modulus_pa=5e4, poisson_ratio=0.2, density_kg_m3=100.0, friction=0.5)),
     (r"metal|wire|foil", dict(material="metal", youngs_modulus_pa=1e9, poisson_ratio=0.3,
-                                   density_kg_m3=2700.0, yield_stress_pa=1e6)),
+                                   density_kg_m3=2700.0, yield_stress_pa=1e6, friction=0.5)),
 ]
-_MPM_DEFAULT = dict(material="jelly", youngs_modulus_pa=1e5, poisson_ratio=0.35, density_kg_m3=1000.0)
+_MPM_DEFAULT = dict(material="jelly", youngs_modulus_pa=1e5, poisson_ratio=0.35, density_kg_m3=1000.0, friction=0.5)
 _PD_DEFAULT = _PD_TABLE[0][1]
 
 

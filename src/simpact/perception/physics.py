@@ -67,6 +67,7 @@ class PDAnswer(BaseModel):
     youngs_modulus_pa: F
     poisson_ratio: F
     density_kg_m3: F
+    friction: F = 0.5  # Coulomb, against the table (docs/contacts.md); asked like Q2's
 
 
 class MPMAnswer(BaseModel):
@@ -79,6 +80,7 @@ class MPMAnswer(BaseModel):
     density_kg_m3: F
     friction_angle_deg: F | None = None
     yield_stress_pa: F | None = None
+    friction: F = 0.5  # Coulomb, against the table (the pads bring their own; docs/contacts.md)
 
 
 SCHEMAS: dict[Question, type[BaseModel]] = {"Q2": RigidAnswer, "Q3": SolverAnswer, "Q4": PDAnswer, "Q5": MPMAnswer}
@@ -99,11 +101,12 @@ QUESTIONS: dict[Question, str] = {
     "Q2": "For rigid {obj}, predict its mass (kg) and friction coefficient against a wooden table.",
     "Q3": "For deformable {obj}, decide whether to use Projective Dynamics ('pd') or the Material Point Method "
     "('mpm') based on the stiffness of the object.",
-    "Q4": "For {obj} simulated with Projective Dynamics, determine Young's modulus (Pa), Poisson's ratio and mass "
-    "density (kg/m^3).",
+    "Q4": "For {obj} simulated with Projective Dynamics, determine Young's modulus (Pa), Poisson's ratio, mass "
+    "density (kg/m^3) and its friction coefficient against a wooden table.",
     "Q5": "For {obj} simulated with the Material Point Method, first determine its material type from {{jelly, "
     "metal, sand, foam, plasticine}}. Then output Young's modulus (Pa), Poisson's ratio, mass density (kg/m^3) "
-    "and, optionally, the friction angle (degrees) and yield stress (Pa).",
+    "and, optionally, the friction angle (degrees) and yield stress (Pa); and its friction coefficient against a "
+    "wooden table.",
 }
 SYSTEM_PROMPT = (
     "You estimate physical parameters of objects on a table for a physics simulator. Answer with one JSON object "
@@ -209,12 +212,12 @@ def physical_parameters(query: ObjectQuery, vlm: VLMBackend | None = None, image
     if solver == "pd":
         a = q("Q4")
         mat = Material(model="rope", youngs_modulus_pa=a.youngs_modulus_pa, poisson_ratio=a.poisson_ratio,
-                       density_kg_m3=a.density_kg_m3)
+                       density_kg_m3=a.density_kg_m3, friction=a.friction)
     else:
         a = q("Q5")
         mat = Material(model=a.material, youngs_modulus_pa=a.youngs_modulus_pa, poisson_ratio=a.poisson_ratio,
                        density_kg_m3=a.density_kg_m3, friction_angle_deg=a.friction_angle_deg,
-                       yield_stress_pa=a.yield_stress_pa)
+                       yield_stress_pa=a.yield_stress_pa, friction=a.friction)
     return ObjectPhysics(query.name, "deformable", solver=solver, material=mat, clamps=tuple(clamps),
                          sources=tuple(sources))
 

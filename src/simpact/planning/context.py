@@ -105,6 +105,41 @@ def rigid_top_z(shape: str, position, q_wxyz, size_m) -> float:
     return float(np.asarray(position, float)[2] + rigid_extent_m(shape, q_wxyz, size_m, up) / 2)
 
 
+def tool_context(tool: str) -> dict[str, Any]:
+    """The hand's footprint for a gripper pointing down (metres; along/across the jaw axis, heights from the TCP):
+    what a plan must keep clear of neighbours, not only the jaws' opening (simpact.sim.gripper_geometry)."""
+    from simpact.sim import gripper_geometry as gg
+
+    jaw = gg.JAWS[tool]
+    px, py, pz = gg.PALM_HALF_EXTENTS_M
+    fx, fy, fz = jaw.half_extents_m
+    return {"kind": tool,
+            "palm": {"length_along_jaw_axis": round(2 * py, 4), "width_across_jaw_axis": round(2 * px, 4),
+                     "bottom_above_tcp": round(-gg.PALM_Z_CENTER_M - pz, 4)},
+            "fingers": {"width_across_jaw_axis": round(2 * fx, 4), "thickness_along_jaw_axis": round(2 * fy, 4),
+                        "tip_below_tcp": round(jaw.z_center_m + fz, 4)}}
+
+
+def image_directions(T_world_cam: np.ndarray, K, at_m: np.ndarray) -> dict[str, str]:
+    """Which way the table's +x and +y point in the image ("up", "down", "left", "right" or a diagonal such as
+    "down-left"), projected at ``at_m``
+    (table frame); the rollout screenshots are rendered from the same camera."""
+    T_cam_world = np.linalg.inv(np.asarray(T_world_cam, float))
+
+    def px(p):
+        c = T_cam_world[:3, :3] @ p + T_cam_world[:3, 3]
+        return np.array([K.fx * c[0] / c[2], K.fy * c[1] / c[2]])
+
+    out = {}
+    for name, d in (("+x", (0.05, 0.0, 0.0)), ("+y", (0.0, 0.05, 0.0))):
+        du, dv = px(at_m + np.array(d)) - px(at_m)
+        h, v = ("right" if du > 0 else "left"), ("down" if dv > 0 else "up")
+        major, minor = (h, v) if abs(du) >= abs(dv) else (v, h)
+        # a diagonal (the minor part at least 40 % of the major) names both: "down-left"
+        out[name] = f"{v}-{h}" if min(abs(du), abs(dv)) >= 0.4 * max(abs(du), abs(dv)) else major
+    return out
+
+
 def scene_context(scene: SceneSpec, observation: Observation | None = None, *,
                   roles: Mapping[str, str] | None = None, free_ends: Mapping[str, int] | None = None) -> dict[str, Any]:
     """The "scene" context: gripper (from the observation's proprioception, else the scene's start; its yaw and
@@ -138,7 +173,7 @@ def scene_context(scene: SceneSpec, observation: Observation | None = None, *,
         "gripper": {"position": _r(g.pose.position), "orientation": _r(g.pose.quat_wxyz), "yaw": round(gyaw, 4),
                     "yaw_deg": round(float(np.degrees(gyaw)), 2), "jaw_axis": _r(axis),
                     "jaw_axis_yaw_deg": round(float(np.degrees(np.arctan2(axis[1], axis[0]))) % 180.0, 2),
-                    "width": round(g.width_m, 4)},
+                    "width": round(g.width_m, 4), "tool": tool_context(scene.gripper.tool)},
         "workspace": {k: _r(v) for k, v in ws.as_context().items()},
         "table_z": 0.0,
         "objects": objects,
@@ -150,7 +185,9 @@ def scene_context(scene: SceneSpec, observation: Observation | None = None, *,
         K = cam.intrinsics
         ctx["camera"] = {"T_world_cam": [_r(row) for row in cam.T],
                          "intrinsics": {"fx": round(K.fx, 4), "fy": round(K.fy, 4), "cx": round(K.cx, 4),
-                                        "cy": round(K.cy, 4), "width": K.width, "height": K.height}}
+                                        "cy": round(K.cy, 4), "width": K.width, "height": K.height},
+                         "image_directions": image_directions(cam.T, K, np.array([*(np.mean(ctx["workspace"][a])
+                                                                                      for a in "xy"), 0.0]))}
     return ctx
 
 
