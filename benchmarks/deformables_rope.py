@@ -23,6 +23,7 @@ import numpy as np
 from simpact.core import geometry as geo
 from simpact.core.scene import DOWNWARD_QUAT_WXYZ, DeformableObject, Material, SceneSpec
 from simpact.core.types import Pose, Waypoint
+from simpact.sim.measures.distances import centerline_distance_m
 from simpact.sim.measures.rope import rope_metrics
 from simpact.sim.protocol import RecordOptions
 from simpact.sim.rope import RopeConfig, RopeSimulator, grasp_region
@@ -163,22 +164,6 @@ def planner_rope_follow(scene: SceneSpec, waypoints, config: RopeConfig | None =
     return ro, steps
 
 
-def _resample(P, n: int = 50) -> np.ndarray:
-    """``n`` points evenly spaced by arc length along the polyline ``P`` (N, 3)."""
-    P = np.asarray(P, float)
-    s = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(P, axis=0), axis=1))]
-    t = np.linspace(0.0, s[-1], n)
-    return np.column_stack([np.interp(t, s, P[:, k]) for k in range(3)])
-
-
-def _centerline_distance(a, b) -> float:
-    """Mean distance of corresponding arc-length points, the polylines taken in the orientation that matches."""
-    a, b = _resample(a), _resample(b)
-    if np.linalg.norm(a[0] - b[0]) > np.linalg.norm(a[0] - b[-1]):
-        b = b[::-1]
-    return float(np.linalg.norm(a - b, axis=1).mean())
-
-
 def lab_pull_plan(free_end, other_end, start_quat_wxyz) -> list[Waypoint]:
     """Grasp the free end, lift it 3 cm, pull it 15 cm sideways and 5 cm toward the fixed end, lower, release."""
     e, o = np.asarray(free_end, float), np.asarray(other_end, float)
@@ -243,7 +228,7 @@ def lab_rope_agreement(seeds) -> dict:
                         sim.rollout(sim.initial_state(), list(wps), NO_SHOTS).final_state, rope.name)
                 world.execute(list(wps))
                 lab = world.deformable_points()["rope"]
-            row.update({f"{kind}_{k}": _centerline_distance(v, lab) for k, v in finals.items()})
+            row.update({f"{kind}_{k}": centerline_distance_m(v, lab) for k, v in finals.items()})
         rows.append(row)
 
     def agg(key, f):

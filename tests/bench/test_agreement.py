@@ -14,8 +14,6 @@ from simpact.bench.agreement import (
     Confusion,
     PlanCheck,
     axis_permutation,
-    centerline_distance_m,
-    chamfer_distance_m,
     check_run,
     confusion_of,
     figures,
@@ -31,6 +29,7 @@ from simpact.core.scene import SceneSpec
 from simpact.core.types import Pose
 from simpact.lab import make
 from simpact.planning.rundir import save_rollout_dir
+from simpact.sim.measures.distances import centerline_distance_m, chamfer_distance_m
 from simpact.sim.mujoco import MujocoSimulator
 from simpact.sim.protocol import RecordOptions
 

@@ -37,6 +37,7 @@ from simpact.core import geometry as geo
 from simpact.core.frames import TableFrame
 from simpact.core.scene import SceneSpec
 from simpact.core.types import Pose
+from simpact.sim.measures.distances import centerline_distance_m, chamfer_distance_m
 from simpact.sim.protocol import Rollout
 from simpact.worlds.protocol import Verdict
 
@@ -347,29 +348,6 @@ def _simulated_box(scene: SceneSpec, frame: TableFrame, snapshot) -> tuple[np.nd
 
 
 # --- state errors -------------------------------------------------------------------------------------------------
-def resample_polyline(P: np.ndarray, n: int = 50) -> np.ndarray:
-    """``n`` points evenly spaced by arc length along the polyline ``P`` (N, 3)."""
-    P = np.asarray(P, float)
-    s = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(P, axis=0), axis=1))]
-    t = np.linspace(0.0, s[-1], n)
-    return np.column_stack([np.interp(t, s, P[:, k]) for k in range(P.shape[1])])
-
-
-def centerline_distance_m(a: np.ndarray, b: np.ndarray, n: int = 50) -> float:
-    """Mean distance of arc-length-matched points of two polylines, ``b`` taken in the direction that matches."""
-    a, b = resample_polyline(a, n), resample_polyline(b, n)
-    d = np.linalg.norm(a - b, axis=1).mean()
-    return float(min(d, np.linalg.norm(a - b[::-1], axis=1).mean()))
-
-
-def chamfer_distance_m(a: np.ndarray, b: np.ndarray) -> float:
-    """Symmetric mean Chamfer distance: the mean nearest-neighbour distance from a to b and from b to a, halved."""
-    from scipy.spatial import cKDTree
-
-    a, b = np.asarray(a, float), np.asarray(b, float)
-    return float(0.5 * (cKDTree(b).query(a)[0].mean() + cKDTree(a).query(b)[0].mean()))
-
-
 def rigid_position_errors_m(world: Any, frame: TableFrame, rollout: Rollout, names: Mapping[str, str]
                             ) -> dict[str, float]:
     """Lab name -> distance between the rollout's final position and the world's (body origins, world frame), for

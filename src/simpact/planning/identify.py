@@ -34,11 +34,11 @@ from typing import Any
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
-from scipy.spatial import cKDTree
 
 from simpact.core import geometry as geo
 from simpact.core.scene import DeformableObject, RigidObject, SceneSpec
 from simpact.core.types import Waypoint
+from simpact.sim.measures.distances import chamfer_distance_m
 from simpact.sim.protocol import RecordOptions, Rollout, Snapshot
 
 
@@ -176,11 +176,6 @@ def _angle_diff_deg(a: float, b: float, period: float) -> float:
     return float(min(d, period - d))
 
 
-def _chamfer_m(a: np.ndarray, b: np.ndarray, max_points: int = 2000) -> float:
-    a, b = a[:: max(1, len(a) // max_points)], b[:: max(1, len(b) // max_points)]
-    return 0.5 * float(cKDTree(b).query(a)[0].mean() + cKDTree(a).query(b)[0].mean())
-
-
 def outcome_errors(scene: SceneSpec, predicted: Snapshot, observed: SceneSpec) -> dict[str, ObjectError]:
     """Per object of ``scene`` (not fixed) present in both the simulated final snapshot and the observed scene."""
     out: dict[str, ObjectError] = {}
@@ -204,7 +199,7 @@ def outcome_errors(scene: SceneSpec, predicted: Snapshot, observed: SceneSpec) -
         P = snap.particles_m if snap.particles_m is not None else snap.keypoints_m
         if P is None or len(P) == 0:
             continue
-        out[d.name] = ObjectError(d.name, "deformable", shape_m=_chamfer_m(np.asarray(P, float), obs_d.points))
+        out[d.name] = ObjectError(d.name, "deformable", shape_m=chamfer_distance_m(np.asarray(P, float), obs_d.points, max_points=2000))
     return out
 
 
