@@ -86,6 +86,30 @@ def test_a_killed_run_resumes_without_repeating_a_finished_call_or_rollout(scene
     assert not any(q.text in finished_texts and q.role == "optimize" for q in second.requests)
 
 
+def test_a_resumed_run_shows_the_vlm_the_same_screenshots_though_its_pickles_hold_none(scene, observation, tmp_path):
+    """rollout.pkl leaves the screenshots to the PNGs beside it; a run killed before its optimizer call resumes
+    with the optimizer shown exactly the pixels an uninterrupted run shows."""
+    import pickle
+
+    import numpy as np
+
+    with pytest.raises(Killed):
+        plan(observation, vlm=_backend(fail_after=3, exc=Killed()), config=CFG, scene=scene, run_dir=tmp_path)
+    pickles = list((tmp_path / "rollouts").glob("*/rollout.pkl"))
+    assert pickles
+    for p in pickles:
+        r = pickle.loads(p.read_bytes())
+        assert r.initial.screenshot is None and all(s.screenshot is None for s in r.snapshots)
+        assert list(p.parent.glob("rollout_screenshot_*.png"))
+    second, fresh = _backend(), _backend()
+    plan(observation, vlm=second, config=CFG, scene=scene, run_dir=tmp_path)
+    plan(observation, vlm=fresh, config=CFG, scene=scene)
+    resumed = next(q for q in second.requests if q.role == "optimize")
+    ref = next(q for q in fresh.requests if q.role == "optimize" and q.text == resumed.text)
+    assert len(resumed.images) == len(ref.images) > 2
+    assert all(np.array_equal(a, b) for a, b in zip(resumed.images, ref.images, strict=True))
+
+
 def test_repeated_identical_sampling_calls_stay_distinct_in_the_journal(scene, observation, tmp_path):
     """Sampling calls with the same text are keyed by occurrence: a resumed run replays each one's own reply."""
     plan(observation, vlm=_backend(), config=CFG, scene=scene, run_dir=tmp_path)

@@ -8,7 +8,8 @@ Layout::
                                   relative path: the directory is self-contained (copy it anywhere, resume)
     calls/NNNN_<role>/            request.json (system, text, image names, schema name, role, key),
                                   fig_i.png, reply.json (text, parsed, tokens, latency, model) or error.json
-    rollouts/NNNN/                write_rollout_dir output, key.txt, rollout.pkl (to resume)
+    rollouts/NNNN/                write_rollout_dir output, key.txt, rollout.pkl (to resume; without its
+                                  screenshots, which the PNGs beside it hold losslessly: 60 kB, not 2.4 MB)
     plan.json, result.json        the final plan and the run summary
 
 Resuming: a VLM call is keyed by the sha256 of its request (backend, model, system, text, schema, the images'
@@ -29,7 +30,7 @@ import pickle
 import threading
 import time
 from collections.abc import Sequence
-from dataclasses import asdict
+from dataclasses import asdict, replace
 from pathlib import Path
 from typing import Any
 
@@ -260,8 +261,7 @@ class RunDir:
         d = self._rollouts.get(key)
         if d is None:
             return None
-        with open(d / "rollout.pkl", "rb") as f:
-            return pickle.load(f)
+        return load_rollout(d)
 
     def reserve_rollout_dir(self) -> Path:
         """A fresh rollouts/NNNN path for a worker to write (write_rollout_dir, rollout.pkl, then key.txt)."""
@@ -346,7 +346,31 @@ def bring_scene_files(scene: SceneSpec, directory: str | Path) -> SceneSpec:
 
 def save_rollout_dir(d: Path, key: str, rollout: Rollout, object_names: Sequence[str], timestamp: str,
                      animation: str | None) -> None:
-    """Write one rollout directory; ``key.txt`` comes last, so a directory holding it is complete."""
+    """Write one rollout directory; ``key.txt`` comes last, so a directory holding it is complete. The pickle
+    leaves the screenshots out: the PNGs ``write_rollout_dir`` writes hold the same pixels (a CEM trial's 240
+    rollouts took 600 MB with them), and ``load_rollout`` puts them back."""
     write_rollout_dir(rollout, d, object_names, timestamp=timestamp, animation=animation)
-    _atomic_write(d / "rollout.pkl", pickle.dumps(rollout, protocol=pickle.HIGHEST_PROTOCOL))
+    _atomic_write(d / "rollout.pkl", pickle.dumps(_without_screenshots(rollout), protocol=pickle.HIGHEST_PROTOCOL))
     _atomic_write(d / "key.txt", key)
+
+
+def _without_screenshots(rollout: Rollout) -> Rollout:
+    return replace(rollout, snapshots=tuple(replace(s, screenshot=None) for s in rollout.snapshots),
+                   initial=replace(rollout.initial, screenshot=None))
+
+
+def load_rollout(d: str | os.PathLike) -> Rollout:
+    """The rollout saved in directory ``d``, its screenshots read back from the PNGs beside it (lossless: a
+    resumed run shows the VLM the very same pixels). A pickle written with its screenshots loads as it is."""
+    d = Path(d)
+    with open(d / "rollout.pkl", "rb") as f:
+        rollout: Rollout = pickle.load(f)
+
+    def shot(snapshot, name: str):
+        if snapshot.screenshot is not None or not (d / name).is_file():
+            return snapshot
+        with Image.open(d / name) as im:
+            return replace(snapshot, screenshot=np.asarray(im.convert("RGB")))
+
+    return replace(rollout, snapshots=tuple(shot(s, SCREENSHOT_NAME.format(i=i)) for i, s in enumerate(rollout.snapshots)),
+                   initial=shot(rollout.initial, "rollout_screenshot_initial.png"))
