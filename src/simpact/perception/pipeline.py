@@ -27,6 +27,7 @@ from simpact.core.types import GRIPPER_MAX_WIDTH_M, Pose
 from simpact.errors import PerceptionError, VLMError
 from simpact.perception.frame import check_frame, estimate_table_frame
 from simpact.perception.objects import ObjectQuery, ObjectsAnswer
+from simpact.perception.occlusion import hidden_run
 from simpact.perception.particles import fill_to_table, rope_centreline
 from simpact.perception.physics import Clamp, fallback_answer, physical_parameters_many
 from simpact.perception.reconstruct import PrimitiveReconstructor, Reconstructor, RigidFit
@@ -99,6 +100,9 @@ class PerceivedScene:
     rgb: np.ndarray | None = None
     frame: TableFrame = field(default_factory=TableFrame.identity)  # the scene's frame in the observation's world
     observation: Observation | None = None  # the observation as perceived, in the scene's (table) frame
+    # rope name -> metres of table hidden from the camera beyond its free end (``occlusion.hidden_run``): the end
+    # seen is then not the rope's end, and no length for the hidden part is guessed
+    rope_hidden_end_m: dict[str, float] = field(default_factory=dict)
 
     def summary(self) -> dict:
         return {
@@ -108,6 +112,7 @@ class PerceivedScene:
             "table_normal": [round(v, 5) for v in self.table_normal],
             "table_offset_m": round(self.table_offset_m, 5),
             "rope_free_end_m": {k: [round(x, 4) for x in v] for k, v in self.rope_free_end.items()},
+            "rope_hidden_end_m": dict(self.rope_hidden_end_m),
             "warnings": list(self.warnings),
             "frame": self.frame.to_json(),
         }
@@ -371,7 +376,7 @@ def perceive(observation: Observation, vlm: VLMBackend | None = None, config: Pe
     rec = reconstructor or PrimitiveReconstructor(icp=cfg.icp)
     cam_pos = observation.camera.T[:3, 3]
     rigid, deform, diags, clamps = [], [], [], []
-    masks, meshes, parts, fits, free_ends = {}, {}, {}, {}, {}
+    masks, meshes, parts, fits, free_ends, hidden_ends = {}, {}, {}, {}, {}, {}
     t_rec = t_part = t_phys = 0.0
     items.sort(key=lambda it: it[0].kind != "rigid")  # rigid first: a rope's holder shapes its fixed end
     median_px = cfg.depth_median_px if plane.residual_m >= cfg.depth_median_min_noise_m else 0
@@ -447,6 +452,14 @@ def perceive(observation: Observation, vlm: VLMBackend | None = None, config: Pe
                 # whatever holds the rope (its weight pins it in the solver, not a name or a flag)
                 X = _extend_under_holder(X, cfg.rope_spacing_m, rigid)
                 free_ends[name] = tuple(float(v) for v in X[0])
+                run = hidden_run(X[0], X[0] - X[min(3, len(X) - 1)], observation)
+                if run.hidden:
+                    hidden_ends[name] = round(run.length_m, 3)
+                    note += f"; the free end runs out of sight ({run.length_m * 100:.0f} cm of table hidden beyond it)"
+                    warnings.append(
+                        f"the free end of '{q.name}' runs out of sight behind something nearer the camera (the "
+                        f"gripper?): {run.length_m * 100:.0f} cm of table beyond it is hidden, so the rope may be "
+                        "longer than seen and its end elsewhere; observe with the arm clear of the camera's view")
             else:
                 X = fill_to_table(pts, cfg.mpm_spacing_m, float(np.median(plane.z_at(pts[:, :2])))) + shift
                 radius, note = cfg.mpm_spacing_m / 2, f"height-map fill, spacing {cfg.mpm_spacing_m} m"
@@ -475,7 +488,7 @@ def perceive(observation: Observation, vlm: VLMBackend | None = None, config: Pe
         warnings.append(f"Q1 source: {q1_source}")
     return PerceivedScene(scene, tuple(diags), tuple(clamps), timings, tuple(float(v) for v in plane.normal), dz,
                           tuple(warnings), queries, masks, meshes, parts, fits, free_ends, observation.rgb, frame,
-                          observation)
+                          observation, hidden_ends)
 
 
 def mesh_cache_root() -> Path:

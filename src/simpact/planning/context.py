@@ -45,7 +45,8 @@ def _centerline(points_m: np.ndarray) -> list[list[float]]:
     return [_r(P[i]) for i in idx]
 
 
-def _deformable_context(d: DeformableObject, free_end: int | None) -> dict[str, Any]:
+def _deformable_context(d: DeformableObject, free_end: int | None, hidden_end_m: float | None = None
+                        ) -> dict[str, Any]:
     P = d.points
     out: dict[str, Any] = {
         "kind": "deformable", "solver": d.solver, "material": d.material.model, "position": _r(P.mean(axis=0)),
@@ -57,6 +58,13 @@ def _deformable_context(d: DeformableObject, free_end: int | None) -> dict[str, 
         out["ends"] = [_r(P[0]), _r(P[-1])]
         if free_end is not None:
             out["free_end"] = int(free_end)
+            if hidden_end_m:  # only then: a fully seen rope's context stays as it was
+                out["free_end_out_of_sight"] = {
+                    "hidden_table_beyond_m": round(float(hidden_end_m), 3),
+                    "note": "the rope runs on out of the camera's sight at this end (behind something nearer the "
+                            "camera, such as the gripper): it may be longer than its points show, its real end "
+                            "somewhere in the hidden stretch",
+                }
     return out
 
 
@@ -141,11 +149,13 @@ def image_directions(T_world_cam: np.ndarray, K, at_m: np.ndarray) -> dict[str, 
 
 
 def scene_context(scene: SceneSpec, observation: Observation | None = None, *,
-                  roles: Mapping[str, str] | None = None, free_ends: Mapping[str, int] | None = None) -> dict[str, Any]:
+                  roles: Mapping[str, str] | None = None, free_ends: Mapping[str, int] | None = None,
+                  hidden_ends: Mapping[str, float] | None = None) -> dict[str, Any]:
     """The "scene" context: gripper (from the observation's proprioception, else the scene's start; its yaw and
     jaw axis as well as its quaternion), workspace, table height, every object (with ``top_z`` and
     ``extent_along_jaw_axis``) and the camera (``T_world_cam``, OpenCV axes; an addition to the binding format);
-    ``roles`` maps object names to target/support/obstacle/reference. An open container also gets ``container``
+    ``roles`` maps object names to target/support/obstacle/reference; ``hidden_ends`` a rope to the table hidden
+    beyond its free end (``PerceivedScene.rope_hidden_end_m``). An open container also gets ``container``
     (its opening, walls, floor, ramp and wings; an addition to the binding format)."""
     g = observation.gripper if observation is not None else GripperState(pose=scene.gripper.start,
                                                                          width_m=scene.gripper.start_width_m)
@@ -162,7 +172,7 @@ def scene_context(scene: SceneSpec, observation: Observation | None = None, *,
         if o.container is not None:
             objects[o.name]["container"] = _container_context(o.container, o.pose)
     for d in scene.deformables:
-        objects[d.name] = _deformable_context(d, (free_ends or {}).get(d.name))
+        objects[d.name] = _deformable_context(d, (free_ends or {}).get(d.name), (hidden_ends or {}).get(d.name))
         P = d.points
         objects[d.name]["top_z"] = round(float(P[:, 2].max()), 4)
         proj = P @ axis
@@ -202,6 +212,15 @@ def perceived_roles(perceived: Any) -> dict[str, str]:
 def perceived_free_ends(perceived: Any) -> dict[str, int]:
     """Perception orders rope particles so that particle 0 is the free end it identified."""
     return {name: 0 for name in getattr(perceived, "rope_free_end", {})}
+
+
+def perceived_labels(perceived: Any) -> dict[str, Any]:
+    """What perception tells the context beyond the scene: roles, rope free ends and, only where there is one, a
+    free end that runs out of sight (saved as ``scene/labels.json``: a resumed run rebuilds the same context)."""
+    labels: dict[str, Any] = {"roles": perceived_roles(perceived), "free_ends": perceived_free_ends(perceived)}
+    if hidden := dict(getattr(perceived, "rope_hidden_end_m", {}) or {}):
+        labels["hidden_ends"] = hidden
+    return labels
 
 
 class Figures:

@@ -19,7 +19,7 @@ from simpact.core.scene import SceneSpec
 from simpact.errors import BudgetExceeded, SimpactError
 from simpact.perception.frame import check_frame, estimate_table_frame
 from simpact.planning.config import PlannerConfig
-from simpact.planning.context import perceived_free_ends, perceived_roles, proposal_json
+from simpact.planning.context import perceived_labels, proposal_json
 from simpact.planning.journal import Budget, JournaledBackend
 from simpact.planning.memory import PerceptionMemory
 from simpact.planning.results import PlanResult
@@ -67,7 +67,7 @@ def plan(observation: Observation, vlm: VLMBackend | None = None, config: Planne
     t0 = time.perf_counter()
     labels: dict[str, Any] | None = None  # object roles and rope free ends from perception, for the context
     if perceived is not None:
-        labels = {"roles": perceived_roles(perceived), "free_ends": perceived_free_ends(perceived)}
+        labels = perceived_labels(perceived)
     if run is not None:
         run.save_observation(observation)  # as given, in the world frame
         if frame is None and (saved := run.read_json("frame.json")) is not None:
@@ -93,7 +93,7 @@ def plan(observation: Observation, vlm: VLMBackend | None = None, config: Planne
         if run is not None and len(memory):
             memory.save(run.root / "scene" / "answers.json")
         scene = perceived.scene
-        labels = {"roles": perceived_roles(perceived), "free_ends": perceived_free_ends(perceived)}
+        labels = perceived_labels(perceived)
         if run is not None:
             run.save_scene(scene, extra=perceived.summary())
     elif run is not None and not (run.root / "scene" / "scene.json").exists():

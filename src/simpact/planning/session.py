@@ -48,7 +48,8 @@ class Session:
         self.instruction = observation.instruction
         labels = labels or {}
         self.context = scene_context(scene, observation, roles=labels.get("roles") or None,
-                                     free_ends=labels.get("free_ends") or None)
+                                     free_ends=labels.get("free_ends") or None,
+                                     hidden_ends=labels.get("hidden_ends") or None)
         self.start = observation.gripper
         self.workspace = observation.workspace
         self.rng = np.random.default_rng(config.seed)
