@@ -753,13 +753,29 @@ def is_rope_name(name: str) -> bool:
     return any(w in name.lower() for w in ROPE_WORDS)
 
 
+def _bent_elongation(c: Cluster, cell_m: float = 0.005) -> float:
+    """Length over width of a thin thing lying bent (a rope laid in a U or a loop, whose footprint rectangle is
+    square): the area it covers (5 mm cells) over its width squared, the width being its height above the support
+    (a rope's diameter). Only for a footprint it fills sparsely (under half of its rectangle): a flat mat covers
+    its own, and is no rope however thin."""
+    xy = np.asarray(c.points_world, float)[:, :2]
+    if len(xy) < 3:
+        return 0.0
+    area = len(np.unique(np.floor(xy / cell_m).astype(np.int64), axis=0)) * cell_m**2
+    a, b = c.rect_size_m
+    if area > 0.5 * a * b:
+        return 0.0
+    w = max(c.height_above_support_m, cell_m)
+    return float(area / w**2)
+
+
 def _shape_cost(q: ObjectQuery, c: Cluster) -> float:
     """0 for a cluster that looks like the query's class, up to about 1 for one that does not."""
     name = q.name.lower()
     if q.kind == "deformable":
         grounded = float(np.clip((c.base_m - 0.01) / 0.02, 0.0, 1.0))  # lies on the table, not hangs above it
-        if is_rope_name(name):
-            return float(np.clip(1.0 - (c.elongation - 2.0) / 6.0, 0.0, 1.0)) + grounded  # long and thin
+        if is_rope_name(name):  # long and thin, straight or bent
+            return float(np.clip(1.0 - (max(c.elongation, _bent_elongation(c)) - 2.0) / 6.0, 0.0, 1.0)) + grounded
         # Blobs and piles (dough, beans): not long, resting on the table, and low and flat (lower than wide),
         # unlike the upright primitives around them. A heuristic of the offline path, which matters most when
         # the name has no colour word ("the Play-Doh"); a VLM or foundation segmenter would name the object.
