@@ -60,7 +60,7 @@ def test_a_box_perceived_four_times_too_slippery_is_fitted_to_the_world_within_a
     fitted = ident.fitted["red_box"]["friction"]
     assert 0.35 <= fitted <= 1.4
     assert ident.score_after is not None and ident.score_after < 0.5 * ident.score_before
-    assert 1 <= len(ident.tried) <= IdentifyConfig().max_rollouts
+    assert 1 <= len(ident.tried) <= IdentifyConfig().max_rollouts + IdentifyConfig().continue_rollouts
 
 
 def test_nothing_is_tried_when_the_prediction_and_the_observation_agree():
@@ -232,3 +232,38 @@ def test_a_rope_lying_two_centimetres_from_its_prediction_disagrees_by_its_shape
     assert errors["rope"].shape_m == pytest.approx(0.02, abs=1e-3) and errors["rope"].over(IdentifyConfig())
     tried = {(c.parameter, c.factor) for c in candidates(scene, ["rope"], IdentifyConfig())}
     assert {("material.friction", 0.5), ("material.youngs_modulus_pa", 2.0)} <= tried and len(tried) == 8
+
+
+def test_the_second_round_follows_the_best_direction_geometrically_and_stops_at_the_range_end():
+    """A stiffness guessed ten times too high needs more than the first round's quarter: the continuation goes
+    on by the factor squared, cubed, ...; a friction already at its range's end has nowhere further to go."""
+    from simpact.planning.identify import Candidate, continuation
+
+    cfg = IdentifyConfig()
+    stiff = Candidate("rope", "material.youngs_modulus_pa", 0.25, 1e6, 2.5e5)
+    more = continuation(stiff, cfg, set())
+    assert [c.factor for c in more] == [0.25**2, 0.25**3, 0.25**4][: cfg.continue_rollouts]
+    assert [c.value for c in more] == pytest.approx([1e6 * c.factor for c in more])
+    at_end = Candidate("red_box", "friction", 4.0, 0.5, 2.0)  # clamped to the range's 2.0
+    assert continuation(at_end, cfg, set()) == []
+
+
+def test_an_error_no_candidate_changes_is_left_out_and_does_not_hide_the_fit():
+    """A second box far from the push, which re-perception put 40 cm away under the same name: no friction or mass
+    moves it in the prediction, so its 27-tolerance error is left out, and the pushed box's friction is still fitted
+    (with it in the score, the best candidate would cut the score by about 20 %, under the 25 % asked)."""
+    def scene(friction: float, other_at=(0.45, 0.3, 0.025)) -> SceneSpec:
+        s = _box_scene(friction)
+        other = s.objects[0].model_copy(update={"name": "blue_box", "pose": Pose(position=other_at)})
+        return s.model_copy(update={"objects": (*s.objects, other)})
+
+    perceived = scene(0.2)
+    _, predicted = _rollout(perceived)
+    _, world = _rollout(scene(0.7))
+    seen = _observed(perceived, world.final)
+    seen = seen.model_copy(update={"objects": (seen.objects[0], seen.objects[1].model_copy(
+        update={"pose": Pose(position=(0.45, -0.1, 0.025))}))})
+    ident = identify(perceived, PUSH, predicted, seen, workers=NO_PARALLEL)
+    assert ident.errors_before["blue_box"].position_m == pytest.approx(0.4, abs=1e-3)
+    assert 0.35 <= ident.fitted.get("red_box", {}).get("friction", 0.2) <= 1.4
+    assert ident.ignored == ("blue_box",) and "blue_box" in ident.to_json()["ignored"]

@@ -6,6 +6,11 @@ waypoints (the chosen plan's rollout in the attempt's scene). Where they disagre
 ``IdentifyConfig``, at most ``max_rollouts`` rollouts of those waypoints on that scene, each with one parameter of
 one involved object scaled by a factor, run in parallel; the candidate whose final state matches the observation
 best is kept if it improves the match score by at least ``min_improvement`` (a fraction of the score before).
+A perceived parameter can be wrong by an order of magnitude (a rope's E from a stiffness guess), so a second round
+of at most ``continue_rollouts`` follows the best first-round candidate that improved the match in its own
+direction, by its factor squared, cubed, ... (a geometric line search). Of the candidates that cut the score by
+``min_improvement`` and score within one tolerance of the best (a score of 1: what counts as agreement), the one
+that changes its parameter least is the fit.
 
 Parameters varied (clamped into ``simpact.perception.physics.RANGES``):
     rigid object       friction, mass_kg
@@ -20,7 +25,9 @@ Errors, all in the planning (table) frame, objects matched by their scene names 
     deformable  shape_m: symmetric mean nearest-neighbour (Chamfer) distance between the particle sets (metres)
 
 The score of a final state is the sum over the compared objects of each error over its tolerance; a rollout that
-diverged scores infinity. Which objects are involved (their parameters varied): the non-fixed ones whose error is
+diverged scores infinity. An object whose error no candidate changes (one the rope solver keeps static, or one
+that re-perception named the same but found elsewhere) is left out of the scores: it is evidence for no
+parameter, and its error would make any real improvement of the others look small. Which objects are involved (their parameters varied): the non-fixed ones whose error is
 over a tolerance or that moved more than ``moved_m`` in the prediction or the observation, largest error first.
 """
 
@@ -54,6 +61,7 @@ class IdentifyConfig(BaseModel):
     factors: tuple[float, ...] = Field((0.5, 2.0, 0.25, 4.0), min_length=1,
                                        description="scale factors tried on each parameter, in this order")
     min_improvement: float = Field(0.25, gt=0, lt=1, description="the best candidate must cut the score by this fraction")
+    continue_rollouts: int = Field(3, ge=0, le=16, description="second-round rollouts along the best direction")
 
     @model_validator(mode="after")
     def _check(self) -> IdentifyConfig:
@@ -116,6 +124,7 @@ class Identification:
     seconds: float = 0.0
     reason: str = ""
     config: IdentifyConfig = field(default_factory=IdentifyConfig)
+    ignored: tuple[str, ...] = ()  # objects whose error no candidate changed: left out of the scores
 
     @property
     def fitted(self) -> dict[str, dict[str, float]]:
@@ -128,10 +137,11 @@ class Identification:
         return {
             "thresholds": {"position_tol_m": cfg.position_tol_m, "yaw_tol_deg": cfg.yaw_tol_deg,
                            "shape_tol_m": cfg.shape_tol_m, "min_improvement": cfg.min_improvement,
-                           "max_rollouts": cfg.max_rollouts},
+                           "max_rollouts": cfg.max_rollouts, "continue_rollouts": cfg.continue_rollouts},
             "disagrees": self.disagrees,
             "errors_before": {k: e.to_json() for k, e in self.errors_before.items()},
             "score_before": _round(self.score_before),
+            "ignored": list(self.ignored),
             "candidates": [{"object": c.object_name, "parameter": c.parameter, "factor": c.factor,
                             "from": _round(c.before), "to": _round(c.value), "score": _round(s),
                             "errors": {k: e.to_json() for k, e in errs.items()}, "failure": failure}
@@ -264,6 +274,24 @@ def candidates(scene: SceneSpec, involved: Sequence[str], cfg: IdentifyConfig) -
     return out[: cfg.max_rollouts]
 
 
+def continuation(first: Candidate, cfg: IdentifyConfig, tried: set[tuple[str, str, float]]) -> list[Candidate]:
+    """The second round: ``first``'s parameter scaled by its factor squared, cubed, ... (clamped; a value tried or
+    clamped back onto one already is skipped), at most ``continue_rollouts``."""
+    out: list[Candidate] = []
+    previous = first.value
+    for k in range(2, 2 + cfg.continue_rollouts):
+        f = first.factor ** k
+        v = _clamp(first.parameter, first.before * f)
+        if math.isclose(v, previous, rel_tol=1e-9):
+            break  # at the end of the parameter's range
+        previous = v
+        key = (first.object_name, first.parameter, round(v, 9))
+        if key not in tried:
+            tried.add(key)
+            out.append(Candidate(first.object_name, first.parameter, f, first.before, v))
+    return out
+
+
 def apply_parameters(scene: SceneSpec, values: dict[str, dict[str, float]]) -> SceneSpec:
     """``scene`` with the given parameters set (object name -> {parameter: value}); unknown names are ignored."""
     if not values:
@@ -307,16 +335,48 @@ def identify(scene: SceneSpec, waypoints: Sequence[Waypoint], predicted: Rollout
     if not cands:
         return Identification(errors, before, True, seconds=time.perf_counter() - t0,
                               reason="no parameter to vary", config=cfg)
-    scenes = [apply_parameters(scene, {c.object_name: {c.parameter: c.value}}) for c in cands]
-    rollouts = run_scenes(scenes, waypoints, RecordOptions(screenshots=False), workers=workers,
-                          start_method=start_method)  # type: ignore[arg-type]
-    tried = []
-    for c, r in zip(cands, rollouts, strict=True):
-        errs = outcome_errors(scene, r.final, observed)
-        score = total_score(errs, cfg) if r.ok else math.inf
-        tried.append((c, score, errs, r.failure))
-    best = min(tried, key=lambda t: t[1])
-    if best[1] <= (1.0 - cfg.min_improvement) * before:
+
+    def simulate(batch: list[Candidate]) -> list[tuple[Candidate, float, dict[str, ObjectError], str | None]]:
+        scenes = [apply_parameters(scene, {c.object_name: {c.parameter: c.value}}) for c in batch]
+        rollouts = run_scenes(scenes, waypoints, RecordOptions(screenshots=False), workers=workers,
+                              start_method=start_method)  # type: ignore[arg-type]
+        out = []
+        for c, r in zip(batch, rollouts, strict=True):
+            errs = outcome_errors(scene, r.final, observed)
+            out.append((c, total_score(errs, cfg) if r.ok else math.inf, errs, r.failure))
+        return out
+
+    def explained(tried):
+        """(scores over the objects some candidate changes, those objects' score before, the others' names). An
+        error no candidate moves (an object the solver keeps static, or one re-perception put elsewhere under the
+        same name) is evidence for no parameter, and would only hide a real improvement of the others."""
+        finite = [errs for _, sc, errs, _ in tried if math.isfinite(sc)]
+        constant = tuple(sorted(n for n, e in errors.items()
+                                if all(abs(errs[n].score(cfg) - e.score(cfg)) < 1e-6 for errs in finite if n in errs)))
+        rescored = [(c, sum(x.score(cfg) for n, x in errs.items() if n not in constant) if math.isfinite(sc) else sc,
+                     errs, f) for c, sc, errs, f in tried]
+        return rescored, sum(e.score(cfg) for n, e in errors.items() if n not in constant), constant
+
+    raw = simulate(cands)
+    tried, before_explained, ignored = explained(raw)
+    first = min(tried, key=lambda t: t[1])
+    if first[1] < before_explained and (more := continuation(
+            first[0], cfg, {(c.object_name, c.parameter, round(c.value, 9)) for c in cands})):
+        raw += simulate(more)  # the second round's rollouts run in parallel, as the first's
+        tried, before_explained, ignored = explained(raw)
+    before = before_explained
+    if before <= 0:
+        return Identification(errors, before, True, tuple(tried), seconds=time.perf_counter() - t0,
+                              reason="no candidate changes the compared outcome: the parameters are kept",
+                              config=cfg, ignored=ignored)
+    # Of the candidates that cut the score enough and lie within one tolerance (a score of 1) of the best, the
+    # smallest change: where the outcome hardly depends on a parameter any more (a pushed box stops where the
+    # pusher leaves it for any friction above about 0.7, give or take a centimetre) the evidence does not ask for
+    # the far end of the range.
+    top = min(t[1] for t in tried)
+    good = [t for t in tried if t[1] <= min(top + 1.0, (1.0 - cfg.min_improvement) * before)]
+    best = min(good, key=lambda t: (abs(math.log(t[0].factor)), t[1])) if good else min(tried, key=lambda t: t[1])
+    if good:
         chosen, after = best[0], best[1]
         reason = (f"{chosen.object_name} {chosen.parameter} {chosen.before:.4g} -> {chosen.value:.4g} cuts the "
                   f"score {before:.2f} -> {after:.2f}")
@@ -324,4 +384,7 @@ def identify(scene: SceneSpec, waypoints: Sequence[Waypoint], predicted: Rollout
         chosen, after = None, None
         reason = (f"no candidate cuts the score by {cfg.min_improvement:.0%} (best {best[1]:.2f} against "
                   f"{before:.2f}): the parameters are kept")
-    return Identification(errors, before, True, tuple(tried), chosen, after, time.perf_counter() - t0, reason, cfg)
+    if ignored:
+        reason += f" (left out of the score, as no candidate changes them: {', '.join(ignored)})"
+    return Identification(errors, before, True, tuple(tried), chosen, after, time.perf_counter() - t0, reason, cfg,
+                          ignored)
