@@ -119,3 +119,16 @@ def test_recompute_rebuilds_the_same_records_and_tables_from_the_run_directories
     assert open(out["report"]["tables"]).read() == first
     lines = [json.loads(x) for x in open(out["results"]).read().splitlines()]
     assert sorted(r["trial"] for r in lines) == sorted(r["trial"] for r in records) and len(lines) == 17
+
+
+def test_the_plots_draw_ten_of_ten_and_none_of_ten(tmp_path):
+    """Ten successes of ten and none of ten, as the rigid acceptance bench had: its report died on a negative error
+    bar (a Wilson bound of 0.9999999999999999)."""
+    from simpact.bench.report import plots
+
+    for seed in range(100, 110):
+        write_trial(tmp_path, "bowl_stacking", "simpact", seed, [{"sim": True, "world": True}])
+        write_trial(tmp_path, "bowl_stacking", "cem", seed, [{"sim": True, "world": False}])
+    records = [record_from_run_dir(p.parent, tmp_path) for p in sorted(tmp_path.rglob("outcome.json"))]
+    assert len(records) == 20
+    assert plots(records)["success"]

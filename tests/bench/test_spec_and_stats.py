@@ -69,3 +69,10 @@ def test_the_wilson_interval_matches_the_closed_form_at_95_percent(s, n, lo, hi)
 def test_mean_and_sample_spread():
     assert mean_sd([1.0, 2.0, 3.0]) == (2.0, 1.0)
     assert mean_sd([4.0]) == (4.0, 0.0)
+
+
+@pytest.mark.parametrize("n", range(1, 60))
+def test_the_wilson_interval_is_exactly_zero_at_no_successes_and_exactly_one_at_all(n):
+    """10/10 gave an upper bound of 0.9999999999999999, and the report's error bar below 1.0 a negative length,
+    which matplotlib refuses: the rigid acceptance bench died writing its report after its last trial."""
+    assert wilson_interval(0, n)[0] == 0.0 and wilson_interval(n, n)[1] == 1.0
