@@ -9,7 +9,7 @@ Layout::
     calls/NNNN_<role>/            request.json (system, text, image names, schema name, role, key),
                                   fig_i.png, reply.json (text, parsed, tokens, latency, model) or error.json
     rollouts/NNNN/                write_rollout_dir output, key.txt, rollout.pkl (to resume; without its
-                                  screenshots, which the PNGs beside it hold losslessly: 60 kB, not 2.4 MB)
+                                  screenshots, which the PNGs beside it hold losslessly: 4 kB, not 2.4 MB)
     plan.json, result.json        the final plan and the run summary
 
 Resuming: a VLM call is keyed by the sha256 of its request (backend, model, system, text, schema, the images'
