@@ -351,8 +351,9 @@ def identify(scene: SceneSpec, waypoints: Sequence[Waypoint], predicted: Rollout
         error no candidate moves (an object the solver keeps static, or one re-perception put elsewhere under the
         same name) is evidence for no parameter, and would only hide a real improvement of the others."""
         finite = [errs for _, sc, errs, _ in tried if math.isfinite(sc)]
-        constant = tuple(sorted(n for n, e in errors.items()
-                                if all(abs(errs[n].score(cfg) - e.score(cfg)) < 1e-6 for errs in finite if n in errs)))
+        constant = tuple(sorted(n for n, e in errors.items()  # (nothing is, when every candidate diverged)
+                                if finite and all(abs(errs[n].score(cfg) - e.score(cfg)) < 1e-6
+                                                  for errs in finite if n in errs)))
         rescored = [(c, sum(x.score(cfg) for n, x in errs.items() if n not in constant) if math.isfinite(sc) else sc,
                      errs, f) for c, sc, errs, f in tried]
         return rescored, sum(e.score(cfg) for n, e in errors.items() if n not in constant), constant
