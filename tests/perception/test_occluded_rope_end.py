@@ -76,3 +76,21 @@ def test_a_hidden_run_starts_only_right_at_the_end_and_measures_the_covered_tabl
         x0, x1 = (87 - K.cx) / K.fx, (110 - K.cx) / K.fx
         assert run.length_m == pytest.approx(x1 - x0, abs=0.01)
         assert run.starts_after_m == pytest.approx(x0 - 0.05, abs=0.006)
+
+
+def test_with_the_hand_out_of_view_a_crumb_of_the_rope_does_not_decide_which_end_is_free():
+    """Development seed 30 with the hand raised clear of the view: a 5-point crumb (a shaded bit of the rope) near
+    the free end made it look as close to "another object" as the held end is to its clamp, and the clamped end was
+    taken for the free one. A crumb under a segment's 20 pixels is no object."""
+    from simpact.lab.world import mujoco
+
+    with make("shape_rope", 30) as world:
+        world.data.mocap_pos[world.index.mocap] = (0.2, 0.0, 0.5)
+        mujoco.mj_step(world.model, world.data, int(1.0 / world.model.opt.timestep))
+        obs = world.observe()
+        rope = world.deformable_points()["rope"]
+        clamp = np.asarray(world.object_pose("clamp").position)[:2]
+    free = max((rope[0], rope[-1]), key=lambda e: float(np.linalg.norm(e[:2] - clamp)))
+    p = perceive(obs)
+    perceived_free = np.asarray(p.rope_free_end[p.scene.deformables[0].name])
+    assert np.linalg.norm(perceived_free[:2] - free[:2]) < 0.05

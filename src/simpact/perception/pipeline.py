@@ -41,6 +41,8 @@ from simpact.perception.segment import (
 )
 from simpact.vlm.protocol import VLMBackend, VLMRequest
 
+MIN_SEGMENT_PX = 20  # fewer pixels are no object: neither a segment for a query nor a neighbour of a rope's end
+
 
 class PerceptionConfig(BaseModel):
     model_config = ConfigDict(frozen=True, extra="forbid")
@@ -359,7 +361,7 @@ def perceive(observation: Observation, vlm: VLMBackend | None = None, config: Pe
     P_all = observation.points_world().reshape(-1, 3)
     items: list[tuple[ObjectQuery, object, str]] = []  # (query, segment, scene name)
     for q in queries:
-        found = [sg for sg in segs if sg.name == q.name and sg.mask.sum() >= 20]
+        found = [sg for sg in segs if sg.name == q.name and sg.mask.sum() >= MIN_SEGMENT_PX]
         if not found:
             msg = f"no segment found for '{q.name}'"
             if q.role == "manipulated":
@@ -442,8 +444,11 @@ def perceive(observation: Observation, vlm: VLMBackend | None = None, config: Pe
             t = time.perf_counter()
             rgb = tuple(float(v) for v in np.median(observation.rgb[seg.mask], axis=0) / 255.0)
             if phys.solver == "pd":
-                others = np.vstack([c.points_world for c in ts.clusters
-                                    if not np.isin(c.pixel_index, np.flatnonzero(seg.mask.ravel())).any()]
+                # Other objects, for the free-end rule: a crumb of a few points (a shaded bit of the rope itself,
+                # under the 20 pixels any segment needs) is none: with the hand out of view (shape_rope seed 30)
+                # one near the free end outweighed the clamp at the held end.
+                others = np.vstack([c.points_world for c in ts.clusters if len(c.pixel_index) >= MIN_SEGMENT_PX
+                                    and not np.isin(c.pixel_index, np.flatnonzero(seg.mask.ravel())).any()]
                                    or [np.zeros((0, 3))])
                 cl = rope_centreline(pts, cfg.rope_spacing_m, float(np.median(plane.z_at(pts[:, :2]))), others,
                                      np.array(observation.gripper.pose.position))
