@@ -177,7 +177,7 @@ def lab_pull_plan(free_end, other_end, start_quat_wxyz) -> list[Waypoint]:
             _wp(to, 0.1, 0.4, yaw), _wp(to + [0, 0, 0.1], 0.1, 0.6, yaw)]
 
 
-def lab_rope_agreement(seeds) -> dict:
+def lab_rope_agreement(seeds, park_hand: bool = False) -> dict:
     """The planner rope against the lab's own flex rope (elastic, clamped, randomized) on lab worlds.
 
     Per seed: perceive the lab observation (the planner's scene: rope particles, clamp, free end), then two
@@ -185,7 +185,9 @@ def lab_rope_agreement(seeds) -> dict:
     ``pull`` (grasp the free end, pull it 15 cm sideways, release) and ``u`` (the offline backend's default U:
     carry the free end round beside the fixed end). The planner rope gets the lab rope's true stiffness,
     friction, density and radius (the solvers' agreement alone); the U also with the material perception
-    gives the planner (the offline physics table).
+    gives the planner (the offline physics table). ``park_hand``: the observation is taken with the hand raised
+    clear of the camera's view (``TaskWorld.park_hand``), so that the rope is seen whole; the plans then start
+    from there.
     """
     from simpact.actions.action2pose import action_to_waypoints
     from simpact.actions.parse import parse_sequence
@@ -202,6 +204,8 @@ def lab_rope_agreement(seeds) -> dict:
         row = {}
         for kind in ("pull", "u"):
             with make("shape_rope", seed=seed) as world:
+                if park_hand:
+                    world.park_hand()
                 obs = world.observe()
                 per = perceive_scene(obs, get("offline"))
                 rope = per.scene.deformables[0]
@@ -234,14 +238,15 @@ def lab_rope_agreement(seeds) -> dict:
     def agg(key, f):
         return float(f([r[key] for r in rows]))
 
-    return {
+    tag = "_hand_parked" if park_hand else ""
+    return {f"rope_vs_lab_flex{tag}" + k.removeprefix("rope_vs_lab_flex"): v for k, v in {
         "rope_vs_lab_flex_seeds": f"{min(seeds)}-{max(seeds)}",
         "rope_vs_lab_flex_pull_mean_m": agg("pull_true", np.mean),
         "rope_vs_lab_flex_pull_max_m": agg("pull_true", np.max),
         "rope_vs_lab_flex_u_mean_m": agg("u_true", np.mean),
         "rope_vs_lab_flex_u_max_m": agg("u_true", np.max),
         "rope_vs_lab_flex_u_perceived_material_mean_m": agg("u_perceived", np.mean),
-    }
+    }.items()}
 
 
 def run_rope_benchmarks(lab_seeds=range(100, 105)) -> dict:
@@ -295,6 +300,9 @@ def run_rope_benchmarks(lab_seeds=range(100, 105)) -> dict:
     # 4. against the lab's own (elastic) flex rope on lab worlds: the acceptance figure is this one, with the
     # lab rope's material, since the question is whether the two solvers agree on the same rope.
     out.update(lab_rope_agreement(list(lab_seeds)))
+    # The same with the planning image taken with the hand out of view: at the task's start pose the hovering
+    # hand hides the rope's free end on two seeds in five (100 and 103), and no image says how long it is.
+    out.update(lab_rope_agreement(list(lab_seeds), park_hand=True))
     out["rope_vs_inelastic_flex_centerline_mean_m"] = out.pop("rope_vs_flex_centerline_mean_m")
     out["rope_vs_inelastic_flex_centerline_max_m"] = out.pop("rope_vs_flex_centerline_max_m")
     out["rope_vs_flex_centerline_mean_m"] = out["rope_vs_lab_flex_pull_mean_m"]  # the acceptance figure

@@ -82,11 +82,9 @@ def test_with_the_hand_out_of_view_a_crumb_of_the_rope_does_not_decide_which_end
     """Development seed 30 with the hand raised clear of the view: a 5-point crumb (a shaded bit of the rope) near
     the free end made it look as close to "another object" as the held end is to its clamp, and the clamped end was
     taken for the free one. A crumb under a segment's 20 pixels is no object."""
-    from simpact.lab.world import mujoco
-
     with make("shape_rope", 30) as world:
-        world.data.mocap_pos[world.index.mocap] = (0.2, 0.0, 0.5)
-        mujoco.mj_step(world.model, world.data, int(1.0 / world.model.opt.timestep))
+        world.park_hand()
+        assert world.gripper_state().pose.position[2] > 0.45  # parked high, out of the view
         obs = world.observe()
         rope = world.deformable_points()["rope"]
         clamp = np.asarray(world.object_pose("clamp").position)[:2]

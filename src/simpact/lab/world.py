@@ -115,6 +115,15 @@ class TaskWorld(ABC):
         mujoco.mj_step(m, d, int(0.5 / m.opt.timestep))  # let everything come to rest
         self._contacts = {f"{a}|{b}": False for a, b in self.contact_pairs()}
 
+    def park_hand(self, position_m: Sequence[float] = (0.2, 0.0, 0.5), settle_s: float = 1.0) -> None:
+        """Move the hand to ``position_m`` (world frame, metres; the default is high over the robot's side of the
+        table, clear of the lab camera's view) and let the world settle: the protocol of a setup that captures its
+        planning image with the arm out of view. The hovering hand at a task's start pose can hide part of the
+        table (a rope's free end on shape_rope seeds 100 and 103). Lab-only, as ``ground_truth``."""
+        m, d, ix = self.model, self.data, self.index
+        d.mocap_pos[ix.mocap] = np.asarray(position_m, float)
+        mujoco.mj_step(m, d, int(settle_s / m.opt.timestep))
+
     def object_pose(self, name: str) -> Pose:
         b = self.index.object_body[name]
         return Pose(position=tuple(self.data.xpos[b]), quat_wxyz=tuple(self.data.xquat[b]))
