@@ -238,15 +238,15 @@ def lab_rope_agreement(seeds, park_hand: bool = False) -> dict:
     def agg(key, f):
         return float(f([r[key] for r in rows]))
 
-    tag = "_hand_parked" if park_hand else ""
-    return {f"rope_vs_lab_flex{tag}" + k.removeprefix("rope_vs_lab_flex"): v for k, v in {
-        "rope_vs_lab_flex_seeds": f"{min(seeds)}-{max(seeds)}",
-        "rope_vs_lab_flex_pull_mean_m": agg("pull_true", np.mean),
-        "rope_vs_lab_flex_pull_max_m": agg("pull_true", np.max),
-        "rope_vs_lab_flex_u_mean_m": agg("u_true", np.mean),
-        "rope_vs_lab_flex_u_max_m": agg("u_true", np.max),
-        "rope_vs_lab_flex_u_perceived_material_mean_m": agg("u_perceived", np.mean),
-    }.items()}
+    p = "rope_vs_lab_flex_hand_parked" if park_hand else "rope_vs_lab_flex"
+    return {
+        f"{p}_seeds": f"{min(seeds)}-{max(seeds)}",
+        f"{p}_pull_mean_m": agg("pull_true", np.mean),
+        f"{p}_pull_max_m": agg("pull_true", np.max),
+        f"{p}_u_mean_m": agg("u_true", np.mean),
+        f"{p}_u_max_m": agg("u_true", np.max),
+        f"{p}_u_perceived_material_mean_m": agg("u_perceived", np.mean),
+    }
 
 
 def run_rope_benchmarks(lab_seeds=range(100, 105)) -> dict:

@@ -298,8 +298,8 @@ def plots(records: Sequence[dict]) -> dict[str, bytes]:
             a, b = wilson_interval(s, n)
             xs.append(i + (j - (len(methods) - 1) / 2) * width)
             ys.append(s / n)
-            lo.append(max(0.0, s / n - a))
-            hi.append(max(0.0, b - s / n))
+            lo.append(s / n - a)  # wilson_interval is exactly 0 at 0/n and 1 at n/n: never negative
+            hi.append(b - s / n)
         ax.bar(xs, ys, width, yerr=[lo, hi], capsize=3, label=m)
     ax.set_xticks(range(len(tasks)), tasks, rotation=20, ha="right")
     ax.set_ylim(0, 1.05)

@@ -130,19 +130,17 @@ def tool_context(tool: str) -> dict[str, Any]:
 
 def image_directions(T_world_cam: np.ndarray, K, at_m: np.ndarray) -> dict[str, str]:
     """Which way the table's +x and +y point in the image ("up", "down", "left", "right" or a diagonal such as
-    "down-left"), projected at ``at_m``
-    (table frame); the rollout screenshots are rendered from the same camera."""
+    "down-left"), projected at ``at_m`` (table frame); the rollout screenshots are rendered from the same camera."""
     T_cam_world = np.linalg.inv(np.asarray(T_world_cam, float))
 
     def px(p):
-        c = T_cam_world[:3, :3] @ p + T_cam_world[:3, 3]
-        return np.array([K.fx * c[0] / c[2], K.fy * c[1] / c[2]])
+        return K.project((T_cam_world[:3, :3] @ p + T_cam_world[:3, 3])[None])[0]
 
     out = {}
     for name, d in (("+x", (0.05, 0.0, 0.0)), ("+y", (0.0, 0.05, 0.0))):
         du, dv = px(at_m + np.array(d)) - px(at_m)
         h, v = ("right" if du > 0 else "left"), ("down" if dv > 0 else "up")
-        major, minor = (h, v) if abs(du) >= abs(dv) else (v, h)
+        major = h if abs(du) >= abs(dv) else v
         # a diagonal (the minor part at least 40 % of the major) names both: "down-left"
         out[name] = f"{v}-{h}" if min(abs(du), abs(dv)) >= 0.4 * max(abs(du), abs(dv)) else major
     return out

@@ -27,8 +27,9 @@ Errors, all in the planning (table) frame, objects matched by their scene names 
 The score of a final state is the sum over the compared objects of each error over its tolerance; a rollout that
 diverged scores infinity. An object whose error no candidate changes (one the rope solver keeps static, or one
 that re-perception named the same but found elsewhere) is left out of the scores: it is evidence for no
-parameter, and its error would make any real improvement of the others look small. Which objects are involved (their parameters varied): the non-fixed ones whose error is
-over a tolerance or that moved more than ``moved_m`` in the prediction or the observation, largest error first.
+parameter, and its error would make any real improvement of the others look small. Which objects are involved
+(their parameters varied): the non-fixed ones whose error is over a tolerance or that moved more than
+``moved_m`` in the prediction or the observation, largest error first.
 """
 
 from __future__ import annotations
@@ -209,7 +210,8 @@ def outcome_errors(scene: SceneSpec, predicted: Snapshot, observed: SceneSpec) -
         P = snap.particles_m if snap.particles_m is not None else snap.keypoints_m
         if P is None or len(P) == 0:
             continue
-        out[d.name] = ObjectError(d.name, "deformable", shape_m=chamfer_distance_m(np.asarray(P, float), obs_d.points, max_points=2000))
+        shape = chamfer_distance_m(np.asarray(P, float), obs_d.points, max_points=2000)
+        out[d.name] = ObjectError(d.name, "deformable", shape_m=shape)
     return out
 
 

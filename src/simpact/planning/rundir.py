@@ -372,5 +372,5 @@ def load_rollout(d: str | os.PathLike) -> Rollout:
         with Image.open(d / name) as im:
             return replace(snapshot, screenshot=np.asarray(im.convert("RGB")))
 
-    return replace(rollout, snapshots=tuple(shot(s, SCREENSHOT_NAME.format(i=i)) for i, s in enumerate(rollout.snapshots)),
-                   initial=shot(rollout.initial, "rollout_screenshot_initial.png"))
+    snapshots = tuple(shot(s, SCREENSHOT_NAME.format(i=i)) for i, s in enumerate(rollout.snapshots))
+    return replace(rollout, snapshots=snapshots, initial=shot(rollout.initial, "rollout_screenshot_initial.png"))
