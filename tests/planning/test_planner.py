@@ -26,7 +26,9 @@ def _sampling_backend(opt_dx=(0.15,), judge=None, **kw) -> RoleBackend:
         "optimize": lambda r, n: json.dumps({"action_proposals": [opt_push(0.22, opt_dx[min(n, len(opt_dx) - 1)])]}),
         "judge": judge or judge_from_state(),
         "select": lambda r, n: json.dumps({"reasoning": "first", "best_index": 0}),
-        "verify": lambda r, n: json.dumps({"reasoning": "looks fine", "success": n == 1, "score": 0.1 * n}),
+        # by the request, not the call count: the verify calls run concurrently and arrive in any order
+        "verify": lambda r, n: json.dumps({"reasoning": "looks fine", "success": "low 0" in json.dumps(r.context["proposal"]),
+                                           "score": 0.5 if "low 0" in json.dumps(r.context["proposal"]) else 0.1}),
     }, **kw)
 
 
