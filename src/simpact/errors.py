@@ -66,6 +66,11 @@ class UnknownModelError(VLMError):
     """The provider does not serve the requested model (unknown or retired); the message names the override."""
 
 
+class ReplayMismatch(SimpactError, LookupError):
+    """A replayed run asked what its transcript does not hold: the message names the closest recorded request,
+    where the two differ, and how to re-record. Never absorbed as a failed call: a replay that diverges stops."""
+
+
 class BudgetExceeded(SimpactError, RuntimeError):
     """The next VLM call would exceed ``--max-calls`` or ``--max-cost-usd``: the run stopped before it, with
     everything so far kept in its run directory (rerun with a higher limit to resume)."""

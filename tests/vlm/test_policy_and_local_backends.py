@@ -14,9 +14,9 @@ from hypothesis import strategies as st
 
 from simpact.actions.parse import parse_proposals
 from simpact.actions.primitives import ProposalSet
-from simpact.errors import ActionParseError, ConfigError, VLMError
+from simpact.errors import ActionParseError, ConfigError, ReplayMismatch, VLMError
 from simpact.vlm import RetryPolicy, classify, complete_validated, get
-from simpact.vlm.backends.replay import RecordingBackend
+from simpact.vlm.backends.replay import RecordingBackend, ReplayBackend
 from simpact.vlm.backends.scripted import ScriptedBackend
 from simpact.vlm.cache import CachedBackend, request_key
 from simpact.vlm.policy import backoff_s
@@ -159,18 +159,75 @@ def test_the_manual_backend_times_out_with_the_folder_named(tmp_path, sleeps):
 
 # ---- replay and cache -------------------------------------------------------------------------------------
 def test_a_recorded_transcript_replays_and_unknown_requests_fail_clearly(tmp_path, sleeps):
-    """RecordingBackend writes JSONL; ReplayBackend answers the same requests and names a missing one's role."""
+    """RecordingBackend writes JSONL with the prompt; ReplayBackend answers the same requests and stops at a
+    request it does not hold, naming its role (never absorbed as a failed call)."""
     path = tmp_path / "t.jsonl"
     rec = RecordingBackend(ScriptedBackend(["not json", VALID]), path)
     r1 = complete_validated(rec, _req(), policy=FAST)  # one repair: two exchanges recorded
     assert len(path.read_text().splitlines()) == 2
     line = json.loads(path.read_text().splitlines()[0])
-    assert set(line) == {"key", "role", "model", "text"} and line["key"] == request_key(_req())
+    assert set(line) == {"key", "role", "model", "text", "request"} and line["key"] == request_key(_req())
+    assert line["request"]["text"] == _req().text
     replay = get("replay", transcript=path)
     r2 = complete_validated(replay, _req(), policy=FAST)
     assert r2.text == r1.text
-    with pytest.raises(VLMError, match="role 'judge'.*not in the transcript"):
+    with pytest.raises(ReplayMismatch, match="no 'judge' request at all"):
         complete_validated(replay, VLMRequest(role="judge", system="s", text="other"), policy=FAST)
+
+
+def _recorded(tmp_path, request: VLMRequest, answers: int = 1):
+    path = tmp_path / "t.jsonl"
+    rec = RecordingBackend(ScriptedBackend([VALID] * answers), path)
+    for _ in range(answers):
+        rec.complete(request)
+    return path
+
+
+def test_a_changed_prompt_line_is_quoted_with_the_recorded_one_and_the_fix(tmp_path):
+    """The mismatch names the closest recorded request of the role, quotes the changed line both ways, and says
+    how to re-record."""
+    base = VLMRequest(role="sample", system="You plan.\nBe brief.", text="scene:\nbox at 0.50 m\ngo")
+    path = _recorded(tmp_path, base)
+    changed = VLMRequest(role="sample", system=base.system, text="scene:\nbox at 0.52 m\ngo")
+    with pytest.raises(ReplayMismatch) as e:
+        ReplayBackend(path, rerecord="simpact demo X --vlm manual").complete(changed)
+    msg = str(e.value)
+    assert "'sample'" in msg and "line 1" in msg and "differs at line 2" in msg
+    assert "'box at 0.50 m'" in msg and "'box at 0.52 m'" in msg and "simpact demo X --vlm manual" in msg
+
+
+def test_a_request_differing_only_in_an_image_says_so(tmp_path):
+    """Identical prompt texts with another image: the message says only images differ and names the figure."""
+    img = np.zeros((4, 4, 3), np.uint8)
+    base = VLMRequest(role="judge", system="s", text="t", images=(img,), image_names=("fig_0.png",))
+    path = _recorded(tmp_path, base)
+    img2 = img.copy()
+    img2[1, 1, 1] = 9
+    with pytest.raises(ReplayMismatch, match=r"identical; only images differ \(fig_0.png\)"):
+        ReplayBackend(path).complete(VLMRequest(role="judge", system="s", text="t", images=(img2,),
+                                                image_names=("fig_0.png",)))
+
+
+def test_a_request_asked_more_often_than_recorded_raises_unless_told_to_repeat(tmp_path):
+    """Past the last recorded answer for a key the replay stops; repeat_last=True answers with the last one."""
+    req = _req()
+    path = _recorded(tmp_path, req, answers=2)
+    strict = ReplayBackend(path)
+    strict.complete(req)
+    strict.complete(req)
+    with pytest.raises(ReplayMismatch, match="recorded 2 time"):
+        strict.complete(req)
+    lenient = ReplayBackend(path, repeat_last=True)
+    assert [lenient.complete(req).text for _ in range(3)] == [VALID] * 3
+
+
+def test_an_old_transcript_without_prompts_still_replays_and_says_why_it_cannot_explain(tmp_path):
+    """A transcript recorded before prompts were kept replays its keys; a miss says the prompt was not kept."""
+    path = tmp_path / "old.jsonl"
+    path.write_text(json.dumps({"key": request_key(_req()), "role": "sample", "model": "m", "text": VALID}) + "\n")
+    assert ReplayBackend(path).complete(_req()).text == VALID
+    with pytest.raises(ReplayMismatch, match="before transcripts kept the prompt"):
+        ReplayBackend(path).complete(VLMRequest(role="sample", system="x", text="y"))
 
 
 def test_request_keys_cover_text_images_schema_and_model():
