@@ -26,13 +26,6 @@ _EXTRAS = {
 }
 
 
-def is_available(module: str) -> bool:
-    try:
-        return importlib.util.find_spec(module) is not None
-    except (ImportError, ValueError):
-        return False
-
-
 def require(module: str, purpose: str = "") -> ModuleType:
     """Import ``module`` or raise an error that names the ``pip install 'simpact[extra]'`` fix."""
     try:

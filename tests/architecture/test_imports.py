@@ -1,7 +1,7 @@
 """The house: imports flow one way between simpact's packages, and no module imports itself round a circle.
 
 The layers, lowest first (a package may import only from lower layers; packages of one layer are independent):
-errors <- core (with _optional) <- actions <- sim <- {vlm, worlds} <- {offline, perception, lab, robot} <- planning
+errors (and _version) <- core (with _optional) <- actions <- sim <- {vlm, worlds} <- {offline, perception, lab, robot} <- planning
 <- bench <- cli.
 Function-level imports count as much as top-level ones: a lazy import is still an arrow.
 """
@@ -9,13 +9,14 @@ Function-level imports count as much as top-level ones: a lazy import is still a
 from __future__ import annotations
 
 import ast
+import re
 from pathlib import Path
 
 import simpact
 
 ROOT = Path(simpact.__file__).parent
 LAYERS: dict[str, int] = {
-    "errors": -1,
+    "errors": -1, "_version": -1,
     "_optional": 0, "core": 0,
     "actions": 1,
     "sim": 2,
@@ -34,23 +35,37 @@ def _module_name(path: Path) -> str:
     return ".".join(parts)
 
 
+def arrows(source: str, mod: str, modules: set[str]) -> set[str]:
+    """The simpact modules that the module ``mod`` with this ``source`` imports, anywhere in the file:
+    ``from simpact.a import b`` names simpact.a (and simpact.a.b if it is a module), ``from simpact import x``
+    names simpact.x if it is a module and the package root otherwise, ``import simpact`` the package root."""
+    deps: set[str] = set()
+    for node in ast.walk(ast.parse(source)):
+        names: list[str] = []
+        if isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+            if node.module == "simpact":
+                names = [f"simpact.{a.name}" if f"simpact.{a.name}" in modules else "simpact" for a in node.names]
+            else:
+                names = [node.module] + [f"{node.module}.{a.name}" for a in node.names]
+        elif isinstance(node, ast.Import):
+            names = [a.name for a in node.names]
+        deps |= {n for n in names if (n == "simpact" or n.startswith("simpact.")) and n in modules and n != mod}
+    return deps
+
+
 def _imports() -> dict[str, set[str]]:
     """Module -> the simpact modules it imports (anywhere in the file), resolved to existing modules."""
     files = {_module_name(p): p for p in ROOT.rglob("*.py")}
-    out: dict[str, set[str]] = {}
-    for mod, path in files.items():
-        deps: set[str] = set()
-        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
-            names: list[str] = []
-            if isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
-                names = [node.module] + [f"{node.module}.{a.name}" for a in node.names]
-            elif isinstance(node, ast.Import):
-                names = [a.name for a in node.names]
-            for n in names:
-                if n.startswith("simpact.") and n in files and n != mod:
-                    deps.add(n)
-        out[mod] = deps
-    return out
+    return {mod: arrows(path.read_text(encoding="utf-8"), mod, set(files)) for mod, path in files.items()}
+
+
+def test_an_import_of_the_package_root_is_an_arrow_to_the_top_layer():
+    """``from simpact import X`` (X not a module) and ``import simpact`` point at the package root, layer 7."""
+    modules = {"simpact", "simpact.lab", "simpact.bench.provenance"}
+    assert arrows("from simpact import __version__", "simpact.bench.provenance", modules) == {"simpact"}
+    assert arrows("import simpact", "simpact.bench.provenance", modules) == {"simpact"}
+    assert arrows("from simpact import lab", "simpact.bench.provenance", modules) == {"simpact.lab"}
+    assert _package("simpact") == "__init__" and LAYERS["__init__"] > LAYERS["bench"]
 
 
 def _package(mod: str) -> str:
@@ -102,3 +117,41 @@ def test_no_module_imports_itself_round_a_circle():
 
 def _is_package(mod: str) -> bool:
     return (ROOT.parent / mod.replace(".", "/") / "__init__.py").exists()
+
+
+def unused_definitions(sources: dict[str, str], defining: dict[str, str]) -> list[str]:
+    """Module-level functions, classes and constants of ``defining`` (name -> source) that no file of
+    ``sources`` mentions except where they are defined."""
+    words: dict[str, int] = {}
+    for text in sources.values():
+        for w in re.findall(r"[A-Za-z_][A-Za-z0-9_]*", text):
+            words[w] = words.get(w, 0) + 1
+    out = []
+    for name, text in defining.items():
+        for node in ast.parse(text).body:
+            targets: list[str] = []
+            if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef)):
+                targets = [node.name]
+            elif isinstance(node, ast.Assign):
+                targets = [t.id for t in node.targets if isinstance(t, ast.Name)]
+            elif isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name):
+                targets = [node.target.id]
+            out += [f"{name}:{node.lineno} {t}" for t in targets if not t.startswith("__") and words.get(t, 0) <= 1]
+    return out
+
+
+def test_no_module_level_definition_goes_unused():
+    """Every function, class and constant defined at a module's top level in src/ is used somewhere (src, tests,
+    benchmarks, scripts, or an entry point in pyproject.toml): dead code is removed, not kept."""
+    repo = ROOT.parents[1]
+    files = [p for d in ("src", "tests", "benchmarks", "scripts") for p in (repo / d).rglob("*.py")]
+    sources = {str(p): p.read_text(encoding="utf-8") for p in files}
+    sources["pyproject.toml"] = (repo / "pyproject.toml").read_text(encoding="utf-8")
+    defining = {str(p.relative_to(repo)): p.read_text(encoding="utf-8") for p in ROOT.rglob("*.py")}
+    assert not unused_definitions(sources, defining), unused_definitions(sources, defining)
+
+
+def test_the_unused_definition_finder_sees_a_dead_constant():
+    """A constant defined and never read is reported; one read elsewhere is not."""
+    defining = {"m.py": "DEAD = 1\nLIVE = 2\n"}
+    assert unused_definitions({**defining, "n.py": "print(LIVE)"}, defining) == ["m.py:1 DEAD"]

@@ -91,8 +91,6 @@ class GripperControl(_Action):
     width: Width
 
 
-SamplingAction = Annotated[Push | Lift | Descend | Grasp | Release | Rotate | Move, Field(discriminator="type")]
-OptimizerAction = Annotated[MoveDelta | GripperControl, Field(discriminator="type")]
 Action = Annotated[
     Push | Lift | Descend | Grasp | Release | Rotate | Move | MoveDelta | GripperControl, Field(discriminator="type")
 ]

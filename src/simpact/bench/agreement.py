@@ -41,7 +41,6 @@ from simpact.sim.measures.distances import centerline_distance_m, chamfer_distan
 from simpact.sim.protocol import Rollout
 from simpact.worlds.protocol import Verdict
 
-RIGID_TASKS = ("non_toppling_push", "bowl_stacking", "pivoting", "avoid_obstacle")
 DEFORMABLE_TASKS = ("shape_rope", "shape_dough", "sweeping")
 MATCH_MAX_M = 0.05  # a perceived object further than this (xy) from every lab object is matched to none
 

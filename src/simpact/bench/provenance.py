@@ -28,7 +28,7 @@ def git_revision(path: str | Path | None = None) -> dict[str, Any]:
 def provenance() -> dict[str, Any]:
     """Package version, git revision (and whether the tree had uncommitted changes), Python, platform and the
     versions of the libraries that decide a trial's outcome."""
-    from simpact import __version__
+    from simpact._version import __version__
 
     libs = {}
     for name in _LIBRARIES:

@@ -17,7 +17,6 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator, model_valida
 
 from simpact.errors import ConfigError
 
-EVALUATION_SEEDS_START = 1000  # lab seeds 0-99 are for development and tuning; the bench defaults above them
 _METHOD_KEYS = ("k", "k_max", "seed")
 _HOW_NOT_WHAT = ("workers", "start_method", "concurrency")
 

@@ -7,7 +7,7 @@ import logging
 
 import click
 
-from simpact import __version__
+from simpact._version import __version__
 
 # (module, attribute) of every subcommand; imported lazily so `simpact --help` stays fast.
 _COMMANDS = {

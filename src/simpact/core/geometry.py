@@ -11,8 +11,6 @@ from __future__ import annotations
 
 import numpy as np
 
-IDENTITY_QUAT_WXYZ = np.array([1.0, 0.0, 0.0, 0.0])
-
 
 def quat_normalize(q_wxyz: np.ndarray) -> np.ndarray:
     q = np.asarray(q_wxyz, dtype=float)

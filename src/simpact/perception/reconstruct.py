@@ -156,18 +156,6 @@ def open_box_mesh(size_m: np.ndarray, wall_m: float = 0.006):
     return m
 
 
-def open_box_parts(size_m: np.ndarray, wall_m: float = 0.006):
-    """Convex parts of :func:`open_box_mesh`: floor and four walls, as trimesh boxes."""
-    import trimesh
-
-    sx, sy, sz = np.asarray(size_m, float)
-    w = min(wall_m, 0.25 * min(sx, sy, sz))
-    parts = [((sx, sy, w), (0, 0, -sz / 2 + w / 2))]
-    parts += [((w, sy, sz), (s * (sx - w) / 2, 0, 0)) for s in (-1, 1)]
-    parts += [((sx - 2 * w, w, sz), (0, s * (sy - w) / 2, 0)) for s in (-1, 1)]
-    return [trimesh.creation.box(extents=e, transform=geo.make_transform(np.eye(3), c)) for e, c in parts]
-
-
 def completed_hull_mesh(points_obj: np.ndarray, table_z_obj: float, view_dir_obj: np.ndarray):
     """Fallback mesh: observed points (object frame) plus their drop to the table, mirrored about the vertical
     plane through the centroid that faces the camera, then the convex hull (watertight)."""
@@ -445,46 +433,3 @@ class PrimitiveReconstructor:
         return RigidFit("mesh", object_frame_extents(V), T, box, rmse, mesh=hull, alpha=alpha,
                         note="completed convex hull (fallback)")
 
-
-# --- image-to-3D and pose-estimation plug-ins -----------------------------------------------------------------
-class MeshGenerator(Protocol):
-    def generate(self, rgb_crop: np.ndarray, mask_crop: np.ndarray):
-        """An unscaled, complete mesh (trimesh.Trimesh) of the masked object (e.g. Hunyuan3D)."""
-        ...
-
-
-class PoseEstimator(Protocol):
-    def estimate(self, mesh, points_world: np.ndarray, initial_T_world_obj: np.ndarray) -> np.ndarray:
-        """T_world_obj (4x4) of ``mesh`` given the observed points (e.g. FoundationPose in model-based mode)."""
-        ...
-
-
-class ICPPoseEstimator:
-    """Pose by point-to-point ICP of the observed points against the mesh surface (the offline stand-in)."""
-
-    def estimate(self, mesh, points_world, initial_T_world_obj):
-        import trimesh
-
-        model, _ = trimesh.sample.sample_surface(mesh, 4000, seed=0)
-        T_mo, _ = icp_point_to_point(points_world, model, geo.invert_transform(initial_T_world_obj))
-        return geo.invert_transform(T_mo)
-
-
-class GenerativeReconstructor:
-    """The paper's route: mesh from an image-to-3D model, scaled and centred to the observed gravity-aligned box
-    (alpha, beta in the object frame), posed by a pose estimator. Same output as the offline default."""
-
-    def __init__(self, generator: MeshGenerator, pose_estimator: PoseEstimator | None = None):
-        self.generator, self.pose_estimator = generator, pose_estimator or ICPPoseEstimator()
-
-    def reconstruct(self, points_world, shape_hint, plane, camera_pos_world, rgb_crop=None) -> RigidFit:
-        P = np.asarray(points_world, float)
-        z0 = float(np.median(plane.z_at(P[:, :2])))
-        box = gravity_box(P, z0)
-        mesh = self.generator.generate(rgb_crop, None)
-        V, alpha, _ = scale_and_centre(np.asarray(mesh.vertices), box.size_m)
-        mesh = mesh.copy()
-        mesh.vertices = V
-        T = self.pose_estimator.estimate(mesh, P, box.T_world_obj)
-        return RigidFit("mesh", object_frame_extents(V), T, box, float("nan"), mesh=mesh, alpha=alpha,
-                        note="generated mesh")

@@ -3,7 +3,6 @@ sampler, CEM, and ``PlannerConfig`` itself."""
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 from typing import Literal
 
@@ -101,8 +100,3 @@ class PlannerConfig(BaseModel):
         if self.k_max < self.k:
             raise ValueError(f"k_max={self.k_max} must be >= k={self.k} (k_max - k optimization iterations)")
         return self
-
-
-def n_sampling_calls(config: PlannerConfig) -> int:
-    """How many sampling calls give the ``k`` initial proposals."""
-    return math.ceil(config.k / config.proposals_per_call)

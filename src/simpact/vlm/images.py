@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import base64
 import io
 
 import numpy as np
@@ -44,5 +43,3 @@ def png_bytes(image: np.ndarray, max_side_px: int | None = None) -> bytes:
     return buf.getvalue()
 
 
-def png_base64(image: np.ndarray, max_side_px: int | None = None) -> str:
-    return base64.b64encode(png_bytes(image, max_side_px)).decode("ascii")

@@ -21,8 +21,6 @@ from __future__ import annotations
 import re
 from dataclasses import dataclass
 
-AS_OF = "2026-12-16"
-
 DEFAULT_MODELS: dict[str, str] = {
     "gemini": "gemini-3.8-flash",
     "openai": "gpt-5-mini",

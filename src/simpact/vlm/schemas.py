@@ -25,7 +25,6 @@ from simpact.actions.primitives import OPTIMIZER_TYPES, SAMPLING_TYPES, Proposal
 from simpact.core.types import GRIPPER_MAX_WIDTH_M, GripperState, WorkspaceLimits
 from simpact.errors import ActionError, ActionParseError
 
-Metres = float
 Number = float | None
 
 
