@@ -77,8 +77,8 @@ def sample(task, seed=0, call=0, n=5):
     return ask("sample", SampleProposalSetWire, instruction=instr, scene=scene(objs), n_proposals=n, call_index=call, seed=seed)
 
 
-def entry(objs_final, proposal=None, width=0.1, contacts=None, gripper_z=0.3):
-    snap = {"waypoint_index": 0, "gripper": {"position": [0.3, 0, gripper_z], "orientation": DOWN, "width": width},
+def entry(objs_final, proposal=None, width=0.1, contacts=None, gripper_z=0.3, gripper_xy=(0.3, 0.0)):
+    snap = {"waypoint_index": 0, "gripper": {"position": [*gripper_xy, gripper_z], "orientation": DOWN, "width": width},
             "objects": objs_final}
     return {"index": 0, "proposal": proposal or {"description": "", "action_sequence": []},
             "context": {"snapshots": [snap], "ok": True, "failure": None, "contacts": contacts or {}},
@@ -144,6 +144,12 @@ def bowls(dx, dz=0.03, tilt=0.0):
 def test_bowl_gate_needs_the_centre_inside_the_rim_and_a_release(dx, width, ok):
     """Pink centre within the blue rim radius minus 5 mm, and the gripper opened."""
     assert judge("bowl_stacking", bowls(dx), width=width).success is ok
+
+
+@pytest.mark.parametrize("gripper_z,ok", [(0.045, False), (0.09, True)])
+def test_bowl_gate_needs_the_open_hand_away_from_the_pink_bowl(gripper_z, ok):
+    """Released means open and at least 2 cm clear of the pink bowl: an open hand still down in it has not let go."""
+    assert judge("bowl_stacking", bowls(0.0), width=0.1, gripper_xy=(0.5, -0.12), gripper_z=gripper_z).success is ok
 
 
 def standing_box(from_vertical_deg, gap):

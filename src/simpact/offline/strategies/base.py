@@ -117,6 +117,16 @@ def released(entry, min_width=gates.RELEASED_WIDTH_M) -> bool:
     return float(final_gripper(entry).get("width", 0.0)) >= min_width
 
 
+def clear_of(entry, position, size, clearance=gates.RELEASED_CLEARANCE_M) -> bool:
+    """The final TCP is at least ``clearance`` away from an object's box (centre ``position``, full ``size``):
+    above its top, or beside it. An open hand still around the object has not let it go."""
+    tcp = np.asarray(final_gripper(entry).get("position", (np.inf, np.inf, np.inf)), float)
+    c, half = np.asarray(position, float), np.asarray(size, float) / 2
+    above = tcp[2] - (c[2] + half[2])
+    beside = float(np.linalg.norm(tcp[:2] - c[:2])) - float(np.max(half[:2]))
+    return bool(above >= clearance or beside >= clearance)
+
+
 def perp(u) -> np.ndarray:
     return np.array([-u[1], u[0]])
 

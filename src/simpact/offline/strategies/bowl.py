@@ -10,6 +10,7 @@ from simpact.offline import gates
 from simpact.offline.strategies.base import (
     Judgement,
     OfflineTask,
+    clear_of,
     closeness,
     final_objects,
     released,
@@ -71,13 +72,13 @@ class BowlTask(OfflineTask):
         dist = float(np.linalg.norm(pp[:2] - pb[:2]))
         above = float(pp[2] - (pb[2] - hb / 2))
         tilt = tilt_deg(objs[pink]["orientation"])
-        rel = released(entry)
+        rel = released(entry) and clear_of(entry, pp, size_in(view, objs, pink))
         m = {"center_distance_m": dist, "height_above_bottom_m": above, "tilt_deg": tilt, "released": float(rel),
              "offset_x_m": float(pp[0] - pb[0]), "offset_y_m": float(pp[1] - pb[1])}
         inside = dist < rb - gates.BOWL_RIM_MARGIN_M
         ok = inside and above > 0 and tilt < gates.BOWL_TILT_DEG and rel
         why = (f"pink centre {dist * 100:.1f} cm from the blue centre (rim radius {rb * 100:.1f} cm), "
-               f"{above * 100:.1f} cm above the blue bottom, tilt {tilt:.0f} deg, {'released' if rel else 'still held'}")
+               f"{above * 100:.1f} cm above the blue bottom, tilt {tilt:.0f} deg, {'released and clear' if rel else 'still held'}")
         score = 1.0 if ok else 0.9 * closeness(dist, rb) * (1.0 if rel else 0.7) * (1.0 if tilt < gates.BOWL_TILT_DEG else 0.5)
         return Judgement(ok, ("stacked: " if ok else "not stacked: ") + why, score, m)
 
