@@ -32,7 +32,7 @@ bridge = pytest.mark.skipif(_missing() is not None, reason=_missing() or "")
 
 @pytest.fixture(scope="module")
 def world():
-    from simpact.worlds.maniskill import ManiSkillWorld
+    from simpact.worlds.bridge.maniskill.world import ManiSkillWorld
 
     w = ManiSkillWorld("PushCube-v1", seed=0)
     yield w
@@ -84,7 +84,7 @@ def test_installing_the_vulkan_driver_runs_the_configured_script_into_the_env_fi
 
 def test_the_pushcube_instruction_says_the_goal_in_the_robots_frame():
     """PushCube's goal 20 cm along world +x is "20 cm forward" for a base facing +x, "to the left" for one facing -y."""
-    from simpact.worlds.maniskill import instruction_for
+    from simpact.worlds.bridge.maniskill.world import instruction_for
 
     objs = [{"position_m": [0.05, -0.04, 0.02]}]
     facing_x = Pose(position=(-0.615, 0.0, 0.0))

@@ -1,48 +1,30 @@
-"""The simpact side of a benchmark bridge: a server process in the benchmark's own venv, spoken to in JSON lines.
+"""The simpact side of a bridge: a server process in a benchmark's own venv, spoken to on the wire (``wire.py``).
 
-Protocol (version 1): each request is one JSON object on a line, ``{"op": NAME, ...}``; each reply one JSON object,
-``{"ok": true, ...}`` or ``{"ok": false, "error": ..., "traceback": ...}``. Arrays travel as ``{"__npy__": base64}``
-(an ``.npy`` file, no pickle). The server writes nothing else to stdout; its stderr is kept as a log so a crash
-names its cause. Ops every server offers: ``hello``, ``reset``, ``observe``, ``objects`` (ground truth),
-``execute``, ``verdict``, ``close``.
+The server's stderr is kept as a log so that a crash names its cause. Ops every benchmark server offers:
+``hello``, ``reset``, ``observe``, ``objects`` (ground truth), ``execute``, ``verdict``, ``close``.
 """
 
 from __future__ import annotations
 
-import base64
-import io
 import json
 import os
 import subprocess
 import tempfile
 import threading
 from collections import deque
-from pathlib import Path
+from collections.abc import Sequence
 from typing import Any
-
-import numpy as np
 
 from simpact.errors import SimulationError
 from simpact.worlds.bridge import venvs
-
-PROTOCOL_VERSION = 1
-
-
-def decode(value: Any) -> Any:
-    """Replies with ``{"__npy__": ...}`` leaves turned back into arrays."""
-    if isinstance(value, dict):
-        if set(value) == {"__npy__"}:
-            return np.load(io.BytesIO(base64.b64decode(value["__npy__"])), allow_pickle=False)
-        return {k: decode(v) for k, v in value.items()}
-    if isinstance(value, list):
-        return [decode(v) for v in value]
-    return value
+from simpact.worlds.bridge.wire import PROTOCOL_VERSION, decode
 
 
 class BridgeClient:
     """One server process. ``call(op, **fields)`` returns the decoded reply or raises SimulationError."""
 
-    def __init__(self, benchmark: str, *, env_vars: dict[str, str] | None = None, timeout_s: float = 600.0):
+    def __init__(self, benchmark: str, *, args: Sequence[str] = (), env_vars: dict[str, str] | None = None,
+                 timeout_s: float = 600.0):
         exe = venvs.python(benchmark)
         self.benchmark = benchmark
         self.timeout_s = timeout_s
@@ -51,7 +33,7 @@ class BridgeClient:
         if venvs.env(benchmark).vulkan:  # a CPU Vulkan driver for SAPIEN's renderer (lavapipe's env.sh)
             env.update(venvs.vulkan_env(env))
         env.update(env_vars or {})
-        self._proc = subprocess.Popen([str(exe), "-u", str(venvs.server_path(benchmark))], stdin=subprocess.PIPE,
+        self._proc = subprocess.Popen([str(exe), "-u", str(venvs.server_path(benchmark)), *args], stdin=subprocess.PIPE,
                                       stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
                                       cwd=tempfile.gettempdir())
         self._reader = threading.Thread(target=self._drain_stderr, daemon=True)
@@ -121,7 +103,3 @@ def _readline(proc: subprocess.Popen, timeout_s: float) -> str:
         proc.kill()
         raise SimulationError(f"the bridge did not answer within {timeout_s:.0f} s and was stopped")
     return out[0]
-
-
-def server_file(benchmark: str) -> Path:
-    return venvs.server_path(benchmark)

@@ -5,8 +5,11 @@ runs in a venv of its own under ``$SIMPACT_VENVS`` (default ``~/.cache/simpact/v
 
     simpact worlds install metaworld      # python -m venv + pip install metaworld==3.1.1 packaging
     simpact worlds install maniskill      # torch (CPU) + mani-skill 3.0.1; rendering needs a CPU Vulkan driver
+    simpact worlds install franky-sim     # franky-sim 1.0.4, for testing the Franka world without a robot
 
-The venv needs nothing from simpact: the bridge server is a single file run by path with the venv's python.
+Each installs from its lock, ``locks/NAME.txt`` (every package at the version tested; ``scripts/lock.py --world
+NAME`` re-resolves it). The venv needs nothing from simpact: the bridge server is a single file run by path with
+the venv's python.
 ManiSkill renders through Vulkan, which on a CPU needs lavapipe (Mesa 25): its environment file, ``env.sh``
 (``$SIMPACT_VULKAN_ENV``, default ``~/.cache/simpact/lavapipe/env.sh``), is read into the server's environment.
 """
@@ -28,19 +31,22 @@ from simpact.errors import ConfigError, MissingDependencyError
 class BenchmarkEnv:
     name: str
     packages: tuple[str, ...]
-    server: str  # file name in simpact/worlds/bridge/servers/
+    server: str  # path under simpact/worlds/bridge/
     import_check: str  # a module whose import proves the install
     note: str = ""
     vulkan: bool = False  # the server renders through Vulkan: it gets vulkan_env()
 
 
 ENVS: dict[str, BenchmarkEnv] = {
-    "metaworld": BenchmarkEnv("metaworld", ("metaworld==3.1.1", "packaging"), "metaworld_server.py", "metaworld"),
+    "metaworld": BenchmarkEnv("metaworld", ("metaworld==3.1.1", "packaging"), "metaworld/server.py", "metaworld"),
     "maniskill": BenchmarkEnv(
-        "maniskill", ("torch==2.13.0", "mani-skill==3.0.1"), "maniskill_server.py", "mani_skill",
+        "maniskill", ("torch==2.13.0", "mani-skill==3.0.1"), "maniskill/server.py", "mani_skill",
         note="rendering needs a CPU Vulkan driver (lavapipe): install also runs install_lavapipe.sh "
              "($SIMPACT_LAVAPIPE_SCRIPT) into ~/.cache/simpact/lavapipe; see docs/worlds.md", vulkan=True),
+    "franky-sim": BenchmarkEnv("franky-sim", ("franky-sim==1.0.4",), "frankysim/server.py", "franky_sim",
+                               note="a simulated FR3 for the Franka world's tests (docs/real_robot.md)"),
 }
+LOCKS = Path(__file__).parent / "locks"
 
 
 def root() -> Path:
@@ -64,18 +70,27 @@ def python(name: str) -> Path:
 
 
 def server_path(name: str) -> Path:
-    return Path(__file__).parent / "servers" / env(name).server
+    return Path(__file__).parent / env(name).server
 
 
-def install(name: str, *, quiet: bool = True) -> Path:
-    """Create the venv and pip-install the benchmark's pins into it; returns its python. Idempotent."""
+def lock_file(name: str) -> Path | None:
+    """The benchmark venv's lock (a pip constraints file), or None if none is committed for it."""
+    path = LOCKS / f"{env(name).name}.txt"
+    return path if path.is_file() else None
+
+
+def install(name: str, *, quiet: bool = True, locked: bool = True) -> Path:
+    """Create the venv and pip-install the benchmark's packages into it, at the versions of its lock (``locked``);
+    returns its python. Idempotent."""
     spec = env(name)
     d = root() / spec.name
     exe = d / "bin" / "python"
     if not exe.exists():
         d.parent.mkdir(parents=True, exist_ok=True)
         subprocess.run([sys.executable, "-m", "venv", str(d)], check=True)
-    cmd = [str(exe), "-m", "pip", "install", *(["-q"] if quiet else []), *spec.packages]
+    lock = lock_file(name) if locked else None
+    cmd = [str(exe), "-m", "pip", "install", *(["-q"] if quiet else []), *spec.packages,
+           *(["-c", str(lock)] if lock else [])]
     r = subprocess.run(cmd, capture_output=quiet, text=True)
     if r.returncode != 0:
         raise ConfigError(f"installing {name} failed ({' '.join(cmd)}):\n{(r.stderr or '')[-2000:]}")

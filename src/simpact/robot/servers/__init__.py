@@ -1,1 +1,0 @@
-"""Server scripts run by path with another environment's python; they import nothing from simpact."""
