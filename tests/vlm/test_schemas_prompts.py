@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import re
 from pathlib import Path
 
@@ -23,7 +24,26 @@ from simpact.vlm.schemas import (
     to_proposal_set,
 )
 
-PAPER = Path("/work/shared/paper/simpact.tex")
+REPO = Path(__file__).resolve().parents[2]
+# The paper sits beside the repository (../shared/paper/simpact.tex); its list of primitives is kept as an
+# excerpt, so that the prompt check runs on every machine and the excerpt is checked against the paper where found.
+PAPER = Path(os.environ.get("SIMPACT_PAPER", REPO.parent / "shared" / "paper" / "simpact.tex"))
+PRIMITIVES_EXCERPT = REPO / "tests" / "fixtures" / "paper" / "primitives.tex"
+
+
+def latex_items(tex: str) -> list[str]:
+    """The ``\\item`` lines of a LaTeX list as plain text: ``\\texttt{X}`` -> X, ``$\\delta_{\\text{yaw}}$`` -> delta_yaw."""
+    out = []
+    for line in tex.splitlines():
+        line = line.strip()
+        if not line.startswith("\\item"):
+            continue
+        t = line[len("\\item"):].strip()
+        t = re.sub(r"\\texttt\{([^}]*)\}", r"\1", t)
+        t = re.sub(r"\\text\{([^}]*)\}", r"\1", t)
+        t = re.sub(r"\\delta_\{?([A-Za-z]+)\}?", r"delta_\1", t)
+        out.append(t.replace("$", ""))
+    return out
 
 
 def _walk(node, path="$"):
@@ -116,18 +136,32 @@ def test_q5_optional_fields_and_material_enum():
 
 # ---- prompts -----------------------------------------------------------------------------------------------
 def test_the_sampling_prompt_lists_the_papers_primitive_definitions_and_the_count():
-    """Every primitive definition line of the paper's list appears; '#' became the number of proposals."""
+    """Every primitive definition of the paper's list appears word for word; '#' became the number of proposals."""
     system, user = prompts.sample_prompt("push the box", {"gripper": {"position": [0.5, 0, 0.3]}}, 4)
-    tex = PAPER.read_text() if PAPER.exists() else ""
-    for name in ("PUSH", "LIFT", "DESCEND", "GRASP", "RELEASE", "ROTATE", "MOVE"):
-        assert re.search(rf"^- {name}\b.*: ", system, re.M), name
-    if tex:  # the definitions' wording follows the paper
-        assert "while maintaining its current height" in tex and "while maintaining its current height" in system
-        assert "where 0.0 is fully closed and 0.1 is fully open" in system
+    items = latex_items(PRIMITIVES_EXCERPT.read_text())
+    assert [i.split("(")[0].split(":")[0] for i in items] == ["PUSH", "LIFT", "DESCEND", "GRASP", "RELEASE", "ROTATE",
+                                                              "MOVE"]
+    missing = [i for i in items if f"- {i}" not in system.splitlines()]
+    assert not missing, f"the sampling prompt lacks the paper's definitions: {missing}"
     assert "propose 4 different, plausible action plans" in system and "containing 4 entries" in system
     assert "#" not in system.replace("##", "")
     assert '"type":"MOVE", "delta_x":float, "delta_y":float, "delta_z":float' in system
     assert "push the box" in user and "fig_0.png" in user and '"position"' in user
+
+
+def test_the_latex_list_reader_turns_items_into_the_prompts_plain_text():
+    """``latex_items`` reads the paper's markup as the prompt writes it."""
+    tex = "\\begin{itemize}\n  \\item \\texttt{ROTATE}($\\delta_{\\text{yaw}}$): by $\\delta_{\\text{yaw}}$ about $z$.\n\\end{itemize}"
+    assert latex_items(tex) == ["ROTATE(delta_yaw): by delta_yaw about z."]
+
+
+def test_the_primitives_excerpt_is_the_papers_own_text():
+    """The committed excerpt is a verbatim part of the paper beside the repository (where it is found)."""
+    if not PAPER.exists():
+        if os.environ.get("SIMPACT_REQUIRE_PAPER"):
+            pytest.fail(f"the paper is not at {PAPER} (SIMPACT_REQUIRE_PAPER is set): set SIMPACT_PAPER to it")
+        pytest.skip(f"no paper at {PAPER} (set SIMPACT_PAPER); the prompt is checked against the committed excerpt")
+    assert PRIMITIVES_EXCERPT.read_text() in PAPER.read_text()
 
 
 def test_the_optimization_prompt_has_the_three_steps_screenshot_names_and_formats():

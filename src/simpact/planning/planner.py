@@ -16,7 +16,7 @@ from typing import Any
 from simpact.core.frames import TableFrame
 from simpact.core.observation import Observation
 from simpact.core.scene import SceneSpec
-from simpact.errors import BudgetExceeded, SimpactError
+from simpact.errors import BudgetExceeded, ConfigError, SimpactError
 from simpact.perception.frame import check_frame, estimate_table_frame
 from simpact.planning.config import PlannerConfig
 from simpact.planning.context import perceived_labels, proposal_json
@@ -29,7 +29,7 @@ from simpact.planning.variants import get as get_variant
 from simpact.vlm.protocol import VLMBackend
 
 
-def plan(observation: Observation, vlm: VLMBackend | None = None, config: PlannerConfig | None = None, *,
+def plan(observation: Observation, vlm: VLMBackend | str | None = None, config: PlannerConfig | None = None, *,
          scene: SceneSpec | None = None, run_dir: str | Path | None = None,
          progress: Callable[[str], None] | None = None, perceived: Any = None,
          frame: TableFrame | None = None, memory: PerceptionMemory | None = None,
@@ -38,8 +38,9 @@ def plan(observation: Observation, vlm: VLMBackend | None = None, config: Planne
 
     ``observation`` may be in any z-up world frame: the table frame is measured from its depth (or given as
     ``frame``, e.g. the first attempt's on a replan), the observation is moved into it, planned there, and the
-    chosen waypoints come back in the world frame (``PlanResult.waypoints``). ``vlm`` defaults to
-    ``simpact.vlm.default_backend()`` (the offline stand-in). ``scene`` (in the table frame) skips perception;
+    chosen waypoints come back in the world frame (``PlanResult.waypoints``). ``vlm`` is a backend or a spec
+    ``"NAME[:MODEL]"`` for ``simpact.vlm.get`` (e.g. ``"offline"``, ``"gemini:gemini-3.8-flash"``) and defaults to
+    the offline stand-in. ``scene`` (in the table frame) skips perception;
     ``perceived`` (a ``PerceivedScene``) does too and also gives the object roles for the context. With
     ``run_dir`` everything is written there as it goes, and a run interrupted there resumes without repeating
     finished calls or rollouts.
@@ -52,10 +53,7 @@ def plan(observation: Observation, vlm: VLMBackend | None = None, config: Planne
     """
     cfg = config or PlannerConfig()
     variant = get_variant(cfg.variant)
-    if vlm is None:
-        from simpact.vlm.registry import default_backend
-
-        vlm = default_backend()
+    vlm = resolve_backend(vlm)
     say = progress or (lambda msg: None)
     t_start = time.perf_counter()
     run = RunDir(run_dir, cfg.variant) if run_dir is not None else None
@@ -111,6 +109,8 @@ def plan(observation: Observation, vlm: VLMBackend | None = None, config: Planne
     finally:
         session.runner.close()
     index, reason = session.choose()
+    if index is None and session.errors:
+        reason = f"{reason}: {len(session.errors)} VLM call(s) failed, the first: {session.errors[0][:400]}"
     step = session.history[index] if index is not None else None
     total = time.perf_counter() - t_start
     by_role = journal.stats.wall_seconds_by_role()  # concurrent calls of a role counted once
@@ -151,3 +151,18 @@ def plan(observation: Observation, vlm: VLMBackend | None = None, config: Planne
         run.write_json("timings.json", result.summary()["seconds"])
         run.set_status("stopped" if stopped else "done", vlm=result.vlm, stopped=stopped)
     return result
+
+
+def resolve_backend(vlm: VLMBackend | str | None) -> VLMBackend:
+    """A backend from a backend, a ``"NAME[:MODEL]"`` spec, or None (the offline stand-in); anything else is a
+    ConfigError naming the two accepted forms."""
+    from simpact.vlm.registry import default_backend, get
+
+    if vlm is None:
+        return default_backend()
+    if isinstance(vlm, str):
+        return get(vlm)
+    if not isinstance(vlm, VLMBackend):
+        raise ConfigError(f"vlm must be a backend (with name, model and complete(request)) or a spec such as "
+                          f"'offline' or 'gemini:MODEL', got {type(vlm).__name__}")
+    return vlm
