@@ -39,14 +39,49 @@ def test_a_table_frame_round_trips_points_poses_and_an_axis_aligned_workspace_ro
     np.testing.assert_allclose([*moved.x, *moved.y, *moved.z], [-0.2, 0.6, -0.5, 0.1, -0.795, -0.3], atol=1e-12)
 
 
-def test_a_workspace_seen_at_an_odd_yaw_shrinks_to_a_box_inside_the_original():
-    """At 30 degrees the planning box's corners all map back inside the world box (conservative, never larger)."""
-    f = TableFrame(frame_move(0.1, 0.0, 0.0, 30.0))
+@pytest.mark.parametrize("yaw", [30.0, 45.0, 135.0])
+def test_a_workspace_seen_at_an_odd_yaw_keeps_its_heights_and_its_planning_box_stays_inside(yaw):
+    """Turned 30, 45 or 135 degrees about z: the planning box keeps the height range exactly (a yaw cannot change
+    a height) and its corners all map back inside the world box."""
+    f = TableFrame(frame_move(0.1, 0.0, 0.0, yaw))
     ws = WorkspaceLimits(x=(0.2, 0.8), y=(-0.4, 0.4), z=(0.005, 0.5))
     t = f.workspace_to_table(ws)
+    assert t.z == pytest.approx(ws.z, abs=1e-9)
     corners = np.array([[x, y, z] for x in t.x for y in t.y for z in t.z])
     for c in f.point_to_world(corners):
         assert ws.violation(c) is None
+
+
+@pytest.mark.parametrize("yaw", [30.0, 45.0, 135.0])
+def test_the_largest_rectangle_inside_a_turned_one_has_its_corners_on_the_boundary(yaw):
+    """inscribed_rectangle beats every rectangle of a fine search, and each of its corners is inside."""
+    from simpact.core.frames import inscribed_rectangle
+
+    a, b, th = 0.3, 0.4, np.radians(yaw)
+    hx, hy = inscribed_rectangle(a, b, th)
+    c, s = abs(np.cos(th)), abs(np.sin(th))
+    assert hx * c + hy * s <= a + 1e-12 and hx * s + hy * c <= b + 1e-12
+    grid = np.linspace(1e-3, 0.5, 400)
+    X, Y = np.meshgrid(grid, grid)
+    ok = (X * c + Y * s <= a) & (X * s + Y * c <= b)
+    assert hx * hy >= float((X * Y)[ok].max()) - 1e-9
+
+
+@pytest.mark.parametrize("yaw", [30.0, 45.0, 135.0])
+def test_a_moved_world_keeps_its_very_workspace_and_the_planner_plans_in_it(yaw):
+    """The moved observation's workspace is the robot's box, turned (the same points inside and outside), and the
+    planning box measured from it is the lab's own box: nothing is inscribed twice."""
+    with make("non_toppling_push", seed=100) as world:
+        obs = world.observe()
+        moved = MovedFrame(world, frame_move(0.3, -0.2, 0.8, yaw)).move_observation(obs)
+    T = frame_move(0.3, -0.2, 0.8, yaw)
+    rng = np.random.default_rng(0)
+    pts = rng.uniform([0.1, -0.5, -0.05], [0.9, 0.5, 0.6], size=(500, 3))
+    moved_pts = pts @ T[:3, :3].T + T[:3, 3]
+    assert [obs.workspace.violation(p) is None for p in pts] == [moved.workspace.violation(q) is None for q in moved_pts]
+    planning = estimate_table_frame(moved).workspace_to_table(moved.workspace)
+    np.testing.assert_allclose([*planning.x, *planning.y, *planning.z],
+                               [*obs.workspace.x, *obs.workspace.y, *obs.workspace.z], atol=1e-3)
 
 
 @pytest.mark.parametrize("task", RIGID + DEFORMABLE)
@@ -66,8 +101,10 @@ def test_perception_finds_the_same_objects_in_a_moved_frame(task):
                 np.testing.assert_allclose(got[k], ref[k], atol=0.002, err_msg=f"{name}: {k}")
 
 
-@pytest.mark.parametrize("task", ["non_toppling_push", "avoid_obstacle"])
-def test_the_offline_plan_in_a_moved_frame_is_the_moved_plan(task):
+@pytest.mark.parametrize("task,yaw", [("non_toppling_push", 90.0), ("avoid_obstacle", 90.0),
+                                      ("non_toppling_push", 30.0), ("non_toppling_push", 45.0),
+                                      ("non_toppling_push", 135.0)])
+def test_the_offline_plan_in_a_moved_frame_is_the_moved_plan(task, yaw):
     """The chosen waypoints for the moved observation are the lab-frame ones moved (within 2 mm, 0.5 deg; in
     fact to a nanometre: the planning-frame observation is the same bits in both)."""
     from simpact.planning import PlannerConfig, plan
@@ -76,7 +113,7 @@ def test_the_offline_plan_in_a_moved_frame_is_the_moved_plan(task):
     with make(task, seed=100) as world:
         obs = world.observe()
         ref = plan(obs, config=cfg)
-        T = MOVES["rotated"]
+        T = frame_move(0.3, -0.2, 0.8, yaw)
         got = plan(MovedFrame(world, T).move_observation(obs), config=cfg)
     assert len(got.waypoints) == len(ref.waypoints) > 0
     for a, b in zip(got.waypoints, ref.waypoints):
@@ -169,8 +206,10 @@ def test_a_gripper_outside_the_workspace_is_an_up_front_error(lab_obs):
     from simpact.planning import plan
 
     g = lab_obs.gripper
-    bad = replace(lab_obs, gripper=GripperState(pose=Pose(position=(1.2, 0.0, 0.3), quat_wxyz=g.pose.quat_wxyz),
-                                                width_m=g.width_m))
+    bad = replace(
+        lab_obs,
+        gripper=GripperState(pose=Pose(position=(1.2, 0.0, 0.3), quat_wxyz=g.pose.quat_wxyz), width_m=g.width_m),
+    )
     with pytest.raises(ObservationError, match="outside the workspace"):
         plan(bad)
 
@@ -201,10 +240,15 @@ def test_moving_an_observation_keeps_the_gripper_width_and_tool():
     from simpact.core.types import CameraIntrinsics, CameraSpec
 
     K = CameraIntrinsics(fx=500.0, fy=500.0, cx=32.0, cy=24.0, width=64, height=48)
-    obs = Observation(rgb=np.zeros((48, 64, 3), np.uint8), depth_m=np.ones((48, 64), np.float32),
-                      camera=CameraSpec.look_at((1.0, 0.0, 0.6), (0.5, 0.0, 0.0), K), instruction="x",
-                      gripper=GripperState(pose=Pose(position=(0.4, 0.0, 0.3), quat_wxyz=(0.0, 1.0, 0.0, 0.0)),
-                                           width_m=0.07, tool="paddle"))
+    obs = Observation(
+        rgb=np.zeros((48, 64, 3), np.uint8),
+        depth_m=np.ones((48, 64), np.float32),
+        camera=CameraSpec.look_at((1.0, 0.0, 0.6), (0.5, 0.0, 0.0), K),
+        instruction="x",
+        gripper=GripperState(
+            pose=Pose(position=(0.4, 0.0, 0.3), quat_wxyz=(0.0, 1.0, 0.0, 0.0)), width_m=0.07, tool="paddle"
+        ),
+    )
     moved = TableFrame(frame_move(0.3, -0.2, 0.8, 90.0)).observation_to_table(replace(obs))
     assert moved.gripper.tool == "paddle" and moved.gripper.width_m == 0.07
     assert moved.gripper.pose != obs.gripper.pose

@@ -49,8 +49,9 @@ class TableFrame:
         return cls(np.eye(4), 0.0, "identity")
 
     @classmethod
-    def from_plane(cls, normal_world: Sequence[float], offset_m: float, base_pose: Pose | None = None, *,
-                   snap_deg: float = 0.5) -> TableFrame:
+    def from_plane(
+        cls, normal_world: Sequence[float], offset_m: float, base_pose: Pose | None = None, *, snap_deg: float = 0.5
+    ) -> TableFrame:
         """The table frame of the plane ``normal . x = offset`` (world frame, unit normal pointing up), with x
         along the robot base's forward (world +x without a base pose). A normal within ``snap_deg`` of world
         +z is taken as exactly vertical: the observation format's world frame is z-up, and depth noise should
@@ -72,8 +73,10 @@ class TableFrame:
             n, tilt = np.array([0.0, 0.0, 1.0]), 0.0
         x = fwd - (fwd @ n) * n
         if np.linalg.norm(x) < 1e-6:
-            raise ObservationError("the robot base's x axis (forward) is perpendicular to the table: check the base "
-                                   "pose in robot.json (position, quat_wxyz in (w, x, y, z) order)")
+            raise ObservationError(
+                "the robot base's x axis (forward) is perpendicular to the table: check the base "
+                "pose in robot.json (position, quat_wxyz in (w, x, y, z) order)"
+            )
         x = x / np.linalg.norm(x)
         y = np.cross(n, x)
         origin = origin_w - (origin_w @ n - offset_m) * n  # projected onto the plane
@@ -119,38 +122,37 @@ class TableFrame:
             return tuple(waypoints)
         return tuple(w.model_copy(update={"pose": self.pose_to_table(w.pose)}) for w in waypoints)
 
-    def workspace_to_table(self, ws: WorkspaceLimits) -> WorkspaceLimits:
-        """The largest table-frame axis-aligned box inside the world-frame box ``ws`` (its corners mapped in,
-        shrunk so that the box's image stays inside ``ws``): exact for a frame rotated by a multiple of 90
-        degrees, conservative for any other yaw or a tilt."""
+    def workspace_to_table(self, ws: WorkspaceLimits, *, exact: bool = False) -> WorkspaceLimits:
+        """The world-frame workspace ``ws`` in the table frame.
+
+        ``exact``: the same box, its frame mapped (a frame move: nothing is lost). Otherwise the planning box: the
+        largest table-frame axis-aligned box inside ``ws``, what the planner and its prompts reason in. It is
+        exact when the box's axes are the table's up to a multiple of 90 degrees; for any other yaw the height
+        range is kept exactly and the footprint is the largest rectangle inside the turned one; a tilt shrinks
+        all three (conservative: the box's image never leaves ``ws``)."""
         if self.is_identity:
             return ws
-        R = self.T_table_world[:3, :3]
-        lo_w, hi_w = np.array([ws.x[0], ws.y[0], ws.z[0]]), np.array([ws.x[1], ws.y[1], ws.z[1]])
-        c_t = self.point_to_table((lo_w + hi_w) / 2)
-        half_w = (hi_w - lo_w) / 2
-        # A table box of half extents h maps into the world box iff |R^T| h <= half_w (per world axis). Two
-        # candidates, the larger volume wins: all constraints tight (exact for multiples of 90 degrees, best for
-        # small tilts), and the rotated box's own extents scaled down uniformly (for yaws near 45 degrees).
-        A = np.abs(R.T)
-        cands = []
-        try:
-            h_tight = np.linalg.solve(A, half_w)
-            if np.all(np.isfinite(h_tight)) and np.all(h_tight > 0):
-                cands.append(h_tight)
-        except np.linalg.LinAlgError:
-            pass
-        h0 = np.abs(R) @ half_w
-        cands.append(h0 * min(1.0, float(np.min(half_w / np.maximum(A @ h0, 1e-12)))))
-        h = max(cands, key=lambda v: float(np.prod(v)))
-        h = h * min(1.0, float(np.min(half_w / np.maximum(A @ h, 1e-12))))  # numerical safety: never outside
+        T_table_box = self.T_table_world @ (ws.frame.as_matrix() if ws.frame is not None else np.eye(4))
+        if exact:
+            return _box_in(ws, T_table_box, self.decimals)
+        R = T_table_box[:3, :3]
+        lo_b, hi_b = np.array([ws.x[0], ws.y[0], ws.z[0]]), np.array([ws.x[1], ws.y[1], ws.z[1]])
+        c_t = geo.transform_points(T_table_box, (lo_b + hi_b) / 2)
+        half_b = (hi_b - lo_b) / 2
+        if abs(abs(R[2, 2]) - 1.0) < 1e-9:  # turned about z only: the heights map exactly
+            hx, hy = inscribed_rectangle(half_b[0], half_b[1], math.atan2(R[1, 0], R[0, 0]))
+            h = np.array([hx, hy, half_b[2]])
+        else:
+            h = _inscribed_box(np.abs(R.T), half_b)
         lo, hi = _round(c_t - h, self.decimals), _round(c_t + h, self.decimals)
-        return WorkspaceLimits(x=(float(lo[0]), float(hi[0])), y=(float(lo[1]), float(hi[1])),
-                               z=(float(lo[2]), float(hi[2])))
+        return WorkspaceLimits(
+            x=(float(lo[0]), float(hi[0])), y=(float(lo[1]), float(hi[1])), z=(float(lo[2]), float(hi[2]))
+        )
 
     # --- the observation -----------------------------------------------------------------------------------
-    def observation_to_table(self, observation: Any) -> Any:
-        """The observation in the table frame: camera extrinsics, gripper pose, robot base and workspace."""
+    def observation_to_table(self, observation: Any, *, exact_workspace: bool = False) -> Any:
+        """The observation in the table frame: camera extrinsics, gripper pose, robot base and workspace (the
+        planning box inside it, or the very box with ``exact_workspace``)."""
         if self.is_identity:
             return observation
         cam = observation.camera
@@ -159,19 +161,80 @@ class TableFrame:
         g = observation.gripper
         gripper = g.model_copy(update={"pose": self.pose_to_table(g.pose)})  # width and tool unchanged
         base = getattr(observation, "robot_base", None)
-        return replace(observation, camera=camera, gripper=gripper,
-                       workspace=self.workspace_to_table(observation.workspace),
-                       robot_base=self.pose_to_table(base) if base is not None else None)
+        return replace(
+            observation,
+            camera=camera,
+            gripper=gripper,
+            workspace=self.workspace_to_table(observation.workspace, exact=exact_workspace),
+            robot_base=self.pose_to_table(base) if base is not None else None,
+        )
 
     def to_json(self) -> dict[str, Any]:
         # T exactly (a resumed run must rebuild the very same frame, bit for bit), the rest rounded for reading.
-        return {"T_world_table": [[float(v) for v in row] for row in self.T_world_table],
-                "tilt_deg": round(self.tilt_deg, 4), "yaw_deg": round(self.yaw_deg, 4),
-                "table_origin_world_m": [round(float(v), 6) for v in self.T_world_table[:3, 3]], "source": self.source}
+        return {
+            "T_world_table": [[float(v) for v in row] for row in self.T_world_table],
+            "tilt_deg": round(self.tilt_deg, 4),
+            "yaw_deg": round(self.yaw_deg, 4),
+            "table_origin_world_m": [round(float(v), 6) for v in self.T_world_table[:3, 3]],
+            "source": self.source,
+        }
 
     @classmethod
     def from_json(cls, d: dict[str, Any]) -> TableFrame:
         return cls(np.asarray(d["T_world_table"], float), float(d.get("tilt_deg", 0.0)), str(d.get("source", "")))
+
+
+def inscribed_rectangle(a: float, b: float, yaw_rad: float) -> tuple[float, float]:
+    """Half extents ``(hx, hy)`` of the largest axis-aligned rectangle centred in a rectangle of half extents
+    ``(a, b)`` turned by ``yaw_rad``: the largest product hx * hy with every corner inside, i.e. with
+    hx |cos| + hy |sin| <= a and hx |sin| + hy |cos| <= b."""
+    c, s = abs(math.cos(yaw_rad)), abs(math.sin(yaw_rad))
+    if s < 1e-12:
+        return a, b
+    if c < 1e-12:
+        return b, a
+    cands = [(a / (2 * c), a / (2 * s)), (b / (2 * s), b / (2 * c))]  # one constraint tight, at its best product
+    det = c * c - s * s
+    if abs(det) > 1e-12:  # both tight
+        cands.append(((a * c - b * s) / det, (b * c - a * s) / det))
+    ok = [
+        (hx, hy)
+        for hx, hy in cands
+        if hx > 0 and hy > 0 and hx * c + hy * s <= a * (1 + 1e-12) and hx * s + hy * c <= b * (1 + 1e-12)
+    ]
+    return max(ok, key=lambda h: h[0] * h[1])
+
+
+def _inscribed_box(A: np.ndarray, half_b: np.ndarray) -> np.ndarray:
+    """Half extents of a large axis-aligned box whose image lies in the box of half extents ``half_b``, where
+    ``A = |R_box_table|``: a table box of half extents h maps inside iff A h <= half_b. Two candidates, the larger
+    volume wins: all constraints tight (best for small tilts), and the box's own extents scaled down uniformly."""
+    cands = []
+    try:
+        h_tight = np.linalg.solve(A, half_b)
+        if np.all(np.isfinite(h_tight)) and np.all(h_tight > 0):
+            cands.append(h_tight)
+    except np.linalg.LinAlgError:
+        pass
+    h0 = A.T @ half_b
+    cands.append(h0 * min(1.0, float(np.min(half_b / np.maximum(A @ h0, 1e-12)))))
+    h = max(cands, key=lambda v: float(np.prod(v)))
+    return h * min(1.0, float(np.min(half_b / np.maximum(A @ h, 1e-12))))  # numerical safety: never outside
+
+
+def _box_in(ws: WorkspaceLimits, T_new_box: np.ndarray, decimals: int | None) -> WorkspaceLimits:
+    """``ws`` described in another frame, where its own frame is ``T_new_box``: the same box. A frame whose axes
+    are the new frame's keeps the box axis-aligned (its ranges shifted)."""
+    R, t = T_new_box[:3, :3], T_new_box[:3, 3]
+    if np.allclose(R, np.eye(3), atol=1e-12):
+        lo, hi = (
+            _round(np.array([ws.x[0], ws.y[0], ws.z[0]]) + t, decimals),
+            _round(np.array([ws.x[1], ws.y[1], ws.z[1]]) + t, decimals),
+        )
+        return WorkspaceLimits(
+            x=(float(lo[0]), float(hi[0])), y=(float(lo[1]), float(hi[1])), z=(float(lo[2]), float(hi[2]))
+        )
+    return ws.model_copy(update={"frame": _rounded(Pose.from_matrix(T_new_box), decimals)})
 
 
 def _round(a, decimals: int | None) -> np.ndarray:

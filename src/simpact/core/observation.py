@@ -39,8 +39,11 @@ def _check_extrinsics(T, where) -> None:
     if M.shape != (4, 4) or not np.all(np.isfinite(M)):
         raise ObservationError(f"{where}: T_world_cam must be a finite 4x4 camera-to-world matrix, got {T!r:.80}")
     R = M[:3, :3]
-    if not (np.allclose(R.T @ R, np.eye(3), atol=1e-3) and abs(np.linalg.det(R) - 1) < 1e-3
-            and np.allclose(M[3], [0, 0, 0, 1], atol=1e-3)):
+    if not (
+        np.allclose(R.T @ R, np.eye(3), atol=1e-3)
+        and abs(np.linalg.det(R) - 1) < 1e-3
+        and np.allclose(M[3], [0, 0, 0, 1], atol=1e-3)
+    ):
         det = float(np.linalg.det(R))
         raise ObservationError(
             f"{where}: T_world_cam is not rigid (det R = {det:.3f}; needs an orthonormal rotation with det +1 and "
@@ -48,8 +51,9 @@ def _check_extrinsics(T, where) -> None:
         )
 
 
-def camera_from_arrays(K: np.ndarray, T_world_cam: np.ndarray, width: int, height: int,
-                       name: str = "main") -> CameraSpec:
+def camera_from_arrays(
+    K: np.ndarray, T_world_cam: np.ndarray, width: int, height: int, name: str = "main"
+) -> CameraSpec:
     """A CameraSpec from a 3x3 intrinsic matrix and a 4x4 T_world_cam, with ObservationError on bad input."""
     K = np.asarray(K, dtype=float)
     if K.shape != (3, 3):
@@ -134,7 +138,7 @@ class Observation:
         np.save(d / "depth.npy", np.nan_to_num(self.depth_m, nan=0.0).astype(np.float32))
         (d / "camera.json").write_text(self.camera.model_dump_json(indent=1))
         (d / "instruction.txt").write_text(self.instruction.strip() + "\n")
-        robot = {"gripper": self.gripper.model_dump(mode="json"), "workspace": self.workspace.model_dump(mode="json")}
+        robot = {"gripper": self.gripper.model_dump(mode="json"), "workspace": self.workspace.model_dump(mode="json", exclude_none=True)}
         if self.robot_base is not None:
             robot["base_pose"] = self.robot_base.model_dump(mode="json")
         (d / "robot.json").write_text(json.dumps(robot, indent=1))

@@ -111,11 +111,15 @@ class GripperState(Frozen):
 
 
 class WorkspaceLimits(Frozen):
-    """Axis-aligned box in the world frame that the gripper's TCP must stay inside (metres)."""
+    """The box the gripper's TCP must stay inside (metres): ``x``, ``y``, ``z`` ranges along the axes of ``frame``,
+    the box's own frame given in the frame of the observation (None: that frame's own axes, the usual case). A
+    world seen in a frame turned against its robot's (``simpact.worlds.moved``) keeps its box exactly this way,
+    never shrunk to an axis-aligned one inside it."""
 
     x: tuple[Finite, Finite] = (0.2, 0.8)
     y: tuple[Finite, Finite] = (-0.4, 0.4)
     z: tuple[Finite, Finite] = (0.005, 0.5)
+    frame: Pose | None = None
 
     @model_validator(mode="after")
     def _ordered(self) -> WorkspaceLimits:
@@ -125,19 +129,31 @@ class WorkspaceLimits(Frozen):
                 raise ValueError(f"workspace limit {axis}=({lo}, {hi}) must have min < max")
         return self
 
+    def in_box_frame(self, position_m) -> np.ndarray:
+        """A point (in the observation's frame) in the box's own frame, where the ranges apply."""
+        p = np.asarray(position_m, float)
+        if self.frame is None:
+            return p
+        return self.frame.as_matrix()[:3, :3].T @ (p - np.asarray(self.frame.position, float))
+
     def violation(self, position_m) -> str | None:
         """None if inside, else a sentence naming the axis, the value and the limit."""
+        p = self.in_box_frame(position_m)
+        where = "" if self.frame is None else " (along the workspace box's own axes)"
         for i, axis in enumerate("xyz"):
             lo, hi = getattr(self, axis)
-            v = float(position_m[i])
+            v = float(p[i])
             if v < lo - 1e-9:
-                return f"{axis}={v:.3f} m is below the workspace minimum {axis}_min={lo:.3f} m"
+                return f"{axis}={v:.3f} m is below the workspace minimum {axis}_min={lo:.3f} m{where}"
             if v > hi + 1e-9:
-                return f"{axis}={v:.3f} m is above the workspace maximum {axis}_max={hi:.3f} m"
+                return f"{axis}={v:.3f} m is above the workspace maximum {axis}_max={hi:.3f} m{where}"
         return None
 
     def as_context(self) -> dict:
-        return {"x": list(self.x), "y": list(self.y), "z": list(self.z)}
+        out: dict = {"x": list(self.x), "y": list(self.y), "z": list(self.z)}
+        if self.frame is not None:
+            out["frame"] = {"position": list(self.frame.position), "orientation": list(self.frame.quat_wxyz)}
+        return out
 
 
 class CameraIntrinsics(Frozen):

@@ -23,8 +23,15 @@ from simpact.errors import ConfigError
 from simpact.worlds.protocol import Execution, Verdict, world_verdict
 
 
-def frame_move(x: float = 0.0, y: float = 0.0, z: float = 0.0, yaw_deg: float = 0.0, *, roll_deg: float = 0.0,
-               pitch_deg: float = 0.0) -> np.ndarray:
+def frame_move(
+    x: float = 0.0,
+    y: float = 0.0,
+    z: float = 0.0,
+    yaw_deg: float = 0.0,
+    *,
+    roll_deg: float = 0.0,
+    pitch_deg: float = 0.0,
+) -> np.ndarray:
     """``T_new_old`` (4, 4): a translation (metres) after a rotation (degrees; roll and pitch tilt the world's z
     away from gravity, as a calibration error would)."""
     R = geo.rpy_to_matrix(math.radians(roll_deg), math.radians(pitch_deg), math.radians(yaw_deg))
@@ -62,7 +69,7 @@ class MovedFrame:
 
     def move_observation(self, obs: Observation) -> Observation:
         """The inner world's observation with every world-frame quantity in the moved frame."""
-        moved = self._frame.observation_to_table(obs)
+        moved = self._frame.observation_to_table(obs, exact_workspace=True)  # the robot's very box, turned
         base = obs.robot_base if obs.robot_base is not None else Pose()  # the inner world frame is its robot base
         return replace(moved, robot_base=Pose.from_matrix(self.T_new_old @ base.as_matrix()))
 
