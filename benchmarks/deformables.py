@@ -22,8 +22,11 @@ from simpact.bench import print_figures, print_table  # noqa: E402
 
 def main() -> None:
     rope = run_rope_benchmarks()
-    print_table(["figure", "value"], [[k, v] for k, v in rope.items()],
-                title="Rope: planner projective dynamics vs MuJoCo flex rope")
+    print_table(
+        ["figure", "value"],
+        [[k, v] for k, v in rope.items()],
+        title="Rope: planner projective dynamics vs MuJoCo flex rope",
+    )
     print()
     mpm = run_mpm_benchmarks()  # prints its own table
     figures = {**rope, **mpm}

@@ -41,7 +41,10 @@ def _substep_rate(sim: MPMSimulator, n: int) -> float:
 def run_mpm_benchmarks() -> dict:
     out: dict = {}
     rows = []
-    for label, scene, plan in (("dough", dough_scene(), dough_squeeze_plan()), ("sweeping", sweeping_scene(), sweep_plan())):
+    for label, scene, plan in (
+        ("dough", dough_scene(), dough_squeeze_plan()),
+        ("sweeping", sweeping_scene(), sweep_plan()),
+    ):
         sim = MPMSimulator(scene, MPMConfig())
         n_p = len(sim.problem.mass_kg)
         rate = _substep_rate(sim, 200)
@@ -67,11 +70,15 @@ def run_mpm_benchmarks() -> dict:
         out["device"] = sim.device
     out["mpm_substeps_per_s"] = out["dough_substeps_per_s"]
     out["warp_vs_numpy_speedup"] = out["dough_warp_vs_numpy_speedup"]
-    print(f"{'scene':10s} {'particles':>9s} {'substeps/s':>10s} {'p-upd/s':>10s} {'rollout s':>9s} {'substeps':>8s} "
-          f"{'ok':>4s} {'metric':>7s} {'numpy sub/s':>11s} {'speedup':>7s}")
+    print(
+        f"{'scene':10s} {'particles':>9s} {'substeps/s':>10s} {'p-upd/s':>10s} {'rollout s':>9s} {'substeps':>8s} "
+        f"{'ok':>4s} {'metric':>7s} {'numpy sub/s':>11s} {'speedup':>7s}"
+    )
     for lab, n_p, rate, pu, wall, ns, ok, m, npr in rows:
-        print(f"{lab:10s} {n_p:9d} {rate:10.1f} {pu:10.3g} {wall:9.2f} {ns:8.0f} {str(ok):>4s} {m:7.3f} {npr:11.1f} "
-              f"{rate / npr:7.1f}")
+        print(
+            f"{lab:10s} {n_p:9d} {rate:10.1f} {pu:10.3g} {wall:9.2f} {ns:8.0f} {str(ok):>4s} {m:7.3f} {npr:11.1f} "
+            f"{rate / npr:7.1f}"
+        )
     print("metric: dough side ratio a/b (success <= 1.5); sweeping fraction of beans inside the box")
     return out
 

@@ -39,9 +39,7 @@ NO_SHOTS = RecordOptions(screenshots=False)
 
 def rope_scene(n: int = 40, start=(0.3, 0.0)) -> SceneSpec:
     """A straight rope along +x on the table (the shape_rope layout without distractors)."""
-    pts = np.stack(
-        [np.linspace(start[0], start[0] + LENGTH_M, n), np.full(n, start[1]), np.full(n, RADIUS_M)], axis=1
-    )
+    pts = np.stack([np.linspace(start[0], start[0] + LENGTH_M, n), np.full(n, start[1]), np.full(n, RADIUS_M)], axis=1)
     mat = Material(model="rope", youngs_modulus_pa=YOUNG_PA, density_kg_m3=DENSITY, friction=FRICTION)
     rope = DeformableObject(
         name="rope", solver="pd", particles_m=tuple(map(tuple, pts)), radius_m=RADIUS_M, material=mat
@@ -110,13 +108,9 @@ def flex_rope_follow(
     spec = mujoco.MjSpec()
     spec.option.timestep = dt_s
     spec.option.integrator = mujoco.mjtIntegrator.mjINT_EULER
-    spec.worldbody.add_geom(
-        type=mujoco.mjtGeom.mjGEOM_PLANE, size=[1, 1, 0.1], friction=[FRICTION, 0.005, 0.0001]
-    )
+    spec.worldbody.add_geom(type=mujoco.mjtGeom.mjGEOM_PLANE, size=[1, 1, 0.1], friction=[FRICTION, 0.005, 0.0001])
     g = scene.gripper
-    tcp = spec.worldbody.add_body(
-        name="tcp", mocap=True, pos=list(g.start.position), quat=list(g.start.quat_wxyz)
-    )
+    tcp = spec.worldbody.add_body(name="tcp", mocap=True, pos=list(g.start.position), quat=list(g.start.quat_wxyz))
     tcp.add_site(name="tcp_site", size=[0.005, 0, 0])
     add_flex_rope(spec, "rope", P, RADIUS_M, mass, young_pa, damping=0.0, friction=rope.material.friction)
     for i in range(len(P)):
@@ -130,9 +124,7 @@ def flex_rope_follow(
     eq_ids = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_EQUALITY, f"hold_{i}") for i in range(len(P))]
     mujoco.mj_forward(model, data)
     traj = GripperTrajectory(g.start, g.start_width_m, waypoints)
-    steps = int(round(traj.duration_s / dt_s)) + int(
-        round(0.25 / dt_s)
-    )  # plus the planner rope's settle time
+    steps = int(round(traj.duration_s / dt_s)) + int(round(0.25 / dt_s))  # plus the planner rope's settle time
     thr = 2 * RADIUS_M + RopeConfig().grasp_margin_m
     rel = 2 * RADIUS_M + RopeConfig().release_margin_m
     w_prev = g.start_width_m
@@ -172,9 +164,16 @@ def lab_pull_plan(free_end, other_end, start_quat_wxyz) -> list[Waypoint]:
     yaw = float(np.arctan2(d[1], d[0]))  # the jaws close across the rope
     g = np.array([e[0], e[1], 0.01])
     to = g + np.r_[0.15 * n + 0.05 * d, 0.0]
-    return [_wp(g + [0, 0, 0.1], 0.1, 1.2, yaw), _wp(g, 0.1, 0.8, yaw), _wp(g, 0.0, 0.4, yaw),
-            _wp(g + [0, 0, 0.03], 0.0, 0.5, yaw), _wp(to + [0, 0, 0.03], 0.0, 2.0, yaw), _wp(to, 0.0, 0.5, yaw),
-            _wp(to, 0.1, 0.4, yaw), _wp(to + [0, 0, 0.1], 0.1, 0.6, yaw)]
+    return [
+        _wp(g + [0, 0, 0.1], 0.1, 1.2, yaw),
+        _wp(g, 0.1, 0.8, yaw),
+        _wp(g, 0.0, 0.4, yaw),
+        _wp(g + [0, 0, 0.03], 0.0, 0.5, yaw),
+        _wp(to + [0, 0, 0.03], 0.0, 2.0, yaw),
+        _wp(to, 0.0, 0.5, yaw),
+        _wp(to, 0.1, 0.4, yaw),
+        _wp(to + [0, 0, 0.1], 0.1, 0.6, yaw),
+    ]
 
 
 def lab_rope_agreement(seeds, park_hand: bool = False) -> dict:
@@ -212,24 +211,35 @@ def lab_rope_agreement(seeds, park_hand: bool = False) -> dict:
                 if kind == "u":
                     ctx = scene_context(per.scene, obs, roles=perceived_roles(per), free_ends=perceived_free_ends(per))
                     plan = task._plan(SceneView(ctx), world.instruction, dict(task.defaults))
-                    wps = action_to_waypoints(parse_sequence(plan.proposal("sample")["action_sequence"]), obs.gripper,
-                                              workspace=per.scene.workspace, limits=PlannerConfig().motion)
+                    wps = action_to_waypoints(
+                        parse_sequence(plan.proposal("sample")["action_sequence"]),
+                        obs.gripper,
+                        workspace=per.scene.workspace,
+                        limits=PlannerConfig().motion,
+                    )
                 else:
                     P = rope.points  # particle 0 is the free end (perception's rule)
                     wps = lab_pull_plan(P[0], P[-1], obs.gripper.pose.quat_wxyz)
                 gt = world.ground_truth()["rope"]
                 rho = gt["mass_kg"] / (np.pi * gt["radius_m"] ** 2 * gt["length_m"])
-                true_mat = rope.material.model_copy(update={"youngs_modulus_pa": gt["young_pa"],
-                                                            "friction": gt["friction"], "density_kg_m3": rho})
-                scenes = {"true": per.scene.model_copy(update={"deformables": (
-                    rope.model_copy(update={"material": true_mat, "radius_m": gt["radius_m"]}),)})}
+                true_mat = rope.material.model_copy(
+                    update={"youngs_modulus_pa": gt["young_pa"], "friction": gt["friction"], "density_kg_m3": rho}
+                )
+                scenes = {
+                    "true": per.scene.model_copy(
+                        update={
+                            "deformables": (rope.model_copy(update={"material": true_mat, "radius_m": gt["radius_m"]}),)
+                        }
+                    )
+                }
                 if kind == "u":
                     scenes["perceived"] = per.scene
                 finals = {}
                 for key, scene in scenes.items():
                     sim = RopeSimulator(scene)
                     finals[key] = sim.rope_points(
-                        sim.rollout(sim.initial_state(), list(wps), NO_SHOTS).final_state, rope.name)
+                        sim.rollout(sim.initial_state(), list(wps), NO_SHOTS).final_state, rope.name
+                    )
                 world.execute(list(wps))
                 lab = world.deformable_points()["rope"]
             row.update({f"{kind}_{k}": centerline_distance_m(v, lab) for k, v in finals.items()})

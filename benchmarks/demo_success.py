@@ -42,10 +42,18 @@ def main() -> dict:
             wins += bool(s["success"])
             fault = any(str(n).startswith("execution failed") for n in s.get("attempt_notes", []))
             faults += fault
-            print(f"{task:20s} {seed:4d} {str(s['success']):>7s} {s['attempts']:8d} {s['vlm_calls']:5d} "
-                  f"{s['rollouts']:8d} {secs[-1]:7.1f} {'world fault' if fault else ''}{s.get('error', '')}", flush=True)
-        out[task] = {"successes": wins, "runs": hi - lo + 1, "world_faults": faults,
-                     "mean_seconds": round(sum(secs) / len(secs), 2), "move": a.move}
+            print(
+                f"{task:20s} {seed:4d} {str(s['success']):>7s} {s['attempts']:8d} {s['vlm_calls']:5d} "
+                f"{s['rollouts']:8d} {secs[-1]:7.1f} {'world fault' if fault else ''}{s.get('error', '')}",
+                flush=True,
+            )
+        out[task] = {
+            "successes": wins,
+            "runs": hi - lo + 1,
+            "world_faults": faults,
+            "mean_seconds": round(sum(secs) / len(secs), 2),
+            "move": a.move,
+        }
     return out
 
 

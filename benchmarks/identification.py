@@ -48,8 +48,14 @@ def run_case(task: str, seed: int, identify: bool, vlm: str, attempts: int, out_
     t = time.perf_counter()
     world = registry.make(task, seed=seed)
     try:
-        s = demo_summary(plan_and_execute(world, get(vlm), ReplanConfig(max_attempts=attempts, planner=PlannerConfig(),
-                                                                        identify=identify), run_dir=out_dir))
+        s = demo_summary(
+            plan_and_execute(
+                world,
+                get(vlm),
+                ReplanConfig(max_attempts=attempts, planner=PlannerConfig(), identify=identify),
+                run_dir=out_dir,
+            )
+        )
     except Exception as exc:  # noqa: BLE001 - a failed run is a row, not the end of the benchmark
         s = {"success": False, "attempts": 0, "error": f"{type(exc).__name__}: {exc}"[:120], "seconds": {}}
     finally:
@@ -92,38 +98,84 @@ def main() -> None:
             base = run_case(task, seed, False, a.vlm, a.attempts, root / f"{task}_{seed}" / "without")
             ident = run_case(task, seed, True, a.vlm, a.attempts, root / f"{task}_{seed}" / "with")
             n_id = [x for x in ident.get("identification") or [] if x is not None]
-            rec = {"task": task, "seed": seed,
-                   "without": {"success": bool(base["success"]), "attempts": base["attempts"],
-                               "wall_s": round(base["wall_s"], 1), "error": base.get("error")},
-                   "with": {"success": bool(ident["success"]), "attempts": ident["attempts"],
-                            "wall_s": round(ident["wall_s"], 1), "error": ident.get("error"),
-                            "identification_s": round(ident["seconds"].get("identification", 0.0), 2),
-                            "compared": len(n_id), "disagreed": sum(x["disagrees"] for x in n_id),
-                            "fitted": sum(bool(x["fitted"]) for x in n_id), "fits": _fits(ident),
-                            "summaries": n_id}}
+            rec = {
+                "task": task,
+                "seed": seed,
+                "without": {
+                    "success": bool(base["success"]),
+                    "attempts": base["attempts"],
+                    "wall_s": round(base["wall_s"], 1),
+                    "error": base.get("error"),
+                },
+                "with": {
+                    "success": bool(ident["success"]),
+                    "attempts": ident["attempts"],
+                    "wall_s": round(ident["wall_s"], 1),
+                    "error": ident.get("error"),
+                    "identification_s": round(ident["seconds"].get("identification", 0.0), 2),
+                    "compared": len(n_id),
+                    "disagreed": sum(x["disagrees"] for x in n_id),
+                    "fitted": sum(bool(x["fitted"]) for x in n_id),
+                    "fits": _fits(ident),
+                    "summaries": n_id,
+                },
+            }
             records.append(rec)
             w, i = rec["without"], rec["with"]
-            rows.append([task, seed, w["success"], w["attempts"], w["wall_s"], i["success"], i["attempts"], i["wall_s"],
-                         i["identification_s"], f"{i['disagreed']}/{i['compared']}", i["fits"],
-                         (w["error"] or i["error"] or "")[:40]])
+            rows.append(
+                [
+                    task,
+                    seed,
+                    w["success"],
+                    w["attempts"],
+                    w["wall_s"],
+                    i["success"],
+                    i["attempts"],
+                    i["wall_s"],
+                    i["identification_s"],
+                    f"{i['disagreed']}/{i['compared']}",
+                    i["fits"],
+                    (w["error"] or i["error"] or "")[:40],
+                ]
+            )
             print(json.dumps(rec), flush=True)
-    print_table(["task", "seed", "ok w/o", "att w/o", "s w/o", "ok with", "att with", "s with", "ident s",
-                 "disagreed", "fitted", "error"], rows, title="demo without / with identification")
+    print_table(
+        [
+            "task",
+            "seed",
+            "ok w/o",
+            "att w/o",
+            "s w/o",
+            "ok with",
+            "att with",
+            "s with",
+            "ident s",
+            "disagreed",
+            "fitted",
+            "error",
+        ],
+        rows,
+        title="demo without / with identification",
+    )
     n = len(records)
-    print_figures({
-        "benchmark": "identification", "vlm": a.vlm, "cases": n,
-        "cases_list": [f"{r['task']}:{r['seed']}" for r in records],
-        "success_without": sum(r["without"]["success"] for r in records),
-        "success_with": sum(r["with"]["success"] for r in records),
-        "mean_attempts_without": round(sum(r["without"]["attempts"] for r in records) / max(n, 1), 2),
-        "mean_attempts_with": round(sum(r["with"]["attempts"] for r in records) / max(n, 1), 2),
-        "identifications": sum(r["with"]["compared"] for r in records),
-        "disagreements": sum(r["with"]["disagreed"] for r in records),
-        "fits": sum(r["with"]["fitted"] for r in records),
-        "mean_identification_s": round(sum(r["with"]["identification_s"] for r in records) / max(n, 1), 2),
-        "mean_wall_s_without": round(sum(r["without"]["wall_s"] for r in records) / max(n, 1), 1),
-        "mean_wall_s_with": round(sum(r["with"]["wall_s"] for r in records) / max(n, 1), 1),
-    })
+    print_figures(
+        {
+            "benchmark": "identification",
+            "vlm": a.vlm,
+            "cases": n,
+            "cases_list": [f"{r['task']}:{r['seed']}" for r in records],
+            "success_without": sum(r["without"]["success"] for r in records),
+            "success_with": sum(r["with"]["success"] for r in records),
+            "mean_attempts_without": round(sum(r["without"]["attempts"] for r in records) / max(n, 1), 2),
+            "mean_attempts_with": round(sum(r["with"]["attempts"] for r in records) / max(n, 1), 2),
+            "identifications": sum(r["with"]["compared"] for r in records),
+            "disagreements": sum(r["with"]["disagreed"] for r in records),
+            "fits": sum(r["with"]["fitted"] for r in records),
+            "mean_identification_s": round(sum(r["with"]["identification_s"] for r in records) / max(n, 1), 2),
+            "mean_wall_s_without": round(sum(r["without"]["wall_s"] for r in records) / max(n, 1), 1),
+            "mean_wall_s_with": round(sum(r["with"]["wall_s"] for r in records) / max(n, 1), 1),
+        }
+    )
 
 
 if __name__ == "__main__":

@@ -35,10 +35,18 @@ def main() -> None:
                 naive_ok += w.execute(w.naive_plan()).verdict.success
         n = hi - lo + 1
         rows.append([task, f"{ref_ok}/{n}", f"{naive_ok}/{n}", sum(times) / n, max(times)])
-        figures[task] = {"reference_successes": ref_ok, "naive_successes": naive_ok, "runs": n,
-                         "mean_execution_s": round(sum(times) / n, 3), "max_execution_s": round(max(times), 3)}
-    print_table(["task", "reference ok", "naive ok", "mean s/plan", "max s/plan"], rows,
-                title=f"lab reference and naive plans, seeds {lo}-{hi} ({time.strftime('%Y-%m-%d %H:%M')})")
+        figures[task] = {
+            "reference_successes": ref_ok,
+            "naive_successes": naive_ok,
+            "runs": n,
+            "mean_execution_s": round(sum(times) / n, 3),
+            "max_execution_s": round(max(times), 3),
+        }
+    print_table(
+        ["task", "reference ok", "naive ok", "mean s/plan", "max s/plan"],
+        rows,
+        title=f"lab reference and naive plans, seeds {lo}-{hi} ({time.strftime('%Y-%m-%d %H:%M')})",
+    )
     print_figures(figures)
 
 

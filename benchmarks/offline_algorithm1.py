@@ -22,16 +22,26 @@ from simpact.sim.protocol import RecordOptions
 from simpact.vlm.protocol import VLMRequest
 from simpact.vlm.schemas import to_proposal_set
 
-ROLES = {"non_toppling_push": {"white_carton": "target", "carton_1": "reference", "carton_2": "reference",
-                               "carton_3": "reference"}}
+ROLES = {
+    "non_toppling_push": {
+        "white_carton": "target",
+        "carton_1": "reference",
+        "carton_2": "reference",
+        "carton_3": "reference",
+    }
+}
 
 
 def run(task: str, seed: int, k: int = 10, k_max: int = 13) -> dict:
     world = make(task, seed)
     names = list(world.task_objects)
     scene = world.scene
-    scene = scene.model_copy(update={"objects": tuple(o for o in scene.objects if o.name in names),
-                                     "deformables": tuple(d for d in scene.deformables if d.name in names)})
+    scene = scene.model_copy(
+        update={
+            "objects": tuple(o for o in scene.objects if o.name in names),
+            "deformables": tuple(d for d in scene.deformables if d.name in names),
+        }
+    )
     sctx = scene_context(scene, roles=ROLES.get(task))  # the planner's own context builder
     vlm = OfflineBackend()
     sim = MujocoSimulator(world.scene)  # distractors stay in the simulation, out of the context
@@ -50,8 +60,9 @@ def run(task: str, seed: int, k: int = 10, k_max: int = 13) -> dict:
             plans.append(None)
             return e, False
         e = rollout_entry(len(entries), proposal, sim.rollout(s0, wps, rec), scene)
-        j = vlm.complete(VLMRequest("judge", "", "", context={"instruction": world.instruction, "scene": sctx,
-                                                               "rollout": e})).text
+        j = vlm.complete(
+            VLMRequest("judge", "", "", context={"instruction": world.instruction, "scene": sctx, "rollout": e})
+        ).text
         e["verdict"] = json.loads(j)
         entries.append(e)
         plans.append(wps)
@@ -59,29 +70,63 @@ def run(task: str, seed: int, k: int = 10, k_max: int = 13) -> dict:
 
     done = None
     for call in range(2):
-        rep = vlm.complete(VLMRequest("sample", "", "", context={"instruction": world.instruction, "scene": sctx,
-                                                                  "n_proposals": k // 2, "call_index": call, "seed": seed}))
+        rep = vlm.complete(
+            VLMRequest(
+                "sample",
+                "",
+                "",
+                context={
+                    "instruction": world.instruction,
+                    "scene": sctx,
+                    "n_proposals": k // 2,
+                    "call_index": call,
+                    "seed": seed,
+                },
+            )
+        )
         for prop in json.loads(rep.text)["action_proposals"]:
             e, ok = simulate(prop)
             if ok and done is None:
                 done = e["index"]
     it = 0
     while done is None and len(entries) < k_max:
-        rep = vlm.complete(VLMRequest("optimize", "", "", context={"instruction": world.instruction, "scene": sctx,
-                                                                    "rollouts": entries, "iteration": it, "seed": seed}))
+        rep = vlm.complete(
+            VLMRequest(
+                "optimize",
+                "",
+                "",
+                context={
+                    "instruction": world.instruction,
+                    "scene": sctx,
+                    "rollouts": entries,
+                    "iteration": it,
+                    "seed": seed,
+                },
+            )
+        )
         e, ok = simulate(json.loads(rep.text)["action_proposals"][0])
         it += 1
         if ok:
             done = e["index"]
     if done is None:
-        sel = json.loads(vlm.complete(VLMRequest("select", "", "", context={"instruction": world.instruction,
-                                                                            "scene": sctx, "rollouts": entries})).text)
+        sel = json.loads(
+            vlm.complete(
+                VLMRequest(
+                    "select", "", "", context={"instruction": world.instruction, "scene": sctx, "rollouts": entries}
+                )
+            ).text
+        )
         done = sel["best_index"]
     sim.close()
     wps = plans[done]
     ex = world.execute(wps) if wps is not None else None
-    return {"seed": seed, "sim_success_index": done, "rollouts": len(entries),
-            "lab_success": bool(ex.verdict.success) if ex else False, "lab_reason": ex.verdict.reason if ex else "none"}
+    return {
+        "seed": seed,
+        "sim_success_index": done,
+        "rollouts": len(entries),
+        "lab_success": bool(ex.verdict.success) if ex else False,
+        "lab_reason": ex.verdict.reason if ex else "none",
+    }
 
 
 def main() -> None:
@@ -93,10 +138,23 @@ def main() -> None:
     rows = [run(task, s) for s in range(s0, s0 + n)]
     print(f"{'seed':>4} {'rollouts':>8} {'chosen':>6} {'lab':>5}  reason")
     for r in rows:
-        print(f"{r['seed']:>4} {r['rollouts']:>8} {r['sim_success_index']:>6} {str(r['lab_success']):>5}  {r['lab_reason']}")
+        print(
+            f"{r['seed']:>4} {r['rollouts']:>8} {r['sim_success_index']:>6} {str(r['lab_success']):>5}  "
+            f"{r['lab_reason']}"
+        )
     wins = sum(r["lab_success"] for r in rows)
-    print(json.dumps({"task": task, "seeds": [s0, s0 + n - 1], "lab_successes": wins, "n": n,
-                      "mean_rollouts": sum(r["rollouts"] for r in rows) / n, "seconds": round(time.perf_counter() - t, 1)}))
+    print(
+        json.dumps(
+            {
+                "task": task,
+                "seeds": [s0, s0 + n - 1],
+                "lab_successes": wins,
+                "n": n,
+                "mean_rollouts": sum(r["rollouts"] for r in rows) / n,
+                "seconds": round(time.perf_counter() - t, 1),
+            }
+        )
+    )
 
 
 if __name__ == "__main__":

@@ -39,15 +39,19 @@ def run_task(task: str, seeds: list[int], overlays: str | None) -> dict:
     from simpact.perception.accuracy import compare
     from simpact.perception.pipeline import perceive, write_scene_dir
 
-    acc: dict[str, list[float]] = {k: [] for k in ("position_m", "yaw_deg", "size_rel", "volume_rel", "centreline_m",
-                                                   "free_end_m")}
+    acc: dict[str, list[float]] = {
+        k: [] for k in ("position_m", "yaw_deg", "size_rel", "volume_rel", "centreline_m", "free_end_m")
+    }
     secs, missing, distract, failures, n_obj = [], 0, 0, 0, 0
     for seed in seeds:
         with make(task, seed) as world:
             obs = world.observe()
             truth = world.ground_truth()
-            others = {o.name: world.object_pose(o.name).position[:2] for o in world.scene.objects
-                      if o.name not in world.task_objects}
+            others = {
+                o.name: world.object_pose(o.name).position[:2]
+                for o in world.scene.objects
+                if o.name not in world.task_objects
+            }
         t = time.perf_counter()
         try:
             p = perceive(obs)
@@ -70,13 +74,21 @@ def run_task(task: str, seeds: list[int], overlays: str | None) -> dict:
                 v = getattr(e, k)
                 if v is not None:
                     acc[k].append(abs(v))
-    return {"position_error_m_median": _med(acc["position_m"]), "yaw_error_deg_median": _med(acc["yaw_deg"]),
-            "size_error_rel_median": _med(acc["size_rel"]), "volume_error_rel_median": _med(acc["volume_rel"]),
-            "rope_centreline_error_m_median": _med(acc["centreline_m"]),
-            "rope_free_end_error_m_median": _med(acc["free_end_m"]),
-            "position_error_m_p90": float(np.percentile(acc["position_m"], 90)) if acc["position_m"] else None,
-            "seconds_per_observation": _med(secs), "objects": n_obj, "objects_missing": missing,
-            "distractors_in_scene": distract, "perception_failures": failures, "seeds": len(seeds)}
+    return {
+        "position_error_m_median": _med(acc["position_m"]),
+        "yaw_error_deg_median": _med(acc["yaw_deg"]),
+        "size_error_rel_median": _med(acc["size_rel"]),
+        "volume_error_rel_median": _med(acc["volume_rel"]),
+        "rope_centreline_error_m_median": _med(acc["centreline_m"]),
+        "rope_free_end_error_m_median": _med(acc["free_end_m"]),
+        "position_error_m_p90": float(np.percentile(acc["position_m"], 90)) if acc["position_m"] else None,
+        "seconds_per_observation": _med(secs),
+        "objects": n_obj,
+        "objects_missing": missing,
+        "distractors_in_scene": distract,
+        "perception_failures": failures,
+        "seeds": len(seeds),
+    }
 
 
 def main() -> int:
@@ -90,8 +102,10 @@ def main() -> int:
     seeds = parse_seeds(args.seeds)
     tasks = [t for t in args.tasks.split(",") if t] or names()
     results = {}
-    head = f"{'task':20s} {'pos_m':>8s} {'pos_p90':>8s} {'yaw_deg':>8s} {'size_rel':>8s} {'vol_rel':>8s} " \
-           f"{'rope_m':>8s} {'end_m':>8s} {'s/obs':>6s} {'miss':>5s} {'distr':>5s}"
+    head = (
+        f"{'task':20s} {'pos_m':>8s} {'pos_p90':>8s} {'yaw_deg':>8s} {'size_rel':>8s} {'vol_rel':>8s} "
+        f"{'rope_m':>8s} {'end_m':>8s} {'s/obs':>6s} {'miss':>5s} {'distr':>5s}"
+    )
     rows = []
     for task in tasks:
         r = results[task] = run_task(task, seeds, args.overlays)
@@ -99,10 +113,12 @@ def main() -> int:
         def f(v):
             return f"{v:8.4f}" if v is not None else f"{'-':>8s}"
 
-        rows.append(f"{task:20s} {f(r['position_error_m_median'])} {f(r['position_error_m_p90'])} "
-                    f"{f(r['yaw_error_deg_median'])} {f(r['size_error_rel_median'])} {f(r['volume_error_rel_median'])} "
-                    f"{f(r['rope_centreline_error_m_median'])} {f(r['rope_free_end_error_m_median'])} "
-                    f"{r['seconds_per_observation'] or 0:6.2f} {r['objects_missing']:5d} {r['distractors_in_scene']:5d}")
+        rows.append(
+            f"{task:20s} {f(r['position_error_m_median'])} {f(r['position_error_m_p90'])} "
+            f"{f(r['yaw_error_deg_median'])} {f(r['size_error_rel_median'])} {f(r['volume_error_rel_median'])} "
+            f"{f(r['rope_centreline_error_m_median'])} {f(r['rope_free_end_error_m_median'])} "
+            f"{r['seconds_per_observation'] or 0:6.2f} {r['objects_missing']:5d} {r['distractors_in_scene']:5d}"
+        )
     print(f"perception accuracy, seeds {args.seeds} ({len(seeds)} per task)")
     print(head)
     print("\n".join(rows))

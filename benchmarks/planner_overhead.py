@@ -49,12 +49,20 @@ def main() -> dict:
         r.run_many(jobs)
         figures[f"k10_pool{w}_{label}_s"] = time.perf_counter() - t
     scores = iter([0.1 * i for i in range(100)])
-    be = RoleBackend({
-        "sample": lambda q, n: json.dumps({"action_proposals": [push(0.12 + 0.01 * q.context["call_index"], 0.12),
-                                                                push(0.21, 0.1 + 0.01 * q.context["call_index"])]}),
-        "optimize": lambda q, n: json.dumps({"action_proposals": [opt_push(0.22, 0.03 + 0.005 * n)]}),
-        "judge": lambda q, n: json.dumps({"reasoning": "no", "success": False, "score": next(scores)}),
-    })
+    be = RoleBackend(
+        {
+            "sample": lambda q, n: json.dumps(
+                {
+                    "action_proposals": [
+                        push(0.12 + 0.01 * q.context["call_index"], 0.12),
+                        push(0.21, 0.1 + 0.01 * q.context["call_index"]),
+                    ]
+                }
+            ),
+            "optimize": lambda q, n: json.dumps({"action_proposals": [opt_push(0.22, 0.03 + 0.005 * n)]}),
+            "judge": lambda q, n: json.dumps({"reasoning": "no", "success": False, "score": next(scores)}),
+        }
+    )
     del judge_from_state
     with tempfile.TemporaryDirectory() as d:
         res = plan(obs, vlm=be, config=PlannerConfig(), scene=scene, run_dir=Path(d) / "run")

@@ -50,7 +50,9 @@ def main() -> None:
 
     ce = sim.config.control_every
     dt = sim.model.opt.timestep
-    traj = GripperTrajectory(Pose(position=start.pose.position, quat_wxyz=start.pose.quat_wxyz), start.width_m, waypoints)
+    traj = GripperTrajectory(
+        Pose(position=start.pose.position, quat_wxyz=start.pose.quat_wxyz), start.width_m, waypoints
+    )
     P, Q, W = sample_many(traj, (np.arange(n_steps // ce) + 1) * dt * ce)
     ix = sim.index
 
@@ -73,22 +75,29 @@ def main() -> None:
         [
             ["bare mj_step loop", t_bare, 1 / t_bare, n_steps / t_bare, 1.0],
             ["simpact rollout, no screenshots", t_plain, 1 / t_plain, n_steps / t_plain, ratio],
-            [f"simpact rollout, {len(waypoints)} screenshots 640x480", t_shots, 1 / t_shots, n_steps / t_shots,
-             t_shots / t_bare],
+            [
+                f"simpact rollout, {len(waypoints)} screenshots 640x480",
+                t_shots,
+                1 / t_shots,
+                n_steps / t_shots,
+                t_shots / t_bare,
+            ],
         ],
         title=f"carton push, {len(waypoints)} actions, {probe.sim_time_s:.2f} s simulated ({n_steps} steps of "
-              f"{sim.model.opt.timestep * 1e3:.0f} ms), median of {args.repeat}",
+        f"{sim.model.opt.timestep * 1e3:.0f} ms), median of {args.repeat}",
     )
-    print_figures({
-        "ratio_vs_bare_mujoco": round(ratio, 3),
-        "rollout_seconds_no_screenshots": round(t_plain, 4),
-        "rollout_seconds_with_screenshots": round(t_shots, 4),
-        "bare_mujoco_seconds": round(t_bare, 4),
-        "rollouts_per_s_no_screenshots": round(1 / t_plain, 2),
-        "rollouts_per_s_with_screenshots": round(1 / t_shots, 2),
-        "actions": len(waypoints),
-        "simulated_seconds": round(probe.sim_time_s, 3),
-    })
+    print_figures(
+        {
+            "ratio_vs_bare_mujoco": round(ratio, 3),
+            "rollout_seconds_no_screenshots": round(t_plain, 4),
+            "rollout_seconds_with_screenshots": round(t_shots, 4),
+            "bare_mujoco_seconds": round(t_bare, 4),
+            "rollouts_per_s_no_screenshots": round(1 / t_plain, 2),
+            "rollouts_per_s_with_screenshots": round(1 / t_shots, 2),
+            "actions": len(waypoints),
+            "simulated_seconds": round(probe.sim_time_s, 3),
+        }
+    )
 
 
 if __name__ == "__main__":

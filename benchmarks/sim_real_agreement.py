@@ -29,8 +29,15 @@ import tempfile
 import time
 from pathlib import Path
 
-ALL_TASKS = ("non_toppling_push", "bowl_stacking", "pivoting", "avoid_obstacle", "shape_rope", "shape_dough",
-             "sweeping")
+ALL_TASKS = (
+    "non_toppling_push",
+    "bowl_stacking",
+    "pivoting",
+    "avoid_obstacle",
+    "shape_rope",
+    "shape_dough",
+    "sweeping",
+)
 
 
 def _cm(v) -> str:
@@ -40,10 +47,13 @@ def _cm(v) -> str:
 def _show(c) -> None:
     """One plan's row, and both reasons where sim and world disagree."""
     flag = "" if c.sim_success == c.world_success else "  <- disagree"
-    print(f"{c.task:18s} {c.seed:4d} {c.rollout_dir:14s} {c.stage:9s} {'*' if c.chosen else ' '} "
-          f"sim {str(c.sim_success):5s} world {str(c.world_success):5s} rigid {_cm(c.rigid_error_m):>5s} "
-          f"(worst {_cm(c.rigid_error_max_m):>5s}) cm "
-          f"shape {_cm(c.shape_error_m):>5s} cm {c.world_seconds:5.1f} s{flag}", flush=True)
+    print(
+        f"{c.task:18s} {c.seed:4d} {c.rollout_dir:14s} {c.stage:9s} {'*' if c.chosen else ' '} "
+        f"sim {str(c.sim_success):5s} world {str(c.world_success):5s} rigid {_cm(c.rigid_error_m):>5s} "
+        f"(worst {_cm(c.rigid_error_max_m):>5s}) cm "
+        f"shape {_cm(c.shape_error_m):>5s} cm {c.world_seconds:5.1f} s{flag}",
+        flush=True,
+    )
     if flag:
         print(f"{'':24s}sim: {c.sim_reason}\n{'':24s}world: {c.world_reason}", flush=True)
 
@@ -91,13 +101,22 @@ def main() -> None:
             checks += check_run(task, seed, attempt, progress=_show)
     if a.jsonl:
         Path(a.jsonl).write_text("".join(json.dumps(c.to_json()) + "\n" for c in checks))
-    print_table(SUMMARY_HEADERS, summary_rows(checks, tasks),
-                title="Sim versus world, every simulated plan (the lab's condition on both; '*' above: the plan the "
-                      "run chose)")
+    print_table(
+        SUMMARY_HEADERS,
+        summary_rows(checks, tasks),
+        title="Sim versus world, every simulated plan (the lab's condition on both; '*' above: the plan the run chose)",
+    )
     figs = figures(checks, tasks)
-    figs.update({"seeds": a.seeds, "source": "bench runs" if a.from_runs else "planned here", "method": a.method,
-                 "missing_runs": missing, "planning_s": round(plan_seconds, 1),
-                 "wall_s": round(time.perf_counter() - t_all, 1)})
+    figs.update(
+        {
+            "seeds": a.seeds,
+            "source": "bench runs" if a.from_runs else "planned here",
+            "method": a.method,
+            "missing_runs": missing,
+            "planning_s": round(plan_seconds, 1),
+            "wall_s": round(time.perf_counter() - t_all, 1),
+        }
+    )
     if tmp is not None:
         tmp.cleanup()
     print_figures(figs)

@@ -37,11 +37,15 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def _push(i: int) -> dict[str, Any]:
-    return {"description": f"low push {i}", "action_sequence": [
-        {"type": "GRASP", "width": 0.0, "reasoning": "closed jaws push flat"},
-        {"type": "DESCEND", "delta_z": 0.21, "reasoning": "push low, below the centre of mass"},
-        {"type": "PUSH", "delta_x": 0.10 + 0.005 * (i % 10), "delta_y": 0.0, "reasoning": "forward"},
-        {"type": "LIFT", "delta_z": 0.1, "reasoning": "clear the carton"}]}
+    return {
+        "description": f"low push {i}",
+        "action_sequence": [
+            {"type": "GRASP", "width": 0.0, "reasoning": "closed jaws push flat"},
+            {"type": "DESCEND", "delta_z": 0.21, "reasoning": "push low, below the centre of mass"},
+            {"type": "PUSH", "delta_x": 0.10 + 0.005 * (i % 10), "delta_y": 0.0, "reasoning": "forward"},
+            {"type": "LIFT", "delta_z": 0.1, "reasoning": "clear the carton"},
+        ],
+    }
 
 
 def _answer(body: dict[str, Any], state: dict[str, Any]) -> dict[str, Any]:
@@ -54,11 +58,19 @@ def _answer(body: dict[str, Any], state: dict[str, Any]) -> dict[str, Any]:
         k = int(re.search(r"Propose (\d+) different", text).group(1))
         return {"action_proposals": [_push(n * 2 + j) for j in range(k)]}
     if schema == "OptimizeProposalSetWire":
-        return {"action_proposals": [{"description": "optimized low push", "action_sequence": [
-            {"type": "gripper_control", "width": 0.0, "reasoning": ""},
-            {"type": "move", "delta_z": -0.22, "reasoning": ""}, {"type": "move", "delta_x": 0.12 + 0.002 * (n % 10),
-                                                                   "reasoning": ""},
-            {"type": "move", "delta_z": 0.1, "reasoning": ""}]}]}
+        return {
+            "action_proposals": [
+                {
+                    "description": "optimized low push",
+                    "action_sequence": [
+                        {"type": "gripper_control", "width": 0.0, "reasoning": ""},
+                        {"type": "move", "delta_z": -0.22, "reasoning": ""},
+                        {"type": "move", "delta_x": 0.12 + 0.002 * (n % 10), "reasoning": ""},
+                        {"type": "move", "delta_z": 0.1, "reasoning": ""},
+                    ],
+                }
+            ]
+        }
     if schema == "JudgeWire":
         return {"reasoning": "fake judge", "success": state["judge_success"], "score": 0.5}
     if schema == "CheckReply":  # `simpact vlm check` against this server
@@ -70,8 +82,14 @@ def _answer(body: dict[str, Any], state: dict[str, Any]) -> dict[str, Any]:
 
 def serve(latency_s: float) -> tuple[ThreadingHTTPServer, dict[str, Any]]:
     """The fake server: ``state["latency_s"]`` and ``state["judge_success"]`` may be changed between runs."""
-    state: dict[str, Any] = {"latency_s": latency_s, "judge_success": True, "calls": 0, "lock": threading.Lock(),
-                             "in_flight": 0, "max_in_flight": 0}
+    state: dict[str, Any] = {
+        "latency_s": latency_s,
+        "judge_success": True,
+        "calls": 0,
+        "lock": threading.Lock(),
+        "in_flight": 0,
+        "max_in_flight": 0,
+    }
 
     class Handler(BaseHTTPRequestHandler):
         protocol_version = "HTTP/1.1"
@@ -88,10 +106,18 @@ def serve(latency_s: float) -> tuple[ThreadingHTTPServer, dict[str, Any]]:
             content = json.dumps(_answer(body, state))
             with state["lock"]:
                 state["in_flight"] -= 1
-            data = json.dumps({"id": "x", "object": "chat.completion", "created": 0, "model": body["model"],
-                               "choices": [{"index": 0, "finish_reason": "stop",
-                                            "message": {"role": "assistant", "content": content}}],
-                               "usage": {"prompt_tokens": 1000, "completion_tokens": 100, "total_tokens": 1100}}).encode()
+            data = json.dumps(
+                {
+                    "id": "x",
+                    "object": "chat.completion",
+                    "created": 0,
+                    "model": body["model"],
+                    "choices": [
+                        {"index": 0, "finish_reason": "stop", "message": {"role": "assistant", "content": content}}
+                    ],
+                    "usage": {"prompt_tokens": 1000, "completion_tokens": 100, "total_tokens": 1100},
+                }
+            ).encode()
             self.send_response(200)
             self.send_header("content-type", "application/json")
             self.send_header("content-length", str(len(data)))
@@ -104,8 +130,9 @@ def serve(latency_s: float) -> tuple[ThreadingHTTPServer, dict[str, Any]]:
     return httpd, state
 
 
-def run_plan(url: str, state: dict[str, Any], obs, scene, *, latency_s: float, concurrency: int,
-             judge_success: bool) -> dict[str, Any]:
+def run_plan(
+    url: str, state: dict[str, Any], obs, scene, *, latency_s: float, concurrency: int, judge_success: bool
+) -> dict[str, Any]:
     from simpact.planning import PlannerConfig, plan
     from simpact.vlm import get
 
@@ -119,8 +146,14 @@ def run_plan(url: str, state: dict[str, Any], obs, scene, *, latency_s: float, c
     roles = r.vlm["by_stage"]
     n_opt = sum(1 for s in r.history if s.stage == "optimize")
     judged = sum(1 for s in r.history if s.verdict is not None and s.verdict.source == "judge")
-    return {"wall_s": wall, "calls": r.vlm["calls"], "rounds": 1 + n_opt + judged, "success": r.success,
-            "max_in_flight": state["max_in_flight"], "by_stage_calls": {k: v["calls"] for k, v in roles.items()}}
+    return {
+        "wall_s": wall,
+        "calls": r.vlm["calls"],
+        "rounds": 1 + n_opt + judged,
+        "success": r.success,
+        "max_in_flight": state["max_in_flight"],
+        "by_stage_calls": {k: v["calls"] for k, v in roles.items()},
+    }
 
 
 def main() -> dict[str, Any]:
@@ -147,31 +180,67 @@ def main() -> dict[str, Any]:
             conc = run_plan(url, state, obs, scene, latency_s=L, concurrency=8, judge_success=ok)
             seq = run_plan(url, state, obs, scene, latency_s=L, concurrency=1, judge_success=ok)
             critical = t0["wall_s"] + conc["rounds"] * L
-            f = {"plan_work_s": t0["wall_s"], "calls": conc["calls"], "rounds": conc["rounds"],
-                 "concurrent_wall_s": conc["wall_s"], "sequential_wall_s": seq["wall_s"],
-                 "critical_path_s": critical, "sequential_schedule_s": t0["wall_s"] + conc["calls"] * L,
-                 "wall_over_critical_path": conc["wall_s"] / critical,
-                 "speedup_over_sequential": seq["wall_s"] / conc["wall_s"],
-                 # the time spent waiting for the VLM alone (the plan's own work T0 taken out of both runs), and
-                 # the most any schedule can gain on it: calls / rounds
-                 "vlm_wait_speedup": (seq["wall_s"] - t0["wall_s"]) / max(conc["wall_s"] - t0["wall_s"], 1e-9),
-                 "vlm_wait_speedup_bound": conc["calls"] / conc["rounds"],
-                 "max_calls_in_flight": conc["max_in_flight"], "sequential_max_in_flight": seq["max_in_flight"]}
+            f = {
+                "plan_work_s": t0["wall_s"],
+                "calls": conc["calls"],
+                "rounds": conc["rounds"],
+                "concurrent_wall_s": conc["wall_s"],
+                "sequential_wall_s": seq["wall_s"],
+                "critical_path_s": critical,
+                "sequential_schedule_s": t0["wall_s"] + conc["calls"] * L,
+                "wall_over_critical_path": conc["wall_s"] / critical,
+                "speedup_over_sequential": seq["wall_s"] / conc["wall_s"],
+                # the time spent waiting for the VLM alone (the plan's own work T0 taken out of both runs), and
+                # the most any schedule can gain on it: calls / rounds
+                "vlm_wait_speedup": (seq["wall_s"] - t0["wall_s"]) / max(conc["wall_s"] - t0["wall_s"], 1e-9),
+                "vlm_wait_speedup_bound": conc["calls"] / conc["rounds"],
+                "max_calls_in_flight": conc["max_in_flight"],
+                "sequential_max_in_flight": seq["max_in_flight"],
+            }
             figures.update({f"{name}.{k}": v for k, v in f.items()})
-            rows.append([name, conc["calls"], conc["rounds"], f"{t0['wall_s']:.1f}", f"{critical:.1f}",
-                         f"{conc['wall_s']:.1f}", f"{seq['wall_s']:.1f}", f"{f['wall_over_critical_path']:.2f}",
-                         f"{f['speedup_over_sequential']:.2f}", f"{f['vlm_wait_speedup']:.2f}",
-                         f"{f['vlm_wait_speedup_bound']:.2f}", conc["max_in_flight"]])
+            rows.append(
+                [
+                    name,
+                    conc["calls"],
+                    conc["rounds"],
+                    f"{t0['wall_s']:.1f}",
+                    f"{critical:.1f}",
+                    f"{conc['wall_s']:.1f}",
+                    f"{seq['wall_s']:.1f}",
+                    f"{f['wall_over_critical_path']:.2f}",
+                    f"{f['speedup_over_sequential']:.2f}",
+                    f"{f['vlm_wait_speedup']:.2f}",
+                    f"{f['vlm_wait_speedup_bound']:.2f}",
+                    conc["max_in_flight"],
+                ]
+            )
     finally:
         httpd.shutdown()
         httpd.server_close()
         shutdown_pools()
-    print_table(["scenario", "calls", "rounds", "work s", "critical s", "concurrent s", "sequential s",
-                 "wall/critical", "speedup", "VLM-wait speedup", "bound", "in flight"], rows,
-                title=f"One plan, K=10, K_max=13, {L:g} s per VLM call (fake OpenAI-compatible server)")
+    print_table(
+        [
+            "scenario",
+            "calls",
+            "rounds",
+            "work s",
+            "critical s",
+            "concurrent s",
+            "sequential s",
+            "wall/critical",
+            "speedup",
+            "VLM-wait speedup",
+            "bound",
+            "in flight",
+        ],
+        rows,
+        title=f"One plan, K=10, K_max=13, {L:g} s per VLM call (fake OpenAI-compatible server)",
+    )
     a = "first_optimized_accepted"
-    figures["acceptance"] = {"wall_at_most_1.3x_critical_path": figures[f"{a}.wall_over_critical_path"] <= 1.3,
-                             "at_least_2x_faster_than_sequential": figures[f"{a}.speedup_over_sequential"] >= 2.0}
+    figures["acceptance"] = {
+        "wall_at_most_1.3x_critical_path": figures[f"{a}.wall_over_critical_path"] <= 1.3,
+        "at_least_2x_faster_than_sequential": figures[f"{a}.speedup_over_sequential"] >= 2.0,
+    }
     out = {k: (round(v, 3) if isinstance(v, float) else v) for k, v in figures.items()}
     print_figures(out)
     return out

@@ -57,8 +57,10 @@ def perception_errors(ps, gt: list[dict]) -> dict:
     rows, used = [], set()
     for g in gt:
         p_gt = np.asarray(g["position_m"], float)
-        best = min(((float(np.linalg.norm(p - p_gt)), i) for i, (_, p, _, _) in enumerate(perceived) if i not in used),
-                   default=(np.inf, None))
+        best = min(
+            ((float(np.linalg.norm(p - p_gt)), i) for i, (_, p, _, _) in enumerate(perceived) if i not in used),
+            default=(np.inf, None),
+        )
         if best[1] is None or best[0] > MATCH_M:
             rows.append({"object": g["name"], "matched": None, "position_error_m": None, "size_error_m": None})
             continue
@@ -84,17 +86,26 @@ def fixed_plan(kind: str, ps, obs_table) -> list:
     half_depth = float(fp.max()) / 2
 
     def wp(xyz, width, dur):
-        return Waypoint(pose=Pose(position=tuple(float(v) for v in xyz), quat_wxyz=q), gripper_width_m=width,
-                        duration_s=dur)
+        return Waypoint(
+            pose=Pose(position=tuple(float(v) for v in xyz), quat_wxyz=q), gripper_width_m=width, duration_s=dur
+        )
 
     if kind == "push":
         z = min(0.4 * h, 0.02) + 0.005
         back = p[0] - half_depth - 0.03
-        return [wp((back, p[1], h + 0.06), 0.0, 1.5), wp((back, p[1], z), 0.0, 1.0),
-                wp((p[0] + 0.10 - half_depth - 0.012, p[1], z), 0.0, 2.5), wp((p[0] + 0.03, p[1], h + 0.08), 0.0, 1.0)]
+        return [
+            wp((back, p[1], h + 0.06), 0.0, 1.5),
+            wp((back, p[1], z), 0.0, 1.0),
+            wp((p[0] + 0.10 - half_depth - 0.012, p[1], z), 0.0, 2.5),
+            wp((p[0] + 0.03, p[1], h + 0.08), 0.0, 1.0),
+        ]
     z = max(h / 2, 0.012)
-    return [wp((p[0], p[1], h + 0.06), 0.09, 1.5), wp((p[0], p[1], z), 0.09, 1.5), wp((p[0], p[1], z), 0.0, 1.5),
-            wp((p[0], p[1], z + 0.10), 0.0, 2.0)]
+    return [
+        wp((p[0], p[1], h + 0.06), 0.09, 1.5),
+        wp((p[0], p[1], z), 0.09, 1.5),
+        wp((p[0], p[1], z), 0.0, 1.5),
+        wp((p[0], p[1], z + 0.10), 0.0, 2.0),
+    ]
 
 
 def agreement(world, kind: str, seed: int) -> dict:
@@ -117,10 +128,14 @@ def agreement(world, kind: str, seed: int) -> dict:
     end = np.asarray(world.ground_truth()[0]["position_m"], float)
     if sim_end is None or not ro.ok:
         return {"error": f"rollout failed: {ro.failure}"}
-    return {"world_moved_m": float(np.linalg.norm(end - start)),
-            "sim_moved_m": float(np.linalg.norm(np.asarray(sim_end) - ps.frame.point_to_world(
-                ro.initial.objects[name].position_m))),
-            "agreement_m": float(np.linalg.norm(np.asarray(sim_end) - end)), "failure": ex.failure}
+    return {
+        "world_moved_m": float(np.linalg.norm(end - start)),
+        "sim_moved_m": float(
+            np.linalg.norm(np.asarray(sim_end) - ps.frame.point_to_world(ro.initial.objects[name].position_m))
+        ),
+        "agreement_m": float(np.linalg.norm(np.asarray(sim_end) - end)),
+        "failure": ex.failure,
+    }
 
 
 def main() -> dict:
@@ -135,8 +150,10 @@ def main() -> dict:
     a = ap.parse_args()
     seeds = parse_seeds(a.seeds)
     out: dict = {"seeds": a.seeds}
-    print(f"{'world':10s} {'task':18s} {'seed':>4s} {'object':8s} {'matched':14s} {'pos mm':>7s} {'size mm':>7s} "
-          f"{'spurious':>8s} {'s':>5s}")
+    print(
+        f"{'world':10s} {'task':18s} {'seed':>4s} {'object':8s} {'matched':14s} {'pos mm':>7s} {'size mm':>7s} "
+        f"{'spurious':>8s} {'s':>5s}"
+    )
     for wname in [w for w in a.worlds.split(",") if w]:
         if not venvs.installed(wname):
             print(f"{wname}: not installed (simpact worlds install {wname}); skipped")
@@ -152,8 +169,18 @@ def main() -> dict:
                 try:
                     res = perception_errors(perceive(obs), gt)
                 except Exception as exc:  # noqa: BLE001 - a failed perception is a row (every object missed)
-                    res = {"rows": [{"object": g["name"], "matched": f"ERROR {type(exc).__name__}",
-                                     "position_error_m": None, "size_error_m": None} for g in gt], "spurious": []}
+                    res = {
+                        "rows": [
+                            {
+                                "object": g["name"],
+                                "matched": f"ERROR {type(exc).__name__}",
+                                "position_error_m": None,
+                                "size_error_m": None,
+                            }
+                            for g in gt
+                        ],
+                        "spurious": [],
+                    }
                 dt = time.perf_counter() - t0
                 spurious += len(res["spurious"])
                 for r in res["rows"]:
@@ -164,14 +191,23 @@ def main() -> dict:
                         size.append(r["size_error_m"])
                     pe = "-" if r["position_error_m"] is None else f"{r['position_error_m'] * 1e3:.1f}"
                     se = "-" if r["size_error_m"] is None else f"{r['size_error_m'] * 1e3:.1f}"
-                    print(f"{wname:10s} {task:18s} {seed:4d} {r['object']:8s} {str(r['matched'])[:14]:14s} {pe:>7s} "
-                          f"{se:>7s} {len(res['spurious']):8d} {dt:5.1f}", flush=True)
+                    print(
+                        f"{wname:10s} {task:18s} {seed:4d} {r['object']:8s} {str(r['matched'])[:14]:14s} {pe:>7s} "
+                        f"{se:>7s} {len(res['spurious']):8d} {dt:5.1f}",
+                        flush=True,
+                    )
             world.close()
-        out.update({f"{wname}_position_error_m_median": float(np.median(pos)) if pos else None,
-                    f"{wname}_position_error_m_worst": float(np.max(pos)) if pos else None,
-                    f"{wname}_size_error_m_median": float(np.median(size)) if size else None,
-                    f"{wname}_size_error_m_worst": float(np.max(size)) if size else None,
-                    f"{wname}_objects": len(pos) + missed, f"{wname}_missed": missed, f"{wname}_spurious": spurious})
+        out.update(
+            {
+                f"{wname}_position_error_m_median": float(np.median(pos)) if pos else None,
+                f"{wname}_position_error_m_worst": float(np.max(pos)) if pos else None,
+                f"{wname}_size_error_m_median": float(np.median(size)) if size else None,
+                f"{wname}_size_error_m_worst": float(np.max(size)) if size else None,
+                f"{wname}_objects": len(pos) + missed,
+                f"{wname}_missed": missed,
+                f"{wname}_spurious": spurious,
+            }
+        )
         for kind, task in PLAN_TASKS[wname].items():
             errs = []
             world = registry.make(f"{wname}:{task}", seed=seeds[0])
@@ -184,9 +220,12 @@ def main() -> dict:
                     print(f"{wname:10s} {kind + ' plan':18s} {seed:4d} error: {r['error']}")
                     continue
                 errs.append(r["agreement_m"])
-                print(f"{wname:10s} {kind + ' plan':18s} {seed:4d} world moved {r['world_moved_m'] * 100:5.1f} cm, "
-                      f"sim {r['sim_moved_m'] * 100:5.1f} cm, final positions {r['agreement_m'] * 100:5.2f} cm apart"
-                      + (f" (world fault: {r['failure']})" if r["failure"] else ""), flush=True)
+                print(
+                    f"{wname:10s} {kind + ' plan':18s} {seed:4d} world moved {r['world_moved_m'] * 100:5.1f} cm, "
+                    f"sim {r['sim_moved_m'] * 100:5.1f} cm, final positions {r['agreement_m'] * 100:5.2f} cm apart"
+                    + (f" (world fault: {r['failure']})" if r["failure"] else ""),
+                    flush=True,
+                )
             world.close()
             out[f"{wname}_{kind}_agreement_m_mean"] = float(np.mean(errs)) if errs else None
             out[f"{wname}_{kind}_agreement_m_max"] = float(np.max(errs)) if errs else None

@@ -17,7 +17,11 @@ from simpact.vlm.protocol import VLMRequest
 
 def test_values_parse_as_json_and_otherwise_stay_text():
     assert parse_vlm_options(["timeout_s=60", "temperature=0.5", "directory=runs/q", "structured=false"]) == {
-        "timeout_s": 60, "temperature": 0.5, "directory": "runs/q", "structured": False}
+        "timeout_s": 60,
+        "temperature": 0.5,
+        "directory": "runs/q",
+        "structured": False,
+    }
     with pytest.raises(ConfigError, match="KEY=VALUE"):
         parse_vlm_options(["timeout_s"])
 
@@ -30,8 +34,21 @@ def test_options_reach_the_backend_and_an_unknown_one_names_itself(tmp_path):
 
 
 def test_the_command_line_refuses_an_unknown_option_before_running(tmp_path):
-    r = CliRunner().invoke(main, ["demo", "--world", "example:push", "--out", str(tmp_path / "run"), "--vlm",
-                                  "manual", "--vlm-option", "bogus=1", "--json"])
+    r = CliRunner().invoke(
+        main,
+        [
+            "demo",
+            "--world",
+            "example:push",
+            "--out",
+            str(tmp_path / "run"),
+            "--vlm",
+            "manual",
+            "--vlm-option",
+            "bogus=1",
+            "--json",
+        ],
+    )
     assert r.exit_code == 2
     assert "bogus" in json.loads(r.output)["message"]
     assert not (tmp_path / "run").exists()
@@ -48,9 +65,12 @@ def test_a_recorded_exchange_replays(tmp_path):
 
 
 def test_a_world_option_the_world_does_not_take_is_refused_by_name(tmp_path):
-    r = CliRunner().invoke(main, ["demo", "--world", "example:push", "--out", str(tmp_path / "run"),
-                                  "--world-option", "colour=blue", "--json"])
+    r = CliRunner().invoke(
+        main,
+        ["demo", "--world", "example:push", "--out", str(tmp_path / "run"), "--world-option", "colour=blue", "--json"],
+    )
     assert r.exit_code == 2 and "colour" in json.loads(r.output)["message"]
-    r = CliRunner().invoke(main, ["demo", "--world", "example:push", "--out", str(tmp_path / "run"), "--dry-run",
-                                  "--json"])
+    r = CliRunner().invoke(
+        main, ["demo", "--world", "example:push", "--out", str(tmp_path / "run"), "--dry-run", "--json"]
+    )
     assert r.exit_code == 2 and "dry_run" in json.loads(r.output)["message"]

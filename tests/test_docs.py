@@ -54,9 +54,19 @@ def blocks(doc: Path) -> list[Block]:
             if lang in RUNNABLE:
                 prev = lines[start - 1] if start > 0 else ""
                 m = MARK.match(prev)
-                out.append(Block(doc, start + 1, lang, "\n".join(lines[start + 1:j]) + "\n", prev if m else None,
-                                 bool(m and m.group(1).startswith("run")), bool(m and m.group(2)),
-                                 m.group("expect") if m else None, m.group("why") if m else None))
+                out.append(
+                    Block(
+                        doc,
+                        start + 1,
+                        lang,
+                        "\n".join(lines[start + 1 : j]) + "\n",
+                        prev if m else None,
+                        bool(m and m.group(1).startswith("run")),
+                        bool(m and m.group(2)),
+                        m.group("expect") if m else None,
+                        m.group("why") if m else None,
+                    )
+                )
             i = j + 1
         else:
             i += 1
@@ -76,8 +86,10 @@ def test_every_runnable_block_says_whether_it_runs_and_a_skipped_one_why():
 def test_the_marker_parser_reads_run_slow_expect_and_skip(tmp_path):
     """The markers mean what the module docstring says."""
     doc = tmp_path / "d.md"
-    doc.write_text("<!-- doc-test: run slow; expect: ^ok -->\n```bash\necho ok\n```\n\n"
-                   "<!-- doc-test: skip: needs a robot -->\n```python\nmove()\n```\n\n```json\n{}\n```\n```python\nx\n```\n")
+    doc.write_text(
+        "<!-- doc-test: run slow; expect: ^ok -->\n```bash\necho ok\n```\n\n"
+        "<!-- doc-test: skip: needs a robot -->\n```python\nmove()\n```\n\n```json\n{}\n```\n```python\nx\n```\n"
+    )
     a, b, c = blocks(doc)
     assert (a.run, a.slow, a.expect, a.code) == (True, True, "^ok", "echo ok\n")
     assert (b.run, b.why) == (False, "needs a robot") and c.mark is None
@@ -89,8 +101,11 @@ def _run_doc(doc: Path, slow: bool, tmp_path: Path) -> None:
         pytest.skip("nothing to run at this speed")
     for name in ("examples", "benchmarks"):
         (tmp_path / name).symlink_to(ROOT / name)
-    env = {**os.environ, "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ.get('PATH', '')}",
-           "MPLBACKEND": "Agg"}
+    env = {
+        **os.environ,
+        "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ.get('PATH', '')}",
+        "MPLBACKEND": "Agg",
+    }
     # A page's fast blocks run before its slow ones: a slow block may use what a fast one wrote.
     prior = [b for b in blocks(doc) if b.run and not b.slow] if slow else []
     for b in prior + todo:
@@ -101,16 +116,18 @@ def _run_doc(doc: Path, slow: bool, tmp_path: Path) -> None:
             assert re.search(b.expect, r.stdout, re.M), f"{_id(b)} printed {r.stdout[-2000:]!r}, not /{b.expect}/"
 
 
-@pytest.mark.parametrize("doc", [d for d in DOCS if any(b.run and not b.slow for b in blocks(d))],
-                         ids=lambda d: str(d.relative_to(ROOT)))
+@pytest.mark.parametrize(
+    "doc", [d for d in DOCS if any(b.run and not b.slow for b in blocks(d))], ids=lambda d: str(d.relative_to(ROOT))
+)
 def test_the_documented_blocks_run_as_written(doc, tmp_path):
     """Each page's blocks marked `run` exit 0 in order, and print what their `expect` says."""
     _run_doc(doc, False, tmp_path)
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("doc", [d for d in DOCS if any(b.run and b.slow for b in blocks(d))],
-                         ids=lambda d: str(d.relative_to(ROOT)))
+@pytest.mark.parametrize(
+    "doc", [d for d in DOCS if any(b.run and b.slow for b in blocks(d))], ids=lambda d: str(d.relative_to(ROOT))
+)
 def test_the_documented_slow_blocks_run_as_written(doc, tmp_path):
     """Each page's blocks marked `run slow` exit 0, after the page's fast blocks, and print what they expect."""
     _run_doc(doc, True, tmp_path)

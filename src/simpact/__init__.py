@@ -27,6 +27,15 @@ def __getattr__(name: str) -> Any:
 
 
 __all__ = [
-    "CameraIntrinsics", "CameraSpec", "GripperState", "Observation", "Pose", "SceneSpec", "SimpactError",
-    "Waypoint", "WorkspaceLimits", "__version__", "plan",
+    "CameraIntrinsics",
+    "CameraSpec",
+    "GripperState",
+    "Observation",
+    "Pose",
+    "SceneSpec",
+    "SimpactError",
+    "Waypoint",
+    "WorkspaceLimits",
+    "__version__",
+    "plan",
 ]

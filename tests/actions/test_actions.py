@@ -28,8 +28,12 @@ START = GripperState(pose=Pose(position=(0.4, 0.0, 0.2), quat_wxyz=DOWNWARD_QUAT
 
 def test_translation_deltas_accumulate_in_the_world_frame():
     """PUSH, MOVE, LIFT and DESCEND add their deltas to the TCP position in order (1e-12)."""
-    acts = [Push(delta_x=0.1, delta_y=-0.05), Move(delta_x=0.01, delta_y=0.02, delta_z=-0.03), Lift(delta_z=0.05),
-            Descend(delta_z=0.02)]
+    acts = [
+        Push(delta_x=0.1, delta_y=-0.05),
+        Move(delta_x=0.01, delta_y=0.02, delta_z=-0.03),
+        Lift(delta_z=0.05),
+        Descend(delta_z=0.02),
+    ]
     wps = action_to_waypoints(acts, START)
     expected = np.cumsum([[0.1, -0.05, 0], [0.01, 0.02, -0.03], [0, 0, 0.05], [0, 0, -0.02]], axis=0) + [0.4, 0, 0.2]
     np.testing.assert_allclose([w.pose.position for w in wps], expected, atol=1e-12)
@@ -58,8 +62,9 @@ def test_rotate_changes_only_the_yaw_and_grasp_release_only_the_width():
 def test_optimizer_move_applies_a_world_frame_rpy_delta():
     """move(delta_roll, delta_pitch, delta_yaw) pre-multiplies Rz Ry Rx to the orientation."""
     (w,) = action_to_waypoints([MoveDelta(delta_x=0.01, delta_roll=0.1, delta_pitch=-0.2, delta_yaw=0.3)], START)
-    np.testing.assert_allclose(geo.quat_to_matrix(w.pose.q), geo.rpy_to_matrix(0.1, -0.2, 0.3) @ START.pose.as_matrix()[:3, :3],
-                               atol=1e-12)
+    np.testing.assert_allclose(
+        geo.quat_to_matrix(w.pose.q), geo.rpy_to_matrix(0.1, -0.2, 0.3) @ START.pose.as_matrix()[:3, :3], atol=1e-12
+    )
     (g,) = action_to_waypoints([GripperControl(width=0.03)], START)
     assert g.gripper_width_m == 0.03
 
@@ -81,12 +86,34 @@ def test_actions_leaving_the_workspace_are_rejected_with_a_reason():
 
 def test_paper_json_parses_in_both_formats():
     """The sampling format and the optimizer's move/gripper_control format parse into typed actions."""
-    text = json.dumps({"action_proposals": [
-        {"description": "a", "action_sequence": [{"type": "PUSH", "delta_x": 0.1, "delta_y": 0, "reasoning": "r"},
-                                                  {"type": "RELEASE"}]},
-        {"description": "b", "action_sequence": [{"type": "move", "delta_x": 0.1, "delta_y": 0, "delta_z": 0,
-                                                   "delta_roll": 0, "delta_pitch": 0, "delta_yaw": 0.2},
-                                                  {"type": "gripper_control", "width": 0.0}]}]})
+    text = json.dumps(
+        {
+            "action_proposals": [
+                {
+                    "description": "a",
+                    "action_sequence": [
+                        {"type": "PUSH", "delta_x": 0.1, "delta_y": 0, "reasoning": "r"},
+                        {"type": "RELEASE"},
+                    ],
+                },
+                {
+                    "description": "b",
+                    "action_sequence": [
+                        {
+                            "type": "move",
+                            "delta_x": 0.1,
+                            "delta_y": 0,
+                            "delta_z": 0,
+                            "delta_roll": 0,
+                            "delta_pitch": 0,
+                            "delta_yaw": 0.2,
+                        },
+                        {"type": "gripper_control", "width": 0.0},
+                    ],
+                },
+            ]
+        }
+    )
     ps = parse_proposals(f"Here is my plan:\n```json\n{text}\n```")
     assert [type(a) for a in ps.action_proposals[0].action_sequence] == [Push, Release]
     assert [type(a) for a in ps.action_proposals[1].action_sequence] == [MoveDelta, GripperControl]
@@ -123,7 +150,14 @@ def test_plan_files_accept_actions_or_waypoints(tmp_path):
     p = tmp_path / "plan.json"
     p.write_text(json.dumps([{"type": "LIFT", "delta_z": 0.1}]))
     assert load_plan(p) == (Lift(delta_z=0.1),)
-    p.write_text(json.dumps({"waypoints": [{"position": [0.4, 0, 0.2], "orientation": [0, 1, 0, 0],
-                                            "gripper_width": 0.05, "duration": 1.0}]}))
+    p.write_text(
+        json.dumps(
+            {
+                "waypoints": [
+                    {"position": [0.4, 0, 0.2], "orientation": [0, 1, 0, 0], "gripper_width": 0.05, "duration": 1.0}
+                ]
+            }
+        )
+    )
     (w,) = load_plan(p)
     assert w.gripper_width_m == 0.05

@@ -1,8 +1,8 @@
 """The house: imports flow one way between simpact's packages, and no module imports itself round a circle.
 
 The layers, lowest first (a package may import only from lower layers; packages of one layer are independent):
-errors (and _version) <- core (with _optional) <- actions <- sim <- {vlm, worlds} <- {offline, perception, lab, robot} <- planning
-<- bench <- cli.
+errors (and _version) <- core (with _optional) <- actions <- sim <- {vlm, worlds} <- {offline, perception, lab, robot}
+<- planning <- bench <- cli.
 Function-level imports count as much as top-level ones: a lazy import is still an arrow.
 """
 
@@ -16,15 +16,23 @@ import simpact
 
 ROOT = Path(simpact.__file__).parent
 LAYERS: dict[str, int] = {
-    "errors": -1, "_version": -1,
-    "_optional": 0, "core": 0,
+    "errors": -1,
+    "_version": -1,
+    "_optional": 0,
+    "core": 0,
     "actions": 1,
     "sim": 2,
-    "vlm": 3, "worlds": 3,
-    "offline": 4, "perception": 4, "lab": 4, "robot": 4,
+    "vlm": 3,
+    "worlds": 3,
+    "offline": 4,
+    "perception": 4,
+    "lab": 4,
+    "robot": 4,
     "planning": 5,
     "bench": 6,
-    "cli": 7, "__init__": 7, "__main__": 7,
+    "cli": 7,
+    "__init__": 7,
+    "__main__": 7,
 }
 
 
@@ -103,7 +111,7 @@ def test_no_module_imports_itself_round_a_circle():
         stack.append(m)
         for d in sorted(graph.get(m, ())):
             if state.get(d) == 1:
-                cycles.append(stack[stack.index(d):] + [d])
+                cycles.append(stack[stack.index(d) :] + [d])
             elif d not in state:
                 visit(d)
         stack.pop()

@@ -34,21 +34,41 @@ from simpact.sim.mujoco import MujocoSimulator
 from simpact.sim.protocol import RecordOptions
 
 # non_toppling_push's cartons as perception names them: its own names, in another order than the lab's.
-PERCEIVED_NAMES = {"white_carton": "white_carton", "carton_1": "other_carton_2", "carton_2": "other_carton_0",
-                   "carton_3": "other_carton_1"}
+PERCEIVED_NAMES = {
+    "white_carton": "white_carton",
+    "carton_1": "other_carton_2",
+    "carton_2": "other_carton_0",
+    "carton_3": "other_carton_1",
+}
 
 
 def _check(sim, world, task="t", chosen=False, recorded=None) -> PlanCheck:
-    return PlanCheck(task=task, seed=0, rollout_dir="rollouts/0000", stage="sample", chosen=chosen, sim_success=sim,
-                     sim_reason="", world_success=world, world_reason="", rigid_error_m=0.01, rigid_error_max_m=0.02,
-                     shape_error_m=None, world_seconds=1.0, recorded_world_success=recorded)
+    return PlanCheck(
+        task=task,
+        seed=0,
+        rollout_dir="rollouts/0000",
+        stage="sample",
+        chosen=chosen,
+        sim_success=sim,
+        sim_reason="",
+        world_success=world,
+        world_reason="",
+        rigid_error_m=0.01,
+        rigid_error_max_m=0.02,
+        shape_error_m=None,
+        world_seconds=1.0,
+        recorded_world_success=recorded,
+    )
 
 
 def _perceived_scene(world, names: dict[str, str], poses: dict[str, Pose] | None = None) -> SceneSpec:
     """What perception would give for ``world``: its task objects at their settled poses under other names, no
     distractors, the planner's time step."""
-    objects = [o.model_copy(update={"name": names[o.name], "pose": (poses or {}).get(o.name, world.object_pose(o.name))})
-               for o in world.scene.objects if o.name in names]
+    objects = [
+        o.model_copy(update={"name": names[o.name], "pose": (poses or {}).get(o.name, world.object_pose(o.name))})
+        for o in world.scene.objects
+        if o.name in names
+    ]
     return world.scene.model_copy(update={"objects": tuple(objects), "timestep_s": 0.002})
 
 
@@ -64,8 +84,9 @@ def _rollout(scene: SceneSpec, waypoints):
 
 # --- counting -----------------------------------------------------------------------------------------------
 def test_the_confusion_puts_each_pair_in_its_cell_and_agreement_is_the_diagonal_over_the_total():
-    c = Confusion.of([(True, True), (True, True), (True, False), (False, True), (False, False), (False, False),
-                      (False, False)])
+    c = Confusion.of(
+        [(True, True), (True, True), (True, False), (False, True), (False, False), (False, False), (False, False)]
+    )
     assert (c.sim_ok_world_ok, c.sim_ok_world_fail, c.sim_fail_world_ok, c.sim_fail_world_fail) == (2, 1, 1, 3)
     assert c.total == 7 and c.agreement == pytest.approx(5 / 7)
     assert Confusion().agreement is None
@@ -81,8 +102,11 @@ def test_plans_whose_simulated_verdict_could_not_be_measured_are_left_out_of_the
 
 
 def test_the_figures_count_per_task_and_overall_and_check_replays_of_the_executed_plan():
-    checks = [_check(True, True, "a", chosen=True, recorded=True), _check(False, False, "a"),
-              _check(True, False, "b", chosen=True, recorded=True)]
+    checks = [
+        _check(True, True, "a", chosen=True, recorded=True),
+        _check(False, False, "a"),
+        _check(True, False, "b", chosen=True, recorded=True),
+    ]
     f = figures(checks, ["a", "b"])
     assert (f["a_agreement"], f["b_agreement"], f["all_agreement"]) == (1.0, 0.0, round(2 / 3, 4))
     assert (f["all_sim_ok_world_fail"], f["all_plans"]) == (1, 3)
@@ -92,12 +116,23 @@ def test_the_figures_count_per_task_and_overall_and_check_replays_of_the_execute
 
 # --- matching and frames ------------------------------------------------------------------------------------------
 def test_perceived_objects_are_matched_to_lab_bodies_by_initial_position_not_by_name():
-    perceived = {"white_carton": (0.45, 0.0, 0.1), "other_carton_0": (0.56, -0.13, 0.1),
-                 "other_carton_1": (0.561, 0.13, 0.1), "mystery": (0.2, 0.3, 0.0)}
-    lab = {"white_carton": (0.452, 0.003, 0.1), "carton_1": (0.56, 0.128, 0.1), "carton_2": (0.558, -0.131, 0.1),
-           "distractor_0_green": (0.35, -0.25, 0.03)}
-    assert match_objects(perceived, lab) == {"white_carton": "white_carton", "other_carton_0": "carton_2",
-                                             "other_carton_1": "carton_1"}
+    perceived = {
+        "white_carton": (0.45, 0.0, 0.1),
+        "other_carton_0": (0.56, -0.13, 0.1),
+        "other_carton_1": (0.561, 0.13, 0.1),
+        "mystery": (0.2, 0.3, 0.0),
+    }
+    lab = {
+        "white_carton": (0.452, 0.003, 0.1),
+        "carton_1": (0.56, 0.128, 0.1),
+        "carton_2": (0.558, -0.131, 0.1),
+        "distractor_0_green": (0.35, -0.25, 0.03),
+    }
+    assert match_objects(perceived, lab) == {
+        "white_carton": "white_carton",
+        "other_carton_0": "carton_2",
+        "other_carton_1": "carton_1",
+    }
 
 
 def test_a_box_perceived_with_its_long_axis_as_y_is_put_in_the_labs_axis_order():
@@ -157,8 +192,14 @@ def test_the_pivoting_check_reads_the_red_boxs_long_axis_whichever_axis_percepti
         standing = Pose.from_xyz_rpy((p[0], p[1], L / 2 + 0.001), roll=np.pi / 2, yaw=0.4)
         names = {"red_box": "red_pocky_box", "brown_box": "brown_box_0"}
         scene = _perceived_scene(world, names, {"red_box": standing})
-        scene = scene.model_copy(update={"objects": tuple(
-            o.model_copy(update={"size_m": (W, L, T)}) if o.name == "red_pocky_box" else o for o in scene.objects)})
+        scene = scene.model_copy(
+            update={
+                "objects": tuple(
+                    o.model_copy(update={"size_m": (W, L, T)}) if o.name == "red_pocky_box" else o
+                    for o in scene.objects
+                )
+            }
+        )
         rollout = _rollout(scene, [world.reference_solution()[0]])  # the gripper stays well above
         v = simulated_rigid_verdict(world, scene, TableFrame.identity(), rollout, {b: a for a, b in names.items()})
     assert not v.success
@@ -180,9 +221,11 @@ def test_every_plan_of_a_run_is_executed_in_the_lab_and_compared_with_its_simula
     (tmp_path / "frame.json").write_text(json.dumps(TableFrame.identity().to_json()))
     for i, (key, rollout) in enumerate([("ref", reference), ("naive", naive), ("ref", reference)]):
         save_rollout_dir(tmp_path / "rollouts" / f"{i:04d}", key, rollout, scene.object_names, "20260101_000000", None)
-    history = [{"index": 0, "stage": "sample", "rollout_dir": "rollouts/0002"},
-               {"index": 1, "stage": "optimize", "rollout_dir": "rollouts/0001"},
-               {"index": 2, "stage": "sample", "rollout_dir": "rollouts/0002"}]
+    history = [
+        {"index": 0, "stage": "sample", "rollout_dir": "rollouts/0002"},
+        {"index": 1, "stage": "optimize", "rollout_dir": "rollouts/0001"},
+        {"index": 2, "stage": "sample", "rollout_dir": "rollouts/0002"},
+    ]
     (tmp_path / "result.json").write_text(json.dumps({"chosen_index": 1, "history": history}))
     (tmp_path / "attempt.json").write_text(json.dumps({"world_verdict": {"success": False}}))
 

@@ -47,8 +47,13 @@ CHEAP = "simpact:k=1,k_max=1"  # one proposal, one rollout: the harness is under
 def test_a_trial_that_raises_is_recorded_and_the_others_finish(flaky_world, tmp_path):
     """Seed 666's world raises when observed: its record carries the error, the next trial still runs to its
     verdict, and the report lists the error; a rerun skips both, --retry-errors reruns only the failed one."""
-    config = BenchConfig(world=flaky_world, tasks=("non_toppling_push",), methods=parse_methods(CHEAP),
-                         seeds=(666, 100), rollout_workers=1)
+    config = BenchConfig(
+        world=flaky_world,
+        tasks=("non_toppling_push",),
+        methods=parse_methods(CHEAP),
+        seeds=(666, 100),
+        rollout_workers=1,
+    )
     s = run_bench(config, tmp_path)
     recs = {r["seed"]: r for r in map(json.loads, (tmp_path / "results.jsonl").read_text().splitlines())}
     assert s["ran"] == 2 and s["errors"] == 1 and set(recs) == {666, 100}
@@ -59,8 +64,22 @@ def test_a_trial_that_raises_is_recorded_and_the_others_finish(flaky_world, tmp_
     assert good["vlm"]["calls"] > 0 and good["rollouts"] >= 1 and good["seconds"]["total"] > 0
     assert "the camera is unplugged" in (tmp_path / "report" / "tables.md").read_text()
 
-    args = ["bench", "--world", flaky_world, "--tasks", "non_toppling_push", "--methods", CHEAP, "--seeds", "666,100",
-            "--rollout-workers", "1", "--out", str(tmp_path), "--json"]
+    args = [
+        "bench",
+        "--world",
+        flaky_world,
+        "--tasks",
+        "non_toppling_push",
+        "--methods",
+        CHEAP,
+        "--seeds",
+        "666,100",
+        "--rollout-workers",
+        "1",
+        "--out",
+        str(tmp_path),
+        "--json",
+    ]
     again = CliRunner().invoke(main, args)
     assert again.exit_code == 0, again.output
     out = json.loads(again.output)
@@ -73,8 +92,27 @@ def test_a_trial_that_raises_is_recorded_and_the_others_finish(flaky_world, tmp_
 
 def test_a_bench_directory_of_another_configuration_is_refused_before_anything_runs(flaky_world, tmp_path):
     """The same --out with other planning attempts would mix two configurations' trials: refused, naming the fix."""
-    run_bench(BenchConfig(world=flaky_world, tasks=("non_toppling_push",), methods=parse_methods(CHEAP), seeds=(666,)),
-              tmp_path)
-    r = CliRunner().invoke(main, ["bench", "--world", flaky_world, "--tasks", "non_toppling_push", "--methods", CHEAP,
-                                  "--seeds", "666", "--attempts", "1", "--out", str(tmp_path), "--json"])
+    run_bench(
+        BenchConfig(world=flaky_world, tasks=("non_toppling_push",), methods=parse_methods(CHEAP), seeds=(666,)),
+        tmp_path,
+    )
+    r = CliRunner().invoke(
+        main,
+        [
+            "bench",
+            "--world",
+            flaky_world,
+            "--tasks",
+            "non_toppling_push",
+            "--methods",
+            CHEAP,
+            "--seeds",
+            "666",
+            "--attempts",
+            "1",
+            "--out",
+            str(tmp_path),
+            "--json",
+        ],
+    )
     assert r.exit_code == 2 and "another configuration" in json.loads(r.output)["message"]

@@ -8,7 +8,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-CRASHY = '''
+CRASHY = """
 import os
 
 
@@ -32,7 +32,7 @@ class Crashy:
 
 def make(task, seed=0):
     return Crashy(seed)
-'''
+"""
 
 
 def _world_package(root: Path) -> Path:
@@ -52,9 +52,29 @@ def test_a_trial_whose_process_dies_is_recorded_and_the_others_keep_their_own_ou
     pkg = _world_package(tmp_path / "pkg")
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(pkg), os.environ.get("PYTHONPATH", "")])}
     out = tmp_path / "bench"
-    r = subprocess.run([sys.executable, "-m", "simpact.cli.main", "bench", "--world", "crashy", "--tasks", "push",
-                        "--seeds", "666,100,101", "--workers", "2", "--out", str(out), "--json"],
-                       capture_output=True, text=True, env=env, timeout=300)
+    r = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "simpact.cli.main",
+            "bench",
+            "--world",
+            "crashy",
+            "--tasks",
+            "push",
+            "--seeds",
+            "666,100,101",
+            "--workers",
+            "2",
+            "--out",
+            str(out),
+            "--json",
+        ],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=300,
+    )
     assert r.returncode == 0, r.stderr[-3000:]
     recs = {x["seed"]: x for x in map(json.loads, (out / "results.jsonl").read_text().splitlines())}
     assert sorted(recs) == [100, 101, 666] and len((out / "results.jsonl").read_text().splitlines()) == 3

@@ -19,42 +19,75 @@ from .helpers import write_trial
 def test_a_record_reads_success_failure_timings_and_vlm_use_from_the_run_directory(tmp_path):
     """Success is the world's verdict after the last executed attempt; the paper's time rows add up to the wall
     time (overhead the rest); calls, tokens and cost are summed over the journaled replies."""
-    root = write_trial(tmp_path, "pivoting", "simpact", 100, [{"sim": False, "world": False}, {"sim": True, "world": True}],
-                       calls=[{"input_tokens": 100, "output_tokens": 20, "cost_usd": 0.01, "model": "m1"},
-                              {"input_tokens": 50, "output_tokens": 5, "cost_usd": 0.002, "model": "m1"},
-                              {"error": "VLMError"}])
+    root = write_trial(
+        tmp_path,
+        "pivoting",
+        "simpact",
+        100,
+        [{"sim": False, "world": False}, {"sim": True, "world": True}],
+        calls=[
+            {"input_tokens": 100, "output_tokens": 20, "cost_usd": 0.01, "model": "m1"},
+            {"input_tokens": 50, "output_tokens": 5, "cost_usd": 0.002, "model": "m1"},
+            {"error": "VLMError"},
+        ],
+    )
     r = record_from_run_dir(root, tmp_path)
     assert r["success"] is True and r["failure"] is None and r["attempts"] == 2
-    assert r["sim_vs_world"] == [{"attempt": 1, "sim": False, "world": False}, {"attempt": 2, "sim": True, "world": True}]
-    assert r["seconds"] == {"construction": 2.0, "sampling": 1.0, "rollout": 3.0, "optimization": 0.5, "judging": 0.5,
-                            "execution": 1.0, "overhead": 1.0, "total": 9.0}
+    assert r["sim_vs_world"] == [
+        {"attempt": 1, "sim": False, "world": False},
+        {"attempt": 2, "sim": True, "world": True},
+    ]
+    assert r["seconds"] == {
+        "construction": 2.0,
+        "sampling": 1.0,
+        "rollout": 3.0,
+        "optimization": 0.5,
+        "judging": 0.5,
+        "execution": 1.0,
+        "overhead": 1.0,
+        "total": 9.0,
+    }
     v = r["vlm"]
     assert (v["calls"], v["failed_calls"], v["input_tokens"], v["output_tokens"]) == (2, 1, 150, 25)
     assert v["cost_usd"] == pytest.approx(0.012) and v["models"] == ["m1"] and v["backend"] == "offline"
     assert r["run_dir"] == "runs/lab/pivoting/simpact/seed_100" and r["config"]["planner"]["k"] == 10
 
 
-@pytest.mark.parametrize("attempts, error, notes, category", [
-    ([{"sim": True, "world": False}], None, None, "execution"),
-    ([{"sim": False, "world": False}], None, None, "planning"),
-    ([{"sim": False, "world": "skip", "note": "no feasible plan"}], None, None, "planning"),
-    ([{"sim": True, "world": False, "note": "execution failed: the ground truth diverged"}], None, None, "world fault"),
-    ([], {"type": "PerceptionError", "message": "no object above the table"}, None, "perception"),
-    ([], {"type": "RuntimeError", "message": "boom"}, None, "error"),
-    ([{"sim": True, "world": False}, {"sim": None, "world": "skip"}], None, ["judged", "stopped: max_calls=10"],
-     "stopped"),
-])
+@pytest.mark.parametrize(
+    "attempts, error, notes, category",
+    [
+        ([{"sim": True, "world": False}], None, None, "execution"),
+        ([{"sim": False, "world": False}], None, None, "planning"),
+        ([{"sim": False, "world": "skip", "note": "no feasible plan"}], None, None, "planning"),
+        (
+            [{"sim": True, "world": False, "note": "execution failed: the ground truth diverged"}],
+            None,
+            None,
+            "world fault",
+        ),
+        ([], {"type": "PerceptionError", "message": "no object above the table"}, None, "perception"),
+        ([], {"type": "RuntimeError", "message": "boom"}, None, "error"),
+        (
+            [{"sim": True, "world": False}, {"sim": None, "world": "skip"}],
+            None,
+            ["judged", "stopped: max_calls=10"],
+            "stopped",
+        ),
+    ],
+)
 def test_failures_are_categorised_from_the_records(tmp_path, attempts, error, notes, category):
     """Perception (no scene), planning (no plan its simulation judged successful), execution (judged successful in
     simulation, failed in the world); a world's fault, a budget's stop and a raise apart from them."""
-    r = record_from_run_dir(write_trial(tmp_path, "pivoting", "simpact", 100, attempts, error=error, notes=notes),
-                            tmp_path)
+    r = record_from_run_dir(
+        write_trial(tmp_path, "pivoting", "simpact", 100, attempts, error=error, notes=notes), tmp_path
+    )
     assert r["success"] is False and r["failure"] == category
 
 
 def test_a_world_without_a_verdict_falls_back_on_the_judge(tmp_path):
-    r = record_from_run_dir(write_trial(tmp_path, "push", "simpact", 100, [{"sim": True, "world": None, "judge": True}]),
-                            tmp_path)
+    r = record_from_run_dir(
+        write_trial(tmp_path, "push", "simpact", 100, [{"sim": True, "world": None, "judge": True}]), tmp_path
+    )
     assert r["success"] is True and r["sim_vs_world"] == [{"attempt": 1, "sim": True, "world": None}]
 
 
@@ -75,10 +108,18 @@ def _bench(tmp_path, backend="offline"):
         for i, method in enumerate(("simpact", "no_optimizer", "simpact:k=3", "cem")):
             for seed in (100, 101):
                 ok = (seed + i) % 2 == 0
-                write_trial(tmp_path, task, method, seed, [{"sim": True, "world": ok}], vlm=backend,
-                            calls=[{"input_tokens": 10, "output_tokens": 2, "model": "m"}])
-    write_trial(tmp_path, "pivoting", "no_sampler", 100, [], error={"type": "RuntimeError", "message": "boom"},
-                vlm=backend)
+                write_trial(
+                    tmp_path,
+                    task,
+                    method,
+                    seed,
+                    [{"sim": True, "world": ok}],
+                    vlm=backend,
+                    calls=[{"input_tokens": 10, "output_tokens": 2, "model": "m"}],
+                )
+    write_trial(
+        tmp_path, "pivoting", "no_sampler", 100, [], error={"type": "RuntimeError", "message": "boom"}, vlm=backend
+    )
     return [record_from_run_dir(p.parent, tmp_path) for p in sorted(tmp_path.rglob("outcome.json"))]
 
 
@@ -88,9 +129,16 @@ def test_the_report_has_every_table_and_plot_labelled_with_its_backend(tmp_path)
     records = _bench(tmp_path)
     paths = write_report(tmp_path, records)
     tables = open(paths["tables"]).read()
-    for title in ("Success per task and method", "Main table", "Ablation table", "Sampling length K",
-                  "VLM calls, tokens and cost", "Outcomes and failure categories", "Simulation versus world",
-                  "Trials that raised"):
+    for title in (
+        "Success per task and method",
+        "Main table",
+        "Ablation table",
+        "Sampling length K",
+        "VLM calls, tokens and cost",
+        "Outcomes and failure categories",
+        "Simulation versus world",
+        "Trials that raised",
+    ):
         assert f"### {title}" in tables, title
     assert tables.count("offline (the deterministic offline stand-in, not a VLM)") >= 7
     assert "| pivoting | 1/2 (50 %, [9, 91]) |" in tables  # simpact: seeds 100 ok, 101 not
@@ -104,7 +152,11 @@ def test_the_report_has_every_table_and_plot_labelled_with_its_backend(tmp_path)
     assert len(pngs) == 4 and all(base64.b64decode(p)[:8] == b"\x89PNG\r\n\x1a\n" for p in pngs)
     assert "http://" not in page and "https://" not in page
     assert sorted(p.name for p in (tmp_path / "report" / "plots").iterdir()) == [
-        "agreement.png", "failures.png", "success.png", "time.png"]
+        "agreement.png",
+        "failures.png",
+        "success.png",
+        "time.png",
+    ]
 
 
 def test_a_real_backend_is_named_with_its_model_and_never_called_a_stand_in(tmp_path):

@@ -38,9 +38,11 @@ def test_seed_ranges_and_lists_keep_their_order_without_repeats():
 
 def test_the_configuration_hash_ignores_how_many_processes_roll_out():
     """Resuming with another --workers is the same trial; another K is not."""
+
     def spec(methods, rollout_workers):
-        return BenchConfig(tasks=("pivoting",), methods=parse_methods(methods), seeds=(100,),
-                           rollout_workers=rollout_workers).trial_specs()[0]
+        return BenchConfig(
+            tasks=("pivoting",), methods=parse_methods(methods), seeds=(100,), rollout_workers=rollout_workers
+        ).trial_specs()[0]
 
     assert spec("simpact", 1).config_hash() == spec("simpact", 4).config_hash()
     assert spec("simpact", 1).config_hash() != spec("simpact:k=3", 1).config_hash()
@@ -48,9 +50,11 @@ def test_the_configuration_hash_ignores_how_many_processes_roll_out():
 
 def test_shared_planner_options_reach_every_trial_and_a_methods_own_override_wins():
     """--max-calls for every method; simpact:k=3 keeps its K; concurrency, like workers, is not configuration."""
+
     def specs(**planner):
-        return BenchConfig(tasks=("pivoting",), methods=parse_methods("simpact,simpact:k=3"), seeds=(100,),
-                           planner=planner).trial_specs()
+        return BenchConfig(
+            tasks=("pivoting",), methods=parse_methods("simpact,simpact:k=3"), seeds=(100,), planner=planner
+        ).trial_specs()
 
     a, b = specs(max_calls=40, k=7)
     assert (a.planner["max_calls"], a.planner["k"], b.planner["max_calls"], b.planner["k"]) == (40, 7, 40, 3)
@@ -58,8 +62,9 @@ def test_shared_planner_options_reach_every_trial_and_a_methods_own_override_win
     assert specs(max_calls=40)[0].config_hash() != specs(max_calls=41)[0].config_hash()
 
 
-@pytest.mark.parametrize("s, n, lo, hi", [(0, 10, 0.0, 0.27753), (10, 10, 0.72247, 1.0), (5, 10, 0.23659, 0.76341),
-                                          (1, 3, 0.06149, 0.79234)])
+@pytest.mark.parametrize(
+    "s, n, lo, hi", [(0, 10, 0.0, 0.27753), (10, 10, 0.72247, 1.0), (5, 10, 0.23659, 0.76341), (1, 3, 0.06149, 0.79234)]
+)
 def test_the_wilson_interval_matches_the_closed_form_at_95_percent(s, n, lo, hi):
     """Reference values as statsmodels proportion_confint(s, n, method="wilson") gives them (0/10: 0 to 0.2775)."""
     a, b = wilson_interval(s, n)

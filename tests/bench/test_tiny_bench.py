@@ -25,8 +25,9 @@ ARGS = ["--tasks", TASKS, "--methods", METHODS, "--trials", "2", "--vlm", "offli
 
 def _bench(out: Path, *extra: str, wait: bool = True) -> subprocess.Popen | dict:
     cmd = [sys.executable, "-m", "simpact.cli.main", "bench", *ARGS, "--out", str(out), "--json", *extra]
-    p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True,
-                         env={**os.environ})
+    p = subprocess.Popen(
+        cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True, env={**os.environ}
+    )
     if not wait:
         return p
     stdout, stderr = p.communicate(timeout=900)
@@ -55,16 +56,34 @@ def test_the_tiny_bench_writes_every_table_and_plot(reference):
     assert len({r["trial"] for r in recs}) == 8
     for r in recs:
         assert (out / r["run_dir"] / "outcome.json").is_file() and r["vlm"]["calls"] > 0 and r["verdict"] is not None
-        assert set(r["seconds"]) == {"construction", "sampling", "rollout", "optimization", "judging", "execution",
-                                     "overhead", "total"}
+        assert set(r["seconds"]) == {
+            "construction",
+            "sampling",
+            "rollout",
+            "optimization",
+            "judging",
+            "execution",
+            "overhead",
+            "total",
+        }
         assert r["provenance"]["simpact"] and r["config"]["planner"]["k"] == 2
     md = (out / "report" / "report.md").read_text()
-    for title in ("Success per task and method", "VLM calls, tokens and cost", "Outcomes and failure categories",
-                  "Simulation versus world", "Computation time per trial", "What produced these results"):
+    for title in (
+        "Success per task and method",
+        "VLM calls, tokens and cost",
+        "Outcomes and failure categories",
+        "Simulation versus world",
+        "Computation time per trial",
+        "What produced these results",
+    ):
         assert f"### {title}" in md
     assert "offline (the deterministic offline stand-in, not a VLM)" in md
     assert sorted(p.name for p in (out / "report" / "plots").iterdir()) == [
-        "agreement.png", "failures.png", "success.png", "time.png"]
+        "agreement.png",
+        "failures.png",
+        "success.png",
+        "time.png",
+    ]
     assert (out / "report" / "report.html").stat().st_size > 20_000
 
 
@@ -105,8 +124,12 @@ def test_recompute_rebuilds_the_tables_from_the_run_directories(reference, tmp_p
     ref_out, _ = reference
     copy = tmp_path / "copy"
     shutil.copytree(ref_out / "runs", copy / "runs")
-    r = subprocess.run([sys.executable, "-m", "simpact.cli.main", "bench", "--recompute", str(copy), "--json"],
-                       capture_output=True, text=True, timeout=300)
+    r = subprocess.run(
+        [sys.executable, "-m", "simpact.cli.main", "bench", "--recompute", str(copy), "--json"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert r.returncode == 0, r.stderr[-2000:]
     again = {x["trial"]: x for x in map(json.loads, (copy / "results.recomputed.jsonl").read_text().splitlines())}
     ref = {x["trial"]: x for x in _records(ref_out)}

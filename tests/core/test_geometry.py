@@ -34,8 +34,9 @@ def test_quaternions_are_w_x_y_z_like_mujoco():
 def test_quaternion_product_composes_rotations_right_to_left():
     """q_a * q_b applies b first, matching R_a @ R_b."""
     a, b = geo.rpy_to_quat(0.3, -0.2, 1.0), geo.rpy_to_quat(-0.7, 0.4, 0.1)
-    np.testing.assert_allclose(geo.quat_to_matrix(geo.quat_multiply(a, b)),
-                               geo.quat_to_matrix(a) @ geo.quat_to_matrix(b), atol=1e-12)
+    np.testing.assert_allclose(
+        geo.quat_to_matrix(geo.quat_multiply(a, b)), geo.quat_to_matrix(a) @ geo.quat_to_matrix(b), atol=1e-12
+    )
 
 
 def test_look_at_gives_opencv_axes_and_an_inverse_that_round_trips():

@@ -25,8 +25,16 @@ def test_every_value_type_round_trips_through_json(carton_scene):
         GripperState(pose=pose, width_m=0.1),
         carton_scene.cameras[0],
         carton_scene,
-        SceneSpec(deformables=(DeformableObject(name="rope", solver="pd", particles_m=((0, 0, 0.01), (0.1, 0, 0.01)),
-                                                material=Material(model="rope")),)),
+        SceneSpec(
+            deformables=(
+                DeformableObject(
+                    name="rope",
+                    solver="pd",
+                    particles_m=((0, 0, 0.01), (0.1, 0, 0.01)),
+                    material=Material(model="rope"),
+                ),
+            )
+        ),
     ]
     for it in items:
         assert _round_trip(it) == it
@@ -66,9 +74,13 @@ def test_scene_rejects_duplicate_names_and_loads_with_a_clear_error(tmp_path):
 
 def _obs(**over):
     K = CameraIntrinsics.from_fovy(50, 64, 48)
-    base = dict(rgb=np.zeros((48, 64, 3), np.uint8), depth_m=np.full((48, 64), 0.8, np.float32),
-                camera=CameraSpec.look_at((1, 0, 1), (0, 0, 0), K), instruction="push it",
-                gripper=GripperState(pose=Pose(), width_m=0.1))
+    base = dict(
+        rgb=np.zeros((48, 64, 3), np.uint8),
+        depth_m=np.full((48, 64), 0.8, np.float32),
+        camera=CameraSpec.look_at((1, 0, 1), (0, 0, 0), K),
+        instruction="push it",
+        gripper=GripperState(pose=Pose(), width_m=0.1),
+    )
     base.update(over)
     return Observation(**base)
 

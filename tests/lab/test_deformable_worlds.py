@@ -67,8 +67,13 @@ def test_sweep_success_counts_beans_inside_the_box_walls_and_below_their_top():
     center, yaw, depth, width, h = (0.6, -0.1), 0.7, 0.12, 0.15, 0.035
     c, s = np.cos(yaw), np.sin(yaw)
     local = np.array([[x, y] for x in np.linspace(-0.04, 0.04, 5) for y in np.linspace(-0.05, 0.05, 4)])  # 20 in
-    world = np.column_stack([center[0] + c * local[:, 0] - s * local[:, 1],
-                             center[1] + s * local[:, 0] + c * local[:, 1], np.full(len(local), 0.006)])
+    world = np.column_stack(
+        [
+            center[0] + c * local[:, 0] - s * local[:, 1],
+            center[1] + s * local[:, 0] + c * local[:, 1],
+            np.full(len(local), 0.006),
+        ]
+    )
     assert sweep_verdict(world, center, yaw, depth, width, h).success
     outside_wall = width / 2 - WALL_T_M + 0.002  # 2 mm past the inner face of the side wall
     stray = np.array([[center[0] - s * outside_wall, center[1] + c * outside_wall, 0.006]])

@@ -61,7 +61,8 @@ def test_observation_has_camera_shapes_units_and_table_on_plane(task):
         hit = T[:3, 3] - T[2, 3] / rays[..., 2:3] * rays
         t = w.scene.table
         on_top = (np.abs(hit[..., 0] - t.center_xy_m[0]) < t.size_xy_m[0] / 2 - 0.02) & (
-            np.abs(hit[..., 1] - t.center_xy_m[1]) < t.size_xy_m[1] / 2 - 0.02)
+            np.abs(hit[..., 1] - t.center_xy_m[1]) < t.size_xy_m[1] / 2 - 0.02
+        )
         table = (seg == 0) & on_top & np.isfinite(obs.depth_m)
         assert table.sum() > 10000
         z = obs.points_world()[..., 2][table]
@@ -83,7 +84,14 @@ def test_observation_carries_only_camera_robot_and_instruction_fields():
     """An Observation holds rgb, depth, camera, instruction, gripper, workspace and the robot base pose, nothing
     of the ground truth."""
     assert {f.name for f in dataclasses.fields(Observation)} == {
-        "rgb", "depth_m", "camera", "instruction", "gripper", "workspace", "robot_base"}
+        "rgb",
+        "depth_m",
+        "camera",
+        "instruction",
+        "gripper",
+        "workspace",
+        "robot_base",
+    }
     with lab.make(TASKS[0], 0) as w:
         obs = w.observe()
     assert set(vars(obs)) == {"rgb", "depth_m", "camera", "instruction", "gripper", "workspace", "robot_base"}

@@ -24,48 +24,105 @@ WS = {"x": [0.2, 0.8], "y": [-0.4, 0.4], "z": [0.005, 0.5]}
 
 
 def box(p, size, yaw=0.0):
-    return {"kind": "rigid", "shape": "box", "position": list(p), "orientation": list(geo.yaw_quat(yaw)),
-            "yaw": yaw, "size": list(size)}
+    return {
+        "kind": "rigid",
+        "shape": "box",
+        "position": list(p),
+        "orientation": list(geo.yaw_quat(yaw)),
+        "yaw": yaw,
+        "size": list(size),
+    }
 
 
 def cloud(c, half, n=6, z=0.02):
     g = np.linspace(-1, 1, n)
     K = [[c[0] + half[0] * a, c[1] + half[1] * b, z] for a in g for b in g]
-    return {"kind": "deformable", "solver": "mpm", "material": "plasticine", "position": [c[0], c[1], z],
-            "keypoints": K, "bbox": {"min": [c[0] - half[0], c[1] - half[1], 0.0], "max": [c[0] + half[0], c[1] + half[1], 2 * z]}}
+    return {
+        "kind": "deformable",
+        "solver": "mpm",
+        "material": "plasticine",
+        "position": [c[0], c[1], z],
+        "keypoints": K,
+        "bbox": {"min": [c[0] - half[0], c[1] - half[1], 0.0], "max": [c[0] + half[0], c[1] + half[1], 2 * z]},
+    }
 
 
 def rope(e0, e1, n=20):
     P = [[e0[0] + (e1[0] - e0[0]) * t, e0[1] + (e1[1] - e0[1]) * t, 0.006] for t in np.linspace(0, 1, n)]
-    return {"kind": "deformable", "solver": "pd", "material": "rope", "position": np.mean(P, 0).tolist(),
-            "keypoints": P, "bbox": {"min": np.min(P, 0).tolist(), "max": np.max(P, 0).tolist()},
-            "centerline": P, "ends": [P[0], P[-1]], "free_end": 1}
+    return {
+        "kind": "deformable",
+        "solver": "pd",
+        "material": "rope",
+        "position": np.mean(P, 0).tolist(),
+        "keypoints": P,
+        "bbox": {"min": np.min(P, 0).tolist(), "max": np.max(P, 0).tolist()},
+        "centerline": P,
+        "ends": [P[0], P[-1]],
+        "free_end": 1,
+    }
 
 
-CAMERA = {"T_world_cam": geo.look_at(np.array([1.1, 0.0, 0.62]), np.array([0.48, 0.0, 0.0])).tolist(),
-          "intrinsics": {"fx": 600.0, "fy": 600.0, "cx": 320.0, "cy": 240.0, "width": 640, "height": 480}}
+CAMERA = {
+    "T_world_cam": geo.look_at(np.array([1.1, 0.0, 0.62]), np.array([0.48, 0.0, 0.0])).tolist(),
+    "intrinsics": {"fx": 600.0, "fy": 600.0, "cx": 320.0, "cy": 240.0, "width": 640, "height": 480},
+}
 TASKS = {
-    "non_toppling_push": ("Push the white carton forward to align horizontally with the others.", {
-        "white_carton": box([0.45, 0.0, 0.1], [0.07, 0.07, 0.2]), "carton_1": box([0.56, 0.13, 0.1], [0.07, 0.07, 0.2]),
-        "carton_2": box([0.56, -0.13, 0.1], [0.07, 0.07, 0.2])}),
-    "bowl_stacking": ("Grasp the pink bowl at its edge and stack it with the blue bowl.", {
-        "pink_bowl": {**box([0.45, 0.1, 0.03], [0.12, 0.12, 0.06]), "shape": "bowl"},
-        "blue_bowl": {**box([0.5, -0.12, 0.035], [0.15, 0.15, 0.07]), "shape": "bowl"}}),
-    "pivoting": ("Make the red pocky box lean vertically against the brown box.", {
-        "red_pocky_box": box([0.45, 0.0, 0.01], [0.15, 0.04, 0.02]), "brown_box": box([0.58, 0.0, 0.08], [0.1, 0.2, 0.16])}),
-    "shape_rope": ("Grab the free end of the rope and arrange the rope to a U shape.", {"rope": rope([0.4, -0.15], [0.4, 0.15])}),
-    "shape_dough": ("Squeeze the Play-Doh to a square shape with equal sides.", {"play_doh": cloud([0.5, 0.0], [0.045, 0.025])}),
-    "avoid_obstacle": ("Push the orange bottle around the box to the image's bottom-right.", {
-        "orange_bottle": {**box([0.4, -0.1, 0.06], [0.06, 0.06, 0.12]), "shape": "cylinder"},
-        "box": box([0.5, 0.0, 0.05], [0.08, 0.08, 0.1])}),
-    "sweeping": ("Sweep the coffee beans into the purple box.", {
-        "coffee_beans": cloud([0.4, 0.1], [0.03, 0.03], z=0.006), "purple_box": box([0.55, -0.05, 0.01], [0.14, 0.14, 0.02])}),
+    "non_toppling_push": (
+        "Push the white carton forward to align horizontally with the others.",
+        {
+            "white_carton": box([0.45, 0.0, 0.1], [0.07, 0.07, 0.2]),
+            "carton_1": box([0.56, 0.13, 0.1], [0.07, 0.07, 0.2]),
+            "carton_2": box([0.56, -0.13, 0.1], [0.07, 0.07, 0.2]),
+        },
+    ),
+    "bowl_stacking": (
+        "Grasp the pink bowl at its edge and stack it with the blue bowl.",
+        {
+            "pink_bowl": {**box([0.45, 0.1, 0.03], [0.12, 0.12, 0.06]), "shape": "bowl"},
+            "blue_bowl": {**box([0.5, -0.12, 0.035], [0.15, 0.15, 0.07]), "shape": "bowl"},
+        },
+    ),
+    "pivoting": (
+        "Make the red pocky box lean vertically against the brown box.",
+        {
+            "red_pocky_box": box([0.45, 0.0, 0.01], [0.15, 0.04, 0.02]),
+            "brown_box": box([0.58, 0.0, 0.08], [0.1, 0.2, 0.16]),
+        },
+    ),
+    "shape_rope": (
+        "Grab the free end of the rope and arrange the rope to a U shape.",
+        {"rope": rope([0.4, -0.15], [0.4, 0.15])},
+    ),
+    "shape_dough": (
+        "Squeeze the Play-Doh to a square shape with equal sides.",
+        {"play_doh": cloud([0.5, 0.0], [0.045, 0.025])},
+    ),
+    "avoid_obstacle": (
+        "Push the orange bottle around the box to the image's bottom-right.",
+        {
+            "orange_bottle": {**box([0.4, -0.1, 0.06], [0.06, 0.06, 0.12]), "shape": "cylinder"},
+            "box": box([0.5, 0.0, 0.05], [0.08, 0.08, 0.1]),
+        },
+    ),
+    "sweeping": (
+        "Sweep the coffee beans into the purple box.",
+        {
+            "coffee_beans": cloud([0.4, 0.1], [0.03, 0.03], z=0.006),
+            "purple_box": box([0.55, -0.05, 0.01], [0.14, 0.14, 0.02]),
+        },
+    ),
 }
 
 
 def scene(objects, **extra):
-    return {"gripper": {"position": [0.35, 0.0, 0.3], "orientation": DOWN, "width": 0.08}, "workspace": WS,
-            "table_z": 0.0, "objects": objects, "camera": CAMERA, **extra}
+    return {
+        "gripper": {"position": [0.35, 0.0, 0.3], "orientation": DOWN, "width": 0.08},
+        "workspace": WS,
+        "table_z": 0.0,
+        "objects": objects,
+        "camera": CAMERA,
+        **extra,
+    }
 
 
 def ask(role, schema=None, **ctx):
@@ -74,15 +131,25 @@ def ask(role, schema=None, **ctx):
 
 def sample(task, seed=0, call=0, n=5):
     instr, objs = TASKS[task]
-    return ask("sample", SampleProposalSetWire, instruction=instr, scene=scene(objs), n_proposals=n, call_index=call, seed=seed)
+    return ask(
+        "sample", SampleProposalSetWire, instruction=instr, scene=scene(objs), n_proposals=n, call_index=call, seed=seed
+    )
 
 
 def entry(objs_final, proposal=None, width=0.1, contacts=None, gripper_z=0.3, gripper_xy=(0.3, 0.0)):
-    snap = {"waypoint_index": 0, "gripper": {"position": [*gripper_xy, gripper_z], "orientation": DOWN, "width": width},
-            "objects": objs_final}
-    return {"index": 0, "proposal": proposal or {"description": "", "action_sequence": []},
-            "context": {"snapshots": [snap], "ok": True, "failure": None, "contacts": contacts or {}},
-            "initial": snap, "verdict": None, "error": None}
+    snap = {
+        "waypoint_index": 0,
+        "gripper": {"position": [*gripper_xy, gripper_z], "orientation": DOWN, "width": width},
+        "objects": objs_final,
+    }
+    return {
+        "index": 0,
+        "proposal": proposal or {"description": "", "action_sequence": []},
+        "context": {"snapshots": [snap], "ok": True, "failure": None, "contacts": contacts or {}},
+        "initial": snap,
+        "verdict": None,
+        "error": None,
+    }
 
 
 def judge(task, objs_final, **kw):
@@ -127,8 +194,16 @@ def push_final(x, tilt=0.0):
     return {"white_carton": carton(x, tilt), "carton_1": carton(0.56, y=0.13), "carton_2": carton(0.56, y=-0.13)}
 
 
-@pytest.mark.parametrize("x,tilt,ok", [(0.56, 0.0, True), (0.56 - 0.0195, 0.0, True), (0.56 - 0.0205, 0.0, False),
-                                       (0.56 + 0.0195, 14.5, True), (0.56, 15.5, False)])
+@pytest.mark.parametrize(
+    "x,tilt,ok",
+    [
+        (0.56, 0.0, True),
+        (0.56 - 0.0195, 0.0, True),
+        (0.56 - 0.0205, 0.0, False),
+        (0.56 + 0.0195, 14.5, True),
+        (0.56, 15.5, False),
+    ],
+)
 def test_push_gate_holds_at_its_thresholds(x, tilt, ok):
     """Alignment within 2 cm of the row's mean x and tilt below 15 degrees, measured from the final state."""
     assert judge("non_toppling_push", push_final(x, tilt)).success is ok
@@ -136,8 +211,10 @@ def test_push_gate_holds_at_its_thresholds(x, tilt, ok):
 
 def bowls(dx, dz=0.03, tilt=0.0):
     q = geo.rpy_to_quat(math.radians(tilt), 0.0, 0.0)
-    return {"pink_bowl": {"position": [0.5 + dx, -0.12, dz], "orientation": list(q)},
-            "blue_bowl": {"position": [0.5, -0.12, 0.035], "orientation": [1, 0, 0, 0]}}
+    return {
+        "pink_bowl": {"position": [0.5 + dx, -0.12, dz], "orientation": list(q)},
+        "blue_bowl": {"position": [0.5, -0.12, 0.035], "orientation": [1, 0, 0, 0]},
+    }
 
 
 @pytest.mark.parametrize("dx,width,ok", [(0.0, 0.1, True), (0.069, 0.1, True), (0.071, 0.1, False), (0.0, 0.0, False)])
@@ -161,8 +238,10 @@ def standing_box(from_vertical_deg, gap):
     half = np.array([0.075, 0.02, 0.01])
     reach = float(np.abs(R[0]) @ half)
     lift = float(np.abs(R[2]) @ half)
-    return {"red_pocky_box": {"position": [0.53 - gap - reach, 0.0, lift], "orientation": list(q)},
-            "brown_box": {"position": [0.58, 0.0, 0.08], "orientation": [1, 0, 0, 0]}}
+    return {
+        "red_pocky_box": {"position": [0.53 - gap - reach, 0.0, lift], "orientation": list(q)},
+        "brown_box": {"position": [0.58, 0.0, 0.08], "orientation": [1, 0, 0, 0]},
+    }
 
 
 @pytest.mark.parametrize("deg,gap,ok", [(16.0, 0.0, True), (18.0, 0.0, False), (10.0, 0.01, False), (80.0, 0.0, False)])
@@ -186,8 +265,10 @@ def test_pivot_optimizer_plan_pitches_the_gripper_with_the_box():
     start = GripperState(pose=Pose(position=(0.35, 0.0, 0.3), quat_wxyz=tuple(DOWN)), width_m=0.08)
     wps = action_to_waypoints(acts, start, workspace=WorkspaceLimits(**WS))
     down = np.array([0.0, 0.0, -1.0])
-    tilts = [math.degrees(math.acos(np.clip(geo.quat_to_matrix(np.asarray(w.pose.quat_wxyz))[:, 2] @ down, -1, 1)))
-             for w in wps]
+    tilts = [
+        math.degrees(math.acos(np.clip(geo.quat_to_matrix(np.asarray(w.pose.quat_wxyz))[:, 2] @ down, -1, 1)))
+        for w in wps
+    ]
     np.testing.assert_allclose(max(tilts), 90.0 - gates.PIVOT_APPROACH_DEG, atol=0.05)
     np.testing.assert_allclose(tilts[-1], 0.0, atol=0.05)
 
@@ -203,8 +284,14 @@ def u_rope(width, depth, n=30):
         else:
             pts.append([0.4 + depth * (1 - (3 * s - 2)), width / 2])
     P = [[x, y, 0.006] for x, y in pts]
-    return {"rope": {"position": np.mean(P, 0).tolist(), "keypoints": P, "centerline": P,
-                     "bbox": {"min": np.min(P, 0).tolist(), "max": np.max(P, 0).tolist()}}}
+    return {
+        "rope": {
+            "position": np.mean(P, 0).tolist(),
+            "keypoints": P,
+            "centerline": P,
+            "bbox": {"min": np.min(P, 0).tolist(), "max": np.max(P, 0).tolist()},
+        }
+    }
 
 
 @pytest.mark.parametrize("w,d,ok", [(0.1, 0.1, True), (0.1, 0.051, True), (0.1, 0.049, False), (0.1, 0.21, False)])
@@ -223,13 +310,15 @@ def test_footprint_sides_of_a_rotated_rectangle_match_its_extents():
     """The minimum-area rectangle recovers a 6 x 2 cm rectangle turned by 30 degrees."""
     a = math.radians(30)
     R = np.array([[math.cos(a), -math.sin(a)], [math.sin(a), math.cos(a)]])
-    P = (np.array([[x, y] for x in np.linspace(-0.03, 0.03, 7) for y in np.linspace(-0.01, 0.01, 3)]) @ R.T)
+    P = np.array([[x, y] for x in np.linspace(-0.03, 0.03, 7) for y in np.linspace(-0.01, 0.01, 3)]) @ R.T
     long_, short, heading = footprint_sides(P)
     np.testing.assert_allclose([long_, short], [0.06, 0.02], atol=1e-9)
     assert abs(math.sin(heading - a)) < 1e-6
 
 
-@pytest.mark.parametrize("cx,ok", [(0.55, True), (0.55 + 0.07 - 0.03 - 0.0005, True), (0.55 + 0.07 - 0.03 + 0.0005, False)])
+@pytest.mark.parametrize(
+    "cx,ok", [(0.55, True), (0.55 + 0.07 - 0.03 - 0.0005, True), (0.55 + 0.07 - 0.03 + 0.0005, False)]
+)
 def test_sweep_gate_needs_every_bean_keypoint_in_the_box_footprint(cx, ok):
     """All keypoints inside the box's 14 cm footprint passes; one cloud edge outside fails."""
     assert judge("sweeping", {"coffee_beans": cloud([cx, -0.05], [0.03, 0.03], z=0.006)}).success is ok
@@ -240,8 +329,10 @@ def bottle_at_pixel(u, v):
     from simpact.offline.strategies.avoid import image_table_point
 
     p = image_table_point(SceneView(scene({})), u, v)
-    return {"orange_bottle": {"position": [p[0], p[1], 0.06], "orientation": [1, 0, 0, 0]},
-            "box": {"position": [0.5, 0.0, 0.05], "orientation": [1, 0, 0, 0]}}
+    return {
+        "orange_bottle": {"position": [p[0], p[1], 0.06], "orientation": [1, 0, 0, 0]},
+        "box": {"position": [0.5, 0.0, 0.05], "orientation": [1, 0, 0, 0]},
+    }
 
 
 @pytest.mark.parametrize("u,v,ok", [(480, 360, True), (381, 360, True), (379, 360, False), (480, 441, False)])
@@ -268,7 +359,9 @@ def _best_push(x_final, tilt, z_frac=0.3, reach=1.0):
     instr, objs = TASKS["non_toppling_push"]
     prop = {"description": f"push (params: z_frac={z_frac:.4f}, reach={reach:.4f})", "action_sequence": []}
     e = entry(push_final(x_final, tilt), proposal=prop)
-    r = ask("optimize", OptimizeProposalSetWire, instruction=instr, scene=scene(objs), rollouts=[e], iteration=0, seed=0)
+    r = ask(
+        "optimize", OptimizeProposalSetWire, instruction=instr, scene=scene(objs), rollouts=[e], iteration=0, seed=0
+    )
     p = parse_proposals(r.text).action_proposals[0]
     from simpact.offline.strategies import read_params
 
@@ -308,23 +401,45 @@ def test_rope_free_end_defaults_to_the_end_away_from_the_clamp():
 
     ends = np.array([[0.3, 0.0, 0.005], [0.75, 0.0, 0.005]])
     for clamp_x, want in ((0.28, 1), (0.77, 0)):
-        view = SceneView({"objects": {"rope": {"kind": "deformable", "ends": ends.tolist()},
-                                      "clamp": {"kind": "rigid", "position": [clamp_x, 0.0, 0.02]}},
-                          "workspace": {"x": [0, 1], "y": [-1, 1], "z": [0, 1]}, "gripper": {"position": [0.4, 0, 0.25]}})
+        view = SceneView(
+            {
+                "objects": {
+                    "rope": {"kind": "deformable", "ends": ends.tolist()},
+                    "clamp": {"kind": "rigid", "position": [clamp_x, 0.0, 0.02]},
+                },
+                "workspace": {"x": [0, 1], "y": [-1, 1], "z": [0, 1]},
+                "gripper": {"position": [0.4, 0, 0.25]},
+            }
+        )
         assert _free_end(view, "rope", ends) == want
 
 
 def _sweep_tcp_path(objs):
     """The TCP positions (world, m) of a sweeping proposal, in order."""
-    reply = ask("sample", SampleProposalSetWire, instruction=TASKS["sweeping"][0], scene=scene(objs), n_proposals=1,
-                call_index=0, seed=0)
+    reply = ask(
+        "sample",
+        SampleProposalSetWire,
+        instruction=TASKS["sweeping"][0],
+        scene=scene(objs),
+        n_proposals=1,
+        call_index=0,
+        seed=0,
+    )
     start = GripperState(pose=Pose(position=(0.35, 0.0, 0.3), quat_wxyz=tuple(DOWN)), width_m=0.08)
     seq = parse_proposals(reply.text).action_proposals[0].action_sequence
     return np.array([w.pose.position for w in action_to_waypoints(seq, start, workspace=WorkspaceLimits(**WS))])
 
 
-DUSTPAN = {"open_side": "-x", "wall_thickness": 0.006, "floor_height": 0.004, "ramp_length": 0.035,
-           "wing_count": 2, "wing_length": 0.07, "wing_angle_deg": 30.0, "mouth_direction": [-1.0, 0.0]}
+DUSTPAN = {
+    "open_side": "-x",
+    "wall_thickness": 0.006,
+    "floor_height": 0.004,
+    "ramp_length": 0.035,
+    "wing_count": 2,
+    "wing_length": 0.07,
+    "wing_angle_deg": 30.0,
+    "mouth_direction": [-1.0, 0.0],
+}
 
 
 def _dustpan(**over):
@@ -362,8 +477,14 @@ def test_a_replan_after_a_partial_sweep_goes_for_the_beans_left_outside():
     """With most keypoints already in the box, the strokes start behind the two left in front of it."""
     K = [[0.55 + dx, -0.05 + dy, 0.006] for dx in (-0.03, 0.0, 0.03) for dy in (-0.03, 0.0, 0.03)]
     K += [[0.43, -0.05, 0.006], [0.44, -0.04, 0.006]]
-    beans = {"kind": "deformable", "solver": "mpm", "material": "sand", "position": np.mean(K, 0).tolist(),
-             "keypoints": K, "bbox": {"min": np.min(K, 0).tolist(), "max": np.max(K, 0).tolist()}}
+    beans = {
+        "kind": "deformable",
+        "solver": "mpm",
+        "material": "sand",
+        "position": np.mean(K, 0).tolist(),
+        "keypoints": K,
+        "bbox": {"min": np.min(K, 0).tolist(), "max": np.max(K, 0).tolist()},
+    }
     P = _sweep_tcp_path({"coffee_beans": beans, "purple_box": TASKS["sweeping"][1]["purple_box"]})
     first_low = P[np.argmax(P[:, 2] < 0.03)]
     assert first_low[0] < 0.43 - 0.02  # behind the stragglers (the box lies along +x from them)

@@ -33,8 +33,9 @@ def default_camera(width: int = 320, height: int = 240) -> CameraSpec:
     return CameraSpec.look_at(eye=(0.05, 0.0, 0.55), target=(0.5, 0.0, 0.0), intrinsics=K)
 
 
-def render(prims: list[Prim], camera: CameraSpec | None = None, instruction: str = "Push the red box.",
-           table_z_m: float = 0.0) -> Observation:
+def render(
+    prims: list[Prim], camera: CameraSpec | None = None, instruction: str = "Push the red box.", table_z_m: float = 0.0
+) -> Observation:
     import mujoco
 
     camera = camera or default_camera()
@@ -48,8 +49,12 @@ def render(prims: list[Prim], camera: CameraSpec | None = None, instruction: str
     spec.visual.headlight.diffuse = [0.45, 0.45, 0.45]
     world = spec.worldbody
     world.add_light(pos=[0.4, 0.0, 2.0], dir=[0, 0, -1], diffuse=[0.7, 0.7, 0.7])
-    world.add_geom(type=mujoco.mjtGeom.mjGEOM_BOX, size=[1.0, 1.0, 0.02], pos=[0.5, 0.0, table_z_m - 0.02],
-                   rgba=[0.45, 0.45, 0.47, 1])
+    world.add_geom(
+        type=mujoco.mjtGeom.mjGEOM_BOX,
+        size=[1.0, 1.0, 0.02],
+        pos=[0.5, 0.0, table_z_m - 0.02],
+        rgba=[0.45, 0.45, 0.47, 1],
+    )
     for p in prims:
         sx, sy, sz = p.size_m
         if p.kind == "box":
@@ -59,8 +64,9 @@ def render(prims: list[Prim], camera: CameraSpec | None = None, instruction: str
         else:
             t, size, zc = mujoco.mjtGeom.mjGEOM_SPHERE, [sx / 2, 0, 0], sx / 2
         z = table_z_m + zc if p.z_m is None else p.z_m
-        world.add_geom(type=t, size=size, pos=[p.xy_m[0], p.xy_m[1], z],
-                       quat=list(geo.yaw_quat(p.yaw_rad)), rgba=[*p.rgb, 1.0])
+        world.add_geom(
+            type=t, size=size, pos=[p.xy_m[0], p.xy_m[1], z], quat=list(geo.yaw_quat(p.yaw_rad)), rgba=[*p.rgb, 1.0]
+        )
     T = camera.T
     R_mj = T[:3, :3] @ np.diag([1.0, -1.0, -1.0])  # MuJoCo cameras look down -z with y up
     world.add_camera(name="cam", pos=list(T[:3, 3]), quat=list(geo.matrix_to_quat(R_mj)), fovy=K.fovy_deg)

@@ -14,9 +14,16 @@ ROPE = ObjectQuery(name="rope", kind="deformable", role="manipulated")
 
 def _cluster(points: np.ndarray) -> Cluster:
     _, size, _, hull = min_area_rectangle(points[:, :2])
-    return Cluster(index=0, points_world=points, pixel_index=np.arange(len(points)), lab=np.zeros(3),
-                   height_m=float(points[:, 2].max()), footprint_area_m2=hull, rect_size_m=size,
-                   base_m=float(np.percentile(points[:, 2], 2)))
+    return Cluster(
+        index=0,
+        points_world=points,
+        pixel_index=np.arange(len(points)),
+        lab=np.zeros(3),
+        height_m=float(points[:, 2].max()),
+        footprint_area_m2=hull,
+        rect_size_m=size,
+        base_m=float(np.percentile(points[:, 2], 2)),
+    )
 
 
 def _u_rope(radius=0.006) -> np.ndarray:
@@ -38,8 +45,15 @@ def _box() -> np.ndarray:
 def test_a_rope_bent_in_a_u_costs_as_little_as_a_straight_one_and_less_than_a_box():
     u = _cluster(_u_rope())
     assert u.elongation < 1.5  # the premise: by its rectangle a U is no longer long
-    straight = _cluster(np.column_stack([np.linspace(0, 0.45, 720), np.random.default_rng(2).uniform(-0.006, 0.006, 720),
-                                         np.random.default_rng(3).uniform(0, 0.012, 720)]))
+    straight = _cluster(
+        np.column_stack(
+            [
+                np.linspace(0, 0.45, 720),
+                np.random.default_rng(2).uniform(-0.006, 0.006, 720),
+                np.random.default_rng(3).uniform(0, 0.012, 720),
+            ]
+        )
+    )
     assert _shape_cost(ROPE, u) < 0.1 and _shape_cost(ROPE, straight) < 0.1
     assert _shape_cost(ROPE, _cluster(_box())) > 0.8
 

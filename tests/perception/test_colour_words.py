@@ -62,8 +62,11 @@ def _lab_scene_colours() -> list[tuple[str, np.ndarray]]:
             with make(task, seed) as world:
                 out += [(f"{task}/{seed}/{o.name}", np.asarray(o.rgba[:3])) for o in world.scene.objects]
                 out.append((f"{task}/{seed}/table", np.asarray(world.scene.table.rgba[:3])))
-                out += [(f"{task}/{seed}/{k}", np.asarray(v, float)[:3]) for k, v in vars(world).items()
-                        if k.endswith("rgba") and _colour_like(v)]
+                out += [
+                    (f"{task}/{seed}/{k}", np.asarray(v, float)[:3])
+                    for k, v in vars(world).items()
+                    if k.endswith("rgba") and _colour_like(v)
+                ]
     return out
 
 
@@ -110,8 +113,10 @@ def test_chromatic_words_leave_out_pale_tints_and_neutral_words_are_neutral():
 def test_a_colour_word_matches_its_own_darker_shade_better_than_a_neighbouring_colour():
     """A shaded pink (sRGB x 0.7) is nearer "pink" than "red" or "purple"; a shaded orange nearer "orange" than
     "yellow" or "red"."""
-    for word, others, rgb in [("pink", ("red", "purple"), STANDARD_COLOURS["hotpink"]),
-                              ("orange", ("yellow", "red"), STANDARD_COLOURS["darkorange"])]:
+    for word, others, rgb in [
+        ("pink", ("red", "purple"), STANDARD_COLOURS["hotpink"]),
+        ("orange", ("yellow", "red"), STANDARD_COLOURS["darkorange"]),
+    ]:
         shaded = rgb_to_lab(0.7 * np.asarray(rgb, float) / 255.0)
         d = named_colour_distance(name_colour(word), shaded)
         for o in others:

@@ -76,11 +76,13 @@ def test_a_tray_walled_on_all_sides_has_no_opening():
     its context has no mouth direction."""
     L, W, H, t = 0.16, 0.13, 0.04, 0.008
     green, x0 = (0.15, 0.6, 0.2), 0.52
-    tray = [Prim("box", (L, W, 0.004), (x0, 0.0), rgb=green),
-            Prim("box", (t, W, H), (x0 - L / 2 + t / 2, 0.0), rgb=green),
-            Prim("box", (t, W, H), (x0 + L / 2 - t / 2, 0.0), rgb=green),
-            Prim("box", (L - 2 * t, t, H), (x0, W / 2 - t / 2), rgb=green),
-            Prim("box", (L - 2 * t, t, H), (x0, -W / 2 + t / 2), rgb=green)]
+    tray = [
+        Prim("box", (L, W, 0.004), (x0, 0.0), rgb=green),
+        Prim("box", (t, W, H), (x0 - L / 2 + t / 2, 0.0), rgb=green),
+        Prim("box", (t, W, H), (x0 + L / 2 - t / 2, 0.0), rgb=green),
+        Prim("box", (L - 2 * t, t, H), (x0, W / 2 - t / 2), rgb=green),
+        Prim("box", (L - 2 * t, t, H), (x0, -W / 2 + t / 2), rgb=green),
+    ]
     ball = Prim("sphere", (0.04, 0.04, 0.04), (0.4, 0.15), rgb=(0.8, 0.1, 0.1))
     p = perceive(render([*tray, ball], instruction="Put the red ball into the green box."))
     (box,) = [o for o in p.scene.objects if o.container is not None]

@@ -34,12 +34,18 @@ def test_ransac_finds_a_known_plane_in_noisy_depth():
 
 def test_clustering_separates_touching_objects_of_different_colours():
     """A red box touching a brown box gives two clusters; a green distractor is not assigned."""
-    obs = render([Prim("box", (0.06, 0.1, 0.12), (0.5, 0.0), 0.0, (0.8, 0.1, 0.1)),
-                  Prim("box", (0.12, 0.14, 0.08), (0.5, 0.12), 0.0, (0.55, 0.35, 0.2)),
-                  Prim("cylinder", (0.06, 0.06, 0.15), (0.6, -0.15), 0.0, (0.2, 0.7, 0.2))])
+    obs = render(
+        [
+            Prim("box", (0.06, 0.1, 0.12), (0.5, 0.0), 0.0, (0.8, 0.1, 0.1)),
+            Prim("box", (0.12, 0.14, 0.08), (0.5, 0.12), 0.0, (0.55, 0.35, 0.2)),
+            Prim("cylinder", (0.06, 0.06, 0.15), (0.6, -0.15), 0.0, (0.2, 0.7, 0.2)),
+        ]
+    )
     seg = TabletopSegmenter()
-    qs = [ObjectQuery(name="red pocky box", kind="rigid", shape="box"),
-          ObjectQuery(name="brown box", kind="rigid", shape="box", role="support")]
+    qs = [
+        ObjectQuery(name="red pocky box", kind="rigid", shape="box"),
+        ObjectQuery(name="brown box", kind="rigid", shape="box", role="support"),
+    ]
     segs = {s.name: s for s in seg.segment(obs, qs)}
     assert len(seg.last_scene.clusters) == 3
     P = obs.points_world()
@@ -104,8 +110,9 @@ def test_cylinder_fit_recovers_diameter_and_centre():
     obs = render([Prim("cylinder", (0.07, 0.07, 0.15), (0.55, -0.1), 0.0, (0.95, 0.5, 0.1))])
     seg = TabletopSegmenter()
     (s,) = seg.segment(obs, [ObjectQuery(name="orange bottle", kind="rigid", shape="cylinder")])
-    fit = PrimitiveReconstructor().reconstruct(obs.points_world()[s.mask], "cylinder", seg.last_scene.plane,
-                                               obs.camera.T[:3, 3])
+    fit = PrimitiveReconstructor().reconstruct(
+        obs.points_world()[s.mask], "cylinder", seg.last_scene.plane, obs.camera.T[:3, 3]
+    )
     np.testing.assert_allclose(fit.size_m, [0.07, 0.07, 0.15], rtol=0.05)
     np.testing.assert_allclose(fit.T_world_obj[:3, 3], [0.55, -0.1, 0.075], atol=0.003)
 
@@ -161,7 +168,8 @@ def test_foundation_segmenter_turns_boxes_into_depth_valid_masks():
         return m
 
     segs = FoundationSegmenter(detector, predictor).segment(
-        obs, [ObjectQuery(name="red box", kind="rigid"), ObjectQuery(name="cup", kind="rigid")])
+        obs, [ObjectQuery(name="red box", kind="rigid"), ObjectQuery(name="cup", kind="rigid")]
+    )
     assert [s.name for s in segs] == ["red box"] and segs[0].score == 0.9
     assert segs[0].mask.sum() == 90 * 90
 

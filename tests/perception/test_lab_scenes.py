@@ -22,8 +22,11 @@ def _perceived(task: str, seed: int):
     with make(task, seed) as world:
         obs = world.observe()
         truth = world.ground_truth()
-        others = {o.name: world.object_pose(o.name).position[:2] for o in world.scene.objects
-                  if o.name not in world.task_objects}
+        others = {
+            o.name: world.object_pose(o.name).position[:2]
+            for o in world.scene.objects
+            if o.name not in world.task_objects
+        }
     return perceive(obs), truth, others
 
 
@@ -52,7 +55,7 @@ def test_perceived_rigid_objects_rest_on_the_table_without_overlap(task):
     for o in objs:
         np.testing.assert_allclose(o.pose.position[2] - o.size_m[2] / 2, 0.0, atol=1e-6, err_msg=o.name)
     for i, a in enumerate(objs):
-        for b in objs[i + 1:]:
+        for b in objs[i + 1 :]:
             # Separating-axis test of the two upright boxes' footprints (rectangles in xy).
             corners = []
             for o in (a, b):
@@ -61,8 +64,10 @@ def test_perceived_rigid_objects_rest_on_the_table_without_overlap(task):
                 corners.append(np.array([[i, j] for i in (-1, 1) for j in (-1, 1)]) * s @ R.T + o.pose.position[:2])
             axes = [c[1] - c[0] for c in corners] + [c[2] - c[0] for c in corners]
             separated = any(
-                max(corners[0] @ ax) <= min(corners[1] @ ax) + 1e-9 or max(corners[1] @ ax) <= min(corners[0] @ ax) + 1e-9
-                for ax in axes)
+                max(corners[0] @ ax) <= min(corners[1] @ ax) + 1e-9
+                or max(corners[1] @ ax) <= min(corners[0] @ ax) + 1e-9
+                for ax in axes
+            )
             assert separated, f"{task}: {a.name} and {b.name} overlap"
 
 
@@ -92,12 +97,15 @@ def test_the_rest_check_catches_an_interpenetrating_scene():
     scene = p.scene.model_copy(update={"deformables": ()})
     a, b = scene.objects[0], scene.objects[1]
     x = b.pose.position[0] - (b.size_m[0] + a.size_m[0]) / 2 + 0.01
-    moved_a = a.model_copy(update={"pose": Pose(position=(x, *b.pose.position[1:2], a.pose.position[2]),
-                                                quat_wxyz=b.pose.quat_wxyz)})
+    moved_a = a.model_copy(
+        update={"pose": Pose(position=(x, *b.pose.position[1:2], a.pose.position[2]), quat_wxyz=b.pose.quat_wxyz)}
+    )
     scene = scene.model_copy(update={"objects": (moved_a, *scene.objects[1:])})
     g = scene.gripper
     with MujocoSimulator(scene) as sim:
         r = sim.rollout(sim.initial_state(), [Waypoint(pose=g.start, gripper_width_m=g.start_width_m, duration_s=0.5)])
-    drift = max(np.linalg.norm(np.array(r.final.objects[o.name].position_m) - np.array(o.pose.position))
-                for o in scene.objects[:2])
+    drift = max(
+        np.linalg.norm(np.array(r.final.objects[o.name].position_m) - np.array(o.pose.position))
+        for o in scene.objects[:2]
+    )
     assert drift > REST_DRIFT_M

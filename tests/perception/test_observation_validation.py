@@ -61,8 +61,7 @@ def test_all_missing_depth_is_rejected():
         make(depth=np.zeros((48, 64), np.float32))
 
 
-@pytest.mark.parametrize("bad", [np.diag([1.0, 1.0, -1.0, 1.0]), np.diag([2.0, 2.0, 2.0, 1.0]),
-                                 np.ones((3, 4))])
+@pytest.mark.parametrize("bad", [np.diag([1.0, 1.0, -1.0, 1.0]), np.diag([2.0, 2.0, 2.0, 1.0]), np.ones((3, 4))])
 def test_non_rigid_extrinsics_from_arrays_are_rejected(bad):
     """A mirrored, scaled or non-4x4 T_world_cam passed as arrays raises ObservationError naming the fix."""
     with pytest.raises(ObservationError, match="T_world_cam"):

@@ -36,8 +36,9 @@ def test_a_free_end_hidden_by_the_gripper_is_reported_out_of_sight_with_a_warnin
     assert p.rope_hidden_end_m[rope.name] > 0.05
     assert any("runs out of sight" in w and "clear of the camera" in w for w in p.warnings)
     labels = perceived_labels(p)
-    ctx = scene_context(p.scene, p.observation, roles=labels["roles"], free_ends=labels["free_ends"],
-                        hidden_ends=labels["hidden_ends"])
+    ctx = scene_context(
+        p.scene, p.observation, roles=labels["roles"], free_ends=labels["free_ends"], hidden_ends=labels["hidden_ends"]
+    )
     assert ctx["objects"][rope.name]["free_end_out_of_sight"]["hidden_table_beyond_m"] == p.rope_hidden_end_m[rope.name]
 
 
@@ -59,8 +60,13 @@ def _flat_observation(occluder_cols: slice | None) -> Observation:
     depth = np.ones((120, 160), np.float32)
     if occluder_cols is not None:
         depth[:, occluder_cols] = 0.7
-    return Observation(rgb=np.zeros((120, 160, 3), np.uint8), depth_m=depth, camera=CameraSpec.from_matrix(K, T),
-                       instruction="x", gripper=GripperState(pose=Pose(), width_m=0.0))
+    return Observation(
+        rgb=np.zeros((120, 160, 3), np.uint8),
+        depth_m=depth,
+        camera=CameraSpec.from_matrix(K, T),
+        instruction="x",
+        gripper=GripperState(pose=Pose(), width_m=0.0),
+    )
 
 
 @pytest.mark.parametrize(("cols", "hidden"), [(None, False), (slice(87, 110), True), (slice(120, 150), False)])

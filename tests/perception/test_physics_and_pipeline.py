@@ -15,18 +15,28 @@ from simpact.perception.pipeline import identify_objects, perceive, write_scene_
 from simpact.vlm.protocol import VLMReply
 
 TASKS = {
-    "Push the white carton forward to align horizontally with the others.": [("white carton", "rigid", "box"),
-                                                                             ("other cartons", "rigid", "box")],
-    "Grasp the pink bowl at its edge and stack it with the blue bowl.": [("pink bowl", "rigid", "bowl"),
-                                                                        ("blue bowl", "rigid", "bowl")],
-    "Make the red pocky box lean vertically against the brown box.": [("red pocky box", "rigid", "box"),
-                                                                      ("brown box", "rigid", "box")],
+    "Push the white carton forward to align horizontally with the others.": [
+        ("white carton", "rigid", "box"),
+        ("other cartons", "rigid", "box"),
+    ],
+    "Grasp the pink bowl at its edge and stack it with the blue bowl.": [
+        ("pink bowl", "rigid", "bowl"),
+        ("blue bowl", "rigid", "bowl"),
+    ],
+    "Make the red pocky box lean vertically against the brown box.": [
+        ("red pocky box", "rigid", "box"),
+        ("brown box", "rigid", "box"),
+    ],
     "Grab the free end of the rope and arrange the rope to a U shape.": [("rope", "deformable", None)],
     "Squeeze the Play-Doh to a square shape with equal sides.": [("Play-Doh", "deformable", None)],
-    "Push the orange bottle around the box to the image's bottom-right.": [("orange bottle", "rigid", "cylinder"),
-                                                                           ("box", "rigid", "box")],
-    "Sweep the coffee beans into the purple box.": [("coffee beans", "deformable", None),
-                                                    ("purple box", "rigid", "open_box")],
+    "Push the orange bottle around the box to the image's bottom-right.": [
+        ("orange bottle", "rigid", "cylinder"),
+        ("box", "rigid", "box"),
+    ],
+    "Sweep the coffee beans into the purple box.": [
+        ("coffee beans", "deformable", None),
+        ("purple box", "rigid", "open_box"),
+    ],
 }
 
 
@@ -92,8 +102,7 @@ def test_out_of_range_answers_are_clamped_and_recorded():
     vlm = _Fake(VLMReply(text="", parsed=RigidAnswer(mass_kg=500.0, friction=9.0)))
     p = physical_parameters(ObjectQuery(name="white carton", kind="rigid"), vlm)
     assert (p.mass_kg, p.friction) == (20.0, 2.0)
-    assert {(c.field, c.answered, c.clamped_to) for c in p.clamps} == {("mass_kg", 500.0, 20.0),
-                                                                       ("friction", 9.0, 2.0)}
+    assert {(c.field, c.answered, c.clamped_to) for c in p.clamps} == {("mass_kg", 500.0, 20.0), ("friction", 9.0, 2.0)}
     assert vlm.requests[0].role == "physics" and vlm.requests[0].schema is RigidAnswer
 
 
@@ -116,11 +125,24 @@ def test_json_text_reply_is_used_when_parsed_is_missing():
     assert dict(p.sources)["Q5"] == "vlm"
 
 
-@pytest.mark.parametrize("name,question,answer", [
-    ("orange rope", "Q4", dict(youngs_modulus_pa=5e5, poisson_ratio=0.3, density_kg_m3=600.0, friction=0.9)),
-    ("Play-Doh", "Q5", dict(material="plasticine", youngs_modulus_pa=2e5, poisson_ratio=0.4, density_kg_m3=1500.0,
-                            yield_stress_pa=3e3, friction=0.9)),
-])
+@pytest.mark.parametrize(
+    "name,question,answer",
+    [
+        ("orange rope", "Q4", dict(youngs_modulus_pa=5e5, poisson_ratio=0.3, density_kg_m3=600.0, friction=0.9)),
+        (
+            "Play-Doh",
+            "Q5",
+            dict(
+                material="plasticine",
+                youngs_modulus_pa=2e5,
+                poisson_ratio=0.4,
+                density_kg_m3=1500.0,
+                yield_stress_pa=3e3,
+                friction=0.9,
+            ),
+        ),
+    ],
+)
 def test_a_deformables_friction_answer_reaches_its_material(name, question, answer):
     """Q4 and Q5 ask for the friction against the table like Q2 does, and the answer is the material's (which the
     rope and MPM solvers use: tests/sim/test_parameters_reach_rollouts.py), not the 0.5 default."""
@@ -142,10 +164,14 @@ def test_a_deformables_friction_answer_reaches_its_material(name, question, answ
 
 
 def _two_box_obs():
-    return render([Prim("box", (0.06, 0.1, 0.12), (0.5, 0.0), 0.3, (0.8, 0.1, 0.1)),
-                   Prim("box", (0.12, 0.14, 0.08), (0.5, 0.14), 0.0, (0.55, 0.35, 0.2)),
-                   Prim("cylinder", (0.06, 0.06, 0.15), (0.6, -0.15), 0.0, (0.2, 0.7, 0.2))],
-                  instruction="Make the red pocky box lean vertically against the brown box.")
+    return render(
+        [
+            Prim("box", (0.06, 0.1, 0.12), (0.5, 0.0), 0.3, (0.8, 0.1, 0.1)),
+            Prim("box", (0.12, 0.14, 0.08), (0.5, 0.14), 0.0, (0.55, 0.35, 0.2)),
+            Prim("cylinder", (0.06, 0.06, 0.15), (0.6, -0.15), 0.0, (0.2, 0.7, 0.2)),
+        ],
+        instruction="Make the red pocky box lean vertically against the brown box.",
+    )
 
 
 def test_perceive_builds_a_scene_of_the_task_objects_only(tmp_path):
@@ -168,8 +194,11 @@ def test_perceive_builds_a_scene_of_the_task_objects_only(tmp_path):
 
 def test_a_table_offset_becomes_the_table_frame():
     """A table rendered 2 cm below z = 0: the table frame sits on it, and the box rests on z = 0 in the scene."""
-    obs = render([Prim("box", (0.06, 0.1, 0.1), (0.5, 0.0), 0.0, (0.8, 0.1, 0.1))], table_z_m=-0.02,
-                 instruction="Push the red box to the left.")
+    obs = render(
+        [Prim("box", (0.06, 0.1, 0.1), (0.5, 0.0), 0.0, (0.8, 0.1, 0.1))],
+        table_z_m=-0.02,
+        instruction="Push the red box to the left.",
+    )
     p = perceive(obs)
     np.testing.assert_allclose(p.frame.T_world_table[2, 3], -0.02, atol=0.001)
     assert p.summary()["frame"]["table_origin_world_m"][2] == pytest.approx(-0.02, abs=0.001)

@@ -40,8 +40,11 @@ def test_a_dark_gripper_above_the_table_is_not_a_scene_object():
 
 def test_scattered_bits_of_one_colour_form_one_cluster():
     """Nine 9 mm brown cubes 4 cm apart are each too small to be an object; together they are one scatter."""
-    bits = [Prim("box", (0.009, 0.009, 0.009), (0.46 + 0.04 * i, -0.04 + 0.04 * j), rgb=(0.35, 0.2, 0.1))
-            for i in range(3) for j in range(3)]
+    bits = [
+        Prim("box", (0.009, 0.009, 0.009), (0.46 + 0.04 * i, -0.04 + 0.04 * j), rgb=(0.35, 0.2, 0.1))
+        for i in range(3)
+        for j in range(3)
+    ]
     red = Prim("box", (0.05, 0.05, 0.05), (0.5, 0.15), rgb=(0.8, 0.1, 0.1))
     obs = render([*bits, red])
     brown = rgb_to_lab(np.array([0.35, 0.2, 0.1]))
@@ -59,9 +62,17 @@ def _cluster(index, lab, height, rect, base=0.0, n=200, scatter=False):
     from simpact.perception.segment import Cluster
 
     pts = np.zeros((n, 3))
-    return Cluster(index=index, points_world=pts, pixel_index=np.arange(n), lab=np.asarray(lab, float),
-                   height_m=height, footprint_area_m2=rect[0] * rect[1], rect_size_m=rect, base_m=base,
-                   scatter=scatter)
+    return Cluster(
+        index=index,
+        points_world=pts,
+        pixel_index=np.arange(n),
+        lab=np.asarray(lab, float),
+        height_m=height,
+        footprint_area_m2=rect[0] * rect[1],
+        rect_size_m=rect,
+        base_m=base,
+        scatter=scatter,
+    )
 
 
 def test_a_missing_pile_is_reported_missing_not_matched_to_an_upright_object_of_a_similar_colour():

@@ -24,8 +24,10 @@ TOL_M = 0.005
 
 RED_CAN = ObjectQuery(name="red can", kind="rigid", shape="cylinder")
 YELLOW_BLOCK = ObjectQuery(name="yellow block", kind="rigid", shape="box", role="reference")
-BINS = (ObjectQuery(name="blue bin", kind="rigid", shape="open_box", role="support"),
-        ObjectQuery(name="green bin", kind="rigid", shape="open_box", role="support"))
+BINS = (
+    ObjectQuery(name="blue bin", kind="rigid", shape="open_box", role="support"),
+    ObjectQuery(name="green bin", kind="rigid", shape="open_box", role="support"),
+)
 
 
 @cache
@@ -106,8 +108,12 @@ def test_a_red_object_that_is_not_there_is_not_given_the_red_arm():
     """A query for a red box, absent from the scene, is left unmatched rather than taking a red arm link."""
     s = _bin_scene()
     seg = TabletopSegmenter()
-    got = {sg.name for sg in seg.segment(s.observation, [RED_CAN, ObjectQuery(name="red box", kind="rigid",
-                                                                              shape="box", role="reference")])}
+    got = {
+        sg.name
+        for sg in seg.segment(
+            s.observation, [RED_CAN, ObjectQuery(name="red box", kind="rigid", shape="box", role="reference")]
+        )
+    }
     assert got == {"red can"}
     assert {c.robot for c in seg.last_scene.robot} >= {"base", "arm"}
 
@@ -172,9 +178,11 @@ def test_the_table_plane_is_not_tilted_by_a_plate_lying_on_clean_depth():
 
 # --- Meta-World ----------------------------------------------------------------------------------------------
 PUCK = ObjectQuery(name="red puck", kind="rigid", shape="cylinder")
-MW_QUERIES = {"push_1": [PUCK], "push-wall_1_near": [PUCK, ObjectQuery(name="grey wall", kind="rigid", shape="box",
-                                                                        role="obstacle")],
-              "sweep-into_1": [ObjectQuery(name="grey block", kind="rigid", shape="box")]}
+MW_QUERIES = {
+    "push_1": [PUCK],
+    "push-wall_1_near": [PUCK, ObjectQuery(name="grey wall", kind="rigid", shape="box", role="obstacle")],
+    "sweep-into_1": [ObjectQuery(name="grey block", kind="rigid", shape="box")],
+}
 
 
 @cache

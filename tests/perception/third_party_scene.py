@@ -54,12 +54,14 @@ class BinScene:
     extra: dict = field(default_factory=dict)
 
 
-DEFAULT_BINS = (BinSpec("blue bin", (0.47, 0.12), 0.02, (0.2, 0.35, 0.75)),
-                BinSpec("green bin", (0.47, -0.13), 0.03, (0.2, 0.6, 0.3)))
-DEFAULT_ITEMS = (Item("red can", "cylinder", (CAN_D_M, CAN_D_M, CAN_H_M), (0.475, 0.115), (0.8, 0.08, 0.08),
-                      in_bin="blue bin"),
-                 Item("yellow block", "box", (0.05, 0.05, 0.05), (0.46, -0.125), (0.9, 0.75, 0.1), in_bin="green bin",
-                      yaw_rad=0.3))
+DEFAULT_BINS = (
+    BinSpec("blue bin", (0.47, 0.12), 0.02, (0.2, 0.35, 0.75)),
+    BinSpec("green bin", (0.47, -0.13), 0.03, (0.2, 0.6, 0.3)),
+)
+DEFAULT_ITEMS = (
+    Item("red can", "cylinder", (CAN_D_M, CAN_D_M, CAN_H_M), (0.475, 0.115), (0.8, 0.08, 0.08), in_bin="blue bin"),
+    Item("yellow block", "box", (0.05, 0.05, 0.05), (0.46, -0.125), (0.9, 0.75, 0.1), in_bin="green bin", yaw_rad=0.3),
+)
 
 
 def wood_texture(width: int = 512, height: int = 512, seed: int = 3) -> np.ndarray:
@@ -72,11 +74,11 @@ def wood_texture(width: int = 512, height: int = 512, seed: int = 3) -> np.ndarr
     phase = rng.uniform(0, 2 * np.pi, 7)[plank.astype(int)]
     warp = 6 * np.sin(x / 37.0 + phase) + 3 * np.sin(x / 11.0 + 2 * phase)
     grain = 0.5 + 0.5 * np.sin((y + warp) * 2 * np.pi / 9.0)
-    grain = grain ** 3
+    grain = grain**3
     base = np.array([0.55, 0.36, 0.20])
     dark = np.array([0.33, 0.19, 0.09])
     img = (base[None, None] * (1 - grain[..., None]) + dark[None, None] * grain[..., None]) * tone[..., None]
-    seams = (np.mod(y, plank_h) < 2)
+    seams = np.mod(y, plank_h) < 2
     img[seams] *= 0.55
     img += rng.normal(0, 0.015, img.shape)
     return (np.clip(img, 0, 1) * 255).astype(np.uint8)
@@ -87,9 +89,15 @@ def tripod_camera(width: int = 640, height: int = 480) -> CameraSpec:
     return CameraSpec.look_at(eye=(1.15, -0.42, 0.78), target=(0.33, 0.04, 0.02), intrinsics=K)
 
 
-def render_bin_scene(bins=DEFAULT_BINS, items=DEFAULT_ITEMS, tcp_m=(0.36, 0.02, 0.2), width_m: float = 0.06,
-                     noise_seed: int | None = 0, camera: CameraSpec | None = None,
-                     instruction: str = "Pick up the red can from the blue bin.") -> BinScene:
+def render_bin_scene(
+    bins=DEFAULT_BINS,
+    items=DEFAULT_ITEMS,
+    tcp_m=(0.36, 0.02, 0.2),
+    width_m: float = 0.06,
+    noise_seed: int | None = 0,
+    camera: CameraSpec | None = None,
+    instruction: str = "Pick up the red can from the blue bin.",
+) -> BinScene:
     """Render the scene (see the module docstring); ``tcp_m`` is the gripper's TCP (jaws pointing down)."""
     import mujoco
 
@@ -105,16 +113,22 @@ def render_bin_scene(bins=DEFAULT_BINS, items=DEFAULT_ITEMS, tcp_m=(0.36, 0.02, 
     spec.visual.headlight.ambient = [0.35, 0.35, 0.35]
     spec.visual.headlight.diffuse = [0.45, 0.45, 0.45]
     tex_img = wood_texture()
-    tex = spec.add_texture(name="wood", type=mujoco.mjtTexture.mjTEXTURE_2D, width=tex_img.shape[1],
-                           height=tex_img.shape[0], nchannel=3)
+    tex = spec.add_texture(
+        name="wood", type=mujoco.mjtTexture.mjTEXTURE_2D, width=tex_img.shape[1], height=tex_img.shape[0], nchannel=3
+    )
     tex.data = tex_img.tobytes()
     mat = spec.add_material(name="wood")
     mat.textures[mujoco.mjtTextureRole.mjTEXROLE_RGB] = "wood"
     mat.texrepeat = [2.0, 2.0]
     world = spec.worldbody
     world.add_light(pos=[0.6, 0.1, 2.0], dir=[0, 0, -1], diffuse=[0.7, 0.7, 0.7])
-    world.add_geom(type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.65, 0.55, 0.02], pos=[0.5, 0.0, -0.02], material="wood",
-                   rgba=[1, 1, 1, 1])
+    world.add_geom(
+        type=mujoco.mjtGeom.mjGEOM_BOX,
+        size=[0.65, 0.55, 0.02],
+        pos=[0.5, 0.0, -0.02],
+        material="wood",
+        rgba=[1, 1, 1, 1],
+    )
     box, cyl, cap = mujoco.mjtGeom.mjGEOM_BOX, mujoco.mjtGeom.mjGEOM_CYLINDER, mujoco.mjtGeom.mjGEOM_CAPSULE
     bin_info = {}
     lx, ly, hz = BIN_OUTER_M
@@ -125,8 +139,9 @@ def render_bin_scene(bins=DEFAULT_BINS, items=DEFAULT_ITEMS, tcp_m=(0.36, 0.02, 
         world.add_geom(type=box, size=[lx / 2, ly / 2, b.floor_m / 2], pos=[cx, cy, b.floor_m / 2], rgba=rgba)
         for s in (-1, 1):
             world.add_geom(type=box, size=[w / 2, ly / 2, hz / 2], pos=[cx + s * (lx - w) / 2, cy, hz / 2], rgba=rgba)
-            world.add_geom(type=box, size=[lx / 2 - w, w / 2, hz / 2], pos=[cx, cy + s * (ly - w) / 2, hz / 2],
-                           rgba=rgba)
+            world.add_geom(
+                type=box, size=[lx / 2 - w, w / 2, hz / 2], pos=[cx, cy + s * (ly - w) / 2, hz / 2], rgba=rgba
+            )
         bin_info[b.name] = {"centre_xy_m": b.centre_xy_m, "outer_m": BIN_OUTER_M, "floor_m": b.floor_m}
     floors = {b.name: b.floor_m for b in bins}
     truth = {}
@@ -137,8 +152,13 @@ def render_bin_scene(bins=DEFAULT_BINS, items=DEFAULT_ITEMS, tcp_m=(0.36, 0.02, 
         if it.kind == "cylinder":
             world.add_geom(type=cyl, size=[sx / 2, sz / 2, 0], pos=pos, rgba=[*it.rgb, 1.0])
         else:
-            world.add_geom(type=box, size=[sx / 2, sy / 2, sz / 2], pos=pos, quat=list(geo.yaw_quat(it.yaw_rad)),
-                           rgba=[*it.rgb, 1.0])
+            world.add_geom(
+                type=box,
+                size=[sx / 2, sy / 2, sz / 2],
+                pos=pos,
+                quat=list(geo.yaw_quat(it.yaw_rad)),
+                rgba=[*it.rgb, 1.0],
+            )
         truth[it.name] = {"position_m": tuple(pos), "size_m": it.size_m, "support_m": z0, "bin": it.in_bin}
     # The robot, as one body so that a segmentation render gives its pixels: a pedestal at the base, then links
     # up and over to the wrist above the hand. Red like a Sawyer; nothing of it touches the table but the pedestal.
@@ -152,8 +172,13 @@ def render_bin_scene(bins=DEFAULT_BINS, items=DEFAULT_ITEMS, tcp_m=(0.36, 0.02, 
     for fb in gg.finger_boxes(tcp, quat, width_m):
         robot.add_geom(type=box, size=list(fb.half_extents_m), pos=list(fb.center_m), quat=list(quat), rgba=light)
     wrist = palm_c + np.array([0.0, 0.0, gg.PALM_HALF_EXTENTS_M[2]])
-    joints = [np.array([0.0, 0.0, 0.0]), np.array([0.0, 0.0, 0.42]), np.array([0.2, 0.05, 0.55]),
-              np.array([wrist[0] - 0.06, wrist[1] + 0.02, wrist[2] + 0.18]), wrist + np.array([0.0, 0.0, 0.05])]
+    joints = [
+        np.array([0.0, 0.0, 0.0]),
+        np.array([0.0, 0.0, 0.42]),
+        np.array([0.2, 0.05, 0.55]),
+        np.array([wrist[0] - 0.06, wrist[1] + 0.02, wrist[2] + 0.18]),
+        wrist + np.array([0.0, 0.0, 0.05]),
+    ]
     radii = [0.06, 0.045, 0.04, 0.035]
     for a, b, r in zip(joints[:-1], joints[1:], radii, strict=True):
         robot.add_geom(type=cap, fromto=[*a, *b], size=[r, 0, 0], rgba=red)
@@ -181,14 +206,18 @@ def render_bin_scene(bins=DEFAULT_BINS, items=DEFAULT_ITEMS, tcp_m=(0.36, 0.02, 
     robot_id = model.body("robot").id
     geom_body = model.geom_bodyid
     ids = seg[..., 0]
-    robot_mask = (ids >= 0) & (seg[..., 1] == int(mujoco.mjtObj.mjOBJ_GEOM)) & \
-        (geom_body[np.clip(ids, 0, model.ngeom - 1)] == robot_id)
+    robot_mask = (
+        (ids >= 0)
+        & (seg[..., 1] == int(mujoco.mjtObj.mjOBJ_GEOM))
+        & (geom_body[np.clip(ids, 0, model.ngeom - 1)] == robot_id)
+    )
     depth[depth > 5.0] = 0.0
     if noise_seed is not None:
         from simpact.lab.camera import add_depth_noise
 
         depth = add_depth_noise(depth, np.random.default_rng(noise_seed))
     gripper = GripperState(pose=Pose(position=tuple(float(v) for v in tcp), quat_wxyz=quat), width_m=width_m)
-    obs = Observation(rgb=rgb, depth_m=depth, camera=camera, instruction=instruction, gripper=gripper,
-                      robot_base=Pose())
+    obs = Observation(
+        rgb=rgb, depth_m=depth, camera=camera, instruction=instruction, gripper=gripper, robot_base=Pose()
+    )
     return BinScene(obs, truth, bin_info, robot_mask)

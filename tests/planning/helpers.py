@@ -33,23 +33,39 @@ def observation_of(scene: SceneSpec, instruction: str = INSTRUCTION) -> Observat
         sim.set_state(sim.initial_state())
         rgb = sim.screenshot(RecordOptions(width=K.width, height=K.height, camera=cam.name))
         depth = sim.renderer(K.width, K.height).depth(sim.data, cam.name)
-    return Observation(rgb=rgb, depth_m=depth, camera=cam,
-                       instruction=instruction,
-                       gripper=GripperState(pose=scene.gripper.start, width_m=scene.gripper.start_width_m),
-                       workspace=scene.workspace)
+    return Observation(
+        rgb=rgb,
+        depth_m=depth,
+        camera=cam,
+        instruction=instruction,
+        gripper=GripperState(pose=scene.gripper.start, width_m=scene.gripper.start_width_m),
+        workspace=scene.workspace,
+    )
 
 
 def push(height_drop: float, dx: float, desc: str = "push") -> dict:
     """A sampling proposal: close, descend by ``height_drop``, push forward by ``dx``, lift."""
-    return {"description": desc, "action_sequence": [
-        {"type": "GRASP", "width": 0.0}, {"type": "DESCEND", "delta_z": height_drop},
-        {"type": "PUSH", "delta_x": dx, "delta_y": 0.0}, {"type": "LIFT", "delta_z": 0.1}]}
+    return {
+        "description": desc,
+        "action_sequence": [
+            {"type": "GRASP", "width": 0.0},
+            {"type": "DESCEND", "delta_z": height_drop},
+            {"type": "PUSH", "delta_x": dx, "delta_y": 0.0},
+            {"type": "LIFT", "delta_z": 0.1},
+        ],
+    }
 
 
 def opt_push(height_drop: float, dx: float) -> dict:
-    return {"description": "optimized push", "action_sequence": [
-        {"type": "gripper_control", "width": 0.0}, {"type": "move", "delta_z": -height_drop},
-        {"type": "move", "delta_x": dx}, {"type": "move", "delta_z": 0.1}]}
+    return {
+        "description": "optimized push",
+        "action_sequence": [
+            {"type": "gripper_control", "width": 0.0},
+            {"type": "move", "delta_z": -height_drop},
+            {"type": "move", "delta_x": dx},
+            {"type": "move", "delta_z": 0.1},
+        ],
+    }
 
 
 class RoleBackend:
@@ -59,9 +75,15 @@ class RoleBackend:
 
     name = "fake"
 
-    def __init__(self, handlers: dict[str, Callable[[VLMRequest, int], str]], *, model: str = "fake-1",
-                 fail_after: int | None = None, exc: BaseException | None = None,
-                 fail_roles: tuple[str, ...] | None = None):
+    def __init__(
+        self,
+        handlers: dict[str, Callable[[VLMRequest, int], str]],
+        *,
+        model: str = "fake-1",
+        fail_after: int | None = None,
+        exc: BaseException | None = None,
+        fail_roles: tuple[str, ...] | None = None,
+    ):
         self.model = model
         self.handlers = handlers
         self.requests: list[VLMRequest] = []
@@ -70,14 +92,22 @@ class RoleBackend:
 
     def complete(self, request: VLMRequest) -> VLMReply:
         counted = [q for q in self.requests if self.fail_roles is None or q.role in self.fail_roles]
-        if self.fail_after is not None and (self.fail_roles is None or request.role in self.fail_roles) \
-                and len(counted) + 1 >= self.fail_after:
+        if (
+            self.fail_after is not None
+            and (self.fail_roles is None or request.role in self.fail_roles)
+            and len(counted) + 1 >= self.fail_after
+        ):
             raise self.exc or RuntimeError("killed")
         self.requests.append(request)
         n = self.counts.get(request.role, 0)
         self.counts[request.role] = n + 1
-        return VLMReply(text=self.handlers[request.role](request, n), model=self.model, input_tokens=100,
-                        output_tokens=20, latency_s=0.0)
+        return VLMReply(
+            text=self.handlers[request.role](request, n),
+            model=self.model,
+            input_tokens=100,
+            output_tokens=20,
+            latency_s=0.0,
+        )
 
 
 def sampler(proposals_by_call: Callable[[int, int], list[dict]]) -> Callable[[VLMRequest, int], str]:

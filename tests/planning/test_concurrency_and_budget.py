@@ -48,16 +48,26 @@ class InFlight:
 
 
 def _backend(**kw) -> RoleBackend:
-    return RoleBackend({
-        "sample": lambda r, n: json.dumps({"action_proposals": [
-            push(0.12, 0.12, f"high {r.context['call_index']}"),
-            push(0.21, 0.12 + 0.01 * r.context["call_index"], f"low {r.context['call_index']}")]}),
-        "optimize": lambda r, n: json.dumps({"action_proposals": [opt_push(0.22, 0.15)]}),
-        "judge": judge_from_state(),
-    }, **kw)
+    return RoleBackend(
+        {
+            "sample": lambda r, n: json.dumps(
+                {
+                    "action_proposals": [
+                        push(0.12, 0.12, f"high {r.context['call_index']}"),
+                        push(0.21, 0.12 + 0.01 * r.context["call_index"], f"low {r.context['call_index']}"),
+                    ]
+                }
+            ),
+            "optimize": lambda r, n: json.dumps({"action_proposals": [opt_push(0.22, 0.15)]}),
+            "judge": judge_from_state(),
+        },
+        **kw,
+    )
 
 
-def test_the_sampling_calls_are_in_flight_together_and_their_proposals_keep_the_call_order(scene, observation, tmp_path):
+def test_the_sampling_calls_are_in_flight_together_and_their_proposals_keep_the_call_order(
+    scene, observation, tmp_path
+):
     """K = 6 in 3 sampling calls that only answer once all 3 are in flight; the history and the numbered call
     folders still follow call 0, 1, 2."""
     be = InFlight(_backend(), together=3)
@@ -65,8 +75,9 @@ def test_the_sampling_calls_are_in_flight_together_and_their_proposals_keep_the_
     assert be.most == 3 and not r.stopped
     assert [s.proposal.description for s in r.history] == ["high 0", "low 0", "high 1", "low 1", "high 2", "low 2"]
     folders = sorted((tmp_path / "calls").glob("*_sample"))
-    assert [json.loads((d / "reply.json").read_text())["parsed"]["action_proposals"][0]["description"]
-            for d in folders] == ["high 0", "high 1", "high 2"]
+    assert [
+        json.loads((d / "reply.json").read_text())["parsed"]["action_proposals"][0]["description"] for d in folders
+    ] == ["high 0", "high 1", "high 2"]
 
 
 def test_concurrency_one_asks_one_call_at_a_time(scene, observation):
@@ -125,8 +136,9 @@ def test_a_plural_reference_asks_one_q2_and_judging_the_real_outcome_is_one_call
     be = _Counting()
     world = make_world("non_toppling_push", seed=3)
     try:
-        r = plan_and_execute(world, be, ReplanConfig(max_attempts=1, planner=PlannerConfig(k=2, k_max=2, **FAST)),
-                             run_dir=tmp_path)
+        r = plan_and_execute(
+            world, be, ReplanConfig(max_attempts=1, planner=PlannerConfig(k=2, k_max=2, **FAST)), run_dir=tmp_path
+        )
     finally:
         world.close()
     q2 = [q.context["object_name"] for q in be.roles("physics")]
@@ -150,8 +162,14 @@ def test_perception_memory_answers_a_known_question_whatever_the_image_and_asks_
     be = mem.wrap(inner)
 
     def q2(obj, shade):
-        return VLMRequest(role="physics", system="s", text=f"Q2 {obj}", images=(np.full((4, 4, 3), shade, np.uint8),),
-                          schema=RigidAnswer, context={"question": "Q2", "object_name": obj, "object_kind": "rigid"})
+        return VLMRequest(
+            role="physics",
+            system="s",
+            text=f"Q2 {obj}",
+            images=(np.full((4, 4, 3), shade, np.uint8),),
+            schema=RigidAnswer,
+            context={"question": "Q2", "object_name": obj, "object_kind": "rigid"},
+        )
 
     first = be.complete(q2("white carton", 0))
     again = be.complete(q2("white carton", 255))
@@ -168,16 +186,18 @@ class _Priced(RoleBackend):
 
     def complete(self, request):
         reply = super().complete(request)
-        return VLMReply(text=reply.text, model=reply.model, input_tokens=estimate_input_tokens(request),
-                        output_tokens=0)
+        return VLMReply(
+            text=reply.text, model=reply.model, input_tokens=estimate_input_tokens(request), output_tokens=0
+        )
 
 
 def test_max_calls_stops_the_run_cleanly_and_a_higher_limit_resumes_it(scene, observation, tmp_path):
     """max_calls=3 (K=4: two sampling calls, an optimizer call, then a judge): the run stops before call 4 with
     its plan so far and run.json 'stopped'; rerun without the limit, only the judge is asked."""
     first = _backend()
-    r = plan(observation, vlm=first, config=PlannerConfig(k=4, k_max=7, max_calls=3, **FAST), scene=scene,
-             run_dir=tmp_path)
+    r = plan(
+        observation, vlm=first, config=PlannerConfig(k=4, k_max=7, max_calls=3, **FAST), scene=scene, run_dir=tmp_path
+    )
     assert r.stopped and "--max-calls 3" in r.stopped and len(first.requests) == 3
     assert r.chosen_index is not None and r.vlm["calls"] == 3
     meta = json.loads((tmp_path / "run.json").read_text())
@@ -195,8 +215,12 @@ def test_max_cost_stops_before_a_call_that_would_exceed_it(scene, observation, t
     prices.write_text(json.dumps({"models": {"openai:fake-priced": {"input": 1.0, "output": 0.0}}}))
     monkeypatch.setenv("SIMPACT_PRICES", str(prices))
     be = _Priced(_backend().handlers, model="fake-priced")
-    probe = plan(observation, vlm=_Priced(_backend().handlers, model="fake-priced"),
-                 config=PlannerConfig(k=2, k_max=2, **FAST), scene=scene)
+    probe = plan(
+        observation,
+        vlm=_Priced(_backend().handlers, model="fake-priced"),
+        config=PlannerConfig(k=2, k_max=2, **FAST),
+        scene=scene,
+    )
     one_call = probe.vlm["cost_usd"]
     cfg = PlannerConfig(k=6, k_max=6, max_cost_usd=2.5 * one_call, concurrency=1, **FAST)
     r = plan(observation, vlm=be, config=cfg, scene=scene, run_dir=tmp_path / "run")
@@ -222,8 +246,26 @@ def test_calls_tokens_and_cost_per_stage_reach_the_json_output_run_json_and_the_
 
     obs_dir = observation.save(tmp_path / "obs")
     run = tmp_path / "run"
-    res = CliRunner().invoke(main, ["plan", str(obs_dir), "--out", str(run), "--scene", str(CARTON), "--vlm",
-                                    "planner_test_fake", "--k", "2", "--k-max", "3", "--workers", "0", "--json"])
+    res = CliRunner().invoke(
+        main,
+        [
+            "plan",
+            str(obs_dir),
+            "--out",
+            str(run),
+            "--scene",
+            str(CARTON),
+            "--vlm",
+            "planner_test_fake",
+            "--k",
+            "2",
+            "--k-max",
+            "3",
+            "--workers",
+            "0",
+            "--json",
+        ],
+    )
     assert res.exit_code == 0, res.output
     vlm = _one_json(res.output)["vlm"]
     assert vlm["by_stage"]["sampling"] == {"calls": 1, "input_tokens": 100, "output_tokens": 20, "cost_usd": 0.0}

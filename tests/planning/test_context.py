@@ -31,8 +31,16 @@ def test_scene_context_has_the_binding_keys_and_object_frame_sizes(scene, observ
     ctx = scene_context(scene, observation, roles={"white_carton": "target"})
     assert set(ctx) == {"gripper", "workspace", "table_z", "objects", "object_roles", "camera"}
     np.testing.assert_allclose(ctx["camera"]["T_world_cam"], observation.camera.T, atol=1e-4)
-    assert set(ctx["gripper"]) == {"position", "orientation", "yaw", "yaw_deg", "jaw_axis", "jaw_axis_yaw_deg",
-                                   "width", "tool"}
+    assert set(ctx["gripper"]) == {
+        "position",
+        "orientation",
+        "yaw",
+        "yaw_deg",
+        "jaw_axis",
+        "jaw_axis_yaw_deg",
+        "width",
+        "tool",
+    }
     assert ctx["workspace"]["x"] == [round(v, 4) for v in scene.workspace.x]
     o = ctx["objects"]["white_carton"]
     spec = scene.object("white_carton")
@@ -47,8 +55,9 @@ def test_scene_context_has_the_binding_keys_and_object_frame_sizes(scene, observ
 def test_rope_context_has_an_ordered_centerline_ends_and_free_end():
     """A pd rope of 60 particles gives about 20 ordered centreline points, both ends and the free-end index."""
     xs = np.linspace(0.3, 0.6, 60)
-    rope = DeformableObject(name="rope", solver="pd", particles_m=tuple((x, 0.0, 0.005) for x in xs),
-                            material=Material(model="rope"))
+    rope = DeformableObject(
+        name="rope", solver="pd", particles_m=tuple((x, 0.0, 0.005) for x in xs), material=Material(model="rope")
+    )
     ctx = scene_context(SceneSpec(deformables=(rope,)), free_ends={"rope": 0})
     r = ctx["objects"]["rope"]
     assert r["kind"] == "deformable" and r["solver"] == "pd" and r["material"] == "rope"
@@ -94,8 +103,9 @@ def _yawed_box_scene(box_yaw_deg: float, gripper_quat=(0.0, 1.0, 0.0, 0.0)) -> S
     from simpact.core.types import Pose
 
     q = tuple(float(v) for v in geo.yaw_quat(np.radians(box_yaw_deg)))
-    box = RigidObject(name="cube", shape="box", size_m=(0.04, 0.10, 0.06), pose=Pose(position=(0.5, 0.0, 0.03),
-                                                                                        quat_wxyz=q))
+    box = RigidObject(
+        name="cube", shape="box", size_m=(0.04, 0.10, 0.06), pose=Pose(position=(0.5, 0.0, 0.03), quat_wxyz=q)
+    )
     return SceneSpec(objects=(box,), gripper=GripperSpec(start=Pose(position=(0.5, 0.0, 0.2), quat_wxyz=gripper_quat)))
 
 
@@ -112,8 +122,9 @@ def test_the_stated_yaw_arithmetic_turns_the_jaws_across_a_rotated_boxs_x_size()
     g, o = ctx["gripper"], ctx["objects"]["cube"]
     assert g["yaw_deg"] == 0.0 and g["jaw_axis_yaw_deg"] == 90.0 and o["yaw_deg"] == 30.0
     np.testing.assert_allclose(g["jaw_axis"], [0.0, 1.0, 0.0], atol=1e-4)
-    np.testing.assert_allclose(o["extent_along_jaw_axis"], 0.04 * np.sin(np.radians(30)) + 0.10 * np.cos(np.radians(30)),
-                               atol=1e-4)
+    np.testing.assert_allclose(
+        o["extent_along_jaw_axis"], 0.04 * np.sin(np.radians(30)) + 0.10 * np.cos(np.radians(30)), atol=1e-4
+    )
     np.testing.assert_allclose(o["top_z"], 0.06, atol=1e-4)
     for extra, size in ((0.0, 0.04), (90.0, 0.10)):
         delta = (o["yaw_deg"] + extra - g["jaw_axis_yaw_deg"] + 90.0) % 180.0 - 90.0
@@ -131,13 +142,19 @@ def test_top_height_follows_the_orientation_and_a_deformables_extent_its_particl
     from simpact.core.types import Pose
 
     side = tuple(float(v) for v in geo.rpy_to_quat(np.pi / 2, 0.0, 0.0))
-    box = RigidObject(name="box", shape="box", size_m=(0.04, 0.10, 0.06), pose=Pose(position=(0.5, 0, 0.05),
-                                                                                     quat_wxyz=side))
-    can = RigidObject(name="can", shape="cylinder", size_m=(0.06, 0.06, 0.12), pose=Pose(position=(0.4, 0.2, 0.03),
-                                                                                          quat_wxyz=side))
+    box = RigidObject(
+        name="box", shape="box", size_m=(0.04, 0.10, 0.06), pose=Pose(position=(0.5, 0, 0.05), quat_wxyz=side)
+    )
+    can = RigidObject(
+        name="can", shape="cylinder", size_m=(0.06, 0.06, 0.12), pose=Pose(position=(0.4, 0.2, 0.03), quat_wxyz=side)
+    )
     xs = np.linspace(0.3, 0.6, 30)
-    rope = DeformableObject(name="rope", solver="pd", particles_m=tuple((x, 0.0, 0.005 + 0.01 * (x > 0.5)) for x in xs),
-                            material=Material(model="rope"))
+    rope = DeformableObject(
+        name="rope",
+        solver="pd",
+        particles_m=tuple((x, 0.0, 0.005 + 0.01 * (x > 0.5)) for x in xs),
+        material=Material(model="rope"),
+    )
     objs = scene_context(SceneSpec(objects=(box, can), deformables=(rope,)))["objects"]
     np.testing.assert_allclose([objs["box"]["top_z"], objs["can"]["top_z"]], [0.10, 0.06], atol=1e-4)
     np.testing.assert_allclose(objs["can"]["extent_along_jaw_axis"], 0.12, atol=1e-4)  # its axis lies along y
@@ -156,8 +173,10 @@ def test_the_context_gives_the_hands_footprint_from_the_simulated_gripper(scene,
     assert tool_context("paddle")["fingers"]["width_across_jaw_axis"] == 0.08
 
 
-@pytest.mark.parametrize("yaw_deg,want", [(180.0, {"+x": "down", "+y": "right"}), (0.0, {"+x": "up", "+y": "left"}),
-                                          (90.0, {"+x": "right", "+y": "up"})])
+@pytest.mark.parametrize(
+    "yaw_deg,want",
+    [(180.0, {"+x": "down", "+y": "right"}), (0.0, {"+x": "up", "+y": "left"}), (90.0, {"+x": "right", "+y": "up"})],
+)
 def test_image_directions_follow_the_camera_around_the_table(yaw_deg, want):
     """A camera 1 m out along the direction yaw_deg, tilted 45 degrees down onto the table centre: at 180 degrees
     (behind the robot's base, looking forward) +x points up the image; facing the robot, down."""

@@ -23,8 +23,14 @@ from .helpers import RoleBackend
 
 
 def _box_scene(friction: float, position=(0.45, 0.0, 0.025), yaw_quat=(1.0, 0.0, 0.0, 0.0)) -> SceneSpec:
-    box = RigidObject(name="red_box", shape="box", size_m=(0.05, 0.05, 0.05),
-                      pose=Pose(position=position, quat_wxyz=yaw_quat), mass_kg=0.2, friction=friction)
+    box = RigidObject(
+        name="red_box",
+        shape="box",
+        size_m=(0.05, 0.05, 0.05),
+        pose=Pose(position=position, quat_wxyz=yaw_quat),
+        mass_kg=0.2,
+        friction=friction,
+    )
     return SceneSpec(objects=(box,))
 
 
@@ -39,15 +45,24 @@ NO_PARALLEL = 0  # in-process rollouts: fast and deterministic in a test
 
 def _rollout(scene: SceneSpec, waypoints=PUSH, state=None):
     sim = make_simulator(scene)
-    r = sim.rollout(state if state is not None else sim.initial_state(), list(waypoints), RecordOptions(screenshots=False))
+    r = sim.rollout(
+        state if state is not None else sim.initial_state(), list(waypoints), RecordOptions(screenshots=False)
+    )
     return sim, r
 
 
 def _observed(scene: SceneSpec, snap) -> SceneSpec:
     """``scene`` (perceived parameters) with the objects where ``snap`` (the world's final state) has them."""
-    objs = tuple(o.model_copy(update={"pose": Pose(position=tuple(snap.objects[o.name].position_m),
-                                                   quat_wxyz=tuple(snap.objects[o.name].quat_wxyz))})
-                 for o in scene.objects)
+    objs = tuple(
+        o.model_copy(
+            update={
+                "pose": Pose(
+                    position=tuple(snap.objects[o.name].position_m), quat_wxyz=tuple(snap.objects[o.name].quat_wxyz)
+                )
+            }
+        )
+        for o in scene.objects
+    )
     return scene.model_copy(update={"objects": objs})
 
 
@@ -92,18 +107,24 @@ def test_a_box_turned_by_a_quarter_turn_of_its_square_footprint_agrees_in_yaw():
     errors = outcome_errors(scene, r.final, _box_scene(0.5, position=p, yaw_quat=quarter))
     assert errors["red_box"].yaw_deg == pytest.approx(0.0, abs=0.1)
     tilted = (0.9659258, 0.0, 0.0, 0.2588190)  # 30 deg
-    assert outcome_errors(scene, r.final, _box_scene(0.5, position=p, yaw_quat=tilted))["red_box"].yaw_deg == \
-        pytest.approx(30.0, abs=0.1)
+    assert outcome_errors(scene, r.final, _box_scene(0.5, position=p, yaw_quat=tilted))[
+        "red_box"
+    ].yaw_deg == pytest.approx(30.0, abs=0.1)
 
 
 def test_fitted_parameters_set_a_rope_material_and_are_validated():
     from simpact.core.scene import DeformableObject, Material
 
-    rope = DeformableObject(name="rope", solver="pd", particles_m=((0.4, 0, 0.005), (0.42, 0, 0.005)),
-                            material=Material(model="rope", youngs_modulus_pa=1e6, friction=0.5))
+    rope = DeformableObject(
+        name="rope",
+        solver="pd",
+        particles_m=((0.4, 0, 0.005), (0.42, 0, 0.005)),
+        material=Material(model="rope", youngs_modulus_pa=1e6, friction=0.5),
+    )
     scene = SceneSpec(deformables=(rope,))
-    out = apply_parameters(scene, {"rope": {"material.friction": 0.9, "material.youngs_modulus_pa": 2e6},
-                                   "absent": {"friction": 1.0}})
+    out = apply_parameters(
+        scene, {"rope": {"material.friction": 0.9, "material.youngs_modulus_pa": 2e6}, "absent": {"friction": 1.0}}
+    )
     assert out.deformables[0].material.friction == 0.9 and out.deformables[0].material.youngs_modulus_pa == 2e6
     with pytest.raises(ValueError):
         apply_parameters(scene, {"rope": {"material.friction": -1.0}})
@@ -163,22 +184,37 @@ def _loop(monkeypatch, tmp_path, true_friction: float, observation, identify_on:
         s = scene if scene is not None else _box_scene(perceived_q2)
         planned.append(s)
         _, r = _rollout(s)
-        return SimpleNamespace(scene=s, waypoints=PUSH, waypoints_table=PUSH, rollout=r, seconds={}, vlm_calls=0,
-                               rollouts=1, vlm={}, stopped=None, context={})
+        return SimpleNamespace(
+            scene=s,
+            waypoints=PUSH,
+            waypoints_table=PUSH,
+            rollout=r,
+            seconds={},
+            vlm_calls=0,
+            rollouts=1,
+            vlm={},
+            stopped=None,
+            context={},
+        )
 
     monkeypatch.setattr(replan_mod, "plan", fake_plan)
-    monkeypatch.setattr(replan_mod, "perceive_scene",
-                        lambda obs, vlm: _Perceived(_observed(_box_scene(perceived_q2), world.final)))
+    monkeypatch.setattr(
+        replan_mod, "perceive_scene", lambda obs, vlm: _Perceived(_observed(_box_scene(perceived_q2), world.final))
+    )
     monkeypatch.setattr(replan_mod, "judge_real", lambda *a, **k: StepVerdict(False, "not yet", 0.1, "judge"))
-    cfg = ReplanConfig(max_attempts=2, identify=identify_on,
-                       planner=replan_mod.PlannerConfig(workers=NO_PARALLEL, perceive_with_vlm=False))
+    cfg = ReplanConfig(
+        max_attempts=2,
+        identify=identify_on,
+        planner=replan_mod.PlannerConfig(workers=NO_PARALLEL, perceive_with_vlm=False),
+    )
     res = plan_and_execute(world, RoleBackend({}), cfg, run_dir=tmp_path / "run")
     world.close()
     return demo_summary(res), planned, tmp_path / "run"
 
 
-def test_the_replan_after_an_attempt_that_slid_too_far_plans_with_the_identified_friction(monkeypatch, tmp_path,
-                                                                                          observation):
+def test_the_replan_after_an_attempt_that_slid_too_far_plans_with_the_identified_friction(
+    monkeypatch, tmp_path, observation
+):
     summary, planned, run = _loop(monkeypatch, tmp_path, 0.7, observation)
     assert [s.object("red_box").friction for s in planned][0] == 0.2
     assert 0.35 <= planned[1].object("red_box").friction <= 1.4
@@ -190,8 +226,9 @@ def test_the_replan_after_an_attempt_that_slid_too_far_plans_with_the_identified
     assert not (run / "attempt_2" / "identification.json").exists()  # no attempt follows the last one
 
 
-def test_the_replan_keeps_the_perceived_friction_when_the_world_behaved_as_predicted(monkeypatch, tmp_path,
-                                                                                     observation):
+def test_the_replan_keeps_the_perceived_friction_when_the_world_behaved_as_predicted(
+    monkeypatch, tmp_path, observation
+):
     summary, planned, run = _loop(monkeypatch, tmp_path, 0.2, observation)
     assert [s.object("red_box").friction for s in planned] == [0.2, 0.2]
     record = json.loads((run / "attempt_1" / "identification.json").read_text())
@@ -222,12 +259,19 @@ def test_a_rope_lying_two_centimetres_from_its_prediction_disagrees_by_its_shape
     from simpact.sim.protocol import Snapshot, deformable_snapshot
 
     line = np.column_stack([np.linspace(0.35, 0.55, 17), np.zeros(17), np.full(17, 0.005)])
-    rope = DeformableObject(name="rope", solver="pd", particles_m=tuple(map(tuple, line)),
-                            material=Material(model="rope", youngs_modulus_pa=1e6, friction=0.5))
+    rope = DeformableObject(
+        name="rope",
+        solver="pd",
+        particles_m=tuple(map(tuple, line)),
+        material=Material(model="rope", youngs_modulus_pa=1e6, friction=0.5),
+    )
     scene = SceneSpec(deformables=(rope,))
-    snap = Snapshot(0, 1.0, np.zeros(3), np.array([1.0, 0, 0, 0]), 0.0, {"rope": deformable_snapshot(line, ordered=True)})
-    seen = scene.model_copy(update={"deformables": (rope.model_copy(
-        update={"particles_m": tuple(map(tuple, line + [0.0, 0.02, 0.0]))}),)})
+    snap = Snapshot(
+        0, 1.0, np.zeros(3), np.array([1.0, 0, 0, 0]), 0.0, {"rope": deformable_snapshot(line, ordered=True)}
+    )
+    seen = scene.model_copy(
+        update={"deformables": (rope.model_copy(update={"particles_m": tuple(map(tuple, line + [0.0, 0.02, 0.0]))}),)}
+    )
     errors = outcome_errors(scene, snap, seen)
     assert errors["rope"].shape_m == pytest.approx(0.02, abs=1e-3) and errors["rope"].over(IdentifyConfig())
     tried = {(c.parameter, c.factor) for c in candidates(scene, ["rope"], IdentifyConfig())}
@@ -252,6 +296,7 @@ def test_an_error_no_candidate_changes_is_left_out_and_does_not_hide_the_fit():
     """A second box far from the push, which re-perception put 40 cm away under the same name: no friction or mass
     moves it in the prediction, so its 27-tolerance error is left out, and the pushed box's friction is still fitted
     (with it in the score, the best candidate would cut the score by about 20 %, under the 25 % asked)."""
+
     def scene(friction: float, other_at=(0.45, 0.3, 0.025)) -> SceneSpec:
         s = _box_scene(friction)
         other = s.objects[0].model_copy(update={"name": "blue_box", "pose": Pose(position=other_at)})
@@ -261,8 +306,14 @@ def test_an_error_no_candidate_changes_is_left_out_and_does_not_hide_the_fit():
     _, predicted = _rollout(perceived)
     _, world = _rollout(scene(0.7))
     seen = _observed(perceived, world.final)
-    seen = seen.model_copy(update={"objects": (seen.objects[0], seen.objects[1].model_copy(
-        update={"pose": Pose(position=(0.45, -0.1, 0.025))}))})
+    seen = seen.model_copy(
+        update={
+            "objects": (
+                seen.objects[0],
+                seen.objects[1].model_copy(update={"pose": Pose(position=(0.45, -0.1, 0.025))}),
+            )
+        }
+    )
     ident = identify(perceived, PUSH, predicted, seen, workers=NO_PARALLEL)
     assert ident.errors_before["blue_box"].position_m == pytest.approx(0.4, abs=1e-3)
     assert 0.35 <= ident.fitted.get("red_box", {}).get("friction", 0.2) <= 1.4

@@ -36,8 +36,13 @@ def _handlers(real_done_at: int | None):
     def sample(r, n):
         g = r.context["scene"]["gripper"]["position"]
         drop = max(0.0, g[2] - 0.03)
-        return json.dumps({"action_proposals": [push(drop, 0.1, "low push"), push(drop - 0.1, 0.1, "high push")]
-                           [: r.context["n_proposals"]]})
+        return json.dumps(
+            {
+                "action_proposals": [push(drop, 0.1, "low push"), push(drop - 0.1, 0.1, "high push")][
+                    : r.context["n_proposals"]
+                ]
+            }
+        )
 
     def optimize(r, n):
         g = r.context["scene"]["gripper"]["position"]
@@ -69,8 +74,26 @@ def test_demo_runs_the_full_loop_on_a_lab_world_and_replans_until_the_judge_is_s
     """`simpact demo` observes, perceives, plans, executes, re-perceives, judges, and replans once."""
     _STATE["done_at"] = 2
     out = tmp_path / "demo"
-    res = CliRunner().invoke(main, ["demo", "non_toppling_push", "--seed", "3", "--out", str(out), "--vlm",
-                                    "planner_test_fake", "--k", "2", "--k-max", "3", "--workers", "0", "--json"])
+    res = CliRunner().invoke(
+        main,
+        [
+            "demo",
+            "non_toppling_push",
+            "--seed",
+            "3",
+            "--out",
+            str(out),
+            "--vlm",
+            "planner_test_fake",
+            "--k",
+            "2",
+            "--k-max",
+            "3",
+            "--workers",
+            "0",
+            "--json",
+        ],
+    )
     assert res.exit_code == 0, res.output
     d = _one_json(res.output)
     assert {"success", "attempts", "vlm_calls", "rollouts", "seconds"} <= set(d)
@@ -116,7 +139,9 @@ def perceived_as_scene(scene, monkeypatch):
     monkeypatch.setattr("simpact.planning.planner.perceive_scene", lambda obs, vlm: _Perceived(scene))
 
 
-def test_replanning_stops_after_three_attempts_when_the_judge_never_says_done(perceived_as_scene, scene, observation, monkeypatch):
+def test_replanning_stops_after_three_attempts_when_the_judge_never_says_done(
+    perceived_as_scene, scene, observation, monkeypatch
+):
     """The judge keeps saying 'not done': three plans, three executions, each later plan from the new scene."""
 
     world = _FakeWorld(observation)
@@ -127,7 +152,9 @@ def test_replanning_stops_after_three_attempts_when_the_judge_never_says_done(pe
     assert all(a.judge is not None and not a.judge.success for a in r.attempts)
 
 
-def test_an_executor_fault_ends_the_loop_without_judging_or_replanning(perceived_as_scene, scene, observation, monkeypatch, tmp_path):
+def test_an_executor_fault_ends_the_loop_without_judging_or_replanning(
+    perceived_as_scene, scene, observation, monkeypatch, tmp_path
+):
     """A faulted execution (the lab's ground truth diverged, a robot error) is reported, not replanned from."""
 
     world = _FakeWorld(observation, failure="the ground-truth simulation diverged")
@@ -138,7 +165,9 @@ def test_an_executor_fault_ends_the_loop_without_judging_or_replanning(perceived
     assert "execution failed" in (tmp_path / "attempt_1" / "attempt.json").read_text()
 
 
-def test_a_replan_that_cannot_be_planned_keeps_the_executed_attempt_and_its_verdict(perceived_as_scene, scene, observation, monkeypatch):
+def test_a_replan_that_cannot_be_planned_keeps_the_executed_attempt_and_its_verdict(
+    perceived_as_scene, scene, observation, monkeypatch
+):
     """Attempt 2's planning raises (an object no longer seen): the loop ends, attempt 1's world verdict stands."""
     from simpact.errors import PerceptionError
     from simpact.lab.verdict import Verdict
@@ -172,8 +201,26 @@ def test_plan_command_prints_one_json_object_and_writes_the_run_dir(observation,
     """`simpact plan OBS --out RUN --json` with a given scene prints exactly one JSON object."""
     obs_dir = observation.save(tmp_path / "obs")
     run = tmp_path / "run"
-    res = CliRunner().invoke(main, ["plan", str(obs_dir), "--out", str(run), "--scene", str(CARTON), "--vlm",
-                                    "planner_test_fake", "--k", "2", "--k-max", "4", "--workers", "0", "--json"])
+    res = CliRunner().invoke(
+        main,
+        [
+            "plan",
+            str(obs_dir),
+            "--out",
+            str(run),
+            "--scene",
+            str(CARTON),
+            "--vlm",
+            "planner_test_fake",
+            "--k",
+            "2",
+            "--k-max",
+            "4",
+            "--workers",
+            "0",
+            "--json",
+        ],
+    )
     assert res.exit_code == 0, res.output
     d = _one_json(res.output)
     assert d["variant"] == "simpact" and d["proposals"] <= 4 and (run / "result.json").is_file()
@@ -184,9 +231,13 @@ def test_plan_command_prints_one_json_object_and_writes_the_run_dir(observation,
 def test_the_report_is_self_contained_and_shows_proposals_rollouts_and_verdicts(scene, observation, tmp_path):
     """Every image is a data URL, nothing is fetched from the network, and the page carries the proposals'
     descriptions, the actions, each rollout's snapshots and the judge's reasoning."""
-    be = RoleBackend({"sample": sampler(lambda n, k: [push(0.21, 0.12, f"plan number {n}")] * k),
-                      "optimize": lambda r, n: json.dumps({"action_proposals": [opt_push(0.22, 0.15)]}),
-                      "judge": judge_from_state()})
+    be = RoleBackend(
+        {
+            "sample": sampler(lambda n, k: [push(0.21, 0.12, f"plan number {n}")] * k),
+            "optimize": lambda r, n: json.dumps({"action_proposals": [opt_push(0.22, 0.15)]}),
+            "judge": judge_from_state(),
+        }
+    )
     plan(observation, vlm=be, config=PlannerConfig(k=2, k_max=3, workers=0), scene=scene, run_dir=tmp_path / "r")
     res = CliRunner().invoke(main, ["report", str(tmp_path / "r"), "--out", str(tmp_path / "page.html"), "--json"])
     assert res.exit_code == 0, res.output
@@ -194,7 +245,7 @@ def test_the_report_is_self_contained_and_shows_proposals_rollouts_and_verdicts(
     page = (tmp_path / "page.html").read_text()
     srcs = re.findall(r'src="([^"]*)"', page)
     assert srcs and all(s.startswith("data:image/") for s in srcs)
-    linked = (tmp_path / "r" / "report.html")
+    linked = tmp_path / "r" / "report.html"
     assert CliRunner().invoke(main, ["report", str(tmp_path / "r")]).exit_code == 0
     links = re.findall(r'src="([^"]*)"', linked.read_text())
     assert links and all((tmp_path / "r" / s).is_file() for s in links)  # relative links inside the run dir

@@ -21,15 +21,25 @@ FAST = dict(workers=0, record={"width": 160, "height": 120})
 
 def _sampling_backend(opt_dx=(0.15,), judge=None, **kw) -> RoleBackend:
     """Sampler alternates a high (toppling) and a low push; the optimizer's n-th answer pushes low by opt_dx[n]."""
-    return RoleBackend({
-        "sample": sampler(lambda n, k: [push(0.12, 0.12, f"high {n}"), push(0.21, 0.12, f"low {n}")][:k]),
-        "optimize": lambda r, n: json.dumps({"action_proposals": [opt_push(0.22, opt_dx[min(n, len(opt_dx) - 1)])]}),
-        "judge": judge or judge_from_state(),
-        "select": lambda r, n: json.dumps({"reasoning": "first", "best_index": 0}),
-        # by the request, not the call count: the verify calls run concurrently and arrive in any order
-        "verify": lambda r, n: json.dumps({"reasoning": "looks fine", "success": "low 0" in json.dumps(r.context["proposal"]),
-                                           "score": 0.5 if "low 0" in json.dumps(r.context["proposal"]) else 0.1}),
-    }, **kw)
+    return RoleBackend(
+        {
+            "sample": sampler(lambda n, k: [push(0.12, 0.12, f"high {n}"), push(0.21, 0.12, f"low {n}")][:k]),
+            "optimize": lambda r, n: json.dumps(
+                {"action_proposals": [opt_push(0.22, opt_dx[min(n, len(opt_dx) - 1)])]}
+            ),
+            "judge": judge or judge_from_state(),
+            "select": lambda r, n: json.dumps({"reasoning": "first", "best_index": 0}),
+            # by the request, not the call count: the verify calls run concurrently and arrive in any order
+            "verify": lambda r, n: json.dumps(
+                {
+                    "reasoning": "looks fine",
+                    "success": "low 0" in json.dumps(r.context["proposal"]),
+                    "score": 0.5 if "low 0" in json.dumps(r.context["proposal"]) else 0.1,
+                }
+            ),
+        },
+        **kw,
+    )
 
 
 def test_the_planner_stops_at_the_first_judged_success(scene, observation):
@@ -41,8 +51,9 @@ def test_the_planner_stops_at_the_first_judged_success(scene, observation):
     assert len(r.history) == 5 and r.chosen_index == 4 and r.history[4].stage == "optimize"
     assert r.rollout is r.history[4].rollout and r.waypoints_table == r.history[4].waypoints
     # The world frame is the table frame up to the measured plane (a rendered, noise-free depth: micrometres).
-    np.testing.assert_allclose([w.pose.position for w in r.waypoints], [w.pose.position for w in r.waypoints_table],
-                               atol=1e-4)
+    np.testing.assert_allclose(
+        [w.pose.position for w in r.waypoints], [w.pose.position for w in r.waypoints_table], atol=1e-4
+    )
     assert r.vlm_calls == 4 and r.rollouts == 5
 
 
@@ -75,13 +86,18 @@ def test_every_rollout_so_far_is_in_the_optimizers_context_with_its_screenshots(
     assert "fig_0.png" in samples[0].text and '"workspace"' in samples[0].text
 
 
-@pytest.mark.parametrize("bad", [
-    "this is not JSON at all",
-    json.dumps({"action_proposals": [{"description": "x", "action_sequence": [{"type": "TELEPORT", "to": 1}]}]}),
-    json.dumps({"action_proposals": [push(0.0, 5.0, "far outside the workspace")]}),
-    json.dumps({"action_proposals": [{"description": "nan", "action_sequence": [{"type": "PUSH", "delta_x": "NaN"}]}]}),
-    json.dumps([1, 2, {"type": None}]),
-])
+@pytest.mark.parametrize(
+    "bad",
+    [
+        "this is not JSON at all",
+        json.dumps({"action_proposals": [{"description": "x", "action_sequence": [{"type": "TELEPORT", "to": 1}]}]}),
+        json.dumps({"action_proposals": [push(0.0, 5.0, "far outside the workspace")]}),
+        json.dumps(
+            {"action_proposals": [{"description": "nan", "action_sequence": [{"type": "PUSH", "delta_x": "NaN"}]}]}
+        ),
+        json.dumps([1, 2, {"type": None}]),
+    ],
+)
 def test_a_hostile_reply_is_repaired_or_recorded_and_never_crashes_the_planner(scene, observation, bad):
     """Every sampling answer is bad: the planner asks for repairs, records errors and still returns a result."""
     be = _sampling_backend()
@@ -94,10 +110,33 @@ def test_a_hostile_reply_is_repaired_or_recorded_and_never_crashes_the_planner(s
     assert r.history[-1].stage == "optimize" and r.success  # the optimizer still found the plan
 
 
-_json = st.recursive(st.none() | st.booleans() | st.integers() | st.floats() | st.text(max_size=8),
-                     lambda c: st.lists(c, max_size=4) | st.dictionaries(st.sampled_from(
-                         ["action_proposals", "action_sequence", "type", "delta_x", "delta_z", "width", "success",
-                          "score", "best_index", "description", "PUSH", "move"]), c, max_size=4), max_leaves=20)
+_json = st.recursive(
+    st.none() | st.booleans() | st.integers() | st.floats() | st.text(max_size=8),
+    lambda c: (
+        st.lists(c, max_size=4)
+        | st.dictionaries(
+            st.sampled_from(
+                [
+                    "action_proposals",
+                    "action_sequence",
+                    "type",
+                    "delta_x",
+                    "delta_z",
+                    "width",
+                    "success",
+                    "score",
+                    "best_index",
+                    "description",
+                    "PUSH",
+                    "move",
+                ]
+            ),
+            c,
+            max_size=4,
+        )
+    ),
+    max_leaves=20,
+)
 
 
 @settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
@@ -105,10 +144,15 @@ _json = st.recursive(st.none() | st.booleans() | st.integers() | st.floats() | s
 def test_arbitrary_json_replies_always_give_a_plan_result(scene, observation, replies):
     """Whatever JSON the model returns for every role, plan() returns a PlanResult."""
     texts = [json.dumps(v) for v in replies]
-    be = RoleBackend({role: (lambda r, n: texts[n % len(texts)]) for role in
-                      ("sample", "optimize", "judge", "select", "verify")})
-    r = plan(observation, vlm=be, config=PlannerConfig(k=2, k_max=3, max_repairs=0, workers=0,
-                                                       record={"screenshots": False}), scene=scene)
+    be = RoleBackend(
+        {role: (lambda r, n: texts[n % len(texts)]) for role in ("sample", "optimize", "judge", "select", "verify")}
+    )
+    r = plan(
+        observation,
+        vlm=be,
+        config=PlannerConfig(k=2, k_max=3, max_repairs=0, workers=0, record={"screenshots": False}),
+        scene=scene,
+    )
     assert isinstance(r, PlanResult) and len(r.history) <= 3
 
 
@@ -127,7 +171,11 @@ def test_no_optimizer_selects_the_best_initial_rollout_and_judges_it(scene, obse
     r = plan(observation, vlm=be, config=PlannerConfig(variant="no_optimizer", k=4, k_max=7, **FAST), scene=scene)
     assert be.counts == {"sample": 2, "select": 1, "judge": 1}
     assert len(be.requests[2].context["rollouts"]) == 4 and r.chosen_index == 1
-    assert r.verdict is not None and r.verdict.source == "judge" and be.requests[3].context["outcome"]["rollout_index"] == 1
+    assert (
+        r.verdict is not None
+        and r.verdict.source == "judge"
+        and be.requests[3].context["outcome"]["rollout_index"] == 1
+    )
 
 
 def test_no_sampler_draws_five_times_k_gaussian_samples_then_optimizes(scene, observation):
@@ -167,16 +215,20 @@ def test_parallel_rollouts_equal_in_process_rollouts(scene, observation):
     a = plan(observation, vlm=_sampling_backend(), config=PlannerConfig(k=4, k_max=5, workers=0), scene=scene)
     b = plan(observation, vlm=_sampling_backend(), config=PlannerConfig(k=4, k_max=5, workers=2), scene=scene)
     for sa, sb in zip(a.history, b.history, strict=True):
-        np.testing.assert_allclose(sa.rollout.final.objects["white_carton"].position_m,
-                                   sb.rollout.final.objects["white_carton"].position_m, atol=1e-9)
+        np.testing.assert_allclose(
+            sa.rollout.final.objects["white_carton"].position_m,
+            sb.rollout.final.objects["white_carton"].position_m,
+            atol=1e-9,
+        )
 
 
 def test_a_half_valid_answer_keeps_its_valid_proposal_and_records_the_other(scene, observation):
     """With repairs exhausted, an answer whose second proposal leaves the workspace is salvaged: the first is
     simulated, the second kept as an error step naming the workspace limit."""
     be = _sampling_backend()
-    be.handlers["sample"] = lambda r, n: json.dumps({"action_proposals": [push(0.21, 0.12, "fine"),
-                                                                          push(0.0, 5.0, "too far")]})
+    be.handlers["sample"] = lambda r, n: json.dumps(
+        {"action_proposals": [push(0.21, 0.12, "fine"), push(0.0, 5.0, "too far")]}
+    )
     r = plan(observation, vlm=be, config=PlannerConfig(k=2, k_max=2, max_repairs=0, **FAST), scene=scene)
     assert [s.proposal.description for s in r.history] == ["fine", "too far"]
     assert r.history[0].rollout is not None and r.history[0].error is None

@@ -20,20 +20,31 @@ class Killed(BaseException):
 
 def _backend(**kw) -> RoleBackend:
     # Answers depend on the request only (not on the backend's call count), as a deterministic model's would.
-    return RoleBackend({
-        "sample": lambda r, n: json.dumps({"action_proposals": [
-            push(0.12, 0.12, f"high {r.context['call_index']}"),
-            push(0.21, 0.12 + 0.01 * r.context["call_index"], f"low {r.context['call_index']}")]}),
-        "optimize": lambda r, n: json.dumps({"action_proposals": [opt_push(0.22, 0.01 * len(r.context["rollouts"]))]}),
-        "judge": judge_from_state(),
-    }, **kw)
+    return RoleBackend(
+        {
+            "sample": lambda r, n: json.dumps(
+                {
+                    "action_proposals": [
+                        push(0.12, 0.12, f"high {r.context['call_index']}"),
+                        push(0.21, 0.12 + 0.01 * r.context["call_index"], f"low {r.context['call_index']}"),
+                    ]
+                }
+            ),
+            "optimize": lambda r, n: json.dumps(
+                {"action_proposals": [opt_push(0.22, 0.01 * len(r.context["rollouts"]))]}
+            ),
+            "judge": judge_from_state(),
+        },
+        **kw,
+    )
 
 
 CFG = PlannerConfig(k=4, k_max=7, workers=0, record={"width": 160, "height": 120})
 
 
 def test_the_run_directory_holds_every_call_rollout_and_the_final_plan(scene, observation, tmp_path):
-    """observation/, scene/, calls/NNNN_role/{request,reply}.json with images, rollouts/NNNN/, plan.json, result.json."""
+    """observation/, scene/, calls/NNNN_role/{request,reply}.json with images, rollouts/NNNN/, plan.json and
+    result.json."""
     r = plan(observation, vlm=_backend(), config=CFG, scene=scene, run_dir=tmp_path)
     assert (tmp_path / "observation" / "rgb.png").is_file() and (tmp_path / "scene" / "scene.json").is_file()
     calls = sorted(p.name for p in (tmp_path / "calls").iterdir())
@@ -55,8 +66,11 @@ def test_api_keys_never_appear_in_any_run_directory_file(scene, observation, tmp
     monkeypatch.setenv("OPENAI_API_KEY", SECRET)
     be = _backend()
     leak = be.handlers["sample"]
-    be.handlers["sample"] = lambda r, n: (f"key {os.environ['OPENAI_API_KEY']} " + leak(r, n)) if n == 0 else \
-        (_ for _ in ()).throw(RuntimeError(f"auth failed for {os.environ['OPENAI_API_KEY']}"))
+    be.handlers["sample"] = lambda r, n: (
+        (f"key {os.environ['OPENAI_API_KEY']} " + leak(r, n))
+        if n == 0
+        else (_ for _ in ()).throw(RuntimeError(f"auth failed for {os.environ['OPENAI_API_KEY']}"))
+    )
     plan(observation, vlm=be, config=CFG, scene=scene, run_dir=tmp_path)
     files = [p for p in tmp_path.rglob("*") if p.is_file()]
     assert len(files) > 10
@@ -73,8 +87,11 @@ def test_a_killed_run_resumes_without_repeating_a_finished_call_or_rollout(scene
     with pytest.raises(Killed):
         plan(observation, vlm=first, config=CFG, scene=scene, run_dir=tmp_path)
     done_calls = len(first.requests)
-    done_rollouts = sum(1 for d in (tmp_path / "rollouts").glob("*") if (d / "key.txt").is_file()) \
-        if (tmp_path / "rollouts").is_dir() else 0
+    done_rollouts = (
+        sum(1 for d in (tmp_path / "rollouts").glob("*") if (d / "key.txt").is_file())
+        if (tmp_path / "rollouts").is_dir()
+        else 0
+    )
     second = _backend()
     r = plan(observation, vlm=second, config=CFG, scene=scene, run_dir=tmp_path)
     fresh = _backend()

@@ -36,11 +36,23 @@ def _mesh_scene(cache: Path) -> SceneSpec:
     wedge.parent.mkdir()
     trimesh.creation.box((0.03, 0.03, 0.03)).export(wedge)
     base = carton_scene()
-    block = RigidObject(name="grey_block", shape="mesh", size_m=(0.04, 0.04, 0.04), mesh_file="meshes/grey_block.obj",
-                        convex_parts=("meshes/grey_block_part0.obj", "meshes/grey_block_part1.obj"),
-                        pose=Pose(position=(0.45, 0.22, 0.02)), mass_kg=0.2)
-    other = RigidObject(name="wedge", shape="mesh", size_m=(0.03, 0.03, 0.03), mesh_file=str(wedge),
-                        pose=Pose(position=(0.6, -0.22, 0.015)), mass_kg=0.1)
+    block = RigidObject(
+        name="grey_block",
+        shape="mesh",
+        size_m=(0.04, 0.04, 0.04),
+        mesh_file="meshes/grey_block.obj",
+        convex_parts=("meshes/grey_block_part0.obj", "meshes/grey_block_part1.obj"),
+        pose=Pose(position=(0.45, 0.22, 0.02)),
+        mass_kg=0.2,
+    )
+    other = RigidObject(
+        name="wedge",
+        shape="mesh",
+        size_m=(0.03, 0.03, 0.03),
+        mesh_file=str(wedge),
+        pose=Pose(position=(0.6, -0.22, 0.015)),
+        mass_kg=0.1,
+    )
     return base.model_copy(update={"objects": (*base.objects, block, other), "base_dir": str(cache)})
 
 
@@ -56,11 +68,16 @@ def test_a_saved_scene_names_only_relative_files_that_lie_beside_it(tmp_path):
     run = RunDir(tmp_path / "run")
     p = run.save_scene(scene)
     names = _named_files(p)
-    assert names == ["meshes/grey_block.obj", "meshes/grey_block_part0.obj", "meshes/grey_block_part1.obj",
-                     "meshes/wedge__wedge.obj"]
+    assert names == [
+        "meshes/grey_block.obj",
+        "meshes/grey_block_part0.obj",
+        "meshes/grey_block_part1.obj",
+        "meshes/wedge__wedge.obj",
+    ]
     for n in names:
-        assert (p.parent / n).read_bytes() == scene.resolve(n if "wedge" not in n else scene.objects[-1].mesh_file
-                                                            ).read_bytes()
+        assert (p.parent / n).read_bytes() == scene.resolve(
+            n if "wedge" not in n else scene.objects[-1].mesh_file
+        ).read_bytes()
     shutil.rmtree(tmp_path / "cache")
     loaded = run.load_scene()
     assert loaded is not None and all(loaded.resolve(n).is_file() for n in names)
@@ -122,5 +139,6 @@ def test_a_copied_run_directory_re_simulates_its_rollouts_to_the_same_states(mes
     with make_simulator(moved) as sim:
         again = sim.rollout(sim.initial_state(), list(recorded.waypoints), record)
     for name in ("white_carton", "grey_block", "wedge"):
-        np.testing.assert_allclose(again.final.objects[name].position_m, recorded.final.objects[name].position_m,
-                                   atol=1e-9)
+        np.testing.assert_allclose(
+            again.final.objects[name].position_m, recorded.final.objects[name].position_m, atol=1e-9
+        )

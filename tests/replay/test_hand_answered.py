@@ -35,8 +35,10 @@ def discover(root: Path) -> list[str]:
 
 FIXTURES = discover(ROOT)
 # A fixture whose first plan takes minutes (MPM rollouts on a CPU) replays in the slow suite only.
-FIRST_PLAN = [pytest.param(n, marks=pytest.mark.slow) if json.loads((ROOT / n / "expected.json").read_text()).get("slow")
-              else n for n in FIXTURES]
+FIRST_PLAN = [
+    pytest.param(n, marks=pytest.mark.slow) if json.loads((ROOT / n / "expected.json").read_text()).get("slow") else n
+    for n in FIXTURES
+]
 
 
 def _load(name: str) -> tuple[Path, dict]:
@@ -50,9 +52,11 @@ def _config(exp: dict) -> PlannerConfig:
 
 def rerecord_command(name: str, exp: dict) -> str:
     """The command that re-records fixture ``name`` by hand (docs/vlm.md, "Hand-answered runs")."""
-    return (f"simpact demo --world {exp['world']} --seed {exp['seed']} --vlm manual --vlm-option directory=DIR "
-            f"--record tests/fixtures/hand_answered/{name}/transcript.jsonl --k {exp['k']} --k-max {exp['k_max']} "
-            f"--attempts {exp['attempts_max']} --out RUN, answering every changed request by hand")
+    return (
+        f"simpact demo --world {exp['world']} --seed {exp['seed']} --vlm manual --vlm-option directory=DIR "
+        f"--record tests/fixtures/hand_answered/{name}/transcript.jsonl --k {exp['k']} --k-max {exp['k_max']} "
+        f"--attempts {exp['attempts_max']} --out RUN, answering every changed request by hand"
+    )
 
 
 def _replay(name: str, d: Path, exp: dict) -> ReplayBackend:
@@ -77,8 +81,7 @@ def test_every_fixture_docs_vlm_lists_is_present():
 @pytest.mark.parametrize("name", FIRST_PLAN)
 def test_the_first_plan_replays_to_the_recorded_waypoints(name, tmp_path):
     d, exp = _load(name)
-    result = plan(Observation.load(d / "observation"), _replay(name, d, exp), _config(exp),
-                  run_dir=tmp_path / "run")
+    result = plan(Observation.load(d / "observation"), _replay(name, d, exp), _config(exp), run_dir=tmp_path / "run")
     want = exp["first_plan"]
     assert result.success == want["success"]
     assert result.chosen_index == want["chosen_index"]
@@ -98,9 +101,17 @@ def test_the_whole_loop_replays_to_the_recorded_verdict(name, tmp_path):
     if world_name in venvs.ENVS and not venvs.installed(world_name):
         pytest.skip(f"simpact worlds install {world_name}")
     with registry.make(exp["world"], seed=exp["seed"]) as world:
-        s = demo_summary(plan_and_execute(world, _replay(name, d, exp),
-                                          ReplanConfig(max_attempts=exp["attempts_max"], planner=_config(exp)),
-                                          run_dir=tmp_path / "run"))
+        s = demo_summary(
+            plan_and_execute(
+                world,
+                _replay(name, d, exp),
+                ReplanConfig(max_attempts=exp["attempts_max"], planner=_config(exp)),
+                run_dir=tmp_path / "run",
+            )
+        )
     want = exp["demo"]
-    assert (s["success"], s["attempts"], s["judge_success"]) == (want["success"], want["attempts"],
-                                                                  want["judge_success"])
+    assert (s["success"], s["attempts"], s["judge_success"]) == (
+        want["success"],
+        want["attempts"],
+        want["judge_success"],
+    )

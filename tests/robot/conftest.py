@@ -14,8 +14,15 @@ class RecorderArm:
     """Records every segment that reaches ``move`` and jumps to its target; ``fail_at`` raises on that move,
     ``reflex_at`` reports a robot error after it, ``miss_m`` stops that far short in x."""
 
-    def __init__(self, start: Pose, width: float = 0.08, fail_at: int | None = None, reflex_at: int | None = None,
-                 miss_m: float = 0.0, interrupt_at: int | None = None):
+    def __init__(
+        self,
+        start: Pose,
+        width: float = 0.08,
+        fail_at: int | None = None,
+        reflex_at: int | None = None,
+        miss_m: float = 0.0,
+        interrupt_at: int | None = None,
+    ):
         self.pose, self.w = start, width
         self.moves: list[Segment] = []
         self.stops = 0

@@ -46,8 +46,9 @@ def render_board(camera: CameraSpec, board_poses: list[np.ndarray]) -> list[np.n
     OpenCV's, z into the board)."""
     spec = build_spec(SceneSpec(objects=(), cameras=(camera,)), include_gripper=False)
     img = BOARD.image(200)
-    tex = spec.add_texture(name="charuco", type=mujoco.mjtTexture.mjTEXTURE_2D, width=img.shape[1],
-                           height=img.shape[0], nchannel=3)
+    tex = spec.add_texture(
+        name="charuco", type=mujoco.mjtTexture.mjTEXTURE_2D, width=img.shape[1], height=img.shape[0], nchannel=3
+    )
     tex.data = np.repeat(img[..., None], 3, axis=2).tobytes()
     mat = spec.add_material(name="charuco")
     mat.textures[mujoco.mjtTextureRole.mjTEXROLE_RGB] = "charuco"
@@ -55,10 +56,26 @@ def render_board(camera: CameraSpec, board_poses: list[np.ndarray]) -> list[np.n
     t = 0.001
     verts = [[0, 0, 0], [w, 0, 0], [w, h, 0], [0, h, 0], [0, 0, t], [w, 0, t], [w, h, t], [0, h, t]]
     st = [[0, 0], [1, 0], [1, 1], [0, 1]] * 2
-    faces = [[0, 2, 1], [0, 3, 2], [4, 5, 6], [4, 6, 7], [0, 1, 5], [0, 5, 4], [1, 2, 6], [1, 6, 5], [2, 3, 7],
-             [2, 7, 6], [3, 0, 4], [3, 4, 7]]
-    spec.add_mesh(name="board", uservert=np.ravel(verts).tolist(), userface=np.ravel(faces).tolist(),
-                  usertexcoord=np.ravel(st).tolist())
+    faces = [
+        [0, 2, 1],
+        [0, 3, 2],
+        [4, 5, 6],
+        [4, 6, 7],
+        [0, 1, 5],
+        [0, 5, 4],
+        [1, 2, 6],
+        [1, 6, 5],
+        [2, 3, 7],
+        [2, 7, 6],
+        [3, 0, 4],
+        [3, 4, 7],
+    ]
+    spec.add_mesh(
+        name="board",
+        uservert=np.ravel(verts).tolist(),
+        userface=np.ravel(faces).tolist(),
+        usertexcoord=np.ravel(st).tolist(),
+    )
     body = spec.worldbody.add_body(name="board", mocap=True)
     body.add_geom(type=mujoco.mjtGeom.mjGEOM_MESH, meshname="board", material="charuco", contype=0, conaffinity=0)
     model = spec.compile()
@@ -89,8 +106,11 @@ def test_one_image_of_a_board_on_the_table_recovers_the_lab_camera(camera):
 
 def test_three_board_poses_recover_the_lab_camera_more_tightly(camera):
     """The board moved to three measured poses: one PnP over every corner, within 1 mm and 0.1 deg."""
-    poses = [board_pose_on_table((0.36, 0.13, 0.001), 8.0), board_pose_on_table((0.42, -0.12, 0.001), -20.0),
-             board_pose_on_table((0.55, 0.05, 0.001), 95.0)]
+    poses = [
+        board_pose_on_table((0.36, 0.13, 0.001), 8.0),
+        board_pose_on_table((0.42, -0.12, 0.001), -20.0),
+        board_pose_on_table((0.55, 0.05, 0.001), 95.0),
+    ]
     cal = calibrate_board_on_table(render_board(camera, poses), camera.intrinsics, BOARD, poses)
     mm, deg = pose_error(cal.T_world_cam, camera.T)
     assert cal.images == 3 and mm < 1.0 and deg < 0.1, (mm, deg)
@@ -101,10 +121,16 @@ def test_a_board_held_by_the_gripper_recovers_the_camera_and_the_mount(camera):
     1 mm and 0.1 deg, the mount within 1 mm (the hand-eye solve alone is 1.9 mm off; the joint refinement on
     the corners brings it to 0.2 mm)."""
     T_tcp_board = geo.make_transform(geo.rpy_to_matrix(np.pi, 0.0, 0.3), np.array([-0.12, -0.08, 0.03]))
-    tcps = [geo.make_transform(geo.rpy_to_matrix(r, p, y), np.array(x)) for (x, (r, p, y)) in [
-        ((0.45, 0.0, 0.25), (0.0, 0.0, 0.0)), ((0.5, 0.1, 0.22), (0.35, 0.0, 0.2)),
-        ((0.42, -0.1, 0.28), (0.0, 0.4, -0.3)), ((0.55, 0.05, 0.3), (-0.3, 0.25, 0.5)),
-        ((0.48, -0.05, 0.2), (0.2, -0.35, -0.6))]]
+    tcps = [
+        geo.make_transform(geo.rpy_to_matrix(r, p, y), np.array(x))
+        for (x, (r, p, y)) in [
+            ((0.45, 0.0, 0.25), (0.0, 0.0, 0.0)),
+            ((0.5, 0.1, 0.22), (0.35, 0.0, 0.2)),
+            ((0.42, -0.1, 0.28), (0.0, 0.4, -0.3)),
+            ((0.55, 0.05, 0.3), (-0.3, 0.25, 0.5)),
+            ((0.48, -0.05, 0.2), (0.2, -0.35, -0.6)),
+        ]
+    ]
     images = render_board(camera, [T @ T_tcp_board for T in tcps])
     cal = calibrate_board_in_gripper(images, camera.intrinsics, BOARD, tcps)
     mm, deg = pose_error(cal.T_world_cam, camera.T)
@@ -133,9 +159,25 @@ def test_simpact_calibrate_writes_t_world_cam_from_a_capture_directory(camera, t
     Image.fromarray(render_board(camera, [T_wb])[0]).save(cap / "rgb.png")
     (cap / "camera.json").write_text(CameraSpec.from_matrix(camera.intrinsics, np.eye(4)).model_dump_json())
     out = tmp_path / "calibration.json"
-    res = CliRunner().invoke(main, ["calibrate", str(cap), "--board", "7x5", "--square", "0.05", "--marker", "0.037",
-                                    "--board-pose", "0.36,0.13,0.001,8", "--out", str(out), "--json"],
-                             catch_exceptions=False)
+    res = CliRunner().invoke(
+        main,
+        [
+            "calibrate",
+            str(cap),
+            "--board",
+            "7x5",
+            "--square",
+            "0.05",
+            "--marker",
+            "0.037",
+            "--board-pose",
+            "0.36,0.13,0.001,8",
+            "--out",
+            str(out),
+            "--json",
+        ],
+        catch_exceptions=False,
+    )
     assert res.exit_code == 0, res.output
     summary = json.loads(res.output)
     assert summary["ok"] and summary["reprojection_error_px"] < 0.5 and summary["warnings"] == []
@@ -146,7 +188,10 @@ def test_simpact_calibrate_writes_t_world_cam_from_a_capture_directory(camera, t
 def test_the_printable_board_has_ten_pixels_per_millimetre(tmp_path):
     """`simpact calibrate --write-board` (docs/real_robot.md) writes the board edge to edge at 254 dpi."""
     out = tmp_path / "board.png"
-    res = CliRunner().invoke(main, ["calibrate", "--write-board", str(out), "--board", "7x5", "--square", "0.04",
-                                    "--marker", "0.03", "--json"], catch_exceptions=False)
+    res = CliRunner().invoke(
+        main,
+        ["calibrate", "--write-board", str(out), "--board", "7x5", "--square", "0.04", "--marker", "0.03", "--json"],
+        catch_exceptions=False,
+    )
     assert res.exit_code == 0 and json.loads(res.output)["ok"]
     assert Image.open(out).size == (2800, 2000)

@@ -12,8 +12,12 @@ from simpact.robot.franka import FrankaConfig, FrankaWorld, make_franka
 from tests.robot.conftest import DOWN, RecorderArm
 from tests.robot.test_safety import LIMITS, wp
 
-PUSH = [wp(0.42, 0.08, 0.15), wp(0.40, 0.10, 0.04, width=0.0), wp(0.60, 0.10, 0.04, width=0.0, duration=4.0),
-        wp(0.60, 0.10, 0.15)]
+PUSH = [
+    wp(0.42, 0.08, 0.15),
+    wp(0.40, 0.10, 0.04, width=0.0),
+    wp(0.60, 0.10, 0.04, width=0.0, duration=4.0),
+    wp(0.60, 0.10, 0.15),
+]
 
 DRY_RUN = textwrap.dedent("""\
     DRY RUN: nothing was sent to the robot at 172.16.0.2. 4 motion(s) passed the safety layer:

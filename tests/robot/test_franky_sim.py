@@ -18,13 +18,21 @@ if not frankysim.installed():
 
 # A 6 cm, 300 g box on franky-sim's floor (z = 0) in front of the FR3.
 BOX = "box,0.55,0.0,0.03,0.06,0.06,0.06,0.3"
-LIMITS = SafetyLimits(workspace=WorkspaceLimits(x=(0.3, 0.75), y=(-0.3, 0.3), z=(0.0, 0.6)), table_z_m=0.0,
-                      table_margin_m=0.01, max_speed_m_s=0.25, max_accel_m_s2=1.0, max_step_m=0.25)
-PUSH = [wp(0.48, 0.0, 0.33, width=0.08, duration=2.5),  # from the start pose (0.554, 0, 0.521)
-        wp(0.42, 0.0, 0.15, width=0.0, duration=2.5),  # close the hand on the way down
-        wp(0.42, 0.0, 0.03, width=0.0, duration=2.0),  # behind the box, 3 cm above the floor
-        wp(0.62, 0.0, 0.03, width=0.0, duration=4.0),  # push 20 cm forward
-        wp(0.62, 0.0, 0.15, width=0.08, duration=2.0)]  # lift and open
+LIMITS = SafetyLimits(
+    workspace=WorkspaceLimits(x=(0.3, 0.75), y=(-0.3, 0.3), z=(0.0, 0.6)),
+    table_z_m=0.0,
+    table_margin_m=0.01,
+    max_speed_m_s=0.25,
+    max_accel_m_s2=1.0,
+    max_step_m=0.25,
+)
+PUSH = [
+    wp(0.48, 0.0, 0.33, width=0.08, duration=2.5),  # from the start pose (0.554, 0, 0.521)
+    wp(0.42, 0.0, 0.15, width=0.0, duration=2.5),  # close the hand on the way down
+    wp(0.42, 0.0, 0.03, width=0.0, duration=2.0),  # behind the box, 3 cm above the floor
+    wp(0.62, 0.0, 0.03, width=0.0, duration=4.0),  # push 20 cm forward
+    wp(0.62, 0.0, 0.15, width=0.08, duration=2.0),
+]  # lift and open
 
 
 def test_a_planned_push_through_franky_reaches_every_waypoint_and_moves_the_box(tmp_path):
@@ -34,17 +42,31 @@ def test_a_planned_push_through_franky_reaches_every_waypoint_and_moves_the_box(
 
     with frankysim.FrankySim(boxes=(BOX,)) as sim:
         start = sim.bodies()["box"]["position"]
-        world = make_franka("push the red box forward", host=sim.host, realtime="ignore", dry_run=False,
-                            camera="none", safety=LIMITS.model_dump(), state_dir=str(tmp_path))
+        world = make_franka(
+            "push the red box forward",
+            host=sim.host,
+            realtime="ignore",
+            dry_run=False,
+            camera="none",
+            safety=LIMITS.model_dump(),
+            state_dir=str(tmp_path),
+        )
         try:
             ex = world.execute(PUSH)
             end = sim.bodies()["box"]["position"]
         finally:
             world.close()
     rec = world.history[-1]
-    print("tracking_mm", np.round(np.array(rec["tracking_m"]) * 1000, 2).tolist(),
-          "widths_mm", np.round(np.array(rec["widths_m"]) * 1000, 1).tolist(),
-          "box_dx_mm", round((end[0] - start[0]) * 1000, 1), "seconds", round(ex.seconds, 1))
+    print(
+        "tracking_mm",
+        np.round(np.array(rec["tracking_m"]) * 1000, 2).tolist(),
+        "widths_mm",
+        np.round(np.array(rec["widths_m"]) * 1000, 1).tolist(),
+        "box_dx_mm",
+        round((end[0] - start[0]) * 1000, 1),
+        "seconds",
+        round(ex.seconds, 1),
+    )
     assert ex.ok, ex.failure
     assert max(rec["tracking_m"]) < 0.005
     np.testing.assert_allclose(rec["widths_m"], [min(w.gripper_width_m, 0.08) for w in PUSH], atol=0.005)
@@ -56,8 +78,15 @@ def test_a_waypoint_under_the_floor_never_reaches_the_simulated_arm(tmp_path):
     from simpact.robot.franka import make_franka
 
     with frankysim.FrankySim() as sim:
-        world = make_franka("push", host=sim.host, realtime="ignore", dry_run=False, camera="none",
-                            safety=LIMITS.model_dump(), state_dir=str(tmp_path))
+        world = make_franka(
+            "push",
+            host=sim.host,
+            realtime="ignore",
+            dry_run=False,
+            camera="none",
+            safety=LIMITS.model_dump(),
+            state_dir=str(tmp_path),
+        )
         try:
             before = world.arm.tcp_pose().p
             ex = world.execute([wp(0.5, 0.0, 0.3), wp(0.5, 0.0, 0.005)])
@@ -84,17 +113,43 @@ def test_a_lab_task_run_by_the_simulated_fr3_through_franky_gets_the_labs_verdic
     bodies = []
     for o in task.scene.objects:
         p = task.object_pose(o.name)
-        bodies.append({"name": o.name, "shape": o.shape, "size_m": list(o.size_m), "position": list(p.position),
-                       "quat_wxyz": list(p.quat_wxyz), "mass_kg": o.mass_kg, "friction": o.friction,
-                       "priority": contact_priority(o.friction)})
+        bodies.append(
+            {
+                "name": o.name,
+                "shape": o.shape,
+                "size_m": list(o.size_m),
+                "position": list(p.position),
+                "quat_wxyz": list(p.quat_wxyz),
+                "mass_kg": o.mass_kg,
+                "friction": o.friction,
+                "priority": contact_priority(o.friction),
+            }
+        )
     g = task.scene.gripper.start
-    to_start = [Waypoint(pose=Pose(position=(0.45, g.position[1], 0.42), quat_wxyz=g.quat_wxyz), gripper_width_m=0.0,
-                         duration_s=2.0), Waypoint(pose=g, gripper_width_m=0.0, duration_s=2.0)]
-    limits = LIMITS.model_copy(update={"workspace": WorkspaceLimits(x=(0.2, 0.8), y=(-0.4, 0.4), z=(0.0, 0.6)),
-                                       "max_speed_m_s": 0.5, "max_accel_m_s2": 2.0, "max_step_m": 0.3})
+    to_start = [
+        Waypoint(
+            pose=Pose(position=(0.45, g.position[1], 0.42), quat_wxyz=g.quat_wxyz), gripper_width_m=0.0, duration_s=2.0
+        ),
+        Waypoint(pose=g, gripper_width_m=0.0, duration_s=2.0),
+    ]
+    limits = LIMITS.model_copy(
+        update={
+            "workspace": WorkspaceLimits(x=(0.2, 0.8), y=(-0.4, 0.4), z=(0.0, 0.6)),
+            "max_speed_m_s": 0.5,
+            "max_accel_m_s2": 2.0,
+            "max_step_m": 0.3,
+        }
+    )
     with frankysim.FrankySim(bodies=bodies, floor_friction=task.scene.table.friction) as sim:
-        world = make_franka("push", host=sim.host, realtime="ignore", dry_run=False, camera="none",
-                            safety=limits.model_dump(), state_dir=str(tmp_path))
+        world = make_franka(
+            "push",
+            host=sim.host,
+            realtime="ignore",
+            dry_run=False,
+            camera="none",
+            safety=limits.model_dump(),
+            state_dir=str(tmp_path),
+        )
         try:
             ex = world.execute(to_start + getattr(task, plan)())
             end = sim.bodies()
@@ -103,7 +158,7 @@ def test_a_lab_task_run_by_the_simulated_fr3_through_franky_gets_the_labs_verdic
     assert ex.ok, ex.failure
     for name, b in end.items():
         a = task.index.object_qpos[name]
-        task.data.qpos[a:a + 3], task.data.qpos[a + 3:a + 7] = b["position"], b["quat_wxyz"]
+        task.data.qpos[a : a + 3], task.data.qpos[a + 3 : a + 7] = b["position"], b["quat_wxyz"]
     task.data.qvel[:] = 0.0
     mujoco.mj_forward(task.model, task.data)
     verdict = task.verdict()

@@ -10,8 +10,10 @@ import pytest
 from click.testing import CliRunner
 from scipy.ndimage import binary_erosion
 
-pytest.importorskip("pyrealsense2", reason="needs pyrealsense2 and libusb: pip install 'simpact[realsense]' and "
-                                           "apt-get install libusb-1.0-0")
+pytest.importorskip(
+    "pyrealsense2",
+    reason="needs pyrealsense2 and libusb: pip install 'simpact[realsense]' and apt-get install libusb-1.0-0",
+)
 
 from simpact.cli.main import main  # noqa: E402
 from simpact.core.observation import Observation  # noqa: E402
@@ -85,8 +87,9 @@ def test_depth_from_another_viewpoint_is_aligned_to_the_colour_camera(tmp_path):
     T[:3, 3] = t
     d = np.full((H, W), 800, np.uint16)
     d[150:300, 250:420] = 600
-    rec = write_recording(tmp_path / "stereo.db3", [np.zeros((H, W, 3), np.uint8)] * 2, [d] * 2, K_COLOR, K_depth,
-                          T_color_depth=T)
+    rec = write_recording(
+        tmp_path / "stereo.db3", [np.zeros((H, W, 3), np.uint8)] * 2, [d] * 2, K_COLOR, K_depth, T_color_depth=T
+    )
     with RealSenseCamera(CaptureConfig(source=str(rec), frames=2, hole_filling="off")) as cam:
         f = cam.capture()
     assert not f.meta["registered"] and f.intrinsics == K_COLOR
@@ -114,14 +117,34 @@ def test_simpact_capture_writes_an_observation_that_loads_back(tmp_path, frames)
     rec = write_recording(tmp_path / "synthetic.db3", rgb, depth, K_COLOR)
     T = np.array([[0, -1, 0, 0.5], [-0.8, 0, -0.6, 0.9], [0.6, 0, -0.8, 1.0], [0, 0, 0, 1.0]])
     (tmp_path / "cal.json").write_text(json.dumps({"T_world_cam": T.tolist(), "reprojection_error_px": 0.2}))
-    robot = {"gripper": {"pose": {"position": [0.4, 0.0, 0.3], "quat_wxyz": [0, 1, 0, 0]}, "width_m": 0.08},
-             "workspace": {"x": [0.25, 0.75], "y": [-0.35, 0.35], "z": [0.01, 0.5]}}
+    robot = {
+        "gripper": {"pose": {"position": [0.4, 0.0, 0.3], "quat_wxyz": [0, 1, 0, 0]}, "width_m": 0.08},
+        "workspace": {"x": [0.25, 0.75], "y": [-0.35, 0.35], "z": [0.01, 0.5]},
+    }
     (tmp_path / "robot.json").write_text(json.dumps(robot))
     out = tmp_path / "obs"
-    res = CliRunner().invoke(main, ["capture", "--out", str(out), "--bag", str(rec), "--frames", "4",
-                                    "--hole-filling", "off", "--calibration", str(tmp_path / "cal.json"),
-                                    "--instruction", "push the box forward", "--robot-state",
-                                    str(tmp_path / "robot.json"), "--json"], catch_exceptions=False)
+    res = CliRunner().invoke(
+        main,
+        [
+            "capture",
+            "--out",
+            str(out),
+            "--bag",
+            str(rec),
+            "--frames",
+            "4",
+            "--hole-filling",
+            "off",
+            "--calibration",
+            str(tmp_path / "cal.json"),
+            "--instruction",
+            "push the box forward",
+            "--robot-state",
+            str(tmp_path / "robot.json"),
+            "--json",
+        ],
+        catch_exceptions=False,
+    )
     assert res.exit_code == 0, res.output
     summary = json.loads(res.output)
     assert summary["complete"] and summary["frame"] == "world" and summary["frames_averaged"] == 4
@@ -139,8 +162,9 @@ def test_a_capture_without_calibration_holds_images_and_intrinsics_only(tmp_path
     with a robot state (eye-to-hand calibration images) robot.json is written too."""
     rgb, depth, _ = frames
     rec = write_recording(tmp_path / "synthetic.db3", rgb, depth, K_COLOR)
-    res = CliRunner().invoke(main, ["capture", "--out", str(tmp_path / "cap"), "--bag", str(rec), "--json"],
-                             catch_exceptions=False)
+    res = CliRunner().invoke(
+        main, ["capture", "--out", str(tmp_path / "cap"), "--bag", str(rec), "--json"], catch_exceptions=False
+    )
     summary = json.loads(res.output)
     assert res.exit_code == 0 and not summary["complete"] and summary["frame"] == "camera"
     assert set(summary["missing"]) == {"calibration", "instruction", "robot state"}
@@ -149,8 +173,20 @@ def test_a_capture_without_calibration_holds_images_and_intrinsics_only(tmp_path
     assert not (tmp_path / "cap" / "robot.json").exists()
     robot = {"gripper": {"pose": {"position": [0.4, 0.0, 0.3], "quat_wxyz": [0, 1, 0, 0]}, "width_m": 0.08}}
     (tmp_path / "robot.json").write_text(json.dumps(robot))
-    res = CliRunner().invoke(main, ["capture", "--out", str(tmp_path / "cap2"), "--bag", str(rec), "--robot-state",
-                                    str(tmp_path / "robot.json"), "--json"], catch_exceptions=False)
+    res = CliRunner().invoke(
+        main,
+        [
+            "capture",
+            "--out",
+            str(tmp_path / "cap2"),
+            "--bag",
+            str(rec),
+            "--robot-state",
+            str(tmp_path / "robot.json"),
+            "--json",
+        ],
+        catch_exceptions=False,
+    )
     assert json.loads(res.output)["missing"] == ["calibration", "instruction"]
     assert json.loads((tmp_path / "cap2" / "robot.json").read_text()) == robot
 

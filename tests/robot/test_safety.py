@@ -16,9 +16,16 @@ from simpact.robot.franka import FrankaConfig, FrankaWorld
 from simpact.robot.safety import SafePlan, SafetyLimits, SafetyViolation, check_plan, min_rest_to_rest_time
 from tests.robot.conftest import DOWN, RecorderArm
 
-LIMITS = SafetyLimits(workspace=WorkspaceLimits(x=(0.25, 0.75), y=(-0.35, 0.35), z=(0.0, 0.5)), table_z_m=0.02,
-                      table_margin_m=0.01, max_speed_m_s=0.25, max_accel_m_s2=1.0, max_angular_speed_rad_s=1.0,
-                      max_angular_accel_rad_s2=4.0, max_step_m=0.2)
+LIMITS = SafetyLimits(
+    workspace=WorkspaceLimits(x=(0.25, 0.75), y=(-0.35, 0.35), z=(0.0, 0.5)),
+    table_z_m=0.02,
+    table_margin_m=0.01,
+    max_speed_m_s=0.25,
+    max_accel_m_s2=1.0,
+    max_angular_speed_rad_s=1.0,
+    max_angular_accel_rad_s2=4.0,
+    max_step_m=0.2,
+)
 
 
 def wp(x, y, z, width=0.08, duration=2.0, yaw=0.0) -> Waypoint:
@@ -45,9 +52,13 @@ def oracle_ok(start: Pose, wps: list[Waypoint], lim: SafetyLimits) -> bool:
         d = float(np.linalg.norm(p - np.array(prev.position)))
         dot = abs(float(np.dot(prev.quat_wxyz, w.pose.quat_wxyz)))
         ang = 2.0 * math.acos(min(1.0, dot))
-        if not (inside and p[2] >= lim.table_z_m + lim.table_margin_m and d <= lim.max_step_m
-                and d <= max_distance(w.duration_s, lim.max_speed_m_s, lim.max_accel_m_s2) + 1e-6
-                and ang <= max_distance(w.duration_s, lim.max_angular_speed_rad_s, lim.max_angular_accel_rad_s2) + 1e-6):
+        if not (
+            inside
+            and p[2] >= lim.table_z_m + lim.table_margin_m
+            and d <= lim.max_step_m
+            and d <= max_distance(w.duration_s, lim.max_speed_m_s, lim.max_accel_m_s2) + 1e-6
+            and ang <= max_distance(w.duration_s, lim.max_angular_speed_rad_s, lim.max_angular_accel_rad_s2) + 1e-6
+        ):
             return False
         prev = w.pose
     return True
@@ -94,13 +105,16 @@ def test_the_shortest_rest_to_rest_time_covers_exactly_the_distance(d, v, a):
     np.testing.assert_allclose(max_distance(t, v, a), d, rtol=1e-9, atol=1e-12)
 
 
-@pytest.mark.parametrize("bad, limit", [
-    (wp(0.80, 0.0, 0.2), "workspace"),
-    (wp(0.45, 0.0, 0.025), "floor"),  # above the workspace's z_min but inside the 1 cm margin over the table
-    (wp(0.45, 0.0, 0.05, duration=3.0), "step"),  # 0.25 m down from the start
-    (wp(0.55, 0.0, 0.3, duration=0.3), "speed"),  # 10 cm in 0.3 s: needs 0.63 s at 1 m/s^2
-    (wp(0.45, 0.0, 0.3, duration=0.5, yaw=1.2), "angular_speed"),
-])
+@pytest.mark.parametrize(
+    "bad, limit",
+    [
+        (wp(0.80, 0.0, 0.2), "workspace"),
+        (wp(0.45, 0.0, 0.025), "floor"),  # above the workspace's z_min but inside the 1 cm margin over the table
+        (wp(0.45, 0.0, 0.05, duration=3.0), "step"),  # 0.25 m down from the start
+        (wp(0.55, 0.0, 0.3, duration=0.3), "speed"),  # 10 cm in 0.3 s: needs 0.63 s at 1 m/s^2
+        (wp(0.45, 0.0, 0.3, duration=0.5, yaw=1.2), "angular_speed"),
+    ],
+)
 def test_each_limit_refuses_its_waypoint_by_name(bad, limit, start_pose):
     """A waypoint breaking one limit is refused with that limit's name and index, whatever precedes it."""
     ok = wp(0.45, 0.0, 0.3, duration=1.0)

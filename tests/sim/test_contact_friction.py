@@ -46,8 +46,14 @@ def test_a_box_slides_the_coulomb_distance_of_its_own_friction_on_the_table(mu):
 @pytest.mark.parametrize(("top", "bottom"), [(0.2, 0.9), (0.9, 0.2)])
 def test_a_box_sliding_on_another_takes_the_lower_of_the_two_frictions(top, bottom):
     """A cube given 1 m/s on a fixed slab slides v^2 / (2 min(mu_a, mu_b) g) whichever of the two is slipperier."""
-    slab = RigidObject(name="slab", shape="box", size_m=(0.8, 0.3, 0.02), pose=Pose(position=(0.5, 0.0, 0.01)),
-                       friction=bottom, fixed=True)
+    slab = RigidObject(
+        name="slab",
+        shape="box",
+        size_m=(0.8, 0.3, 0.02),
+        pose=Pose(position=(0.5, 0.0, 0.01)),
+        friction=bottom,
+        fixed=True,
+    )
     scene = SceneSpec(objects=(slab, _cube("box", top, x=0.25, z=0.02 + 0.025)), gripper=AWAY)
     np.testing.assert_allclose(_slide_m(scene, "box"), 1.0 / (2 * min(top, bottom) * G), rtol=0.10)
 
@@ -55,8 +61,9 @@ def test_a_box_sliding_on_another_takes_the_lower_of_the_two_frictions(top, bott
 def _creep_m(mu: float, tilt_deg: float, seconds: float = 0.8) -> float:
     """How far a resting cube moves downhill in ``seconds`` on the table tilted by ``tilt_deg`` (gravity tilted)."""
     th = math.radians(tilt_deg)
-    scene = SceneSpec(objects=(_cube("box", mu, x=0.5),), gripper=AWAY,
-                      gravity_m_s2=(G * math.sin(th), 0.0, -G * math.cos(th)))
+    scene = SceneSpec(
+        objects=(_cube("box", mu, x=0.5),), gripper=AWAY, gravity_m_s2=(G * math.sin(th), 0.0, -G * math.cos(th))
+    )
     sim = MujocoSimulator(scene, RigidSimConfig(initial_settle_s=0.0, settle_s=0.0))
     hold = [Waypoint(pose=AWAY.start, gripper_width_m=AWAY.start_width_m, duration_s=seconds)]
     r = sim.rollout(sim.initial_state(), hold, NO_SHOTS)
@@ -80,10 +87,17 @@ def test_a_box_on_a_slope_starts_sliding_at_the_arctangent_of_its_friction(mu):
 def test_a_grasped_box_slips_exactly_when_the_pads_friction_cannot_carry_its_weight(pad_mu, held):
     """Pads squeezing a 2 kg box with 20 N each hold it if 2 mu_pad 20 N > m g (mu_pad 0.8: 32 N > 19.6 N) and
     drop it otherwise (0.3: 12 N); the box's own friction (2.0) plays no part."""
-    box = RigidObject(name="box", shape="box", size_m=(0.04, 0.04, 0.06), pose=Pose(position=(0.5, 0, 0.03)),
-                      mass_kg=2.0, friction=2.0)
-    grip = GripperSpec(start=Pose(position=(0.5, 0, 0.15), quat_wxyz=DOWNWARD_QUAT_WXYZ), finger_friction=pad_mu,
-                       max_grip_force_n=20.0)
+    box = RigidObject(
+        name="box",
+        shape="box",
+        size_m=(0.04, 0.04, 0.06),
+        pose=Pose(position=(0.5, 0, 0.03)),
+        mass_kg=2.0,
+        friction=2.0,
+    )
+    grip = GripperSpec(
+        start=Pose(position=(0.5, 0, 0.15), quat_wxyz=DOWNWARD_QUAT_WXYZ), finger_friction=pad_mu, max_grip_force_n=20.0
+    )
     scene = SceneSpec(objects=(box,), gripper=grip)
     from simpact.actions import Descend, Grasp, Lift, action_to_waypoints
 

@@ -25,9 +25,7 @@ def _points(z=R, n=N, length=0.6) -> np.ndarray:
 def _build(points, young=1e5, mocap=False, friction=0.6):
     spec = mujoco.MjSpec()
     spec.option.timestep = 0.002
-    spec.worldbody.add_geom(
-        type=mujoco.mjtGeom.mjGEOM_PLANE, size=[1, 1, 0.1], friction=[friction, 0.005, 0.0001]
-    )
+    spec.worldbody.add_geom(type=mujoco.mjtGeom.mjGEOM_PLANE, size=[1, 1, 0.1], friction=[friction, 0.005, 0.0001])
     if mocap:
         spec.worldbody.add_body(name="tcp", mocap=True, pos=list(points[-1] + [0, 0, 0.01]))
     add_flex_rope(spec, "rope", points, R, 0.05, young, friction=friction)

@@ -20,10 +20,22 @@ from simpact.sim.protocol import RecordOptions
 
 NO_SHOTS = RecordOptions(screenshots=False)
 JELLY = Material(model="jelly", youngs_modulus_pa=2.0e4, poisson_ratio=0.3, density_kg_m3=1000.0, friction=0.6)
-PLASTICINE = Material(model="plasticine", youngs_modulus_pa=2.0e5, poisson_ratio=0.3, density_kg_m3=1400.0,
-                      yield_stress_pa=2.0e3, friction=0.6)
-SAND = Material(model="sand", youngs_modulus_pa=2.0e4, poisson_ratio=0.3, density_kg_m3=1500.0,
-                friction_angle_deg=30.0, friction=1.0)
+PLASTICINE = Material(
+    model="plasticine",
+    youngs_modulus_pa=2.0e5,
+    poisson_ratio=0.3,
+    density_kg_m3=1400.0,
+    yield_stress_pa=2.0e3,
+    friction=0.6,
+)
+SAND = Material(
+    model="sand",
+    youngs_modulus_pa=2.0e4,
+    poisson_ratio=0.3,
+    density_kg_m3=1500.0,
+    friction_angle_deg=30.0,
+    friction=1.0,
+)
 
 
 @pytest.fixture(scope="module")
@@ -33,8 +45,9 @@ def warp():
 
 def block_scene(material: Material, size=(0.04, 0.04, 0.04), spacing=0.006, z0=0.0, seed=0, tool="paddle") -> SceneSpec:
     P = block_particles((0.5, 0.0), size, spacing, z0_m=z0, jitter=0.1, seed=seed)
-    d = DeformableObject(name="body", solver="mpm", particles_m=tuple(map(tuple, P)), radius_m=spacing / 2,
-                         material=material)
+    d = DeformableObject(
+        name="body", solver="mpm", particles_m=tuple(map(tuple, P)), radius_m=spacing / 2, material=material
+    )
     base = dough_scene()
     return SceneSpec(deformables=(d,), gripper=base.gripper.model_copy(update={"tool": tool}))
 
@@ -255,9 +268,15 @@ def test_a_mesh_with_convex_parts_becomes_one_box_collider_per_part(tmp_path):
         m.export(tmp_path / "meshes" / f"pan_part{i}.obj")
     trimesh.util.concatenate([floor, wall]).export(tmp_path / "meshes" / "pan.obj")
     yaw = np.radians(30)
-    pan = RigidObject(name="pan", shape="mesh", size_m=(0.1, 0.08, 0.04), mesh_file="meshes/pan.obj",
-                      convex_parts=("meshes/pan_part0.obj", "meshes/pan_part1.obj"), fixed=True,
-                      pose=Pose(position=(0.5, 0.0, 0.02), quat_wxyz=(np.cos(yaw / 2), 0, 0, np.sin(yaw / 2))))
+    pan = RigidObject(
+        name="pan",
+        shape="mesh",
+        size_m=(0.1, 0.08, 0.04),
+        mesh_file="meshes/pan.obj",
+        convex_parts=("meshes/pan_part0.obj", "meshes/pan_part1.obj"),
+        fixed=True,
+        pose=Pose(position=(0.5, 0.0, 0.02), quat_wxyz=(np.cos(yaw / 2), 0, 0, np.sin(yaw / 2))),
+    )
     scene = SceneSpec(objects=(pan,), base_dir=str(tmp_path))
     boxes = static_boxes(scene, MPMConfig(), 0.5)
     assert len(boxes) == 2
@@ -279,23 +298,30 @@ def test_contacts_report_the_paddle_on_the_dough_and_not_a_box_it_never_reaches(
     from simpact.core.types import Pose
 
     base = dough_scene(spacing_m=0.008)
-    far = RigidObject(name="far_box", shape="box", size_m=(0.04, 0.04, 0.04), fixed=True,
-                      pose=Pose(position=(0.5, 0.2, 0.02)))
+    far = RigidObject(
+        name="far_box", shape="box", size_m=(0.04, 0.04, 0.04), fixed=True, pose=Pose(position=(0.5, 0.2, 0.02))
+    )
     scene = base.model_copy(update={"objects": (far,)})
     sim = MPMSimulator(scene)
     pairs = (("gripper", "dough"), ("dough", "table"), ("dough", "far_box"), ("gripper", "far_box"))
-    r = sim.rollout(sim.initial_state(), dough_squeeze_plan()[:3], RecordOptions(screenshots=False, contact_pairs=pairs))
+    r = sim.rollout(
+        sim.initial_state(), dough_squeeze_plan()[:3], RecordOptions(screenshots=False, contact_pairs=pairs)
+    )
     assert r.ok, r.failure
     assert r.contacts == {"gripper|dough": True, "dough|table": True, "dough|far_box": False, "gripper|far_box": False}
-    none = sim.rollout(sim.initial_state(), dough_squeeze_plan()[:1], RecordOptions(screenshots=False, contact_pairs=pairs))
+    none = sim.rollout(
+        sim.initial_state(), dough_squeeze_plan()[:1], RecordOptions(screenshots=False, contact_pairs=pairs)
+    )
     assert none.contacts["gripper|dough"] is False  # above the dough: no contact yet
 
 
 def test_starting_warp_prints_nothing_on_stdout_so_json_output_stays_one_object(warp):
     """Warp's banner and module-load lines would precede a command's `--json` object on stdout."""
-    code = ("from simpact.sim.mpm import MPMConfig, MPMSimulator, dough_scene, dough_squeeze_plan\n"
-            "from simpact.sim.protocol import RecordOptions\n"
-            "sim = MPMSimulator(dough_scene(spacing_m=0.01))\n"
-            "sim.rollout(sim.initial_state(), dough_squeeze_plan()[:1], RecordOptions(screenshots=False))\n")
+    code = (
+        "from simpact.sim.mpm import MPMConfig, MPMSimulator, dough_scene, dough_squeeze_plan\n"
+        "from simpact.sim.protocol import RecordOptions\n"
+        "sim = MPMSimulator(dough_scene(spacing_m=0.01))\n"
+        "sim.rollout(sim.initial_state(), dough_squeeze_plan()[:1], RecordOptions(screenshots=False))\n"
+    )
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert r.stdout == ""

@@ -23,8 +23,9 @@ def test_a_jaw_just_above_the_table_reaches_down_to_it_in_the_mpm_colliders():
         jaws = tool_boxes(prob, (0.5, 0.0, tcp_z), DOWNWARD_QUAT_WXYZ, 0.05, "paddle", palm=False)
         for b in jaws:
             np.testing.assert_allclose(b.center_m[2] - b.half_extents_m[2], bottom, atol=1e-9)
-            np.testing.assert_allclose(b.center_m[2] + b.half_extents_m[2], tcp_z + 2 * gg.JAWS["paddle"].half_extents_m[2] - 0.01,
-                                       atol=1e-9)
+            np.testing.assert_allclose(
+                b.center_m[2] + b.half_extents_m[2], tcp_z + 2 * gg.JAWS["paddle"].half_extents_m[2] - 0.01, atol=1e-9
+            )
 
 
 def test_the_mpm_tool_friction_is_the_larger_of_the_material_and_the_jaws():

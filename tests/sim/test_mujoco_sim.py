@@ -21,8 +21,10 @@ def _hold(scene: SceneSpec, seconds: float) -> list[Waypoint]:
 
 def test_a_dropped_box_follows_the_closed_form_of_free_fall():
     """z(t) = z0 - g t^2 / 2 within the first-order integrator's error bound g t dt (about 6 mm over 0.3 s)."""
-    scene = SceneSpec(objects=(RigidObject(name="box", shape="box", size_m=(0.05,) * 3, pose=Pose(position=(0.5, 0, 0.8))),),
-                      gripper=GripperSpec(start=Pose(position=(0.3, 0.3, 0.3), quat_wxyz=DOWNWARD_QUAT_WXYZ)))
+    scene = SceneSpec(
+        objects=(RigidObject(name="box", shape="box", size_m=(0.05,) * 3, pose=Pose(position=(0.5, 0, 0.8))),),
+        gripper=GripperSpec(start=Pose(position=(0.3, 0.3, 0.3), quat_wxyz=DOWNWARD_QUAT_WXYZ)),
+    )
     sim = MujocoSimulator(scene, RigidSimConfig(initial_settle_s=0.0, settle_s=0.0))
     wps = [Waypoint(pose=scene.gripper.start, gripper_width_m=0.1, duration_s=0.1) for _ in range(3)]
     r = sim.rollout(sim.initial_state(), wps, NO_SHOTS)
@@ -35,7 +37,9 @@ def test_a_dropped_box_follows_the_closed_form_of_free_fall():
 
 def test_a_box_resting_on_the_table_stays_put():
     """Over 2 s a resting box drifts less than 0.5 mm and tilts less than 0.1 degrees."""
-    scene = SceneSpec(objects=(RigidObject(name="box", shape="box", size_m=(0.06, 0.08, 0.1), pose=Pose(position=(0.5, 0, 0.05))),))
+    scene = SceneSpec(
+        objects=(RigidObject(name="box", shape="box", size_m=(0.06, 0.08, 0.1), pose=Pose(position=(0.5, 0, 0.05))),)
+    )
     sim = MujocoSimulator(scene)
     r = sim.rollout(sim.initial_state(), _hold(scene, 2.0), NO_SHOTS)
     p0, p1 = r.initial.objects["box"].position_m, r.final.objects["box"].position_m
@@ -71,9 +75,17 @@ def test_rollouts_are_deterministic_and_restart_from_the_given_state(carton_scen
 
 def test_the_gripper_grasps_and_lifts_a_box():
     """Closing on a 4 cm box and lifting 10 cm raises it with the hand (within 1.5 cm of the lift)."""
-    box = RigidObject(name="box", shape="box", size_m=(0.04, 0.04, 0.06), pose=Pose(position=(0.5, 0, 0.03)), mass_kg=0.2,
-                      friction=0.8)
-    scene = SceneSpec(objects=(box,), gripper=GripperSpec(start=Pose(position=(0.5, 0, 0.15), quat_wxyz=DOWNWARD_QUAT_WXYZ)))
+    box = RigidObject(
+        name="box",
+        shape="box",
+        size_m=(0.04, 0.04, 0.06),
+        pose=Pose(position=(0.5, 0, 0.03)),
+        mass_kg=0.2,
+        friction=0.8,
+    )
+    scene = SceneSpec(
+        objects=(box,), gripper=GripperSpec(start=Pose(position=(0.5, 0, 0.15), quat_wxyz=DOWNWARD_QUAT_WXYZ))
+    )
     sim = MujocoSimulator(scene)
     wps = action_to_waypoints([Descend(delta_z=0.11), Grasp(width=0.0), Lift(delta_z=0.1)], scene.gripper.start, 0.1)
     r = sim.rollout(sim.initial_state(), wps, NO_SHOTS)
@@ -84,10 +96,19 @@ def test_the_gripper_grasps_and_lifts_a_box():
 
 def test_the_gripper_lifts_a_bowl_by_its_edge():
     """A concave bowl (ring of convex pieces) pinched at its rim is lifted off the table."""
-    bowl = RigidObject(name="bowl", shape="bowl", size_m=(0.14, 0.14, 0.06), pose=Pose(position=(0.5, 0, 0.03)),
-                       mass_kg=0.15, friction=0.7, wall_thickness_m=0.006)
+    bowl = RigidObject(
+        name="bowl",
+        shape="bowl",
+        size_m=(0.14, 0.14, 0.06),
+        pose=Pose(position=(0.5, 0, 0.03)),
+        mass_kg=0.15,
+        friction=0.7,
+        wall_thickness_m=0.006,
+    )
     rim_x = 0.5 + 0.07 - 0.006
-    scene = SceneSpec(objects=(bowl,), gripper=GripperSpec(start=Pose(position=(rim_x, 0, 0.15), quat_wxyz=geo_down_yaw90())))
+    scene = SceneSpec(
+        objects=(bowl,), gripper=GripperSpec(start=Pose(position=(rim_x, 0, 0.15), quat_wxyz=geo_down_yaw90()))
+    )
     sim = MujocoSimulator(scene)
     wps = action_to_waypoints([Descend(delta_z=0.105), Grasp(width=0.0), Lift(delta_z=0.1)], scene.gripper.start, 0.1)
     r = sim.rollout(sim.initial_state(), wps, NO_SHOTS)
@@ -101,7 +122,9 @@ def geo_down_yaw90():
 
 def test_a_bowl_can_hold_an_object_inside_it():
     """The bowl's exact decomposition leaves its inside hollow: a ball dropped in rests below the rim."""
-    bowl = RigidObject(name="bowl", shape="bowl", size_m=(0.16, 0.16, 0.06), pose=Pose(position=(0.5, 0, 0.03)), mass_kg=0.3)
+    bowl = RigidObject(
+        name="bowl", shape="bowl", size_m=(0.16, 0.16, 0.06), pose=Pose(position=(0.5, 0, 0.03)), mass_kg=0.3
+    )
     ball = RigidObject(name="ball", shape="sphere", size_m=(0.03,) * 3, pose=Pose(position=(0.5, 0, 0.1)), mass_kg=0.05)
     scene = SceneSpec(objects=(bowl, ball))
     sim = MujocoSimulator(scene)
@@ -111,8 +134,16 @@ def test_a_bowl_can_hold_an_object_inside_it():
 
 def test_a_divergent_scene_yields_a_failed_rollout_not_an_exception():
     """Interpenetrating heavy boxes at a huge time step blow up; the rollout is marked failed with a reason."""
-    objs = tuple(RigidObject(name=f"b{i}", shape="box", size_m=(0.1, 0.1, 0.1), pose=Pose(position=(0.5, 0, 0.05 + 0.01 * i)),
-                             mass_kg=0.01) for i in range(3))
+    objs = tuple(
+        RigidObject(
+            name=f"b{i}",
+            shape="box",
+            size_m=(0.1, 0.1, 0.1),
+            pose=Pose(position=(0.5, 0, 0.05 + 0.01 * i)),
+            mass_kg=0.01,
+        )
+        for i in range(3)
+    )
     scene = SceneSpec(objects=objs, timestep_s=0.01)
     sim = MujocoSimulator(scene, RigidSimConfig(max_object_speed_m_s=1.0))
     r = sim.rollout(sim.initial_state(), _hold(scene, 1.0), NO_SHOTS)

@@ -31,7 +31,8 @@ def test_depth_of_the_table_plane_matches_geometry_within_a_millimetre():
 
 
 def test_intrinsics_back_project_pixels_onto_the_right_world_points():
-    """From an oblique, off-centre camera, back-projected table pixels land on z = 0 and box-top pixels on z = 0.1 (2 mm)."""
+    """From an oblique, off-centre camera, back-projected table pixels land on z = 0 and box-top pixels on z = 0.1
+    (within 2 mm)."""
     K = CameraIntrinsics(fx=150, fy=140, cx=85, cy=55, width=160, height=120)
     cam = CameraSpec.look_at((1.0, 0.3, 0.6), (0.5, 0.0, 0.0), K)
     depth, seg, model = _render_depth(cam)
@@ -51,8 +52,9 @@ def test_scene_renderer_draws_particles_in_the_same_view(carton_scene):
         g = carton_scene.gripper
         empty = r.render(g.start.position, g.start.quat_wxyz, 0.1)
         pts = np.stack(np.meshgrid(np.linspace(0.3, 0.4, 8), np.linspace(-0.1, 0.1, 8), [0.01]), -1).reshape(-1, 3)
-        drawn = r.render(g.start.position, g.start.quat_wxyz, 0.1, particles={"dough": pts},
-                         particle_radius_m={"dough": 0.008})
+        drawn = r.render(
+            g.start.position, g.start.quat_wxyz, 0.1, particles={"dough": pts}, particle_radius_m={"dough": 0.008}
+        )
     assert empty.shape == (240, 320, 3)
     assert np.abs(drawn.astype(int) - empty.astype(int)).sum(-1).astype(bool).mean() > 0.005
 

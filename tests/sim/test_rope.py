@@ -20,9 +20,7 @@ NO_SHOTS = RecordOptions(screenshots=False)
 def _rope(name="rope", n=40, length=0.6, z=R, x0=0.3, y=0.0, young=1e6) -> DeformableObject:
     pts = np.stack([np.linspace(x0, x0 + length, n), np.full(n, y), np.full(n, z)], axis=1)
     mat = Material(model="rope", youngs_modulus_pa=young, density_kg_m3=1100.0, friction=0.6)
-    return DeformableObject(
-        name=name, solver="pd", particles_m=tuple(map(tuple, pts)), radius_m=R, material=mat
-    )
+    return DeformableObject(name=name, solver="pd", particles_m=tuple(map(tuple, pts)), radius_m=R, material=mat)
 
 
 def _scene(*ropes, objects=()) -> SceneSpec:
@@ -81,9 +79,7 @@ def test_global_matrix_matches_a_dense_assembly_of_the_constraint_energies():
         + np.diag(ab[2, :-2], 2)
     )
     np.testing.assert_allclose(dense, Q, rtol=1e-12, atol=1e-9)
-    assert (
-        model.w_stretch[5] == 0.0 and model.w_bend[4] == 0.0 and model.w_bend[5] == 0.0
-    )  # no coupling across ropes
+    assert model.w_stretch[5] == 0.0 and model.w_bend[4] == 0.0 and model.w_bend[5] == 0.0  # no coupling across ropes
 
 
 def test_rope_mass_follows_density_and_radius():
@@ -168,9 +164,7 @@ def test_energy_does_not_grow_while_the_rope_falls_onto_the_table_and_rests():
     far = [0.3, -0.35, 0.4]
     s0 = sim.initial_state()
     s0 = type(s0)(**{**s0.__dict__, "gripper_pos_m": np.array(far)})
-    ro = sim.rollout(
-        s0, [_wp(far, 0.1, 1.5)], RecordOptions(screenshots=False, trajectory=True, trajectory_every=5)
-    )
+    ro = sim.rollout(s0, [_wp(far, 0.1, 1.5)], RecordOptions(screenshots=False, trajectory=True, trajectory_every=5))
     assert ro.ok, ro.failure
     n = sim.model.n
     energies = [
@@ -207,9 +201,7 @@ def test_continuing_from_a_final_state_equals_one_long_rollout():
 
 def test_snapshots_have_the_rollout_context_format():
     """One snapshot per waypoint; the rope is a deformable ObjectSnapshot with keypoints and a bbox."""
-    box = RigidObject(
-        name="block", shape="box", size_m=(0.05, 0.05, 0.05), pose=Pose(position=(0.5, 0.2, 0.025))
-    )
+    box = RigidObject(name="block", shape="box", size_m=(0.05, 0.05, 0.05), pose=Pose(position=(0.5, 0.2, 0.025)))
     sim = RopeSimulator(_scene(_rope(), objects=(box,)))
     end = sim.initial_state().x_m[-1]
     plan = _grasp_end(end)
@@ -229,14 +221,10 @@ def test_snapshots_have_the_rollout_context_format():
 
 def test_rope_pushed_into_a_box_obstacle_stays_outside_it():
     """A box-shaped rigid object is a static obstacle: dragged against it, no particle enters the box."""
-    box = RigidObject(
-        name="block", shape="box", size_m=(0.06, 0.06, 0.06), pose=Pose(position=(0.75, 0.12, 0.03))
-    )
+    box = RigidObject(name="block", shape="box", size_m=(0.06, 0.06, 0.06), pose=Pose(position=(0.75, 0.12, 0.03)))
     sim = RopeSimulator(_scene(_rope(), objects=(box,)))
     end = sim.initial_state().x_m[-1]
-    ro = sim.rollout(
-        sim.initial_state(), _grasp_end(end) + [_wp(end + [-0.05, 0.25, 0.01], 0.0, 1.5)], NO_SHOTS
-    )
+    ro = sim.rollout(sim.initial_state(), _grasp_end(end) + [_wp(end + [-0.05, 0.25, 0.01], 0.0, 1.5)], NO_SHOTS)
     assert ro.ok, ro.failure
     local = np.abs(ro.final_state.x_m - box.pose.p)
     inside = np.all(local < 0.03 + R - 1e-3, axis=1)
@@ -270,9 +258,7 @@ def test_runaway_speed_gives_a_failed_rollout():
     """Particles launched at absurd speed are reported as a divergence."""
     sim = RopeSimulator(_scene())
     s = sim.initial_state()
-    ro = sim.rollout(
-        sim.with_state(s, v_m_s=np.full_like(s.x_m, 100.0)), [_wp([0.3, 0, 0.2], 0.1, 0.5)], NO_SHOTS
-    )
+    ro = sim.rollout(sim.with_state(s, v_m_s=np.full_like(s.x_m, 100.0)), [_wp([0.3, 0, 0.2], 0.1, 0.5)], NO_SHOTS)
     assert not ro.ok and "m/s" in ro.failure
 
 

@@ -22,8 +22,13 @@ def _rope() -> DeformableObject:
 
 def _block(x_c: float) -> RigidObject:
     # 5.5 cm long over the rope's start, resting on the table (bottom z = 0): covers x in [x_c +- 0.0275].
-    return RigidObject(name="clamp", shape="box", size_m=(0.055, 0.08, 0.045),
-                       pose=Pose(position=(x_c, 0.0, 0.0225), quat_wxyz=(1.0, 0.0, 0.0, 0.0)), mass_kg=2.0)
+    return RigidObject(
+        name="clamp",
+        shape="box",
+        size_m=(0.055, 0.08, 0.045),
+        pose=Pose(position=(x_c, 0.0, 0.0225), quat_wxyz=(1.0, 0.0, 0.0, 0.0)),
+        mass_kg=2.0,
+    )
 
 
 def test_particles_under_a_resting_block_are_selected_and_no_others():
@@ -47,11 +52,18 @@ def test_a_block_resting_on_the_rope_end_holds_it_while_the_free_end_is_dragged(
         end = X0[-1]
 
         def wp(p, w, d):
-            return Waypoint(pose=Pose(position=tuple(float(v) for v in p), quat_wxyz=DOWNWARD_QUAT_WXYZ),
-                            gripper_width_m=w, duration_s=d)
+            return Waypoint(
+                pose=Pose(position=tuple(float(v) for v in p), quat_wxyz=DOWNWARD_QUAT_WXYZ),
+                gripper_width_m=w,
+                duration_s=d,
+            )
 
-        plan = [wp(end + [0, 0, 0.06], 0.1, 0.4), wp(end + [0, 0, 0.01], 0.1, 0.4),
-                wp(end + [0, 0, 0.01], 0.0, 0.3), wp(end + [-0.25, 0.2, 0.03], 0.0, 1.5)]
+        plan = [
+            wp(end + [0, 0, 0.06], 0.1, 0.4),
+            wp(end + [0, 0, 0.01], 0.1, 0.4),
+            wp(end + [0, 0, 0.01], 0.0, 0.3),
+            wp(end + [-0.25, 0.2, 0.03], 0.0, 1.5),
+        ]
         r = sim.rollout(sim.initial_state(), plan, RecordOptions(screenshots=False))
         assert r.ok, r.failure
         out[key] = sim.rope_points(r.final_state, "rope")

@@ -28,8 +28,9 @@ FREE = RopeConfig(damping_per_s=0.0, settle_s=0.0)  # undamped: the closed forms
 
 def _rope(points, mu: float, E: float = 1e6, radius: float = 0.0045, density: float = 1100.0, **kw) -> DeformableObject:
     mat = Material(model="rope", youngs_modulus_pa=E, density_kg_m3=density, friction=mu, **kw)
-    return DeformableObject(name="rope", solver="pd", particles_m=tuple(map(tuple, points)), radius_m=radius,
-                            material=mat)
+    return DeformableObject(
+        name="rope", solver="pd", particles_m=tuple(map(tuple, points)), radius_m=radius, material=mat
+    )
 
 
 def _hold(seconds: float, gripper: GripperSpec = AWAY) -> list[Waypoint]:
@@ -75,14 +76,29 @@ def _slope_scene(mu: float, tilt_deg: float, holder_kg: float | None = None, alo
     th = math.radians(tilt_deg)
     n = 31
     s = np.linspace(0.0, 0.3, n)
-    P = (np.stack([0.35 + s, np.zeros(n), np.full(n, 0.005)], 1) if along_x
-         else np.stack([np.full(n, 0.5), s - 0.15, np.full(n, 0.005)], 1))
+    P = (
+        np.stack([0.35 + s, np.zeros(n), np.full(n, 0.005)], 1)
+        if along_x
+        else np.stack([np.full(n, 0.5), s - 0.15, np.full(n, 0.005)], 1)
+    )
     objs = ()
     if holder_kg is not None:  # covers the first 1.5 cm of the rope (two particles), resting on the table
-        objs = (RigidObject(name="block", shape="box", size_m=(0.03, 0.06, 0.04),
-                            pose=Pose(position=(0.35, 0.0, 0.02)), mass_kg=holder_kg, friction=0.8),)
-    return SceneSpec(deformables=(_rope(P, mu, radius=0.005),), objects=objs, gripper=AWAY,
-                     gravity_m_s2=(G * math.sin(th), 0.0, -G * math.cos(th)))
+        objs = (
+            RigidObject(
+                name="block",
+                shape="box",
+                size_m=(0.03, 0.06, 0.04),
+                pose=Pose(position=(0.35, 0.0, 0.02)),
+                mass_kg=holder_kg,
+                friction=0.8,
+            ),
+        )
+    return SceneSpec(
+        deformables=(_rope(P, mu, radius=0.005),),
+        objects=objs,
+        gripper=AWAY,
+        gravity_m_s2=(G * math.sin(th), 0.0, -G * math.cos(th)),
+    )
 
 
 def _slope_slide_m(mu: float, tilt_deg: float, seconds: float, **kw) -> np.ndarray:
@@ -139,9 +155,16 @@ def _shape_rope_like(holder_name: str, fixed: bool, holder_kg: float = 2.0) -> S
     n = 42
     s = np.linspace(0.0, 0.5, n)
     P = np.stack([0.25 + s, 0.05 * np.sin(np.pi * s / 0.5) * 0.3, np.full(n, 0.0045)], 1)
-    block = RigidObject(name=holder_name, shape="box", size_m=(0.06, 0.08, 0.045),
-                        pose=Pose(position=(0.25 - 0.03 + 0.006, 0.0, 0.0225)), mass_kg=holder_kg, friction=0.8,
-                        fixed=fixed, rgba=(0.35, 0.36, 0.38, 1.0))
+    block = RigidObject(
+        name=holder_name,
+        shape="box",
+        size_m=(0.06, 0.08, 0.045),
+        pose=Pose(position=(0.25 - 0.03 + 0.006, 0.0, 0.0225)),
+        mass_kg=holder_kg,
+        friction=0.8,
+        fixed=fixed,
+        rgba=(0.35, 0.36, 0.38, 1.0),
+    )
     grip = GripperSpec(start=Pose(position=(0.7, 0.0, 0.2), quat_wxyz=DOWNWARD_QUAT_WXYZ), start_width_m=0.08)
     return SceneSpec(deformables=(_rope(P, 0.5),), objects=(block,), gripper=grip)
 
@@ -151,13 +174,22 @@ def _drag_free_end(scene: SceneSpec) -> np.ndarray:
     end = scene.deformables[0].points[-1]
 
     def wp(p, w, d):
-        return Waypoint(pose=Pose(position=tuple(float(v) for v in p), quat_wxyz=DOWNWARD_QUAT_WXYZ),
-                        gripper_width_m=w, duration_s=d)
+        return Waypoint(
+            pose=Pose(position=tuple(float(v) for v in p), quat_wxyz=DOWNWARD_QUAT_WXYZ),
+            gripper_width_m=w,
+            duration_s=d,
+        )
 
     g = end + [0, 0, 0.008]
-    plan = [wp(end + [0, 0, 0.06], 0.08, 0.5), wp(g, 0.08, 0.5), wp(g, 0.0, 0.3), wp(g + [0, 0, 0.03], 0.0, 0.4),
-            wp(g + [-0.15, 0.25, 0.03], 0.0, 1.5), wp(g + [-0.15, 0.25, 0.0], 0.0, 0.3),
-            wp(g + [-0.15, 0.25, 0.0], 0.08, 0.3)]
+    plan = [
+        wp(end + [0, 0, 0.06], 0.08, 0.5),
+        wp(g, 0.08, 0.5),
+        wp(g, 0.0, 0.3),
+        wp(g + [0, 0, 0.03], 0.0, 0.4),
+        wp(g + [-0.15, 0.25, 0.03], 0.0, 1.5),
+        wp(g + [-0.15, 0.25, 0.0], 0.0, 0.3),
+        wp(g + [-0.15, 0.25, 0.0], 0.08, 0.3),
+    ]
     sim = RopeSimulator(scene)
     r = sim.rollout(sim.initial_state(), plan, NO_SHOTS)
     assert r.ok, r.failure
@@ -168,8 +200,10 @@ def test_the_holder_of_a_rope_holds_it_whatever_it_is_called_and_by_its_weight()
     """The same shape_rope-like scene with its 2 kg holder called "clamp" (fixed, as perception marks it),
     "grey_block" or "weight" gives bit-identical rollouts, in which the end under it stays within 1 mm while the
     free end is dragged 30 cm; a 5 g holder of the same shape lets the end out (it moves over 1 cm)."""
-    finals = {name: _drag_free_end(_shape_rope_like(name, fixed)) for name, fixed in
-              (("clamp", True), ("grey_block", False), ("weight", False))}
+    finals = {
+        name: _drag_free_end(_shape_rope_like(name, fixed))
+        for name, fixed in (("clamp", True), ("grey_block", False), ("weight", False))
+    }
     np.testing.assert_array_equal(finals["grey_block"], finals["clamp"])
     np.testing.assert_array_equal(finals["weight"], finals["clamp"])
     start = _shape_rope_like("clamp", True).deformables[0].points

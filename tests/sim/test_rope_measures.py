@@ -24,9 +24,7 @@ def _box_u(width: float, depth: float, n: int = 31) -> np.ndarray:
 def test_squared_u_ratio_is_width_over_depth(width, depth):
     """For a squared U the ratio is exactly opening width / arm depth."""
     m = rope_metrics(_box_u(width, depth))
-    np.testing.assert_allclose(
-        [m["width_m"], m["depth_m"], m["ratio"]], [width, depth, width / depth], rtol=1e-12
-    )
+    np.testing.assert_allclose([m["width_m"], m["depth_m"], m["ratio"]], [width, depth, width / depth], rtol=1e-12)
     np.testing.assert_allclose(m["length_m"], width + 2 * depth, rtol=1e-12)
     assert m["same_side"]
 
@@ -60,9 +58,7 @@ def test_hairpin_is_too_narrow_for_a_u():
     closed = np.stack([np.sin(th), 1 - np.cos(th)], axis=1) * 0.1  # both ends at the origin
     m = rope_metrics(closed)
     assert (
-        m["ratio"] == pytest.approx(0.0, abs=1e-12)
-        and m["depth_m"] == pytest.approx(0.2, rel=1e-3)
-        and not m["is_u"]
+        m["ratio"] == pytest.approx(0.0, abs=1e-12) and m["depth_m"] == pytest.approx(0.2, rel=1e-3) and not m["is_u"]
     )
 
 

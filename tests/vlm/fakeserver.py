@@ -49,8 +49,14 @@ class FakeServer:
                 except ValueError:
                     body = raw
                 with outer._lock:
-                    outer.requests.append(Recorded("POST", self.path, {k.lower(): v for k, v in self.headers.items()}, body))
-                    canned = outer.queue.pop(0) if len(outer.queue) > 1 else (outer.queue[0] if outer.queue else Canned(500, {"error": "no canned reply"}))
+                    outer.requests.append(
+                        Recorded("POST", self.path, {k.lower(): v for k, v in self.headers.items()}, body)
+                    )
+                    canned = (
+                        outer.queue.pop(0)
+                        if len(outer.queue) > 1
+                        else (outer.queue[0] if outer.queue else Canned(500, {"error": "no canned reply"}))
+                    )
                 if canned.delay_s:
                     time.sleep(canned.delay_s)
                 data = canned.body

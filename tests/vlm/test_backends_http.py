@@ -24,10 +24,29 @@ from simpact.vlm.schemas import SampleProposalSetWire, action_validator, strict_
 from .fakeserver import Canned
 
 FAST = RetryPolicy(max_retries=3, backoff_initial_s=0.001, backoff_max_s=0.002, jitter=0.0, max_repairs=2)
-VALID = json.dumps({"action_proposals": [{"description": "push it", "action_sequence": [
-    {"type": "PUSH", "delta_x": 0.05, "delta_y": 0.0, "delta_z": None, "delta_yaw": None, "width": None,
-     "reasoning": "towards the goal"}]}]})
-BAD_PRIMITIVE = json.dumps({"action_proposals": [{"description": "x", "action_sequence": [{"type": "JUMP", "reasoning": ""}]}]})
+VALID = json.dumps(
+    {
+        "action_proposals": [
+            {
+                "description": "push it",
+                "action_sequence": [
+                    {
+                        "type": "PUSH",
+                        "delta_x": 0.05,
+                        "delta_y": 0.0,
+                        "delta_z": None,
+                        "delta_yaw": None,
+                        "width": None,
+                        "reasoning": "towards the goal",
+                    }
+                ],
+            }
+        ]
+    }
+)
+BAD_PRIMITIVE = json.dumps(
+    {"action_proposals": [{"description": "x", "action_sequence": [{"type": "JUMP", "reasoning": ""}]}]}
+)
 TRUNCATED = VALID[: len(VALID) // 2]
 
 
@@ -50,9 +69,14 @@ class Adapter:
 
 # ---- OpenAI ------------------------------------------------------------------------------------------------
 def _openai_ok(text: str) -> dict:
-    return {"id": "c1", "object": "chat.completion", "created": 0, "model": "gpt-test",
-            "choices": [{"index": 0, "message": {"role": "assistant", "content": text}, "finish_reason": "stop"}],
-            "usage": {"prompt_tokens": 100, "completion_tokens": 20, "total_tokens": 120}}
+    return {
+        "id": "c1",
+        "object": "chat.completion",
+        "created": 0,
+        "model": "gpt-test",
+        "choices": [{"index": 0, "message": {"role": "assistant", "content": text}, "finish_reason": "stop"}],
+        "usage": {"prompt_tokens": 100, "completion_tokens": 20, "total_tokens": 120},
+    }
 
 
 def _openai_check(rec, request, key) -> None:
@@ -73,8 +97,13 @@ def _openai_check(rec, request, key) -> None:
 
 
 OPENAI = Adapter(
-    "openai", "OPENAI_API_KEY", "sk-test-OPENAI-0123456789", lambda u: u + "/v1", _openai_ok,
-    lambda status, msg: {"error": {"message": msg, "type": "err", "code": str(status)}}, _openai_check,
+    "openai",
+    "OPENAI_API_KEY",
+    "sk-test-OPENAI-0123456789",
+    lambda u: u + "/v1",
+    _openai_ok,
+    lambda status, msg: {"error": {"message": msg, "type": "err", "code": str(status)}},
+    _openai_check,
     lambda rec: next(p["text"] for p in rec.body["messages"][1]["content"] if p["type"] == "text"),
 )
 
@@ -87,8 +116,16 @@ def _anthropic_ok(text: str) -> dict:
             raise ValueError
     except ValueError:
         block = {"type": "text", "text": text}  # the model did not call the tool (e.g. truncated output)
-    return {"id": "msg_1", "type": "message", "role": "assistant", "model": "claude-test", "content": [block],
-            "stop_reason": "end_turn", "stop_sequence": None, "usage": {"input_tokens": 100, "output_tokens": 20}}
+    return {
+        "id": "msg_1",
+        "type": "message",
+        "role": "assistant",
+        "model": "claude-test",
+        "content": [block],
+        "stop_reason": "end_turn",
+        "stop_sequence": None,
+        "usage": {"input_tokens": 100, "output_tokens": 20},
+    }
 
 
 def _anthropic_check(rec, request, key) -> None:
@@ -108,16 +145,24 @@ def _anthropic_check(rec, request, key) -> None:
 
 
 ANTHROPIC = Adapter(
-    "anthropic", "ANTHROPIC_API_KEY", "sk-ant-test-0123456789", lambda u: u, _anthropic_ok,
-    lambda status, msg: {"type": "error", "error": {"type": "api_error", "message": msg}}, _anthropic_check,
+    "anthropic",
+    "ANTHROPIC_API_KEY",
+    "sk-ant-test-0123456789",
+    lambda u: u,
+    _anthropic_ok,
+    lambda status, msg: {"type": "error", "error": {"type": "api_error", "message": msg}},
+    _anthropic_check,
     lambda rec: rec.body["messages"][0]["content"][-1]["text"],
 )
 
 
 # ---- Gemini ------------------------------------------------------------------------------------------------
 def _gemini_ok(text: str) -> dict:
-    return {"candidates": [{"content": {"parts": [{"text": text}], "role": "model"}, "finishReason": "STOP"}],
-            "usageMetadata": {"promptTokenCount": 100, "candidatesTokenCount": 20}, "modelVersion": "gemini-test"}
+    return {
+        "candidates": [{"content": {"parts": [{"text": text}], "role": "model"}, "finishReason": "STOP"}],
+        "usageMetadata": {"promptTokenCount": 100, "candidatesTokenCount": 20},
+        "modelVersion": "gemini-test",
+    }
 
 
 def _gemini_check(rec, request, key) -> None:
@@ -136,8 +181,13 @@ def _gemini_check(rec, request, key) -> None:
 
 
 GEMINI = Adapter(
-    "gemini", "GEMINI_API_KEY", "gm-test-GEMINI-0123456789", lambda u: u, _gemini_ok,
-    lambda status, msg: {"error": {"code": status, "message": msg, "status": "UNAVAILABLE"}}, _gemini_check,
+    "gemini",
+    "GEMINI_API_KEY",
+    "gm-test-GEMINI-0123456789",
+    lambda u: u,
+    _gemini_ok,
+    lambda status, msg: {"error": {"code": status, "message": msg, "status": "UNAVAILABLE"}},
+    _gemini_check,
     lambda rec: rec.body["contents"][0]["parts"][-1]["text"],
 )
 
@@ -154,15 +204,22 @@ def adapter(request, monkeypatch):
 
 def _backend(adapter: Adapter, server, **opts):
     opts.setdefault("timeout_s", 5.0)
-    return get(f"{adapter.name}:{MODELS[adapter.name]}", base_url=adapter.base_url(server.url),
-               image_max_side_px=64, **opts)
+    return get(
+        f"{adapter.name}:{MODELS[adapter.name]}", base_url=adapter.base_url(server.url), image_max_side_px=64, **opts
+    )
 
 
 def _request() -> VLMRequest:
     img = np.zeros((300, 400, 3), np.uint8)
     img[:, :200] = (200, 30, 30)
-    return VLMRequest(role="sample", system="You are a planner.", text="Push the box 5 cm along +x.",
-                      images=(img,), image_names=("fig_0.png",), schema=SampleProposalSetWire)
+    return VLMRequest(
+        role="sample",
+        system="You are a planner.",
+        text="Push the box 5 cm along +x.",
+        images=(img,),
+        image_names=("fig_0.png",),
+        schema=SampleProposalSetWire,
+    )
 
 
 def test_each_backend_sends_model_images_schema_and_key_and_parses_the_reply(adapter, server, sleeps):
@@ -180,8 +237,10 @@ def test_each_backend_sends_model_images_schema_and_key_and_parses_the_reply(ada
 
 def test_a_429_is_retried_after_its_retry_after_delay(adapter, server, sleeps):
     """429 with Retry-After: 0.5 then success: two HTTP requests, one backoff of at least 0.5 s."""
-    server.queue = [Canned(429, adapter.error(429, "rate limited"), headers={"retry-after": "0.5"}),
-                    Canned(200, adapter.ok(VALID))]
+    server.queue = [
+        Canned(429, adapter.error(429, "rate limited"), headers={"retry-after": "0.5"}),
+        Canned(200, adapter.ok(VALID)),
+    ]
     reply = complete_validated(_backend(adapter, server), _request(), policy=FAST)
     assert len(server.requests) == 2 and len(sleeps) == 1
     assert 0.5 <= sleeps[0] <= 1.0
@@ -213,7 +272,9 @@ def test_a_timeout_without_retries_left_is_a_vlm_error_naming_the_timeout(adapte
     """With max_retries=0 a timeout is reported as a VLMError saying 'timeout'."""
     server.queue = [Canned(200, adapter.ok(VALID), delay_s=1.0)]
     with pytest.raises(VLMError, match="timeout"):
-        complete_validated(_backend(adapter, server, timeout_s=0.2), _request(), policy=FAST.model_copy(update={"max_retries": 0}))
+        complete_validated(
+            _backend(adapter, server, timeout_s=0.2), _request(), policy=FAST.model_copy(update={"max_retries": 0})
+        )
 
 
 def test_truncated_json_is_repaired_with_the_error_and_the_bad_output_quoted(adapter, server, sleeps):
@@ -261,7 +322,11 @@ def test_an_auth_error_is_not_retried_and_the_key_never_leaks(adapter, server, s
 def test_the_key_never_appears_in_logs_over_retries_and_repairs(adapter, server, sleeps, caplog):
     """Retries, a repair and success at DEBUG level: no log line carries the key."""
     caplog.set_level(logging.DEBUG)
-    server.queue = [Canned(503, adapter.error(503, "x")), Canned(200, adapter.ok(TRUNCATED)), Canned(200, adapter.ok(VALID))]
+    server.queue = [
+        Canned(503, adapter.error(503, "x")),
+        Canned(200, adapter.ok(TRUNCATED)),
+        Canned(200, adapter.ok(VALID)),
+    ]
     complete_validated(_backend(adapter, server), _request(), policy=FAST)
     assert "simpact.vlm" in caplog.text or any(r.name == "simpact.vlm" for r in caplog.records)
     assert adapter.key not in caplog.text

@@ -30,11 +30,18 @@ def _sent_temperature(rec, name: str):
     return body.get("temperature")
 
 
-@pytest.mark.parametrize(("name", "model", "sent"), [
-    ("gemini", "gemini-3.8-flash", False), ("gemini", "gemini-3.6-flash-lite", False),
-    ("gemini", "gemini-2.5-flash-lite", True), ("openai", "gpt-5-mini", False), ("openai", "gpt-4.1-mini", True),
-    ("openai", "gemini-3.8-flash", False), ("anthropic", "claude-sonnet-4-5", False),
-])
+@pytest.mark.parametrize(
+    ("name", "model", "sent"),
+    [
+        ("gemini", "gemini-3.8-flash", False),
+        ("gemini", "gemini-3.6-flash-lite", False),
+        ("gemini", "gemini-2.5-flash-lite", True),
+        ("openai", "gpt-5-mini", False),
+        ("openai", "gpt-4.1-mini", True),
+        ("openai", "gemini-3.8-flash", False),
+        ("anthropic", "claude-sonnet-4-5", False),
+    ],
+)
 def test_sampling_parameters_are_sent_only_to_models_that_use_them(name, model, sent, server, sleeps, monkeypatch):
     """A temperature option reaches Gemini before 3.6 and OpenAI's non-reasoning models only (never Claude: the
     anthropic SDK takes none); the contents end with the user's turn (no prefill) on every backend."""
@@ -49,13 +56,17 @@ def test_sampling_parameters_are_sent_only_to_models_that_use_them(name, model, 
     assert last["role"] == "user"
 
 
-@pytest.mark.parametrize(("name", "message"), [
-    ("openai", "The model `old-model` does not exist or you do not have access to it."),
-    ("gemini", "models/old-model is not found for API version v1beta, or is not supported for generateContent."),
-    ("anthropic", "model: old-model"),
-])
-def test_a_model_the_provider_does_not_serve_fails_at_once_naming_the_override(name, message, server, sleeps,
-                                                                              monkeypatch):
+@pytest.mark.parametrize(
+    ("name", "message"),
+    [
+        ("openai", "The model `old-model` does not exist or you do not have access to it."),
+        ("gemini", "models/old-model is not found for API version v1beta, or is not supported for generateContent."),
+        ("anthropic", "model: old-model"),
+    ],
+)
+def test_a_model_the_provider_does_not_serve_fails_at_once_naming_the_override(
+    name, message, server, sleeps, monkeypatch
+):
     """HTTP 404 model-not-found in each provider's words: one request, no retry, an UnknownModelError that names
     --vlm NAME:MODEL and the default."""
     a = BY_NAME[name]
@@ -86,8 +97,16 @@ def test_costs_come_from_the_shipped_table_and_a_file_named_by_the_environment_o
     assert table.price("offline", "offline-heuristic-v1").cost(10**6, 10**6) == 0.0
     assert table.price("openai", "my-own-model") is None
     f = tmp_path / "prices.json"
-    f.write_text(json.dumps({"models": {"openai:my-own-*": {"input": 1.0, "output": 4.0},
-                                        "openai:gpt-5-mini*": {"input": 9.0, "output": 9.0}}}))
+    f.write_text(
+        json.dumps(
+            {
+                "models": {
+                    "openai:my-own-*": {"input": 1.0, "output": 4.0},
+                    "openai:gpt-5-mini*": {"input": 9.0, "output": 9.0},
+                }
+            }
+        )
+    )
     monkeypatch.setenv("SIMPACT_PRICES", str(f))
     table = load_prices()
     assert table.price("openai", "my-own-model").cost(10**6, 0) == pytest.approx(1.0)

@@ -114,8 +114,15 @@ def test_the_manual_backend_writes_the_request_and_reads_a_reply_file(tmp_path, 
     """req_0001 holds prompt.md, the PNG, schema.json and request.json; a thread's reply.json is the answer."""
     b = get("manual", directory=tmp_path, poll_s=0.02, timeout_s=10)
     img = np.full((40, 60, 3), 128, np.uint8)
-    req = VLMRequest(role="judge", system="SYS", text="Did it work?", images=(img,), image_names=("fig_0.png",),
-                     schema=JudgeWire, context={"task": "push"})
+    req = VLMRequest(
+        role="judge",
+        system="SYS",
+        text="Did it work?",
+        images=(img,),
+        image_names=("fig_0.png",),
+        schema=JudgeWire,
+        context={"task": "push"},
+    )
     seen = {}
 
     def person():
@@ -204,8 +211,9 @@ def test_a_request_differing_only_in_an_image_says_so(tmp_path):
     img2 = img.copy()
     img2[1, 1, 1] = 9
     with pytest.raises(ReplayMismatch, match=r"identical; only images differ \(fig_0.png\)"):
-        ReplayBackend(path).complete(VLMRequest(role="judge", system="s", text="t", images=(img2,),
-                                                image_names=("fig_0.png",)))
+        ReplayBackend(path).complete(
+            VLMRequest(role="judge", system="s", text="t", images=(img2,), image_names=("fig_0.png",))
+        )
 
 
 def test_a_request_asked_more_often_than_recorded_raises_unless_told_to_repeat(tmp_path):
@@ -238,9 +246,22 @@ def test_request_keys_cover_text_images_schema_and_model():
     img2[0, 0, 0] = 1
     assert request_key(_req(images=(img2,)), "gemini", "m") != base
     assert request_key(_req(images=(img,)), "gemini", "m2") != base
-    assert request_key(VLMRequest(role="sample", system="sys", text="task", images=(img,), schema=JudgeWire), "gemini", "m") != base
-    assert request_key(VLMRequest(role="verify", system="sys", text="task", images=(img,), schema=SampleProposalSetWire,
-                                  context={"a": 1}), "gemini", "m") == base
+    assert (
+        request_key(
+            VLMRequest(role="sample", system="sys", text="task", images=(img,), schema=JudgeWire), "gemini", "m"
+        )
+        != base
+    )
+    assert (
+        request_key(
+            VLMRequest(
+                role="verify", system="sys", text="task", images=(img,), schema=SampleProposalSetWire, context={"a": 1}
+            ),
+            "gemini",
+            "m",
+        )
+        == base
+    )
 
 
 def test_the_cache_serves_hits_without_calling_the_inner_backend(tmp_path, sleeps):
@@ -254,11 +275,32 @@ def test_the_cache_serves_hits_without_calling_the_inner_backend(tmp_path, sleep
 
 # ---- properties ---------------------------------------------------------------------------------------------
 _json = st.recursive(
-    st.none() | st.booleans() | st.integers() | st.floats(allow_nan=True, allow_infinity=True) | st.text(max_size=8)
+    st.none()
+    | st.booleans()
+    | st.integers()
+    | st.floats(allow_nan=True, allow_infinity=True)
+    | st.text(max_size=8)
     | st.sampled_from(["PUSH", "LIFT", "GRASP", "move", "gripper_control", "type", "action_sequence"]),
-    lambda children: st.lists(children, max_size=4)
-    | st.dictionaries(st.sampled_from(["type", "delta_x", "delta_z", "width", "action_sequence", "action_proposals",
-                                       "description", "reasoning"]) | st.text(max_size=5), children, max_size=5),
+    lambda children: (
+        st.lists(children, max_size=4)
+        | st.dictionaries(
+            st.sampled_from(
+                [
+                    "type",
+                    "delta_x",
+                    "delta_z",
+                    "width",
+                    "action_sequence",
+                    "action_proposals",
+                    "description",
+                    "reasoning",
+                ]
+            )
+            | st.text(max_size=5),
+            children,
+            max_size=5,
+        )
+    ),
     max_leaves=25,
 )
 

@@ -59,7 +59,8 @@ def test_registering_a_taken_name_is_an_error(isolated):
 def test_a_broken_entry_point_fails_only_when_requested_and_names_the_problem(isolated):
     """An entry point whose module does not import is listed, errors on get naming the module, and spares others."""
     isolated._entry_points["broken"] = metadata.EntryPoint(
-        name="broken", value="simpact_no_such_module:Backend", group=registry.ENTRY_POINT_GROUP)
+        name="broken", value="simpact_no_such_module:Backend", group=registry.ENTRY_POINT_GROUP
+    )
     assert "broken" in isolated.names()
     with pytest.raises(RegistryError, match="simpact_no_such_module.*ModuleNotFoundError"):
         isolated.get("broken")
@@ -104,8 +105,11 @@ def test_import_simpact_vlm_imports_no_sdk():
     import subprocess
     import sys
 
-    code = ("import sys, simpact, simpact.vlm as v; v.names(); v.get('scripted');"
-            "bad=[m for m in sys.modules if m.split('.')[0] in ('openai','anthropic','httpx','httpx2') or m.startswith('google.genai')];"
-            "print(bad); sys.exit(1 if bad else 0)")
+    code = (
+        "import sys, simpact, simpact.vlm as v; v.names(); v.get('scripted');"
+        "bad=[m for m in sys.modules if m.split('.')[0] in ('openai','anthropic','httpx','httpx2')"
+        " or m.startswith('google.genai')];"
+        "print(bad); sys.exit(1 if bad else 0)"
+    )
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
     assert r.returncode == 0, r.stdout + r.stderr

@@ -32,13 +32,14 @@ PRIMITIVES_EXCERPT = REPO / "tests" / "fixtures" / "paper" / "primitives.tex"
 
 
 def latex_items(tex: str) -> list[str]:
-    """The ``\\item`` lines of a LaTeX list as plain text: ``\\texttt{X}`` -> X, ``$\\delta_{\\text{yaw}}$`` -> delta_yaw."""
+    """The ``\\item`` lines of a LaTeX list as plain text: ``\\texttt{X}`` -> X,
+    ``$\\delta_{\\text{yaw}}$`` -> delta_yaw."""
     out = []
     for line in tex.splitlines():
         line = line.strip()
         if not line.startswith("\\item"):
             continue
-        t = line[len("\\item"):].strip()
+        t = line[len("\\item") :].strip()
         t = re.sub(r"\\texttt\{([^}]*)\}", r"\1", t)
         t = re.sub(r"\\text\{([^}]*)\}", r"\1", t)
         t = re.sub(r"\\delta_\{?([A-Za-z]+)\}?", r"delta_\1", t)
@@ -56,7 +57,9 @@ def _walk(node, path="$"):
             yield from _walk(v, f"{path}[{i}]")
 
 
-@pytest.mark.parametrize("schema", list(ROLE_SCHEMAS.values()) + list(PHYSICS_SCHEMAS.values()), ids=lambda s: s.__name__)
+@pytest.mark.parametrize(
+    "schema", list(ROLE_SCHEMAS.values()) + list(PHYSICS_SCHEMAS.values()), ids=lambda s: s.__name__
+)
 def test_every_wire_schema_is_strict(schema):
     """Every object requires all its properties and forbids others; no $ref, $defs, default or title remain."""
     js = strict_json_schema(schema)
@@ -79,13 +82,42 @@ def test_sample_wire_lists_the_seven_primitives_and_nullable_fields():
 
 
 def test_wire_answers_convert_to_proposal_sets_with_nulls_dropped():
-    """Null fields vanish; each primitive keeps its own parameters; optimizer actions become MoveDelta/GripperControl."""
-    w = SampleProposalSetWire.model_validate({"action_proposals": [{"description": "d", "action_sequence": [
-        {"type": "PUSH", "delta_x": 0.1, "delta_y": None, "delta_z": None, "delta_yaw": None, "width": None, "reasoning": "r"}]}]})
+    """Null fields vanish; each primitive keeps its own parameters; optimizer actions become MoveDelta and
+    GripperControl."""
+    w = SampleProposalSetWire.model_validate(
+        {
+            "action_proposals": [
+                {
+                    "description": "d",
+                    "action_sequence": [
+                        {
+                            "type": "PUSH",
+                            "delta_x": 0.1,
+                            "delta_y": None,
+                            "delta_z": None,
+                            "delta_yaw": None,
+                            "width": None,
+                            "reasoning": "r",
+                        }
+                    ],
+                }
+            ]
+        }
+    )
     a = to_proposal_set(w).action_proposals[0].action_sequence[0]
     assert a == Push(delta_x=0.1, delta_y=0.0, reasoning="r")
-    o = OptimizeProposalSetWire.model_validate({"action_proposals": [{"action_sequence": [
-        {"type": "move", "delta_z": -0.05, "delta_yaw": 0.3}, {"type": "gripper_control", "width": 0.02}]}]})
+    o = OptimizeProposalSetWire.model_validate(
+        {
+            "action_proposals": [
+                {
+                    "action_sequence": [
+                        {"type": "move", "delta_z": -0.05, "delta_yaw": 0.3},
+                        {"type": "gripper_control", "width": 0.02},
+                    ]
+                }
+            ]
+        }
+    )
     seq = to_proposal_set(o).action_proposals[0].action_sequence
     assert isinstance(seq[0], MoveDelta) and seq[0].delta_yaw == pytest.approx(0.3)
     assert seq[1] == GripperControl(width=0.02)
@@ -94,7 +126,9 @@ def test_wire_answers_convert_to_proposal_sets_with_nulls_dropped():
 def test_a_width_outside_0_to_0_1_is_rejected_by_the_wire_model():
     """GRASP width 0.5 m fails validation (the policy turns this into a repair)."""
     with pytest.raises(ValueError, match="less than or equal to 0.1"):
-        SampleProposalSetWire.model_validate({"action_proposals": [{"action_sequence": [{"type": "GRASP", "width": 0.5}]}]})
+        SampleProposalSetWire.model_validate(
+            {"action_proposals": [{"action_sequence": [{"type": "GRASP", "width": 0.5}]}]}
+        )
 
 
 def test_the_action_validator_enforces_the_workspace_and_the_count():
@@ -127,8 +161,15 @@ def test_select_validator_bounds_the_index():
 
 def test_q5_optional_fields_and_material_enum():
     """Q5 accepts a missing friction angle and rejects a material outside the paper's five."""
-    m = MPMParamsWire.model_validate({"material": "plasticine", "youngs_modulus_pa": 5e5, "poisson_ratio": 0.3,
-                                      "density_kg_m3": 1500, "yield_stress_pa": 2e3})
+    m = MPMParamsWire.model_validate(
+        {
+            "material": "plasticine",
+            "youngs_modulus_pa": 5e5,
+            "poisson_ratio": 0.3,
+            "density_kg_m3": 1500,
+            "yield_stress_pa": 2e3,
+        }
+    )
     assert m.friction_angle_deg is None
     with pytest.raises(ValueError):
         MPMParamsWire.model_validate({**m.model_dump(), "material": "rubber"})
@@ -139,8 +180,15 @@ def test_the_sampling_prompt_lists_the_papers_primitive_definitions_and_the_coun
     """Every primitive definition of the paper's list appears word for word; '#' became the number of proposals."""
     system, user = prompts.sample_prompt("push the box", {"gripper": {"position": [0.5, 0, 0.3]}}, 4)
     items = latex_items(PRIMITIVES_EXCERPT.read_text())
-    assert [i.split("(")[0].split(":")[0] for i in items] == ["PUSH", "LIFT", "DESCEND", "GRASP", "RELEASE", "ROTATE",
-                                                              "MOVE"]
+    assert [i.split("(")[0].split(":")[0] for i in items] == [
+        "PUSH",
+        "LIFT",
+        "DESCEND",
+        "GRASP",
+        "RELEASE",
+        "ROTATE",
+        "MOVE",
+    ]
     missing = [i for i in items if f"- {i}" not in system.splitlines()]
     assert not missing, f"the sampling prompt lacks the paper's definitions: {missing}"
     assert "propose 4 different, plausible action plans" in system and "containing 4 entries" in system
@@ -151,7 +199,10 @@ def test_the_sampling_prompt_lists_the_papers_primitive_definitions_and_the_coun
 
 def test_the_latex_list_reader_turns_items_into_the_prompts_plain_text():
     """``latex_items`` reads the paper's markup as the prompt writes it."""
-    tex = "\\begin{itemize}\n  \\item \\texttt{ROTATE}($\\delta_{\\text{yaw}}$): by $\\delta_{\\text{yaw}}$ about $z$.\n\\end{itemize}"
+    tex = (
+        "\\begin{itemize}\n  \\item \\texttt{ROTATE}($\\delta_{\\text{yaw}}$): by $\\delta_{\\text{yaw}}$ "
+        "about $z$.\n\\end{itemize}"
+    )
     assert latex_items(tex) == ["ROTATE(delta_yaw): by delta_yaw about z."]
 
 
@@ -167,8 +218,16 @@ def test_the_primitives_excerpt_is_the_papers_own_text():
 def test_the_optimization_prompt_has_the_three_steps_screenshot_names_and_formats():
     """l_opt: analyze / infer / propose, fig_0.png naming, the move and gripper_control formats, one entry."""
     system, user = prompts.optimize_prompt("pivot the box", {"workspace": {}}, [{"verdict": False}, {"verdict": True}])
-    for s in ("Analyze Rollouts", "Infer Logic & Physics", "Propose Optimized Plan", "fig_0.png", "exactly one entry",
-              '"type":"move"', '"type":"gripper_control"', "sim2real"):
+    for s in (
+        "Analyze Rollouts",
+        "Infer Logic & Physics",
+        "Propose Optimized Plan",
+        "fig_0.png",
+        "exactly one entry",
+        '"type":"move"',
+        '"type":"gripper_control"',
+        "sim2real",
+    ):
         assert s in system, s
     assert "Rollout 0:" in user and "Rollout 1:" in user and "2 in total" in user
 

@@ -22,7 +22,7 @@ SERVERS = {name: BRIDGE / spec.server for name, spec in venvs.ENVS.items()}
 BENCHMARK_OPS = {"hello", "reset", "observe", "objects", "execute", "verdict", "close"}
 
 # A server on the real wire (loaded by path, as the benchmark servers load it), numpy only.
-FAKE_SERVER = textwrap.dedent(f'''
+FAKE_SERVER = textwrap.dedent(f"""
     import importlib.util, sys
     import numpy as np
     spec = importlib.util.spec_from_file_location("wire", {str(BRIDGE / "wire.py")!r})
@@ -35,7 +35,7 @@ FAKE_SERVER = textwrap.dedent(f'''
                 "image": lambda r: {{"rgb": wire.encode(np.arange(24, dtype=np.uint8).reshape(2, 4, 3)),
                                      "nested": [{{"d": wire.encode(np.full((2, 2), 0.5, np.float32))}}]}},
                 "die": die, "close": lambda r: {{}}}}, out)
-''')
+""")
 
 
 @pytest.fixture
@@ -93,10 +93,23 @@ def test_a_bad_request_line_is_answered_and_only_the_listed_ops_are_reachable():
 def test_a_benchmark_server_survives_a_bad_first_line_and_refuses_its_helpers(name):
     """The real server file, run by path before its benchmark is imported: a garbage first line, then a helper's
     name, are error replies; close ends it cleanly."""
-    lines = "garbage\n" + json.dumps({"op": "width_m"}) + "\n" + json.dumps({"op": "close_env"}) + "\n" + \
-        json.dumps({"op": "close"}) + "\n"
-    r = subprocess.run([sys.executable, str(SERVERS[name])], input=lines, capture_output=True, text=True, timeout=60,
-                       env={"PATH": "", "MUJOCO_GL": "egl"})
+    lines = (
+        "garbage\n"
+        + json.dumps({"op": "width_m"})
+        + "\n"
+        + json.dumps({"op": "close_env"})
+        + "\n"
+        + json.dumps({"op": "close"})
+        + "\n"
+    )
+    r = subprocess.run(
+        [sys.executable, str(SERVERS[name])],
+        input=lines,
+        capture_output=True,
+        text=True,
+        timeout=60,
+        env={"PATH": "", "MUJOCO_GL": "egl"},
+    )
     replies = [json.loads(line) for line in r.stdout.splitlines()]
     assert r.returncode == 0, r.stderr[-2000:]
     assert [x["ok"] for x in replies[:3]] == [False, False, False] and "unknown op 'width_m'" in replies[1]["error"]
@@ -115,7 +128,7 @@ def test_every_server_dispatches_from_an_explicit_table_on_the_one_wire(name):
         assert names - {"The operations a client may call: the protocol's, never a helper."} == BENCHMARK_OPS
 
 
-FAKE_METAWORLD = textwrap.dedent(f'''
+FAKE_METAWORLD = textwrap.dedent(f"""
     import importlib.util
     import numpy as np
     spec = importlib.util.spec_from_file_location("wire", {str(BRIDGE / "wire.py")!r})
@@ -136,7 +149,7 @@ FAKE_METAWORLD = textwrap.dedent(f'''
                                "camera": "c", "tcp_m": [0.0, 0.6, 0.2], "tcp_quat_wxyz": [0, 1, 0, 0],
                                "width_m": 0.05, "steps": 0}},
         "verdict": lambda r: verdict, "close": lambda r: {{}}}}, out)
-''')
+""")
 
 
 def test_a_bridge_worlds_execution_time_is_the_servers_steps_times_its_own_step(tmp_path, monkeypatch):
@@ -150,6 +163,11 @@ def test_a_bridge_worlds_execution_time_is_the_servers_steps_times_its_own_step(
     monkeypatch.setattr(venvs, "server_path", lambda name: server)
     with MetaWorldWorld("push", seed=3) as world:
         assert world.dt_s == 0.02 and "Push the red puck 10 cm forward" in world.instruction
-        ex = world.execute([Waypoint(pose=Pose(position=(0.0, 0.6, 0.2), quat_wxyz=(0, 1, 0, 0)),
-                                     gripper_width_m=0.05, duration_s=1.0)])
+        ex = world.execute(
+            [
+                Waypoint(
+                    pose=Pose(position=(0.0, 0.6, 0.2), quat_wxyz=(0, 1, 0, 0)), gripper_width_m=0.05, duration_s=1.0
+                )
+            ]
+        )
         assert ex.ok and ex.verdict.success and ex.sim_time_s == pytest.approx(10 * 0.02)

@@ -31,14 +31,23 @@ class PushForward:
             g, o = ctx["scene"]["gripper"]["position"], ctx["scene"]["objects"]["red_box"]
             x0 = o["position"][0] - o["size"][0] / 2 - 0.04
             z = o["size"][2] / 3
-            acts = [{"type": "GRASP", "width": 0.0}, {"type": "MOVE", "delta_x": x0 - g[0], "delta_y": o["position"][1] - g[1],
-                                                      "delta_z": 0.0},
-                    {"type": "DESCEND", "delta_z": g[2] - z}, {"type": "PUSH", "delta_x": 0.14, "delta_y": 0.0},
-                    {"type": "LIFT", "delta_z": 0.1}]
+            acts = [
+                {"type": "GRASP", "width": 0.0},
+                {"type": "MOVE", "delta_x": x0 - g[0], "delta_y": o["position"][1] - g[1], "delta_z": 0.0},
+                {"type": "DESCEND", "delta_z": g[2] - z},
+                {"type": "PUSH", "delta_x": 0.14, "delta_y": 0.0},
+                {"type": "LIFT", "delta_z": 0.1},
+            ]
             if request.role == "optimize":
                 acts = [{"type": "gripper_control", "width": 0.0}] + [
-                    {"type": "move", "delta_x": a.get("delta_x", 0.0), "delta_y": a.get("delta_y", 0.0),
-                     "delta_z": (-1 if a["type"] == "DESCEND" else 1) * a.get("delta_z", 0.0)} for a in acts[1:]]
+                    {
+                        "type": "move",
+                        "delta_x": a.get("delta_x", 0.0),
+                        "delta_y": a.get("delta_y", 0.0),
+                        "delta_z": (-1 if a["type"] == "DESCEND" else 1) * a.get("delta_z", 0.0),
+                    }
+                    for a in acts[1:]
+                ]
             n = ctx.get("n_proposals", 1)
             text = json.dumps({"action_proposals": [{"description": "push forward", "action_sequence": acts}] * n})
         elif request.role == "judge":
@@ -50,8 +59,10 @@ class PushForward:
         return VLMReply(text=text, model=self.model)
 
 
-CFG = ReplanConfig(max_attempts=2, planner=PlannerConfig(k=2, k_max=3, workers=0, perceive_with_vlm=False,
-                                                         record={"width": 160, "height": 120}))
+CFG = ReplanConfig(
+    max_attempts=2,
+    planner=PlannerConfig(k=2, k_max=3, workers=0, perceive_with_vlm=False, record={"width": 160, "height": 120}),
+)
 
 
 def test_the_example_world_is_a_world_and_is_registered():
@@ -102,7 +113,7 @@ def test_a_world_that_raises_or_faults_mid_execution_ends_the_loop_with_a_report
         r = plan_and_execute(world, PushForward(), CFG, run_dir=tmp_path)
     assert world.executed == 1 and len(r.attempts) == 1 and r.attempts[0].judge is None
     assert r.attempts[0].note.startswith("execution failed:")
-    assert ("reflex" in r.attempts[0].note)
+    assert "reflex" in r.attempts[0].note
 
 
 def test_a_waypoint_a_world_cannot_reach_is_a_fault_not_a_motion():
@@ -110,7 +121,8 @@ def test_a_waypoint_a_world_cannot_reach_is_a_fault_not_a_motion():
     from simpact.core.types import Pose, Waypoint
 
     with ExampleWorld(seed=0, table_height_m=0.8) as world:
-        far = Waypoint(pose=Pose(position=(1.5, 0.0, 1.0), quat_wxyz=(0.0, 1.0, 0.0, 0.0)), gripper_width_m=0.0,
-                       duration_s=1.0)
+        far = Waypoint(
+            pose=Pose(position=(1.5, 0.0, 1.0), quat_wxyz=(0.0, 1.0, 0.0, 0.0)), gripper_width_m=0.0, duration_s=1.0
+        )
         ex = world.execute([far])
     assert ex.failure is not None and "outside the workspace" in ex.failure

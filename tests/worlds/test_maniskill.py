@@ -46,8 +46,9 @@ def fresh(world):
 
 
 def _wp(p, width=0.0, duration=1.0, q=TOP_DOWN) -> Waypoint:
-    return Waypoint(pose=Pose(position=tuple(float(v) for v in p), quat_wxyz=q), gripper_width_m=width,
-                    duration_s=duration)
+    return Waypoint(
+        pose=Pose(position=tuple(float(v) for v in p), quat_wxyz=q), gripper_width_m=width, duration_s=duration
+    )
 
 
 # --- the Vulkan environment file (fast) -------------------------------------------------------------------------
@@ -57,11 +58,15 @@ def test_the_lavapipe_env_file_is_read_into_variables_with_the_shell_expansion_i
     icd.write_text("{}")
     (tmp_path / "env.sh").write_text(
         f"export VK_ICD_FILENAMES={icd} LD_LIBRARY_PATH={tmp_path}/lib${{LD_LIBRARY_PATH:+:$LD_LIBRARY_PATH}} "
-        f"XDG_RUNTIME_DIR={tmp_path}/xdg\n")
+        f"XDG_RUNTIME_DIR={tmp_path}/xdg\n"
+    )
     monkeypatch.setenv("SIMPACT_VULKAN_ENV", str(tmp_path / "env.sh"))
     got = venvs.vulkan_env({"LD_LIBRARY_PATH": "/opt/a"})
-    assert got == {"VK_ICD_FILENAMES": str(icd), "LD_LIBRARY_PATH": f"{tmp_path}/lib:/opt/a",
-                   "XDG_RUNTIME_DIR": f"{tmp_path}/xdg"}
+    assert got == {
+        "VK_ICD_FILENAMES": str(icd),
+        "LD_LIBRARY_PATH": f"{tmp_path}/lib:/opt/a",
+        "XDG_RUNTIME_DIR": f"{tmp_path}/xdg",
+    }
     assert venvs.vulkan_env({})["LD_LIBRARY_PATH"] == f"{tmp_path}/lib"
 
 
@@ -169,8 +174,11 @@ def test_a_straight_push_moves_the_cube_forward_and_the_tcp_ends_on_the_last_way
     c0 = np.asarray(fresh.ground_truth()[0]["position_m"])
     behind = c0 + [-0.05, 0.0, 0.0]
     behind[2] = 0.025  # the fingertips 1 cm below the TCP, 1.5 cm over the table: into the cube's side
-    wps = [_wp(behind + [0, 0, 0.08], duration=2.0), _wp(behind, duration=1.0),
-           _wp(behind + [0.15, 0.0, 0.0], duration=3.0)]
+    wps = [
+        _wp(behind + [0, 0, 0.08], duration=2.0),
+        _wp(behind, duration=1.0),
+        _wp(behind + [0.15, 0.0, 0.0], duration=3.0),
+    ]
     ex = fresh.execute(wps)
     assert ex.ok, ex.failure
     c1 = np.asarray(fresh.ground_truth()[0]["position_m"])
@@ -188,8 +196,14 @@ def test_the_verdict_is_the_benchmarks_own_success(fresh):
     assert v0.success is False and abs(v0.metrics["cube_to_goal_m"] - 0.2) < 1e-3
     c0 = np.asarray(fresh.ground_truth()[0]["position_m"])
     behind = np.array([c0[0] - 0.05, c0[1], 0.025])
-    ex = fresh.execute([_wp(behind + [0, 0, 0.08], duration=2.0), _wp(behind, duration=1.0),
-                        _wp(behind + [0.16, 0.0, 0.0], duration=3.0), _wp(behind + [0.16, 0.0, 0.1], duration=1.0)])
+    ex = fresh.execute(
+        [
+            _wp(behind + [0, 0, 0.08], duration=2.0),
+            _wp(behind, duration=1.0),
+            _wp(behind + [0.16, 0.0, 0.0], duration=3.0),
+            _wp(behind + [0.16, 0.0, 0.1], duration=1.0),
+        ]
+    )
     assert ex.ok, ex.failure
     c1 = np.asarray(fresh.ground_truth()[0]["position_m"])
     inside = np.linalg.norm(c1[:2] - fresh.goal_m[:2]) < fresh.params["goal_radius"] and c1[2] < 0.025

@@ -11,15 +11,18 @@ from simpact.core.types import Pose, Waypoint
 from simpact.worlds import registry
 from simpact.worlds.bridge import venvs
 
-pytestmark = [pytest.mark.slow,
-              pytest.mark.skipif(not venvs.installed("metaworld"), reason="simpact worlds install metaworld")]
+pytestmark = [
+    pytest.mark.slow,
+    pytest.mark.skipif(not venvs.installed("metaworld"), reason="simpact worlds install metaworld"),
+]
 
 DOWN = (0.0, 1.0, 0.0, 0.0)  # top-down, jaws along world y: the Sawyer's fixed orientation
 
 
 def _wp(xyz, width=0.0, dur=1.0, quat=DOWN):
-    return Waypoint(pose=Pose(position=tuple(float(v) for v in xyz), quat_wxyz=quat), gripper_width_m=width,
-                    duration_s=dur)
+    return Waypoint(
+        pose=Pose(position=tuple(float(v) for v in xyz), quat_wxyz=quat), gripper_width_m=width, duration_s=dur
+    )
 
 
 def _table_points(obs, top_m, band_m=0.01):

@@ -18,7 +18,22 @@ from simpact.actions.primitives import (
 )
 
 __all__ = [
-    "Action", "ActionProposal", "Descend", "Grasp", "GripperControl", "Lift", "MotionLimits", "Move",
-    "MoveDelta", "ProposalSet", "Push", "Release", "Rotate", "action_to_waypoints", "extract_json",
-    "parse_action", "parse_proposals", "parse_sequence",
+    "Action",
+    "ActionProposal",
+    "Descend",
+    "Grasp",
+    "GripperControl",
+    "Lift",
+    "MotionLimits",
+    "Move",
+    "MoveDelta",
+    "ProposalSet",
+    "Push",
+    "Release",
+    "Rotate",
+    "action_to_waypoints",
+    "extract_json",
+    "parse_action",
+    "parse_proposals",
+    "parse_sequence",
 ]

@@ -43,7 +43,9 @@ def parse_action(item: Any, index: int | None = None) -> Action:
         raise ActionParseError(f"{where} must be a JSON object, got {type(item).__name__}", raw=item, index=index)
     t = item.get("type")
     if not isinstance(t, str):
-        raise ActionParseError(f"{where} has no string 'type'; valid types: {sorted(ACTION_TYPES)}", raw=item, index=index)
+        raise ActionParseError(
+            f"{where} has no string 'type'; valid types: {sorted(ACTION_TYPES)}", raw=item, index=index
+        )
     key = t.strip()
     if key not in ACTION_TYPES:  # tolerate case: "push", "Gripper_Control"
         matches = [k for k in ACTION_TYPES if k.lower() == key.lower()]

@@ -37,8 +37,9 @@ def load_plan(source: str | Path | dict | list, proposal: int = 0) -> tuple[Acti
     return props[proposal].action_sequence
 
 
-def plan_waypoints(plan, start: GripperState, workspace: WorkspaceLimits | None = None,
-                   limits: MotionLimits = MotionLimits()) -> list[Waypoint]:
+def plan_waypoints(
+    plan, start: GripperState, workspace: WorkspaceLimits | None = None, limits: MotionLimits = MotionLimits()
+) -> list[Waypoint]:
     if plan and isinstance(plan[0], Waypoint):
         if workspace is not None:
             from simpact.errors import WorkspaceViolation

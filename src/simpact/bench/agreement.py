@@ -107,8 +107,7 @@ class PlanCheck:
 
 
 # --- reading a run directory -----------------------------------------------------------------------------------
-def bench_attempt_dir(bench_dir: str | Path, task: str, seed: int, method: str = "simpact",
-                      world: str = "lab") -> Path:
+def bench_attempt_dir(bench_dir: str | Path, task: str, seed: int, method: str = "simpact", world: str = "lab") -> Path:
     """``attempt_1`` of a trial in a bench directory: the plan made from the world's initial observation."""
     return Path(bench_dir) / "runs" / world / task / method / f"seed_{seed}" / "attempt_1"
 
@@ -160,8 +159,11 @@ def planned_rollouts(attempt_dir: str | Path) -> tuple[PlannedRollout, ...]:
     for key, ds in dirs.items():
         with open(ds[0] / "rollout.pkl", "rb") as f:
             rollout = pickle.load(f)
-        out.append(PlannedRollout(f"rollouts/{ds[0].name}", stage.get(key, "unknown"), key == chosen_key, rollout,
-                                  proposals.get(key, 0)))
+        out.append(
+            PlannedRollout(
+                f"rollouts/{ds[0].name}", stage.get(key, "unknown"), key == chosen_key, rollout, proposals.get(key, 0)
+            )
+        )
     return tuple(out)
 
 
@@ -180,15 +182,19 @@ def _read_json(p: Path) -> Any:
 
 
 # --- matching perceived objects to the lab's bodies ------------------------------------------------------------
-def match_objects(perceived: Mapping[str, Sequence[float]], lab: Mapping[str, Sequence[float]],
-                  max_distance_m: float = MATCH_MAX_M) -> dict[str, str]:
+def match_objects(
+    perceived: Mapping[str, Sequence[float]], lab: Mapping[str, Sequence[float]], max_distance_m: float = MATCH_MAX_M
+) -> dict[str, str]:
     """Perceived name -> lab name, pairing initial positions (world frame, compared in xy) greedily by increasing
     distance, each name used once, pairs further apart than ``max_distance_m`` left out.
 
     Perception names objects its own way ("other_carton_0" for the lab's "carton_2"), so names are never
     compared: a pose is what both sides share."""
-    pairs = sorted((float(np.linalg.norm(np.asarray(p, float)[:2] - np.asarray(q, float)[:2])), a, b)
-                   for a, p in perceived.items() for b, q in lab.items())
+    pairs = sorted(
+        (float(np.linalg.norm(np.asarray(p, float)[:2] - np.asarray(q, float)[:2])), a, b)
+        for a, p in perceived.items()
+        for b, q in lab.items()
+    )
     out: dict[str, str] = {}
     used: set[str] = set()
     for dist, a, b in pairs:
@@ -234,8 +240,18 @@ class _SimulatedState:
     over the execution are the rollout's. Ground truth of the lab world is not copied: a check that reads any
     raises AttributeError instead of silently using it."""
 
-    def __init__(self, model, data, index, scene_world: SceneSpec, frame: TableFrame, axes: Mapping[str, np.ndarray],
-                 camera, contacts: Mapping[str, bool], seed: int):
+    def __init__(
+        self,
+        model,
+        data,
+        index,
+        scene_world: SceneSpec,
+        frame: TableFrame,
+        axes: Mapping[str, np.ndarray],
+        camera,
+        contacts: Mapping[str, bool],
+        seed: int,
+    ):
         self.model, self.data, self.index, self.scene = model, data, index, scene_world
         self.frame, self.axes, self.camera, self._contacts = frame, dict(axes), camera, dict(contacts)
         self.seed = seed
@@ -244,13 +260,16 @@ class _SimulatedState:
     def object_pose(self, name: str) -> Pose:
         b = self.index.object_body[name]
         R = geo.quat_to_matrix(np.asarray(self.data.xquat[b], float)) @ self.axes.get(name, np.eye(3))
-        pose_table = Pose(position=tuple(float(v) for v in self.data.xpos[b]),
-                          quat_wxyz=tuple(float(v) for v in geo.matrix_to_quat(R)))
+        pose_table = Pose(
+            position=tuple(float(v) for v in self.data.xpos[b]),
+            quat_wxyz=tuple(float(v) for v in geo.matrix_to_quat(R)),
+        )
         return self.frame.pose_to_world(pose_table)
 
 
-def simulated_rigid_verdict(world: Any, scene: SceneSpec, frame: TableFrame, rollout: Rollout,
-                            names: Mapping[str, str]) -> Verdict:
+def simulated_rigid_verdict(
+    world: Any, scene: SceneSpec, frame: TableFrame, rollout: Rollout, names: Mapping[str, str]
+) -> Verdict:
     """The lab task's own ``verdict()`` on the rollout's final simulated state (a MuJoCo rollout).
 
     ``world`` is a lab world of the task (only its class, camera and object shapes are used, never its state);
@@ -275,8 +294,9 @@ def simulated_rigid_verdict(world: Any, scene: SceneSpec, frame: TableFrame, rol
         objects.append(o.model_copy(update=update))
     # The model is built from the scene as simulated (planning frame, perceived names renamed: the lab's contact
     # queries look bodies up by name); the view's scene holds the same objects in the world frame.
-    sim_scene = scene.model_copy(update={"objects": tuple(o.model_copy(update={"name": rename[o.name]})
-                                                          for o in scene.objects)})
+    sim_scene = scene.model_copy(
+        update={"objects": tuple(o.model_copy(update={"name": rename[o.name]}) for o in scene.objects)}
+    )
     sim = MujocoSimulator(sim_scene)
     try:
         sim.set_state(rollout.final_state)
@@ -315,15 +335,19 @@ def simulated_deformable_verdict(task: str, scene: SceneSpec, frame: TableFrame,
     raise KeyError(f"no deformable check for task '{task}'")
 
 
-def _deformable_points(scene: SceneSpec, frame: TableFrame, snapshot, solver: str | None = None,
-                       ordered: bool = False) -> np.ndarray:
+def _deformable_points(
+    scene: SceneSpec, frame: TableFrame, snapshot, solver: str | None = None, ordered: bool = False
+) -> np.ndarray:
     """The simulated particles (N, 3) of the scene's (first matching) deformable, world frame; a rope's in order."""
     cands = [d for d in scene.deformables if solver is None or d.solver == solver] or list(scene.deformables)
     if not cands:
         raise KeyError("the perceived scene holds no deformable object")
     o = snapshot.objects[cands[0].name]
-    P = o.particles_m if o.particles_m is not None else (o.centerline_m if ordered and o.centerline_m is not None
-                                                          else o.keypoints_m)
+    P = (
+        o.particles_m
+        if o.particles_m is not None
+        else (o.centerline_m if ordered and o.centerline_m is not None else o.keypoints_m)
+    )
     return frame.point_to_world(np.asarray(P, float))
 
 
@@ -335,8 +359,11 @@ def _simulated_box(scene: SceneSpec, frame: TableFrame, snapshot) -> tuple[np.nd
         raise KeyError("the perceived scene holds no container")
     o = boxes[0]
     s = snapshot.objects.get(o.name)
-    pose = Pose(position=tuple(float(v) for v in s.position_m), quat_wxyz=tuple(float(v) for v in s.quat_wxyz)) \
-        if s is not None and s.kind == "rigid" else o.pose
+    pose = (
+        Pose(position=tuple(float(v) for v in s.position_m), quat_wxyz=tuple(float(v) for v in s.quat_wxyz))
+        if s is not None and s.kind == "rigid"
+        else o.pose
+    )
     pose = frame.pose_to_world(pose)
     R = geo.quat_to_matrix(np.asarray(pose.quat_wxyz, float))
     depth, width, height = (float(v) for v in o.size_m)
@@ -347,8 +374,9 @@ def _simulated_box(scene: SceneSpec, frame: TableFrame, snapshot) -> tuple[np.nd
 
 
 # --- state errors -------------------------------------------------------------------------------------------------
-def rigid_position_errors_m(world: Any, frame: TableFrame, rollout: Rollout, names: Mapping[str, str]
-                            ) -> dict[str, float]:
+def rigid_position_errors_m(
+    world: Any, frame: TableFrame, rollout: Rollout, names: Mapping[str, str]
+) -> dict[str, float]:
     """Lab name -> distance between the rollout's final position and the world's (body origins, world frame), for
     every matched, movable task object."""
     final = rollout.final.objects
@@ -407,18 +435,32 @@ def check_run(task: str, seed: int, attempt_dir: str | Path, *, progress=None) -
                     shape = deformable_shape_error_m(task, world, scene, frame, pr.rollout)
                 except (KeyError, ValueError):
                     shape = None
-        check = PlanCheck(task, seed, pr.rollout_dir, pr.stage, pr.chosen, sim_ok, sim_reason, world_ok, world_reason,
-                          float(np.mean(list(errs.values()))) if errs else None,
-                          max(errs.values()) if errs else None, shape, seconds, recorded if pr.chosen else None,
-                          pr.proposals)
+        check = PlanCheck(
+            task,
+            seed,
+            pr.rollout_dir,
+            pr.stage,
+            pr.chosen,
+            sim_ok,
+            sim_reason,
+            world_ok,
+            world_reason,
+            float(np.mean(list(errs.values()))) if errs else None,
+            max(errs.values()) if errs else None,
+            shape,
+            seconds,
+            recorded if pr.chosen else None,
+            pr.proposals,
+        )
         if progress is not None:
             progress(check)
         out.append(check)
     return tuple(out)
 
 
-def _sim_verdict(task: str, world: Any, scene: SceneSpec, frame: TableFrame, rollout: Rollout,
-                 names: Mapping[str, str]) -> tuple[bool | None, str]:
+def _sim_verdict(
+    task: str, world: Any, scene: SceneSpec, frame: TableFrame, rollout: Rollout, names: Mapping[str, str]
+) -> tuple[bool | None, str]:
     """(success, reason) of the lab's condition on the simulated final state. A rollout the divergence guard
     stopped has no final state: a failure, as the planner counts it."""
     if not rollout.ok:
@@ -445,8 +487,12 @@ def plan_run(task: str, seed: int, out_dir: str | Path, method: str = "simpact")
     attempt = bench_attempt_dir(out_dir, task, seed, method)
     if not is_planned(attempt):
         with make(task, seed=seed) as world:
-            plan_and_execute(world, get("offline"), ReplanConfig(max_attempts=1, planner=PlannerConfig(variant=method)),
-                             run_dir=attempt.parent)
+            plan_and_execute(
+                world,
+                get("offline"),
+                ReplanConfig(max_attempts=1, planner=PlannerConfig(variant=method)),
+                run_dir=attempt.parent,
+            )
     return attempt
 
 
@@ -473,14 +519,37 @@ def summary_rows(checks: Sequence[PlanCheck], tasks: Sequence[str]) -> list[list
         a = c.agreement
         rigid, worst = _mean(x.rigid_error_m for x in cs), _mean(x.rigid_error_max_m for x in cs)
         shape = _mean(x.shape_error_m for x in cs)
-        rows.append([t or "all", len(cs), c.sim_ok_world_ok, c.sim_ok_world_fail, c.sim_fail_world_ok,
-                     c.sim_fail_world_fail, f"{100 * a:.0f} %" if a is not None else "-",
-                     sum(1 for x in cs if x.sim_success is None), _cm(rigid), _cm(worst), _cm(shape)])
+        rows.append(
+            [
+                t or "all",
+                len(cs),
+                c.sim_ok_world_ok,
+                c.sim_ok_world_fail,
+                c.sim_fail_world_ok,
+                c.sim_fail_world_fail,
+                f"{100 * a:.0f} %" if a is not None else "-",
+                sum(1 for x in cs if x.sim_success is None),
+                _cm(rigid),
+                _cm(worst),
+                _cm(shape),
+            ]
+        )
     return rows
 
 
-SUMMARY_HEADERS = ["task", "plans", "sim ok / world ok", "sim ok / world fail", "sim fail / world ok",
-                   "sim fail / world fail", "agreement", "sim unmeasured", "rigid err cm", "worst obj cm", "shape err cm"]
+SUMMARY_HEADERS = [
+    "task",
+    "plans",
+    "sim ok / world ok",
+    "sim ok / world fail",
+    "sim fail / world ok",
+    "sim fail / world fail",
+    "agreement",
+    "sim unmeasured",
+    "rigid err cm",
+    "worst obj cm",
+    "shape err cm",
+]
 
 
 def _cm(v: float | None) -> str:
@@ -496,12 +565,18 @@ def figures(checks: Sequence[PlanCheck], tasks: Sequence[str]) -> dict[str, Any]
             continue
         p = f"{t}_" if t else "all_"
         c = confusion_of(cs)
-        out.update({f"{p}plans": len(cs), f"{p}proposals": sum(x.proposals for x in cs),
-                    f"{p}sim_ok_world_ok": c.sim_ok_world_ok,
-                    f"{p}sim_ok_world_fail": c.sim_ok_world_fail, f"{p}sim_fail_world_ok": c.sim_fail_world_ok,
-                    f"{p}sim_fail_world_fail": c.sim_fail_world_fail,
-                    f"{p}agreement": None if c.agreement is None else round(c.agreement, 4),
-                    f"{p}sim_unmeasured": sum(1 for x in cs if x.sim_success is None)})
+        out.update(
+            {
+                f"{p}plans": len(cs),
+                f"{p}proposals": sum(x.proposals for x in cs),
+                f"{p}sim_ok_world_ok": c.sim_ok_world_ok,
+                f"{p}sim_ok_world_fail": c.sim_ok_world_fail,
+                f"{p}sim_fail_world_ok": c.sim_fail_world_ok,
+                f"{p}sim_fail_world_fail": c.sim_fail_world_fail,
+                f"{p}agreement": None if c.agreement is None else round(c.agreement, 4),
+                f"{p}sim_unmeasured": sum(1 for x in cs if x.sim_success is None),
+            }
+        )
         rigid, worst = _mean(x.rigid_error_m for x in cs), _mean(x.rigid_error_max_m for x in cs)
         shape = _mean(x.shape_error_m for x in cs)
         if rigid is not None:
@@ -510,6 +585,8 @@ def figures(checks: Sequence[PlanCheck], tasks: Sequence[str]) -> dict[str, Any]
         if shape is not None:
             out[f"{p}shape_error_m_mean"] = round(shape, 5)
         chosen = [x for x in cs if x.chosen and x.recorded_world_success is not None]
-        out[f"{p}chosen_replays_matching_recorded"] = f"{sum(x.world_success == x.recorded_world_success for x in chosen)}/{len(chosen)}"
+        out[f"{p}chosen_replays_matching_recorded"] = (
+            f"{sum(x.world_success == x.recorded_world_success for x in chosen)}/{len(chosen)}"
+        )
     out["world_seconds_mean"] = round(float(np.mean([c.world_seconds for c in checks])), 3) if checks else None
     return out

@@ -70,9 +70,16 @@ def run_local(specs: Sequence[TrialSpec], bench_dir: str | Path, workers: int, o
     def lost(spec: TrialSpec) -> None:
         deaths[spec.trial_id] = deaths.get(spec.trial_id, 0) + 1
         if deaths[spec.trial_id] >= 2:
-            on_record(error_record(spec, bench_dir, TrialProcessDied(
-                "the trial's process died twice (a crash in native code or the out-of-memory killer); "
-                "the other trials went on")))
+            on_record(
+                error_record(
+                    spec,
+                    bench_dir,
+                    TrialProcessDied(
+                        "the trial's process died twice (a crash in native code or the out-of-memory killer); "
+                        "the other trials went on"
+                    ),
+                )
+            )
         else:
             queue.insert(0, spec)
 

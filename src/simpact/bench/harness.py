@@ -32,12 +32,15 @@ def _check_dirs(specs: list[TrialSpec], bench: Path) -> None:
         if meta is not None and meta.get("config_hash") != s.config_hash():
             clash.append(s.trial_id)
     if clash:
-        raise ConfigError(f"{bench} holds {len(clash)} trial(s) run with another configuration (first: {clash[0]}); "
-                          "use another --out, or the same options as before")
+        raise ConfigError(
+            f"{bench} holds {len(clash)} trial(s) run with another configuration (first: {clash[0]}); "
+            "use another --out, or the same options as before"
+        )
 
 
-def run_bench(config: BenchConfig, bench_dir: str | Path, progress: Callable[[str], None] | None = None
-              ) -> dict[str, Any]:
+def run_bench(
+    config: BenchConfig, bench_dir: str | Path, progress: Callable[[str], None] | None = None
+) -> dict[str, Any]:
     """Run what is missing of ``config`` in ``bench_dir`` and write the report. A trial already in the results
     is skipped (with ``retry_errors``, one that raised is run again); a trial whose run directory finished but
     whose record was never written is recorded from its directory without running again."""
@@ -63,8 +66,10 @@ def run_bench(config: BenchConfig, bench_dir: str | Path, progress: Callable[[st
             if rec is not None:  # retrying an error: the old outcome goes, the run directory resumes
                 (bench / s.run_dir / "outcome.json").unlink(missing_ok=True)
             todo.append(s)
-    say(f"{len(specs)} trials: {skipped} finished before, {len(todo)} to run on {config.executor} "
-        f"with {config.workers} worker(s)")
+    say(
+        f"{len(specs)} trials: {skipped} finished before, {len(todo)} to run on {config.executor} "
+        f"with {config.workers} worker(s)"
+    )
     t0 = time.perf_counter()
     n = 0
 
@@ -86,8 +91,14 @@ def run_bench(config: BenchConfig, bench_dir: str | Path, progress: Callable[[st
     wall = time.perf_counter() - t0
     records = [r for r in log.records().values() if r["trial"] in {s.trial_id for s in specs}]
     paths = write_report(bench, records)
-    return {**_summary(records), "ran": n, "skipped": skipped, "wall_s": round(wall, 2), "out": str(bench),
-            "report": paths}
+    return {
+        **_summary(records),
+        "ran": n,
+        "skipped": skipped,
+        "wall_s": round(wall, 2),
+        "out": str(bench),
+        "report": paths,
+    }
 
 
 def _summary(records: list[dict[str, Any]]) -> dict[str, Any]:
@@ -96,8 +107,12 @@ def _summary(records: list[dict[str, Any]]) -> dict[str, Any]:
         cell = by.setdefault(r["task"], {}).setdefault(r["method"], {"successes": 0, "trials": 0})
         cell["trials"] += 1
         cell["successes"] += bool(r["success"])
-    return {"trials": len(records), "successes": sum(bool(r["success"]) for r in records),
-            "errors": sum(1 for r in records if r.get("error")), "by_task": by}
+    return {
+        "trials": len(records),
+        "successes": sum(bool(r["success"]) for r in records),
+        "errors": sum(1 for r in records if r.get("error")),
+        "by_task": by,
+    }
 
 
 def recompute(bench_dir: str | Path) -> dict[str, Any]:

@@ -16,10 +16,16 @@ def git_revision(path: str | Path | None = None) -> dict[str, Any]:
     outside a git checkout (an installed wheel)."""
     where = Path(path) if path is not None else Path(__file__).resolve().parent
     try:
-        rev = subprocess.run(["git", "-C", str(where), "rev-parse", "HEAD"], capture_output=True, text=True,
-                             timeout=10, check=True).stdout.strip()
-        status = subprocess.run(["git", "-C", str(where), "status", "--porcelain", "--untracked-files=no"],
-                                capture_output=True, text=True, timeout=10, check=True).stdout
+        rev = subprocess.run(
+            ["git", "-C", str(where), "rev-parse", "HEAD"], capture_output=True, text=True, timeout=10, check=True
+        ).stdout.strip()
+        status = subprocess.run(
+            ["git", "-C", str(where), "status", "--porcelain", "--untracked-files=no"],
+            capture_output=True,
+            text=True,
+            timeout=10,
+            check=True,
+        ).stdout
     except (OSError, subprocess.SubprocessError):
         return {"revision": None, "dirty": None}
     return {"revision": rev or None, "dirty": bool(status.strip())}
@@ -36,5 +42,10 @@ def provenance() -> dict[str, Any]:
             libs[name] = metadata.version(name)
         except metadata.PackageNotFoundError:
             libs[name] = None
-    return {"simpact": __version__, "git": git_revision(), "python": platform.python_version(),
-            "platform": platform.platform(terse=True), "libraries": libs}
+    return {
+        "simpact": __version__,
+        "git": git_revision(),
+        "python": platform.python_version(),
+        "platform": platform.platform(terse=True),
+        "libraries": libs,
+    }

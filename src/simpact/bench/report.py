@@ -109,8 +109,12 @@ def _num(v: float, digits: int = 1) -> str:
 
 
 # --- tables ---------------------------------------------------------------------------------------------------
-def success_table(records: Sequence[dict], methods: Sequence[str] | None = None, name: str = "success",
-                  title: str = "Success per task and method") -> Table:
+def success_table(
+    records: Sequence[dict],
+    methods: Sequence[str] | None = None,
+    name: str = "success",
+    title: str = "Success per task and method",
+) -> Table:
     tasks, all_methods = _order(records)
     methods = list(methods) if methods is not None else all_methods
     rows = []
@@ -121,9 +125,17 @@ def success_table(records: Sequence[dict], methods: Sequence[str] | None = None,
             row.append(_rate(sum(bool(r["success"]) for r in rs), len(rs)))
         rows.append(row)
     sub = [r for r in records if r["method"] in methods]
-    return Table(name, title, ["task", *methods], rows,
-                 [backend_label(sub), "successes/trials (rate, 95 % Wilson interval in %); success is the world's "
-                  "verdict after the last executed attempt"])
+    return Table(
+        name,
+        title,
+        ["task", *methods],
+        rows,
+        [
+            backend_label(sub),
+            "successes/trials (rate, 95 % Wilson interval in %); success is the world's "
+            "verdict after the last executed attempt",
+        ],
+    )
 
 
 def group_tables(records: Sequence[dict]) -> list[Table]:
@@ -154,12 +166,17 @@ def time_table(records: Sequence[dict]) -> Table:
             cells.append(f"{_num(mu)} ± {_num(sd)}" if not math.isnan(mu) else "-")
         rows.append(cells)
     resumed = sum(1 for r in ok if r.get("sessions", 1) > 1)
-    notes = [backend_label(ok), "seconds per trial, mean ± sd over the trials that did not raise, all tasks; "
-             "construction is perception with Q1-Q5, judging includes judging the real outcome (re-perception "
-             "too), overhead is the rest of the trial's wall time (world setup, observing, the planner's own work)"]
+    notes = [
+        backend_label(ok),
+        "seconds per trial, mean ± sd over the trials that did not raise, all tasks; "
+        "construction is perception with Q1-Q5, judging includes judging the real outcome (re-perception "
+        "too), overhead is the rest of the trial's wall time (world setup, observing, the planner's own work)",
+    ]
     if resumed:
-        notes.append(f"{resumed} trial(s) were resumed: their times are those of the session that finished them "
-                     "(answers and rollouts read back from the run directory take almost no time)")
+        notes.append(
+            f"{resumed} trial(s) were resumed: their times are those of the session that finished them "
+            "(answers and rollouts read back from the run directory take almost no time)"
+        )
     return Table("time", "Computation time per trial", ["stage", *methods], rows, notes)
 
 
@@ -175,18 +192,32 @@ def vlm_table(records: Sequence[dict]) -> Table:
             v = [r["vlm"] for r in rs]
             costs = [x["cost_usd"] for x in v if x.get("cost_usd") is not None]
             est = any(x.get("tokens_estimated") for x in v)
-            rows.append([t, m, str(len(rs)), _num(sum(x["calls"] for x in v) / len(rs)),
-                         str(sum(x.get("failed_calls", 0) for x in v)),
-                         _num(sum(x["input_tokens"] for x in v) / len(rs), 0) + (" (est.)" if est else ""),
-                         _num(sum(x["output_tokens"] for x in v) / len(rs), 0) + (" (est.)" if est else ""),
-                         f"{sum(costs) / len(costs):.4f}" if costs else "not recorded"])
-    notes = [backend_label(records), "per trial, means over its trials; failed calls summed; tokens are the "
-             "backend's counts (est.: estimated where it reported none)"]
+            rows.append(
+                [
+                    t,
+                    m,
+                    str(len(rs)),
+                    _num(sum(x["calls"] for x in v) / len(rs)),
+                    str(sum(x.get("failed_calls", 0) for x in v)),
+                    _num(sum(x["input_tokens"] for x in v) / len(rs), 0) + (" (est.)" if est else ""),
+                    _num(sum(x["output_tokens"] for x in v) / len(rs), 0) + (" (est.)" if est else ""),
+                    f"{sum(costs) / len(costs):.4f}" if costs else "not recorded",
+                ]
+            )
+    notes = [
+        backend_label(records),
+        "per trial, means over its trials; failed calls summed; tokens are the "
+        "backend's counts (est.: estimated where it reported none)",
+    ]
     if not any_cost:
         notes.append("no call recorded a cost")
-    return Table("vlm", "VLM calls, tokens and cost per trial",
-                 ["task", "method", "trials", "calls", "failed calls", "input tokens", "output tokens", "cost (USD)"],
-                 rows, notes)
+    return Table(
+        "vlm",
+        "VLM calls, tokens and cost per trial",
+        ["task", "method", "trials", "calls", "failed calls", "input tokens", "output tokens", "cost (USD)"],
+        rows,
+        notes,
+    )
 
 
 def failure_table(records: Sequence[dict]) -> Table:
@@ -198,35 +229,73 @@ def failure_table(records: Sequence[dict]) -> Table:
         for r in rs:
             counts["success" if r["success"] else (r.get("failure") or "error")] += 1
         rows.append([m or "all", str(len(rs)), *(str(counts[o]) for o in OUTCOMES)])
-    return Table("failures", "Outcomes and failure categories", ["method", "trials", *OUTCOMES], rows,
-                 [backend_label(records), "perception: no scene could be built; planning: no plan the planner's own "
-                  "simulation judged successful; execution: judged successful in simulation, failed in the world "
-                  "(this includes a reconstruction error that the simulation did not reveal); world fault: the "
-                  "world reported a fault (e.g. the lab's ground truth diverged); stopped: a budget ended the run; "
-                  "error: the trial raised"])
+    return Table(
+        "failures",
+        "Outcomes and failure categories",
+        ["method", "trials", *OUTCOMES],
+        rows,
+        [
+            backend_label(records),
+            "perception: no scene could be built; planning: no plan the planner's own "
+            "simulation judged successful; execution: judged successful in simulation, failed in the world "
+            "(this includes a reconstruction error that the simulation did not reveal); world fault: the "
+            "world reported a fault (e.g. the lab's ground truth diverged); stopped: a budget ended the run; "
+            "error: the trial raised",
+        ],
+    )
 
 
 def agreement_table(records: Sequence[dict]) -> Table:
     tasks, _ = _order(records)
     rows = []
     for t in [*tasks, None]:
-        pairs = [(e["sim"], e["world"]) for r in records if t is None or r["task"] == t
-                 for e in r.get("sim_vs_world") or () if e["sim"] is not None and e["world"] is not None]
+        pairs = [
+            (e["sim"], e["world"])
+            for r in records
+            if t is None or r["task"] == t
+            for e in r.get("sim_vs_world") or ()
+            if e["sim"] is not None and e["world"] is not None
+        ]
         c = {(a, b): sum(1 for p in pairs if p == (a, b)) for a in (True, False) for b in (True, False)}
         agree = c[(True, True)] + c[(False, False)]
-        rows.append([t or "all", str(len(pairs)), str(c[(True, True)]), str(c[(True, False)]),
-                     str(c[(False, True)]), str(c[(False, False)]),
-                     f"{100 * agree / len(pairs):.0f} %" if pairs else "-"])
-    return Table("agreement", "Simulation versus world, per executed attempt",
-                 ["task", "attempts", "sim ok / world ok", "sim ok / world fail", "sim fail / world ok",
-                  "sim fail / world fail", "agreement"], rows,
-                 [backend_label(records), "sim: the planner's judge on the executed plan's own rollout (attempts "
-                  "judged without a rollout, as no_sim's, are left out); world: the world's verdict after executing it"])
+        rows.append(
+            [
+                t or "all",
+                str(len(pairs)),
+                str(c[(True, True)]),
+                str(c[(True, False)]),
+                str(c[(False, True)]),
+                str(c[(False, False)]),
+                f"{100 * agree / len(pairs):.0f} %" if pairs else "-",
+            ]
+        )
+    return Table(
+        "agreement",
+        "Simulation versus world, per executed attempt",
+        [
+            "task",
+            "attempts",
+            "sim ok / world ok",
+            "sim ok / world fail",
+            "sim fail / world ok",
+            "sim fail / world fail",
+            "agreement",
+        ],
+        rows,
+        [
+            backend_label(records),
+            "sim: the planner's judge on the executed plan's own rollout (attempts "
+            "judged without a rollout, as no_sim's, are left out); world: the world's verdict after executing it",
+        ],
+    )
 
 
 def error_table(records: Sequence[dict]) -> Table:
-    rows = [[r["trial"], r["error"]["type"] or "", (r["error"]["message"] or "").replace("\n", " ")[:160]]
-            for r in sorted(records, key=lambda r: r["trial"]) if r.get("error")]
+    rows = [
+        [r["trial"], r["error"]["type"] or "", (r["error"]["message"] or "").replace("\n", " ")[:160]]
+        for r in sorted(records, key=lambda r: r["trial"])
+        if r.get("error")
+    ]
     return Table("errors", "Trials that raised", ["trial", "error", "message"], rows or [["none", "", ""]])
 
 
@@ -254,8 +323,14 @@ def provenance_table(records: Sequence[dict]) -> Table:
 
 
 def outcome_tables(records: Sequence[dict]) -> list[Table]:
-    return [success_table(records), *group_tables(records), vlm_table(records), failure_table(records),
-            agreement_table(records), error_table(records)]
+    return [
+        success_table(records),
+        *group_tables(records),
+        vlm_table(records),
+        failure_table(records),
+        agreement_table(records),
+        error_table(records),
+    ]
 
 
 # --- plots ----------------------------------------------------------------------------------------------------
@@ -314,7 +389,9 @@ def plots(records: Sequence[dict]) -> dict[str, bytes]:
     for row in (*TIME_ROWS, "overhead"):
         vals = []
         for m in methods:
-            mu, _ = mean_sd([float(r["seconds"].get(row, 0.0)) for r in records if r["method"] == m and not r.get("error")])
+            mu, _ = mean_sd(
+                [float(r["seconds"].get(row, 0.0)) for r in records if r["method"] == m and not r.get("error")]
+            )
             vals.append(0.0 if math.isnan(mu) else mu)
         ax.bar(range(len(methods)), vals, 0.6, bottom=bottom, label=row)
         bottom = [b + v for b, v in zip(bottom, vals)]
@@ -328,8 +405,14 @@ def plots(records: Sequence[dict]) -> dict[str, bytes]:
     ax = fig.add_subplot()
     bottom = [0.0] * len(methods)
     for o in OUTCOMES:
-        vals = [sum(1 for r in records if r["method"] == m and
-                    ("success" if r["success"] else (r.get("failure") or "error")) == o) for m in methods]
+        vals = [
+            sum(
+                1
+                for r in records
+                if r["method"] == m and ("success" if r["success"] else (r.get("failure") or "error")) == o
+            )
+            for m in methods
+        ]
         if any(vals):
             ax.bar(range(len(methods)), vals, 0.6, bottom=bottom, label=o)
             bottom = [b + v for b, v in zip(bottom, vals)]
@@ -339,8 +422,12 @@ def plots(records: Sequence[dict]) -> dict[str, bytes]:
     ax.legend(fontsize=7)
     out["failures"] = _png(fig)
 
-    pairs = [(e["sim"], e["world"]) for r in records for e in r.get("sim_vs_world") or ()
-             if e["sim"] is not None and e["world"] is not None]
+    pairs = [
+        (e["sim"], e["world"])
+        for r in records
+        for e in r.get("sim_vs_world") or ()
+        if e["sim"] is not None and e["world"] is not None
+    ]
     fig = _figure(4, 3.6)
     ax = fig.add_subplot()
     grid = [[sum(1 for p in pairs if p == (s, w)) for w in (True, False)] for s in (True, False)]
@@ -351,16 +438,20 @@ def plots(records: Sequence[dict]) -> dict[str, bytes]:
     ax.set_xticks([0, 1], ["world ok", "world fail"])
     ax.set_yticks([0, 1], ["sim ok", "sim fail"])
     agree = (grid[0][0] + grid[1][1]) / len(pairs) if pairs else float("nan")
-    ax.set_title(f"sim vs world: {100 * agree:.0f} % agree ({len(pairs)} attempts)" if pairs else "no executed attempt",
-                 fontsize=9)
+    ax.set_title(
+        f"sim vs world: {100 * agree:.0f} % agree ({len(pairs)} attempts)" if pairs else "no executed attempt",
+        fontsize=9,
+    )
     out["agreement"] = _png(fig)
     return out
 
 
 # --- writing ----------------------------------------------------------------------------------------------------
-_CSS = ("body{font-family:sans-serif;max-width:1100px;margin:2em auto;color:#222}table{border-collapse:collapse;"
-        "margin:.5em 0 1.5em}td,th{border:1px solid #ccc;padding:3px 8px;font-size:13px;text-align:left}"
-        "th{background:#f3f3f3}.note{font-size:12px;color:#555;margin:.2em 0}img{max-width:100%}")
+_CSS = (
+    "body{font-family:sans-serif;max-width:1100px;margin:2em auto;color:#222}table{border-collapse:collapse;"
+    "margin:.5em 0 1.5em}td,th{border:1px solid #ccc;padding:3px 8px;font-size:13px;text-align:left}"
+    "th{background:#f3f3f3}.note{font-size:12px;color:#555;margin:.2em 0}img{max-width:100%}"
+)
 
 
 def sort_records(records: Sequence[dict]) -> list[dict]:
@@ -383,10 +474,15 @@ def write_report(bench_dir: str | Path, records: Sequence[dict], title: str = "s
     figs = "".join(f"![{n}](plots/{n}.png)\n\n" for n in images)
     body = [outcome[0], *outcome[1:], time_t, prov]
     (d / "report.md").write_text(head + figs + "\n".join(t.markdown() for t in body), encoding="utf-8")
-    imgs = "".join(f"<img alt='{n}' src='data:image/png;base64,{base64.b64encode(p).decode()}'>" for n, p in images.items())
-    page = (f"<!doctype html><html><head><meta charset='utf-8'><title>{html.escape(title)}</title>"
-            f"<style>{_CSS}</style></head><body><h1>{html.escape(title)}</h1>"
-            f"<p>{len(records)} trials. {html.escape(backend_label(records))}.</p>{imgs}"
-            + "".join(t.html() for t in body) + "</body></html>")
+    imgs = "".join(
+        f"<img alt='{n}' src='data:image/png;base64,{base64.b64encode(p).decode()}'>" for n, p in images.items()
+    )
+    page = (
+        f"<!doctype html><html><head><meta charset='utf-8'><title>{html.escape(title)}</title>"
+        f"<style>{_CSS}</style></head><body><h1>{html.escape(title)}</h1>"
+        f"<p>{len(records)} trials. {html.escape(backend_label(records))}.</p>{imgs}"
+        + "".join(t.html() for t in body)
+        + "</body></html>"
+    )
     (d / "report.html").write_text(page, encoding="utf-8")
     return {"tables": str(d / "tables.md"), "markdown": str(d / "report.md"), "html": str(d / "report.html")}

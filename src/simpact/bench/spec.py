@@ -150,15 +150,25 @@ class BenchConfig(BaseModel):
     vlm: str = "offline"
     vlm_options: dict[str, Any] = Field(default_factory=dict)
     max_attempts: int = Field(3, ge=1)
-    planner: dict[str, Any] = Field(default_factory=dict, description="PlannerConfig fields every method shares "
-                                    "(concurrency, max_calls, max_cost_usd, ...); a method's own override wins")
+    planner: dict[str, Any] = Field(
+        default_factory=dict,
+        description="PlannerConfig fields every method shares "
+        "(concurrency, max_calls, max_cost_usd, ...); a method's own override wins",
+    )
     workers: int = Field(1, ge=1, description="trials at once")
-    rollout_workers: int | None = Field(None, ge=0, description="rollout processes per trial; default: the cores "
-                                                                "left per trial (1 runs rollouts in the trial's process)")
+    rollout_workers: int | None = Field(
+        None,
+        ge=0,
+        description="rollout processes per trial; default: the cores "
+        "left per trial (1 runs rollouts in the trial's process)",
+    )
     executor: Literal["local", "ray"] = "local"
-    ray_storage: Literal["copy", "shared"] = Field("copy", description="copy: a Ray worker runs the trial in a "
-                                                   "local folder and sends the run directory back; shared: it writes "
-                                                   "straight into the bench directory (the same path on every node)")
+    ray_storage: Literal["copy", "shared"] = Field(
+        "copy",
+        description="copy: a Ray worker runs the trial in a "
+        "local folder and sends the run directory back; shared: it writes "
+        "straight into the bench directory (the same path on every node)",
+    )
     retry_errors: bool = False
 
     @field_validator("tasks", "methods", "seeds")
@@ -184,15 +194,27 @@ class BenchConfig(BaseModel):
         for task in self.tasks:
             for m in self.methods:
                 try:
-                    planner = PlannerConfig(**{"workers": rw, **self.planner, **m.planner_fields()}
-                                            ).model_dump(mode="json")
+                    planner = PlannerConfig(**{"workers": rw, **self.planner, **m.planner_fields()}).model_dump(
+                        mode="json"
+                    )
                 except ValueError as exc:
                     raise ConfigError(f"method {m.label!r}: {exc}") from exc
                 for seed in self.seeds:
-                    out.append(TrialSpec(world=self.world, task=task, method=m, seed=seed,
-                                         world_options=dict(self.world_options), move=self.move, vlm=self.vlm,
-                                         vlm_options=dict(self.vlm_options), max_attempts=self.max_attempts,
-                                         planner=planner, provenance=dict(provenance or {})))
+                    out.append(
+                        TrialSpec(
+                            world=self.world,
+                            task=task,
+                            method=m,
+                            seed=seed,
+                            world_options=dict(self.world_options),
+                            move=self.move,
+                            vlm=self.vlm,
+                            vlm_options=dict(self.vlm_options),
+                            max_attempts=self.max_attempts,
+                            planner=planner,
+                            provenance=dict(provenance or {}),
+                        )
+                    )
         return out
 
 

@@ -88,8 +88,10 @@ def _start(spec: TrialSpec, root: Path) -> None:
     meta = _read(root / "trial.json")
     h = spec.config_hash()
     if meta is not None and meta.get("config_hash") != h:
-        raise ConfigError(f"{root} holds trial {meta.get('trial')!r} of another configuration; use another --out "
-                          "or remove that directory")
+        raise ConfigError(
+            f"{root} holds trial {meta.get('trial')!r} of another configuration; use another --out "
+            "or remove that directory"
+        )
     if meta is None:
         meta = {"trial": spec.trial_id, "config_hash": h, "spec": spec.model_dump(mode="json"), "sessions": []}
     if not is_finished(root):
@@ -122,11 +124,21 @@ def _execute(spec: TrialSpec, root: Path) -> None:
         summary = demo_summary(result)
         seconds, notes = dict(result.seconds), list(summary["attempt_notes"])
     except Exception as exc:  # noqa: BLE001 - a trial that raises is a record, never the end of the bench
-        error = {"type": type(exc).__name__, "message": str(exc)[:2000],
-                 "traceback": traceback.format_exc(limit=12)[-4000:]}
-    _write(root / "outcome.json", {"seconds": {k: round(v, 4) for k, v in seconds.items()},
-                                   "wall_s": round(time.perf_counter() - t0, 3), "attempt_notes": notes,
-                                   "error": error, "finished": time.strftime("%Y-%m-%dT%H:%M:%S")})
+        error = {
+            "type": type(exc).__name__,
+            "message": str(exc)[:2000],
+            "traceback": traceback.format_exc(limit=12)[-4000:],
+        }
+    _write(
+        root / "outcome.json",
+        {
+            "seconds": {k: round(v, 4) for k, v in seconds.items()},
+            "wall_s": round(time.perf_counter() - t0, 3),
+            "attempt_notes": notes,
+            "error": error,
+            "finished": time.strftime("%Y-%m-%dT%H:%M:%S"),
+        },
+    )
 
 
 def trial_vlm_options(spec: TrialSpec) -> dict[str, Any]:
@@ -147,19 +159,34 @@ def error_record(spec: TrialSpec, bench_dir: str | Path, error: BaseException) -
     root = Path(bench_dir) / spec.run_dir
     if not is_finished(root):
         if _read(root / "trial.json") is None:
-            _write(root / "trial.json", {"trial": spec.trial_id, "config_hash": spec.config_hash(),
-                                         "spec": spec.model_dump(mode="json"), "sessions": []})
-        _write(root / "outcome.json", {"seconds": {}, "wall_s": 0.0, "attempt_notes": [],
-                                       "error": {"type": type(error).__name__, "message": str(error)[:2000],
-                                                 "traceback": ""},
-                                       "finished": time.strftime("%Y-%m-%dT%H:%M:%S")})
+            _write(
+                root / "trial.json",
+                {
+                    "trial": spec.trial_id,
+                    "config_hash": spec.config_hash(),
+                    "spec": spec.model_dump(mode="json"),
+                    "sessions": [],
+                },
+            )
+        _write(
+            root / "outcome.json",
+            {
+                "seconds": {},
+                "wall_s": 0.0,
+                "attempt_notes": [],
+                "error": {"type": type(error).__name__, "message": str(error)[:2000], "traceback": ""},
+                "finished": time.strftime("%Y-%m-%dT%H:%M:%S"),
+            },
+        )
     return record_from_run_dir(root, bench_dir)
 
 
 # --- the record, from the run directory alone -------------------------------------------------------------
 def _attempts(root: Path) -> list[Path]:
-    return sorted((p for p in root.glob("attempt_*") if p.is_dir() and p.name.split("_")[-1].isdigit()),
-                  key=lambda p: int(p.name.split("_")[-1]))
+    return sorted(
+        (p for p in root.glob("attempt_*") if p.is_dir() and p.name.split("_")[-1].isdigit()),
+        key=lambda p: int(p.name.split("_")[-1]),
+    )
 
 
 def _vlm_use(root: Path) -> dict[str, Any]:
@@ -180,9 +207,15 @@ def _vlm_use(root: Path) -> dict[str, Any]:
             cost = (cost or 0.0) + float(reply["cost_usd"])
         if reply.get("model"):
             models.add(str(reply["model"]))
-    return {"calls": calls, "failed_calls": failed, "input_tokens": tin, "output_tokens": tout,
-            "tokens_estimated": estimated, "cost_usd": None if cost is None else round(cost, 6),
-            "models": sorted(models)}
+    return {
+        "calls": calls,
+        "failed_calls": failed,
+        "input_tokens": tin,
+        "output_tokens": tout,
+        "tokens_estimated": estimated,
+        "cost_usd": None if cost is None else round(cost, 6),
+        "models": sorted(models),
+    }
 
 
 def _seconds(outcome: dict) -> dict[str, float]:
@@ -194,8 +227,9 @@ def _seconds(outcome: dict) -> dict[str, float]:
     return out
 
 
-def _failure(success: bool, error: dict | None, executed: list[dict], planned_any: bool,
-             notes: list[str]) -> str | None:
+def _failure(
+    success: bool, error: dict | None, executed: list[dict], planned_any: bool, notes: list[str]
+) -> str | None:
     """The paper's failure category from the records: perception (no scene could be built), planning (no plan
     the planner's own simulation judged successful), execution (judged successful in simulation, failed in the
     world); outside them a world's own fault, a budget that stopped the run, and a trial that raised."""
@@ -235,11 +269,16 @@ def record_from_run_dir(root: str | Path, bench_dir: str | Path | None = None) -
         verdict = (res or {}).get("verdict") or {}
         sim = bool(res.get("success")) if res is not None and verdict.get("source") in ("judge", "rollout") else None
         wv = att.get("world_verdict")
-        executed.append({"attempt": att.get("attempt"), "sim": sim,
-                         "world": None if not isinstance(wv, dict) or wv.get("success") is None else bool(wv["success"]),
-                         "judge": None if att.get("judge") is None else bool(att["judge"].get("success")),
-                         "fault": str(att.get("note", "")).startswith("execution failed"),
-                         "verdict": wv})
+        executed.append(
+            {
+                "attempt": att.get("attempt"),
+                "sim": sim,
+                "world": None if not isinstance(wv, dict) or wv.get("success") is None else bool(wv["success"]),
+                "judge": None if att.get("judge") is None else bool(att["judge"].get("success")),
+                "fault": str(att.get("note", "")).startswith("execution failed"),
+                "verdict": wv,
+            }
+        )
     last = executed[-1] if executed else None
     if last is None:
         success, judge_success = False, False
@@ -249,13 +288,21 @@ def record_from_run_dir(root: str | Path, bench_dir: str | Path | None = None) -
     error = outcome.get("error")
     rel = os.path.relpath(root, bench_dir) if bench_dir is not None else str(root)
     return {
-        "trial": meta["trial"], "world": spec["world"], "task": spec["task"], "method": _label(spec["method"]),
-        "variant": spec["method"]["variant"], "method_spec": spec["method"], "seed": spec["seed"],
-        "success": bool(success) and error is None, "judge_success": judge_success,
+        "trial": meta["trial"],
+        "world": spec["world"],
+        "task": spec["task"],
+        "method": _label(spec["method"]),
+        "variant": spec["method"]["variant"],
+        "method_spec": spec["method"],
+        "seed": spec["seed"],
+        "success": bool(success) and error is None,
+        "judge_success": judge_success,
         "verdict": last["verdict"] if last else None,
-        "failure": _failure(bool(success) and error is None, error, executed, planned_any,
-                            outcome.get("attempt_notes") or []),
-        "attempts": len(_attempts(root)), "attempt_notes": outcome.get("attempt_notes") or [],
+        "failure": _failure(
+            bool(success) and error is None, error, executed, planned_any, outcome.get("attempt_notes") or []
+        ),
+        "attempts": len(_attempts(root)),
+        "attempt_notes": outcome.get("attempt_notes") or [],
         "sim_vs_world": [{k: e[k] for k in ("attempt", "sim", "world")} for e in executed],
         "rollouts": sum(1 for _ in root.glob("attempt_*/rollouts/*/key.txt")),
         "seconds": _seconds(outcome),
@@ -264,9 +311,13 @@ def record_from_run_dir(root: str | Path, bench_dir: str | Path | None = None) -
         "sessions": len(meta.get("sessions") or []),
         "run_dir": rel,
         "provenance": spec.get("provenance") or {},
-        "config": {"planner": spec["planner"], "max_attempts": spec["max_attempts"],
-                   "vlm_options": spec.get("vlm_options") or {}, "world_options": spec.get("world_options") or {},
-                   "move": spec.get("move")},
+        "config": {
+            "planner": spec["planner"],
+            "max_attempts": spec["max_attempts"],
+            "vlm_options": spec.get("vlm_options") or {},
+            "world_options": spec.get("world_options") or {},
+            "move": spec.get("move"),
+        },
     }
 
 

@@ -12,40 +12,98 @@ DEFAULT_FIRST_SEED = 100  # lab seeds 0-99 are for development; the bench starts
 
 @click.command()
 @click.option("--world", default="lab", show_default=True, help="World kind (simpact worlds list): lab, example, ...")
-@click.option("--world-option", "world_option", multiple=True, metavar="KEY=VALUE",
-              help="An option of the world's factory, repeatable (values parse as JSON, else text).")
+@click.option(
+    "--world-option",
+    "world_option",
+    multiple=True,
+    metavar="KEY=VALUE",
+    help="An option of the world's factory, repeatable (values parse as JSON, else text).",
+)
 @click.option("--move", default=None, metavar="X,Y,Z[,YAW_DEG]", help="Every world seen in a moved world frame.")
 @click.option("--tasks", default=None, help="Comma-separated task names, or 'all' (the tasks the world lists).")
-@click.option("--methods", default="simpact", show_default=True,
-              help="Comma-separated planner variants (simpact, no_sampler, no_sim, no_optimizer, cem), with "
-                   "overrides as VARIANT:k=3[,k_max=6][,seed=N].")
+@click.option(
+    "--methods",
+    default="simpact",
+    show_default=True,
+    help="Comma-separated planner variants (simpact, no_sampler, no_sim, no_optimizer, cem), with "
+    "overrides as VARIANT:k=3[,k_max=6][,seed=N].",
+)
 @click.option("--trials", type=int, default=None, help="Seeds 100 .. 100+N-1 per task and method (default 10).")
-@click.option("--seeds", default=None, help="Seeds instead of --trials: N, A-B or a comma list (avoid 0-99, "
-                                            "the lab's development seeds).")
+@click.option(
+    "--seeds",
+    default=None,
+    help="Seeds instead of --trials: N, A-B or a comma list (avoid 0-99, the lab's development seeds).",
+)
 @click.option("--vlm", "vlm_spec", default="offline", show_default=True, help="VLM backend NAME[:MODEL].")
-@click.option("--vlm-option", "vlm_option", multiple=True, metavar="KEY=VALUE",
-              help="A backend option, repeatable (e.g. transcript=PATH for replay, timeout_s=60).")
-@click.option("--out", "out_dir", type=click.Path(file_okay=False), default=None,
-              help="Bench directory (results.jsonl, runs/, report/); rerunning the command resumes it.")
+@click.option(
+    "--vlm-option",
+    "vlm_option",
+    multiple=True,
+    metavar="KEY=VALUE",
+    help="A backend option, repeatable (e.g. transcript=PATH for replay, timeout_s=60).",
+)
+@click.option(
+    "--out",
+    "out_dir",
+    type=click.Path(file_okay=False),
+    default=None,
+    help="Bench directory (results.jsonl, runs/, report/); rerunning the command resumes it.",
+)
 @click.option("--workers", type=int, default=1, show_default=True, help="Trials at once.")
-@click.option("--rollout-workers", type=int, default=None,
-              help="Rollout processes per trial (default: the cores left per trial).")
-@click.option("--executor", type=click.Choice(["local", "ray"]), default="local", show_default=True,
-              help="local: this process or a process pool; ray: one Ray task per trial (RAY_ADDRESS, else local).")
-@click.option("--ray-storage", type=click.Choice(["copy", "shared"]), default="copy", show_default=True,
-              help="copy: run directories travel to and from Ray workers; shared: --out is on every node.")
+@click.option(
+    "--rollout-workers", type=int, default=None, help="Rollout processes per trial (default: the cores left per trial)."
+)
+@click.option(
+    "--executor",
+    type=click.Choice(["local", "ray"]),
+    default="local",
+    show_default=True,
+    help="local: this process or a process pool; ray: one Ray task per trial (RAY_ADDRESS, else local).",
+)
+@click.option(
+    "--ray-storage",
+    type=click.Choice(["copy", "shared"]),
+    default="copy",
+    show_default=True,
+    help="copy: run directories travel to and from Ray workers; shared: --out is on every node.",
+)
 @click.option("--attempts", "max_attempts", type=int, default=3, show_default=True, help="Planning attempts per trial.")
 @click.option("--concurrency", type=int, default=None, help="VLM calls in flight per trial (default 8).")
 @click.option("--max-calls", type=int, default=None, help="Stop a trial cleanly before its VLM call N + 1.")
 @click.option("--max-cost-usd", type=float, default=None, help="Stop a trial cleanly before it costs more.")
 @click.option("--retry-errors", is_flag=True, help="Run again the trials recorded with an error.")
-@click.option("--recompute", "recompute_dir", type=click.Path(exists=True, file_okay=False), default=None,
-              help="Rebuild results and report of this bench directory from its run directories; runs nothing.")
+@click.option(
+    "--recompute",
+    "recompute_dir",
+    type=click.Path(exists=True, file_okay=False),
+    default=None,
+    help="Rebuild results and report of this bench directory from its run directories; runs nothing.",
+)
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
 @handle_errors
-def bench(world, world_option, move, tasks, methods, trials, seeds, vlm_spec, vlm_option, out_dir, workers,
-          rollout_workers, executor, ray_storage, max_attempts, concurrency, max_calls, max_cost_usd, retry_errors,
-          recompute_dir, as_json):
+def bench(
+    world,
+    world_option,
+    move,
+    tasks,
+    methods,
+    trials,
+    seeds,
+    vlm_spec,
+    vlm_option,
+    out_dir,
+    workers,
+    rollout_workers,
+    executor,
+    ray_storage,
+    max_attempts,
+    concurrency,
+    max_calls,
+    max_cost_usd,
+    retry_errors,
+    recompute_dir,
+    as_json,
+):
     """Run every task x method x seed trial (observe, perceive, plan, execute, judge, replan) and report."""
     from simpact.bench.harness import recompute, run_bench
     from simpact.errors import ConfigError
@@ -56,17 +114,52 @@ def bench(world, world_option, move, tasks, methods, trials, seeds, vlm_spec, vl
         return
     if out_dir is None or tasks is None:
         raise ConfigError("name --tasks and --out (or --recompute DIR)")
-    planner = {k: v for k, v in (("concurrency", concurrency), ("max_calls", max_calls),
-                                 ("max_cost_usd", max_cost_usd)) if v is not None}
-    config = _config(world, world_option, move, tasks, methods, trials, seeds, vlm_spec, vlm_option, workers,
-                     rollout_workers, executor, ray_storage, max_attempts, planner, retry_errors)
+    planner = {
+        k: v
+        for k, v in (("concurrency", concurrency), ("max_calls", max_calls), ("max_cost_usd", max_cost_usd))
+        if v is not None
+    }
+    config = _config(
+        world,
+        world_option,
+        move,
+        tasks,
+        methods,
+        trials,
+        seeds,
+        vlm_spec,
+        vlm_option,
+        workers,
+        rollout_workers,
+        executor,
+        ray_storage,
+        max_attempts,
+        planner,
+        retry_errors,
+    )
     say = (lambda m: None) if as_json else (lambda m: click.echo(m, err=True))
     summary = run_bench(config, out_dir, progress=say)
     emit(summary, as_json, _human(summary))
 
 
-def _config(world, world_option, move, tasks, methods, trials, seeds, vlm_spec, vlm_option, workers, rollout_workers,
-            executor, ray_storage, max_attempts, planner, retry_errors):
+def _config(
+    world,
+    world_option,
+    move,
+    tasks,
+    methods,
+    trials,
+    seeds,
+    vlm_spec,
+    vlm_option,
+    workers,
+    rollout_workers,
+    executor,
+    ray_storage,
+    max_attempts,
+    planner,
+    retry_errors,
+):
     from simpact.bench.spec import BenchConfig, parse_methods, parse_seeds
     from simpact.cli._planning import parse_vlm_options
     from simpact.errors import ConfigError
@@ -81,11 +174,23 @@ def _config(world, world_option, move, tasks, methods, trials, seeds, vlm_spec, 
     if not task_list:
         raise ConfigError(f"world {world!r} lists no tasks: name them with --tasks")
     try:
-        return BenchConfig(world=world, world_options=parse_vlm_options(world_option), move=move,
-                           tasks=tuple(task_list), methods=parse_methods(methods), seeds=seed_list, vlm=vlm_spec,
-                           vlm_options=parse_vlm_options(vlm_option), max_attempts=max_attempts, planner=planner,
-                           workers=workers, rollout_workers=rollout_workers, executor=executor,
-                           ray_storage=ray_storage, retry_errors=retry_errors)
+        return BenchConfig(
+            world=world,
+            world_options=parse_vlm_options(world_option),
+            move=move,
+            tasks=tuple(task_list),
+            methods=parse_methods(methods),
+            seeds=seed_list,
+            vlm=vlm_spec,
+            vlm_options=parse_vlm_options(vlm_option),
+            max_attempts=max_attempts,
+            planner=planner,
+            workers=workers,
+            rollout_workers=rollout_workers,
+            executor=executor,
+            ray_storage=ray_storage,
+            retry_errors=retry_errors,
+        )
     except ValueError as exc:
         raise ConfigError(f"invalid bench options: {exc}") from exc
 

@@ -18,28 +18,72 @@ from simpact.cli._planning import (
 
 @click.command()
 @click.argument("task", required=False)
-@click.option("--world", "world_spec", default=None,
-              help="World NAME:TASK (e.g. lab:pivoting, example:push); default: the lab, with TASK.")
-@click.option("--move", default=None, metavar="X,Y,Z[,YAW_DEG]",
-              help="Show the world in a moved world frame (metres, degrees): the frame test.")
-@click.option("--world-option", "world_option", multiple=True, metavar="KEY=VALUE",
-              help="An option of the world's factory, repeatable (values parse as JSON, else text), e.g. "
-                   "camera=corner3 for Meta-World, host=172.16.0.2 for the Franka.")
-@click.option("--dry-run/--no-dry-run", "dry_run", default=None,
-              help="Worlds that move a real robot (franka): print the motions and a top-down picture instead of "
-                   "moving (default: a dry run the first time per robot host).")
-@click.option("--seed", type=int, default=100, show_default=True, help="Seed (lab: 0-99 development, others evaluation).")
+@click.option(
+    "--world",
+    "world_spec",
+    default=None,
+    help="World NAME:TASK (e.g. lab:pivoting, example:push); default: the lab, with TASK.",
+)
+@click.option(
+    "--move",
+    default=None,
+    metavar="X,Y,Z[,YAW_DEG]",
+    help="Show the world in a moved world frame (metres, degrees): the frame test.",
+)
+@click.option(
+    "--world-option",
+    "world_option",
+    multiple=True,
+    metavar="KEY=VALUE",
+    help="An option of the world's factory, repeatable (values parse as JSON, else text), e.g. "
+    "camera=corner3 for Meta-World, host=172.16.0.2 for the Franka.",
+)
+@click.option(
+    "--dry-run/--no-dry-run",
+    "dry_run",
+    default=None,
+    help="Worlds that move a real robot (franka): print the motions and a top-down picture instead of "
+    "moving (default: a dry run the first time per robot host).",
+)
+@click.option(
+    "--seed", type=int, default=100, show_default=True, help="Seed (lab: 0-99 development, others evaluation)."
+)
 @click.option("--out", "out_dir", type=click.Path(), required=True, help="Run directory.")
 @click.option("--attempts", "max_attempts", type=int, default=3, show_default=True, help="Planning attempts at most.")
-@click.option("--identify/--no-identify", default=False, show_default=True,
-              help="Before replanning, fit friction/mass (rope: friction/stiffness) to the executed attempt's outcome "
-                   "where it disagrees with its rollout (attempt_N/identification.json).")
+@click.option(
+    "--identify/--no-identify",
+    default=False,
+    show_default=True,
+    help="Before replanning, fit friction/mass (rope: friction/stiffness) to the executed attempt's outcome "
+    "where it disagrees with its rollout (attempt_N/identification.json).",
+)
 @vlm_options
 @planner_options
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
 @handle_errors
-def demo(task, world_spec, world_option, dry_run, move, seed, out_dir, max_attempts, identify, vlm_spec, base_url,
-         vlm_option, record, variant, k, k_max, workers, concurrency, max_calls, max_cost_usd, as_json):
+def demo(
+    task,
+    world_spec,
+    world_option,
+    dry_run,
+    move,
+    seed,
+    out_dir,
+    max_attempts,
+    identify,
+    vlm_spec,
+    base_url,
+    vlm_option,
+    record,
+    variant,
+    k,
+    k_max,
+    workers,
+    concurrency,
+    max_calls,
+    max_cost_usd,
+    as_json,
+):
     """Run the full loop on a world's TASK and print whether it succeeded."""
     from simpact.errors import ConfigError
     from simpact.planning.replan import ReplanConfig, demo_summary, plan_and_execute
@@ -67,8 +111,10 @@ def demo(task, world_spec, world_option, dry_run, move, seed, out_dir, max_attem
     name, task = registry.parse_spec(spec)
     summary = {"world": name, "task": task, "seed": seed, "move": move, **demo_summary(result), "run_dir": out_dir}
     RunDir(out_dir).write_json("demo.json", summary)
-    human = (f"{task} seed {seed}: {'SUCCESS' if summary['success'] else 'failure'} after {summary['attempts']} "
-             f"attempt(s); {summary['vlm_calls']} VLM calls (${summary['vlm'].get('cost_usd', 0.0):.4f}), "
-             f"{summary['rollouts']} rollouts, {summary['seconds']['total']:.1f} s; see `simpact report {out_dir}`"
-             + (f"\n{summary['stopped']}" if summary["stopped"] else ""))
+    human = (
+        f"{task} seed {seed}: {'SUCCESS' if summary['success'] else 'failure'} after {summary['attempts']} "
+        f"attempt(s); {summary['vlm_calls']} VLM calls (${summary['vlm'].get('cost_usd', 0.0):.4f}), "
+        f"{summary['rollouts']} rollouts, {summary['seconds']['total']:.1f} s; see `simpact report {out_dir}`"
+        + (f"\n{summary['stopped']}" if summary["stopped"] else "")
+    )
     emit(summary, as_json, human)

@@ -27,9 +27,13 @@ def list_(as_json):
     emit({"tasks": tasks}, as_json, "\n".join(f"{n}: {i}" for n, i in tasks.items()))
 
 
-_MOVE = click.option("--move", default=None, metavar="X,Y,Z[,YAW_DEG]",
-                     help="See the world in a moved world frame (metres, degrees): camera, gripper, base, workspace "
-                          "and waypoints all move with it.")
+_MOVE = click.option(
+    "--move",
+    default=None,
+    metavar="X,Y,Z[,YAW_DEG]",
+    help="See the world in a moved world frame (metres, degrees): camera, gripper, base, workspace "
+    "and waypoints all move with it.",
+)
 
 
 @lab.command()
@@ -46,8 +50,11 @@ def observe(task, seed, out_dir, move, as_json):
     with make_world(task, seed, move=move) as w:
         obs = w.observe()
         obs.save(out_dir)
-    emit({"task": task, "seed": seed, "out": str(out_dir), "instruction": obs.instruction}, as_json,
-         f"wrote {out_dir}: {obs.instruction}")
+    emit(
+        {"task": task, "seed": seed, "out": str(out_dir), "instruction": obs.instruction},
+        as_json,
+        f"wrote {out_dir}: {obs.instruction}",
+    )
 
 
 def _run(w, waypoints, out_dir):
@@ -61,15 +68,19 @@ def _report(task, seed, ex, as_json, out_dir, extra=None):
     obj = {"task": task, "seed": seed, **ex.to_json(), **(extra or {})}
     if out_dir:
         obj["out"] = str(out_dir)
-    emit(obj, as_json, f"{'SUCCESS' if ex.verdict.success else 'FAILURE'}: {ex.verdict.reason} "
-                       f"({ex.seconds:.1f} s)")
+    emit(obj, as_json, f"{'SUCCESS' if ex.verdict.success else 'FAILURE'}: {ex.verdict.reason} ({ex.seconds:.1f} s)")
 
 
 @lab.command()
 @click.argument("task")
 @click.option("--seed", type=int, default=0, show_default=True)
-@click.option("--plan", "plan_path", type=click.Path(exists=True), required=True,
-              help="Plan file: action format or {\"waypoints\": [...]}.")
+@click.option(
+    "--plan",
+    "plan_path",
+    type=click.Path(exists=True),
+    required=True,
+    help='Plan file: action format or {"waypoints": [...]}.',
+)
 @click.option("--proposal", default=0, show_default=True, help="Which proposal of the plan file to run.")
 @click.option("--out", "out_dir", type=click.Path(), default=None, help="Write the final observation here.")
 @_MOVE

@@ -11,14 +11,34 @@ from simpact.cli._planning import Progress, make_backend, make_config, planner_o
 @click.command()
 @click.argument("obs_dir", type=click.Path(exists=True, file_okay=False))
 @click.option("--out", "out_dir", type=click.Path(), required=True, help="Run directory (resumed if it exists).")
-@click.option("--scene", "scene_path", type=click.Path(exists=True), default=None,
-              help="Use this scene.json instead of perceiving one.")
+@click.option(
+    "--scene",
+    "scene_path",
+    type=click.Path(exists=True),
+    default=None,
+    help="Use this scene.json instead of perceiving one.",
+)
 @vlm_options
 @planner_options
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
 @handle_errors
-def plan(obs_dir, out_dir, scene_path, vlm_spec, base_url, vlm_option, record, variant, k, k_max, workers, concurrency,
-         max_calls, max_cost_usd, as_json):
+def plan(
+    obs_dir,
+    out_dir,
+    scene_path,
+    vlm_spec,
+    base_url,
+    vlm_option,
+    record,
+    variant,
+    k,
+    k_max,
+    workers,
+    concurrency,
+    max_calls,
+    max_cost_usd,
+    as_json,
+):
     """Plan an action sequence for the observation in OBS_DIR (Algorithm 1 or an ablation)."""
     from simpact.core.observation import Observation
     from simpact.core.scene import SceneSpec
@@ -30,10 +50,11 @@ def plan(obs_dir, out_dir, scene_path, vlm_spec, base_url, vlm_option, record, v
     scene = SceneSpec.load(scene_path) if scene_path else None
     with Progress(not as_json) as say:
         result = run_plan(observation, vlm=backend, config=config, scene=scene, run_dir=out_dir, progress=say)
-    summary = {**result.summary(), "run_dir": out_dir,
-               "waypoints": [w.to_context() for w in result.waypoints]}
+    summary = {**result.summary(), "run_dir": out_dir, "waypoints": [w.to_context() for w in result.waypoints]}
     cost = result.vlm.get("cost_usd", 0.0)
-    human = (f"{'success' if result.success else 'no success'} ({result.reason}); chosen #{result.chosen_index}; "
-             f"{result.vlm_calls} VLM calls (${cost:.4f}), {result.rollouts} rollouts, {result.seconds['total']:.1f} s; "
-             f"run directory {out_dir} (simpact report {out_dir})" + (f"\n{result.stopped}" if result.stopped else ""))
+    human = (
+        f"{'success' if result.success else 'no success'} ({result.reason}); chosen #{result.chosen_index}; "
+        f"{result.vlm_calls} VLM calls (${cost:.4f}), {result.rollouts} rollouts, {result.seconds['total']:.1f} s; "
+        f"run directory {out_dir} (simpact report {out_dir})" + (f"\n{result.stopped}" if result.stopped else "")
+    )
     emit(summary, as_json, human)

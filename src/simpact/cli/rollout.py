@@ -35,8 +35,7 @@ def rollout(scene, plan, out_dir, proposal, camera, animation, no_screenshots, a
     spec = SceneSpec.load(scene)
     start = GripperState(pose=spec.gripper.start, width_m=spec.gripper.start_width_m)
     waypoints = plan_waypoints(load_plan(plan, proposal), start, spec.workspace)
-    record = RecordOptions(screenshots=not no_screenshots, camera=camera,
-                           frames_every_s=0.1 if animation else None)
+    record = RecordOptions(screenshots=not no_screenshots, camera=camera, frames_every_s=0.1 if animation else None)
     sim = make_simulator(spec)
     try:
         result = sim.rollout(sim.initial_state(), waypoints, record)
@@ -49,13 +48,19 @@ def rollout(scene, plan, out_dir, proposal, camera, animation, no_screenshots, a
         if o.kind == "rigid":
             d["orientation"] = [round(float(v), 4) for v in o.quat_wxyz]
             d["tilt_deg"] = round(float(np.degrees(tilt_angle(o.quat_wxyz))), 2)
-            d["displacement_m"] = [round(float(a - b), 4) for a, b in
-                                   zip(o.position_m, result.initial.objects[name].position_m)]
+            d["displacement_m"] = [
+                round(float(a - b), 4) for a, b in zip(o.position_m, result.initial.objects[name].position_m)
+            ]
         objects[name] = d
     summary = {
-        "ok": result.ok, "failure": result.failure, "snapshots": len(result.snapshots), "objects": objects,
-        "seconds": round(time.perf_counter() - t0, 3), "rollout_seconds": round(result.wall_time_s, 3),
-        "solver": result.solver, "out": str(out_dir),
+        "ok": result.ok,
+        "failure": result.failure,
+        "snapshots": len(result.snapshots),
+        "objects": objects,
+        "seconds": round(time.perf_counter() - t0, 3),
+        "rollout_seconds": round(result.wall_time_s, 3),
+        "solver": result.solver,
+        "out": str(out_dir),
     }
     human = f"{'ok' if result.ok else 'FAILED: ' + str(result.failure)}; {len(result.snapshots)} snapshots in {out_dir}"
     for n, d in objects.items():

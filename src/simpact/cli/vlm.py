@@ -19,10 +19,21 @@ def vlm() -> None:
 @vlm.command()
 @click.argument("spec", metavar="NAME[:MODEL]")
 @click.option("--base-url", default=None, help="Server URL for OpenAI-compatible backends (vLLM, Ollama, ...).")
-@click.option("--vlm-option", "vlm_option", multiple=True, metavar="KEY=VALUE",
-              help="A backend option, repeatable (as for `simpact plan`).")
-@click.option("--timeout", "timeout_s", type=float, default=20.0, show_default=True,
-              help="Seconds the one call may take (a --vlm-option timeout_s=... wins).")
+@click.option(
+    "--vlm-option",
+    "vlm_option",
+    multiple=True,
+    metavar="KEY=VALUE",
+    help="A backend option, repeatable (as for `simpact plan`).",
+)
+@click.option(
+    "--timeout",
+    "timeout_s",
+    type=float,
+    default=20.0,
+    show_default=True,
+    help="Seconds the one call may take (a --vlm-option timeout_s=... wins).",
+)
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
 @handle_errors
 def check(spec, base_url, vlm_option, timeout_s, as_json):
@@ -36,14 +47,16 @@ def check(spec, base_url, vlm_option, timeout_s, as_json):
         timeout_s = float(options.pop("timeout_s"))
     r = run_check(spec, timeout_s=timeout_s, **options)
     took = f"{r.reply_s:.2f} s" if r.reply_s is not None else "-"
-    human = "\n".join([
-        f"{r.spec}" + (f" at {r.base_url}" if r.base_url else ""),
-        f"  key                {r.key}",
-        f"  model              {r.model}",
-        f"  structured output  {r.structured}",
-        f"  reply time         {took}",
-        ("OK: " if r.ok else "FAILED: ") + r.message,
-    ])
+    human = "\n".join(
+        [
+            f"{r.spec}" + (f" at {r.base_url}" if r.base_url else ""),
+            f"  key                {r.key}",
+            f"  model              {r.model}",
+            f"  structured output  {r.structured}",
+            f"  reply time         {took}",
+            ("OK: " if r.ok else "FAILED: ") + r.message,
+        ]
+    )
     emit(r.to_json(), as_json, human)
     if not r.ok:
         sys.exit(1)

@@ -31,8 +31,11 @@ def list_(as_json):
             entry["installed"] = venvs.installed(name)
             entry["install"] = f"simpact worlds install {name}"
         out[name] = entry
-    lines = [f"{n}: {', '.join(e['tasks']) or '?'}"
-             + ("" if e.get("installed", True) else f"   (not installed: {e['install']})") for n, e in out.items()]
+    lines = [
+        f"{n}: {', '.join(e['tasks']) or '?'}"
+        + ("" if e.get("installed", True) else f"   (not installed: {e['install']})")
+        for n, e in out.items()
+    ]
     emit({"worlds": out}, as_json, "\n".join(lines))
 
 
@@ -49,8 +52,11 @@ def install(name, as_json):
     if not as_json:
         click.echo(f"installing {', '.join(spec.packages)} into {venvs.root() / spec.name} ...")
     exe = venvs.install(name)
-    emit({"name": name, "python": str(exe), "packages": list(spec.packages), "note": spec.note}, as_json,
-         f"installed {name}: {exe}" + (f"\nnote: {spec.note}" if spec.note else ""))
+    emit(
+        {"name": name, "python": str(exe), "packages": list(spec.packages), "note": spec.note},
+        as_json,
+        f"installed {name}: {exe}" + (f"\nnote: {spec.note}" if spec.note else ""),
+    )
 
 
 @worlds.command()
@@ -69,5 +75,8 @@ def observe(spec, seed, out_dir, as_json):
         obs.save(out_dir)
     finally:
         world.close()
-    emit({"world": spec, "seed": seed, "out": str(out_dir), "instruction": obs.instruction}, as_json,
-         f"wrote {out_dir}: {obs.instruction}")
+    emit(
+        {"world": spec, "seed": seed, "out": str(out_dir), "instruction": obs.instruction},
+        as_json,
+        f"wrote {out_dir}: {obs.instruction}",
+    )

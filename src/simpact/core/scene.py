@@ -68,7 +68,8 @@ class ContainerSpec(Frozen):
         if self.open_side is None and (self.ramp_length_m > 0 or self.wing_count > 0):
             raise ValueError("a container closed on all sides (open_side None) has no ramp and no wings")
         if (self.wing_count > 0) != (self.wing_angle_deg is not None) or (self.wing_count == 0) != (
-                self.wing_length_m == 0):
+            self.wing_length_m == 0
+        ):
             raise ValueError("wing_length_m and wing_angle_deg are set exactly when wing_count > 0")
         return self
 
@@ -127,7 +128,9 @@ class Material(Frozen):
     density_kg_m3: Annotated[float, Field(gt=0)] = 1000.0
     friction_angle_deg: Annotated[float, Field(ge=0, lt=90)] | None = None
     yield_stress_pa: Annotated[float, Field(gt=0)] | None = None
-    friction: Annotated[float, Field(ge=0, le=5)] = 0.5  # against the table (the pads bring their own; docs/contacts.md)
+    friction: Annotated[float, Field(ge=0, le=5)] = (
+        0.5  # against the table (the pads bring their own; docs/contacts.md)
+    )
     damping: Annotated[float, Field(ge=0)] = 0.0
 
 

@@ -100,7 +100,8 @@ class TaskWorld(ABC):
         return {}
 
     def render_extras(self) -> dict[str, tuple[np.ndarray, float, tuple]]:
-        """Extra spheres to draw in observations: name -> (centres (N, 3), radius, rgba). Flex bodies draw themselves."""
+        """Extra spheres to draw in observations: name -> (centres (N, 3), radius, rgba).
+        Flex bodies draw themselves."""
         return {}
 
     # --- state -------------------------------------------------------------------------------------------
@@ -132,7 +133,8 @@ class TaskWorld(ABC):
         d, ix = self.data, self.index
         width = float(np.clip(d.qpos[list(ix.finger_qpos)].sum(), 0.0, 0.1))
         return GripperState(
-            pose=Pose(position=tuple(d.xpos[ix.hand_body]), quat_wxyz=tuple(d.xquat[ix.hand_body])), width_m=width,
+            pose=Pose(position=tuple(d.xpos[ix.hand_body]), quat_wxyz=tuple(d.xquat[ix.hand_body])),
+            width_m=width,
             tool=self.scene.gripper.tool,
         )
 
@@ -141,8 +143,14 @@ class TaskWorld(ABC):
         out = {}
         for o in self.scene.objects:
             if o.name in self.task_objects:
-                out[o.name] = {"kind": "rigid", "shape": o.shape, "size_m": o.size_m, "pose": self.object_pose(o.name),
-                               "mass_kg": o.mass_kg, "friction": o.friction}
+                out[o.name] = {
+                    "kind": "rigid",
+                    "shape": o.shape,
+                    "size_m": o.size_m,
+                    "pose": self.object_pose(o.name),
+                    "mass_kg": o.mass_kg,
+                    "friction": o.friction,
+                }
         for name, pts in self.deformable_points().items():
             out[name] = {"kind": "deformable", "points_m": pts}
         return out
@@ -160,8 +168,15 @@ class TaskWorld(ABC):
     def observe(self) -> Observation:
         rgb, depth = self._render()
         depth = add_depth_noise(depth, self._noise_rng)
-        return Observation(rgb=rgb, depth_m=depth, camera=self.camera, instruction=self.instruction,
-                           gripper=self.gripper_state(), workspace=self.scene.workspace, robot_base=Pose())
+        return Observation(
+            rgb=rgb,
+            depth_m=depth,
+            camera=self.camera,
+            instruction=self.instruction,
+            gripper=self.gripper_state(),
+            workspace=self.scene.workspace,
+            robot_base=Pose(),
+        )
 
     # --- acting ------------------------------------------------------------------------------------------
     def execute(self, waypoints: Sequence[Waypoint]) -> Execution:
@@ -197,15 +212,22 @@ class TaskWorld(ABC):
             mujoco.mj_step(m, d)
             if pairs and d.ncon:
                 self._track_contacts(pairs)
-            if k % 100 == 0 and (not np.all(np.isfinite(d.qpos))
-                                 or d.warning[mujoco.mjtWarning.mjWARN_BADQACC].number > bad_qacc):
+            if k % 100 == 0 and (
+                not np.all(np.isfinite(d.qpos)) or d.warning[mujoco.mjtWarning.mjWARN_BADQACC].number > bad_qacc
+            ):
                 # MuJoCo resets the state itself on a bad acceleration, so its warning counter is checked too.
                 failure = "the ground-truth simulation diverged"
                 break
         obs = self.observe()
         verdict = self.verdict() if failure is None else Verdict(False, failure, {})
-        return Execution(observation=obs, verdict=verdict, seconds=time.perf_counter() - t0,
-                         sim_time_s=n * dt, contacts=dict(self._contacts), failure=failure)
+        return Execution(
+            observation=obs,
+            verdict=verdict,
+            seconds=time.perf_counter() - t0,
+            sim_time_s=n * dt,
+            contacts=dict(self._contacts),
+            failure=failure,
+        )
 
     def _pair_ids(self):
         out = []

@@ -48,9 +48,19 @@ _NOUN_RE = re.compile(
     r"\b(?:the|a|an)\s+((?:[a-z][\w'-]*\s+){0,3}?)(" + "|".join(n for n, _, _ in _NOUNS) + r")\b", re.IGNORECASE
 )
 _ROLE_BY_PREPOSITION: dict[str, str] = {
-    "into": "support", "in": "support", "onto": "support", "on": "support", "against": "support",
-    "around": "obstacle", "past": "obstacle", "avoiding": "obstacle", "behind": "obstacle",
-    "with": "reference", "to": "reference", "next": "reference", "beside": "reference",
+    "into": "support",
+    "in": "support",
+    "onto": "support",
+    "on": "support",
+    "against": "support",
+    "around": "obstacle",
+    "past": "obstacle",
+    "avoiding": "obstacle",
+    "behind": "obstacle",
+    "with": "reference",
+    "to": "reference",
+    "next": "reference",
+    "beside": "reference",
 }
 # "the others", "the other cartons", "the rest of the boxes", "all other bowls"
 _PLURAL_RE = re.compile(
@@ -58,8 +68,23 @@ _PLURAL_RE = re.compile(
     r"|\bthe\s+rest(?:\s+of\s+the\s+(" + "|".join(n for n, _, _ in _NOUNS) + r")(?:e?s))?\b",
     re.IGNORECASE,
 )
-_COLOURS = {"white", "black", "grey", "gray", "red", "pink", "orange", "yellow", "green", "blue", "purple", "violet",
-            "brown", "beige", "cyan"}
+_COLOURS = {
+    "white",
+    "black",
+    "grey",
+    "gray",
+    "red",
+    "pink",
+    "orange",
+    "yellow",
+    "green",
+    "blue",
+    "purple",
+    "violet",
+    "brown",
+    "beige",
+    "cyan",
+}
 _NOT_MODIFIERS = {"of", "and", "to", "at", "it", "its", "with", "into", "around", "free", "end", "edge"}
 
 
@@ -70,9 +95,17 @@ def objects_answer(instruction: str) -> list[dict[str, Any]]:
     for m in _NOUN_RE.finditer(instruction):
         raw = m.group(1).split()
         # "and" stays between two colour words ("the red and blue peg": one two-coloured object)
-        words = [w for i, w in enumerate(raw) if w.lower() not in _NOT_MODIFIERS or (
-            w.lower() == "and" and 0 < i < len(raw) - 1 and raw[i - 1].lower() in _COLOURS
-            and raw[i + 1].lower() in _COLOURS)]
+        words = [
+            w
+            for i, w in enumerate(raw)
+            if w.lower() not in _NOT_MODIFIERS
+            or (
+                w.lower() == "and"
+                and 0 < i < len(raw) - 1
+                and raw[i - 1].lower() in _COLOURS
+                and raw[i + 1].lower() in _COLOURS
+            )
+        ]
         noun = m.group(2)
         name = " ".join([*words, noun])
         key = name.lower()
@@ -92,14 +125,24 @@ def objects_answer(instruction: str) -> list[dict[str, Any]]:
         if noun is not None:  # "the other cartons": like the first object of that noun, else its own class
             like = next((o for o in found if re.search(rf"\b{noun}$", o.name, re.IGNORECASE)), like)
         base = noun or (like.name.split()[-1] if like is not None else "object")
-        kind, shape = next(((k, s) for n, k, s in _NOUNS if re.fullmatch(n, base, re.IGNORECASE)),
-                           (like.kind, like.shape) if like is not None else ("rigid", None))
+        kind, shape = next(
+            ((k, s) for n, k, s in _NOUNS if re.fullmatch(n, base, re.IGNORECASE)),
+            (like.kind, like.shape) if like is not None else ("rigid", None),
+        )
         name = f"other {base}{'es' if re.search(r'(x|ch|sh|s)$', base) else 's'}"
         if name.lower() in seen or like is None:
             continue
         seen.add(name.lower())
-        found.append(_Query(name=name, kind=kind, shape=shape if kind == "rigid" else None, role="reference",
-                            plural=True, similar_to=like.name))
+        found.append(
+            _Query(
+                name=name,
+                kind=kind,
+                shape=shape if kind == "rigid" else None,
+                role="reference",
+                plural=True,
+                similar_to=like.name,
+            )
+        )
     if not found:
         # An instruction that names nothing we know: let segmentation pick the most salient object.
         found.append(_Query(name="object", kind="rigid", shape=None))
@@ -124,13 +167,43 @@ _PD_TABLE: list[tuple[str, dict[str, Any]]] = [
     (r"rope|cable|string|cord", dict(youngs_modulus_pa=1e6, poisson_ratio=0.3, density_kg_m3=1100.0, friction=0.5)),
 ]
 _MPM_TABLE: list[tuple[str, dict[str, Any]]] = [
-    (r"play-?doh|dough|clay|plasticine", dict(material="plasticine", youngs_modulus_pa=2e5, poisson_ratio=0.4,
-                                         density_kg_m3=1500.0, yield_stress_pa=3e3, friction=0.5)),
-    (r"bean|rice|sand|grain|sugar|salt", dict(material="sand", youngs_modulus_pa=3e5, poisson_ratio=0.3,
-                                         density_kg_m3=650.0, friction_angle_deg=30.0, friction=0.5)),
-    (r"foam|sponge", dict(material="foam", youngs_modulus_pa=5e4, poisson_ratio=0.2, density_kg_m3=100.0, friction=0.5)),
-    (r"metal|wire|foil", dict(material="metal", youngs_modulus_pa=1e9, poisson_ratio=0.3,
-                                   density_kg_m3=2700.0, yield_stress_pa=1e6, friction=0.5)),
+    (
+        r"play-?doh|dough|clay|plasticine",
+        dict(
+            material="plasticine",
+            youngs_modulus_pa=2e5,
+            poisson_ratio=0.4,
+            density_kg_m3=1500.0,
+            yield_stress_pa=3e3,
+            friction=0.5,
+        ),
+    ),
+    (
+        r"bean|rice|sand|grain|sugar|salt",
+        dict(
+            material="sand",
+            youngs_modulus_pa=3e5,
+            poisson_ratio=0.3,
+            density_kg_m3=650.0,
+            friction_angle_deg=30.0,
+            friction=0.5,
+        ),
+    ),
+    (
+        r"foam|sponge",
+        dict(material="foam", youngs_modulus_pa=5e4, poisson_ratio=0.2, density_kg_m3=100.0, friction=0.5),
+    ),
+    (
+        r"metal|wire|foil",
+        dict(
+            material="metal",
+            youngs_modulus_pa=1e9,
+            poisson_ratio=0.3,
+            density_kg_m3=2700.0,
+            yield_stress_pa=1e6,
+            friction=0.5,
+        ),
+    ),
 ]
 _MPM_DEFAULT = dict(material="jelly", youngs_modulus_pa=1e5, poisson_ratio=0.35, density_kg_m3=1000.0, friction=0.5)
 _PD_DEFAULT = _PD_TABLE[0][1]

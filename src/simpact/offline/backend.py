@@ -1,12 +1,11 @@
 """The ``offline`` backend: a deterministic, documented stand-in so that simpact runs end to end with no key.
 
-It is NOT a VLM and never claims to be: every reply's reasoning starts with "[offline heuristic, not a VLM]".
-It reads only ``request.context``, the structured twin of the prompt (the very JSON the prompt shows; never the
-images): it proposes
-parameterized primitive sequences for the instruction patterns of the seven lab tasks, improves the best
-rollouts by local search, and judges rollouts with gates measured on the simulated final state. Any other
-instruction raises a ``SimpactError`` saying that a VLM backend is needed. See docs/offline_backend.md. It lives in its own package, above ``simpact.vlm``, and
-registers through the same entry-point group as every other backend.
+It is NOT a VLM and never claims to be: every reply's reasoning starts with "[offline heuristic, not a VLM]". It reads
+only ``request.context``, the structured twin of the prompt (the very JSON the prompt shows; never the images): it
+proposes parameterized primitive sequences for the instruction patterns of the seven lab tasks, improves the best
+rollouts by local search, and judges rollouts with gates measured on the simulated final state. Any other instruction
+raises a ``SimpactError`` saying that a VLM backend is needed. See docs/offline_backend.md. It lives in its own package,
+above ``simpact.vlm``, and registers through the same entry-point group as every other backend.
 """
 
 from __future__ import annotations
@@ -58,8 +57,10 @@ class OfflineBackend:
             try:
                 parsed = request.schema.model_validate(_fit(data, request.schema))
             except ValidationError as exc:  # a schema the stand-in was not written for
-                raise VLMError(f"the offline backend's {request.role} answer does not fit {request.schema.__name__}: "
-                               f"{exc}", raw_text=text) from exc
+                raise VLMError(
+                    f"the offline backend's {request.role} answer does not fit {request.schema.__name__}: {exc}",
+                    raw_text=text,
+                ) from exc
         return VLMReply(text=text, parsed=parsed, model=self.model, latency_s=time.perf_counter() - t0)
 
     # ---- roles --------------------------------------------------------------------------------------------
@@ -90,10 +91,15 @@ class OfflineBackend:
         snapshots, contacts; ``simpact.vlm.prompts.judge_outcome``)."""
         out = ctx.get("outcome")
         if not isinstance(out, Mapping) or "final" not in out:
-            raise SimpactError("the judge role needs context['outcome'] = {'initial', 'final', 'contacts'} "
-                               "(simpact.vlm.prompts.judge_outcome), as the judge prompt shows it")
-        entry = {"initial": out.get("initial") or {}, "error": None,
-                 "context": {"snapshots": [out["final"]], "contacts": out.get("contacts") or {}}}
+            raise SimpactError(
+                "the judge role needs context['outcome'] = {'initial', 'final', 'contacts'} "
+                "(simpact.vlm.prompts.judge_outcome), as the judge prompt shows it"
+            )
+        entry = {
+            "initial": out.get("initial") or {},
+            "error": None,
+            "context": {"snapshots": [out["final"]], "contacts": out.get("contacts") or {}},
+        }
         _, j = self._judgement(ctx, entry)
         return {"reasoning": f"{TAG} {j.reasoning}", "success": bool(j.success), "score": round(float(j.score), 4)}
 
@@ -103,8 +109,10 @@ class OfflineBackend:
             raise SimpactError("the select role needs context['rollouts'] with at least one rollout")
         scored = [self._judgement(ctx, r)[1] for r in rolls]
         best = int(np.argmax([j.score for j in scored]))  # first of equals: deterministic
-        return {"reasoning": f"{TAG} rollout {best} scores highest ({scored[best].score:.2f}): {scored[best].reasoning}",
-                "best_index": best}
+        return {
+            "reasoning": f"{TAG} rollout {best} scores highest ({scored[best].score:.2f}): {scored[best].reasoning}",
+            "best_index": best,
+        }
 
     def _optimize(self, ctx: Mapping[str, Any]) -> dict:
         instr = ctx.get("instruction", "")
@@ -135,8 +143,11 @@ class OfflineBackend:
         view = SceneView(ctx.get("scene"))
         params = read_params((ctx.get("proposal") or {}).get("description", ""))
         if not params:
-            return {"reasoning": f"{TAG} the proposal carries no parameters the heuristic can check", "success": False,
-                    "score": 0.0}
+            return {
+                "reasoning": f"{TAG} the proposal carries no parameters the heuristic can check",
+                "success": False,
+                "score": 0.0,
+            }
         j = task.verify(view, instr, params)
         return {"reasoning": f"{TAG} {j.reasoning}", "success": bool(j.success), "score": round(float(j.score), 4)}
 
@@ -144,9 +155,14 @@ class OfflineBackend:
         out = []
         for q in answers.objects_answer(ctx.get("instruction", "")):
             shape = q["shape"] or ("other" if q["kind"] == "rigid" else None)
-            out.append({**q, "simulator": q["kind"],
-                        "wire_shape": {"open_box": "box", "mesh": "other", None: "other"}.get(shape, shape),
-                        "colors": [w for w in q["name"].split()[:-1]]})
+            out.append(
+                {
+                    **q,
+                    "simulator": q["kind"],
+                    "wire_shape": {"open_box": "box", "mesh": "other", None: "other"}.get(shape, shape),
+                    "colors": [w for w in q["name"].split()[:-1]],
+                }
+            )
         return {"objects": out, "reasoning": f"{TAG} object phrases parsed from the instruction"}
 
     def _physics(self, ctx: Mapping[str, Any]) -> dict:

@@ -73,9 +73,18 @@ class Plan:
             out[i] = float(np.clip(out[i], lo + m, hi - m))
         return out
 
-    def add(self, kind: StepKind, p=None, *, yaw: float | None = None, width: float | None = None, why: str = "") -> Plan:
-        self.steps.append(Step(kind, self._clamp(self.p if p is None else p), self.yaw if yaw is None else yaw,
-                               self.width if width is None else float(np.clip(width, 0.0, 0.1)), why))
+    def add(
+        self, kind: StepKind, p=None, *, yaw: float | None = None, width: float | None = None, why: str = ""
+    ) -> Plan:
+        self.steps.append(
+            Step(
+                kind,
+                self._clamp(self.p if p is None else p),
+                self.yaw if yaw is None else yaw,
+                self.width if width is None else float(np.clip(width, 0.0, 0.1)),
+                why,
+            )
+        )
         return self
 
     # Convenience moves in the vocabulary of the sampling primitives.
@@ -107,7 +116,9 @@ class Plan:
             d = s.p - p
             r = s.why
             if s.kind in ("move",):
-                out.append({"type": "MOVE", "delta_x": _r(d[0]), "delta_y": _r(d[1]), "delta_z": _r(d[2]), "reasoning": r})
+                out.append(
+                    {"type": "MOVE", "delta_x": _r(d[0]), "delta_y": _r(d[1]), "delta_z": _r(d[2]), "reasoning": r}
+                )
             elif s.kind == "push":
                 out.append({"type": "PUSH", "delta_x": _r(d[0]), "delta_y": _r(d[1]), "reasoning": r})
             elif s.kind == "lift":
@@ -131,9 +142,18 @@ class Plan:
                 out.append({"type": "gripper_control", "width": _r(s.width), "reasoning": s.why})
             else:
                 d = s.p - p
-                out.append({"type": "move", "delta_x": _r(d[0]), "delta_y": _r(d[1]), "delta_z": _r(d[2]),
-                            "delta_roll": 0.0, "delta_pitch": 0.0, "delta_yaw": _r(wrap(s.yaw - yaw)),
-                            "reasoning": s.why})
+                out.append(
+                    {
+                        "type": "move",
+                        "delta_x": _r(d[0]),
+                        "delta_y": _r(d[1]),
+                        "delta_z": _r(d[2]),
+                        "delta_roll": 0.0,
+                        "delta_pitch": 0.0,
+                        "delta_yaw": _r(wrap(s.yaw - yaw)),
+                        "reasoning": s.why,
+                    }
+                )
             p, yaw = s.p, s.yaw
         return out
 
@@ -149,8 +169,11 @@ def _r(v: float) -> float:
 def opening_yaw(direction_xy) -> float:
     """The TCP yaw whose fingers open (and close) along ``direction_xy``, the smaller turn of the two."""
     d = np.asarray(direction_xy, float)
-    return wrap(math.atan2(d[1], d[0]) - math.pi / 2) if abs(wrap(math.atan2(d[1], d[0]) - math.pi / 2)) <= math.pi / 2 \
+    return (
+        wrap(math.atan2(d[1], d[0]) - math.pi / 2)
+        if abs(wrap(math.atan2(d[1], d[0]) - math.pi / 2)) <= math.pi / 2
         else wrap(math.atan2(d[1], d[0]) + math.pi / 2)
+    )
 
 
 def unit(v) -> np.ndarray:
@@ -164,8 +187,10 @@ class SceneView:
 
     def __init__(self, scene: Mapping[str, Any]):
         if not isinstance(scene, Mapping) or "objects" not in scene or "gripper" not in scene:
-            raise SimpactError("the offline backend needs request.context['scene'] with 'gripper' and 'objects' "
-                               "(built by simpact.planning.context.scene_context)")
+            raise SimpactError(
+                "the offline backend needs request.context['scene'] with 'gripper' and 'objects' "
+                "(built by simpact.planning.context.scene_context)"
+            )
         self.raw = scene
         g = scene["gripper"]
         self.gripper_p = np.asarray(g["position"], float)
@@ -208,11 +233,13 @@ class SceneView:
         half = np.abs(R) @ (self.size(name) / 2)
         return float(self.pos(name)[2] + half[2])
 
-    def find(self, words: str, *, role: str | None = None, kind: str | None = None,
-             exclude: Sequence[str] = ()) -> str:
+    def find(self, words: str, *, role: str | None = None, kind: str | None = None, exclude: Sequence[str] = ()) -> str:
         """The object the instruction means: by perception's role, else by name words; a clear error if none."""
-        cands = [n for n in self.objects if n not in exclude
-                 and (kind is None or self.objects[n].get("kind", "rigid") == kind)]
+        cands = [
+            n
+            for n in self.objects
+            if n not in exclude and (kind is None or self.objects[n].get("kind", "rigid") == kind)
+        ]
         if role is not None:
             by_role = [n for n in cands if self.roles.get(n) == role]
             if len(by_role) == 1:

@@ -6,7 +6,15 @@ from simpact.perception.pipeline import PerceivedScene, PerceptionConfig, percei
 from simpact.perception.segment import FoundationSegmenter, Segment, Segmenter, TabletopSegmenter
 
 __all__ = [
-    "FoundationSegmenter", "ObjectQuery", "ObjectsAnswer", "PerceivedScene", "PerceptionConfig", "Segment",
-    "Segmenter", "TabletopSegmenter", "perceive",
-    "physical_parameters", "write_scene_dir",
+    "FoundationSegmenter",
+    "ObjectQuery",
+    "ObjectsAnswer",
+    "PerceivedScene",
+    "PerceptionConfig",
+    "Segment",
+    "Segmenter",
+    "TabletopSegmenter",
+    "perceive",
+    "physical_parameters",
+    "write_scene_dir",
 ]

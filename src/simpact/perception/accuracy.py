@@ -47,8 +47,11 @@ class SceneAccuracy:
     unmatched_perceived: tuple[str, ...]  # perceived objects matching nothing true
 
     def to_json(self) -> dict:
-        return {"objects": [asdict(o) for o in self.objects], "distractors_in_scene": list(self.distractors_in_scene),
-                "unmatched_perceived": list(self.unmatched_perceived)}
+        return {
+            "objects": [asdict(o) for o in self.objects],
+            "distractors_in_scene": list(self.distractors_in_scene),
+            "unmatched_perceived": list(self.unmatched_perceived),
+        }
 
 
 def _slug(s: str) -> str:
@@ -90,16 +93,21 @@ def truth_yaw(rec: Mapping) -> float:
     return float(rec["yaw_rad"])
 
 
-def compare(scene: SceneSpec, truth: Mapping[str, Mapping], distractors_xy_m: Mapping[str, Sequence[float]] = {},
-            rope_free_end_m: Mapping[str, Sequence[float]] = {}, gate_m: float = 0.08,
-            distractor_gate_m: float = 0.04) -> SceneAccuracy:
+def compare(
+    scene: SceneSpec,
+    truth: Mapping[str, Mapping],
+    distractors_xy_m: Mapping[str, Sequence[float]] = {},
+    rope_free_end_m: Mapping[str, Sequence[float]] = {},
+    gate_m: float = 0.08,
+    distractor_gate_m: float = 0.04,
+) -> SceneAccuracy:
     """Errors of a perceived ``scene`` against ``truth`` (name -> the lab's ground-truth record).
 
-    ``truth`` records: rigid ``{"kind": "rigid", "shape", "size_m", "pose"}`` (or ``center_xy_m`` and ``yaw_rad``
-    in place of ``pose`` for a container resting on the table); deformable ``{"kind":
-    "deformable", "points_m": (N, 3)}`` with optional ``volume_m3``, ``extent_m`` (world-axis body extents) and, for ropes, ``free_end_m``.
-    ``distractors_xy_m`` maps each distractor to its true (x, y); ``rope_free_end_m`` is the perceived free end
-    per deformable (``PerceivedScene.rope_free_end``).
+    ``truth`` records: rigid ``{"kind": "rigid", "shape", "size_m", "pose"}`` (or ``center_xy_m`` and ``yaw_rad`` in
+    place of ``pose`` for a container resting on the table); deformable ``{"kind": "deformable", "points_m": (N, 3)}``
+    with optional ``volume_m3``, ``extent_m`` (world-axis body extents) and, for ropes, ``free_end_m``.
+    ``distractors_xy_m`` maps each distractor to its true (x, y); ``rope_free_end_m`` is the perceived free end per
+    deformable (``PerceivedScene.rope_free_end``).
     """
     est: list[tuple[str, str, np.ndarray]] = [(o.name, "rigid", np.array(o.pose.position)) for o in scene.objects]
     est += [(d.name, "deformable", d.points.mean(0)) for d in scene.deformables]
@@ -163,8 +171,9 @@ def compare(scene: SceneSpec, truth: Mapping[str, Mapping], distractors_xy_m: Ma
                     v_true = ConvexHull(G).volume
                 if v_true:
                     vol = float(len(X) * (2 * d.radius_m) ** 3 / v_true - 1)
-            out.append(ObjectError(n, en, position_m=pos, size_rel=size, volume_rel=vol, centreline_m=cl,
-                                   free_end_m=fe))
+            out.append(
+                ObjectError(n, en, position_m=pos, size_rel=size, volume_rel=vol, centreline_m=cl, free_end_m=fe)
+            )
     matched = {est[j][0] for j in match.values()}
     leftover = [(en, ec) for en, _, ec in est if en not in matched]
     in_scene, unmatched = [], []

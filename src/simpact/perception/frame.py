@@ -17,9 +17,11 @@ from simpact.errors import ObservationError, PerceptionError
 from simpact.perception.segment import Plane, fit_table_plane
 
 MAX_TABLE_TILT_DEG = 10.0  # beyond this the world frame is not z-up, or T_world_cam is wrong
-CONVENTIONS = ("T_world_cam must be camera-to-world (invert a world-to-camera matrix) with OpenCV axes "
-               "(x right, y down, z forward; from OpenGL axes use T @ diag(1, -1, -1, 1)) in a right-handed world "
-               "frame whose z points up (see docs/observation_format.md)")
+CONVENTIONS = (
+    "T_world_cam must be camera-to-world (invert a world-to-camera matrix) with OpenCV axes "
+    "(x right, y down, z forward; from OpenGL axes use T @ diag(1, -1, -1, 1)) in a right-handed world "
+    "frame whose z points up (see docs/observation_format.md)"
+)
 
 
 def _points_cam(observation: Observation, stride: int = 2) -> np.ndarray:
@@ -50,18 +52,24 @@ def estimate_table_frame(observation: Observation, *, seed: int = 0) -> TableFra
             tilt = f"the dominant plane in the depth is {tilt_any:.0f} deg from horizontal"
         except PerceptionError:
             tilt = "the depth has no dominant plane"
-        raise ObservationError(f"no table found: {tilt} in the world frame (a table must be within "
-                               f"{MAX_TABLE_TILT_DEG:.0f} deg of horizontal). {CONVENTIONS}")
+        raise ObservationError(
+            f"no table found: {tilt} in the world frame (a table must be within "
+            f"{MAX_TABLE_TILT_DEG:.0f} deg of horizontal). {CONVENTIONS}"
+        )
     n_w = R @ plane_c.normal  # the plane in the world frame: n . x = offset
     plane = Plane(normal=n_w, offset_m=float(plane_c.offset_m + n_w @ cam), inlier_fraction=plane_c.inlier_fraction)
     table_at_cam = float(plane.z_at(cam[None, :2])[0])
     if table_at_cam >= cam[2] - 0.02:
-        raise ObservationError(f"the table plane (z = {table_at_cam:.3f} m under the camera) is not below the camera "
-                               f"(z = {cam[2]:.3f} m): the depth points lie above or behind it. {CONVENTIONS}")
+        raise ObservationError(
+            f"the table plane (z = {table_at_cam:.3f} m under the camera) is not below the camera "
+            f"(z = {cam[2]:.3f} m): the depth points lie above or behind it. {CONVENTIONS}"
+        )
     axis = observation.camera.T[:3, 2]
     if axis @ plane.normal > 0:
-        raise ObservationError(f"the camera's optical axis points away from the table ({np.round(axis, 3).tolist()} "
-                               f"in the world frame). {CONVENTIONS}")
+        raise ObservationError(
+            f"the camera's optical axis points away from the table ({np.round(axis, 3).tolist()} "
+            f"in the world frame). {CONVENTIONS}"
+        )
     return TableFrame.from_plane(plane.normal, plane.offset_m, observation.robot_base)
 
 
@@ -77,18 +85,21 @@ def check_frame(observation_table: Observation, frame: TableFrame, *, tolerance_
         raise ObservationError(
             f"the gripper (robot.json, world {np.round(to_w(g), 3).tolist()}) is {-g[2] * 100:.1f} cm below the "
             f"table top the camera sees (world z = {z0:.3f} m): robot.json's gripper pose and camera.json's "
-            "T_world_cam are in different frames")
+            "T_world_cam are in different frames"
+        )
     if ws.z[1] < 0.02 or ws.z[0] > 0.05:
         raise ObservationError(
             f"the workspace (robot.json) spans {ws.z[0]:+.3f} to {ws.z[1]:+.3f} m above the table top the camera "
             f"sees (world z = {z0:.3f} m), so no motion near the table is allowed: robot.json's workspace and "
-            "camera.json's T_world_cam are in different frames")
+            "camera.json's T_world_cam are in different frames"
+        )
     lo, hi = np.array([ws.x[0], ws.y[0], ws.z[0]]), np.array([ws.x[1], ws.y[1], ws.z[1]])
     violation = ws.violation(g)
     if violation is not None and float(np.linalg.norm(g - np.clip(g, lo, hi))) > tolerance_m:
         raise ObservationError(
             f"the gripper's start pose is outside the workspace ({violation}, in the planning frame; world "
-            f"{np.round(to_w(g), 3).tolist()}): fix robot.json's gripper pose or workspace before planning")
+            f"{np.round(to_w(g), 3).tolist()}): fix robot.json's gripper pose or workspace before planning"
+        )
     cam = observation_table.camera.T[:3, 3]
     if cam[2] < 0.05:
         raise ObservationError(f"the camera is {cam[2] * 100:.1f} cm above the table it sees: {CONVENTIONS}")

@@ -33,9 +33,17 @@ class HiddenRun:
         return self.length_m > 0.0
 
 
-def hidden_run(point_m: np.ndarray, direction_xy: np.ndarray, observation: Observation, *, step_m: float = 0.005,
-               reach_m: float = 0.4, margin_m: float = 0.015, gap_m: float = 0.025, min_length_m: float = 0.02
-               ) -> HiddenRun:
+def hidden_run(
+    point_m: np.ndarray,
+    direction_xy: np.ndarray,
+    observation: Observation,
+    *,
+    step_m: float = 0.005,
+    reach_m: float = 0.4,
+    margin_m: float = 0.015,
+    gap_m: float = 0.025,
+    min_length_m: float = 0.02,
+) -> HiddenRun:
     """The hidden table that starts within ``gap_m`` of ``point_m`` (a visible rope end: its centreline stops
     about a radius short of the occluder's edge) along ``direction_xy``, up to ``reach_m``; a stretch shorter
     than ``min_length_m`` (depth noise at a silhouette) is no hidden run. ``observation`` is in the same frame

@@ -27,8 +27,9 @@ def mpm_spacing(grid_dx_m: float, particles_per_axis: int = 2) -> float:
     return grid_dx_m / particles_per_axis
 
 
-def fill_to_table(surface_points_world: np.ndarray, spacing_m: float, table_z_m: float = 0.0,
-                  max_particles: int = 200_000) -> np.ndarray:
+def fill_to_table(
+    surface_points_world: np.ndarray, spacing_m: float, table_z_m: float = 0.0, max_particles: int = 200_000
+) -> np.ndarray:
     """Particles (N, 3) filling the volume between the observed surface and the table (height-map fill)."""
     P = np.asarray(surface_points_world, float)
     lo = P[:, :2].min(0)
@@ -73,9 +74,14 @@ def _voxel(P: np.ndarray, v: float) -> np.ndarray:
     return out / np.bincount(inv)[:, None]
 
 
-def rope_centreline(points_world: np.ndarray, spacing_m: float = 0.01, table_z_m: float = 0.0,
-                    others_world: np.ndarray | None = None, gripper_xy_m: np.ndarray | None = None,
-                    clear_m: float = 0.06) -> RopeCentreline:
+def rope_centreline(
+    points_world: np.ndarray,
+    spacing_m: float = 0.01,
+    table_z_m: float = 0.0,
+    others_world: np.ndarray | None = None,
+    gripper_xy_m: np.ndarray | None = None,
+    clear_m: float = 0.06,
+) -> RopeCentreline:
     """Ordered centreline of a rope lying on the table (see the module docstring for the free-end rule)."""
     P = np.asarray(points_world, float)
     h = np.percentile(P[:, 2] - table_z_m, 95)

@@ -113,6 +113,7 @@ SYSTEM_PROMPT = (
     "that follows the given schema, in SI units."
 )
 
+
 @dataclass(frozen=True)
 class Clamp:
     """One out-of-range answer and the value it was clamped to."""
@@ -153,21 +154,37 @@ def _clamp(ans: BaseModel, obj: str, q: str, clamps: list[Clamp]) -> BaseModel:
     if isinstance(ans, RigidAnswer):
         com = tuple(float(np.clip(v, -_COM_LIMIT_M, _COM_LIMIT_M)) for v in ans.com_offset_m)
         if com != tuple(ans.com_offset_m):
-            clamps.append(Clamp(obj, q, "com_offset_m", float(np.max(np.abs(ans.com_offset_m))),
-                                _COM_LIMIT_M, (-_COM_LIMIT_M, _COM_LIMIT_M)))
+            clamps.append(
+                Clamp(
+                    obj,
+                    q,
+                    "com_offset_m",
+                    float(np.max(np.abs(ans.com_offset_m))),
+                    _COM_LIMIT_M,
+                    (-_COM_LIMIT_M, _COM_LIMIT_M),
+                )
+            )
             upd["com_offset_m"] = com
     return ans.model_copy(update=upd) if upd else ans
 
 
-def ask(question: Question, query: ObjectQuery, vlm: VLMBackend | None, image: np.ndarray | None,
-        instruction: str = "") -> tuple[BaseModel, str]:
+def ask(
+    question: Question, query: ObjectQuery, vlm: VLMBackend | None, image: np.ndarray | None, instruction: str = ""
+) -> tuple[BaseModel, str]:
     """Ask one question about one object; returns the (unclamped) answer and its source."""
     schema = SCHEMAS[question]
     req = VLMRequest(
-        role="physics", system=SYSTEM_PROMPT, text=QUESTIONS[question].format(obj=f"'{query.name}'"),
-        images=(image,) if image is not None else (), schema=schema,
-        context={"question": question, "object_name": query.name, "object_kind": query.kind,
-                 "instruction": instruction},
+        role="physics",
+        system=SYSTEM_PROMPT,
+        text=QUESTIONS[question].format(obj=f"'{query.name}'"),
+        images=(image,) if image is not None else (),
+        schema=schema,
+        context={
+            "question": question,
+            "object_name": query.name,
+            "object_kind": query.kind,
+            "instruction": instruction,
+        },
     )
     if vlm is None:
         return fallback_answer(req, schema), "offline"
@@ -193,8 +210,9 @@ def fallback_answer(request: VLMRequest, schema: type[BaseModel]) -> BaseModel:
     return reply.parsed if isinstance(reply.parsed, schema) else schema.model_validate_json(reply.text)
 
 
-def physical_parameters(query: ObjectQuery, vlm: VLMBackend | None = None, image: np.ndarray | None = None,
-                        instruction: str = "") -> ObjectPhysics:
+def physical_parameters(
+    query: ObjectQuery, vlm: VLMBackend | None = None, image: np.ndarray | None = None, instruction: str = ""
+) -> ObjectPhysics:
     """Q2 for a rigid object; Q3 then Q4 or Q5 for a deformable one. Clamped into the valid ranges."""
     clamps: list[Clamp] = []
     sources: list[tuple[str, str]] = []
@@ -206,25 +224,48 @@ def physical_parameters(query: ObjectQuery, vlm: VLMBackend | None = None, image
 
     if query.kind == "rigid":
         a = q("Q2")
-        return ObjectPhysics(query.name, "rigid", mass_kg=a.mass_kg, friction=a.friction,
-                             com_offset_m=tuple(a.com_offset_m), clamps=tuple(clamps), sources=tuple(sources))
+        return ObjectPhysics(
+            query.name,
+            "rigid",
+            mass_kg=a.mass_kg,
+            friction=a.friction,
+            com_offset_m=tuple(a.com_offset_m),
+            clamps=tuple(clamps),
+            sources=tuple(sources),
+        )
     solver = q("Q3").solver
     if solver == "pd":
         a = q("Q4")
-        mat = Material(model="rope", youngs_modulus_pa=a.youngs_modulus_pa, poisson_ratio=a.poisson_ratio,
-                       density_kg_m3=a.density_kg_m3, friction=a.friction)
+        mat = Material(
+            model="rope",
+            youngs_modulus_pa=a.youngs_modulus_pa,
+            poisson_ratio=a.poisson_ratio,
+            density_kg_m3=a.density_kg_m3,
+            friction=a.friction,
+        )
     else:
         a = q("Q5")
-        mat = Material(model=a.material, youngs_modulus_pa=a.youngs_modulus_pa, poisson_ratio=a.poisson_ratio,
-                       density_kg_m3=a.density_kg_m3, friction_angle_deg=a.friction_angle_deg,
-                       yield_stress_pa=a.yield_stress_pa, friction=a.friction)
-    return ObjectPhysics(query.name, "deformable", solver=solver, material=mat, clamps=tuple(clamps),
-                         sources=tuple(sources))
+        mat = Material(
+            model=a.material,
+            youngs_modulus_pa=a.youngs_modulus_pa,
+            poisson_ratio=a.poisson_ratio,
+            density_kg_m3=a.density_kg_m3,
+            friction_angle_deg=a.friction_angle_deg,
+            yield_stress_pa=a.yield_stress_pa,
+            friction=a.friction,
+        )
+    return ObjectPhysics(
+        query.name, "deformable", solver=solver, material=mat, clamps=tuple(clamps), sources=tuple(sources)
+    )
 
 
-def physical_parameters_many(queries: Sequence[ObjectQuery], vlm: VLMBackend | None = None,
-                             image: np.ndarray | None = None, instruction: str = "",
-                             max_workers: int = 8) -> dict[str, ObjectPhysics]:
+def physical_parameters_many(
+    queries: Sequence[ObjectQuery],
+    vlm: VLMBackend | None = None,
+    image: np.ndarray | None = None,
+    instruction: str = "",
+    max_workers: int = 8,
+) -> dict[str, ObjectPhysics]:
     """:func:`physical_parameters` for every distinct query (by name), concurrently; keyed by the query's name."""
     unique = list({q.name: q for q in queries}.values())
     if len(unique) <= 1 or max_workers <= 1:

@@ -132,8 +132,9 @@ def masked_median_depth(depth_m: np.ndarray, mask: np.ndarray, k: int = 5) -> np
     rows, cols = np.nonzero(mask)
     r0, r1, c0, c1 = rows.min(), rows.max() + 1, cols.min(), cols.max() + 1
     h = k // 2
-    crop = np.where(mask[r0:r1, c0:c1] & np.isfinite(out[r0:r1, c0:c1]) & (out[r0:r1, c0:c1] > 0),
-                    out[r0:r1, c0:c1], np.nan)
+    crop = np.where(
+        mask[r0:r1, c0:c1] & np.isfinite(out[r0:r1, c0:c1]) & (out[r0:r1, c0:c1] > 0), out[r0:r1, c0:c1], np.nan
+    )
     padded = np.pad(crop, h, constant_values=np.nan)
     win = np.lib.stride_tricks.sliding_window_view(padded, (2 * h + 1, 2 * h + 1))  # (h, w, k, k)
     sel = mask[r0:r1, c0:c1]
@@ -160,8 +161,9 @@ def object_points(observation: Observation, mask: np.ndarray, median_px: int) ->
     return Pc @ T[:3, :3].T + T[:3, 3]
 
 
-def container_points(observation: Observation, mask: np.ndarray, plane: Plane, split_m: float,
-                     median_px: int) -> np.ndarray:
+def container_points(
+    observation: Observation, mask: np.ndarray, plane: Plane, split_m: float, median_px: int
+) -> np.ndarray:
     """World points (N, 3) of an open container's mask, its table-level part (at most ``split_m`` above the table
     plane: a floor, a ramp) median-filtered apart from the rest (walls, wings), so that a wall top's median does not
     take in the floor beside it."""
@@ -179,13 +181,17 @@ def identify_objects(observation: Observation, vlm: VLMBackend | None) -> tuple[
     req = VLMRequest(
         role="objects",
         system="You identify the objects a robot instruction involves, for building a physics simulation.",
-        text=(f"Identify the objects that need to be manipulated from '{observation.instruction}', and any object "
-              "the task needs as support, obstacle or reference. For each, determine whether to use a rigid or "
-              "deformable object simulator based on the object's material, and for rigid ones the closest shape "
-              "among box, open_box (container), cylinder, sphere, bowl, mesh. Name objects by colour and noun. "
-              "A plural reference such as 'the others' is one entry with plural=true, named like 'other cartons', "
-              "with similar_to naming the object whose kind its members share."),
-        images=(observation.rgb,), schema=ObjectsAnswer, context={"instruction": observation.instruction},
+        text=(
+            f"Identify the objects that need to be manipulated from '{observation.instruction}', and any object "
+            "the task needs as support, obstacle or reference. For each, determine whether to use a rigid or "
+            "deformable object simulator based on the object's material, and for rigid ones the closest shape "
+            "among box, open_box (container), cylinder, sphere, bowl, mesh. Name objects by colour and noun. "
+            "A plural reference such as 'the others' is one entry with plural=true, named like 'other cartons', "
+            "with similar_to naming the object whose kind its members share."
+        ),
+        images=(observation.rgb,),
+        schema=ObjectsAnswer,
+        context={"instruction": observation.instruction},
     )
     if vlm is None:
         return fallback_answer(req, ObjectsAnswer), "offline"  # type: ignore[return-value]
@@ -201,14 +207,19 @@ def identify_objects(observation: Observation, vlm: VLMBackend | None) -> tuple[
         return fallback_answer(req, ObjectsAnswer), "offline-fallback: reply not usable"  # type: ignore[return-value]
 
 
-def rope_end_supports(observation: Observation, queries: tuple[ObjectQuery, ...], segs, ts, touch_m: float = 0.04,
-                      ) -> tuple[tuple[ObjectQuery, ...], tuple]:
+def rope_end_supports(
+    observation: Observation,
+    queries: tuple[ObjectQuery, ...],
+    segs,
+    ts,
+    touch_m: float = 0.04,
+) -> tuple[tuple[ObjectQuery, ...], tuple]:
     """Support queries and segments for objects holding a rope's end.
 
-    "The free end" in the instruction implies that the other end is held: every unclaimed object resting on the
-    table (seen below 5 cm) whose points come within ``touch_m`` (xy) of a rope end becomes a support named "clamp" (a heavy
-    block holding the rope; 4 cm, since a tall holder hides the rope just beside it). Without that phrase
-    nothing is added.
+    "The free end" in the instruction implies that the other end is held: every unclaimed object resting on the table
+    (seen below 5 cm) whose points come within ``touch_m`` (xy) of a rope end becomes a support named "clamp" (a heavy
+    block holding the rope; 4 cm, since a tall holder hides the rope just beside it). Without that phrase nothing is
+    added.
     """
     from simpact.perception.segment import Segment
 
@@ -235,8 +246,9 @@ def rope_end_supports(observation: Observation, queries: tuple[ObjectQuery, ...]
     return tuple(out_q), tuple(out_s)
 
 
-def surface_supports(observation: Observation, queries: tuple[ObjectQuery, ...], segs, ts, cfg: SegmenterConfig,
-                     wall_m: float = 0.015) -> tuple[tuple[ObjectQuery, ...], tuple]:
+def surface_supports(
+    observation: Observation, queries: tuple[ObjectQuery, ...], segs, ts, cfg: SegmenterConfig, wall_m: float = 0.015
+) -> tuple[tuple[ObjectQuery, ...], tuple]:
     """Support queries and segments for the surfaces rigid objects rest on that no query names (the bin a can lies
     in when the instruction does not mention it), so the simulated object has its floor under it.
 
@@ -286,8 +298,9 @@ def _support_owner(pixels: np.ndarray, masks: dict[str, np.ndarray], own: str) -
     return best if best_n > 0.5 * len(pixels) else "surface"
 
 
-def _extend_under_holder(X: np.ndarray, spacing_m: float, holders: list[RigidObject], reach_m: float = 0.04
-                         ) -> np.ndarray:
+def _extend_under_holder(
+    X: np.ndarray, spacing_m: float, holders: list[RigidObject], reach_m: float = 0.04
+) -> np.ndarray:
     """The rope (free end first) continued along its last tangent under the fixed object it runs into, until one
     particle lies inside that object's footprint: the visible rope stops at the holder's face, the rope does not."""
     for o in holders:
@@ -310,9 +323,15 @@ def _extend_under_holder(X: np.ndarray, spacing_m: float, holders: list[RigidObj
     return X
 
 
-def perceive(observation: Observation, vlm: VLMBackend | None = None, config: PerceptionConfig | None = None,
-             segmenter: Segmenter | None = None, reconstructor: Reconstructor | None = None,
-             frame: TableFrame | None = None, queries: Sequence[ObjectQuery] | None = None) -> PerceivedScene:
+def perceive(
+    observation: Observation,
+    vlm: VLMBackend | None = None,
+    config: PerceptionConfig | None = None,
+    segmenter: Segmenter | None = None,
+    reconstructor: Reconstructor | None = None,
+    frame: TableFrame | None = None,
+    queries: Sequence[ObjectQuery] | None = None,
+) -> PerceivedScene:
     """Build the simulation scene from one observation (see the module docstring).
 
     The scene is in the planning (table) frame: ``frame`` (measured from the depth when not given; the planner
@@ -347,8 +366,10 @@ def perceive(observation: Observation, vlm: VLMBackend | None = None, config: Pe
     plane = ts.plane
     table_z = float(np.median(plane.z_at(np.array([observation.gripper.pose.position[:2]]))))
     if abs(plane.offset_m / plane.normal[2]) > cfg.max_table_offset_m:
-        warnings.append(f"table plane found at z={plane.offset_m / plane.normal[2]:+.4f} m, expected 0: check "
-                        "T_world_cam; objects were placed on the fitted plane and shifted so it is z = 0")
+        warnings.append(
+            f"table plane found at z={plane.offset_m / plane.normal[2]:+.4f} m, expected 0: check "
+            "T_world_cam; objects were placed on the fitted plane and shifted so it is z = 0"
+        )
     if plane.tilt_deg > cfg.max_table_tilt_deg:
         warnings.append(f"table plane is tilted {plane.tilt_deg:.1f} deg from horizontal: check T_world_cam")
     dz = float(plane.offset_m / plane.normal[2])
@@ -366,8 +387,10 @@ def perceive(observation: Observation, vlm: VLMBackend | None = None, config: Pe
             msg = f"no segment found for '{q.name}'"
             if q.role == "manipulated":
                 seen = len(ts.clusters)
-                raise PerceptionError(f"{msg} ({seen} clusters above the table): check the instruction's object "
-                                      "names, the camera view, or pass a foundation segmenter")
+                raise PerceptionError(
+                    f"{msg} ({seen} clusters above the table): check the instruction's object "
+                    "names, the camera view, or pass a foundation segmenter"
+                )
             warnings.append(msg + f" (role {q.role}); left out of the scene")
             continue
         if q.plural:
@@ -382,8 +405,11 @@ def perceive(observation: Observation, vlm: VLMBackend | None = None, config: Pe
     t_rec = t_part = t_phys = 0.0
     items.sort(key=lambda it: it[0].kind != "rigid")  # rigid first: a rope's holder shapes its fixed end
     median_px = cfg.depth_median_px if plane.residual_m >= cfg.depth_median_min_noise_m else 0
-    supports = {name: mask_support(observation, plane, seg.mask, cfg.segmenter, ts.robot_pixels)
-                for q, seg, name in items if q.kind == "rigid"}
+    supports = {
+        name: mask_support(observation, plane, seg.mask, cfg.segmenter, ts.robot_pixels)
+        for q, seg, name in items
+        if q.kind == "rigid"
+    }
     masks_all = {name: seg.mask for _, seg, name in items}
     t = time.perf_counter()  # the objects' questions concurrently, a plural group's members asked once
     physics = physical_parameters_many([q for q, _, _ in items], vlm, observation.rgb, observation.instruction)
@@ -411,9 +437,11 @@ def perceive(observation: Observation, vlm: VLMBackend | None = None, config: Pe
             t_rec += time.perf_counter() - t
             support = "table" if sup_h == 0.0 else _support_owner(sup_pix, masks_all, name)
             if support == "surface":
-                warnings.append(f"'{q.name}' rests on a surface {sup_h * 100:.1f} cm above the table that is not in "
-                                "the scene (it was not seen as a cluster): the simulated object will drop onto the "
-                                "table; name its support among the objects")
+                warnings.append(
+                    f"'{q.name}' rests on a surface {sup_h * 100:.1f} cm above the table that is not in "
+                    "the scene (it was not seen as a cluster): the simulated object will drop onto the "
+                    "table; name its support among the objects"
+                )
             T = fit.T_world_obj.copy()
             T[:3, 3] += shift
             fits[name] = fit
@@ -425,21 +453,43 @@ def perceive(observation: Observation, vlm: VLMBackend | None = None, config: Pe
                     parts[name] = fit.convex_parts
                     part_files = tuple(f"meshes/{name}_part{i}.obj" for i in range(len(fit.convex_parts)))
             rgb = tuple(float(v) for v in np.median(observation.rgb[seg.mask], axis=0) / 255.0)
-            rigid.append(RigidObject(
-                name=name, shape=fit.shape, size_m=tuple(float(v) for v in fit.size_m), pose=Pose.from_matrix(T),
-                mass_kg=phys.mass_kg, friction=phys.friction, com_offset_m=phys.com_offset_m, mesh_file=mesh_file,
-                convex_parts=part_files, fixed=(q.role == "support" and q.shape == "open_box"),
-                rgba=(*rgb, 1.0),
-                wall_thickness_m=min(0.006, 0.2 * float(min(fit.size_m[0], fit.size_m[2]))),
-                container=fit.container.spec() if fit.container is not None else None,
-            ))
-            diags.append(ObjectDiagnostics(
-                name, q.name, q.kind, q.role, fit.shape, len(pts), int(seg.mask.sum()), seg.score,
-                size_m=tuple(round(float(v), 4) for v in fit.size_m),
-                position_m=tuple(round(float(v), 4) for v in T[:3, 3]),
-                yaw_deg=round(float(np.degrees(geo.matrix_to_rpy(T[:3, :3])[2])), 2),
-                icp_rmse_m=None if not np.isfinite(fit.icp_rmse_m) else round(fit.icp_rmse_m, 5),
-                sources=phys.sources, note=fit.note, support=support, support_height_m=round(sup_h, 4)))
+            rigid.append(
+                RigidObject(
+                    name=name,
+                    shape=fit.shape,
+                    size_m=tuple(float(v) for v in fit.size_m),
+                    pose=Pose.from_matrix(T),
+                    mass_kg=phys.mass_kg,
+                    friction=phys.friction,
+                    com_offset_m=phys.com_offset_m,
+                    mesh_file=mesh_file,
+                    convex_parts=part_files,
+                    fixed=(q.role == "support" and q.shape == "open_box"),
+                    rgba=(*rgb, 1.0),
+                    wall_thickness_m=min(0.006, 0.2 * float(min(fit.size_m[0], fit.size_m[2]))),
+                    container=fit.container.spec() if fit.container is not None else None,
+                )
+            )
+            diags.append(
+                ObjectDiagnostics(
+                    name,
+                    q.name,
+                    q.kind,
+                    q.role,
+                    fit.shape,
+                    len(pts),
+                    int(seg.mask.sum()),
+                    seg.score,
+                    size_m=tuple(round(float(v), 4) for v in fit.size_m),
+                    position_m=tuple(round(float(v), 4) for v in T[:3, 3]),
+                    yaw_deg=round(float(np.degrees(geo.matrix_to_rpy(T[:3, :3])[2])), 2),
+                    icp_rmse_m=None if not np.isfinite(fit.icp_rmse_m) else round(fit.icp_rmse_m, 5),
+                    sources=phys.sources,
+                    note=fit.note,
+                    support=support,
+                    support_height_m=round(sup_h, 4),
+                )
+            )
         else:
             t = time.perf_counter()
             rgb = tuple(float(v) for v in np.median(observation.rgb[seg.mask], axis=0) / 255.0)
@@ -447,13 +497,27 @@ def perceive(observation: Observation, vlm: VLMBackend | None = None, config: Pe
                 # Other objects, for the free-end rule: a crumb of a few points (a shaded bit of the rope itself,
                 # under the 20 pixels any segment needs) is none: with the hand out of view (shape_rope seed 30)
                 # one near the free end outweighed the clamp at the held end.
-                others = np.vstack([c.points_world for c in ts.clusters if len(c.pixel_index) >= MIN_SEGMENT_PX
-                                    and not np.isin(c.pixel_index, np.flatnonzero(seg.mask.ravel())).any()]
-                                   or [np.zeros((0, 3))])
-                cl = rope_centreline(pts, cfg.rope_spacing_m, float(np.median(plane.z_at(pts[:, :2]))), others,
-                                     np.array(observation.gripper.pose.position))
-                X, radius, note = cl.points_m + shift, min(cl.radius_m, 0.45 * cfg.rope_spacing_m), \
-                    f"rope length {cl.length_m:.3f} m; particle 0 is the free end ({cl.rule})"
+                others = np.vstack(
+                    [
+                        c.points_world
+                        for c in ts.clusters
+                        if len(c.pixel_index) >= MIN_SEGMENT_PX
+                        and not np.isin(c.pixel_index, np.flatnonzero(seg.mask.ravel())).any()
+                    ]
+                    or [np.zeros((0, 3))]
+                )
+                cl = rope_centreline(
+                    pts,
+                    cfg.rope_spacing_m,
+                    float(np.median(plane.z_at(pts[:, :2]))),
+                    others,
+                    np.array(observation.gripper.pose.position),
+                )
+                X, radius, note = (
+                    cl.points_m + shift,
+                    min(cl.radius_m, 0.45 * cfg.rope_spacing_m),
+                    f"rope length {cl.length_m:.3f} m; particle 0 is the free end ({cl.rule})",
+                )
                 # whatever holds the rope (its weight pins it in the solver, not a name or a flag)
                 X = _extend_under_holder(X, cfg.rope_spacing_m, rigid)
                 free_ends[name] = tuple(float(v) for v in X[0])
@@ -464,36 +528,78 @@ def perceive(observation: Observation, vlm: VLMBackend | None = None, config: Pe
                     warnings.append(
                         f"the free end of '{q.name}' runs out of sight behind something nearer the camera (the "
                         f"gripper?): {run.length_m * 100:.0f} cm of table beyond it is hidden, so the rope may be "
-                        "longer than seen and its end elsewhere; observe with the arm clear of the camera's view")
+                        "longer than seen and its end elsewhere; observe with the arm clear of the camera's view"
+                    )
             else:
                 X = fill_to_table(pts, cfg.mpm_spacing_m, float(np.median(plane.z_at(pts[:, :2])))) + shift
                 radius, note = cfg.mpm_spacing_m / 2, f"height-map fill, spacing {cfg.mpm_spacing_m} m"
             t_part += time.perf_counter() - t
-            deform.append(DeformableObject(name=name, solver=phys.solver, particles_m=tuple(map(tuple, X)),
-                                           radius_m=radius, material=phys.material, rgba=(*rgb, 1.0)))
+            deform.append(
+                DeformableObject(
+                    name=name,
+                    solver=phys.solver,
+                    particles_m=tuple(map(tuple, X)),
+                    radius_m=radius,
+                    material=phys.material,
+                    rgba=(*rgb, 1.0),
+                )
+            )
             ext = X.max(0) - X.min(0)
-            diags.append(ObjectDiagnostics(
-                name, q.name, q.kind, q.role, phys.material.model, len(pts), int(seg.mask.sum()), seg.score,
-                size_m=tuple(round(float(v), 4) for v in ext), position_m=tuple(round(float(v), 4) for v in X.mean(0)),
-                n_particles=len(X), sources=phys.sources, note=note))
+            diags.append(
+                ObjectDiagnostics(
+                    name,
+                    q.name,
+                    q.kind,
+                    q.role,
+                    phys.material.model,
+                    len(pts),
+                    int(seg.mask.sum()),
+                    seg.score,
+                    size_m=tuple(round(float(v), 4) for v in ext),
+                    position_m=tuple(round(float(v), 4) for v in X.mean(0)),
+                    n_particles=len(X),
+                    sources=phys.sources,
+                    note=note,
+                )
+            )
     timings.update(reconstruction=t_rec, particles=t_part, physics=t_phys)
     (bx0, bx1), (by0, by1) = ts.table_xy_bounds_m
-    table = Table(size_xy_m=(max(bx1 - bx0, 0.3) + 0.1, max(by1 - by0, 0.3) + 0.1),
-                  center_xy_m=((bx0 + bx1) / 2, (by0 + by1) / 2))
+    table = Table(
+        size_xy_m=(max(bx1 - bx0, 0.3) + 0.1, max(by1 - by0, 0.3) + 0.1), center_xy_m=((bx0 + bx1) / 2, (by0 + by1) / 2)
+    )
     g = observation.gripper
     scene = SceneSpec(
-        table=table, objects=tuple(rigid), deformables=tuple(deform),
+        table=table,
+        objects=tuple(rigid),
+        deformables=tuple(deform),
         gripper=GripperSpec(start=g.pose, start_width_m=min(g.width_m, GRIPPER_MAX_WIDTH_M), tool=g.tool),
-        cameras=(observation.camera,), workspace=observation.workspace,
+        cameras=(observation.camera,),
+        workspace=observation.workspace,
     )
     if meshes:
         scene = scene.model_copy(update={"base_dir": str(cache_meshes(meshes, parts))})
     timings["total"] = time.perf_counter() - t0
     if q1_source not in ("offline", "given"):
         warnings.append(f"Q1 source: {q1_source}")
-    return PerceivedScene(scene, tuple(diags), tuple(clamps), timings, tuple(float(v) for v in plane.normal), dz,
-                          tuple(warnings), queries, masks, meshes, parts, fits, free_ends, observation.rgb, frame,
-                          observation, hidden_ends)
+    return PerceivedScene(
+        scene,
+        tuple(diags),
+        tuple(clamps),
+        timings,
+        tuple(float(v) for v in plane.normal),
+        dz,
+        tuple(warnings),
+        queries,
+        masks,
+        meshes,
+        parts,
+        fits,
+        free_ends,
+        observation.rgb,
+        frame,
+        observation,
+        hidden_ends,
+    )
 
 
 def mesh_cache_root() -> Path:
@@ -587,8 +693,11 @@ def write_scene_dir(perceived: PerceivedScene, out_dir: str | Path) -> Path:
         import shutil
 
         (d / "meshes").mkdir(exist_ok=True)
-        src = Path(perceived.scene.base_dir) if perceived.scene.base_dir else cache_meshes(perceived.meshes,
-                                                                                          perceived.parts)
+        src = (
+            Path(perceived.scene.base_dir)
+            if perceived.scene.base_dir
+            else cache_meshes(perceived.meshes, perceived.parts)
+        )
         for o in perceived.scene.objects:
             for rel in (o.mesh_file, *o.convex_parts):
                 if rel is not None:

@@ -57,7 +57,9 @@ def fit_circle(xy: np.ndarray) -> tuple[np.ndarray, float]:
     return c, float(np.sqrt(max(sol[2] + c @ c, 1e-12)))
 
 
-def fit_upright_circle(points_world: np.ndarray, table_z_m: float, band: tuple[float, float]) -> tuple[np.ndarray, float]:
+def fit_upright_circle(
+    points_world: np.ndarray, table_z_m: float, band: tuple[float, float]
+) -> tuple[np.ndarray, float]:
     """Circle of an upright round object from the outer silhouette of its side points in a height band.
 
     In each angular sector around a first centre guess, the farthest point lies on the silhouette; a robust
@@ -80,9 +82,15 @@ def fit_upright_circle(points_world: np.ndarray, table_z_m: float, band: tuple[f
     return c, r
 
 
-def icp_point_to_point(source: np.ndarray, target: np.ndarray, T_init: np.ndarray | None = None,
-                       max_iterations: int = 50, tolerance_m: float = 1e-6, trim: float = 0.9,
-                       upright: bool = False) -> tuple[np.ndarray, float]:
+def icp_point_to_point(
+    source: np.ndarray,
+    target: np.ndarray,
+    T_init: np.ndarray | None = None,
+    max_iterations: int = 50,
+    tolerance_m: float = 1e-6,
+    trim: float = 0.9,
+    upright: bool = False,
+) -> tuple[np.ndarray, float]:
     """Rigid T (4x4, no scale, no reflection) that maps ``source`` (N, 3) onto ``target`` (M, 3).
 
     Point-to-point ICP with a cKDTree: each iteration matches every source point to its nearest target point,
@@ -123,7 +131,9 @@ def object_frame_extents(vertices_obj: np.ndarray) -> np.ndarray:
     return V.max(0) - V.min(0)
 
 
-def scale_and_centre(mesh_hat_vertices_obj: np.ndarray, real_size_obj_m: np.ndarray) -> tuple[np.ndarray, float, np.ndarray]:
+def scale_and_centre(
+    mesh_hat_vertices_obj: np.ndarray, real_size_obj_m: np.ndarray
+) -> tuple[np.ndarray, float, np.ndarray]:
     """The paper's ``M = alpha (M_hat - beta)``: alpha = |real box diagonal| / |mesh box diagonal|, both in the
     object frame (a world axis-aligned box would grow with yaw); beta = the unscaled mesh's vertex centroid."""
     V = np.asarray(mesh_hat_vertices_obj, float)
@@ -140,16 +150,43 @@ def open_box_mesh(size_m: np.ndarray, wall_m: float = 0.006):
     sx, sy, sz = np.asarray(size_m, float) / 2
     w = min(wall_m, 0.25 * min(sx, sy, sz) * 2)
     ix, iy, fz = sx - w, sy - w, -sz + w
-    o = [(-sx, -sy, -sz), (sx, -sy, -sz), (sx, sy, -sz), (-sx, sy, -sz),
-         (-sx, -sy, sz), (sx, -sy, sz), (sx, sy, sz), (-sx, sy, sz)]
-    i = [(-ix, -iy, fz), (ix, -iy, fz), (ix, iy, fz), (-ix, iy, fz),
-         (-ix, -iy, sz), (ix, -iy, sz), (ix, iy, sz), (-ix, iy, sz)]
+    o = [
+        (-sx, -sy, -sz),
+        (sx, -sy, -sz),
+        (sx, sy, -sz),
+        (-sx, sy, -sz),
+        (-sx, -sy, sz),
+        (sx, -sy, sz),
+        (sx, sy, sz),
+        (-sx, sy, sz),
+    ]
+    i = [
+        (-ix, -iy, fz),
+        (ix, -iy, fz),
+        (ix, iy, fz),
+        (-ix, iy, fz),
+        (-ix, -iy, sz),
+        (ix, -iy, sz),
+        (ix, iy, sz),
+        (-ix, iy, sz),
+    ]
     V = np.array(o + i)
-    quads = [(0, 3, 2, 1),  # outer bottom
-             (0, 1, 5, 4), (1, 2, 6, 5), (2, 3, 7, 6), (3, 0, 4, 7),  # outer walls
-             (4, 5, 13, 12), (5, 6, 14, 13), (6, 7, 15, 14), (7, 4, 12, 15),  # rim
-             (8, 12, 13, 9), (9, 13, 14, 10), (10, 14, 15, 11), (11, 15, 12, 8),  # inner walls
-             (8, 9, 10, 11)]  # inner floor
+    quads = [
+        (0, 3, 2, 1),  # outer bottom
+        (0, 1, 5, 4),
+        (1, 2, 6, 5),
+        (2, 3, 7, 6),
+        (3, 0, 4, 7),  # outer walls
+        (4, 5, 13, 12),
+        (5, 6, 14, 13),
+        (6, 7, 15, 14),
+        (7, 4, 12, 15),  # rim
+        (8, 12, 13, 9),
+        (9, 13, 14, 10),
+        (10, 14, 15, 11),
+        (11, 15, 12, 8),  # inner walls
+        (8, 9, 10, 11),
+    ]  # inner floor
     F = [f for a, b, c, d in quads for f in ((a, b, c), (a, c, d))]
     m = trimesh.Trimesh(V, np.array(F), process=True)
     m.fix_normals()
@@ -176,7 +213,9 @@ def _box_part(extents, centre, yaw_rad: float = 0.0, pitch_rad: float = 0.0):
     import trimesh
 
     R = geo.rpy_to_matrix(0.0, pitch_rad, yaw_rad)
-    return trimesh.creation.box(extents=np.asarray(extents, float), transform=geo.make_transform(R, np.asarray(centre, float)))
+    return trimesh.creation.box(
+        extents=np.asarray(extents, float), transform=geo.make_transform(R, np.asarray(centre, float))
+    )
 
 
 @dataclass(frozen=True, eq=False)
@@ -202,13 +241,20 @@ class ContainerFit:
 
     def spec(self) -> ContainerSpec:
         """The scene's description of this container (its frame is ``T_world_obj``'s: the opening faces -x)."""
-        return ContainerSpec(open_side="-x" if self.open_side else None, wall_thickness_m=self.wall_m,
-                             floor_height_m=self.floor_m, ramp_length_m=self.ramp_length_m, wing_count=self.wings,
-                             wing_length_m=self.wing_length_m, wing_angle_deg=self.wing_angle_deg)
+        return ContainerSpec(
+            open_side="-x" if self.open_side else None,
+            wall_thickness_m=self.wall_m,
+            floor_height_m=self.floor_m,
+            ramp_length_m=self.ramp_length_m,
+            wing_count=self.wings,
+            wing_length_m=self.wing_length_m,
+            wing_angle_deg=self.wing_angle_deg,
+        )
 
 
-def wall_thickness(L: np.ndarray, z: np.ndarray, half: np.ndarray, h: float, walls, prior_m: float,
-                   min_points: int = 20) -> float:
+def wall_thickness(
+    L: np.ndarray, z: np.ndarray, half: np.ndarray, h: float, walls, prior_m: float, min_points: int = 20
+) -> float:
     """Thickness of thin walls from their tops seen from above: points in the tray frame ``L`` (N, 2) with heights
     ``z`` (N,), the tray's half extents, wall height ``h``, and the walls as (axis, sign) of their outward normals.
 
@@ -240,8 +286,12 @@ def _line_fit(Q: np.ndarray, iterations: int = 3, band_m: float = 0.003) -> np.n
     return u
 
 
-def fit_container(points_world: np.ndarray, table_z_m: float, wall_prior_m: float = 0.004, high_frac: float = 0.85,
-                  ) -> ContainerFit:
+def fit_container(
+    points_world: np.ndarray,
+    table_z_m: float,
+    wall_prior_m: float = 0.004,
+    high_frac: float = 0.85,
+) -> ContainerFit:
     """An open-top container (a box, or a dustpan: a tray open on one side with a ramp and flared wings) from the
     points of its mask (N, 3), world metres.
 
@@ -283,10 +333,12 @@ def fit_container(points_world: np.ndarray, table_z_m: float, wall_prior_m: floa
     inside = (np.abs(L[:, 0]) < half[0] - 1.5 * wall_m) & (np.abs(L[:, 1]) < half[1] - 1.5 * wall_m) & (z < 0.5 * h)
     # An unseen floor is taken as thick as the walls.
     floor = float(np.clip(np.median(z[inside]) if inside.sum() > 20 else wall_m, 0.002, 0.5 * h))
-    parts = [_box_part((sx, sy, floor), (0, 0, -h / 2 + floor / 2)),
-             _box_part((sx - 2 * wall_m * (not open_side), wall_m, h), (0, half[1] - wall_m / 2, 0)),
-             _box_part((sx - 2 * wall_m * (not open_side), wall_m, h), (0, -half[1] + wall_m / 2, 0)),
-             _box_part((wall_m, sy, h), (half[0] - wall_m / 2, 0, 0))]
+    parts = [
+        _box_part((sx, sy, floor), (0, 0, -h / 2 + floor / 2)),
+        _box_part((sx - 2 * wall_m * (not open_side), wall_m, h), (0, half[1] - wall_m / 2, 0)),
+        _box_part((sx - 2 * wall_m * (not open_side), wall_m, h), (0, -half[1] + wall_m / 2, 0)),
+        _box_part((wall_m, sy, h), (half[0] - wall_m / 2, 0, 0)),
+    ]
     ramp_len, wing_lengths, wing_angles = 0.0, [], []
     if not open_side:
         parts.append(_box_part((wall_m, sy, h), (-half[0] + wall_m / 2, 0, 0)))
@@ -299,9 +351,13 @@ def fit_container(points_world: np.ndarray, table_z_m: float, wall_prior_m: floa
         t = 0.002
         slope = float(np.arctan2(floor, ramp_len))
         # A thin plate whose top runs from the table at the ramp's foot to the floor's top at the mouth.
-        parts.append(_box_part((np.hypot(ramp_len, floor), sy, t),
-                               (-half[0] - ramp_len / 2, 0, -h / 2 + floor / 2 - t / 2 * np.cos(slope)),
-                               pitch_rad=-slope))  # rising towards +x
+        parts.append(
+            _box_part(
+                (np.hypot(ramp_len, floor), sy, t),
+                (-half[0] - ramp_len / 2, 0, -h / 2 + floor / 2 - t / 2 * np.cos(slope)),
+                pitch_rad=-slope,
+            )
+        )  # rising towards +x
         for s in (1.0, -1.0):
             raised = mouth & (s * L[:, 1] > 0) & (z > 0.25 * h) & (z < high_frac * h)
             if raised.sum() < 15:
@@ -315,14 +371,26 @@ def fit_container(points_world: np.ndarray, table_z_m: float, wall_prior_m: floa
                 continue
             wh = float(np.percentile(z[raised], 95))
             mid = root + u * length / 2
-            parts.append(_box_part((length, wall_m, wh), (mid[0], mid[1], -h / 2 + wh / 2),
-                                   yaw_rad=float(np.arctan2(u[1], u[0]))))
+            parts.append(
+                _box_part(
+                    (length, wall_m, wh), (mid[0], mid[1], -h / 2 + wh / 2), yaw_rad=float(np.arctan2(u[1], u[0]))
+                )
+            )
             wing_lengths.append(length)
             wing_angles.append(float(np.degrees(np.arctan2(s * u[1], -u[0]))))  # outward flare from -x
     T = geo.make_transform(geo.rpy_to_matrix(0.0, 0.0, yaw), np.array([c[0], c[1], table_z_m + h / 2]))
-    return ContainerFit(T, np.array([sx, sy, h]), open_side, floor, ramp_len, len(wing_lengths), tuple(parts),
-                        wall_m=wall_m, wing_length_m=float(np.mean(wing_lengths)) if wing_lengths else 0.0,
-                        wing_angle_deg=float(np.mean(wing_angles)) if wing_angles else None)
+    return ContainerFit(
+        T,
+        np.array([sx, sy, h]),
+        open_side,
+        floor,
+        ramp_len,
+        len(wing_lengths),
+        tuple(parts),
+        wall_m=wall_m,
+        wing_length_m=float(np.mean(wing_lengths)) if wing_lengths else 0.0,
+        wing_angle_deg=float(np.mean(wing_angles)) if wing_angles else None,
+    )
 
 
 # --- the reconstruction result ------------------------------------------------------------------------------
@@ -343,8 +411,14 @@ class RigidFit:
 
 
 class Reconstructor(Protocol):
-    def reconstruct(self, points_world: np.ndarray, shape_hint: str | None, plane: Plane,
-                    camera_pos_world: np.ndarray, rgb_crop: np.ndarray | None = None) -> RigidFit:
+    def reconstruct(
+        self,
+        points_world: np.ndarray,
+        shape_hint: str | None,
+        plane: Plane,
+        camera_pos_world: np.ndarray,
+        rgb_crop: np.ndarray | None = None,
+    ) -> RigidFit:
         """A complete shape and a pose for one object from its observed points (N, 3)."""
         ...
 
@@ -400,11 +474,22 @@ class PrimitiveReconstructor:
             import trimesh
 
             cf = fit_container(P, z0)
-            what = (f"open on one side: ramp {cf.ramp_length_m * 100:.1f} cm, {cf.wings} wings" if cf.open_side
-                    else "open top")
-            return RigidFit("mesh", cf.size_m, cf.T_world_obj, box, float("nan"),
-                            mesh=trimesh.util.concatenate(list(cf.parts)), convex_parts=cf.parts,
-                            note=f"container (tray size; {what})", container=cf)
+            what = (
+                f"open on one side: ramp {cf.ramp_length_m * 100:.1f} cm, {cf.wings} wings"
+                if cf.open_side
+                else "open top"
+            )
+            return RigidFit(
+                "mesh",
+                cf.size_m,
+                cf.T_world_obj,
+                box,
+                float("nan"),
+                mesh=trimesh.util.concatenate(list(cf.parts)),
+                convex_parts=cf.parts,
+                note=f"container (tray size; {what})",
+                container=cf,
+            )
         if self.icp and shape in ("box", "cylinder", "sphere"):
             model = _surface_samples(shape, size)
             # Observed points into the model frame: T_model_obs = inv(T) first, refined.
@@ -430,6 +515,13 @@ class PrimitiveReconstructor:
         hull.vertices = V
         # Place the centred mesh so that its object-frame box coincides with the completed hull's.
         T = T @ geo.make_transform(np.eye(3), beta)
-        return RigidFit("mesh", object_frame_extents(V), T, box, rmse, mesh=hull, alpha=alpha,
-                        note="completed convex hull (fallback)")
-
+        return RigidFit(
+            "mesh",
+            object_frame_extents(V),
+            T,
+            box,
+            rmse,
+            mesh=hull,
+            alpha=alpha,
+            note="completed convex hull (fallback)",
+        )

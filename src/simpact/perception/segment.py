@@ -94,9 +94,16 @@ def _svd_plane(P: np.ndarray, up: np.ndarray = _Z_UP) -> tuple[np.ndarray, float
     return n, float(n @ c)
 
 
-def fit_table_plane(points_world: np.ndarray, threshold_m: float = 0.005, iterations: int = 200,
-                    subset: int = 5000, max_tilt_deg: float = 30.0, seed: int = 0,
-                    up: np.ndarray = _Z_UP, min_band_m: float = 0.001) -> tuple[Plane, np.ndarray]:
+def fit_table_plane(
+    points_world: np.ndarray,
+    threshold_m: float = 0.005,
+    iterations: int = 200,
+    subset: int = 5000,
+    max_tilt_deg: float = 30.0,
+    seed: int = 0,
+    up: np.ndarray = _Z_UP,
+    min_band_m: float = 0.001,
+) -> tuple[Plane, np.ndarray]:
     """RANSAC for the dominant plane among points (N, 3) whose normal is within ``max_tilt_deg`` of ``up`` (the
     world's z by default; the world's up expressed in the points' own frame otherwise, e.g. a camera's).
 
@@ -160,20 +167,58 @@ def rgb_to_lab(rgb: np.ndarray) -> np.ndarray:
 # https://www.w3.org/TR/css-color-4/#named-colors; the X11 names as the web fixed them), and one entry of the xkcd
 # colour survey (https://xkcd.com/color/rgb.txt, CC0), since CSS names no dark brown.
 STANDARD_COLOURS: dict[str, tuple[int, int, int]] = {
-    "white": (255, 255, 255), "whitesmoke": (245, 245, 245), "ghostwhite": (248, 248, 255), "snow": (255, 250, 250),
-    "ivory": (255, 255, 240), "black": (0, 0, 0), "gray": (128, 128, 128), "dimgray": (105, 105, 105),
-    "darkgray": (169, 169, 169), "silver": (192, 192, 192), "red": (255, 0, 0), "darkred": (139, 0, 0),
-    "firebrick": (178, 34, 34), "crimson": (220, 20, 60), "hotpink": (255, 105, 180), "deeppink": (255, 20, 147),
-    "palevioletred": (219, 112, 147), "orange": (255, 165, 0), "darkorange": (255, 140, 0), "coral": (255, 127, 80),
-    "yellow": (255, 255, 0), "gold": (255, 215, 0), "green": (0, 128, 0), "darkgreen": (0, 100, 0),
-    "forestgreen": (34, 139, 34), "seagreen": (46, 139, 87), "mediumseagreen": (60, 179, 113),
-    "limegreen": (50, 205, 50), "blue": (0, 0, 255), "mediumblue": (0, 0, 205), "royalblue": (65, 105, 225),
-    "dodgerblue": (30, 144, 255), "cornflowerblue": (100, 149, 237), "steelblue": (70, 130, 180),
-    "purple": (128, 0, 128), "rebeccapurple": (102, 51, 153), "mediumpurple": (147, 112, 219),
-    "darkmagenta": (139, 0, 139), "violet": (238, 130, 238), "darkviolet": (148, 0, 211),
-    "blueviolet": (138, 43, 226), "brown": (165, 42, 42), "saddlebrown": (139, 69, 19), "sienna": (160, 82, 45),
-    "chocolate": (210, 105, 30), "peru": (205, 133, 63), "beige": (245, 245, 220), "tan": (210, 180, 140),
-    "wheat": (245, 222, 179), "cyan": (0, 255, 255), "darkcyan": (0, 139, 139), "darkturquoise": (0, 206, 209),
+    "white": (255, 255, 255),
+    "whitesmoke": (245, 245, 245),
+    "ghostwhite": (248, 248, 255),
+    "snow": (255, 250, 250),
+    "ivory": (255, 255, 240),
+    "black": (0, 0, 0),
+    "gray": (128, 128, 128),
+    "dimgray": (105, 105, 105),
+    "darkgray": (169, 169, 169),
+    "silver": (192, 192, 192),
+    "red": (255, 0, 0),
+    "darkred": (139, 0, 0),
+    "firebrick": (178, 34, 34),
+    "crimson": (220, 20, 60),
+    "hotpink": (255, 105, 180),
+    "deeppink": (255, 20, 147),
+    "palevioletred": (219, 112, 147),
+    "orange": (255, 165, 0),
+    "darkorange": (255, 140, 0),
+    "coral": (255, 127, 80),
+    "yellow": (255, 255, 0),
+    "gold": (255, 215, 0),
+    "green": (0, 128, 0),
+    "darkgreen": (0, 100, 0),
+    "forestgreen": (34, 139, 34),
+    "seagreen": (46, 139, 87),
+    "mediumseagreen": (60, 179, 113),
+    "limegreen": (50, 205, 50),
+    "blue": (0, 0, 255),
+    "mediumblue": (0, 0, 205),
+    "royalblue": (65, 105, 225),
+    "dodgerblue": (30, 144, 255),
+    "cornflowerblue": (100, 149, 237),
+    "steelblue": (70, 130, 180),
+    "purple": (128, 0, 128),
+    "rebeccapurple": (102, 51, 153),
+    "mediumpurple": (147, 112, 219),
+    "darkmagenta": (139, 0, 139),
+    "violet": (238, 130, 238),
+    "darkviolet": (148, 0, 211),
+    "blueviolet": (138, 43, 226),
+    "brown": (165, 42, 42),
+    "saddlebrown": (139, 69, 19),
+    "sienna": (160, 82, 45),
+    "chocolate": (210, 105, 30),
+    "peru": (205, 133, 63),
+    "beige": (245, 245, 220),
+    "tan": (210, 180, 140),
+    "wheat": (245, 222, 179),
+    "cyan": (0, 255, 255),
+    "darkcyan": (0, 139, 139),
+    "darkturquoise": (0, 206, 209),
     "xkcd:dark brown": (52, 28, 2),
 }
 # The colour words of object names ("pink bowl"), each with the standard shades a person calls by that word: its
@@ -182,16 +227,22 @@ STANDARD_COLOURS: dict[str, tuple[int, int, int]] = {
 # grey surface in light reaches them.
 # A material with a typical colour counts as a word too ("coffee": roasted beans are dark brown).
 COLOUR_WORDS: dict[str, tuple[str, ...]] = {
-    "white": ("white", "whitesmoke", "ghostwhite", "snow", "ivory"), "black": ("black",),
-    "grey": ("gray", "dimgray", "darkgray", "silver"), "gray": ("gray", "dimgray", "darkgray", "silver"),
-    "red": ("red", "darkred", "firebrick", "crimson"), "pink": ("hotpink", "deeppink", "palevioletred"),
-    "orange": ("orange", "darkorange", "coral"), "yellow": ("yellow", "gold"),
+    "white": ("white", "whitesmoke", "ghostwhite", "snow", "ivory"),
+    "black": ("black",),
+    "grey": ("gray", "dimgray", "darkgray", "silver"),
+    "gray": ("gray", "dimgray", "darkgray", "silver"),
+    "red": ("red", "darkred", "firebrick", "crimson"),
+    "pink": ("hotpink", "deeppink", "palevioletred"),
+    "orange": ("orange", "darkorange", "coral"),
+    "yellow": ("yellow", "gold"),
     "green": ("green", "darkgreen", "forestgreen", "seagreen", "mediumseagreen", "limegreen"),
     "blue": ("blue", "mediumblue", "royalblue", "dodgerblue", "cornflowerblue", "steelblue"),
     "purple": ("purple", "rebeccapurple", "mediumpurple", "darkmagenta"),
     "violet": ("violet", "darkviolet", "blueviolet"),
-    "brown": ("brown", "saddlebrown", "sienna", "chocolate", "peru"), "beige": ("beige", "tan", "wheat"),
-    "cyan": ("cyan", "darkcyan", "darkturquoise"), "coffee": ("saddlebrown", "xkcd:dark brown"),
+    "brown": ("brown", "saddlebrown", "sienna", "chocolate", "peru"),
+    "beige": ("beige", "tan", "wheat"),
+    "cyan": ("cyan", "darkcyan", "darkturquoise"),
+    "coffee": ("saddlebrown", "xkcd:dark brown"),
 }
 # Down-weight lightness: shading changes L much more than hue.
 _LAB_WEIGHTS = np.array([0.35, 1.0, 1.0])
@@ -371,8 +422,10 @@ def _gripper_boxes(gripper: GripperState, wrist_m: float = 0.5) -> tuple[list, l
     palm = np.asarray(gg.PALM_HALF_EXTENTS_M, float)
     wrist_half = np.array([palm[0], palm[1], wrist_m / 2])
     jaws = gg.finger_boxes(p, gripper.pose.quat_wxyz, gripper.width_m, gripper.tool)
-    hand = [gg.OrientedBox(p + R @ np.array([0.0, 0.0, gg.PALM_Z_CENTER_M]), R, palm),
-            gg.OrientedBox(p + R @ np.array([0.0, 0.0, gg.PALM_Z_CENTER_M - palm[2] - wrist_m / 2]), R, wrist_half)]
+    hand = [
+        gg.OrientedBox(p + R @ np.array([0.0, 0.0, gg.PALM_Z_CENTER_M]), R, palm),
+        gg.OrientedBox(p + R @ np.array([0.0, 0.0, gg.PALM_Z_CENTER_M - palm[2] - wrist_m / 2]), R, wrist_half),
+    ]
     return jaws, hand
 
 
@@ -387,8 +440,9 @@ def _in_boxes(P: np.ndarray, boxes, margin_m: float) -> np.ndarray:
     return hit
 
 
-def robot_points(points_world: np.ndarray, gripper: GripperState, margin_m: float = 0.01,
-                 wrist_m: float = 0.5) -> np.ndarray:
+def robot_points(
+    points_world: np.ndarray, gripper: GripperState, margin_m: float = 0.01, wrist_m: float = 0.5
+) -> np.ndarray:
     """Which points (N, 3), world metres, lie on the robot: within ``margin_m`` of the palm or a jaw at the
     proprioceptive TCP pose and width, or in the column ``wrist_m`` long above the palm (the wrist and arm)."""
     jaws, hand = _gripper_boxes(gripper, wrist_m)
@@ -429,7 +483,11 @@ def _voxel_components(A: np.ndarray, voxel_m: float, link_m: float) -> tuple[np.
     centre /= counts[:, None]
     pairs = cKDTree(centre).query_pairs(link_m, output_type="ndarray")
     n = len(counts)
-    g = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n)) if len(pairs) else coo_matrix((n, n))
+    g = (
+        coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
+        if len(pairs)
+        else coo_matrix((n, n))
+    )
     return vox_of, connected_components(g, directed=False)[1]
 
 
@@ -443,8 +501,9 @@ class RobotComponents:
     base: np.ndarray  # (N,) bool
 
 
-def robot_components(P: np.ndarray, h: np.ndarray, gripper: GripperState, robot_base_xy: np.ndarray | None,
-                     cfg: SegmenterConfig) -> RobotComponents:
+def robot_components(
+    P: np.ndarray, h: np.ndarray, gripper: GripperState, robot_base_xy: np.ndarray | None, cfg: SegmenterConfig
+) -> RobotComponents:
     """:class:`RobotComponents` of points ``P`` (N, 3) with heights ``h`` (N,) above the table (the self-filtered
     points already removed)."""
     n = len(P)
@@ -464,8 +523,15 @@ def robot_components(P: np.ndarray, h: np.ndarray, gripper: GripperState, robot_
     return RobotComponents(arm, base)
 
 
-def support_level(xy_obj: np.ndarray, base_m: float, xy_all: np.ndarray, h_all: np.ndarray, own: np.ndarray,
-                  cfg: SegmenterConfig, noise_m: float = 0.0) -> tuple[float, np.ndarray]:
+def support_level(
+    xy_obj: np.ndarray,
+    base_m: float,
+    xy_all: np.ndarray,
+    h_all: np.ndarray,
+    own: np.ndarray,
+    cfg: SegmenterConfig,
+    noise_m: float = 0.0,
+) -> tuple[float, np.ndarray]:
     """The height above the table (m) of the surface an object rests on, and the indices (into ``xy_all``) of the
     points on that surface; 0.0 and none for the table itself.
 
@@ -494,10 +560,13 @@ def support_level(xy_obj: np.ndarray, base_m: float, xy_all: np.ndarray, h_all: 
     edges = np.arange(-bw, base_m + 2 * bw, bw)
     count = np.histogram(hc, edges)[0]
     for k in range(len(count) - 1, -1, -1):
-        if count[k] < cfg.support_min_points or count[k] < count[max(k - 1, 0)] or (
-                k + 1 < len(count) and count[k] < count[k + 1]):
+        if (
+            count[k] < cfg.support_min_points
+            or count[k] < count[max(k - 1, 0)]
+            or (k + 1 < len(count) and count[k] < count[k + 1])
+        ):
             continue  # too few, or the shoulder of a level just beside it
-        ring = np.r_[count[max(0, k - 7): max(0, k - 1)], count[k + 2: k + 8]]
+        ring = np.r_[count[max(0, k - 7) : max(0, k - 1)], count[k + 2 : k + 8]]
         if len(ring) and count[k] < 3.0 * max(float(np.median(ring)), 1.0):
             continue  # part of a slope or a wall, not a level
         sel = np.abs(hc - (edges[k] + edges[k + 1]) / 2) <= bw
@@ -512,8 +581,9 @@ def support_level(xy_obj: np.ndarray, base_m: float, xy_all: np.ndarray, h_all: 
     return 0.0, np.zeros(0, np.int64)
 
 
-def mask_support(obs: Observation, plane: Plane, mask: np.ndarray, cfg: SegmenterConfig,
-                 exclude_pixels: np.ndarray | None = None) -> tuple[float, np.ndarray]:
+def mask_support(
+    obs: Observation, plane: Plane, mask: np.ndarray, cfg: SegmenterConfig, exclude_pixels: np.ndarray | None = None
+) -> tuple[float, np.ndarray]:
     """:func:`support_level` of a segment given as an image mask (H, W) (any segmenter's): the height above the
     table of the surface it rests on, and the flat pixel indices of that surface (none for the table). The robot's
     own pixels (``exclude_pixels``: ``TableScene.robot_pixels``) never support anything."""
@@ -532,13 +602,21 @@ def mask_support(obs: Observation, plane: Plane, mask: np.ndarray, cfg: Segmente
     hm = hm[hm > cfg.above_table_m]
     if len(hm) == 0:
         return 0.0, np.zeros(0, np.int64)
-    level, at = support_level(P[idx][mine & (h > cfg.above_table_m), :2], float(np.percentile(hm, 2)), P[idx, :2], h,
-                              mine, cfg, plane.residual_m)
+    level, at = support_level(
+        P[idx][mine & (h > cfg.above_table_m), :2],
+        float(np.percentile(hm, 2)),
+        P[idx, :2],
+        h,
+        mine,
+        cfg,
+        plane.residual_m,
+    )
     return level, idx[at]
 
 
-def free_below(obs: Observation, low_points: np.ndarray, drops_m: Sequence[float], margin_m: float = 0.005,
-               min_known: int = 5) -> float | None:
+def free_below(
+    obs: Observation, low_points: np.ndarray, drops_m: Sequence[float], margin_m: float = 0.005, min_known: int = 5
+) -> float | None:
     """Fraction of the space ``drops_m`` below ``low_points`` (N, 3), an object's lowest visible points, that the
     camera sees through (its ray ends farther away): near 1 for a thing hanging in the air, near 0 for one whose
     underside is hidden by its support or an occluder. None when too little of it is in view."""
@@ -616,10 +694,14 @@ def find_clusters(obs: Observation, cfg: SegmenterConfig) -> TableScene:
     if len(pairs):
         a, b = pairs[:, 0], pairs[:, 1]
         keep = (np.linalg.norm(chroma[a] - chroma[b], axis=1) < cfg.max_chroma_step) & (
-            np.abs(vlab[a, 0] - vlab[b, 0]) < cfg.max_lightness_step)
+            np.abs(vlab[a, 0] - vlab[b, 0]) < cfg.max_lightness_step
+        )
         pairs = pairs[keep]
-    g = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(nv, nv)) if len(pairs) else \
-        coo_matrix((nv, nv))
+    g = (
+        coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(nv, nv))
+        if len(pairs)
+        else coo_matrix((nv, nv))
+    )
     ncomp, comp = connected_components(g, directed=False)
     sizes = np.bincount(comp, minlength=ncomp)
     hA = plane.height(A)
@@ -638,15 +720,20 @@ def find_clusters(obs: Observation, cfg: SegmenterConfig) -> TableScene:
         table_xy, table_rgb = tb[:, :2], obs.rgb.reshape(-1, 3)[idx[inl]].astype(float)
         near = cKDTree(table_xy).query_ball_point(fxy, 0.02)
         table_lab_med = rgb_to_lab(np.median(table_rgb, axis=0))
-        tlab = np.array([rgb_to_lab(np.median(table_rgb[nb], axis=0)) if len(nb) >= 10 else table_lab_med
-                         for nb in near])
+        tlab = np.array(
+            [rgb_to_lab(np.median(table_rgb[nb], axis=0)) if len(nb) >= 10 else table_lab_med for nb in near]
+        )
         left = (colour_distance(flab, tlab) >= cfg.absorb_colour / 2) & (
-            colour_distance(flab, table_lab_med) >= cfg.absorb_colour / 2)
+            colour_distance(flab, table_lab_med) >= cfg.absorb_colour / 2
+        )
         for i in np.argsort(-sizes[frag]):
             if not left[i]:
                 continue
-            same = left & (colour_distance(flab, flab[i]) < cfg.absorb_colour / 2) & (
-                np.linalg.norm(fxy - fxy[i], axis=1) < cfg.fragment_reach_m)
+            same = (
+                left
+                & (colour_distance(flab, flab[i]) < cfg.absorb_colour / 2)
+                & (np.linalg.norm(fxy - fxy[i], axis=1) < cfg.fragment_reach_m)
+            )
             left &= ~same
             if sizes[frag[same]].sum() >= cfg.min_scatter_voxels:
                 groups.append((np.isin(comp_of_point, frag[same]), True))
@@ -663,27 +750,45 @@ def find_clusters(obs: Observation, cfg: SegmenterConfig) -> TableScene:
         base = float(np.percentile(hA[sel], 2))
         sup, sup_idx = support_level(xy, base, xy_all, h, (group_of == k) | on_robot, cfg, plane.residual_m)
         owners = group_of[sup_idx]
-        owner = int(np.bincount(owners[owners >= 0]).argmax()) if (owners >= 0).sum() > 0.5 * len(owners) > 0 \
-            else None
+        owner = int(np.bincount(owners[owners >= 0]).argmax()) if (owners >= 0).sum() > 0.5 * len(owners) > 0 else None
         supports.append(owner)
-        raw.append(Cluster(index=k, points_world=pts, pixel_index=pix[sel], lab=np.median(bright, axis=0),
-                           height_m=float(np.percentile(hA[sel], 98)), footprint_area_m2=area, rect_size_m=rect,
-                           base_m=base, scatter=scattered, support_m=sup))
+        raw.append(
+            Cluster(
+                index=k,
+                points_world=pts,
+                pixel_index=pix[sel],
+                lab=np.median(bright, axis=0),
+                height_m=float(np.percentile(hA[sel], 98)),
+                footprint_area_m2=area,
+                rect_size_m=rect,
+                base_m=base,
+                scatter=scattered,
+                support_m=sup,
+            )
+        )
     outline = table_outline(tb[:, :2]) if cfg.rim_min_length_m is not None else None
     robot, rim, kept = [], [], []
     for k, (c, (sel, _)) in enumerate(zip(raw, groups, strict=True)):
-        why = robot_reason(obs, c, None if rc is None else (rc.arm[ia[sel]].mean(), rc.base[ia[sel]].mean()), cfg) \
-            if rules else ""
+        why = (
+            robot_reason(obs, c, None if rc is None else (rc.arm[ia[sel]].mean(), rc.base[ia[sel]].mean()), cfg)
+            if rules
+            else ""
+        )
         if why:
             robot.append(replace(c, index=len(robot), robot=why))
-        elif outline is not None and c.rect_size_m[0] >= cfg.rim_min_length_m and \
-                on_outline(c.points_world[:, :2], outline).mean() >= 0.9:
+        elif (
+            outline is not None
+            and c.rect_size_m[0] >= cfg.rim_min_length_m
+            and on_outline(c.points_world[:, :2], outline).mean() >= 0.9
+        ):
             rim.append(replace(c, index=len(rim)))
         else:
             kept.append(k)
     new_index = {k: i for i, k in enumerate(kept)}
-    clusters = tuple(replace(raw[k], index=i, support_index=new_index.get(supports[k]) if supports[k] is not None
-                             else None) for i, k in enumerate(kept))
+    clusters = tuple(
+        replace(raw[k], index=i, support_index=new_index.get(supports[k]) if supports[k] is not None else None)
+        for i, k in enumerate(kept)
+    )
     robot_pix = np.concatenate([np.flatnonzero(self_hit), *[c.pixel_index for c in robot]])
     return TableScene(plane, clusters, bounds, robot=tuple(robot), robot_pixels=robot_pix, rim=tuple(rim))
 
@@ -708,8 +813,9 @@ def table_outline(table_xy: np.ndarray, cell_m: float = 0.02) -> tuple[np.ndarra
     return c, size, theta
 
 
-def on_outline(xy: np.ndarray, outline: tuple[np.ndarray, tuple[float, float], float], within_m: float = 0.03
-               ) -> np.ndarray:
+def on_outline(
+    xy: np.ndarray, outline: tuple[np.ndarray, tuple[float, float], float], within_m: float = 0.03
+) -> np.ndarray:
     """Which points (N, 2) lie within ``within_m`` of the table outline's edges (either side) or beyond it."""
     c, (a, b), theta = outline
     cs, sn = np.cos(theta), np.sin(theta)
@@ -844,6 +950,7 @@ def noun_prior(name: str) -> SizePrior | None:
 def size_excess(prior: SizePrior, c: Cluster) -> float:
     """How far a cluster's size falls outside a noun's ranges: the largest factor beyond a range as a power of 2 (0
     inside every range, 1 at twice the range's bound). Heights are taken above the cluster's own support."""
+
     def beyond(v: float, lo: float, hi: float) -> float:
         v = max(v, 1e-4)
         return max(np.log2(max(lo, 1e-4) / v), np.log2(v / hi), 0.0)
@@ -854,22 +961,30 @@ def size_excess(prior: SizePrior, c: Cluster) -> float:
     return float(max(ex))
 
 
-def similar_class(ref: Cluster, c: Cluster, height_ratio: float = 1.45, width_ratio: float = 1.6,
-                  circularity_step: float = 0.15) -> bool:
+def similar_class(
+    ref: Cluster, c: Cluster, height_ratio: float = 1.45, width_ratio: float = 1.6, circularity_step: float = 0.15
+) -> bool:
     """Whether cluster ``c`` has the shape and size class of ``ref`` (height, footprint width, roundness).
 
     Heights and the footprint's long side survive partial occlusion by a neighbour better than areas do.
     """
+
     def within(a: float, b: float, r: float) -> bool:
         return max(a, b) <= r * max(min(a, b), 1e-6)
 
-    return (within(c.height_m, ref.height_m, height_ratio)
-            and within(c.rect_size_m[0], ref.rect_size_m[0], width_ratio)
-            and abs(c.circularity - ref.circularity) <= circularity_step)
+    return (
+        within(c.height_m, ref.height_m, height_ratio)
+        and within(c.rect_size_m[0], ref.rect_size_m[0], width_ratio)
+        and abs(c.circularity - ref.circularity) <= circularity_step
+    )
 
 
-def assign(queries: Sequence[ObjectQuery], clusters: Sequence[Cluster], absorb_colour: float = 20.0,
-           config: SegmenterConfig | None = None) -> tuple[dict[str, tuple[int, ...]], dict[str, float]]:
+def assign(
+    queries: Sequence[ObjectQuery],
+    clusters: Sequence[Cluster],
+    absorb_colour: float = 20.0,
+    config: SegmenterConfig | None = None,
+) -> tuple[dict[str, tuple[int, ...]], dict[str, float]]:
     """Assign each query one cluster (Hungarian, on colour and shape costs); plural group queries then take
     every unclaimed cluster of their reference's class (one member each); deformables last absorb the
     unclaimed clusters of their colour (a rope split by an occluder, a scattered pile of beans)."""
@@ -915,8 +1030,13 @@ def assign(queries: Sequence[ObjectQuery], clusters: Sequence[Cluster], absorb_c
         if like not in out:
             continue
         ref = clusters[out[like][0]]
-        members = [c for c in clusters if c.index not in claimed and not c.scatter and similar_class(
-            ref, c, cfg.group_height_ratio, cfg.group_width_ratio, cfg.group_circularity_step)]
+        members = [
+            c
+            for c in clusters
+            if c.index not in claimed
+            and not c.scatter
+            and similar_class(ref, c, cfg.group_height_ratio, cfg.group_width_ratio, cfg.group_circularity_step)
+        ]
         members.sort(key=lambda c: float(np.median(c.points_world[:, 1])))  # a stable order: along world y
         members = members[: q.max_members]
         if members:
@@ -937,9 +1057,13 @@ def assign(queries: Sequence[ObjectQuery], clusters: Sequence[Cluster], absorb_c
                 return colour_distance(lab_a, lab_b) < absorb_colour
             return bool(hue_difference_deg(lab_a, lab_b) < 15.0)
 
-        extra = tuple(c.index for c in clusters
-                      if c.index not in claimed and same_hue(first.lab, c.lab)
-                      and float(tree.query(c.points_world[:, :2])[0].min()) < 0.03)
+        extra = tuple(
+            c.index
+            for c in clusters
+            if c.index not in claimed
+            and same_hue(first.lab, c.lab)
+            and float(tree.query(c.points_world[:, :2])[0].min()) < 0.03
+        )
         out[q.name] += extra
         claimed.update(extra)
     for q in single:
@@ -968,16 +1092,19 @@ def assign(queries: Sequence[ObjectQuery], clusters: Sequence[Cluster], absorb_c
         lab0 = clusters[out[q.name][0]].lab
         # Only pieces that look like the same stuff (a rope's other part, a stray pile of beans), not an
         # upright object that happens to share the colour.
-        extra = tuple(c.index for c in clusters
-                      if c.index not in claimed and colour_distance(lab0, c.lab) < absorb_colour
-                      and _shape_cost(q, c) <= 0.25)
+        extra = tuple(
+            c.index
+            for c in clusters
+            if c.index not in claimed and colour_distance(lab0, c.lab) < absorb_colour and _shape_cost(q, c) <= 0.25
+        )
         out[q.name] += extra
         claimed.update(extra)
     return out, costs
 
 
-def container_low_pixels(obs: Observation, plane: Plane, container: Sequence[Cluster], cfg: SegmenterConfig,
-                         margin_m: float = 0.01) -> np.ndarray:
+def container_low_pixels(
+    obs: Observation, plane: Plane, container: Sequence[Cluster], cfg: SegmenterConfig, margin_m: float = 0.01
+) -> np.ndarray:
     """Flat pixel indices of an open container's parts at table level: its floor and a ramp, thinner than the
     ``above_table_m`` that keeps depth noise out of the clusters, found by colour instead of height.
 
@@ -1001,7 +1128,8 @@ def container_low_pixels(obs: Observation, plane: Plane, container: Sequence[Clu
     idx = idx[(h > -cfg.plane_threshold_m) & (h <= cfg.above_table_m)]
     lab = rgb_to_lab(obs.rgb.reshape(-1, 3)[idx].astype(float))
     same = (np.hypot(lab[:, 1], lab[:, 2]) >= MIN_HUE_CHROMA) & (
-        hue_difference_deg(lab, lab_ref) < cfg.container_low_hue_deg)
+        hue_difference_deg(lab, lab_ref) < cfg.container_low_hue_deg
+    )
     return idx[same]
 
 
@@ -1032,8 +1160,9 @@ class TabletopSegmenter:
             for j in amap[q.name]:
                 mask[ts.clusters[j].pixel_index] = True
             if q.shape == "open_box":
-                mask[container_low_pixels(observation, ts.plane, [ts.clusters[j] for j in amap[q.name]],
-                                          self.config)] = True
+                mask[
+                    container_low_pixels(observation, ts.plane, [ts.clusters[j] for j in amap[q.name]], self.config)
+                ] = True
             segs.append(Segment(q.name, mask.reshape(H, W), score))
         return tuple(segs)
 
@@ -1118,18 +1247,21 @@ def load_grounded_sam2(checkpoint_dir: str | Path, device: str = "cpu") -> Found
     build_sam = require("sam2.build_sam", "GroundedSAM2")
     predictor_mod = require("sam2.sam2_image_predictor", "GroundedSAM2")
     proc = transformers.AutoProcessor.from_pretrained(d / "grounding-dino", local_files_only=True)
-    det = transformers.AutoModelForZeroShotObjectDetection.from_pretrained(d / "grounding-dino",
-                                                                           local_files_only=True).to(device)
-    sam = predictor_mod.SAM2ImagePredictor(build_sam.build_sam2(str(d / "sam2.yaml"), str(d / "sam2.pt"),
-                                                                device=device))
+    det = transformers.AutoModelForZeroShotObjectDetection.from_pretrained(
+        d / "grounding-dino", local_files_only=True
+    ).to(device)
+    sam = predictor_mod.SAM2ImagePredictor(
+        build_sam.build_sam2(str(d / "sam2.yaml"), str(d / "sam2.pt"), device=device)
+    )
 
     def detector(rgb, prompts):
         text = ". ".join(p.lower() for p in prompts) + "."
         inputs = proc(images=rgb, text=text, return_tensors="pt").to(device)
         with torch.no_grad():
             outputs = det(**inputs)
-        res = proc.post_process_grounded_object_detection(outputs, inputs.input_ids, threshold=0.25,
-                                                          text_threshold=0.25, target_sizes=[rgb.shape[:2]])[0]
+        res = proc.post_process_grounded_object_detection(
+            outputs, inputs.input_ids, threshold=0.25, text_threshold=0.25, target_sizes=[rgb.shape[:2]]
+        )[0]
         hits = []
         for box, score, label in zip(res["boxes"].tolist(), res["scores"].tolist(), res["labels"], strict=False):
             qi = next((i for i, p in enumerate(prompts) if p.lower() in str(label) or str(label) in p.lower()), None)

@@ -21,17 +21,26 @@ class RecordSettings(BaseModel):
     camera: str | None = None
     width: int = Field(512, ge=16, description="screenshot size; at the VLM's image_max_side no resize is needed")
     height: int = Field(384, ge=16)
-    animation: Literal["gif"] | None = Field(None, description="also write rollout.gif per rollout dir (costs about "
-                                             "0.2 s each); the report animates the snapshots without it")
+    animation: Literal["gif"] | None = Field(
+        None,
+        description="also write rollout.gif per rollout dir (costs about "
+        "0.2 s each); the report animates the snapshots without it",
+    )
     frames_every_s: float | None = Field(None, gt=0)
 
     contacts: bool = Field(True, description="report contact between every pair of objects and gripper-object")
 
     def options(self, object_names: Sequence[str] = ()) -> RecordOptions:
         names = list(object_names)
-        pairs = [("gripper", n) for n in names] + [(a, b) for i, a in enumerate(names) for b in names[i + 1:]]
-        return RecordOptions(screenshots=self.screenshots, camera=self.camera, width=self.width, height=self.height,
-                             frames_every_s=self.frames_every_s, contact_pairs=tuple(pairs) if self.contacts else ())
+        pairs = [("gripper", n) for n in names] + [(a, b) for i, a in enumerate(names) for b in names[i + 1 :]]
+        return RecordOptions(
+            screenshots=self.screenshots,
+            camera=self.camera,
+            width=self.width,
+            height=self.height,
+            frames_every_s=self.frames_every_s,
+            contact_pairs=tuple(pairs) if self.contacts else (),
+        )
 
 
 class GaussianConfig(BaseModel):
@@ -60,7 +69,9 @@ class CEMConfig(BaseModel):
     @model_validator(mode="after")
     def _groups(self) -> CEMConfig:
         if self.shown > self.samples or self.shown % self.group_size:
-            raise ValueError(f"cem.shown={self.shown} must be <= samples and a multiple of group_size={self.group_size}")
+            raise ValueError(
+                f"cem.shown={self.shown} must be <= samples and a multiple of group_size={self.group_size}"
+            )
         return self
 
 
@@ -76,21 +87,38 @@ class PlannerConfig(BaseModel):
     workers: int = Field(default_factory=default_workers, ge=0, description="rollout processes; <= 1 runs in-process")
     start_method: StartMethod = "forkserver"
     image_max_side: int = Field(512, ge=32, description="images are downscaled to this longest side before sending")
-    max_images: int = Field(64, ge=1, description="screenshots per optimizer/select request; beyond it final "
-                                                  "screenshots only, latest rollouts first")
+    max_images: int = Field(
+        64,
+        ge=1,
+        description="screenshots per optimizer/select request; beyond it final screenshots only, latest rollouts first",
+    )
     seed: int = 0
     record: RecordSettings = RecordSettings()
-    judge_initial: bool = Field(False, description="also judge the K initial rollouts and stop at a success there "
-                                                   "(Algorithm 1 judges only optimized ones)")
+    judge_initial: bool = Field(
+        False,
+        description="also judge the K initial rollouts and stop at a success there "
+        "(Algorithm 1 judges only optimized ones)",
+    )
     perceive_with_vlm: bool = Field(True, description="ask the VLM the physics questions Q1-Q5 during perception")
     max_repairs: int = Field(2, ge=0)
-    concurrency: int = Field(8, ge=1, description="VLM calls in flight at most: the independent ones (sampling "
-                             "calls, judges of initial rollouts, CEM groups, verifications, physics questions of "
-                             "different objects) run concurrently; 1 asks one at a time")
-    max_calls: int | None = Field(None, ge=0, description="stop the run cleanly before VLM call max_calls + 1 "
-                                  "(resumed calls count: the run directory made them)")
-    max_cost_usd: float | None = Field(None, ge=0, description="stop the run cleanly before a call that would take "
-                                       "the cost (simpact.vlm.prices) above this")
+    concurrency: int = Field(
+        8,
+        ge=1,
+        description="VLM calls in flight at most: the independent ones (sampling "
+        "calls, judges of initial rollouts, CEM groups, verifications, physics questions of "
+        "different objects) run concurrently; 1 asks one at a time",
+    )
+    max_calls: int | None = Field(
+        None,
+        ge=0,
+        description="stop the run cleanly before VLM call max_calls + 1 "
+        "(resumed calls count: the run directory made them)",
+    )
+    max_cost_usd: float | None = Field(
+        None,
+        ge=0,
+        description="stop the run cleanly before a call that would take the cost (simpact.vlm.prices) above this",
+    )
     motion: MotionLimits = MotionLimits()
     gaussian: GaussianConfig = GaussianConfig()
     cem: CEMConfig = CEMConfig()

@@ -45,11 +45,13 @@ def _centerline(points_m: np.ndarray) -> list[list[float]]:
     return [_r(P[i]) for i in idx]
 
 
-def _deformable_context(d: DeformableObject, free_end: int | None, hidden_end_m: float | None = None
-                        ) -> dict[str, Any]:
+def _deformable_context(d: DeformableObject, free_end: int | None, hidden_end_m: float | None = None) -> dict[str, Any]:
     P = d.points
     out: dict[str, Any] = {
-        "kind": "deformable", "solver": d.solver, "material": d.material.model, "position": _r(P.mean(axis=0)),
+        "kind": "deformable",
+        "solver": d.solver,
+        "material": d.material.model,
+        "position": _r(P.mean(axis=0)),
         "keypoints": [_r(k) for k in voxel_downsample(P, KEYPOINT_VOXEL_M)],
         "bbox": {"min": _r(P.min(axis=0)), "max": _r(P.max(axis=0))},
     }
@@ -62,8 +64,8 @@ def _deformable_context(d: DeformableObject, free_end: int | None, hidden_end_m:
                 out["free_end_out_of_sight"] = {
                     "hidden_table_beyond_m": round(float(hidden_end_m), 3),
                     "note": "the rope runs on out of the camera's sight at this end (behind something nearer the "
-                            "camera, such as the gripper): it may be longer than its points show, its real end "
-                            "somewhere in the hidden stretch",
+                    "camera, such as the gripper): it may be longer than its points show, its real end "
+                    "somewhere in the hidden stretch",
                 }
     return out
 
@@ -72,10 +74,14 @@ def _container_context(c: ContainerSpec, pose: Pose) -> dict[str, Any]:
     """An open container's geometry (metres, degrees; frames as ``ContainerSpec``), with the way its opening faces
     as a world-frame unit direction in xy (``mouth_direction``; None for a tray walled on all sides)."""
     out: dict[str, Any] = {
-        "open_side": c.open_side, "wall_thickness": round(c.wall_thickness_m, 4),
-        "floor_height": round(c.floor_height_m, 4), "ramp_length": round(c.ramp_length_m, 4),
-        "wing_count": c.wing_count, "wing_length": round(c.wing_length_m, 4),
-        "wing_angle_deg": None if c.wing_angle_deg is None else round(c.wing_angle_deg, 2), "mouth_direction": None,
+        "open_side": c.open_side,
+        "wall_thickness": round(c.wall_thickness_m, 4),
+        "floor_height": round(c.floor_height_m, 4),
+        "ramp_length": round(c.ramp_length_m, 4),
+        "wing_count": c.wing_count,
+        "wing_length": round(c.wing_length_m, 4),
+        "wing_angle_deg": None if c.wing_angle_deg is None else round(c.wing_angle_deg, 2),
+        "mouth_direction": None,
     }
     if c.open_axis_obj is not None:
         d = (geo.quat_to_matrix(pose.q) @ np.asarray(c.open_axis_obj))[:2]
@@ -121,11 +127,19 @@ def tool_context(tool: str) -> dict[str, Any]:
     jaw = gg.JAWS[tool]
     px, py, pz = gg.PALM_HALF_EXTENTS_M
     fx, fy, fz = jaw.half_extents_m
-    return {"kind": tool,
-            "palm": {"length_along_jaw_axis": round(2 * py, 4), "width_across_jaw_axis": round(2 * px, 4),
-                     "bottom_above_tcp": round(-gg.PALM_Z_CENTER_M - pz, 4)},
-            "fingers": {"width_across_jaw_axis": round(2 * fx, 4), "thickness_along_jaw_axis": round(2 * fy, 4),
-                        "tip_below_tcp": round(jaw.z_center_m + fz, 4)}}
+    return {
+        "kind": tool,
+        "palm": {
+            "length_along_jaw_axis": round(2 * py, 4),
+            "width_across_jaw_axis": round(2 * px, 4),
+            "bottom_above_tcp": round(-gg.PALM_Z_CENTER_M - pz, 4),
+        },
+        "fingers": {
+            "width_across_jaw_axis": round(2 * fx, 4),
+            "thickness_along_jaw_axis": round(2 * fy, 4),
+            "tip_below_tcp": round(jaw.z_center_m + fz, 4),
+        },
+    }
 
 
 def image_directions(T_world_cam: np.ndarray, K, at_m: np.ndarray) -> dict[str, str]:
@@ -146,24 +160,37 @@ def image_directions(T_world_cam: np.ndarray, K, at_m: np.ndarray) -> dict[str, 
     return out
 
 
-def scene_context(scene: SceneSpec, observation: Observation | None = None, *,
-                  roles: Mapping[str, str] | None = None, free_ends: Mapping[str, int] | None = None,
-                  hidden_ends: Mapping[str, float] | None = None) -> dict[str, Any]:
+def scene_context(
+    scene: SceneSpec,
+    observation: Observation | None = None,
+    *,
+    roles: Mapping[str, str] | None = None,
+    free_ends: Mapping[str, int] | None = None,
+    hidden_ends: Mapping[str, float] | None = None,
+) -> dict[str, Any]:
     """The "scene" context: gripper (from the observation's proprioception, else the scene's start; its yaw and
     jaw axis as well as its quaternion), workspace, table height, every object (with ``top_z`` and
     ``extent_along_jaw_axis``) and the camera (``T_world_cam``, OpenCV axes; an addition to the binding format);
     ``roles`` maps object names to target/support/obstacle/reference; ``hidden_ends`` a rope to the table hidden
     beyond its free end (``PerceivedScene.rope_hidden_end_m``). An open container also gets ``container``
     (its opening, walls, floor, ramp and wings; an addition to the binding format)."""
-    g = observation.gripper if observation is not None else GripperState(pose=scene.gripper.start,
-                                                                         width_m=scene.gripper.start_width_m)
+    g = (
+        observation.gripper
+        if observation is not None
+        else GripperState(pose=scene.gripper.start, width_m=scene.gripper.start_width_m)
+    )
     axis = jaw_axis(g.pose.quat_wxyz)
     objects: dict[str, Any] = {}
     for o in scene.objects:
         yaw = float(geo.quat_to_rpy(o.pose.q)[2])
         objects[o.name] = {
-            "kind": "rigid", "shape": o.shape, "position": _r(o.pose.position), "orientation": _r(o.pose.quat_wxyz),
-            "yaw": round(yaw, 4), "yaw_deg": round(float(np.degrees(yaw)), 2), "size": _r(o.size_m),
+            "kind": "rigid",
+            "shape": o.shape,
+            "position": _r(o.pose.position),
+            "orientation": _r(o.pose.quat_wxyz),
+            "yaw": round(yaw, 4),
+            "yaw_deg": round(float(np.degrees(yaw)), 2),
+            "size": _r(o.size_m),
             "top_z": round(rigid_top_z(o.shape, o.pose.position, o.pose.quat_wxyz, o.size_m), 4),
             "extent_along_jaw_axis": round(rigid_extent_m(o.shape, o.pose.quat_wxyz, o.size_m, axis), 4),
         }
@@ -178,10 +205,16 @@ def scene_context(scene: SceneSpec, observation: Observation | None = None, *,
     ws = observation.workspace if observation is not None else scene.workspace
     gyaw = float(geo.quat_to_rpy(np.asarray(g.pose.quat_wxyz, float))[2])
     ctx: dict[str, Any] = {
-        "gripper": {"position": _r(g.pose.position), "orientation": _r(g.pose.quat_wxyz), "yaw": round(gyaw, 4),
-                    "yaw_deg": round(float(np.degrees(gyaw)), 2), "jaw_axis": _r(axis),
-                    "jaw_axis_yaw_deg": round(float(np.degrees(np.arctan2(axis[1], axis[0]))) % 180.0, 2),
-                    "width": round(g.width_m, 4), "tool": tool_context(scene.gripper.tool)},
+        "gripper": {
+            "position": _r(g.pose.position),
+            "orientation": _r(g.pose.quat_wxyz),
+            "yaw": round(gyaw, 4),
+            "yaw_deg": round(float(np.degrees(gyaw)), 2),
+            "jaw_axis": _r(axis),
+            "jaw_axis_yaw_deg": round(float(np.degrees(np.arctan2(axis[1], axis[0]))) % 180.0, 2),
+            "width": round(g.width_m, 4),
+            "tool": tool_context(scene.gripper.tool),
+        },
         "workspace": {k: _r(v) for k, v in ws.as_context().items()},
         "table_z": 0.0,
         "objects": objects,
@@ -191,11 +224,20 @@ def scene_context(scene: SceneSpec, observation: Observation | None = None, *,
     cam = observation.camera if observation is not None else (scene.cameras[0] if scene.cameras else None)
     if cam is not None:  # additive to the binding format: where the image's axes lie (the offline stand-in needs it)
         K = cam.intrinsics
-        ctx["camera"] = {"T_world_cam": [_r(row) for row in cam.T],
-                         "intrinsics": {"fx": round(K.fx, 4), "fy": round(K.fy, 4), "cx": round(K.cx, 4),
-                                        "cy": round(K.cy, 4), "width": K.width, "height": K.height},
-                         "image_directions": image_directions(cam.T, K, np.array([*(np.mean(ctx["workspace"][a])
-                                                                                      for a in "xy"), 0.0]))}
+        ctx["camera"] = {
+            "T_world_cam": [_r(row) for row in cam.T],
+            "intrinsics": {
+                "fx": round(K.fx, 4),
+                "fy": round(K.fy, 4),
+                "cx": round(K.cx, 4),
+                "cy": round(K.cy, 4),
+                "width": K.width,
+                "height": K.height,
+            },
+            "image_directions": image_directions(
+                cam.T, K, np.array([*(np.mean(ctx["workspace"][a]) for a in "xy"), 0.0])
+            ),
+        }
     return ctx
 
 
@@ -256,19 +298,31 @@ def _snapshot_context(s: Snapshot, ropes: set[str], shot: str | None, names: Seq
 
 def proposal_json(proposal: ActionProposal) -> dict[str, Any]:
     """The paper's proposal JSON: description and action dicts (type, parameters, reasoning)."""
-    return {"description": proposal.description,
-            "action_sequence": [a.model_dump(mode="json") for a in proposal.action_sequence]}
+    return {
+        "description": proposal.description,
+        "action_sequence": [a.model_dump(mode="json") for a in proposal.action_sequence],
+    }
 
 
-def rollout_entry(index: int, proposal: ActionProposal | None, rollout: Rollout | None, scene: SceneSpec, *,
-                  verdict: Mapping[str, Any] | None = None, error: str | None = None, timestamp: str = "",
-                  figures: Figures | None = None, final_only: bool = False) -> dict[str, Any]:
+def rollout_entry(
+    index: int,
+    proposal: ActionProposal | None,
+    rollout: Rollout | None,
+    scene: SceneSpec,
+    *,
+    verdict: Mapping[str, Any] | None = None,
+    error: str | None = None,
+    timestamp: str = "",
+    figures: Figures | None = None,
+    final_only: bool = False,
+) -> dict[str, Any]:
     """One RolloutEntry. Screenshots go into ``figures`` (when given) and are named by their fig_i.png there;
     ``final_only`` attaches only the last snapshot's screenshot (judge, select)."""
     entry: dict[str, Any] = {
         "index": index,
         "proposal": proposal_json(proposal) if proposal is not None else None,
-        "context": None, "initial": None,
+        "context": None,
+        "initial": None,
         "verdict": dict(verdict) if verdict is not None else None,
         "error": error,
     }

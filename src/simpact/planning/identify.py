@@ -57,11 +57,16 @@ class IdentifyConfig(BaseModel):
     position_tol_m: float = Field(0.015, gt=0, description="rigid final position disagreement (metres)")
     yaw_tol_deg: float = Field(10.0, gt=0, description="rigid final yaw disagreement (degrees)")
     shape_tol_m: float = Field(0.015, gt=0, description="deformable Chamfer distance disagreement (metres)")
-    moved_m: float = Field(0.005, ge=0, description="an object that moved this much (predicted or observed) is involved")
+    moved_m: float = Field(
+        0.005, ge=0, description="an object that moved this much (predicted or observed) is involved"
+    )
     max_rollouts: int = Field(8, ge=1, le=32, description="candidate rollouts per identification")
-    factors: tuple[float, ...] = Field((0.5, 2.0, 0.25, 4.0), min_length=1,
-                                       description="scale factors tried on each parameter, in this order")
-    min_improvement: float = Field(0.25, gt=0, lt=1, description="the best candidate must cut the score by this fraction")
+    factors: tuple[float, ...] = Field(
+        (0.5, 2.0, 0.25, 4.0), min_length=1, description="scale factors tried on each parameter, in this order"
+    )
+    min_improvement: float = Field(
+        0.25, gt=0, lt=1, description="the best candidate must cut the score by this fraction"
+    )
     continue_rollouts: int = Field(3, ge=0, le=16, description="second-round rollouts along the best direction")
 
     @model_validator(mode="after")
@@ -89,8 +94,11 @@ class ObjectError:
         return s
 
     def over(self, cfg: IdentifyConfig) -> bool:
-        return ((self.position_m or 0.0) > cfg.position_tol_m or (self.yaw_deg or 0.0) > cfg.yaw_tol_deg
-                or (self.shape_m or 0.0) > cfg.shape_tol_m)
+        return (
+            (self.position_m or 0.0) > cfg.position_tol_m
+            or (self.yaw_deg or 0.0) > cfg.yaw_tol_deg
+            or (self.shape_m or 0.0) > cfg.shape_tol_m
+        )
 
     def to_json(self) -> dict[str, Any]:
         d: dict[str, Any] = {"kind": self.kind}
@@ -119,7 +127,9 @@ class Identification:
     errors_before: dict[str, ObjectError]
     score_before: float
     disagrees: bool
-    tried: tuple[tuple[Candidate, float, dict[str, ObjectError], str | None], ...] = ()  # (candidate, score, errors, failure)
+    tried: tuple[
+        tuple[Candidate, float, dict[str, ObjectError], str | None], ...
+    ] = ()  # (candidate, score, errors, failure)
     chosen: Candidate | None = None
     score_after: float | None = None
     seconds: float = 0.0
@@ -136,20 +146,40 @@ class Identification:
     def to_json(self) -> dict[str, Any]:
         cfg = self.config
         return {
-            "thresholds": {"position_tol_m": cfg.position_tol_m, "yaw_tol_deg": cfg.yaw_tol_deg,
-                           "shape_tol_m": cfg.shape_tol_m, "min_improvement": cfg.min_improvement,
-                           "max_rollouts": cfg.max_rollouts, "continue_rollouts": cfg.continue_rollouts},
+            "thresholds": {
+                "position_tol_m": cfg.position_tol_m,
+                "yaw_tol_deg": cfg.yaw_tol_deg,
+                "shape_tol_m": cfg.shape_tol_m,
+                "min_improvement": cfg.min_improvement,
+                "max_rollouts": cfg.max_rollouts,
+                "continue_rollouts": cfg.continue_rollouts,
+            },
             "disagrees": self.disagrees,
             "errors_before": {k: e.to_json() for k, e in self.errors_before.items()},
             "score_before": _round(self.score_before),
             "ignored": list(self.ignored),
-            "candidates": [{"object": c.object_name, "parameter": c.parameter, "factor": c.factor,
-                            "from": _round(c.before), "to": _round(c.value), "score": _round(s),
-                            "errors": {k: e.to_json() for k, e in errs.items()}, "failure": failure}
-                           for c, s, errs, failure in self.tried],
-            "chosen": None if self.chosen is None else {
-                "object": self.chosen.object_name, "parameter": self.chosen.parameter, "factor": self.chosen.factor,
-                "from": _round(self.chosen.before), "to": _round(self.chosen.value)},
+            "candidates": [
+                {
+                    "object": c.object_name,
+                    "parameter": c.parameter,
+                    "factor": c.factor,
+                    "from": _round(c.before),
+                    "to": _round(c.value),
+                    "score": _round(s),
+                    "errors": {k: e.to_json() for k, e in errs.items()},
+                    "failure": failure,
+                }
+                for c, s, errs, failure in self.tried
+            ],
+            "chosen": None
+            if self.chosen is None
+            else {
+                "object": self.chosen.object_name,
+                "parameter": self.chosen.parameter,
+                "factor": self.chosen.factor,
+                "from": _round(self.chosen.before),
+                "to": _round(self.chosen.value),
+            },
             "score_after": _round(self.score_after) if self.score_after is not None else None,
             "fitted": self.fitted,
             "seconds": round(self.seconds, 3),
@@ -158,9 +188,14 @@ class Identification:
 
     def summary(self) -> dict[str, Any]:
         """The demo JSON's line for this attempt."""
-        return {"disagrees": self.disagrees, "score_before": _round(self.score_before),
-                "score_after": _round(self.score_after) if self.score_after is not None else None,
-                "candidates": len(self.tried), "fitted": self.fitted, "reason": self.reason}
+        return {
+            "disagrees": self.disagrees,
+            "score_before": _round(self.score_before),
+            "score_after": _round(self.score_after) if self.score_after is not None else None,
+            "candidates": len(self.tried),
+            "fitted": self.fitted,
+            "reason": self.reason,
+        }
 
 
 def _round(v: float) -> float | None:
@@ -200,8 +235,9 @@ def outcome_errors(scene: SceneSpec, predicted: Snapshot, observed: SceneSpec) -
         period = _yaw_period_deg(o)
         yaw = None
         if period is not None:
-            yaw = _angle_diff_deg(_long_side_yaw_deg(snap.quat_wxyz, o.size_m),
-                                  _long_side_yaw_deg(obs.pose.quat_wxyz, obs.size_m), period)
+            yaw = _angle_diff_deg(
+                _long_side_yaw_deg(snap.quat_wxyz, o.size_m), _long_side_yaw_deg(obs.pose.quat_wxyz, obs.size_m), period
+            )
         out[o.name] = ObjectError(o.name, "rigid", position_m=pos, yaw_deg=yaw)
     for d in scene.deformables:
         snap, obs_d = predicted.objects.get(d.name), seen_def.get(d.name)
@@ -229,8 +265,11 @@ def _parameters(scene: SceneSpec, name: str) -> list[tuple[str, float]]:
             m = d.material
             if d.solver == "pd":
                 return [("material.friction", m.friction), ("material.youngs_modulus_pa", m.youngs_modulus_pa)]
-            second = ("material.yield_stress_pa", m.yield_stress_pa) if m.yield_stress_pa is not None else \
-                ("material.friction", m.friction)
+            second = (
+                ("material.yield_stress_pa", m.yield_stress_pa)
+                if m.yield_stress_pa is not None
+                else ("material.friction", m.friction)
+            )
             return [("material.youngs_modulus_pa", m.youngs_modulus_pa), second]  # type: ignore[list-item]
     return []
 
@@ -242,8 +281,14 @@ def _clamp(parameter: str, value: float) -> float:
     return float(min(max(value, lo), hi))
 
 
-def involved_objects(scene: SceneSpec, initial: Snapshot, predicted: Snapshot, observed: SceneSpec,
-                     errors: dict[str, ObjectError], cfg: IdentifyConfig) -> list[str]:
+def involved_objects(
+    scene: SceneSpec,
+    initial: Snapshot,
+    predicted: Snapshot,
+    observed: SceneSpec,
+    errors: dict[str, ObjectError],
+    cfg: IdentifyConfig,
+) -> list[str]:
     """Objects whose parameters are varied, largest error first (see the module docstring)."""
     seen = {o.name: np.asarray(o.pose.position) for o in observed.objects}
     seen.update({d.name: d.points.mean(0) for d in observed.deformables})
@@ -254,8 +299,10 @@ def involved_objects(scene: SceneSpec, initial: Snapshot, predicted: Snapshot, o
         moved = 0.0
         if start is not None and end is not None:
             p0 = np.asarray(start.position_m)
-            moved = max(float(np.linalg.norm(np.asarray(end.position_m) - p0)),
-                        float(np.linalg.norm(seen[name] - p0)) if name in seen else 0.0)
+            moved = max(
+                float(np.linalg.norm(np.asarray(end.position_m) - p0)),
+                float(np.linalg.norm(seen[name] - p0)) if name in seen else 0.0,
+            )
         if e.over(cfg) or moved > cfg.moved_m:
             names.append(name)
     return sorted(names, key=lambda n: -errors[n].score(cfg))
@@ -282,7 +329,7 @@ def continuation(first: Candidate, cfg: IdentifyConfig, tried: set[tuple[str, st
     out: list[Candidate] = []
     previous = first.value
     for k in range(2, 2 + cfg.continue_rollouts):
-        f = first.factor ** k
+        f = first.factor**k
         v = _clamp(first.parameter, first.before * f)
         if math.isclose(v, previous, rel_tol=1e-9):
             break  # at the end of the parameter's range
@@ -310,13 +357,25 @@ def apply_parameters(scene: SceneSpec, values: dict[str, dict[str, float]]) -> S
         material = d.material.model_validate({**d.material.model_dump(), **upd})  # validated: in the model's ranges
         return d.model_copy(update={"material": material})
 
-    return scene.model_copy(update={"objects": tuple(rigid(o) for o in scene.objects),
-                                    "deformables": tuple(deformable(d) for d in scene.deformables)})
+    return scene.model_copy(
+        update={
+            "objects": tuple(rigid(o) for o in scene.objects),
+            "deformables": tuple(deformable(d) for d in scene.deformables),
+        }
+    )
 
 
 # --- the identification ----------------------------------------------------------------------------------------
-def identify(scene: SceneSpec, waypoints: Sequence[Waypoint], predicted: Rollout, observed: SceneSpec,
-             config: IdentifyConfig | None = None, *, workers: int = 0, start_method: str = "forkserver") -> Identification:
+def identify(
+    scene: SceneSpec,
+    waypoints: Sequence[Waypoint],
+    predicted: Rollout,
+    observed: SceneSpec,
+    config: IdentifyConfig | None = None,
+    *,
+    workers: int = 0,
+    start_method: str = "forkserver",
+) -> Identification:
     """Compare ``predicted`` (the rollout of ``waypoints`` in ``scene``) with ``observed`` (the scene perceived after
     executing them) and, where they disagree, fit one parameter by a few parallel rollouts (module docstring)."""
     from simpact.planning.rollouts import run_scenes
@@ -327,21 +386,30 @@ def identify(scene: SceneSpec, waypoints: Sequence[Waypoint], predicted: Rollout
     before = total_score(errors, cfg)
     disagrees = any(e.over(cfg) for e in errors.values())
     if not errors:
-        return Identification(errors, before, False, seconds=time.perf_counter() - t0,
-                              reason="no object to compare", config=cfg)
+        return Identification(
+            errors, before, False, seconds=time.perf_counter() - t0, reason="no object to compare", config=cfg
+        )
     if not disagrees:
-        return Identification(errors, before, False, seconds=time.perf_counter() - t0,
-                              reason="prediction and observation agree within the thresholds", config=cfg)
+        return Identification(
+            errors,
+            before,
+            False,
+            seconds=time.perf_counter() - t0,
+            reason="prediction and observation agree within the thresholds",
+            config=cfg,
+        )
     involved = involved_objects(scene, predicted.initial, predicted.final, observed, errors, cfg)
     cands = candidates(scene, involved, cfg)
     if not cands:
-        return Identification(errors, before, True, seconds=time.perf_counter() - t0,
-                              reason="no parameter to vary", config=cfg)
+        return Identification(
+            errors, before, True, seconds=time.perf_counter() - t0, reason="no parameter to vary", config=cfg
+        )
 
     def simulate(batch: list[Candidate]) -> list[tuple[Candidate, float, dict[str, ObjectError], str | None]]:
         scenes = [apply_parameters(scene, {c.object_name: {c.parameter: c.value}}) for c in batch]
-        rollouts = run_scenes(scenes, waypoints, RecordOptions(screenshots=False), workers=workers,
-                              start_method=start_method)  # type: ignore[arg-type]
+        rollouts = run_scenes(
+            scenes, waypoints, RecordOptions(screenshots=False), workers=workers, start_method=start_method
+        )  # type: ignore[arg-type]
         out = []
         for c, r in zip(batch, rollouts, strict=True):
             errs = outcome_errors(scene, r.final, observed)
@@ -353,25 +421,39 @@ def identify(scene: SceneSpec, waypoints: Sequence[Waypoint], predicted: Rollout
         error no candidate moves (an object the solver keeps static, or one re-perception put elsewhere under the
         same name) is evidence for no parameter, and would only hide a real improvement of the others."""
         finite = [errs for _, sc, errs, _ in tried if math.isfinite(sc)]
-        constant = tuple(sorted(n for n, e in errors.items()  # (nothing is, when every candidate diverged)
-                                if finite and all(abs(errs[n].score(cfg) - e.score(cfg)) < 1e-6
-                                                  for errs in finite if n in errs)))
-        rescored = [(c, sum(x.score(cfg) for n, x in errs.items() if n not in constant) if math.isfinite(sc) else sc,
-                     errs, f) for c, sc, errs, f in tried]
+        constant = tuple(
+            sorted(
+                n
+                for n, e in errors.items()  # (nothing is, when every candidate diverged)
+                if finite and all(abs(errs[n].score(cfg) - e.score(cfg)) < 1e-6 for errs in finite if n in errs)
+            )
+        )
+        rescored = [
+            (c, sum(x.score(cfg) for n, x in errs.items() if n not in constant) if math.isfinite(sc) else sc, errs, f)
+            for c, sc, errs, f in tried
+        ]
         return rescored, sum(e.score(cfg) for n, e in errors.items() if n not in constant), constant
 
     raw = simulate(cands)
     tried, before_explained, ignored = explained(raw)
     first = min(tried, key=lambda t: t[1])
-    if first[1] < before_explained and (more := continuation(
-            first[0], cfg, {(c.object_name, c.parameter, round(c.value, 9)) for c in cands})):
+    if first[1] < before_explained and (
+        more := continuation(first[0], cfg, {(c.object_name, c.parameter, round(c.value, 9)) for c in cands})
+    ):
         raw += simulate(more)  # the second round's rollouts run in parallel, as the first's
         tried, before_explained, ignored = explained(raw)
     before = before_explained
     if before <= 0:
-        return Identification(errors, before, True, tuple(tried), seconds=time.perf_counter() - t0,
-                              reason="no candidate changes the compared outcome: the parameters are kept",
-                              config=cfg, ignored=ignored)
+        return Identification(
+            errors,
+            before,
+            True,
+            tuple(tried),
+            seconds=time.perf_counter() - t0,
+            reason="no candidate changes the compared outcome: the parameters are kept",
+            config=cfg,
+            ignored=ignored,
+        )
     # Of the candidates that cut the score enough and lie within one tolerance (a score of 1) of the best, the
     # smallest change: where the outcome hardly depends on a parameter any more (a pushed box stops where the
     # pusher leaves it for any friction above about 0.7, give or take a centimetre) the evidence does not ask for
@@ -381,13 +463,18 @@ def identify(scene: SceneSpec, waypoints: Sequence[Waypoint], predicted: Rollout
     best = min(good, key=lambda t: (abs(math.log(t[0].factor)), t[1])) if good else min(tried, key=lambda t: t[1])
     if good:
         chosen, after = best[0], best[1]
-        reason = (f"{chosen.object_name} {chosen.parameter} {chosen.before:.4g} -> {chosen.value:.4g} cuts the "
-                  f"score {before:.2f} -> {after:.2f}")
+        reason = (
+            f"{chosen.object_name} {chosen.parameter} {chosen.before:.4g} -> {chosen.value:.4g} cuts the "
+            f"score {before:.2f} -> {after:.2f}"
+        )
     else:
         chosen, after = None, None
-        reason = (f"no candidate cuts the score by {cfg.min_improvement:.0%} (best {best[1]:.2f} against "
-                  f"{before:.2f}): the parameters are kept")
+        reason = (
+            f"no candidate cuts the score by {cfg.min_improvement:.0%} (best {best[1]:.2f} against "
+            f"{before:.2f}): the parameters are kept"
+        )
     if ignored:
         reason += f" (left out of the score, as no candidate changes them: {', '.join(ignored)})"
-    return Identification(errors, before, True, tuple(tried), chosen, after, time.perf_counter() - t0, reason, cfg,
-                          ignored)
+    return Identification(
+        errors, before, True, tuple(tried), chosen, after, time.perf_counter() - t0, reason, cfg, ignored
+    )

@@ -28,8 +28,15 @@ from simpact.planning.rundir import RunDir, call_key
 from simpact.vlm.prices import PriceTable, estimate_input_tokens, load_prices, usage
 from simpact.vlm.protocol import VLMReply, VLMRequest
 
-ROLE_STAGE = {"objects": "perception", "physics": "perception", "sample": "sampling", "optimize": "optimization",
-              "select": "optimization", "judge": "judging", "verify": "judging"}
+ROLE_STAGE = {
+    "objects": "perception",
+    "physics": "perception",
+    "sample": "sampling",
+    "optimize": "optimization",
+    "select": "optimization",
+    "judge": "judging",
+    "verify": "judging",
+}
 STAGES = ("perception", "sampling", "optimization", "judging")
 DEFAULT_OUTPUT_TOKENS = 1000  # a call's expected output before any reply of its role was seen (the budget's guess)
 
@@ -58,8 +65,18 @@ class CallStats:
     cost_by_role: dict[str, float] = field(default_factory=dict)
     intervals_by_role: dict[str, list[tuple[float, float]]] = field(default_factory=dict)  # perf_counter spans
 
-    def add(self, role: str, seconds: float, tin: int, tout: int, cost: float | None = 0.0, *, call: bool = False,
-            estimated: bool = False, start: float | None = None) -> None:
+    def add(
+        self,
+        role: str,
+        seconds: float,
+        tin: int,
+        tout: int,
+        cost: float | None = 0.0,
+        *,
+        call: bool = False,
+        estimated: bool = False,
+        start: float | None = None,
+    ) -> None:
         self.seconds_by_role[role] = self.seconds_by_role.get(role, 0.0) + seconds
         if start is not None:
             self.intervals_by_role.setdefault(role, []).append((start, start + seconds))
@@ -103,22 +120,40 @@ class CallStats:
 
     def to_json(self) -> dict[str, Any]:
         """The summary that run.json, result.json, ``--json`` and the report show."""
-        return {"calls": self.calls, "resumed": self.resumed, "deduplicated": self.deduplicated,
-                "input_tokens": self.input_tokens, "output_tokens": self.output_tokens,
-                "tokens_estimated_calls": self.estimated_calls, "cost_usd": round(self.cost_usd, 6),
-                "unpriced_calls": self.unpriced_calls, "by_stage": self.by_stage()}
+        return {
+            "calls": self.calls,
+            "resumed": self.resumed,
+            "deduplicated": self.deduplicated,
+            "input_tokens": self.input_tokens,
+            "output_tokens": self.output_tokens,
+            "tokens_estimated_calls": self.estimated_calls,
+            "cost_usd": round(self.cost_usd, 6),
+            "unpriced_calls": self.unpriced_calls,
+            "by_stage": self.by_stage(),
+        }
 
 
 def merge_vlm(*summaries: dict[str, Any]) -> dict[str, Any]:
     """The sum of several ``CallStats.to_json()`` (the attempts and feedback of one demo)."""
-    out: dict[str, Any] = {"calls": 0, "resumed": 0, "deduplicated": 0, "input_tokens": 0, "output_tokens": 0,
-                           "tokens_estimated_calls": 0, "cost_usd": 0.0, "unpriced_calls": 0, "by_stage": {}}
+    out: dict[str, Any] = {
+        "calls": 0,
+        "resumed": 0,
+        "deduplicated": 0,
+        "input_tokens": 0,
+        "output_tokens": 0,
+        "tokens_estimated_calls": 0,
+        "cost_usd": 0.0,
+        "unpriced_calls": 0,
+        "by_stage": {},
+    }
     for s in summaries:
         for k in out:
             if k != "by_stage":
                 out[k] += s.get(k, 0)
         for stage, d in s.get("by_stage", {}).items():
-            acc = out["by_stage"].setdefault(stage, {"calls": 0, "input_tokens": 0, "output_tokens": 0, "cost_usd": 0.0})
+            acc = out["by_stage"].setdefault(
+                stage, {"calls": 0, "input_tokens": 0, "output_tokens": 0, "cost_usd": 0.0}
+            )
             for k in acc:
                 acc[k] += d.get(k, 0)
     out["cost_usd"] = round(out["cost_usd"], 6)
@@ -158,14 +193,17 @@ class Budget:
             if price is not None:
                 est = price.cost(estimate_input_tokens(request), self.expected_output(request.role))
             if self.max_calls is not None and self.calls + 1 > self.max_calls:
-                raise BudgetExceeded(f"stopped before VLM call {self.calls + 1} ({request.role}): --max-calls "
-                                     f"{self.max_calls} reached; the run directory keeps everything so far, rerun "
-                                     "with a higher --max-calls to resume")
+                raise BudgetExceeded(
+                    f"stopped before VLM call {self.calls + 1} ({request.role}): --max-calls "
+                    f"{self.max_calls} reached; the run directory keeps everything so far, rerun "
+                    "with a higher --max-calls to resume"
+                )
             if self.max_cost_usd is not None and self.cost_usd + self._in_flight_usd + est > self.max_cost_usd:
                 raise BudgetExceeded(
                     f"stopped before a {request.role} call estimated at ${est:.4f}: ${self.cost_usd:.4f} spent "
                     f"(+${self._in_flight_usd:.4f} in flight) of --max-cost-usd {self.max_cost_usd:g}; the run "
-                    "directory keeps everything so far, rerun with a higher --max-cost-usd to resume")
+                    "directory keeps everything so far, rerun with a higher --max-cost-usd to resume"
+                )
             self.calls += 1
             self._in_flight_usd += est
             return est
@@ -188,8 +226,15 @@ class JournaledBackend:
     """A VLM backend wrapper: journal, in-run deduplication, concurrency bound, tokens, cost and budget (see the
     module docstring). ``name``, ``model`` and ``options`` are the inner backend's."""
 
-    def __init__(self, inner: Any, run: RunDir | None, *, concurrency: int = 8, budget: Budget | None = None,
-                 prices: PriceTable | None = None):
+    def __init__(
+        self,
+        inner: Any,
+        run: RunDir | None,
+        *,
+        concurrency: int = 8,
+        budget: Budget | None = None,
+        prices: PriceTable | None = None,
+    ):
         if concurrency < 1:
             raise ConfigError(f"concurrency must be at least 1, got {concurrency}")
         self.inner = inner
@@ -202,8 +247,10 @@ class JournaledBackend:
         base_url = getattr(self.options, "base_url", None)
         self.price = (prices or load_prices()).price(self.name, self.model, base_url)
         if self.price is None and self.budget.max_cost_usd is not None:
-            raise ConfigError(f"--max-cost-usd needs a price for {self.name}:{self.model}, and the price table has "
-                              "none: add one to a file named by SIMPACT_PRICES (docs/vlm.md, 'Cost and budget')")
+            raise ConfigError(
+                f"--max-cost-usd needs a price for {self.name}:{self.model}, and the price table has "
+                "none: add one to a file named by SIMPACT_PRICES (docs/vlm.md, 'Cost and budget')"
+            )
         self.stats = CallStats()
         self._lock = threading.Lock()
         self._slots = threading.BoundedSemaphore(concurrency)
@@ -304,8 +351,16 @@ class JournaledBackend:
             if u is None:
                 self.stats.add(request.role, dt, 0, 0, call=True, start=t0)
             else:
-                self.stats.add(request.role, dt, u.input_tokens, u.output_tokens, u.cost_usd, call=True,
-                               estimated=u.estimated, start=t0)
+                self.stats.add(
+                    request.role,
+                    dt,
+                    u.input_tokens,
+                    u.output_tokens,
+                    u.cost_usd,
+                    call=True,
+                    estimated=u.estimated,
+                    start=t0,
+                )
         if d is not None and u is not None:
             self.run.finish_call(d, key, reply, u)
         return reply

@@ -29,11 +29,19 @@ from simpact.planning.variants import get as get_variant
 from simpact.vlm.protocol import VLMBackend
 
 
-def plan(observation: Observation, vlm: VLMBackend | str | None = None, config: PlannerConfig | None = None, *,
-         scene: SceneSpec | None = None, run_dir: str | Path | None = None,
-         progress: Callable[[str], None] | None = None, perceived: Any = None,
-         frame: TableFrame | None = None, memory: PerceptionMemory | None = None,
-         budget: Budget | None = None) -> PlanResult:
+def plan(
+    observation: Observation,
+    vlm: VLMBackend | str | None = None,
+    config: PlannerConfig | None = None,
+    *,
+    scene: SceneSpec | None = None,
+    run_dir: str | Path | None = None,
+    progress: Callable[[str], None] | None = None,
+    perceived: Any = None,
+    frame: TableFrame | None = None,
+    memory: PerceptionMemory | None = None,
+    budget: Budget | None = None,
+) -> PlanResult:
     """Plan one action sequence for ``observation`` (Algorithm 1 or the configured variant).
 
     ``observation`` may be in any z-up world frame: the table frame is measured from its depth (or given as
@@ -57,8 +65,9 @@ def plan(observation: Observation, vlm: VLMBackend | str | None = None, config: 
     say = progress or (lambda msg: None)
     t_start = time.perf_counter()
     run = RunDir(run_dir, cfg.variant) if run_dir is not None else None
-    journal = JournaledBackend(vlm, run, concurrency=cfg.concurrency,
-                               budget=budget or Budget(cfg.max_calls, cfg.max_cost_usd))
+    journal = JournaledBackend(
+        vlm, run, concurrency=cfg.concurrency, budget=budget or Budget(cfg.max_calls, cfg.max_cost_usd)
+    )
     memory = memory if memory is not None else PerceptionMemory()
     if perceived is not None and scene is None:
         scene = perceived.scene
@@ -123,8 +132,11 @@ def plan(observation: Observation, vlm: VLMBackend | str | None = None, config: 
     }
     seconds["overhead"] = max(0.0, total - sum(seconds.values()))
     seconds["total"] = total
-    tokens = {"input": journal.stats.input_tokens, "output": journal.stats.output_tokens,
-              "by_role": dict(journal.stats.tokens_by_role or {})}
+    tokens = {
+        "input": journal.stats.input_tokens,
+        "output": journal.stats.output_tokens,
+        "by_role": dict(journal.stats.tokens_by_role or {}),
+    }
     success = bool(step is not None and step.verdict is not None and step.verdict.success)
     waypoints_table = step.waypoints if step else ()
     waypoints = frame.waypoints_to_world(waypoints_table)
@@ -132,22 +144,45 @@ def plan(observation: Observation, vlm: VLMBackend | str | None = None, config: 
         if (why := world_observation.workspace.violation(w.pose.position)) is not None:
             raise SimpactError(f"a planned waypoint maps outside the world's workspace ({why}); nothing was sent")
     result = PlanResult(
-        variant=cfg.variant, instruction=observation.instruction, success=success,
-        proposal=step.proposal if step else None, waypoints=waypoints,
-        rollout=step.rollout if step else None, verdict=step.verdict if step else None, chosen_index=index,
-        history=tuple(session.history), scene=scene, seconds=seconds, tokens=tokens,
-        vlm_calls=journal.stats.calls + journal.stats.resumed, rollouts=session.runner.count + session.runner.resumed,
-        resumed_calls=journal.stats.resumed, resumed_rollouts=session.runner.resumed, reason=reason,
-        run_dir=str(run.root) if run is not None else None, context=session.context, frame=frame,
-        waypoints_table=waypoints_table, vlm=journal.stats.to_json(), stopped=stopped,
+        variant=cfg.variant,
+        instruction=observation.instruction,
+        success=success,
+        proposal=step.proposal if step else None,
+        waypoints=waypoints,
+        rollout=step.rollout if step else None,
+        verdict=step.verdict if step else None,
+        chosen_index=index,
+        history=tuple(session.history),
+        scene=scene,
+        seconds=seconds,
+        tokens=tokens,
+        vlm_calls=journal.stats.calls + journal.stats.resumed,
+        rollouts=session.runner.count + session.runner.resumed,
+        resumed_calls=journal.stats.resumed,
+        resumed_rollouts=session.runner.resumed,
+        reason=reason,
+        run_dir=str(run.root) if run is not None else None,
+        context=session.context,
+        frame=frame,
+        waypoints_table=waypoints_table,
+        vlm=journal.stats.to_json(),
+        stopped=stopped,
     )
     if run is not None:
-        run.write_json("plan.json", {"proposal": proposal_json(result.proposal) if result.proposal else None,
-                                     "waypoints": [w.to_context() for w in result.waypoints],
-                                     "waypoints_table": [w.to_context() for w in waypoints_table],
-                                     "frame": frame.to_json(), "chosen_index": index, "reason": reason})
-        run.write_json("result.json", {**result.to_json(), "errors": session.errors[:200],
-                                       "config": cfg.model_dump(mode="json")})
+        run.write_json(
+            "plan.json",
+            {
+                "proposal": proposal_json(result.proposal) if result.proposal else None,
+                "waypoints": [w.to_context() for w in result.waypoints],
+                "waypoints_table": [w.to_context() for w in waypoints_table],
+                "frame": frame.to_json(),
+                "chosen_index": index,
+                "reason": reason,
+            },
+        )
+        run.write_json(
+            "result.json", {**result.to_json(), "errors": session.errors[:200], "config": cfg.model_dump(mode="json")}
+        )
         run.write_json("timings.json", result.summary()["seconds"])
         run.set_status("stopped" if stopped else "done", vlm=result.vlm, stopped=stopped)
     return result
@@ -163,6 +198,8 @@ def resolve_backend(vlm: VLMBackend | str | None) -> VLMBackend:
     if isinstance(vlm, str):
         return get(vlm)
     if not isinstance(vlm, VLMBackend):
-        raise ConfigError(f"vlm must be a backend (with name, model and complete(request)) or a spec such as "
-                          f"'offline' or 'gemini:MODEL', got {type(vlm).__name__}")
+        raise ConfigError(
+            f"vlm must be a backend (with name, model and complete(request)) or a spec such as "
+            f"'offline' or 'gemini:MODEL', got {type(vlm).__name__}"
+        )
     return vlm

@@ -95,18 +95,33 @@ def _objects_snapshot(scene: SceneSpec, gripper, waypoint_index: int) -> dict[st
     for name, o in ctx["objects"].items():
         # Rigid objects keep their perceived size: perception fits each observation anew, so an object frame
         # (and which side is "size x") is only meaningful with the size that came with it.
-        objs[name] = ({"position": o["position"], "orientation": o["orientation"], "size": o["size"]}
-                      if o["kind"] == "rigid" else
-                      {k: o[k] for k in ("position", "keypoints", "bbox", "centerline") if k in o})
-    return {"waypoint_index": waypoint_index,
-            "gripper": {"position": [round(v, 4) for v in gripper.pose.position],
-                        "orientation": [round(v, 4) for v in gripper.pose.quat_wxyz], "width": round(gripper.width_m, 4)},
-            "objects": objs}
+        objs[name] = (
+            {"position": o["position"], "orientation": o["orientation"], "size": o["size"]}
+            if o["kind"] == "rigid"
+            else {k: o[k] for k in ("position", "keypoints", "bbox", "centerline") if k in o}
+        )
+    return {
+        "waypoint_index": waypoint_index,
+        "gripper": {
+            "position": [round(v, 4) for v in gripper.pose.position],
+            "orientation": [round(v, 4) for v in gripper.pose.quat_wxyz],
+            "width": round(gripper.width_m, 4),
+        },
+        "objects": objs,
+    }
 
 
-def judge_real(vlm: VLMBackend, instruction: str, before: SceneSpec, before_obs: Observation, after: SceneSpec,
-               after_obs: Observation, result: PlanResult, image_max_side: int = 512,
-               contacts: Mapping[str, bool] | None = None) -> StepVerdict | None:
+def judge_real(
+    vlm: VLMBackend,
+    instruction: str,
+    before: SceneSpec,
+    before_obs: Observation,
+    after: SceneSpec,
+    after_obs: Observation,
+    result: PlanResult,
+    image_max_side: int = 512,
+    contacts: Mapping[str, bool] | None = None,
+) -> StepVerdict | None:
     """Ask the judge whether the real (executed) outcome fulfils the instruction, exactly as it judges a rollout:
     the scene context the planner was given (before execution), the perceived state before execution as the
     initial snapshot and after it as the final one, and the contacts the world reported during execution
@@ -124,8 +139,15 @@ def judge_real(vlm: VLMBackend, instruction: str, before: SceneSpec, before_obs:
     outcome = judge_outcome(_objects_snapshot(before, before_obs.gripper, -1), final, seen, source="real")
     scene_before = dict(result.context) or scene_context(before, before_obs)
     system, text = judge_prompt(instruction, scene_before, outcome, image_names=figs.names)
-    req = VLMRequest(role="judge", system=system, text=text, images=tuple(figs.images), image_names=tuple(figs.names),
-                     schema=JudgeWire, context={"instruction": instruction, "scene": scene_before, "outcome": outcome})
+    req = VLMRequest(
+        role="judge",
+        system=system,
+        text=text,
+        images=tuple(figs.images),
+        image_names=tuple(figs.names),
+        schema=JudgeWire,
+        context={"instruction": instruction, "scene": scene_before, "outcome": outcome},
+    )
     try:
         reply = complete_validated(vlm, req)
     except BudgetExceeded:
@@ -136,8 +158,14 @@ def judge_real(vlm: VLMBackend, instruction: str, before: SceneSpec, before_obs:
     return None if p is None else StepVerdict(bool(p.success), str(p.reasoning), float(p.score), "judge")  # type: ignore[attr-defined]
 
 
-def plan_and_execute(executor: World, vlm: VLMBackend, config: ReplanConfig | None = None, *,
-                     run_dir: str | Path | None = None, progress: Callable[[str], None] | None = None) -> ReplanResult:
+def plan_and_execute(
+    executor: World,
+    vlm: VLMBackend,
+    config: ReplanConfig | None = None,
+    *,
+    run_dir: str | Path | None = None,
+    progress: Callable[[str], None] | None = None,
+) -> ReplanResult:
     """Observe, plan, execute, judge the real outcome, and replan from the new observation until done.
 
     ``executor`` is any :class:`~simpact.worlds.World`. The table frame is measured once, from the first
@@ -146,8 +174,10 @@ def plan_and_execute(executor: World, vlm: VLMBackend, config: ReplanConfig | No
     cfg = config or ReplanConfig()
     say = progress or (lambda m: None)
     root = Path(run_dir) if run_dir is not None else None
-    seconds = {k: 0.0 for k in ("perception", "sampling", "rollouts", "optimization", "judging", "overhead",
-                                "execution", "feedback")}
+    seconds = {
+        k: 0.0
+        for k in ("perception", "sampling", "rollouts", "optimization", "judging", "overhead", "execution", "feedback")
+    }
     if cfg.identify:
         seconds["identification"] = 0.0
     attempts: list[Attempt] = []
@@ -166,8 +196,18 @@ def plan_and_execute(executor: World, vlm: VLMBackend, config: ReplanConfig | No
         say(f"attempt {k}: planning")
         adir = root / f"attempt_{k}" if root is not None else None
         try:
-            result = plan(obs, vlm=vlm, config=cfg.planner, scene=scene, run_dir=adir, progress=say,
-                          perceived=perceived, frame=frame, memory=memory, budget=budget)
+            result = plan(
+                obs,
+                vlm=vlm,
+                config=cfg.planner,
+                scene=scene,
+                run_dir=adir,
+                progress=say,
+                perceived=perceived,
+                frame=frame,
+                memory=memory,
+                budget=budget,
+            )
         except BudgetExceeded as exc:
             attempts.append(Attempt(k, None, False, None, None, time.perf_counter() - t0, f"stopped: {exc}"))
             stopped = str(exc)
@@ -183,8 +223,9 @@ def plan_and_execute(executor: World, vlm: VLMBackend, config: ReplanConfig | No
         calls, rollouts = calls + result.vlm_calls, rollouts + result.rollouts
         usage.append(dict(result.vlm))
         if result.stopped:  # a search cut short by the budget is not executed: rerun with a higher limit
-            attempts.append(Attempt(k, result, False, None, None, time.perf_counter() - t0,
-                                    f"stopped: {result.stopped}"))
+            attempts.append(
+                Attempt(k, result, False, None, None, time.perf_counter() - t0, f"stopped: {result.stopped}")
+            )
             stopped = result.stopped
             break
         if not result.waypoints:
@@ -203,11 +244,27 @@ def plan_and_execute(executor: World, vlm: VLMBackend, config: ReplanConfig | No
             fault = "the world returned no observation after executing"
         seconds["execution"] += time.perf_counter() - t
         if fault:  # the executor faulted (a robot error; the lab's ground truth diverging): nothing to replan from
-            attempts.append(Attempt(k, result, True, None, getattr(execution, "verdict", None),
-                                    time.perf_counter() - t0, f"execution failed: {fault}"))
+            attempts.append(
+                Attempt(
+                    k,
+                    result,
+                    True,
+                    None,
+                    getattr(execution, "verdict", None),
+                    time.perf_counter() - t0,
+                    f"execution failed: {fault}",
+                )
+            )
             if adir is not None:
-                RunDir(adir).write_json("attempt.json", {"attempt": k, "judge": None, "note": f"execution failed: {fault}",
-                                                         "world_verdict": _verdict_json(getattr(execution, "verdict", None))})
+                RunDir(adir).write_json(
+                    "attempt.json",
+                    {
+                        "attempt": k,
+                        "judge": None,
+                        "note": f"execution failed: {fault}",
+                        "world_verdict": _verdict_json(getattr(execution, "verdict", None)),
+                    },
+                )
             break
         t = time.perf_counter()
         run = RunDir(adir) if adir is not None else None
@@ -223,9 +280,17 @@ def plan_and_execute(executor: World, vlm: VLMBackend, config: ReplanConfig | No
                 after_scene = perceived.scene
                 if run is not None:
                     run.save_scene(after_scene, "after/scene", extra=perceived.summary())
-            verdict = judge_real(journal, obs.instruction, result.scene, frame.observation_to_table(obs), after_scene,
-                                 after_table, result,
-                                 cfg.planner.image_max_side, contacts=getattr(execution, "contacts", None))
+            verdict = judge_real(
+                journal,
+                obs.instruction,
+                result.scene,
+                frame.observation_to_table(obs),
+                after_scene,
+                after_table,
+                result,
+                cfg.planner.image_max_side,
+                contacts=getattr(execution, "contacts", None),
+            )
             note = "judged" if verdict is not None else "the judge gave no usable answer"
         except BudgetExceeded as exc:
             note, stopped = f"stopped: {exc}", str(exc)
@@ -242,12 +307,22 @@ def plan_and_execute(executor: World, vlm: VLMBackend, config: ReplanConfig | No
             ident = _identify(result, after_scene, cfg, memory, run)
             seconds["identification"] += time.perf_counter() - t
             rollouts += len(ident.tried) if ident is not None else 0
-        attempts.append(Attempt(k, result, True, verdict, getattr(execution, "verdict", None),
-                                time.perf_counter() - t0, note, ident))
+        attempts.append(
+            Attempt(
+                k, result, True, verdict, getattr(execution, "verdict", None), time.perf_counter() - t0, note, ident
+            )
+        )
         if run is not None:
-            run.write_json("attempt.json", {"attempt": k, "judge": verdict.to_json() if verdict else None,
-                                            "world_verdict": _verdict_json(getattr(execution, "verdict", None)),
-                                            "note": note, "feedback_vlm": feedback})
+            run.write_json(
+                "attempt.json",
+                {
+                    "attempt": k,
+                    "judge": verdict.to_json() if verdict else None,
+                    "world_verdict": _verdict_json(getattr(execution, "verdict", None)),
+                    "note": note,
+                    "feedback_vlm": feedback,
+                },
+            )
         if done:
             break
         obs, scene = after_obs, after_scene  # the simulation is rebuilt from the new observation (and its roles)
@@ -257,8 +332,9 @@ def plan_and_execute(executor: World, vlm: VLMBackend, config: ReplanConfig | No
     return ReplanResult(tuple(attempts), seconds, calls, rollouts, merge_vlm(*usage), stopped)
 
 
-def _identify(result: PlanResult, observed: SceneSpec, cfg: ReplanConfig, memory: PerceptionMemory,
-              run: RunDir | None) -> Identification | None:
+def _identify(
+    result: PlanResult, observed: SceneSpec, cfg: ReplanConfig, memory: PerceptionMemory, run: RunDir | None
+) -> Identification | None:
     """Compare the executed attempt's prediction with its perceived outcome and fit (``simpact.planning.identify``);
     the fit goes into ``memory``, the record into ``identification.json``. None when there is no prediction."""
     r = result.rollout
@@ -268,8 +344,15 @@ def _identify(result: PlanResult, observed: SceneSpec, cfg: ReplanConfig, memory
         return None
     waypoints = result.waypoints_table or result.waypoints  # the rollout's (planning) frame, as simulated
     try:
-        ident = identify(result.scene, waypoints, r, observed, cfg.identification, workers=cfg.planner.workers,
-                         start_method=cfg.planner.start_method)
+        ident = identify(
+            result.scene,
+            waypoints,
+            r,
+            observed,
+            cfg.identification,
+            workers=cfg.planner.workers,
+            start_method=cfg.planner.start_method,
+        )
     except SimpactError as exc:  # a candidate scene the simulator refuses: the parameters stay as they were
         if run is not None:
             run.write_json("identification.json", {"reason": f"identification failed: {exc}"})
@@ -303,7 +386,13 @@ def demo_summary(result: ReplanResult) -> dict[str, Any]:
         "verdict": _verdict_json(last.world_verdict) if last else None,
         "attempt_notes": [a.note for a in result.attempts],
         # only with ReplanConfig.identify, so the summary of a run without it is unchanged
-        **({"identification": [a.identification.summary() if a.identification is not None else None
-                               for a in result.attempts]}
-           if any(a.identification is not None for a in result.attempts) else {}),
+        **(
+            {
+                "identification": [
+                    a.identification.summary() if a.identification is not None else None for a in result.attempts
+                ]
+            }
+            if any(a.identification is not None for a in result.attempts)
+            else {}
+        ),
     }

@@ -25,8 +25,12 @@ class StepVerdict:
     source: Literal["judge", "verify", "select", "rollout"] = "judge"
 
     def to_json(self) -> dict[str, Any]:
-        return {"success": self.success, "reasoning": self.reasoning, "score": round(self.score, 4),
-                "source": self.source}
+        return {
+            "success": self.success,
+            "reasoning": self.reasoning,
+            "score": round(self.score, 4),
+            "source": self.source,
+        }
 
 
 @dataclass(frozen=True, eq=False)
@@ -46,7 +50,9 @@ class PlanStep:
 
     def to_json(self) -> dict[str, Any]:
         return {
-            "index": self.index, "stage": self.stage, "iteration": self.iteration,
+            "index": self.index,
+            "stage": self.stage,
+            "iteration": self.iteration,
             "proposal": proposal_json(self.proposal) if self.proposal is not None else None,
             "waypoints": [w.to_context() for w in self.waypoints],
             "rollout_dir": self.rollout_dir,
@@ -94,16 +100,25 @@ class PlanResult:
 
     def summary(self) -> dict[str, Any]:
         return {
-            "variant": self.variant, "success": self.success, "chosen_index": self.chosen_index, "reason": self.reason,
-            "vlm_calls": self.vlm_calls, "rollouts": self.rollouts, "resumed_calls": self.resumed_calls,
-            "resumed_rollouts": self.resumed_rollouts, "proposals": len(self.history),
-            "seconds": {k: round(v, 4) for k, v in self.seconds.items()}, "tokens": dict(self.tokens),
-            "vlm": dict(self.vlm), "stopped": self.stopped,
+            "variant": self.variant,
+            "success": self.success,
+            "chosen_index": self.chosen_index,
+            "reason": self.reason,
+            "vlm_calls": self.vlm_calls,
+            "rollouts": self.rollouts,
+            "resumed_calls": self.resumed_calls,
+            "resumed_rollouts": self.resumed_rollouts,
+            "proposals": len(self.history),
+            "seconds": {k: round(v, 4) for k, v in self.seconds.items()},
+            "tokens": dict(self.tokens),
+            "vlm": dict(self.vlm),
+            "stopped": self.stopped,
         }
 
     def to_json(self) -> dict[str, Any]:
         return {
-            **self.summary(), "instruction": self.instruction,
+            **self.summary(),
+            "instruction": self.instruction,
             "proposal": proposal_json(self.proposal) if self.proposal is not None else None,
             "waypoints": [w.to_context() for w in self.waypoints],
             "waypoints_table": [w.to_context() for w in self.waypoints_table],

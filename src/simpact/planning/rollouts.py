@@ -42,8 +42,13 @@ def _simulator(scene_json: str, base_dir: str | None):
     return sim
 
 
-def _run_one(scene_json: str, base_dir: str | None, waypoints: list[Waypoint], record: RecordOptions,
-             save: tuple[str, str, list[str], str, str | None] | None) -> Rollout:
+def _run_one(
+    scene_json: str,
+    base_dir: str | None,
+    waypoints: list[Waypoint],
+    record: RecordOptions,
+    save: tuple[str, str, list[str], str, str | None] | None,
+) -> Rollout:
     """Worker entry: roll out, and write the rollout directory here, in parallel, when ``save`` is given."""
     sim = _simulator(scene_json, base_dir)
     r = sim.rollout(sim.initial_state(), waypoints, record)  # type: ignore[attr-defined]
@@ -60,8 +65,16 @@ def default_workers() -> int:
 class RolloutRunner:
     """Rolls out many waypoint sequences on one scene, in parallel, resuming from the run directory."""
 
-    def __init__(self, scene: SceneSpec, record: RecordOptions, *, workers: int = 0, start_method: StartMethod = "forkserver",
-                 run: RunDir | None = None, animation: str | None = "gif"):
+    def __init__(
+        self,
+        scene: SceneSpec,
+        record: RecordOptions,
+        *,
+        workers: int = 0,
+        start_method: StartMethod = "forkserver",
+        run: RunDir | None = None,
+        animation: str | None = "gif",
+    ):
         self.scene, self.record, self.run, self.animation = scene, record, run, animation
         self.workers = workers
         self.start_method = start_method
@@ -90,11 +103,16 @@ class RolloutRunner:
         names = self.scene.object_names
         saves: dict[int, tuple | None] = {}
         for i in todo:
-            saves[i] = None if self.run is None else (str(self.run.reserve_rollout_dir()), keys[i], names,
-                                                       self.run.timestamp, self.animation)
+            saves[i] = (
+                None
+                if self.run is None
+                else (str(self.run.reserve_rollout_dir()), keys[i], names, self.run.timestamp, self.animation)
+            )
         pool = self._executor() if len(todo) > 1 else None
         if pool is not None:
-            futs = {i: pool.submit(_run_one, self._scene_json, base, list(jobs[i]), self.record, saves[i]) for i in todo}
+            futs = {
+                i: pool.submit(_run_one, self._scene_json, base, list(jobs[i]), self.record, saves[i]) for i in todo
+            }
             results = {i: f.result() for i, f in futs.items()}
         else:
             results = {i: _run_local(self.scene, list(jobs[i]), self.record, saves[i]) for i in todo}
@@ -115,8 +133,14 @@ class RolloutRunner:
         self._pool = None  # the shared pool stays up for the next plan (replanning, benchmarks)
 
 
-def run_scenes(scenes: Sequence[SceneSpec], waypoints: Sequence[Waypoint], record: RecordOptions, *,
-               workers: int = 0, start_method: StartMethod = "forkserver") -> list[Rollout]:
+def run_scenes(
+    scenes: Sequence[SceneSpec],
+    waypoints: Sequence[Waypoint],
+    record: RecordOptions,
+    *,
+    workers: int = 0,
+    start_method: StartMethod = "forkserver",
+) -> list[Rollout]:
     """The same waypoints rolled out on each scene (variants of one scene: identification), in parallel through
     the shared pool when ``workers > 1``; nothing is saved. One rollout per scene, in order."""
     pool = shared_pool(workers, start_method) if workers > 1 and len(scenes) > 1 else None

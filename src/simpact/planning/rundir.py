@@ -90,8 +90,14 @@ def call_key(request: VLMRequest, backend: str, model: str, image_hash=_image_ha
     """sha256 of backend, model, system, text, schema and the images' hashes (``image_hash(img)``), then '#' and
     the request's ``repeat``: the key of a call in a run directory and of the in-run deduplication."""
     hsh = hashlib.sha256()
-    for part in (backend, model, request.system, request.text, schema_json(request.schema),
-                 *(image_hash(im) for im in request.images)):
+    for part in (
+        backend,
+        model,
+        request.system,
+        request.text,
+        schema_json(request.schema),
+        *(image_hash(im) for im in request.images),
+    ):
         b = part.encode("utf-8")
         hsh.update(len(b).to_bytes(8, "little"))
         hsh.update(b)
@@ -212,15 +218,27 @@ class RunDir:
         n = self.next_call_number() if number is None else number
         d = self.root / "calls" / f"{n:04d}_{request.role}"
         d.mkdir(parents=True, exist_ok=True)
-        names = list(request.image_names) + [f"fig_{i}.png" for i in range(len(request.image_names), len(request.images))]
+        names = list(request.image_names) + [
+            f"fig_{i}.png" for i in range(len(request.image_names), len(request.images))
+        ]
         for name, img in zip(names, request.images, strict=True):
             self._save_image(img, d / name)
-        _atomic_write(d / "request.json", _json({
-            "key": key, "role": request.role, "backend": backend, "model": model, "system": request.system,
-            "text": request.text, "images": names,
-            "schema": request.schema.__name__ if request.schema is not None else None,
-            "context_keys": sorted(request.context),  # the context itself is embedded in the text as JSON
-        }))
+        _atomic_write(
+            d / "request.json",
+            _json(
+                {
+                    "key": key,
+                    "role": request.role,
+                    "backend": backend,
+                    "model": model,
+                    "system": request.system,
+                    "text": request.text,
+                    "images": names,
+                    "schema": request.schema.__name__ if request.schema is not None else None,
+                    "context_keys": sorted(request.context),  # the context itself is embedded in the text as JSON
+                }
+            ),
+        )
         return d
 
     def _save_image(self, img, path: Path) -> None:
@@ -243,13 +261,29 @@ class RunDir:
         """``reply.json``; with ``usage`` (``simpact.vlm.prices.Usage``) its tokens, whether they are estimated,
         and the cost."""
         parsed = reply.parsed.model_dump(mode="json") if reply.parsed is not None else _json_or_none(reply.text)
-        tokens = ({"input_tokens": usage.input_tokens, "output_tokens": usage.output_tokens,
-                   "tokens_estimated": usage.estimated, "cost_usd": usage.cost_usd} if usage is not None else
-                  {"input_tokens": reply.input_tokens, "output_tokens": reply.output_tokens})
-        _atomic_write(d / "reply.json", _json({
-            "key": key, "text": reply.text, "parsed": parsed, "model": reply.model, **tokens,
-            "latency_s": round(reply.latency_s, 4),
-        }))
+        tokens = (
+            {
+                "input_tokens": usage.input_tokens,
+                "output_tokens": usage.output_tokens,
+                "tokens_estimated": usage.estimated,
+                "cost_usd": usage.cost_usd,
+            }
+            if usage is not None
+            else {"input_tokens": reply.input_tokens, "output_tokens": reply.output_tokens}
+        )
+        _atomic_write(
+            d / "reply.json",
+            _json(
+                {
+                    "key": key,
+                    "text": reply.text,
+                    "parsed": parsed,
+                    "model": reply.model,
+                    **tokens,
+                    "latency_s": round(reply.latency_s, 4),
+                }
+            ),
+        )
         with self._lock:
             self._calls[key] = d
 
@@ -285,7 +319,6 @@ class RunDir:
     def rollout_dir(self, key: str) -> Path | None:
         return self._rollouts.get(key)
 
-
     # --- results -----------------------------------------------------------------------------------------
     def read_json(self, name: str) -> Any:
         """The JSON file ``name`` of the run, or None when it is missing or unreadable."""
@@ -302,8 +335,12 @@ class RunDir:
 
 def scene_files(scene: SceneSpec) -> list[tuple[str, str, Path]]:
     """(object name, path as the scene names it, where it resolves) for every file the scene names."""
-    return [(o.name, rel, scene.resolve(rel)) for o in scene.objects for rel in (o.mesh_file, *o.convex_parts)
-            if rel is not None]
+    return [
+        (o.name, rel, scene.resolve(rel))
+        for o in scene.objects
+        for rel in (o.mesh_file, *o.convex_parts)
+        if rel is not None
+    ]
 
 
 def missing_scene_files(scene: SceneSpec) -> list[Path]:
@@ -323,9 +360,15 @@ def _portable(scene: SceneSpec) -> SceneSpec:
     """``scene`` naming its files as a run directory does (unchanged, the same object, when it already does)."""
     if all(_local_name(o, rel) == rel for o, rel, _ in scene_files(scene)):
         return scene
-    objects = tuple(o.model_copy(update={
-        "mesh_file": _local_name(o.name, o.mesh_file) if o.mesh_file is not None else None,
-        "convex_parts": tuple(_local_name(o.name, r) for r in o.convex_parts)}) for o in scene.objects)
+    objects = tuple(
+        o.model_copy(
+            update={
+                "mesh_file": _local_name(o.name, o.mesh_file) if o.mesh_file is not None else None,
+                "convex_parts": tuple(_local_name(o.name, r) for r in o.convex_parts),
+            }
+        )
+        for o in scene.objects
+    )
     return scene.model_copy(update={"objects": objects})
 
 
@@ -338,14 +381,16 @@ def bring_scene_files(scene: SceneSpec, directory: str | Path) -> SceneSpec:
         if dst.is_file() and (not src.is_file() or os.path.samefile(src, dst)):
             continue  # already in place (a scene loaded from this very directory)
         if not src.is_file():
-            raise SimpactError(f"object '{obj}': the scene names {rel}, which is not at {src}; nothing to copy "
-                               "into the run directory")
+            raise SimpactError(
+                f"object '{obj}': the scene names {rel}, which is not at {src}; nothing to copy into the run directory"
+            )
         _atomic_write(dst, src.read_bytes())
     return _portable(scene).model_copy(update={"base_dir": str(d.resolve())})
 
 
-def save_rollout_dir(d: Path, key: str, rollout: Rollout, object_names: Sequence[str], timestamp: str,
-                     animation: str | None) -> None:
+def save_rollout_dir(
+    d: Path, key: str, rollout: Rollout, object_names: Sequence[str], timestamp: str, animation: str | None
+) -> None:
     """Write one rollout directory; ``key.txt`` comes last, so a directory holding it is complete. The pickle
     leaves the screenshots out: the PNGs ``write_rollout_dir`` writes hold the same pixels (a CEM trial's 240
     rollouts took 600 MB with them), and ``load_rollout`` puts them back."""
@@ -355,8 +400,11 @@ def save_rollout_dir(d: Path, key: str, rollout: Rollout, object_names: Sequence
 
 
 def _without_screenshots(rollout: Rollout) -> Rollout:
-    return replace(rollout, snapshots=tuple(replace(s, screenshot=None) for s in rollout.snapshots),
-                   initial=replace(rollout.initial, screenshot=None))
+    return replace(
+        rollout,
+        snapshots=tuple(replace(s, screenshot=None) for s in rollout.snapshots),
+        initial=replace(rollout.initial, screenshot=None),
+    )
 
 
 def load_rollout(d: str | os.PathLike) -> Rollout:

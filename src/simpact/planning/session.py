@@ -31,8 +31,16 @@ from simpact.planning.rundir import RunDir
 from simpact.vlm.protocol import VLMBackend, VLMReply, VLMRequest
 from simpact.vlm.schemas import drop_nulls
 
-_ACTION_FAILURES = (SimpactError, ValueError, TypeError, KeyError, IndexError, AttributeError, ArithmeticError,
-                    RecursionError)
+_ACTION_FAILURES = (
+    SimpactError,
+    ValueError,
+    TypeError,
+    KeyError,
+    IndexError,
+    AttributeError,
+    ArithmeticError,
+    RecursionError,
+)
 
 Validate = Callable[[Any], None]
 Answer = tuple[VLMReply | None, str | None, str | None]
@@ -42,14 +50,25 @@ class Session:
     """The state of one planning run that the stages of every variant share: scene context, history, the
     journaled VLM, the rollout runner and the run directory."""
 
-    def __init__(self, observation: Observation, scene: SceneSpec, config: PlannerConfig, vlm: JournaledBackend,
-                 run: RunDir | None, labels: Mapping[str, Any] | None = None):
+    def __init__(
+        self,
+        observation: Observation,
+        scene: SceneSpec,
+        config: PlannerConfig,
+        vlm: JournaledBackend,
+        run: RunDir | None,
+        labels: Mapping[str, Any] | None = None,
+    ):
         self.observation, self.scene, self.config, self.vlm, self.run = observation, scene, config, vlm, run
         self.instruction = observation.instruction
         labels = labels or {}
-        self.context = scene_context(scene, observation, roles=labels.get("roles") or None,
-                                     free_ends=labels.get("free_ends") or None,
-                                     hidden_ends=labels.get("hidden_ends") or None)
+        self.context = scene_context(
+            scene,
+            observation,
+            roles=labels.get("roles") or None,
+            free_ends=labels.get("free_ends") or None,
+            hidden_ends=labels.get("hidden_ends") or None,
+        )
         self.start = observation.gripper
         self.workspace = observation.workspace
         self.rng = np.random.default_rng(config.seed)
@@ -58,8 +77,14 @@ class Session:
         self.stop = False  # a stage found a success
         self.errors: list[str] = []
         rigid = [o.name for o in scene.objects]
-        self.runner = RolloutRunner(scene, config.record.options(rigid), workers=config.workers,
-                                    start_method=config.start_method, run=run, animation=config.record.animation)
+        self.runner = RolloutRunner(
+            scene,
+            config.record.options(rigid),
+            workers=config.workers,
+            start_method=config.start_method,
+            run=run,
+            animation=config.record.animation,
+        )
         self._timestamp = run.timestamp if run is not None else "0"
         self._downscaled: dict[int, tuple[Any, Any]] = {}  # id(image) -> (image, downscaled): each image once
 
@@ -110,11 +135,21 @@ class Session:
 
     # --- proposals -------------------------------------------------------------------------------------------
     def waypoints_for(self, proposal: ActionProposal) -> tuple[Waypoint, ...]:
-        return tuple(action_to_waypoints(proposal.action_sequence, self.start, workspace=self.workspace,
-                                         limits=self.config.motion))
+        return tuple(
+            action_to_waypoints(
+                proposal.action_sequence, self.start, workspace=self.workspace, limits=self.config.motion
+            )
+        )
 
-    def add(self, stage: Stage, proposal: ActionProposal | None, *, error: str | None = None, iteration: int = 0,
-            params: Sequence[float] = ()) -> int:
+    def add(
+        self,
+        stage: Stage,
+        proposal: ActionProposal | None,
+        *,
+        error: str | None = None,
+        iteration: int = 0,
+        params: Sequence[float] = (),
+    ) -> int:
         """Append a step; its waypoints are computed here (an infeasible proposal is kept with its error)."""
         wps: tuple[Waypoint, ...] = ()
         if proposal is not None and error is None:
@@ -125,12 +160,20 @@ class Session:
             except _ACTION_FAILURES as exc:
                 error = f"{type(exc).__name__}: {exc}"
         i = len(self.history)
-        self.history.append(PlanStep(i, stage, proposal, wps, error=error, iteration=iteration,
-                                     params=tuple(float(v) for v in params)))
+        self.history.append(
+            PlanStep(i, stage, proposal, wps, error=error, iteration=iteration, params=tuple(float(v) for v in params))
+        )
         return i
 
-    def add_from_reply(self, stage: Stage, reply: VLMReply | None, error: str | None, raw: str | None,
-                       expected: int, iteration: int = 0) -> list[int]:
+    def add_from_reply(
+        self,
+        stage: Stage,
+        reply: VLMReply | None,
+        error: str | None,
+        raw: str | None,
+        expected: int,
+        iteration: int = 0,
+    ) -> list[int]:
         """Steps for the proposals of one sampling/optimizer reply; a failed reply is salvaged proposal by proposal
         from its raw text, and whatever cannot be used is recorded as an error step."""
         out: list[int] = []
@@ -175,9 +218,17 @@ class Session:
     # --- context ---------------------------------------------------------------------------------------------
     def entry(self, i: int, figures: Figures | None = None, final_only: bool = False) -> dict[str, Any]:
         s = self.history[i]
-        return rollout_entry(s.index, s.proposal, s.rollout, self.scene,
-                             verdict=s.verdict.to_json() if s.verdict is not None else None, error=s.error,
-                             timestamp=self._timestamp, figures=figures, final_only=final_only)
+        return rollout_entry(
+            s.index,
+            s.proposal,
+            s.rollout,
+            self.scene,
+            verdict=s.verdict.to_json() if s.verdict is not None else None,
+            error=s.error,
+            timestamp=self._timestamp,
+            figures=figures,
+            final_only=final_only,
+        )
 
     def set_verdict(self, i: int, verdict: StepVerdict | None) -> None:
         self.history[i] = dataclasses.replace(self.history[i], verdict=verdict)
@@ -217,13 +268,24 @@ class Session:
         figures = self.figures()
         entry = self.entry(i, figures, final_only=True)
         snaps = entry["context"]["snapshots"]
-        outcome = judge_outcome(entry["initial"], snaps[-1] if snaps else entry["initial"],
-                                entry["context"].get("contacts"), rollout_index=s.index)
-        system, text = judge_prompt(self.instruction, self.context, outcome,
-                                    image_names=figures.names or ("(no image)",))
-        return VLMRequest(role="judge", system=system, text=text, images=tuple(figures.images),
-                          image_names=tuple(figures.names), schema=JudgeWire,
-                          context={"instruction": self.instruction, "scene": self.context, "outcome": outcome})
+        outcome = judge_outcome(
+            entry["initial"],
+            snaps[-1] if snaps else entry["initial"],
+            entry["context"].get("contacts"),
+            rollout_index=s.index,
+        )
+        system, text = judge_prompt(
+            self.instruction, self.context, outcome, image_names=figures.names or ("(no image)",)
+        )
+        return VLMRequest(
+            role="judge",
+            system=system,
+            text=text,
+            images=tuple(figures.images),
+            image_names=tuple(figures.names),
+            schema=JudgeWire,
+            context={"instruction": self.instruction, "scene": self.context, "outcome": outcome},
+        )
 
     # --- the answer ------------------------------------------------------------------------------------------
     def choose(self) -> tuple[int | None, str]:

@@ -45,10 +45,22 @@ def vlm_sampling(s: Session, say: Say) -> list[int]:
         s.image(figs)
         system, text = sample_prompt(s.instruction, s.context, n, image_names=figs.names)
         # Every call may send the same prompt: ``repeat`` keeps them distinct requests (and answers).
-        req = VLMRequest(role="sample", system=system, text=text, images=tuple(figs.images),
-                         image_names=tuple(figs.names), schema=SampleProposalSetWire, repeat=call,
-                         context={"instruction": s.instruction, "scene": s.context, "n_proposals": n,
-                                  "call_index": call, "seed": cfg.seed + call})
+        req = VLMRequest(
+            role="sample",
+            system=system,
+            text=text,
+            images=tuple(figs.images),
+            image_names=tuple(figs.names),
+            schema=SampleProposalSetWire,
+            repeat=call,
+            context={
+                "instruction": s.instruction,
+                "scene": s.context,
+                "n_proposals": n,
+                "call_index": call,
+                "seed": cfg.seed + call,
+            },
+        )
         asks.append((req, validate))
     out: list[int] = []
     for n, (reply, err, raw) in zip(counts, s.ask_many(asks), strict=True):
@@ -69,8 +81,16 @@ def _clipped_delta_proposal(s: Session, x: np.ndarray, what: str) -> tuple[Actio
         target = np.clip(p + row[:3], lo, hi)
         row[:3] = target - p
         p = target
-        actions.append(MoveDelta(delta_x=float(row[0]), delta_y=float(row[1]), delta_z=float(row[2]),
-                                 delta_roll=float(row[3]), delta_pitch=float(row[4]), delta_yaw=float(row[5])))
+        actions.append(
+            MoveDelta(
+                delta_x=float(row[0]),
+                delta_y=float(row[1]),
+                delta_z=float(row[2]),
+                delta_roll=float(row[3]),
+                delta_pitch=float(row[4]),
+                delta_yaw=float(row[5]),
+            )
+        )
     return ActionProposal(description=what, action_sequence=tuple(actions)), X.ravel()
 
 
@@ -136,10 +156,21 @@ def vlm_optimization(s: Session, say: Say) -> None:
         shown = [st.index for st in s.history if st.proposal is not None]
         entries = _entries(s, shown, figs)
         system, text = optimize_prompt(s.instruction, s.context, entries)
-        req = VLMRequest(role="optimize", system=system, text=text, images=tuple(figs.images),
-                         image_names=tuple(figs.names), schema=OptimizeProposalSetWire,
-                         context={"instruction": s.instruction, "scene": s.context, "rollouts": entries,
-                                  "iteration": it, "seed": cfg.seed + 1000 + it})
+        req = VLMRequest(
+            role="optimize",
+            system=system,
+            text=text,
+            images=tuple(figs.images),
+            image_names=tuple(figs.names),
+            schema=OptimizeProposalSetWire,
+            context={
+                "instruction": s.instruction,
+                "scene": s.context,
+                "rollouts": entries,
+                "iteration": it,
+                "seed": cfg.seed + 1000 + it,
+            },
+        )
         reply, err, raw = s.ask(req, validate)
         idx = s.add_from_reply("optimize", reply, err, raw, 1, iteration=it + 1)
         s.simulate(idx)
@@ -165,9 +196,15 @@ def select_many(s: Session, groups: Sequence[Sequence[int]]) -> list[int | None]
         figs = s.figures()
         entries = _entries(s, indices, figs, final_only=True)
         system, text = select_prompt(s.instruction, s.context, entries)
-        req = VLMRequest(role="select", system=system, text=text, images=tuple(figs.images),
-                         image_names=tuple(figs.names), schema=SelectWire,
-                         context={"instruction": s.instruction, "scene": s.context, "rollouts": entries})
+        req = VLMRequest(
+            role="select",
+            system=system,
+            text=text,
+            images=tuple(figs.images),
+            image_names=tuple(figs.names),
+            schema=SelectWire,
+            context={"instruction": s.instruction, "scene": s.context, "rollouts": entries},
+        )
         asks.append((n, req, select_validator(len(indices))))
     answers = s.ask_many([(req, v) for _, req, v in asks])
     for (n, _, _), (reply, _, _) in zip(asks, answers, strict=True):
@@ -201,9 +238,20 @@ def vlm_verification(s: Session, say: Say) -> None:
         s.image(figs)
         pj = proposal_json(s.history[i].proposal)  # type: ignore[arg-type]
         system, text = verify_prompt(s.instruction, s.context, pj, image_names=figs.names)
-        asks.append((VLMRequest(role="verify", system=system, text=text, images=tuple(figs.images),
-                                image_names=tuple(figs.names), schema=VerifyWire,
-                                context={"instruction": s.instruction, "scene": s.context, "proposal": pj}), None))
+        asks.append(
+            (
+                VLMRequest(
+                    role="verify",
+                    system=system,
+                    text=text,
+                    images=tuple(figs.images),
+                    image_names=tuple(figs.names),
+                    schema=VerifyWire,
+                    context={"instruction": s.instruction, "scene": s.context, "proposal": pj},
+                ),
+                None,
+            )
+        )
     for i, (reply, _, _) in zip(cands, s.ask_many(asks), strict=True):
         if reply is not None and reply.parsed is not None:
             p = reply.parsed

@@ -64,13 +64,26 @@ def _builtin(name: str, description: str, parts: Sequence[StageFn]) -> None:
     register(Variant(name, description, tuple(parts)))
 
 
-_builtin("simpact", "Algorithm 1: VLM sampling, parallel rollouts, VLM optimization with judging",
-         [vlm_sampling, simulate_all, _judge_initial, vlm_optimization])
-_builtin("no_sampler", "ablation: Gaussian pose-delta samples (5x K) instead of the VLM sampler, then the VLM optimizer",
-         [gaussian_sampling, simulate_all, _judge_initial, vlm_optimization])
-_builtin("no_sim", "ablation (proposer-verifier): the VLM proposes and verifies its own proposals, no rollouts",
-         [vlm_sampling, vlm_verification])
-_builtin("no_optimizer", "ablation: the VLM selects the best of the K initial rollouts",
-         [vlm_sampling, simulate_all, _judge_initial, vlm_selection])
-_builtin("cem", "baseline (Prompting-with-the-Future): Gaussian 6-D deltas, CEM with the VLM picking group winners",
-         [cem])
+_builtin(
+    "simpact",
+    "Algorithm 1: VLM sampling, parallel rollouts, VLM optimization with judging",
+    [vlm_sampling, simulate_all, _judge_initial, vlm_optimization],
+)
+_builtin(
+    "no_sampler",
+    "ablation: Gaussian pose-delta samples (5x K) instead of the VLM sampler, then the VLM optimizer",
+    [gaussian_sampling, simulate_all, _judge_initial, vlm_optimization],
+)
+_builtin(
+    "no_sim",
+    "ablation (proposer-verifier): the VLM proposes and verifies its own proposals, no rollouts",
+    [vlm_sampling, vlm_verification],
+)
+_builtin(
+    "no_optimizer",
+    "ablation: the VLM selects the best of the K initial rollouts",
+    [vlm_sampling, simulate_all, _judge_initial, vlm_selection],
+)
+_builtin(
+    "cem", "baseline (Prompting-with-the-Future): Gaussian 6-D deltas, CEM with the VLM picking group winners", [cem]
+)

@@ -21,5 +21,7 @@ def need(module: str, purpose: str) -> ModuleType:
         return importlib.import_module(module)
     except ImportError as exc:
         extra, more = _EXTRAS[module]
-        raise MissingDependencyError(f"'{module}' is needed for {purpose} but cannot be imported ({exc}). Install it "
-                                     f"with: pip install 'simpact[{extra}]'{more}") from exc
+        raise MissingDependencyError(
+            f"'{module}' is needed for {purpose} but cannot be imported ({exc}). Install it "
+            f"with: pip install 'simpact[{extra}]'{more}"
+        ) from exc

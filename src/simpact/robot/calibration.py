@@ -82,10 +82,16 @@ class Calibration:
     warnings: tuple[str, ...] = field(default_factory=tuple)
 
     def to_json(self) -> dict:
-        out = {"T_world_cam": np.round(self.T_world_cam, 9).tolist(),
-               "reprojection_error_px": round(self.reprojection_error_px, 4), "images": self.images,
-               "corners": self.corners, "mode": self.mode, "board": self.board.model_dump(),
-               "per_image_error_px": [round(e, 4) for e in self.per_image_error_px], "warnings": list(self.warnings)}
+        out = {
+            "T_world_cam": np.round(self.T_world_cam, 9).tolist(),
+            "reprojection_error_px": round(self.reprojection_error_px, 4),
+            "images": self.images,
+            "corners": self.corners,
+            "mode": self.mode,
+            "board": self.board.model_dump(),
+            "per_image_error_px": [round(e, 4) for e in self.per_image_error_px],
+            "warnings": list(self.warnings),
+        }
         if self.T_tcp_board is not None:
             out["T_tcp_board"] = np.round(self.T_tcp_board, 9).tolist()
         return out
@@ -107,10 +113,15 @@ def load_calibration(path: str | Path) -> Calibration:
         raise ConfigError(f"{p} is not a calibration file (needs 'T_world_cam', 4x4): {exc}") from exc
     if T.shape != (4, 4) or not geo.is_rigid_transform(T, atol=1e-6):
         raise ConfigError(f"{p}: T_world_cam must be a rigid 4x4 camera-to-world transform")
-    return Calibration(T_world_cam=T, reprojection_error_px=float(d.get("reprojection_error_px", float("nan"))),
-                       images=int(d.get("images", 0)), corners=int(d.get("corners", 0)), mode=str(d.get("mode", "?")),
-                       board=CharucoBoard.model_validate(d.get("board", {})),
-                       warnings=tuple(d.get("warnings", ())))
+    return Calibration(
+        T_world_cam=T,
+        reprojection_error_px=float(d.get("reprojection_error_px", float("nan"))),
+        images=int(d.get("images", 0)),
+        corners=int(d.get("corners", 0)),
+        mode=str(d.get("mode", "?")),
+        board=CharucoBoard.model_validate(d.get("board", {})),
+        warnings=tuple(d.get("warnings", ())),
+    )
 
 
 @dataclass(frozen=True)
@@ -130,8 +141,13 @@ def detect(rgb: np.ndarray, board: CharucoBoard, min_corners: int = 6) -> Detect
     corners, ids, _, _ = cv2.aruco.CharucoDetector(cb).detectBoard(gray)
     if ids is None or len(ids) < min_corners:
         return None
-    corners = cv2.cornerSubPix(gray, corners.astype(np.float32), (5, 5), (-1, -1),
-                               (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 50, 1e-4))
+    corners = cv2.cornerSubPix(
+        gray,
+        corners.astype(np.float32),
+        (5, 5),
+        (-1, -1),
+        (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 50, 1e-4),
+    )
     ids = ids.reshape(-1)
     pts = np.asarray(cb.getChessboardCorners(), float)[ids]
     return Detection(pixels=corners.reshape(-1, 2).astype(float) + 0.5, board_points=pts, ids=ids)
@@ -144,8 +160,9 @@ def _pnp(points_world: np.ndarray, pixels: np.ndarray, K: CameraIntrinsics) -> n
     ok, rvec, tvec = cv2.solvePnP(obj, img, K.K, None, flags=cv2.SOLVEPNP_SQPNP)
     if not ok:
         raise CalibrationError("solvePnP found no camera pose: check the board's size and the intrinsics")
-    rvec, tvec = cv2.solvePnPRefineLM(obj, img, K.K, None, rvec, tvec,
-                                      (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_COUNT, 200, 1e-12))
+    rvec, tvec = cv2.solvePnPRefineLM(
+        obj, img, K.K, None, rvec, tvec, (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_COUNT, 200, 1e-12)
+    )
     return geo.make_transform(cv2.Rodrigues(rvec)[0], tvec.reshape(3))
 
 
@@ -157,27 +174,39 @@ def _rms(T_cam_world: np.ndarray, points_world: np.ndarray, pixels: np.ndarray, 
 def _detections(images: Sequence[np.ndarray], board: CharucoBoard) -> list[Detection | None]:
     dets = [detect(im, board) for im in images]
     if not any(d is not None for d in dets):
-        raise CalibrationError(f"the ChArUco board ({board.squares_x} x {board.squares_y} squares, "
-                               f"{board.dictionary}) was found in none of the {len(images)} image(s): check the "
-                               "board's parameters, the lighting and that the whole board is in view")
+        raise CalibrationError(
+            f"the ChArUco board ({board.squares_x} x {board.squares_y} squares, "
+            f"{board.dictionary}) was found in none of the {len(images)} image(s): check the "
+            "board's parameters, the lighting and that the whole board is in view"
+        )
     return dets
 
 
 def _warnings(rms: float, per_image: list[float], skipped: int, warn_px: float) -> tuple[str, ...]:
     w = []
     if rms > warn_px:
-        w.append(f"reprojection error {rms:.2f} px is above {warn_px} px: check the intrinsics, the board's square "
-                 "size and that it lies flat")
+        w.append(
+            f"reprojection error {rms:.2f} px is above {warn_px} px: check the intrinsics, the board's square "
+            "size and that it lies flat"
+        )
     if skipped:
         w.append(f"the board was not found in {skipped} image(s); they were left out")
     return tuple(w)
 
 
-def calibrate_board_on_table(images: Sequence[np.ndarray], K: CameraIntrinsics, board: CharucoBoard,
-                             T_world_board: Sequence[np.ndarray] | np.ndarray, warn_px: float = WARN_PX) -> Calibration:
+def calibrate_board_on_table(
+    images: Sequence[np.ndarray],
+    K: CameraIntrinsics,
+    board: CharucoBoard,
+    T_world_board: Sequence[np.ndarray] | np.ndarray,
+    warn_px: float = WARN_PX,
+) -> Calibration:
     """A fixed camera and a board at known poses (one per image, or one for all): one PnP over every corner."""
-    poses = [np.asarray(T_world_board, float)] * len(images) if np.ndim(T_world_board) == 2 else \
-        [np.asarray(T, float) for T in T_world_board]
+    poses = (
+        [np.asarray(T_world_board, float)] * len(images)
+        if np.ndim(T_world_board) == 2
+        else [np.asarray(T, float) for T in T_world_board]
+    )
     if len(poses) != len(images):
         raise ConfigError(f"{len(images)} image(s) but {len(poses)} board pose(s): give one pose, or one per image")
     dets = _detections(images, board)
@@ -187,19 +216,33 @@ def calibrate_board_on_table(images: Sequence[np.ndarray], K: CameraIntrinsics, 
     T_cam_world = _pnp(P, px, K)
     per = [_rms(T_cam_world, geo.transform_points(T, d.board_points), d.pixels, K) for d, T in used]
     rms = _rms(T_cam_world, P, px, K)
-    return Calibration(T_world_cam=geo.invert_transform(T_cam_world), reprojection_error_px=rms, images=len(used),
-                       corners=len(px), mode="table", board=board, per_image_error_px=tuple(per),
-                       warnings=_warnings(rms, per, len(images) - len(used), warn_px))
+    return Calibration(
+        T_world_cam=geo.invert_transform(T_cam_world),
+        reprojection_error_px=rms,
+        images=len(used),
+        corners=len(px),
+        mode="table",
+        board=board,
+        per_image_error_px=tuple(per),
+        warnings=_warnings(rms, per, len(images) - len(used), warn_px),
+    )
 
 
-def calibrate_board_in_gripper(images: Sequence[np.ndarray], K: CameraIntrinsics, board: CharucoBoard,
-                               T_world_tcp: Sequence[np.ndarray], warn_px: float = WARN_PX) -> Calibration:
+def calibrate_board_in_gripper(
+    images: Sequence[np.ndarray],
+    K: CameraIntrinsics,
+    board: CharucoBoard,
+    T_world_tcp: Sequence[np.ndarray],
+    warn_px: float = WARN_PX,
+) -> Calibration:
     """Eye-to-hand: a fixed camera, the board held by the gripper at several poses (at least 3, with turns about
     different axes). Solves the camera in the robot base frame and the board's mount on the hand."""
     cv2 = need("cv2", "ChArUco calibration")
     if len(images) != len(T_world_tcp) or len(images) < 3:
-        raise ConfigError(f"eye-to-hand calibration needs one TCP pose per image and at least 3 images, got "
-                          f"{len(images)} image(s) and {len(T_world_tcp)} pose(s)")
+        raise ConfigError(
+            f"eye-to-hand calibration needs one TCP pose per image and at least 3 images, got "
+            f"{len(images)} image(s) and {len(T_world_tcp)} pose(s)"
+        )
     dets = _detections(images, board)
     used = [(d, np.asarray(T, float)) for d, T in zip(dets, T_world_tcp) if d is not None]
     if len(used) < 3:
@@ -207,9 +250,13 @@ def calibrate_board_in_gripper(images: Sequence[np.ndarray], K: CameraIntrinsics
     T_cam_board = [_pnp(d.board_points, d.pixels, K) for d, _ in used]
     # Eye-to-hand through OpenCV's eye-in-hand solver: feed base-to-gripper instead of gripper-to-base.
     T_tcp_world = [geo.invert_transform(T) for _, T in used]
-    R, t = cv2.calibrateHandEye([T[:3, :3] for T in T_tcp_world], [T[:3, 3] for T in T_tcp_world],
-                                [T[:3, :3] for T in T_cam_board], [T[:3, 3] for T in T_cam_board],
-                                method=cv2.CALIB_HAND_EYE_PARK)
+    R, t = cv2.calibrateHandEye(
+        [T[:3, :3] for T in T_tcp_world],
+        [T[:3, 3] for T in T_tcp_world],
+        [T[:3, :3] for T in T_cam_board],
+        [T[:3, 3] for T in T_cam_board],
+        method=cv2.CALIB_HAND_EYE_PARK,
+    )
     T_world_cam = geo.make_transform(R, t.reshape(3))
     mounts = [geo.invert_transform(Tw) @ T_world_cam @ Tc for (_, Tw), Tc in zip(used, T_cam_board)]
     T_world_cam, T_tcp_board = _refine_eye_to_hand(T_world_cam, _mean_transform(mounts), used, K)
@@ -218,9 +265,17 @@ def calibrate_board_in_gripper(images: Sequence[np.ndarray], K: CameraIntrinsics
     P = np.concatenate([geo.transform_points(Tw @ T_tcp_board, d.board_points) for d, Tw in used])
     px = np.concatenate([d.pixels for d, _ in used])
     rms = _rms(T_cam_world, P, px, K)
-    return Calibration(T_world_cam=T_world_cam, reprojection_error_px=rms, images=len(used), corners=len(px),
-                       mode="gripper", board=board, T_tcp_board=T_tcp_board, per_image_error_px=tuple(per),
-                       warnings=_warnings(rms, per, len(images) - len(used), warn_px))
+    return Calibration(
+        T_world_cam=T_world_cam,
+        reprojection_error_px=rms,
+        images=len(used),
+        corners=len(px),
+        mode="gripper",
+        board=board,
+        T_tcp_board=T_tcp_board,
+        per_image_error_px=tuple(per),
+        warnings=_warnings(rms, per, len(images) - len(used), warn_px),
+    )
 
 
 def _refine_eye_to_hand(T_world_cam, T_tcp_board, used, K: CameraIntrinsics):
@@ -230,17 +285,26 @@ def _refine_eye_to_hand(T_world_cam, T_tcp_board, used, K: CameraIntrinsics):
     from scipy.spatial.transform import Rotation
 
     def unpack(x):
-        return (geo.make_transform(Rotation.from_rotvec(x[:3]).as_matrix(), x[3:6]),
-                geo.make_transform(Rotation.from_rotvec(x[6:9]).as_matrix(), x[9:12]))
+        return (
+            geo.make_transform(Rotation.from_rotvec(x[:3]).as_matrix(), x[3:6]),
+            geo.make_transform(Rotation.from_rotvec(x[6:9]).as_matrix(), x[9:12]),
+        )
 
     def residuals(x):
         Twc, Ttb = unpack(x)
         Tcw = geo.invert_transform(Twc)
-        return np.concatenate([(K.project(geo.transform_points(Tcw @ Tw @ Ttb, d.board_points)) - d.pixels).ravel()
-                               for d, Tw in used])
+        return np.concatenate(
+            [(K.project(geo.transform_points(Tcw @ Tw @ Ttb, d.board_points)) - d.pixels).ravel() for d, Tw in used]
+        )
 
-    x0 = np.concatenate([Rotation.from_matrix(T_world_cam[:3, :3]).as_rotvec(), T_world_cam[:3, 3],
-                         Rotation.from_matrix(T_tcp_board[:3, :3]).as_rotvec(), T_tcp_board[:3, 3]])
+    x0 = np.concatenate(
+        [
+            Rotation.from_matrix(T_world_cam[:3, :3]).as_rotvec(),
+            T_world_cam[:3, 3],
+            Rotation.from_matrix(T_tcp_board[:3, :3]).as_rotvec(),
+            T_tcp_board[:3, 3],
+        ]
+    )
     return unpack(least_squares(residuals, x0, method="lm", xtol=1e-12, ftol=1e-12).x)
 
 

@@ -22,11 +22,24 @@ class Frame:
     intrinsics: CameraIntrinsics
     meta: dict | None = None  # what the source knows: depth unit, frames averaged, serial number, ...
 
-    def observation(self, T_world_cam: np.ndarray, instruction: str, gripper: GripperState,
-                    workspace: WorkspaceLimits, robot_base: Pose | None = None, name: str = "realsense") -> Observation:
-        return Observation(rgb=self.rgb, depth_m=self.depth_m,
-                           camera=CameraSpec.from_matrix(self.intrinsics, np.asarray(T_world_cam, float), name),
-                           instruction=instruction, gripper=gripper, workspace=workspace, robot_base=robot_base)
+    def observation(
+        self,
+        T_world_cam: np.ndarray,
+        instruction: str,
+        gripper: GripperState,
+        workspace: WorkspaceLimits,
+        robot_base: Pose | None = None,
+        name: str = "realsense",
+    ) -> Observation:
+        return Observation(
+            rgb=self.rgb,
+            depth_m=self.depth_m,
+            camera=CameraSpec.from_matrix(self.intrinsics, np.asarray(T_world_cam, float), name),
+            instruction=instruction,
+            gripper=gripper,
+            workspace=workspace,
+            robot_base=robot_base,
+        )
 
 
 @runtime_checkable

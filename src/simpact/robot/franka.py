@@ -77,16 +77,25 @@ def load_config(path: str | Path | None = None, **overrides: Any) -> FrankaConfi
     try:
         return FrankaConfig.model_validate(data)
     except ValidationError as exc:
-        raise ConfigError(f"invalid Franka config ({p}): {exc}; valid fields: "
-                          f"{', '.join(FrankaConfig.model_fields)}") from exc
+        raise ConfigError(
+            f"invalid Franka config ({p}): {exc}; valid fields: {', '.join(FrankaConfig.model_fields)}"
+        ) from exc
 
 
 class FrankyArm:
     """The boundary to the arm: franky's Robot and Gripper. Everything that moves the robot goes through
     :meth:`move`, and it takes only a checked :class:`~simpact.robot.safety.Segment`."""
 
-    def __init__(self, host: str, limits: SafetyLimits, *, tcp_in_ee: Pose = Pose(), realtime: str = "enforce",
-                 grasp_force_n: float = 20.0, gripper_speed_m_s: tuple[float, float] = (0.01, 0.1)):
+    def __init__(
+        self,
+        host: str,
+        limits: SafetyLimits,
+        *,
+        tcp_in_ee: Pose = Pose(),
+        realtime: str = "enforce",
+        grasp_force_n: float = 20.0,
+        gripper_speed_m_s: tuple[float, float] = (0.01, 0.1),
+    ):
         franky = need("franky", "the Franka world")
         self._f = franky
         rt = franky.RealtimeConfig.Enforce if realtime == "enforce" else franky.RealtimeConfig.Ignore
@@ -94,18 +103,23 @@ class FrankyArm:
             self.robot = franky.Robot(host, realtime_config=rt)
             self.gripper = franky.Gripper(host)
         except Exception as exc:
-            raise ConfigError(f"could not connect to the Franka at {host} ({type(exc).__name__}: {exc}): check the "
-                              "network cable to the control box, that FCI is activated in Desk and the brakes are "
-                              "open, and the host in the config") from exc
+            raise ConfigError(
+                f"could not connect to the Franka at {host} ({type(exc).__name__}: {exc}): check the "
+                "network cable to the control box, that FCI is activated in Desk and the brakes are "
+                "open, and the host in the config"
+            ) from exc
         self.robot.recover_from_errors()
         # The arm's own trajectory generator never exceeds the safety layer's speeds and accelerations.
         self.robot.translation_velocity_limit.set(min(limits.max_speed_m_s, self.robot.translation_velocity_limit.max))
         self.robot.translation_acceleration_limit.set(
-            min(limits.max_accel_m_s2, self.robot.translation_acceleration_limit.max))
+            min(limits.max_accel_m_s2, self.robot.translation_acceleration_limit.max)
+        )
         self.robot.rotation_velocity_limit.set(
-            min(limits.max_angular_speed_rad_s, self.robot.rotation_velocity_limit.max))
+            min(limits.max_angular_speed_rad_s, self.robot.rotation_velocity_limit.max)
+        )
         self.robot.rotation_acceleration_limit.set(
-            min(limits.max_angular_accel_rad_s2, self.robot.rotation_acceleration_limit.max))
+            min(limits.max_angular_accel_rad_s2, self.robot.rotation_acceleration_limit.max)
+        )
         self.T_ee_tcp = tcp_in_ee.as_matrix()
         self.grasp_force_n, self.speed_range = grasp_force_n, gripper_speed_m_s
 
@@ -132,9 +146,13 @@ class FrankyArm:
         dw = seg.width_m - self.width()
         if abs(dw) > 0.002:
             speed = float(np.clip(abs(dw) / seg.duration_s, *self.speed_range))
-            fut = (self.gripper.move_async(seg.width_m, speed) if dw > 0 else
-                   self.gripper.grasp_async(seg.width_m, speed, self.grasp_force_n, epsilon_inner=0.005,
-                                            epsilon_outer=0.1))
+            fut = (
+                self.gripper.move_async(seg.width_m, speed)
+                if dw > 0
+                else self.gripper.grasp_async(
+                    seg.width_m, speed, self.grasp_force_n, epsilon_inner=0.005, epsilon_outer=0.1
+                )
+            )
         self.robot.move(motion)
         if fut is not None and not fut.get():
             raise RuntimeError(f"the hand did not reach {seg.width_m:.3f} m (width now {self.width():.3f} m)")
@@ -157,15 +175,32 @@ class FrankaWorld:
     """A Franka arm and a calibrated camera as a World (module docstring). ``arm`` and ``camera`` are injectable:
     tests pass a recorder arm and canned frames; the factory builds franky and RealSense ones."""
 
-    def __init__(self, instruction: str, config: FrankaConfig, *, arm: Any = None, camera: CameraSource | None = None,
-                 T_world_cam: np.ndarray | None = None, out: TextIO | None = None):
+    def __init__(
+        self,
+        instruction: str,
+        config: FrankaConfig,
+        *,
+        arm: Any = None,
+        camera: CameraSource | None = None,
+        T_world_cam: np.ndarray | None = None,
+        out: TextIO | None = None,
+    ):
         if not instruction.strip():
             raise ConfigError("the Franka world needs an instruction: --world 'franka:Push the red box forward'")
         self.instruction, self.config = instruction.strip(), config
         self.limits = config.safety
-        self.arm = arm if arm is not None else FrankyArm(
-            config.host, config.safety, tcp_in_ee=config.tcp_in_ee, realtime=config.realtime,
-            grasp_force_n=config.grasp_force_n, gripper_speed_m_s=config.gripper_speed_m_s)
+        self.arm = (
+            arm
+            if arm is not None
+            else FrankyArm(
+                config.host,
+                config.safety,
+                tcp_in_ee=config.tcp_in_ee,
+                realtime=config.realtime,
+                grasp_force_n=config.grasp_force_n,
+                gripper_speed_m_s=config.gripper_speed_m_s,
+            )
+        )
         self.camera = camera
         self.T_world_cam = T_world_cam
         self.out = out
@@ -174,11 +209,18 @@ class FrankaWorld:
     # --- the World protocol ----------------------------------------------------------------------------------
     def observe(self) -> Observation:
         if self.camera is None or self.T_world_cam is None:
-            raise ConfigError("the Franka world has no calibrated camera: set 'calibration' (the file `simpact "
-                              "calibrate` writes) and 'camera' in the Franka config (docs/real_robot.md)")
+            raise ConfigError(
+                "the Franka world has no calibrated camera: set 'calibration' (the file `simpact "
+                "calibrate` writes) and 'camera' in the Franka config (docs/real_robot.md)"
+            )
         frame = self.camera.capture()
-        return frame.observation(self.T_world_cam, self.instruction, self.gripper_state(),
-                                 self.limits.effective_workspace(), robot_base=Pose())
+        return frame.observation(
+            self.T_world_cam,
+            self.instruction,
+            self.gripper_state(),
+            self.limits.effective_workspace(),
+            robot_base=Pose(),
+        )
 
     def gripper_state(self) -> GripperState:
         return GripperState(pose=self.arm.tcp_pose(), width_m=min(max(self.arm.width(), 0.0), 0.1))
@@ -195,8 +237,13 @@ class FrankaWorld:
             self._print(describe_plan(plan, self.config.host))
             self._arm_marker().parent.mkdir(parents=True, exist_ok=True)
             self._arm_marker().write_text(json.dumps({"host": self.config.host, "time": time.time()}))
-            return self._done(t0, "dry run: the motions were printed, nothing was sent to the robot; run again to "
-                                  "move (or set dry_run=false)", [], observe=False)
+            return self._done(
+                t0,
+                "dry run: the motions were printed, nothing was sent to the robot; run again to "
+                "move (or set dry_run=false)",
+                [],
+                observe=False,
+            )
         return self._run(plan, t0)
 
     def verdict(self):  # a real scene has no ground truth
@@ -229,15 +276,22 @@ class FrankaWorld:
                 if not isinstance(exc, Exception):
                     self.history.append({"failure": f"interrupted at waypoint {seg.index}", "tracking_m": errors})
                     raise
-                return self._done(t0, f"waypoint {seg.index + 1}/{len(plan.segments)}: the arm stopped on "
-                                      f"{type(exc).__name__}: {exc}", errors)
+                return self._done(
+                    t0,
+                    f"waypoint {seg.index + 1}/{len(plan.segments)}: the arm stopped on {type(exc).__name__}: {exc}",
+                    errors,
+                )
             err = float(np.linalg.norm(reached.p - seg.target.p))
             errors.append(err)
             self._widths.append(float(self.arm.width()))
             if err > self.config.max_tracking_error_m:
                 self.arm.stop()
-                return self._done(t0, f"waypoint {seg.index + 1}/{len(plan.segments)}: the TCP stopped {err * 1000:.0f} mm "
-                                      f"from the target (max_tracking_error_m={self.config.max_tracking_error_m})", errors)
+                return self._done(
+                    t0,
+                    f"waypoint {seg.index + 1}/{len(plan.segments)}: the TCP stopped {err * 1000:.0f} mm "
+                    f"from the target (max_tracking_error_m={self.config.max_tracking_error_m})",
+                    errors,
+                )
         return self._done(t0, None, errors)
 
     def _done(self, t0: float, failure: str | None, errors: list[float], observe: bool = True) -> Execution:
@@ -264,9 +318,17 @@ class FrankaWorld:
         print(text, file=self.out or sys.stdout, flush=True)
 
 
-def make_franka(task: str, seed: int = 0, *, config: str | None = None, arm: Any = None,
-                camera: CameraSource | None = None, camera_factory: Callable[[FrankaConfig], CameraSource] | None = None,
-                out: TextIO | None = None, **options: Any) -> FrankaWorld:
+def make_franka(
+    task: str,
+    seed: int = 0,
+    *,
+    config: str | None = None,
+    arm: Any = None,
+    camera: CameraSource | None = None,
+    camera_factory: Callable[[FrankaConfig], CameraSource] | None = None,
+    out: TextIO | None = None,
+    **options: Any,
+) -> FrankaWorld:
     """``--world franka:INSTRUCTION``: the Franka world for an instruction (the task part is the instruction's
     text). ``config`` names a config file; other options override its fields (``host``, ``dry_run``, ...)."""
     del seed  # a real scene has no seed
@@ -283,8 +345,9 @@ def make_franka(task: str, seed: int = 0, *, config: str | None = None, arm: Any
             from simpact.robot.realsense import CaptureConfig, RealSenseCamera
 
             camera = RealSenseCamera(CaptureConfig.model_validate(cfg.camera_options))
-    return FrankaWorld(task.replace("_", " ") if " " not in task else task, cfg, arm=arm, camera=camera,
-                       T_world_cam=T, out=out)
+    return FrankaWorld(
+        task.replace("_", " ") if " " not in task else task, cfg, arm=arm, camera=camera, T_world_cam=T, out=out
+    )
 
 
 make_franka.tasks = lambda: []  # type: ignore[attr-defined]  # any instruction: franka:"Push the box forward"

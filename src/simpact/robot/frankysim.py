@@ -36,8 +36,14 @@ def install(quiet: bool = True) -> Path:
 class FrankySim:
     """A running franky-sim server: ``host`` to connect franky to, ``bodies()`` the boxes' poses."""
 
-    def __init__(self, host: str = "127.0.0.1", boxes: tuple[str, ...] = (), bodies: list[dict] | None = None,
-                 floor_friction: float | None = None, timeout_s: float = 60.0):
+    def __init__(
+        self,
+        host: str = "127.0.0.1",
+        boxes: tuple[str, ...] = (),
+        bodies: list[dict] | None = None,
+        floor_friction: float | None = None,
+        timeout_s: float = 60.0,
+    ):
         if not installed():
             raise MissingDependencyError(f"franky-sim is not installed; install it with: {INSTALL_HINT}")
         args = ["--host", host, *sum((["--box", b] for b in boxes), []), "--bodies", json.dumps(bodies or [])]

@@ -52,8 +52,14 @@ class CaptureConfig(BaseModel):
 
 def rs_to_intrinsics(i) -> CameraIntrinsics:
     """RealSense intrinsics (pixel centres at integers) to simpact's (pixel centres at u + 0.5)."""
-    return CameraIntrinsics(fx=float(i.fx), fy=float(i.fy), cx=float(i.ppx) + 0.5, cy=float(i.ppy) + 0.5,
-                            width=int(i.width), height=int(i.height))
+    return CameraIntrinsics(
+        fx=float(i.fx),
+        fy=float(i.fy),
+        cx=float(i.ppx) + 0.5,
+        cy=float(i.ppy) + 0.5,
+        width=int(i.width),
+        height=int(i.height),
+    )
 
 
 class RealSenseCamera:
@@ -90,12 +96,16 @@ class RealSenseCamera:
         try:
             profile = self.pipeline.start(cfg)
         except RuntimeError as exc:
-            raise ConfigError(f"could not start a RealSense camera ({exc}): check the USB 3 cable and port, that no "
-                              f"other program holds the camera, and that {config.width}x{config.height} at "
-                              f"{config.fps} fps is a mode of this camera (rs-enumerate-devices lists them)") from exc
+            raise ConfigError(
+                f"could not start a RealSense camera ({exc}): check the USB 3 cable and port, that no "
+                f"other program holds the camera, and that {config.width}x{config.height} at "
+                f"{config.fps} fps is a mode of this camera (rs-enumerate-devices lists them)"
+            ) from exc
         self.depth_scale = _unit(profile.get_device().first_depth_sensor().get_depth_scale())
-        return (profile.get_stream(rs.stream.depth).as_video_stream_profile(),
-                profile.get_stream(rs.stream.color).as_video_stream_profile())
+        return (
+            profile.get_stream(rs.stream.depth).as_video_stream_profile(),
+            profile.get_stream(rs.stream.color).as_video_stream_profile(),
+        )
 
     def _start_playback(self):
         """A recording played frame by frame (not in real time) into a deep syncer, so no frame is dropped."""
@@ -106,8 +116,10 @@ class RealSenseCamera:
         try:
             dev = rs.context().load_device(str(path))
         except RuntimeError as exc:
-            raise ConfigError(f"could not read the recording {path} ({exc}): librealsense 2.59 reads ROS 2 .db3 "
-                              "recordings and ROS 1 .bag files") from exc
+            raise ConfigError(
+                f"could not read the recording {path} ({exc}): librealsense 2.59 reads ROS 2 .db3 "
+                "recordings and ROS 1 .bag files"
+            ) from exc
         dev.set_real_time(False)
         self.queue = rs.frame_queue(256, keep_frames=True)
         self._pending: dict = {rs.stream.depth: [], rs.stream.color: []}
@@ -192,9 +204,16 @@ class RealSenseCamera:
         need_n = max(1, math.ceil(cfg.min_valid_fraction * len(depths)))
         mean = np.where(count >= need_n, raw.sum(0) / np.maximum(count, 1), 0.0)
         depth_m = (mean * self.depth_scale).astype(np.float32)
-        meta = {"frames_averaged": len(depths), "depth_unit_m": self.depth_scale, "registered": self.registered,
-                "hole_filling": cfg.hole_filling, "spatial_filter": cfg.spatial_filter,
-                "distortion": self.distortion, "source": cfg.source or "live", "seconds": time.perf_counter() - t0}
+        meta = {
+            "frames_averaged": len(depths),
+            "depth_unit_m": self.depth_scale,
+            "registered": self.registered,
+            "hole_filling": cfg.hole_filling,
+            "spatial_filter": cfg.spatial_filter,
+            "distortion": self.distortion,
+            "source": cfg.source or "live",
+            "seconds": time.perf_counter() - t0,
+        }
         return Frame(rgb=rgb, depth_m=depth_m, intrinsics=self.intrinsics, meta=meta)
 
     def close(self) -> None:
@@ -226,7 +245,8 @@ def _unit(scale: float) -> float:
 def _registered(depth_profile, color_profile) -> bool:
     a, b = depth_profile.get_intrinsics(), color_profile.get_intrinsics()
     same = (a.width, a.height) == (b.width, b.height) and all(
-        abs(getattr(a, k) - getattr(b, k)) < 1e-6 for k in ("fx", "fy", "ppx", "ppy"))
+        abs(getattr(a, k) - getattr(b, k)) < 1e-6 for k in ("fx", "fy", "ppx", "ppy")
+    )
     if not same:
         return False
     try:
@@ -251,9 +271,16 @@ def _rgb(rs, color) -> np.ndarray:
 
 
 # --- recordings without a camera -------------------------------------------------------------------------------
-def write_recording(path: str | Path, rgb: Sequence[np.ndarray], depth_raw: Sequence[np.ndarray],
-                    color_intrinsics: CameraIntrinsics, depth_intrinsics: CameraIntrinsics | None = None,
-                    depth_unit_m: float = 0.001, T_color_depth: np.ndarray | None = None, fps: int = 30) -> Path:
+def write_recording(
+    path: str | Path,
+    rgb: Sequence[np.ndarray],
+    depth_raw: Sequence[np.ndarray],
+    color_intrinsics: CameraIntrinsics,
+    depth_intrinsics: CameraIntrinsics | None = None,
+    depth_unit_m: float = 0.001,
+    T_color_depth: np.ndarray | None = None,
+    fps: int = 30,
+) -> Path:
     """Record synthetic frames (RGB uint8 (H, W, 3), depth uint16 (H, W) in ``depth_unit_m``) through
     pyrealsense2's software device into a recording that :class:`RealSenseCamera` plays back. Intrinsics are in
     simpact's convention (converted to RealSense's here); ``T_color_depth`` maps depth-camera points to the colour
@@ -299,7 +326,16 @@ def _stream(rs, kind, fmt, bpp, K: CameraIntrinsics, fps, uid):
     i.model, i.coeffs = rs.distortion.brown_conrady, [0.0] * 5
     s = rs.video_stream()
     s.type, s.index, s.uid, s.width, s.height, s.fps, s.bpp, s.fmt, s.intrinsics = (
-        kind, 0, uid, K.width, K.height, fps, bpp, fmt, i)
+        kind,
+        0,
+        uid,
+        K.width,
+        K.height,
+        fps,
+        bpp,
+        fmt,
+        i,
+    )
     return s
 
 
@@ -314,8 +350,9 @@ def _frame(rs, pixels, bpp, profile, stamp, number, depth_unit=None):
 
 
 # --- an observation directory -------------------------------------------------------------------------------------
-def write_capture(frame: Frame, out: str | Path, *, T_world_cam: np.ndarray | None, instruction: str | None,
-                  robot: dict | None) -> dict:
+def write_capture(
+    frame: Frame, out: str | Path, *, T_world_cam: np.ndarray | None, instruction: str | None, robot: dict | None
+) -> dict:
     """Write ``frame`` as an observation directory (docs/observation_format.md) and say what it holds.
 
     With the calibrated ``T_world_cam``, the instruction and the robot's state (``robot.json``'s fields: gripper,
@@ -332,28 +369,42 @@ def write_capture(frame: Frame, out: str | Path, *, T_world_cam: np.ndarray | No
 
     d = Path(out)
     d.mkdir(parents=True, exist_ok=True)
-    missing = [n for n, v in (("calibration", T_world_cam), ("instruction", instruction), ("robot state", robot))
-               if v is None]
+    missing = [
+        n for n, v in (("calibration", T_world_cam), ("instruction", instruction), ("robot state", robot)) if v is None
+    ]
     T = np.eye(4) if T_world_cam is None else np.asarray(T_world_cam, float)
     if not missing:
         from simpact.core.types import GripperState, Pose, WorkspaceLimits
 
-        obs = frame.observation(T, instruction, GripperState.model_validate(robot["gripper"]),
-                                WorkspaceLimits.model_validate(robot.get("workspace", {})),
-                                Pose.model_validate(robot["base_pose"]) if robot.get("base_pose") else None)
+        obs = frame.observation(
+            T,
+            instruction,
+            GripperState.model_validate(robot["gripper"]),
+            WorkspaceLimits.model_validate(robot.get("workspace", {})),
+            Pose.model_validate(robot["base_pose"]) if robot.get("base_pose") else None,
+        )
         obs.save(d)
         Observation.load(d)
     else:
         Image.fromarray(frame.rgb).save(d / "rgb.png")
         np.save(d / "depth.npy", np.nan_to_num(frame.depth_m, nan=0.0).astype(np.float32))
-        (d / "camera.json").write_text(CameraSpec.from_matrix(frame.intrinsics, T, "realsense").model_dump_json(indent=1))
+        (d / "camera.json").write_text(
+            CameraSpec.from_matrix(frame.intrinsics, T, "realsense").model_dump_json(indent=1)
+        )
         if robot is not None:  # eye-to-hand calibration reads each capture's TCP pose
             (d / "robot.json").write_text(json.dumps(robot, indent=1))
         if instruction is not None:
             (d / "instruction.txt").write_text(instruction.strip() + "\n")
     (d / "capture.json").write_text(json.dumps(frame.meta or {}, indent=1))
     valid = float(np.mean(frame.depth_m > 0))
-    return {"ok": True, "out": str(d), "complete": not missing, "missing": missing,
-            "frame": "world" if T_world_cam is not None else "camera", "intrinsics": frame.intrinsics.model_dump(),
-            "valid_depth_fraction": round(valid, 4), "gripper": (robot or {}).get("gripper"),
-            **{k: v for k, v in (frame.meta or {}).items() if k != "seconds"}}
+    return {
+        "ok": True,
+        "out": str(d),
+        "complete": not missing,
+        "missing": missing,
+        "frame": "world" if T_world_cam is not None else "camera",
+        "intrinsics": frame.intrinsics.model_dump(),
+        "valid_depth_fraction": round(valid, 4),
+        "gripper": (robot or {}).get("gripper"),
+        **{k: v for k, v in (frame.meta or {}).items() if k != "seconds"},
+    }

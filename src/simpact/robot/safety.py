@@ -61,8 +61,10 @@ class SafetyLimits(BaseModel):
     @model_validator(mode="after")
     def _floor_inside(self) -> SafetyLimits:
         if self.floor_m >= self.workspace.z[1]:
-            raise ValueError(f"the floor (table {self.table_z_m} m + margin {self.table_margin_m} m) is at or above "
-                             f"the workspace top z_max={self.workspace.z[1]} m: raise workspace.z or lower the table")
+            raise ValueError(
+                f"the floor (table {self.table_z_m} m + margin {self.table_margin_m} m) is at or above "
+                f"the workspace top z_max={self.workspace.z[1]} m: raise workspace.z or lower the table"
+            )
         return self
 
     @property
@@ -115,8 +117,9 @@ class SafePlan:
 
     def __post_init__(self) -> None:
         if self._token is not _TOKEN:
-            raise SafetyViolation("a SafePlan comes only from check_plan(); build it from the waypoints",
-                                  index=-1, limit="unchecked")
+            raise SafetyViolation(
+                "a SafePlan comes only from check_plan(); build it from the waypoints", index=-1, limit="unchecked"
+            )
 
 
 _TOKEN = object()
@@ -137,13 +140,20 @@ def check_plan(start: Pose, waypoints: Sequence[Waypoint], limits: SafetyLimits)
         if (bad := ws.violation(p)) is not None:
             raise SafetyViolation(f"waypoint {i + 1}: {bad}", index=i, limit="workspace")
         if p[2] < floor - 1e-9:
-            raise SafetyViolation(f"waypoint {i + 1}: z={p[2]:.3f} m is below the floor {floor:.3f} m (table "
-                                  f"{limits.table_z_m:.3f} m + margin {limits.table_margin_m:.3f} m)",
-                                  index=i, limit="floor")
+            raise SafetyViolation(
+                f"waypoint {i + 1}: z={p[2]:.3f} m is below the floor {floor:.3f} m (table "
+                f"{limits.table_z_m:.3f} m + margin {limits.table_margin_m:.3f} m)",
+                index=i,
+                limit="floor",
+            )
         d = float(np.linalg.norm(p - prev.p))
         if d > limits.max_step_m + 1e-9:
-            raise SafetyViolation(f"waypoint {i + 1}: a step of {d:.3f} m from the previous pose exceeds max_step_m="
-                                  f"{limits.max_step_m:.3f} m; add intermediate waypoints", index=i, limit="step")
+            raise SafetyViolation(
+                f"waypoint {i + 1}: a step of {d:.3f} m from the previous pose exceeds max_step_m="
+                f"{limits.max_step_m:.3f} m; add intermediate waypoints",
+                index=i,
+                limit="step",
+            )
         ang = float(geo.quat_angle(prev.q, w.pose.q))
         t_lin = min_rest_to_rest_time(d, limits.max_speed_m_s, limits.max_accel_m_s2)
         t_rot = min_rest_to_rest_time(ang, limits.max_angular_speed_rad_s, limits.max_angular_accel_rad_s2)
@@ -151,15 +161,30 @@ def check_plan(start: Pose, waypoints: Sequence[Waypoint], limits: SafetyLimits)
             raise SafetyViolation(
                 f"waypoint {i + 1}: {d:.3f} m in {w.duration_s:.3f} s needs at least {t_lin:.3f} s within "
                 f"max_speed_m_s={limits.max_speed_m_s} and max_accel_m_s2={limits.max_accel_m_s2}; give it a longer "
-                "duration", index=i, limit="speed")
+                "duration",
+                index=i,
+                limit="speed",
+            )
         if w.duration_s + _TIME_SLACK < t_rot:
             raise SafetyViolation(
                 f"waypoint {i + 1}: a {math.degrees(ang):.1f} deg turn in {w.duration_s:.3f} s needs at least "
                 f"{t_rot:.3f} s within max_angular_speed_rad_s={limits.max_angular_speed_rad_s} and "
-                f"max_angular_accel_rad_s2={limits.max_angular_accel_rad_s2}", index=i, limit="angular_speed")
-        segments.append(Segment(index=i, start=prev, target=w.pose, width_m=min(w.gripper_width_m,
-                                limits.gripper_max_width_m), duration_s=w.duration_s, distance_m=d, angle_rad=ang,
-                                t_min_s=max(t_lin, t_rot)))
+                f"max_angular_accel_rad_s2={limits.max_angular_accel_rad_s2}",
+                index=i,
+                limit="angular_speed",
+            )
+        segments.append(
+            Segment(
+                index=i,
+                start=prev,
+                target=w.pose,
+                width_m=min(w.gripper_width_m, limits.gripper_max_width_m),
+                duration_s=w.duration_s,
+                distance_m=d,
+                angle_rad=ang,
+                t_min_s=max(t_lin, t_rot),
+            )
+        )
         prev = w.pose
     return SafePlan(tuple(segments), limits, start, _token=_TOKEN)
 
@@ -173,15 +198,20 @@ def describe_plan(plan: SafePlan, host: str, *, columns: int = 41, rows: int = 2
     ``a``-``z`` the waypoints, ``.`` the straight path between them, ``#`` the workspace's edge.
     """
     ws = plan.limits.workspace
-    lines = [f"DRY RUN: nothing was sent to the robot at {host}. {len(plan.segments)} motion(s) passed the "
-             "safety layer:",
-             "   #      x       y       z   width  duration  distance  t_min",
-             f"start {_xyz(plan.start)}"]
+    lines = [
+        f"DRY RUN: nothing was sent to the robot at {host}. {len(plan.segments)} motion(s) passed the safety layer:",
+        "   #      x       y       z   width  duration  distance  t_min",
+        f"start {_xyz(plan.start)}",
+    ]
     for s in plan.segments:
-        lines.append(f"{s.index + 1:4d} {_xyz(s.target)}  {s.width_m:.3f}  {s.duration_s:7.2f}s  {s.distance_m:7.3f}m"
-                     f"  {s.t_min_s:5.2f}s")
-    lines.append(f"top-down (x forward = up, y left = left), workspace x {ws.x[0]:.2f}..{ws.x[1]:.2f} m, "
-                 f"y {ws.y[0]:.2f}..{ws.y[1]:.2f} m, floor z = {plan.limits.floor_m:.3f} m:")
+        lines.append(
+            f"{s.index + 1:4d} {_xyz(s.target)}  {s.width_m:.3f}  {s.duration_s:7.2f}s  {s.distance_m:7.3f}m"
+            f"  {s.t_min_s:5.2f}s"
+        )
+    lines.append(
+        f"top-down (x forward = up, y left = left), workspace x {ws.x[0]:.2f}..{ws.x[1]:.2f} m, "
+        f"y {ws.y[0]:.2f}..{ws.y[1]:.2f} m, floor z = {plan.limits.floor_m:.3f} m:"
+    )
     lines += _top_down(plan, columns, rows)
     return "\n".join(lines)
 

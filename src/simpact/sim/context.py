@@ -22,8 +22,9 @@ from simpact.sim.protocol import Rollout
 SCREENSHOT_NAME = "rollout_screenshot_{i}.png"
 
 
-def rollout_context(rollout: Rollout, object_names: Sequence[str] | None = None, timestamp: str | None = None,
-                    screenshots: bool = True) -> dict[str, Any]:
+def rollout_context(
+    rollout: Rollout, object_names: Sequence[str] | None = None, timestamp: str | None = None, screenshots: bool = True
+) -> dict[str, Any]:
     names = list(object_names) if object_names is not None else list(rollout.initial.objects)
     snaps = []
     for i, s in enumerate(rollout.snapshots):
@@ -43,8 +44,15 @@ def rollout_context(rollout: Rollout, object_names: Sequence[str] | None = None,
     }
 
 
-def write_rollout_dir(rollout: Rollout, out_dir: str | Path, object_names: Sequence[str] | None = None, *,
-                      timestamp: str | None = None, animation: str | None = None, fps: int = 15) -> Path:
+def write_rollout_dir(
+    rollout: Rollout,
+    out_dir: str | Path,
+    object_names: Sequence[str] | None = None,
+    *,
+    timestamp: str | None = None,
+    animation: str | None = None,
+    fps: int = 15,
+) -> Path:
     """Write ``rollout.json``, one PNG per snapshot and, if asked, ``rollout.gif`` (or ``.mp4``) of the frames.
 
     The JSON is written last, atomically, so a directory with ``rollout.json`` is always complete.

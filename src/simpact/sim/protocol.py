@@ -144,8 +144,13 @@ def voxel_downsample(points_m: np.ndarray, voxel_m: float) -> np.ndarray:
     return sums / counts[:, None]
 
 
-def deformable_snapshot(particles_m: np.ndarray, voxel_m: float = 0.02, keep_particles: bool = True,
-                        ordered: bool = False, centerline_points: int = 20) -> ObjectSnapshot:
+def deformable_snapshot(
+    particles_m: np.ndarray,
+    voxel_m: float = 0.02,
+    keep_particles: bool = True,
+    ordered: bool = False,
+    centerline_points: int = 20,
+) -> ObjectSnapshot:
     """The paper's deformable state: centroid, voxel-downsampled keypoints and the bounding box. For an
     ``ordered`` body (a rope's particles run from one end to the other) also an ordered centreline."""
     P = np.asarray(particles_m, float)

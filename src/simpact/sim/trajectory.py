@@ -69,8 +69,11 @@ def sample_many(traj: GripperTrajectory, times_s: np.ndarray) -> tuple[np.ndarra
     t = np.asarray(times_s, float)
     n = len(traj.end_times_s)
     if n == 0:
-        return (np.repeat(traj.positions[0][None], len(t), 0), np.repeat(traj.quats[0][None], len(t), 0),
-                np.full(len(t), traj.widths[0]))
+        return (
+            np.repeat(traj.positions[0][None], len(t), 0),
+            np.repeat(traj.quats[0][None], len(t), 0),
+            np.full(len(t), traj.widths[0]),
+        )
     i = np.minimum(np.searchsorted(traj.end_times_s, t, side="left"), n - 1)
     t0 = np.where(i > 0, traj.end_times_s[np.maximum(i - 1, 0)], 0.0)
     s = np.clip((t - t0) / (traj.end_times_s[i] - t0), 0.0, 1.0)

@@ -79,7 +79,12 @@ class CachedBackend:
                 pass  # a corrupt entry is a miss and gets overwritten
         self.misses += 1
         reply = self.inner.complete(request)
-        rec = {"text": reply.text, "model": reply.model, "role": request.role,
-               "input_tokens": reply.input_tokens, "output_tokens": reply.output_tokens}
+        rec = {
+            "text": reply.text,
+            "model": reply.model,
+            "role": request.role,
+            "input_tokens": reply.input_tokens,
+            "output_tokens": reply.output_tokens,
+        }
         atomic_write_text(path, json.dumps(rec))
         return reply

@@ -21,7 +21,9 @@ from simpact.vlm.protocol import VLMRequest
 from simpact.vlm.registry import get, parse_spec
 
 KEY_VARS: dict[str, tuple[str, ...]] = {
-    "gemini": ("GEMINI_API_KEY", "GOOGLE_API_KEY"), "openai": ("OPENAI_API_KEY",), "anthropic": ("ANTHROPIC_API_KEY",),
+    "gemini": ("GEMINI_API_KEY", "GOOGLE_API_KEY"),
+    "openai": ("OPENAI_API_KEY",),
+    "anthropic": ("ANTHROPIC_API_KEY",),
 }
 
 
@@ -34,9 +36,13 @@ class CheckReply(BaseModel):
 
 
 CHECK_REQUEST = VLMRequest(
-    role="check", system="You are a connection test. Answer with one JSON object only.",
-    text='Reply with the JSON object {"ok": true, "sum": S} where S is 2 + 3.', schema=CheckReply,
-    max_output_tokens=256, context={"check": True})
+    role="check",
+    system="You are a connection test. Answer with one JSON object only.",
+    text='Reply with the JSON object {"ok": true, "sum": S} where S is 2 + 3.',
+    schema=CheckReply,
+    max_output_tokens=256,
+    context={"check": True},
+)
 
 
 @dataclass(frozen=True)
@@ -103,14 +109,26 @@ def check(spec: str, *, timeout_s: float = 20.0, **options: Any) -> CheckResult:
         f = classify(exc)
         what = redact(f"{type(exc).__name__}: {exc}")[:600]
         if f.status in (401, 403):
-            return CheckResult(spec, base_url, False, f"rejected ({f.reason}; {key})", "not reached", "not reached",
-                               dt, f"the provider refused the key: {what}")
+            return CheckResult(
+                spec,
+                base_url,
+                False,
+                f"rejected ({f.reason}; {key})",
+                "not reached",
+                "not reached",
+                dt,
+                f"the provider refused the key: {what}",
+            )
         if (msg := unknown_model_message(name, model, f.status, what)) is not None:
             return result(False, f"{f.reason}: {msg} ({what})", model=f"unknown or retired ({model!r})", reply_s=dt)
         if f.status is None and f.reason in ("timeout", "connection error"):
             where = base_url or f"the {name} API"
-            return result(False, f"cannot reach {where} within {timeout_s:g} s ({f.reason}: {what}): is the server "
-                                 "running and --base-url right?", reply_s=dt)
+            return result(
+                False,
+                f"cannot reach {where} within {timeout_s:g} s ({f.reason}: {what}): is the server "
+                "running and --base-url right?",
+                reply_s=dt,
+            )
         return result(False, f"the call failed ({f.reason}): {what}", reply_s=dt)
     dt = time.perf_counter() - t0
     served = f"ok (answered as {reply.model or model})"
@@ -119,10 +137,23 @@ def check(spec: str, *, timeout_s: float = 20.0, **options: Any) -> CheckResult:
         parsed = reply.parsed if isinstance(reply.parsed, CheckReply) else parse_reply(reply.text, CheckReply)
     except (ValueError, TypeError) as exc:
         why = str(exc).splitlines()[0][:300]
-        return result(False, f"the reply does not follow the schema ({why}); try --vlm-option structured=... "
-                             "(docs/vlm.md)", model=served, structured=f"failed ({why})", reply_s=dt,
-                      reply=reply.text[:500], **tokens)
+        return result(
+            False,
+            f"the reply does not follow the schema ({why}); try --vlm-option structured=... (docs/vlm.md)",
+            model=served,
+            structured=f"failed ({why})",
+            reply_s=dt,
+            reply=reply.text[:500],
+            **tokens,
+        )
     right = parsed.ok and parsed.sum == 5
     structured = "ok (a schema-valid reply)" + ("" if right else f", but the sum is {parsed.sum}, not 5")
-    return result(True, "key, model and structured output work", model=served, structured=structured, reply_s=dt,
-                  reply=reply.text[:500], **tokens)
+    return result(
+        True,
+        "key, model and structured output work",
+        model=served,
+        structured=structured,
+        reply_s=dt,
+        reply=reply.text[:500],
+        **tokens,
+    )

@@ -41,5 +41,3 @@ def png_bytes(image: np.ndarray, max_side_px: int | None = None) -> bytes:
     buf = io.BytesIO()
     Image.fromarray(np.ascontiguousarray(a)).save(buf, format="PNG")
     return buf.getvalue()
-
-

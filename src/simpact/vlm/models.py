@@ -70,8 +70,11 @@ def retired_since(model: str) -> str | None:
     return None
 
 
-_NOT_SERVED = re.compile(r"not found|does not exist|not supported|deprecated|retired|decommission|unknown|"
-                         r"no longer|invalid model|model_not_found|not_found", re.I)
+_NOT_SERVED = re.compile(
+    r"not found|does not exist|not supported|deprecated|retired|decommission|unknown|"
+    r"no longer|invalid model|model_not_found|not_found",
+    re.I,
+)
 
 
 def unknown_model_message(backend: str, model: str, status: int | None, detail: str) -> str | None:
@@ -86,7 +89,12 @@ def unknown_model_message(backend: str, model: str, status: int | None, detail: 
     why = f"was shut down on {date}" if date else "is unknown to the provider or retired"
     default = DEFAULT_MODELS.get(backend)
     pick = f" (the default is {default})" if default and default != model else ""
-    url = ("" if about_model else
-           " If the model name is right, check --base-url: an OpenAI-compatible server's URL usually ends in /v1.")
-    return (f"model {model!r} {why}: choose a current one with --vlm {backend}:MODEL{pick} or "
-            f"SIMPACT_{backend.upper()}_MODEL, and try it with `simpact vlm check {backend}:MODEL`.{url}")
+    url = (
+        ""
+        if about_model
+        else " If the model name is right, check --base-url: an OpenAI-compatible server's URL usually ends in /v1."
+    )
+    return (
+        f"model {model!r} {why}: choose a current one with --vlm {backend}:MODEL{pick} or "
+        f"SIMPACT_{backend.upper()}_MODEL, and try it with `simpact vlm check {backend}:MODEL`.{url}"
+    )

@@ -130,19 +130,32 @@ def classify(exc: BaseException) -> Failure:
     status = _status(exc)
     if status is not None:
         return Failure(status in RETRYABLE_STATUS or status >= 500, f"HTTP {status}", status, _retry_after(exc))
-    timeouts = [("openai", "APITimeoutError"), ("anthropic", "APITimeoutError"), ("httpx", "TimeoutException"),
-                ("httpx2", "TimeoutException"), ("httpcore", "TimeoutException")]
+    timeouts = [
+        ("openai", "APITimeoutError"),
+        ("anthropic", "APITimeoutError"),
+        ("httpx", "TimeoutException"),
+        ("httpx2", "TimeoutException"),
+        ("httpcore", "TimeoutException"),
+    ]
     if isinstance(exc, TimeoutError) or any(_isinstance(exc, m, n) for m, n in timeouts):
         return Failure(True, "timeout")
-    connection = [("openai", "APIConnectionError"), ("anthropic", "APIConnectionError"), ("httpx", "TransportError"),
-                  ("httpx2", "TransportError"), ("httpcore", "NetworkError"), ("httpcore", "RemoteProtocolError"),
-                  ("requests", "ConnectionError")]
+    connection = [
+        ("openai", "APIConnectionError"),
+        ("anthropic", "APIConnectionError"),
+        ("httpx", "TransportError"),
+        ("httpx2", "TransportError"),
+        ("httpcore", "NetworkError"),
+        ("httpcore", "RemoteProtocolError"),
+        ("requests", "ConnectionError"),
+    ]
     if isinstance(exc, ConnectionError) or any(_isinstance(exc, m, n) for m, n in connection):
         return Failure(True, "connection error")
     return Failure(False, type(exc).__name__)
 
 
-def backoff_s(attempt: int, policy: RetryPolicy, retry_after_s: float | None = None, rng: random.Random | None = None) -> float:
+def backoff_s(
+    attempt: int, policy: RetryPolicy, retry_after_s: float | None = None, rng: random.Random | None = None
+) -> float:
     """Delay before retry ``attempt`` (0-based): exponential with jitter, at least a (capped) Retry-After."""
     base = min(policy.backoff_max_s, policy.backoff_initial_s * policy.backoff_multiplier**attempt)
     r = (rng or random).uniform(-policy.jitter, policy.jitter)
@@ -196,26 +209,46 @@ def complete_with_retries(backend: VLMBackend, request: VLMRequest, policy: Retr
                 delay = backoff_s(attempt, policy, f.retry_after_s)
                 if f.retry_after_s is not None:
                     _pause_all(backend, delay)
-                log.warning("VLM %s role=%s attempt %d failed (%s: %s); retrying in %.3fs",
-                            name, request.role, attempt + 1, f.reason, what, delay)
+                log.warning(
+                    "VLM %s role=%s attempt %d failed (%s: %s); retrying in %.3fs",
+                    name,
+                    request.role,
+                    attempt + 1,
+                    f.reason,
+                    what,
+                    delay,
+                )
                 _sleep(delay)
                 continue
-            log.error("VLM %s role=%s attempt %d failed (%s: %s); giving up", name, request.role, attempt + 1,
-                      f.reason, what)
-            model_msg = unknown_model_message(str(getattr(backend, "name", "")), str(getattr(backend, "model", "")),
-                                              f.status, what)
+            log.error(
+                "VLM %s role=%s attempt %d failed (%s: %s); giving up", name, request.role, attempt + 1, f.reason, what
+            )
+            model_msg = unknown_model_message(
+                str(getattr(backend, "name", "")), str(getattr(backend, "model", "")), f.status, what
+            )
             if model_msg is not None:
-                raise UnknownModelError(f"VLM call to {name} failed: {f.reason}: {model_msg} ({what})",
-                                        raw_text=None) from None
-            hint = ("retries exhausted; check the server, raise max_retries (--vlm-option max_retries=N) or "
-                    "timeout_s" if f.retryable else
-                    "not retryable; check the API key variable, the model name and the base URL")
-            raise VLMError(f"VLM call to {name} failed after {attempt + 1} attempt(s): {f.reason}: {what} ({hint})",
-                           raw_text=None) from None  # the SDK exception may quote headers: not chained
+                raise UnknownModelError(
+                    f"VLM call to {name} failed: {f.reason}: {model_msg} ({what})", raw_text=None
+                ) from None
+            hint = (
+                "retries exhausted; check the server, raise max_retries (--vlm-option max_retries=N) or timeout_s"
+                if f.retryable
+                else "not retryable; check the API key variable, the model name and the base URL"
+            )
+            raise VLMError(
+                f"VLM call to {name} failed after {attempt + 1} attempt(s): {f.reason}: {what} ({hint})", raw_text=None
+            ) from None  # the SDK exception may quote headers: not chained
         if not isinstance(reply, VLMReply) or not isinstance(reply.text, str):
             raise VLMError(f"VLM backend {name} returned {type(reply).__name__}, not a VLMReply with text")
-        log.info("VLM %s role=%s attempt %d ok in %.2fs (%d in / %d out tokens)", name, request.role, attempt + 1,
-                 time.perf_counter() - t0, reply.input_tokens, reply.output_tokens)
+        log.info(
+            "VLM %s role=%s attempt %d ok in %.2fs (%d in / %d out tokens)",
+            name,
+            request.role,
+            attempt + 1,
+            time.perf_counter() - t0,
+            reply.input_tokens,
+            reply.output_tokens,
+        )
         return reply
     raise AssertionError("unreachable")
 
@@ -281,21 +314,39 @@ def complete_validated(
             reply = complete_with_retries(backend, req, policy)
         except VLMError as exc:
             raise type(exc)(str(exc), raw_text=last_text) from None
-        tokens_in, tokens_out, latency = tokens_in + reply.input_tokens, tokens_out + reply.output_tokens, latency + reply.latency_s
+        tokens_in, tokens_out, latency = (
+            tokens_in + reply.input_tokens,
+            tokens_out + reply.output_tokens,
+            latency + reply.latency_s,
+        )
         last_text = reply.text
         try:
             parsed = parse_reply(reply.text, request.schema)
             if validate is not None:
                 validate(parsed)
-        except (ActionError, ValidationError, ValueError, TypeError, KeyError, IndexError, AttributeError,
-                ArithmeticError, RecursionError) as exc:
+        except (
+            ActionError,
+            ValidationError,
+            ValueError,
+            TypeError,
+            KeyError,
+            IndexError,
+            AttributeError,
+            ArithmeticError,
+            RecursionError,
+        ) as exc:
             last_error = redact(_validation_message(exc))
             log.warning("VLM %s role=%s answer %d invalid: %s", name, request.role, repair + 1, last_error[:300])
             if repair < policy.max_repairs:
                 req = repair_request(request, reply.text, last_error, repair + 1, policy)
             continue
-        return dataclasses.replace(reply, parsed=parsed if isinstance(parsed, BaseModel) else None,
-                                   input_tokens=tokens_in, output_tokens=tokens_out, latency_s=latency)
+        return dataclasses.replace(
+            reply,
+            parsed=parsed if isinstance(parsed, BaseModel) else None,
+            input_tokens=tokens_in,
+            output_tokens=tokens_out,
+            latency_s=latency,
+        )
     raise VLMError(
         f"VLM {name} gave no valid {request.role} answer after {policy.max_repairs} repair(s); last error: "
         f"{last_error[:500]}. Try a stronger model, a larger max_output_tokens, or inspect raw_text",

@@ -83,8 +83,10 @@ def _read(path: Path | str) -> dict[str, Any]:
         for k, v in models.items():
             float(v["input"]), float(v["output"]), str(k)
     except (OSError, ValueError, KeyError, TypeError, AttributeError) as exc:
-        raise ConfigError(f"{path} is not a price table ({{\"models\": {{\"BACKEND:PATTERN\": {{\"input\": USD per "
-                          f"million tokens, \"output\": ...}}}}}} expected): {exc}") from None
+        raise ConfigError(
+            f'{path} is not a price table ({{"models": {{"BACKEND:PATTERN": {{"input": USD per '
+            f'million tokens, "output": ...}}}}}} expected): {exc}'
+        ) from None
     return data
 
 

@@ -71,28 +71,47 @@ def _names(image_names: Sequence[str]) -> str:
 
 
 # ---- per-role builders: (system, user text) -------------------------------------------------------------
-def sample_prompt(instruction: str, scene_context: Mapping[str, Any], n_proposals: int,
-                  image_names: Sequence[str] = ("fig_0.png",)) -> tuple[str, str]:
+def sample_prompt(
+    instruction: str, scene_context: Mapping[str, Any], n_proposals: int, image_names: Sequence[str] = ("fig_0.png",)
+) -> tuple[str, str]:
     """The sampling call (l_sample): '#' becomes ``n_proposals``."""
     if n_proposals < 1:
         raise ConfigError(f"n_proposals must be >= 1, got {n_proposals}")
     system = render("sample", n_proposals=str(n_proposals))
-    user = render("sample_user", instruction=instruction, scene_context=scene_context,
-                  n_proposals=str(n_proposals), image_names=_names(image_names))
+    user = render(
+        "sample_user",
+        instruction=instruction,
+        scene_context=scene_context,
+        n_proposals=str(n_proposals),
+        image_names=_names(image_names),
+    )
     return system, user
 
 
-def optimize_prompt(instruction: str, scene_context: Mapping[str, Any], rollouts: Sequence[Mapping[str, Any]]) -> tuple[str, str]:
+def optimize_prompt(
+    instruction: str, scene_context: Mapping[str, Any], rollouts: Sequence[Mapping[str, Any]]
+) -> tuple[str, str]:
     """The optimization call (l_opt). Each rollout is a JSON-able mapping (its action sequence, rollout context
     with screenshot names fig_i.png, and verdict); they are listed as ``Rollout i`` blocks."""
     blocks = "\n\n".join(f"Rollout {i}:\n```json\n{to_json(r)}\n```" for i, r in enumerate(rollouts))
-    user = render("optimize_user", instruction=instruction, scene_context=scene_context,
-                  n_rollouts=str(len(rollouts)), rollouts=blocks or "(none)")
+    user = render(
+        "optimize_user",
+        instruction=instruction,
+        scene_context=scene_context,
+        n_rollouts=str(len(rollouts)),
+        rollouts=blocks or "(none)",
+    )
     return load("optimize"), user
 
 
-def judge_outcome(initial: Mapping[str, Any], final: Mapping[str, Any], contacts: Mapping[str, bool] | None = None,
-                  *, source: str = "simulation", rollout_index: int | None = None) -> dict[str, Any]:
+def judge_outcome(
+    initial: Mapping[str, Any],
+    final: Mapping[str, Any],
+    contacts: Mapping[str, bool] | None = None,
+    *,
+    source: str = "simulation",
+    rollout_index: int | None = None,
+) -> dict[str, Any]:
     """The judge's evidence about one rollout (``source="simulation"``, with its index) or one real execution
     (``source="real"``, the perceived states before and after): initial and final snapshot, contacts."""
     out: dict[str, Any] = {"source": source}
@@ -101,30 +120,50 @@ def judge_outcome(initial: Mapping[str, Any], final: Mapping[str, Any], contacts
     return {**out, "initial": dict(initial), "final": dict(final), "contacts": dict(contacts or {})}
 
 
-def judge_prompt(instruction: str, scene_context: Mapping[str, Any], outcome: Mapping[str, Any],
-                 image_names: Sequence[str] = ("fig_0.png",)) -> tuple[str, str]:
+def judge_prompt(
+    instruction: str,
+    scene_context: Mapping[str, Any],
+    outcome: Mapping[str, Any],
+    image_names: Sequence[str] = ("fig_0.png",),
+) -> tuple[str, str]:
     """The judge call: the scene before the actions (the planning prompt's scene context) and the ``outcome``
     (:func:`judge_outcome`). A backend's request context should carry exactly these two, nothing more."""
-    return load("judge"), render("judge_user", instruction=instruction, scene_context=scene_context,
-                                 outcome=outcome, image_names=_names(image_names))
+    return load("judge"), render(
+        "judge_user",
+        instruction=instruction,
+        scene_context=scene_context,
+        outcome=outcome,
+        image_names=_names(image_names),
+    )
 
 
-def select_prompt(instruction: str, scene_context: Mapping[str, Any],
-                  rollouts: Sequence[Mapping[str, Any]]) -> tuple[str, str]:
+def select_prompt(
+    instruction: str, scene_context: Mapping[str, Any], rollouts: Sequence[Mapping[str, Any]]
+) -> tuple[str, str]:
     """Pick the best of a group; each rollout mapping should name its screenshot (fig_i.png) and final state."""
     if not rollouts:
         raise ConfigError("select_prompt needs at least one rollout")
     n = len(rollouts)
     blocks = "\n\n".join(f"Rollout {i}:\n```json\n{to_json(r)}\n```" for i, r in enumerate(rollouts))
     system = render("select", group_size=str(n), last_index=str(n - 1))
-    return system, render("select_user", instruction=instruction, scene_context=scene_context, group_size=str(n),
-                          rollouts=blocks)
+    return system, render(
+        "select_user", instruction=instruction, scene_context=scene_context, group_size=str(n), rollouts=blocks
+    )
 
 
-def verify_prompt(instruction: str, scene_context: Mapping[str, Any], proposal: Mapping[str, Any] | Any,
-                  image_names: Sequence[str] = ("fig_0.png",)) -> tuple[str, str]:
-    return load("verify"), render("verify_user", instruction=instruction, scene_context=scene_context,
-                                  proposal=proposal, image_names=_names(image_names))
+def verify_prompt(
+    instruction: str,
+    scene_context: Mapping[str, Any],
+    proposal: Mapping[str, Any] | Any,
+    image_names: Sequence[str] = ("fig_0.png",),
+) -> tuple[str, str]:
+    return load("verify"), render(
+        "verify_user",
+        instruction=instruction,
+        scene_context=scene_context,
+        proposal=proposal,
+        image_names=_names(image_names),
+    )
 
 
 @cache

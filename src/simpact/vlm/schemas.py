@@ -165,7 +165,11 @@ ROLE_SCHEMAS: dict[str, type[BaseModel]] = {
     "objects": ObjectsWire,
 }
 PHYSICS_SCHEMAS: dict[str, type[BaseModel]] = {
-    "q1": ObjectsWire, "q2": RigidParamsWire, "q3": DeformableSolverWire, "q4": PDParamsWire, "q5": MPMParamsWire,
+    "q1": ObjectsWire,
+    "q2": RigidParamsWire,
+    "q3": DeformableSolverWire,
+    "q4": PDParamsWire,
+    "q5": MPMParamsWire,
 }
 
 
@@ -255,14 +259,17 @@ def action_validator(
                 if a.type not in allowed:  # type: ignore[attr-defined]
                     raise ActionParseError(
                         f"proposal {i} action {j}: type {a.type!r} is not allowed here; use one of {list(allowed)}",  # type: ignore[attr-defined]
-                        raw=a.model_dump(), index=j,
+                        raw=a.model_dump(),
+                        index=j,
                     )
                 for k, v in a.params().items():
                     if isinstance(v, float) and not math.isfinite(v):
                         raise ActionParseError(f"proposal {i} action {j}: {k} is not finite", raw=a.model_dump())
             if start is not None and workspace is not None:
                 try:
-                    action_to_waypoints(prop.action_sequence, start, workspace=workspace, limits=limits or MotionLimits())
+                    action_to_waypoints(
+                        prop.action_sequence, start, workspace=workspace, limits=limits or MotionLimits()
+                    )
                 except ActionError as exc:
                     raise type(exc)(f"proposal {i}: {exc}", raw=exc.raw, index=exc.index) from exc
 

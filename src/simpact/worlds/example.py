@@ -44,12 +44,22 @@ class ExampleWorld:
         if task != "push":
             raise ConfigError(f"the example world has one task, 'push', not {task!r}")
         rng = np.random.default_rng(seed)
-        box = RigidObject(name="red_box", shape="box", size_m=(0.06, 0.06, 0.06), rgba=(0.85, 0.1, 0.1, 1.0),
-                          pose=Pose.from_xyz_rpy((float(rng.uniform(0.4, 0.46)), float(rng.uniform(-0.05, 0.05)), 0.03)))
+        box = RigidObject(
+            name="red_box",
+            shape="box",
+            size_m=(0.06, 0.06, 0.06),
+            rgba=(0.85, 0.1, 0.1, 1.0),
+            pose=Pose.from_xyz_rpy((float(rng.uniform(0.4, 0.46)), float(rng.uniform(-0.05, 0.05)), 0.03)),
+        )
         K = CameraIntrinsics(fx=520.0, fy=520.0, cx=320.0, cy=240.0, width=640, height=480)
         cam = CameraSpec.look_at((1.05, 0.0, 0.6), (0.5, 0.0, 0.0), K, name="front")
-        self.scene = SceneSpec(objects=(box,), cameras=(cam,), gripper=GripperSpec(start=Pose(
-            position=(0.3, 0.0, 0.25), quat_wxyz=(0.0, 1.0, 0.0, 0.0)), start_width_m=0.08))
+        self.scene = SceneSpec(
+            objects=(box,),
+            cameras=(cam,),
+            gripper=GripperSpec(
+                start=Pose(position=(0.3, 0.0, 0.25), quat_wxyz=(0.0, 1.0, 0.0, 0.0)), start_width_m=0.08
+            ),
+        )
         self.T_world_sim = geo.make_transform(np.eye(3), np.array([0.0, 0.0, table_height_m]))
         self.sim = MujocoSimulator(self.scene)
         self.state = self.sim.initial_state()
@@ -64,14 +74,20 @@ class ExampleWorld:
         r = self.sim.renderer(cam.intrinsics.width, cam.intrinsics.height)
         rgb, depth = r.rgb(self.sim.data, cam.name), r.depth(self.sim.data, cam.name)
         snap = self.sim.snapshot(0)
-        grip = GripperState(pose=self._to_world(Pose(position=tuple(snap.gripper_position_m),
-                                                     quat_wxyz=tuple(snap.gripper_quat_wxyz))),
-                            width_m=snap.gripper_width_m)
+        grip = GripperState(
+            pose=self._to_world(Pose(position=tuple(snap.gripper_position_m), quat_wxyz=tuple(snap.gripper_quat_wxyz))),
+            width_m=snap.gripper_width_m,
+        )
         z0 = float(self.T_world_sim[2, 3])
         ws = self.scene.workspace
-        return Observation(rgb=rgb, depth_m=depth, camera=CameraSpec.from_matrix(cam.intrinsics,
-                           self.T_world_sim @ cam.T, cam.name), instruction=self.instruction, gripper=grip,
-                           workspace=WorkspaceLimits(x=ws.x, y=ws.y, z=(ws.z[0] + z0, ws.z[1] + z0)))
+        return Observation(
+            rgb=rgb,
+            depth_m=depth,
+            camera=CameraSpec.from_matrix(cam.intrinsics, self.T_world_sim @ cam.T, cam.name),
+            instruction=self.instruction,
+            gripper=grip,
+            workspace=WorkspaceLimits(x=ws.x, y=ws.y, z=(ws.z[0] + z0, ws.z[1] + z0)),
+        )
 
     def execute(self, waypoints: Sequence[Waypoint]) -> Execution:
         t0 = time.perf_counter()
@@ -83,8 +99,9 @@ class ExampleWorld:
         ro = self.sim.rollout(self.state, wps)
         if ro.final_state is not None:
             self.state = ro.final_state
-        return Execution(self.observe(), time.perf_counter() - t0, failure=None if ro.ok else ro.failure,
-                         verdict=self.verdict())
+        return Execution(
+            self.observe(), time.perf_counter() - t0, failure=None if ro.ok else ro.failure, verdict=self.verdict()
+        )
 
     def verdict(self) -> Verdict:
         self.sim.set_state(self.state)
@@ -92,7 +109,9 @@ class ExampleWorld:
         dx = float(o.position_m[0] - self.start_x)
         tilt = float(np.degrees(geo.tilt_angle(np.asarray(o.quat_wxyz))))
         ok = dx >= 0.05 and tilt < 15.0
-        return Verdict(ok, f"the box moved {dx * 100:.1f} cm forward, tilt {tilt:.0f} deg", {"dx_m": dx, "tilt_deg": tilt})
+        return Verdict(
+            ok, f"the box moved {dx * 100:.1f} cm forward, tilt {tilt:.0f} deg", {"dx_m": dx, "tilt_deg": tilt}
+        )
 
     def close(self) -> None:
         self.sim.close()

@@ -28,7 +28,11 @@ class Verdict:
     metrics: Mapping[str, Any] = field(default_factory=dict)
 
     def to_json(self) -> dict:
-        return {"success": self.success, "reason": self.reason, "metrics": {k: _num(v) for k, v in self.metrics.items()}}
+        return {
+            "success": self.success,
+            "reason": self.reason,
+            "metrics": {k: _num(v) for k, v in self.metrics.items()},
+        }
 
 
 @dataclass(frozen=True, eq=False)
@@ -54,8 +58,13 @@ class Execution:
 
     def to_json(self) -> dict:
         v = self.verdict.to_json() if self.verdict is not None else {"success": None, "reason": "", "metrics": {}}
-        return {**v, "seconds": round(self.seconds, 3), "sim_time_s": round(self.sim_time_s, 3),
-                "contacts": dict(self.contacts), "failure": self.failure}
+        return {
+            **v,
+            "seconds": round(self.seconds, 3),
+            "sim_time_s": round(self.sim_time_s, 3),
+            "contacts": dict(self.contacts),
+            "failure": self.failure,
+        }
 
 
 @runtime_checkable

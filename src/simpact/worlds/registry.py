@@ -72,8 +72,10 @@ def factory(name: str) -> Factory:
         try:
             f = ep.load()
         except ImportError as exc:
-            raise RegistryError(f"world {name!r} could not be loaded from {ep.value} ({exc}); install its extra, "
-                                f"e.g. pip install 'simpact[{name}]'") from exc
+            raise RegistryError(
+                f"world {name!r} could not be loaded from {ep.value} ({exc}); install its extra, "
+                f"e.g. pip install 'simpact[{name}]'"
+            ) from exc
         _factories[name] = f
         return f
 
@@ -108,6 +110,8 @@ def make(spec: str, seed: int = 0, **options: Any) -> World:
     except TypeError as exc:
         raise ConfigError(f"invalid options for world {name!r}: {exc}") from exc
     if not isinstance(world, World):
-        raise RegistryError(f"the factory for world {name!r} returned {type(world).__name__}, which lacks "
-                            "observe/execute/close (see docs/worlds.md)")
+        raise RegistryError(
+            f"the factory for world {name!r} returned {type(world).__name__}, which lacks "
+            "observe/execute/close (see docs/worlds.md)"
+        )
     return world

@@ -11,5 +11,13 @@ from simpact.lab.tasks.sweeping import Sweeping
 
 TASKS = (NonTopplingPush, BowlStacking, Pivoting, AvoidObstacle, ShapeRope, ShapeDough, Sweeping)
 
-__all__ = ["TASKS", "AvoidObstacle", "BowlStacking", "NonTopplingPush", "Pivoting", "ShapeDough", "ShapeRope",
-           "Sweeping"]
+__all__ = [
+    "TASKS",
+    "AvoidObstacle",
+    "BowlStacking",
+    "NonTopplingPush",
+    "Pivoting",
+    "ShapeDough",
+    "ShapeRope",
+    "Sweeping",
+]

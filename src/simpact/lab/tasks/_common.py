@@ -27,12 +27,21 @@ def down_quat(yaw: float = 0.0) -> tuple[float, float, float, float]:
 
 
 def wp(pos, width: float, duration: float, yaw: float = 0.0) -> Waypoint:
-    return Waypoint(pose=Pose(position=tuple(float(v) for v in pos), quat_wxyz=down_quat(yaw)),
-                    gripper_width_m=float(np.clip(width, 0.0, 0.1)), duration_s=float(duration))
+    return Waypoint(
+        pose=Pose(position=tuple(float(v) for v in pos), quat_wxyz=down_quat(yaw)),
+        gripper_width_m=float(np.clip(width, 0.0, 0.1)),
+        duration_s=float(duration),
+    )
 
 
-def free_spot(rng: np.random.Generator, occupied: Sequence[tuple[float, float, float]], radius: float,
-              x_range=(0.3, 0.7), y_range=(-0.3, 0.3), tries: int = 200) -> tuple[float, float] | None:
+def free_spot(
+    rng: np.random.Generator,
+    occupied: Sequence[tuple[float, float, float]],
+    radius: float,
+    x_range=(0.3, 0.7),
+    y_range=(-0.3, 0.3),
+    tries: int = 200,
+) -> tuple[float, float] | None:
     """A random (x, y) whose disc of ``radius`` clears every occupied (x, y, r) disc."""
     for _ in range(tries):
         x, y = rng.uniform(*x_range), rng.uniform(*y_range)
@@ -41,8 +50,13 @@ def free_spot(rng: np.random.Generator, occupied: Sequence[tuple[float, float, f
     return None
 
 
-def distractors(rng: np.random.Generator, occupied: list[tuple[float, float, float]], n: int | None = None,
-                x_range=(0.3, 0.7), y_range=(-0.3, 0.3)) -> list[RigidObject]:
+def distractors(
+    rng: np.random.Generator,
+    occupied: list[tuple[float, float, float]],
+    n: int | None = None,
+    x_range=(0.3, 0.7),
+    y_range=(-0.3, 0.3),
+) -> list[RigidObject]:
     """One to three small objects (cups, blocks, balls) the planner must ignore."""
     n = int(rng.integers(1, 4)) if n is None else n
     out = []
@@ -62,10 +76,15 @@ def distractors(rng: np.random.Generator, occupied: list[tuple[float, float, flo
             continue
         occupied.append((*spot, r))
         colour = names[i % len(names)]
-        out.append(RigidObject(
-            name=f"distractor_{i}_{colour}", shape=str(kind), size_m=size,
-            pose=Pose.from_xyz_rpy((spot[0], spot[1], size[2] / 2), yaw=float(rng.uniform(0, np.pi))),
-            mass_kg=float(rng.uniform(0.05, 0.3)), friction=float(rng.uniform(0.4, 0.8)),
-            rgba=DISTRACTOR_COLOURS[colour],
-        ))
+        out.append(
+            RigidObject(
+                name=f"distractor_{i}_{colour}",
+                shape=str(kind),
+                size_m=size,
+                pose=Pose.from_xyz_rpy((spot[0], spot[1], size[2] / 2), yaw=float(rng.uniform(0, np.pi))),
+                mass_kg=float(rng.uniform(0.05, 0.3)),
+                friction=float(rng.uniform(0.4, 0.8)),
+                rgba=DISTRACTOR_COLOURS[colour],
+            )
+        )
     return out

@@ -81,14 +81,24 @@ class AvoidObstacle(TaskWorld):
         line_yaw = float(np.arctan2(*(goal - start)[::-1]))
         box_yaw = line_yaw + float(rng.uniform(-0.4, 0.4))
         objects = [
-            RigidObject(name="orange_bottle", shape="cylinder", size_m=(diam, diam, h),
-                        pose=Pose.from_xyz_rpy((*start, h / 2)), mass_kg=float(rng.uniform(0.2, 0.5)),
-                        friction=float(rng.uniform(0.3, 0.45)),
-                        rgba=(*np.clip(ORANGE + rng.normal(0, 0.035, 3), 0, 1), 1.0)),
-            RigidObject(name="box", shape="box", size_m=bs,
-                        pose=Pose.from_xyz_rpy((*mid, bs[2] / 2), yaw=box_yaw),
-                        mass_kg=float(rng.uniform(0.6, 1.5)), friction=float(rng.uniform(0.5, 0.7)),
-                        rgba=(*np.clip(np.array([0.8, 0.78, 0.72]) + rng.normal(0, 0.03, 3), 0, 1), 1.0)),
+            RigidObject(
+                name="orange_bottle",
+                shape="cylinder",
+                size_m=(diam, diam, h),
+                pose=Pose.from_xyz_rpy((*start, h / 2)),
+                mass_kg=float(rng.uniform(0.2, 0.5)),
+                friction=float(rng.uniform(0.3, 0.45)),
+                rgba=(*np.clip(ORANGE + rng.normal(0, 0.035, 3), 0, 1), 1.0),
+            ),
+            RigidObject(
+                name="box",
+                shape="box",
+                size_m=bs,
+                pose=Pose.from_xyz_rpy((*mid, bs[2] / 2), yaw=box_yaw),
+                mass_kg=float(rng.uniform(0.6, 1.5)),
+                friction=float(rng.uniform(0.5, 0.7)),
+                rgba=(*np.clip(np.array([0.8, 0.78, 0.72]) + rng.normal(0, 0.03, 3), 0, 1), 1.0),
+            ),
         ]
         occupied = [(*mid, float(np.hypot(bs[0], bs[1]) / 2))]
         route = self._route(start, goal, mid, _half_width(bs, box_yaw, goal - start), diam / 2)[0]
@@ -117,11 +127,19 @@ class AvoidObstacle(TaskWorld):
         u, v = pixel_of(self.camera, base)
         tilt = tilt_deg(b)
         touched = bool(self._contacts.get("orange_bottle|box", False))
-        box_moved = float(np.linalg.norm(self.object_pose("box").p[:2] - np.asarray(self.scene.object("box").pose.p[:2])))
+        box_moved = float(
+            np.linalg.norm(self.object_pose("box").p[:2] - np.asarray(self.scene.object("box").pose.p[:2]))
+        )
         (u0, u1), (v0, v1) = TARGET_UV
         inside = u0 <= u <= u1 and v0 <= v <= v1
-        metrics = {"u_px": u, "v_px": v, "in_target": inside, "tilt_deg": tilt, "touched_box": touched,
-                   "box_moved_m": box_moved}
+        metrics = {
+            "u_px": u,
+            "v_px": v,
+            "in_target": inside,
+            "tilt_deg": tilt,
+            "touched_box": touched,
+            "box_moved_m": box_moved,
+        }
         if touched:
             return Verdict(False, "the bottle touched the box", metrics)
         if box_moved > BOX_MOVE_MAX_M:
@@ -129,10 +147,17 @@ class AvoidObstacle(TaskWorld):
         if tilt > TILT_MAX_DEG:
             return Verdict(False, f"the bottle toppled (tilt {tilt:.0f} deg)", metrics)
         if not inside:
-            return Verdict(False, f"the bottle stands at pixel ({u:.0f}, {v:.0f}), outside the image's bottom-right "
-                                  f"target u in [{u0:.0f}, {u1:.0f}], v in [{v0:.0f}, {v1:.0f}]", metrics)
-        return Verdict(True, f"the bottle reached the image's bottom-right at pixel ({u:.0f}, {v:.0f}) without "
-                             "touching the box", metrics)
+            return Verdict(
+                False,
+                f"the bottle stands at pixel ({u:.0f}, {v:.0f}), outside the image's bottom-right "
+                f"target u in [{u0:.0f}, {u1:.0f}], v in [{v0:.0f}, {v1:.0f}]",
+                metrics,
+            )
+        return Verdict(
+            True,
+            f"the bottle reached the image's bottom-right at pixel ({u:.0f}, {v:.0f}) without touching the box",
+            metrics,
+        )
 
     # --- plans -------------------------------------------------------------------------------------------
     def _push_path(self, points) -> list[Waypoint]:
@@ -148,9 +173,13 @@ class AvoidObstacle(TaskWorld):
             p1 = b - e * lead
             back = p1 - e * 0.05
             dur = float(np.linalg.norm(b - a) / 0.08)
-            out += [wp((*p0, TRAVEL_Z_M), CRADLE_W_M, 1.2, yaw), wp((*p0, PUSH_Z_M), CRADLE_W_M, 1.0, yaw),
-                    wp((*p1, PUSH_Z_M), CRADLE_W_M, max(dur, 1.0), yaw), wp((*back, PUSH_Z_M), CRADLE_W_M, 0.5, yaw),
-                    wp((*back, TRAVEL_Z_M), CRADLE_W_M, 0.9, yaw)]
+            out += [
+                wp((*p0, TRAVEL_Z_M), CRADLE_W_M, 1.2, yaw),
+                wp((*p0, PUSH_Z_M), CRADLE_W_M, 1.0, yaw),
+                wp((*p1, PUSH_Z_M), CRADLE_W_M, max(dur, 1.0), yaw),
+                wp((*back, PUSH_Z_M), CRADLE_W_M, 0.5, yaw),
+                wp((*back, TRAVEL_Z_M), CRADLE_W_M, 0.9, yaw),
+            ]
         return out
 
     def _layout(self):

@@ -54,14 +54,26 @@ class BowlStacking(TaskWorld):
         pink_xy = (float(rng.uniform(0.42, 0.56)), side * float(rng.uniform(0.1, 0.17)))
         blue_xy = (float(rng.uniform(0.42, 0.56)), -side * float(rng.uniform(0.08, 0.15)))
         objects = [
-            RigidObject(name="pink_bowl", shape="bowl", size_m=(dp, dp, hp),
-                        pose=Pose.from_xyz_rpy((*pink_xy, hp / 2), yaw=float(rng.uniform(0, np.pi))),
-                        wall_thickness_m=float(rng.uniform(0.005, 0.008)), mass_kg=float(rng.uniform(0.1, 0.3)),
-                        friction=float(rng.uniform(0.4, 0.7)), rgba=_near(rng, PINK)),
-            RigidObject(name="blue_bowl", shape="bowl", size_m=(db, db, hb),
-                        pose=Pose.from_xyz_rpy((*blue_xy, hb / 2), yaw=float(rng.uniform(0, np.pi))),
-                        wall_thickness_m=float(rng.uniform(0.005, 0.008)), mass_kg=float(rng.uniform(0.15, 0.35)),
-                        friction=float(rng.uniform(0.4, 0.7)), rgba=_near(rng, BLUE)),
+            RigidObject(
+                name="pink_bowl",
+                shape="bowl",
+                size_m=(dp, dp, hp),
+                pose=Pose.from_xyz_rpy((*pink_xy, hp / 2), yaw=float(rng.uniform(0, np.pi))),
+                wall_thickness_m=float(rng.uniform(0.005, 0.008)),
+                mass_kg=float(rng.uniform(0.1, 0.3)),
+                friction=float(rng.uniform(0.4, 0.7)),
+                rgba=_near(rng, PINK),
+            ),
+            RigidObject(
+                name="blue_bowl",
+                shape="bowl",
+                size_m=(db, db, hb),
+                pose=Pose.from_xyz_rpy((*blue_xy, hb / 2), yaw=float(rng.uniform(0, np.pi))),
+                wall_thickness_m=float(rng.uniform(0.005, 0.008)),
+                mass_kg=float(rng.uniform(0.15, 0.35)),
+                friction=float(rng.uniform(0.4, 0.7)),
+                rgba=_near(rng, BLUE),
+            ),
         ]
         occupied = [(*pink_xy, dp / 2 + 0.04), (*blue_xy, db / 2 + 0.02)]
         objects += distractors(rng, occupied, x_range=(0.3, 0.68), y_range=(-0.3, 0.3))
@@ -84,12 +96,23 @@ class BowlStacking(TaskWorld):
         tilt = tilt_deg(pink)
         lin, ang = speeds(self.model, self.data, self.index.object_qvel["pink_bowl"])
         held = held_by_gripper(self.model, self.data, "pink_bowl")
-        metrics = {"xy_offset_m": d_xy, "blue_rim_radius_m": rim_r, "pink_bottom_above_blue_bottom_m":
-                   pink_bottom - blue_bottom, "pink_bottom_below_blue_rim_m": blue_rim - pink_bottom,
-                   "tilt_deg": tilt, "speed_m_s": lin, "angular_speed_rad_s": ang, "held": held}
+        metrics = {
+            "xy_offset_m": d_xy,
+            "blue_rim_radius_m": rim_r,
+            "pink_bottom_above_blue_bottom_m": pink_bottom - blue_bottom,
+            "pink_bottom_below_blue_rim_m": blue_rim - pink_bottom,
+            "tilt_deg": tilt,
+            "speed_m_s": lin,
+            "angular_speed_rad_s": ang,
+            "held": held,
+        }
         if d_xy > rim_r:
-            return Verdict(False, f"the pink bowl is {d_xy * 100:.1f} cm from the blue bowl's centre, outside its "
-                                  f"{rim_r * 100:.1f} cm rim", metrics)
+            return Verdict(
+                False,
+                f"the pink bowl is {d_xy * 100:.1f} cm from the blue bowl's centre, outside its "
+                f"{rim_r * 100:.1f} cm rim",
+                metrics,
+            )
         if pink_bottom <= blue_bottom:
             return Verdict(False, "the pink bowl is not above the blue bowl's bottom", metrics)
         if pink_bottom >= blue_rim:
@@ -100,8 +123,11 @@ class BowlStacking(TaskWorld):
             return Verdict(False, "the gripper still holds the pink bowl", metrics)
         if lin > REST_LIN_M_S or ang > REST_ANG_RAD_S:
             return Verdict(False, "the pink bowl is still moving", metrics)
-        return Verdict(True, f"the pink bowl rests inside the blue bowl ({d_xy * 100:.1f} cm off centre, "
-                             f"tilt {tilt:.0f} deg)", metrics)
+        return Verdict(
+            True,
+            f"the pink bowl rests inside the blue bowl ({d_xy * 100:.1f} cm off centre, tilt {tilt:.0f} deg)",
+            metrics,
+        )
 
     # --- plans -------------------------------------------------------------------------------------------
     def _pick_and_place(self, grasp_xy, yaw: float, open_w: float, grasp_z: float) -> list[Waypoint]:

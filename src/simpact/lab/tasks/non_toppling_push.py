@@ -36,21 +36,35 @@ class NonTopplingPush(TaskWorld):
         w = float(rng.uniform(0.065, 0.085))
         h = float(rng.uniform(0.18, 0.24))
         y0 = float(rng.uniform(-0.08, 0.08))
-        objects = [RigidObject(
-            name="white_carton", shape="box", size_m=(w, w, h),
-            pose=Pose.from_xyz_rpy((self.x_line - gap, y0, h / 2), yaw=float(rng.uniform(-0.12, 0.12))),
-            mass_kg=float(rng.uniform(0.3, 1.0)), friction=float(rng.uniform(0.3, 0.5)), rgba=(0.95, 0.95, 0.93, 1.0),
-        )]
+        objects = [
+            RigidObject(
+                name="white_carton",
+                shape="box",
+                size_m=(w, w, h),
+                pose=Pose.from_xyz_rpy((self.x_line - gap, y0, h / 2), yaw=float(rng.uniform(-0.12, 0.12))),
+                mass_kg=float(rng.uniform(0.3, 1.0)),
+                friction=float(rng.uniform(0.3, 0.5)),
+                rgba=(0.95, 0.95, 0.93, 1.0),
+            )
+        ]
         occupied = [(self.x_line - gap, y0, w)]
         side = [-1, 1, 2 if rng.random() < 0.5 else -2]
         for i, s in enumerate(side):
             wo, ho = float(rng.uniform(0.065, 0.085)), float(rng.uniform(0.16, 0.24))
             y = y0 + s * float(rng.uniform(0.12, 0.14))
-            objects.append(RigidObject(
-                name=f"carton_{i + 1}", shape="box", size_m=(wo, wo, ho),
-                pose=Pose.from_xyz_rpy((self.x_line + rng.normal(0, 0.002), y, ho / 2), yaw=float(rng.normal(0, 0.05))),
-                mass_kg=float(rng.uniform(0.3, 1.0)), friction=0.5, rgba=OTHER_COLOURS[i],
-            ))
+            objects.append(
+                RigidObject(
+                    name=f"carton_{i + 1}",
+                    shape="box",
+                    size_m=(wo, wo, ho),
+                    pose=Pose.from_xyz_rpy(
+                        (self.x_line + rng.normal(0, 0.002), y, ho / 2), yaw=float(rng.normal(0, 0.05))
+                    ),
+                    mass_kg=float(rng.uniform(0.3, 1.0)),
+                    friction=0.5,
+                    rgba=OTHER_COLOURS[i],
+                )
+            )
             occupied.append((self.x_line, y, wo))
         objects += distractors(rng, occupied, x_range=(0.3, 0.45), y_range=(-0.3, 0.3))
         grip = GripperSpec(start=Pose(position=(0.35, y0, 0.3), quat_wxyz=down_quat()), start_width_m=0.08)

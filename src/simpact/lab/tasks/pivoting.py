@@ -63,17 +63,30 @@ class Pivoting(TaskWorld):
         red_xy = np.array([rng.uniform(0.45, 0.56), -side * rng.uniform(0.05, 0.1)])
         brown_xy = red_xy + u * (L / 2 + gap + D / 2)
         objects = [
-            RigidObject(name="red_box", shape="box", size_m=(L, W, T),
-                        pose=Pose.from_xyz_rpy((*red_xy, T / 2), yaw=self.axis_yaw),
-                        mass_kg=float(rng.uniform(0.06, 0.15)), friction=float(rng.uniform(0.4, 0.6)),
-                        rgba=_near(rng, RED)),
-            RigidObject(name="brown_box", shape="box", size_m=(D, Wb, Hb),
-                        pose=Pose.from_xyz_rpy((*brown_xy, Hb / 2), yaw=self.axis_yaw + float(rng.normal(0, 0.04))),
-                        mass_kg=float(rng.uniform(2.0, 4.0)), friction=float(rng.uniform(0.6, 0.8)),
-                        rgba=_near(rng, BROWN)),
+            RigidObject(
+                name="red_box",
+                shape="box",
+                size_m=(L, W, T),
+                pose=Pose.from_xyz_rpy((*red_xy, T / 2), yaw=self.axis_yaw),
+                mass_kg=float(rng.uniform(0.06, 0.15)),
+                friction=float(rng.uniform(0.4, 0.6)),
+                rgba=_near(rng, RED),
+            ),
+            RigidObject(
+                name="brown_box",
+                shape="box",
+                size_m=(D, Wb, Hb),
+                pose=Pose.from_xyz_rpy((*brown_xy, Hb / 2), yaw=self.axis_yaw + float(rng.normal(0, 0.04))),
+                mass_kg=float(rng.uniform(2.0, 4.0)),
+                friction=float(rng.uniform(0.6, 0.8)),
+                rgba=_near(rng, BROWN),
+            ),
         ]
-        occupied = [(*red_xy, L / 2 + 0.03), (*brown_xy, np.hypot(D, Wb) / 2),
-                    (*(red_xy - u * (L / 2 + 0.06)), 0.07)]  # where the gripper comes from
+        occupied = [
+            (*red_xy, L / 2 + 0.03),
+            (*brown_xy, np.hypot(D, Wb) / 2),
+            (*(red_xy - u * (L / 2 + 0.06)), 0.07),
+        ]  # where the gripper comes from
         objects += distractors(rng, occupied, x_range=(0.3, 0.68), y_range=(-0.3, 0.3))
         grip = GripperSpec(start=Pose(position=(0.35, 0.0, 0.3), quat_wxyz=down_quat()), start_width_m=0.08)
         return SceneSpec(objects=tuple(objects), gripper=grip, cameras=(tripod_camera(rng),))
@@ -91,11 +104,20 @@ class Pivoting(TaskWorld):
         touching = in_contact(self.model, self.data, ("red_box",), ("brown_box",))
         held = held_by_gripper(self.model, self.data, "red_box")
         lin, ang = speeds(self.model, self.data, self.index.object_qvel["red_box"])
-        metrics = {"long_axis_from_vertical_deg": from_vertical, "foot_z_m": foot_z, "touches_brown_box": touching,
-                   "held": held, "speed_m_s": lin, "angular_speed_rad_s": ang}
+        metrics = {
+            "long_axis_from_vertical_deg": from_vertical,
+            "foot_z_m": foot_z,
+            "touches_brown_box": touching,
+            "held": held,
+            "speed_m_s": lin,
+            "angular_speed_rad_s": ang,
+        }
         if from_vertical > VERTICAL_TOL_DEG:
-            return Verdict(False, f"the red box's long axis is {from_vertical:.0f} deg from vertical "
-                                  f"(limit {VERTICAL_TOL_DEG:.0f})", metrics)
+            return Verdict(
+                False,
+                f"the red box's long axis is {from_vertical:.0f} deg from vertical (limit {VERTICAL_TOL_DEG:.0f})",
+                metrics,
+            )
         if not touching:
             return Verdict(False, "the red box stands but does not lean against the brown box", metrics)
         if foot_z > FOOT_TOL_M:
@@ -104,8 +126,7 @@ class Pivoting(TaskWorld):
             return Verdict(False, "the gripper still holds the red box", metrics)
         if lin > REST_LIN_M_S or ang > REST_ANG_RAD_S:
             return Verdict(False, "the red box is still moving", metrics)
-        return Verdict(True, f"the red box leans against the brown box, {from_vertical:.0f} deg from vertical",
-                       metrics)
+        return Verdict(True, f"the red box leans against the brown box, {from_vertical:.0f} deg from vertical", metrics)
 
     # --- plans -------------------------------------------------------------------------------------------
     def _frame(self):
@@ -142,13 +163,20 @@ class Pivoting(TaskWorld):
             return origin + u * s + np.array([0.0, 0.0, z])
 
         def w(pos, width, dur, pitch):
-            return Waypoint(pose=Pose(position=tuple(float(v) for v in pos), quat_wxyz=_quat(yaw, pitch)),
-                            gripper_width_m=width, duration_s=dur)
+            return Waypoint(
+                pose=Pose(position=tuple(float(v) for v in pos), quat_wxyz=_quat(yaw, pitch)),
+                gripper_width_m=width,
+                duration_s=dur,
+            )
 
         grasp = at(d, zg)
         pre = grasp - 0.06 * approach
-        out = [w(pre + [0, 0, 0.12], 0.1, 1.5, pitch0), w(pre, 0.1, 1.0, pitch0), w(grasp, 0.1, 0.7, pitch0),
-               w(grasp, 0.0, 0.5, pitch0)]
+        out = [
+            w(pre + [0, 0, 0.12], 0.1, 1.5, pitch0),
+            w(pre, 0.1, 1.0, pitch0),
+            w(grasp, 0.1, 0.7, pitch0),
+            w(grasp, 0.0, 0.5, pitch0),
+        ]
         # Slide (or pull) the box so that, stood on its end, it leans `lean` onto the support's top edge. The
         # lean must clear the tipping angle atan(T / L) (8-10 degrees), past which the box rests on the support
         # instead of standing back up, by a margin the push can hit without driving the box into the support.
@@ -174,9 +202,14 @@ class Pivoting(TaskWorld):
         tip = (tip_over + lean) / 2 + np.radians(0.5)
         s0 = pivot_s + T  # the standing box's far bottom edge, about which it tips
         tip_s = s0 - T * np.cos(tip) + (z_push - T * np.sin(tip)) * np.tan(tip) - 0.01
-        out += [wp(at(pivot_s - 0.035, L + 0.05), 0.0, 1.0, yaw), wp(at(pivot_s - 0.035, z_push), 0.0, 0.6, yaw),
-                wp(at(tip_s, z_push), 0.0, 1.0, yaw), wp(at(tip_s, z_push), 0.0, 0.3, yaw),
-                wp(at(pivot_s - 0.04, z_push), 0.0, 0.6, yaw), wp(at(pivot_s - 0.04, L + 0.08), 0.0, 0.6, yaw)]
+        out += [
+            wp(at(pivot_s - 0.035, L + 0.05), 0.0, 1.0, yaw),
+            wp(at(pivot_s - 0.035, z_push), 0.0, 0.6, yaw),
+            wp(at(tip_s, z_push), 0.0, 1.0, yaw),
+            wp(at(tip_s, z_push), 0.0, 0.3, yaw),
+            wp(at(pivot_s - 0.04, z_push), 0.0, 0.6, yaw),
+            wp(at(pivot_s - 0.04, L + 0.08), 0.0, 0.6, yaw),
+        ]
         return out
 
     def naive_plan(self) -> list[Waypoint]:
@@ -186,6 +219,10 @@ class Pivoting(TaskWorld):
         start = origin - u * 0.03 + [0, 0, z]
         end = origin + u * (self._gap(origin, u, L) + 0.02) + [0, 0, z]
         jaw_yaw = yaw + np.pi / 2  # jaws side by side across the push: a 2 cm wide pusher face
-        return [wp(start + [0, 0, 0.15], 0.0, 1.5, jaw_yaw), wp(start, 0.0, 1.0, jaw_yaw),
-                wp(end, 0.0, 1.5, jaw_yaw), wp(end - u * 0.05, 0.0, 0.6, jaw_yaw),
-                wp(end - u * 0.05 + [0, 0, 0.15], 0.0, 0.8, jaw_yaw)]
+        return [
+            wp(start + [0, 0, 0.15], 0.0, 1.5, jaw_yaw),
+            wp(start, 0.0, 1.0, jaw_yaw),
+            wp(end, 0.0, 1.5, jaw_yaw),
+            wp(end - u * 0.05, 0.0, 0.6, jaw_yaw),
+            wp(end - u * 0.05 + [0, 0, 0.15], 0.0, 0.8, jaw_yaw),
+        ]

@@ -29,8 +29,13 @@ from simpact.sim.mujoco.flex_rope import add_flex_rope, flex_rope_centerline, ma
 from simpact.sim.mujoco.gl import mujoco
 
 ROPE_RADIUS_M = 0.0045
-ROPE_COLOURS = {"red": (0.85, 0.15, 0.15, 1.0), "orange": (0.95, 0.5, 0.1, 1.0), "blue": (0.15, 0.35, 0.9, 1.0),
-                "magenta": (0.85, 0.2, 0.65, 1.0), "cyan": (0.1, 0.75, 0.85, 1.0)}
+ROPE_COLOURS = {
+    "red": (0.85, 0.15, 0.15, 1.0),
+    "orange": (0.95, 0.5, 0.1, 1.0),
+    "blue": (0.15, 0.35, 0.9, 1.0),
+    "magenta": (0.85, 0.2, 0.65, 1.0),
+    "cyan": (0.1, 0.75, 0.85, 1.0),
+}
 CLAMP_SIZE_M = (0.06, 0.08, 0.045)
 GRASP_Z_M = 0.012  # TCP height for grasping: finger tips (1 cm beyond the TCP) 2 mm above the table
 # Commanded width when holding: the rope's diameter (the grasp is a connect constraint, see add_extras; jaws that
@@ -42,8 +47,13 @@ def rope_verdict(centerline_m: np.ndarray) -> Verdict:
     """The shape_rope success check on an ordered centreline (N, 3), world metres."""
     m = rope_metrics(centerline_m)
     lo, hi = U_RATIO_RANGE
-    metrics = {"opening_ratio": m["ratio"], "width_m": m["width_m"], "depth_m": m["depth_m"],
-               "length_m": m["length_m"], "same_side": m["same_side"]}
+    metrics = {
+        "opening_ratio": m["ratio"],
+        "width_m": m["width_m"],
+        "depth_m": m["depth_m"],
+        "length_m": m["length_m"],
+        "same_side": m["same_side"],
+    }
     if not m["same_side"]:
         return Verdict(False, f"the rope crosses its chord (an S, not a U; ratio {m['ratio']:.2f})", metrics)
     if m["ratio"] > hi:
@@ -84,25 +94,38 @@ class ShapeRope(TaskWorld):
         self.rope_friction = float(rng.uniform(0.5, 0.9))
         self.colour = str(rng.choice(list(ROPE_COLOURS)))
         clamp_xy = self.anchor_xy - d * (CLAMP_SIZE_M[0] / 2 + 0.002)
-        clamp = RigidObject(name="clamp", shape="box", size_m=CLAMP_SIZE_M,
-                            pose=Pose.from_xyz_rpy((*clamp_xy, CLAMP_SIZE_M[2] / 2), yaw=self.rope_yaw),
-                            mass_kg=2.0, friction=0.8, fixed=True, rgba=(0.35, 0.36, 0.38, 1.0))
+        clamp = RigidObject(
+            name="clamp",
+            shape="box",
+            size_m=CLAMP_SIZE_M,
+            pose=Pose.from_xyz_rpy((*clamp_xy, CLAMP_SIZE_M[2] / 2), yaw=self.rope_yaw),
+            mass_kg=2.0,
+            friction=0.8,
+            fixed=True,
+            rgba=(0.35, 0.36, 0.38, 1.0),
+        )
         # Keep distractors off the rope, the clamp and the area the U sweeps.
-        occupied = [(*clamp_xy, 0.06)] + [(*(self.anchor_xy + t * d + self.bend_side * k * nrm), 0.06)
-                                          for t in np.linspace(0, self.length, 5) for k in (0.0, 0.12, 0.24)]
+        occupied = [(*clamp_xy, 0.06)] + [
+            (*(self.anchor_xy + t * d + self.bend_side * k * nrm), 0.06)
+            for t in np.linspace(0, self.length, 5)
+            for k in (0.0, 0.12, 0.24)
+        ]
         objs = distractors(rng, occupied, x_range=(0.28, 0.72), y_range=(-0.32, 0.32))
-        grip = GripperSpec(start=Pose(position=(*(mid - 0.1 * d), 0.25), quat_wxyz=down_quat(self.rope_yaw)),
-                           start_width_m=0.08)
+        grip = GripperSpec(
+            start=Pose(position=(*(mid - 0.1 * d), 0.25), quat_wxyz=down_quat(self.rope_yaw)), start_width_m=0.08
+        )
         return SceneSpec(objects=(clamp, *objs), gripper=grip, cameras=(tripod_camera(rng),))
 
-    def _fit_in_workspace(self, mid: np.ndarray, d: np.ndarray, side: np.ndarray, margin_m: float = 0.015
-                          ) -> np.ndarray:
+    def _fit_in_workspace(
+        self, mid: np.ndarray, d: np.ndarray, side: np.ndarray, margin_m: float = 0.015
+    ) -> np.ndarray:
         """``mid`` shifted (as little as possible) so that the area the U sweeps, the rope's length along ``d``
         by the U's width (see reference_solution) toward ``side``, lies inside the workspace with a margin."""
         ws = WorkspaceLimits()
         width = 1.05 * self.length / (2.0 + (np.pi / 2 - 1.0))
-        corners = np.array([mid + al * d + ac * side for al in (-self.length / 2, self.length / 2)
-                            for ac in (0.0, width)])
+        corners = np.array(
+            [mid + al * d + ac * side for al in (-self.length / 2, self.length / 2) for ac in (0.0, width)]
+        )
         shift = np.zeros(2)
         for k, (lo, hi) in enumerate((ws.x, ws.y)):
             lo, hi = lo + margin_m, hi - margin_m
@@ -119,11 +142,21 @@ class ShapeRope(TaskWorld):
         spec.option.integrator = mujoco.mjtIntegrator.mjINT_EULER  # the flex rope's equality needs Euler or RK4
         # MuJoCo's explicit bending elasticity caps the stiffness at this resolution and time step; the true
         # stiffness is a random fraction of that cap (a soft cotton rope).
-        self.rope_young = self.rope_young_fraction * max_stable_young_pa(self.rope_start, ROPE_RADIUS_M,
-                                                                         self.rope_mass, self.timestep_s)
-        add_flex_rope(spec, "rope", self.rope_start, ROPE_RADIUS_M, self.rope_mass, self.rope_young,
-                      damping=0.0, rgba=ROPE_COLOURS[self.colour], friction=self.rope_friction,
-                      edge_damping=0.01)
+        self.rope_young = self.rope_young_fraction * max_stable_young_pa(
+            self.rope_start, ROPE_RADIUS_M, self.rope_mass, self.timestep_s
+        )
+        add_flex_rope(
+            spec,
+            "rope",
+            self.rope_start,
+            ROPE_RADIUS_M,
+            self.rope_mass,
+            self.rope_young,
+            damping=0.0,
+            rgba=ROPE_COLOURS[self.colour],
+            friction=self.rope_friction,
+            edge_damping=0.01,
+        )
         # The clamped end: vertex 0 pinned where the rope enters the clamp.
         eq = spec.add_equality(type=mujoco.mjtEq.mjEQ_CONNECT, name1="rope/flex_0", objtype=mujoco.mjtObj.mjOBJ_BODY)
         eq.data[:3] = [0.0, 0.0, 0.0]
@@ -131,18 +164,25 @@ class ShapeRope(TaskWorld):
         # A firm grasp: MuJoCo's soft contact cannot hold a 1 g vertex by friction at a 2 ms step (the jaws
         # squeeze through it), so a vertex between closed jaws is connected to the hand until they open.
         for i in range(self.n_vert):
-            g = spec.add_equality(type=mujoco.mjtEq.mjEQ_CONNECT, name=f"rope_grasp_{i}", name1=f"rope/flex_{i}",
-                                  name2="hand", objtype=mujoco.mjtObj.mjOBJ_BODY)
+            g = spec.add_equality(
+                type=mujoco.mjtEq.mjEQ_CONNECT,
+                name=f"rope_grasp_{i}",
+                name1=f"rope/flex_{i}",
+                name2="hand",
+                objtype=mujoco.mjtObj.mjOBJ_BODY,
+            )
             g.active = False
             g.solref = [0.01, 1.0]
 
     def _grasp_ids(self):
         if not hasattr(self, "_grasp_eq"):
             m = self.model
-            self._grasp_eq = np.array([mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_EQUALITY, f"rope_grasp_{i}")
-                                       for i in range(self.n_vert)])
-            self._vert_body = np.array([mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, f"rope/flex_{i}")
-                                        for i in range(self.n_vert)])
+            self._grasp_eq = np.array(
+                [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_EQUALITY, f"rope_grasp_{i}") for i in range(self.n_vert)]
+            )
+            self._vert_body = np.array(
+                [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, f"rope/flex_{i}") for i in range(self.n_vert)]
+            )
         return self._grasp_eq, self._vert_body
 
     def on_control(self, width_cmd_m: float) -> None:
@@ -161,9 +201,11 @@ class ShapeRope(TaskWorld):
         hp, R = d.xpos[self.index.hand_body], d.xmat[self.index.hand_body].reshape(3, 3)
         local = (d.xpos[bodies] - hp) @ R  # vertices in the TCP frame
         jaw = JAWS["fingers"]
-        inside = (np.abs(local[:, 0]) < jaw.half_extents_m[0] + ROPE_RADIUS_M) & \
-                 (np.abs(local[:, 1]) < width / 2 + ROPE_RADIUS_M) & \
-                 (np.abs(local[:, 2] - jaw.z_center_m) < jaw.half_extents_m[2] + ROPE_RADIUS_M)
+        inside = (
+            (np.abs(local[:, 0]) < jaw.half_extents_m[0] + ROPE_RADIUS_M)
+            & (np.abs(local[:, 1]) < width / 2 + ROPE_RADIUS_M)
+            & (np.abs(local[:, 2] - jaw.z_center_m) < jaw.half_extents_m[2] + ROPE_RADIUS_M)
+        )
         if inside.any():
             i = int(np.argmin(np.where(inside, np.linalg.norm(local[:, :2], axis=1), np.inf)))
             self.model.eq_data[eqs[i], :3] = 0.0
@@ -178,9 +220,16 @@ class ShapeRope(TaskWorld):
 
     def ground_truth(self) -> dict[str, dict]:
         out = super().ground_truth()
-        out["rope"].update(radius_m=ROPE_RADIUS_M, length_m=self.length, mass_kg=self.rope_mass,
-                           young_pa=self.rope_young, friction=self.rope_friction, colour=self.colour,
-                           fixed_end="first point (in the clamp)", free_end_m=tuple(out["rope"]["points_m"][-1]))
+        out["rope"].update(
+            radius_m=ROPE_RADIUS_M,
+            length_m=self.length,
+            mass_kg=self.rope_mass,
+            young_pa=self.rope_young,
+            friction=self.rope_friction,
+            colour=self.colour,
+            fixed_end="first point (in the clamp)",
+            free_end_m=tuple(out["rope"]["points_m"][-1]),
+        )
         return out
 
     def verdict(self) -> Verdict:
@@ -199,13 +248,19 @@ class ShapeRope(TaskWorld):
         end = c[-2, :2]  # centred on the vertex next to the tip
         t = c[-1, :2] - c[-3, :2]
         yaw = float(np.arctan2(t[1], t[0]))
-        plan = [wp((*end, 0.08), 0.08, 1.0, yaw), wp((*end, GRASP_Z_M), 0.06, 0.8, yaw),
-                wp((*end, GRASP_Z_M), HOLD_WIDTH_M, 0.5, yaw)]
+        plan = [
+            wp((*end, 0.08), 0.08, 1.0, yaw),
+            wp((*end, GRASP_Z_M), 0.06, 0.8, yaw),
+            wp((*end, GRASP_Z_M), HOLD_WIDTH_M, 0.5, yaw),
+        ]
         return plan, end, yaw
 
     def _release(self, at, yaw: float) -> list[Waypoint]:
-        return [wp((*at, GRASP_Z_M + 0.005), HOLD_WIDTH_M, 0.4, yaw), wp((*at, GRASP_Z_M + 0.005), 0.06, 0.4, yaw),
-                wp((*at, 0.15), 0.06, 0.6, yaw)]
+        return [
+            wp((*at, GRASP_Z_M + 0.005), HOLD_WIDTH_M, 0.4, yaw),
+            wp((*at, GRASP_Z_M + 0.005), 0.06, 0.4, yaw),
+            wp((*at, 0.15), 0.06, 0.6, yaw),
+        ]
 
     def reference_solution(self) -> list[Waypoint]:
         """Grasp the free end, lift it 3 cm, carry it around an arc back beside the clamp at a U's width (U depth
@@ -217,8 +272,10 @@ class ShapeRope(TaskWorld):
         width = depth
         z = GRASP_Z_M + 0.03
         # The free end swings out and back in an arc: (along, across) in the rope frame, metres.
-        pts = [a + al * d + ac * nrm for al, ac in ((0.85 * L, 0.45 * width), (depth + 0.03, width),
-                                                    (0.5 * depth, 1.05 * width), (0.02, width))]
+        pts = [
+            a + al * d + ac * nrm
+            for al, ac in ((0.85 * L, 0.45 * width), (depth + 0.03, width), (0.5 * depth, 1.05 * width), (0.02, width))
+        ]
         plan.append(wp((*end, z), HOLD_WIDTH_M, 0.5, yaw))
         prev = end
         for p in pts:
@@ -232,6 +289,8 @@ class ShapeRope(TaskWorld):
         a, d, nrm = self._rope_frame()
         plan, end, yaw = self._grasp_end()
         p = end + 0.2 * nrm
-        return plan + [wp((*end, GRASP_Z_M + 0.02), HOLD_WIDTH_M, 0.4, yaw),
-                       wp((*p, GRASP_Z_M + 0.02), HOLD_WIDTH_M, 2.0, yaw)] + \
-            self._release(p, yaw)
+        return (
+            plan
+            + [wp((*end, GRASP_Z_M + 0.02), HOLD_WIDTH_M, 0.4, yaw), wp((*p, GRASP_Z_M + 0.02), HOLD_WIDTH_M, 2.0, yaw)]
+            + self._release(p, yaw)
+        )

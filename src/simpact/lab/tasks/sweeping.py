@@ -1,13 +1,13 @@
 """Sweeping: "Sweep the coffee beans into the purple box."
 
-Ground truth: 30-60 coffee beans, each a small rigid MuJoCo body (a dark-brown flat ellipsoid 10 x 7.4 x 5.6 mm,
-0.1-0.2 g, that slides rather than rolls), lie in a loose pile on the table. The purple box is a dustpan, so that a sweep with a
-gripper is physically possible: a 3 mm floor plate (12-18 cm wide, 11-15 cm deep) with 3-4 cm walls on three
-sides; its fourth side faces the pile and is open, with a 3 cm ramp from the table up to the floor and two 2 cm
-tall wings flaring out 25 degrees for 8 cm from the side walls, like a dustpan's mouth. Beans pushed up the ramp
-stay in; the walls stop them from being pushed out the far side; the wings funnel beans that spill past the
-paddle's ends toward the mouth. Bean-table-box contact uses MuJoCo's pyramidal cone and explicit Euler. The gripper carries the
-"paddle" tool (two 8 cm wide flat jaws), used closed as a broom.
+Ground truth: 30-60 coffee beans, each a small rigid MuJoCo body (a dark-brown flat ellipsoid 10 x 7.4 x 5.6 mm, 0.1-0.2
+g, that slides rather than rolls), lie in a loose pile on the table. The purple box is a dustpan, so that a sweep with a
+gripper is physically possible: a 3 mm floor plate (12-18 cm wide, 11-15 cm deep) with 3-4 cm walls on three sides; its
+fourth side faces the pile and is open, with a 3 cm ramp from the table up to the floor and two 2 cm tall wings flaring
+out 25 degrees for 8 cm from the side walls, like a dustpan's mouth. Beans pushed up the ramp stay in; the walls stop
+them from being pushed out the far side; the wings funnel beans that spill past the paddle's ends toward the mouth.
+Bean-table-box contact uses MuJoCo's pyramidal cone and explicit Euler. The gripper carries the "paddle" tool (two 8 cm
+wide flat jaws), used closed as a broom.
 
 Success (the paper's "all beans are in the box", made measurable): a bean is in the box when its centre lies
 within the box's inner footprint in the box frame (``|x| <= depth / 2 - wall``, ``|y| <= width / 2 - wall``)
@@ -43,19 +43,33 @@ PURPLE = (0.5, 0.2, 0.65, 1.0)
 PADDLE_BOTTOM_BELOW_TCP_M = 0.01  # paddle jaws reach 1 cm beyond the TCP (gripper_geometry.JAWS["paddle"])
 
 
-def sweep_verdict(bean_points_m: np.ndarray, box_center_xy, box_yaw_rad: float, box_depth_m: float,
-                  box_width_m: float, wall_h_m: float) -> Verdict:
+def sweep_verdict(
+    bean_points_m: np.ndarray,
+    box_center_xy,
+    box_yaw_rad: float,
+    box_depth_m: float,
+    box_width_m: float,
+    wall_h_m: float,
+) -> Verdict:
     """The sweeping success check on bean centres (N, 3), world metres, for a box of the given pose and size."""
-    frac = fraction_inside_box(bean_points_m, box_center_xy, (box_depth_m, box_width_m), box_yaw_rad, wall_h_m,
-                               wall_thickness_m=WALL_T_M, z_margin_m=0.0)
+    frac = fraction_inside_box(
+        bean_points_m,
+        box_center_xy,
+        (box_depth_m, box_width_m),
+        box_yaw_rad,
+        wall_h_m,
+        wall_thickness_m=WALL_T_M,
+        z_margin_m=0.0,
+    )
     n = len(bean_points_m)
     out = int(round(n * (1.0 - frac)))
     metrics = {"fraction_inside": frac, "beans_outside": out, "beans": n}
     if frac >= SUCCESS_FRACTION:
         what = f"all {n} beans are" if out == 0 else f"{n - out} of {n} beans ({frac:.0%}) are"
         return Verdict(True, f"{what} in the purple box", metrics)
-    return Verdict(False, f"{out} of {n} beans are outside the purple box ({frac:.0%} in, "
-                          f"{SUCCESS_FRACTION:.0%} needed)", metrics)
+    return Verdict(
+        False, f"{out} of {n} beans are outside the purple box ({frac:.0%} in, {SUCCESS_FRACTION:.0%} needed)", metrics
+    )
 
 
 def _heap(rng: np.random.Generator, n: int, center_xy) -> tuple[np.ndarray, np.ndarray]:
@@ -104,12 +118,16 @@ class Sweeping(TaskWorld):
         shade = rng.uniform(0.75, 1.0)
         self.bean_rgba = (0.30 * shade, 0.17 * shade, 0.08 * shade, 1.0)
         # Keep distractors off the pile, the box and the corridor between them.
-        occupied = [(*self.pile_xy, self.pile_radius + 0.05), (*self.box_xy, np.hypot(self.box_w, self.box_d) / 2),
-                    (*(0.5 * (self.pile_xy + self.box_xy)), 0.08)]
+        occupied = [
+            (*self.pile_xy, self.pile_radius + 0.05),
+            (*self.box_xy, np.hypot(self.box_w, self.box_d) / 2),
+            (*(0.5 * (self.pile_xy + self.box_xy)), 0.08),
+        ]
         objs = distractors(rng, occupied, x_range=(0.3, 0.72), y_range=(-0.3, 0.3))
         start = (*(self.pile_xy - 0.08 * u), 0.25)
-        grip = GripperSpec(start=Pose(position=start, quat_wxyz=self._quat()), start_width_m=0.0, tool="paddle",
-                           finger_friction=0.5)  # a smooth plastic paddle
+        grip = GripperSpec(
+            start=Pose(position=start, quat_wxyz=self._quat()), start_width_m=0.0, tool="paddle", finger_friction=0.5
+        )  # a smooth plastic paddle
         return SceneSpec(objects=tuple(objs), gripper=grip, cameras=(tripod_camera(rng),))
 
     def _quat(self):
@@ -135,37 +153,61 @@ class Sweeping(TaskWorld):
         ]
         vol = [8 * np.prod(h) for h, _ in parts]
         for i, (h, p) in enumerate(parts):
-            g = box.add_geom(name=f"purple_box_g{i}", type=mujoco.mjtGeom.mjGEOM_BOX, size=list(h), pos=list(p),
-                             rgba=list(PURPLE), mass=self.box_mass * vol[i] / sum(vol))
+            g = box.add_geom(
+                name=f"purple_box_g{i}",
+                type=mujoco.mjtGeom.mjGEOM_BOX,
+                size=list(h),
+                pos=list(p),
+                rgba=list(PURPLE),
+                mass=self.box_mass * vol[i] / sum(vol),
+            )
             g.friction = [0.6, 0.005, 0.0001]
         # The ramp: a thin plate tilted so its top runs from the table to the floor's top edge.
         slope = np.arctan2(FLOOR_T_M, RAMP_LEN_M)
         t = 0.002
         cx = -L / 2 - RAMP_LEN_M / 2
-        ramp = box.add_geom(name="purple_box_ramp", type=mujoco.mjtGeom.mjGEOM_BOX,
-                            size=[RAMP_LEN_M / 2 / np.cos(slope), W / 2, t / 2],
-                            pos=[cx, 0, FLOOR_T_M / 2 - t / 2 * np.cos(slope)],
-                            quat=[np.cos(-slope / 2), 0, np.sin(-slope / 2), 0], rgba=list(PURPLE), mass=0.01)
+        ramp = box.add_geom(
+            name="purple_box_ramp",
+            type=mujoco.mjtGeom.mjGEOM_BOX,
+            size=[RAMP_LEN_M / 2 / np.cos(slope), W / 2, t / 2],
+            pos=[cx, 0, FLOOR_T_M / 2 - t / 2 * np.cos(slope)],
+            quat=[np.cos(-slope / 2), 0, np.sin(-slope / 2), 0],
+            rgba=list(PURPLE),
+            mass=0.01,
+        )
         ramp.friction = [0.5, 0.005, 0.0001]
         for k, sgn in enumerate((1.0, -1.0)):
             a = np.pi - sgn * WING_ANGLE_RAD  # pointing back toward the pile and out to the side
             cx, cy = -L / 2 + WING_LEN_M / 2 * np.cos(a), sgn * (W / 2 - WALL_T_M / 2) + WING_LEN_M / 2 * np.sin(a)
-            wing = box.add_geom(name=f"purple_box_wing{k}", type=mujoco.mjtGeom.mjGEOM_BOX,
-                                size=[WING_LEN_M / 2, WALL_T_M / 2, WING_H_M / 2], pos=[cx, cy, WING_H_M / 2],
-                                quat=[np.cos(a / 2), 0, 0, np.sin(a / 2)], rgba=list(PURPLE), mass=0.01)
+            wing = box.add_geom(
+                name=f"purple_box_wing{k}",
+                type=mujoco.mjtGeom.mjGEOM_BOX,
+                size=[WING_LEN_M / 2, WALL_T_M / 2, WING_H_M / 2],
+                pos=[cx, cy, WING_H_M / 2],
+                quat=[np.cos(a / 2), 0, 0, np.sin(a / 2)],
+                rgba=list(PURPLE),
+                mass=0.01,
+            )
             wing.friction = [0.5, 0.005, 0.0001]
         for i in range(self.n_beans):
             b = spec.worldbody.add_body(name=f"bean_{i}", pos=list(self.bean_start[i]), quat=list(self.bean_quat[i]))
             b.add_freejoint(name=f"bean_{i}_free")
-            g = b.add_geom(name=f"bean_{i}_g", type=mujoco.mjtGeom.mjGEOM_ELLIPSOID, size=list(BEAN_HALF_M), rgba=list(self.bean_rgba), mass=self.bean_mass)
+            g = b.add_geom(
+                name=f"bean_{i}_g",
+                type=mujoco.mjtGeom.mjGEOM_ELLIPSOID,
+                size=list(BEAN_HALF_M),
+                rgba=list(self.bean_rgba),
+                mass=self.bean_mass,
+            )
             g.friction = [self.bean_friction, 0.005, 0.0001]
             g.condim = 3
             g.solref = [0.005, 1.0]  # stiffer than the default: a 0.15 g bean under the paddle must not sink in
 
     def _bean_bodies(self) -> np.ndarray:
         if not hasattr(self, "_bean_ids"):
-            self._bean_ids = np.array([mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, f"bean_{i}")
-                                       for i in range(self.n_beans)])
+            self._bean_ids = np.array(
+                [mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, f"bean_{i}") for i in range(self.n_beans)]
+            )
         return self._bean_ids
 
     def deformable_points(self) -> dict[str, np.ndarray]:
@@ -180,9 +222,15 @@ class Sweeping(TaskWorld):
     def ground_truth(self) -> dict[str, dict]:
         out = super().ground_truth()
         xy, yaw = self.box_frame()
-        out["purple_box"] = {"kind": "rigid", "shape": "dustpan", "size_m": (self.box_d, self.box_w, self.box_h),
-                             "center_xy_m": tuple(xy), "yaw_rad": yaw, "ramp_length_m": RAMP_LEN_M,
-                             "mass_kg": self.box_mass}
+        out["purple_box"] = {
+            "kind": "rigid",
+            "shape": "dustpan",
+            "size_m": (self.box_d, self.box_w, self.box_h),
+            "center_xy_m": tuple(xy),
+            "yaw_rad": yaw,
+            "ramp_length_m": RAMP_LEN_M,
+            "mass_kg": self.box_mass,
+        }
         # The heap's body extents and the beans' solid volume: the centres alone span one bean less than the heap.
         ids = self._bean_bodies()
         R = np.asarray(self.data.xmat[ids]).reshape(-1, 3, 3)
@@ -203,8 +251,7 @@ class Sweeping(TaskWorld):
         u = np.array([np.cos(self.sweep_yaw), np.sin(self.sweep_yaw)])
         return u, np.array([-u[1], u[0]])
 
-    def _stroke(self, a0, a1, z_low: float = 0.0015, into_box: bool = False,
-                speed_m_s: float = 0.2) -> list[Waypoint]:
+    def _stroke(self, a0, a1, z_low: float = 0.0015, into_box: bool = False, speed_m_s: float = 0.2) -> list[Waypoint]:
         """One broom stroke between two points given as (along, across) metres in the pile frame (along = the
         direction to the box), paddle bottom ``z_low`` above the table or the box floor, its face toward the box;
         ``into_box`` follows the ramp up onto the floor."""
@@ -232,8 +279,9 @@ class Sweeping(TaskWorld):
         return out + [at(off, dz, 0.2), at(off, 0.04 + dz, 0.25)]
 
     def _flank(self, sgn: float, deep: float, back: float) -> list[Waypoint]:
-        """A stroke from ``back`` behind the pile centre straight to one wing's tip, along its inside, the paddle's outer end 3 mm from it, then up the ramp along the
-        side wall and deep into the box: it brings in the beans the wing funnelled toward the mouth's corner."""
+        """A stroke from ``back`` behind the pile centre straight to one wing's tip, along its inside, the paddle's
+        outer end 3 mm from it, then up the ramp along the side wall and deep into the box: it brings in the beans
+        the wing funnelled toward the mouth's corner."""
         u, n = self._axes()
         yaw = self.sweep_yaw + np.pi / 2
         z = 0.0015 + PADDLE_BOTTOM_BELOW_TCP_M
@@ -245,8 +293,12 @@ class Sweeping(TaskWorld):
 
         tip = -L / 2 - WING_LEN_M * np.cos(WING_ANGLE_RAD) - 0.02
         pts = [(self.pile_xy - back * u + sgn * (wing_y(tip) - half) * n, z)]
-        for lx, dz in ((-L / 2 - WING_LEN_M * np.cos(WING_ANGLE_RAD) - 0.02, 0.0), (-L / 2 - RAMP_LEN_M - 0.012, 0.0),
-                       (-L / 2 - 0.004, FLOOR_T_M), (deep - R, FLOOR_T_M)):
+        for lx, dz in (
+            (-L / 2 - WING_LEN_M * np.cos(WING_ANGLE_RAD) - 0.02, 0.0),
+            (-L / 2 - RAMP_LEN_M - 0.012, 0.0),
+            (-L / 2 - 0.004, FLOOR_T_M),
+            (deep - R, FLOOR_T_M),
+        ):
             y = sgn * (wing_y(lx + 0.008) - half)
             pts.append((self.pile_xy + (R + lx) * u + y * n, z + dz))
         out = [wp((*pts[0][0], z + 0.04), 0.0, 0.45, yaw), wp((*pts[0][0], z), 0.0, 0.3, yaw)]
@@ -279,4 +331,5 @@ class Sweeping(TaskWorld):
         u, _ = self._axes()
         stop = self._reach() - self.box_d / 2 - RAMP_LEN_M - 0.03
         return self._stroke((-self.pile_radius - 0.03, 0.0), (stop, 0.0)) + [
-            wp((*(self.pile_xy - 0.1 * u), 0.3), 0.0, 0.6, self.sweep_yaw + np.pi / 2)]
+            wp((*(self.pile_xy - 0.1 * u), 0.3), 0.0, 0.6, self.sweep_yaw + np.pi / 2)
+        ]

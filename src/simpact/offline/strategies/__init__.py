@@ -16,8 +16,15 @@ from simpact.offline.strategies.push import PushTask
 from simpact.offline.strategies.rope import RopeTask
 from simpact.offline.strategies.sweep import SweepTask
 
-STRATEGIES: tuple[OfflineTask, ...] = (PushTask(), BowlTask(), PivotTask(), RopeTask(), DoughTask(), AvoidTask(),
-                                       SweepTask())
+STRATEGIES: tuple[OfflineTask, ...] = (
+    PushTask(),
+    BowlTask(),
+    PivotTask(),
+    RopeTask(),
+    DoughTask(),
+    AvoidTask(),
+    SweepTask(),
+)
 
 
 def match_task(instruction: str) -> OfflineTask:

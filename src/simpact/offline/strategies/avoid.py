@@ -147,12 +147,21 @@ class AvoidTask(OfflineTask):
         moved = float(np.linalg.norm(po - po0))
         tilt = tilt_deg(o["orientation"])
         ok = out_px <= 0 and not hit and tilt < gates.AVOID_TILT_DEG and moved < gates.AVOID_OBSTACLE_MOVE_M
-        why = (f"base at pixel ({u:.0f}, {v:.0f}), {out_px:.0f} px outside the bottom-right target (with a "
-               f"{m_:.0f} px margin), {'touched' if hit else 'no contact with'} {obs}, tilt {tilt:.0f} deg")
-        score = 1.0 if ok else 0.9 * closeness(out_px, 60.0) * (0.5 if hit else 1.0) * \
-            (0.5 if tilt >= gates.AVOID_TILT_DEG else 1.0)
-        return Judgement(ok, ("reached: " if ok else "failed: ") + why, score,
-                         {"outside_px": out_px, "contact": float(hit), "tilt_deg": tilt, "u_px": u, "v_px": v})
+        why = (
+            f"base at pixel ({u:.0f}, {v:.0f}), {out_px:.0f} px outside the bottom-right target (with a "
+            f"{m_:.0f} px margin), {'touched' if hit else 'no contact with'} {obs}, tilt {tilt:.0f} deg"
+        )
+        score = (
+            1.0
+            if ok
+            else 0.9 * closeness(out_px, 60.0) * (0.5 if hit else 1.0) * (0.5 if tilt >= gates.AVOID_TILT_DEG else 1.0)
+        )
+        return Judgement(
+            ok,
+            ("reached: " if ok else "failed: ") + why,
+            score,
+            {"outside_px": out_px, "contact": float(hit), "tilt_deg": tilt, "u_px": u, "v_px": v},
+        )
 
     def correct(self, view, instruction, params, j):
         p = dict(params)
@@ -161,5 +170,3 @@ class AvoidTask(OfflineTask):
         if j.metrics.get("outside_px", 0.0) > 0:
             p["over"] = 0.0  # aim at the quadrant's centre
         return self.clip(p)
-
-

@@ -142,8 +142,6 @@ def half_extent_along(size, yaw: float, direction) -> float:
     return float(size[0] / 2 * abs(d @ ax) + size[1] / 2 * abs(d @ ay))
 
 
-
-
 def the_deformable(view, words: str, what: str) -> str:
     """The scene's only deformable object, or the one whose name matches ``words`` when there are several."""
     names = [n for n, o in view.objects.items() if o.get("kind") == "deformable"]

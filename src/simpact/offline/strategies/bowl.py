@@ -22,7 +22,8 @@ from simpact.offline.strategies.base import (
 
 # ---- bowl_stacking ----------------------------------------------------------------------------------------------
 class BowlTask(OfflineTask):
-    """Pinch the pink bowl's wall at its edge (fingers straddling the wall), carry it over the blue bowl, lower, release.
+    """Pinch the pink bowl's wall at its edge (fingers straddling the wall), carry it over the blue bowl, lower and
+    release.
 
     Parameters: ``depth`` how far below the rim the fingers close, ``drop`` the release height above a resting
     stack, ``side`` which edge (sign), ``dx``/``dy`` a correction of the placement.
@@ -73,13 +74,26 @@ class BowlTask(OfflineTask):
         above = float(pp[2] - (pb[2] - hb / 2))
         tilt = tilt_deg(objs[pink]["orientation"])
         rel = released(entry) and clear_of(entry, pp, size_in(view, objs, pink))
-        m = {"center_distance_m": dist, "height_above_bottom_m": above, "tilt_deg": tilt, "released": float(rel),
-             "offset_x_m": float(pp[0] - pb[0]), "offset_y_m": float(pp[1] - pb[1])}
+        m = {
+            "center_distance_m": dist,
+            "height_above_bottom_m": above,
+            "tilt_deg": tilt,
+            "released": float(rel),
+            "offset_x_m": float(pp[0] - pb[0]),
+            "offset_y_m": float(pp[1] - pb[1]),
+        }
         inside = dist < rb - gates.BOWL_RIM_MARGIN_M
         ok = inside and above > 0 and tilt < gates.BOWL_TILT_DEG and rel
-        why = (f"pink centre {dist * 100:.1f} cm from the blue centre (rim radius {rb * 100:.1f} cm), "
-               f"{above * 100:.1f} cm above the blue bottom, tilt {tilt:.0f} deg, {'released and clear' if rel else 'still held'}")
-        score = 1.0 if ok else 0.9 * closeness(dist, rb) * (1.0 if rel else 0.7) * (1.0 if tilt < gates.BOWL_TILT_DEG else 0.5)
+        why = (
+            f"pink centre {dist * 100:.1f} cm from the blue centre (rim radius {rb * 100:.1f} cm), "
+            f"{above * 100:.1f} cm above the blue bottom, tilt {tilt:.0f} deg, "
+            f"{'released and clear' if rel else 'still held'}"
+        )
+        score = (
+            1.0
+            if ok
+            else 0.9 * closeness(dist, rb) * (1.0 if rel else 0.7) * (1.0 if tilt < gates.BOWL_TILT_DEG else 0.5)
+        )
         return Judgement(ok, ("stacked: " if ok else "not stacked: ") + why, score, m)
 
     def correct(self, view, instruction, params, j):
@@ -93,7 +107,9 @@ class BowlTask(OfflineTask):
 
     def verify(self, view, instruction, params):
         ok = 0.008 <= params.get("depth", 0) <= 0.03 and params.get("drop", 1) <= 0.03
-        return Judgement(ok, f"pinch depth {params.get('depth', 0) * 100:.1f} cm, release "
-                         f"{params.get('drop', 0) * 100:.1f} cm above the rest height", 0.7 if ok else 0.3)
-
-
+        return Judgement(
+            ok,
+            f"pinch depth {params.get('depth', 0) * 100:.1f} cm, release "
+            f"{params.get('drop', 0) * 100:.1f} cm above the rest height",
+            0.7 if ok else 0.3,
+        )

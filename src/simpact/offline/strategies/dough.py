@@ -72,9 +72,13 @@ class DoughTask(OfflineTask):
         z = max(p["z_frac"] * h, 0.008)
         first = min(p["close"] * 0.5 * (long_ + short), 0.1)
         hi = view.safe_z()
-        plan = view.plan(f"squeeze {dough} across its long side ({long_ * 100:.1f} cm) to {first * 100:.1f} cm, "
-                         f"then across the other side")
-        plan.rotate(opening_yaw([math.cos(a), math.sin(a)]), "close the paddles along the long side").release("open wide")
+        plan = view.plan(
+            f"squeeze {dough} across its long side ({long_ * 100:.1f} cm) to {first * 100:.1f} cm, "
+            f"then across the other side"
+        )
+        plan.rotate(opening_yaw([math.cos(a), math.sin(a)]), "close the paddles along the long side").release(
+            "open wide"
+        )
         plan.to([*plan.p[:2], hi]).to(c[:2], "above the dough").z(z, "paddles beside it")
         plan.grip(first, "squeeze the long side below the mean side")
         plan.grip(first, "hold: plastic flow needs time").grip(first, "hold")
@@ -98,9 +102,16 @@ class DoughTask(OfflineTask):
         ok = ratio <= gates.DOUGH_MAX_SIDE_RATIO
         a0 = footprint_sides(np.asarray(view.objects[self._dough(view)]["keypoints"], float))[2]
         same_axis = abs(math.cos(s[2] - a0)) >= math.cos(math.pi / 4)
-        why = f"footprint {s[0] * 100:.1f} x {s[1] * 100:.1f} cm, side ratio {ratio:.2f} (needs <= {gates.DOUGH_MAX_SIDE_RATIO})"
-        return Judgement(ok, ("square enough: " if ok else "not square: ") + why,
-                         1.0 if ok else 0.9 * closeness(ratio - 1.0, 0.5), {"side_ratio": ratio, "same_axis": float(same_axis)})
+        why = (
+            f"footprint {s[0] * 100:.1f} x {s[1] * 100:.1f} cm, side ratio {ratio:.2f} "
+            f"(needs <= {gates.DOUGH_MAX_SIDE_RATIO})"
+        )
+        return Judgement(
+            ok,
+            ("square enough: " if ok else "not square: ") + why,
+            1.0 if ok else 0.9 * closeness(ratio - 1.0, 0.5),
+            {"side_ratio": ratio, "same_axis": float(same_axis)},
+        )
 
     def correct(self, view, instruction, params, j):
         p = dict(params)
@@ -110,5 +121,3 @@ class DoughTask(OfflineTask):
             k = "close" if j.metrics.get("same_axis", 1.0) else "second"
             p[k] *= (1.0 / r) ** 0.5
         return self.clip(p)
-
-

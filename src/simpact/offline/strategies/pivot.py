@@ -113,15 +113,18 @@ class PivotTask(OfflineTask):
             xy = near + v * s
             return np.array([xy[0], xy[1], z])
 
-        base = view.plan(f"stand {box} up on its far end {gap * 100:.1f} cm in front of {sup} and tip it "
-                         f"{p['lean_deg']:.0f} deg onto it")
+        base = view.plan(
+            f"stand {box} up on its far end {gap * 100:.1f} cm in front of {sup} and tip it "
+            f"{p['lean_deg']:.0f} deg onto it"
+        )
         plan = PitchPlan(base.start_p, base.start_yaw, base.start_width, base.workspace, base.description)
         plan.heading, plan.pitches = heading, []
         plan.rotate(opening_yaw(perp(v)), "fingers across the box's width").grip(0.1, "open")
         grasp = at(grasp_in, zg)
         pre = grasp - (gates.FINGER_LENGTH_M + gates.FACE_CLEARANCE_M) * approach  # a finger length back
-        plan.to([*plan.p[:2], hi]).pitch_to([*pre[:2], max(hi, pre[2] + 2 * gates.FINGER_LENGTH_M)], pitch0,
-                                            "above the near end, tilted along it")
+        plan.to([*plan.p[:2], hi]).pitch_to(
+            [*pre[:2], max(hi, pre[2] + 2 * gates.FINGER_LENGTH_M)], pitch0, "above the near end, tilted along it"
+        )
         plan.pitch_to(pre, pitch0, "in line with the near end").pitch_to(grasp, pitch0, "fingers around the near end")
         plan.grip(0.0, "pinch the near end")
         plan.pitch_to(at(grasp_in + shift, zg + gates.TABLE_CLEARANCE_M), pitch0, "slide it towards the support")
@@ -141,7 +144,9 @@ class PivotTask(OfflineTask):
         tip_s = pivot + z_push * math.tan(tip) - gates.FINGER_HALF_DEPTH_M
         plan.grip(0.0, "closed jaws as a pusher (their 2 cm side ahead)")
         behind = pivot - T - gates.FINGER_HALF_DEPTH_M - gates.FACE_CLEARANCE_M  # jaws a clearance off its near face
-        plan.pitch_to(at(behind, L + gates.FINGER_LENGTH_M + 0.01), math.pi, "behind the standing box's top, pointing down")
+        plan.pitch_to(
+            at(behind, L + gates.FINGER_LENGTH_M + 0.01), math.pi, "behind the standing box's top, pointing down"
+        )
         plan.pitch_to(at(behind, z_push), math.pi, "just below its top")
         plan.pitch_to(at(tip_s, z_push), math.pi, "tip its top onto the support")
         plan.pitch_to(at(behind, z_push), math.pi, "back off").z(hi, "retract").release("open")
@@ -169,11 +174,19 @@ class PivotTask(OfflineTask):
         upright = from_vertical <= gates.PIVOT_VERTICAL_DEG
         leaning = gap <= gates.PIVOT_SUPPORT_GAP_M
         ok = upright and leaning and foot <= gates.PIVOT_FOOT_Z_M and rel
-        why = (f"long axis {from_vertical:.0f} deg from vertical (needs <= {gates.PIVOT_VERTICAL_DEG:.0f}), "
-               f"{gap * 100:.1f} cm from {sup} (needs <= {gates.PIVOT_SUPPORT_GAP_M * 100:.1f}), foot "
-               f"{foot * 100:.1f} cm above the table, {'released' if rel else 'still held'}")
-        score = 1.0 if ok else 0.9 * closeness(max(from_vertical - gates.PIVOT_VERTICAL_DEG, 0.0), 20.0) * \
-            closeness(gap, 0.02) * (1.0 if rel else 0.7)
+        why = (
+            f"long axis {from_vertical:.0f} deg from vertical (needs <= {gates.PIVOT_VERTICAL_DEG:.0f}), "
+            f"{gap * 100:.1f} cm from {sup} (needs <= {gates.PIVOT_SUPPORT_GAP_M * 100:.1f}), foot "
+            f"{foot * 100:.1f} cm above the table, {'released' if rel else 'still held'}"
+        )
+        score = (
+            1.0
+            if ok
+            else 0.9
+            * closeness(max(from_vertical - gates.PIVOT_VERTICAL_DEG, 0.0), 20.0)
+            * closeness(gap, 0.02)
+            * (1.0 if rel else 0.7)
+        )
         return Judgement(ok, ("leaning vertically: " if ok else "not pivoted: ") + why, score, m)
 
     def correct(self, view, instruction, params, j):
@@ -186,5 +199,3 @@ class PivotTask(OfflineTask):
         elif gap > gates.PIVOT_SUPPORT_GAP_M:  # stands free: push its top further over
             p["tip_frac"] += 0.15
         return self.clip(p)
-
-

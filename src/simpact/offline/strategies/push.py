@@ -37,11 +37,18 @@ class PushTask(OfflineTask):
         refs = [n for n in view.objects if n != target and view.roles.get(n) == "reference"]
         if not refs:
             noun = re.findall(r"[a-z]+", target.lower())
-            refs = [n for n in view.objects if n != target and view.objects[n].get("kind", "rigid") == "rigid"
-                    and any(w in n.lower() for w in noun if len(w) > 3 and w not in ("white", "black"))]
+            refs = [
+                n
+                for n in view.objects
+                if n != target
+                and view.objects[n].get("kind", "rigid") == "rigid"
+                and any(w in n.lower() for w in noun if len(w) > 3 and w not in ("white", "black"))
+            ]
         if not refs:
-            raise SimpactError(f"the offline backend found no reference row for '{target}' among {sorted(view.objects)}; "
-                               "mark them with object_roles 'reference' or use a VLM backend (--vlm gemini:MODEL)")
+            raise SimpactError(
+                f"the offline backend found no reference row for '{target}' among {sorted(view.objects)}; "
+                "mark them with object_roles 'reference' or use a VLM backend (--vlm gemini:MODEL)"
+            )
         return target, refs
 
     def build(self, view, instruction, p):
@@ -58,7 +65,9 @@ class PushTask(OfflineTask):
         hi = view.safe_z()
         plan = view.plan(f"close the fingers and push {target} forward at {z_push * 100:.1f} cm height to the row")
         plan.grip(0.0, "closed fingers make a flat pusher")
-        plan.to([plan.p[0], plan.p[1], max(hi, plan.p[2])], "clear the objects").to([x_start, c[1]], "behind the target")
+        plan.to([plan.p[0], plan.p[1], max(hi, plan.p[2])], "clear the objects").to(
+            [x_start, c[1]], "behind the target"
+        )
         plan.z(z_push, "push low so friction cannot tip it").push([x_end, c[1]], "slide it level with the row")
         plan.push([x_end - standoff, c[1]], "back off").z(hi, "retract")
         return plan
@@ -74,14 +83,25 @@ class PushTask(OfflineTask):
         err = float(o["position"][0] - np.mean(row))
         m = {"tilt_deg": tilt, "alignment_error_m": err}
         if tilt >= gates.PUSH_TOPPLE_DEG:
-            return Judgement(False, f"{target} toppled: tilt {tilt:.0f} deg >= {gates.PUSH_TOPPLE_DEG:.0f} deg "
-                             f"(alignment error {err * 100:+.1f} cm)", 0.2 * closeness(err, 0.05), m)
+            return Judgement(
+                False,
+                f"{target} toppled: tilt {tilt:.0f} deg >= {gates.PUSH_TOPPLE_DEG:.0f} deg "
+                f"(alignment error {err * 100:+.1f} cm)",
+                0.2 * closeness(err, 0.05),
+                m,
+            )
         if abs(err) > gates.PUSH_ALIGN_TOL_M:
             where = "short of" if err < 0 else "past"
-            return Judgement(False, f"{target} stayed upright (tilt {tilt:.1f} deg) but stopped {abs(err) * 100:.1f} cm "
-                             f"{where} the row (tolerance {gates.PUSH_ALIGN_TOL_M * 100:.0f} cm)",
-                             0.3 + 0.6 * closeness(err, 0.04), m)
-        return Judgement(True, f"{target} upright (tilt {tilt:.1f} deg) and aligned within {abs(err) * 100:.1f} cm", 1.0, m)
+            return Judgement(
+                False,
+                f"{target} stayed upright (tilt {tilt:.1f} deg) but stopped {abs(err) * 100:.1f} cm "
+                f"{where} the row (tolerance {gates.PUSH_ALIGN_TOL_M * 100:.0f} cm)",
+                0.3 + 0.6 * closeness(err, 0.04),
+                m,
+            )
+        return Judgement(
+            True, f"{target} upright (tilt {tilt:.1f} deg) and aligned within {abs(err) * 100:.1f} cm", 1.0, m
+        )
 
     def correct(self, view, instruction, params, j):
         p = dict(params)
@@ -98,8 +118,10 @@ class PushTask(OfflineTask):
 
     def verify(self, view, instruction, params):
         ok = params.get("z_frac", 1.0) < 0.4 and abs(params.get("reach", 0.0) - 1.0) < 0.1
-        return Judgement(ok, f"push height {params.get('z_frac', 0):.2f} of the height "
-                         f"({'below' if params.get('z_frac', 1) < 0.4 else 'above'} 0.4) and reach "
-                         f"{params.get('reach', 0):.2f} of the distance", 0.8 if ok else 0.2)
-
-
+        return Judgement(
+            ok,
+            f"push height {params.get('z_frac', 0):.2f} of the height "
+            f"({'below' if params.get('z_frac', 1) < 0.4 else 'above'} 0.4) and reach "
+            f"{params.get('reach', 0):.2f} of the distance",
+            0.8 if ok else 0.2,
+        )

@@ -79,7 +79,9 @@ class RopeTask(OfflineTask):
         w = p["ratio"] * d
         hi = view.safe_z()
         z_grab = max(float(free[2]), 0.008)
-        plan = view.plan(f"grab the free end of {rope} and lay it round to a U {w * 100:.0f} cm wide, {d * 100:.0f} cm deep")
+        plan = view.plan(
+            f"grab the free end of {rope} and lay it round to a U {w * 100:.0f} cm wide, {d * 100:.0f} cm deep"
+        )
         plan.grip(0.04, "open").to([*plan.p[:2], hi]).to(free[:2], "above the free end").z(z_grab, "around the end")
         plan.grip(0.0, "hold the end").z(0.03, "lift it off the table")
         plan.to(fixed[:2] + u * d + n * w, "swing round the bottom of the U")
@@ -98,12 +100,21 @@ class RopeTask(OfflineTask):
         lo, hi = U_RATIO_RANGE
         r = m["ratio"]
         ok = bool(m["is_u"]) and released(entry, 0.02)
-        log_err = 0.0 if lo <= r <= hi else min(abs(math.log(max(r, 1e-6) / lo)), abs(math.log(max(r, 1e-6) / hi))) \
-            if math.isfinite(r) else 5.0
-        why = f"opening ratio {r:.2f} (needs {lo}-{hi}), {'one side of the chord' if m['same_side'] else 'crosses the chord'}"
-        return Judgement(ok, ("U shape: " if ok else "not a U: ") + why,
-                         1.0 if ok else 0.9 * closeness(log_err, 0.5) * (1.0 if m["same_side"] else 0.6),
-                         {"ratio": r if math.isfinite(r) else 1e6, "same_side": float(m["same_side"])})
+        log_err = (
+            0.0
+            if lo <= r <= hi
+            else min(abs(math.log(max(r, 1e-6) / lo)), abs(math.log(max(r, 1e-6) / hi)))
+            if math.isfinite(r)
+            else 5.0
+        )
+        side = "one side of the chord" if m["same_side"] else "crosses the chord"
+        why = f"opening ratio {r:.2f} (needs {lo}-{hi}), {side}"
+        return Judgement(
+            ok,
+            ("U shape: " if ok else "not a U: ") + why,
+            1.0 if ok else 0.9 * closeness(log_err, 0.5) * (1.0 if m["same_side"] else 0.6),
+            {"ratio": r if math.isfinite(r) else 1e6, "same_side": float(m["same_side"])},
+        )
 
     def correct(self, view, instruction, params, j):
         p = dict(params)
@@ -113,5 +124,3 @@ class RopeTask(OfflineTask):
         elif r < 0.5:
             p["ratio"] *= (0.8 / max(r, 0.05)) ** 0.5  # too deep and narrow: widen it
         return self.clip(p)
-
-

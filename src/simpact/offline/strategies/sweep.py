@@ -86,8 +86,10 @@ class SweepTask(OfflineTask):
         cb = view.pos(box)[:2]
         sx, sy = view.size(box)[:2]
         a = view.yaw(box)
-        axes = [(np.array([math.cos(a), math.sin(a)]), 0.5 * sx, 0.5 * sy),
-                (np.array([-math.sin(a), math.cos(a)]), 0.5 * sy, 0.5 * sx)]
+        axes = [
+            (np.array([math.cos(a), math.sin(a)]), 0.5 * sx, 0.5 * sy),
+            (np.array([-math.sin(a), math.cos(a)]), 0.5 * sy, 0.5 * sx),
+        ]
         mouth = container(view, box).get("mouth_direction")
         d = -unit(np.asarray(mouth, float)[:2]) if mouth is not None else unit(toward_xy)
         u, half_len, half_w = max(axes, key=lambda ax: abs(float(ax[0] @ d)))
@@ -147,6 +149,7 @@ class SweepTask(OfflineTask):
         into = [(foot_a, l0, False), (lip_a, l0, True), (deep_a, l0, True)]
         stroke([(a0, l0, False), *into], "centre stroke up the ramp deep into the box")
         for sgn in (1.0, -1.0):
+
             def wide(a, sgn=sgn):
                 return sgn * (lat_max + spread * (inner(a) - (half_w - W)))
 
@@ -168,13 +171,16 @@ class SweepTask(OfflineTask):
         K = np.asarray(objs[beans]["keypoints"], float)
         frac = float(np.mean(_inside_footprint(K, pos, size_in(view, objs, box), yaw))) if len(K) else 0.0
         ok = frac >= gates.SWEEP_MIN_FRACTION
-        return Judgement(ok, f"{frac * 100:.0f} % of the bean keypoints inside the box footprint "
-                         f"(needs {gates.SWEEP_MIN_FRACTION * 100:.0f} %)", 1.0 if ok else 0.95 * frac, {"fraction": frac})
+        return Judgement(
+            ok,
+            f"{frac * 100:.0f} % of the bean keypoints inside the box footprint "
+            f"(needs {gates.SWEEP_MIN_FRACTION * 100:.0f} %)",
+            1.0 if ok else 0.95 * frac,
+            {"fraction": frac},
+        )
 
     def correct(self, view, instruction, params, j):
         p = dict(params)
         if not j.success:  # beans left outside: strokes that end deeper in the box keep more of them in
             p["reach"] = min(p["reach"] + 0.1, self.ranges["reach"][1])
         return self.clip(p)
-
-

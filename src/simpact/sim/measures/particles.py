@@ -70,13 +70,25 @@ def dough_side_ratio(points_m: np.ndarray) -> dict:
     yaw = math.atan2(dir_a[1], dir_a[0])
     yaw = (yaw + math.pi / 2) % math.pi - math.pi / 2  # a side's direction is defined modulo pi
     ratio = a / b if b > 0 else math.inf
-    return {"a_m": float(a), "b_m": float(b), "ratio": float(ratio), "yaw_rad": float(yaw),
-            "rectangularity": float(_polygon_area(H) / area) if area > 0 else 0.0,
-            "success": bool(ratio <= DOUGH_SUCCESS_RATIO)}
+    return {
+        "a_m": float(a),
+        "b_m": float(b),
+        "ratio": float(ratio),
+        "yaw_rad": float(yaw),
+        "rectangularity": float(_polygon_area(H) / area) if area > 0 else 0.0,
+        "success": bool(ratio <= DOUGH_SUCCESS_RATIO),
+    }
 
 
-def fraction_inside_box(points_m: np.ndarray, box_center_xy, box_size_xy, yaw: float, z_top: float,
-                        wall_thickness_m: float = 0.0, z_margin_m: float = 0.01) -> float:
+def fraction_inside_box(
+    points_m: np.ndarray,
+    box_center_xy,
+    box_size_xy,
+    yaw: float,
+    z_top: float,
+    wall_thickness_m: float = 0.0,
+    z_margin_m: float = 0.01,
+) -> float:
     """Fraction of particles inside a box's inner footprint.
 
     A particle counts when its xy, in the box frame (centre ``box_center_xy``, turned by ``yaw`` rad about

@@ -29,9 +29,7 @@ U_RATIO_RANGE = (0.5, 2.0)  # the paper's success range for shape_rope
 def _xy(centerline_m) -> np.ndarray:
     P = np.asarray(centerline_m, float)
     if P.ndim != 2 or P.shape[1] not in (2, 3) or len(P) < 2:
-        raise ConfigError(
-            f"a rope centreline must be an ordered (N, 2) or (N, 3) array with N >= 2, got {P.shape}"
-        )
+        raise ConfigError(f"a rope centreline must be an ordered (N, 2) or (N, 3) array with N >= 2, got {P.shape}")
     return P[:, :2]
 
 

@@ -6,13 +6,22 @@ raises ``MissingDependencyError`` naming ``pip install 'simpact[mpm]'`` when it 
 
 from simpact.sim.mpm.config import MPMConfig
 from simpact.sim.mpm.scenes import (
-           block_particles,
-           dough_scene,
-           dough_squeeze_plan,
-           sweep_plan,
-           sweeping_scene,
+    block_particles,
+    dough_scene,
+    dough_squeeze_plan,
+    sweep_plan,
+    sweeping_scene,
 )
 from simpact.sim.mpm.simulator import MPMSimulator, MPMState, with_particles
 
-__all__ = ["MPMConfig", "MPMSimulator", "MPMState", "block_particles", "dough_scene", "dough_squeeze_plan",
-           "sweep_plan", "sweeping_scene", "with_particles"]
+__all__ = [
+    "MPMConfig",
+    "MPMSimulator",
+    "MPMState",
+    "block_particles",
+    "dough_scene",
+    "dough_squeeze_plan",
+    "sweep_plan",
+    "sweeping_scene",
+    "with_particles",
+]

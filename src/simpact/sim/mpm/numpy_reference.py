@@ -48,9 +48,15 @@ class ToolFrame:
         if not boxes:
             return cls.empty()
         k = len(boxes)
-        return cls(np.array([b.center_m for b in boxes]), np.array([b.R_world_box for b in boxes]),
-                   np.array([b.half_extents_m for b in boxes]), np.zeros((k, 3)), np.zeros((k, 3)),
-                   np.array([b.friction for b in boxes], float), np.array([b.inner_face for b in boxes], np.int32))
+        return cls(
+            np.array([b.center_m for b in boxes]),
+            np.array([b.R_world_box for b in boxes]),
+            np.array([b.half_extents_m for b in boxes]),
+            np.zeros((k, 3)),
+            np.zeros((k, 3)),
+            np.array([b.friction for b in boxes], float),
+            np.array([b.inner_face for b in boxes], np.int32),
+        )
 
 
 def box_sdf_normal(p: np.ndarray, c: np.ndarray, R: np.ndarray, h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -140,8 +146,13 @@ class NumpyMPM:
         self.bad = 0
 
     def get_state(self) -> dict[str, np.ndarray]:
-        return {"x": self.x.copy(), "v": self.v.copy(), "C": self.C.copy(), "F": self.F.copy(),
-                "plastic": self.plastic.copy()}
+        return {
+            "x": self.x.copy(),
+            "v": self.v.copy(),
+            "C": self.C.copy(),
+            "F": self.F.copy(),
+            "plastic": self.plastic.copy(),
+        }
 
     def positions(self) -> np.ndarray:
         return self.x.copy()
@@ -160,8 +171,9 @@ class NumpyMPM:
             R = U[fc] @ np.transpose(V[fc], (0, 2, 1))
             J = np.prod(s[fc], axis=1)
             Ff = F[fc]
-            tau[fc] = (2 * mu[fc, None, None] * (Ff - R) @ np.transpose(Ff, (0, 2, 1))
-                       + (lam[fc] * (J - 1) * J)[:, None, None] * np.eye(3))
+            tau[fc] = 2 * mu[fc, None, None] * (Ff - R) @ np.transpose(Ff, (0, 2, 1)) + (lam[fc] * (J - 1) * J)[
+                :, None, None
+            ] * np.eye(3)
         hk = ~fc
         if np.any(hk):
             eps = np.log(np.maximum(s[hk], SIGMA_MIN))

@@ -18,8 +18,13 @@ from simpact.sim.mpm.config import MPMConfig
 
 # Constitutive model ids used by both solvers.
 FIXED_COROTATED, VON_MISES, DRUCKER_PRAGER = 0, 1, 2
-MODEL_ID = {"jelly": FIXED_COROTATED, "foam": FIXED_COROTATED, "metal": VON_MISES, "plasticine": VON_MISES,
-            "sand": DRUCKER_PRAGER}
+MODEL_ID = {
+    "jelly": FIXED_COROTATED,
+    "foam": FIXED_COROTATED,
+    "metal": VON_MISES,
+    "plasticine": VON_MISES,
+    "sand": DRUCKER_PRAGER,
+}
 # Yield strain used when a plastic material gives no yield stress (plasticine yields early, metal late).
 DEFAULT_YIELD_STRAIN = {"plasticine": 0.04, "metal": 0.1}
 DEFAULT_FRICTION_ANGLE_DEG = 30.0
@@ -113,8 +118,10 @@ def mpm_deformables(scene: SceneSpec) -> list[DeformableObject]:
     objs = [d for d in scene.deformables if d.solver == "mpm"]
     for d in objs:
         if d.material.model not in MODEL_ID:
-            raise ConfigError(f"deformable '{d.name}': material '{d.material.model}' is not an MPM material; "
-                              f"use one of {sorted(MODEL_ID)} or solver='pd' for ropes")
+            raise ConfigError(
+                f"deformable '{d.name}': material '{d.material.model}' is not an MPM material; "
+                f"use one of {sorted(MODEL_ID)} or solver='pd' for ropes"
+            )
     return objs
 
 
@@ -134,8 +141,10 @@ def convex_part_boxes(scene: SceneSpec, obj, friction: float) -> list[Box]:
     for rel in obj.convex_parts:
         path = scene.resolve(rel)
         if not path.exists():
-            raise ConfigError(f"object '{obj.name}': convex part {path} does not exist; load the scene from its "
-                              "directory (SceneSpec.load) or set base_dir")
+            raise ConfigError(
+                f"object '{obj.name}': convex part {path} does not exist; load the scene from its "
+                "directory (SceneSpec.load) or set base_dir"
+            )
         obb = trimesh.load(path, force="mesh").bounding_box_oriented
         T = T_world_obj @ np.asarray(obb.primitive.transform, float)
         out.append(Box(T[:3, 3], T[:3, :3], np.asarray(obb.primitive.extents, float) / 2, friction))
@@ -243,8 +252,10 @@ def build_problem(scene: SceneSpec, cfg: MPMConfig) -> Problem:
 def tool_boxes(problem: Problem, pos_m, quat_wxyz, width_m: float, tool: gg.Tool, palm: bool) -> list[Box]:
     """The moving colliders for a TCP pose: the two jaws (and the palm) of the shared gripper geometry."""
     # finger_boxes lists the +y jaw first: its inner face is -y (2), the other jaw's +y (3).
-    out = [Box(*close_table_gap(b.center_m, b.R_world_box, b.half_extents_m, problem), problem.tool_friction, face)
-           for b, face in zip(gg.finger_boxes(pos_m, quat_wxyz, width_m, tool), (2, 3))]
+    out = [
+        Box(*close_table_gap(b.center_m, b.R_world_box, b.half_extents_m, problem), problem.tool_friction, face)
+        for b, face in zip(gg.finger_boxes(pos_m, quat_wxyz, width_m, tool), (2, 3))
+    ]
     if palm:
         R = geo.quat_to_matrix(np.asarray(quat_wxyz, float))
         c = np.asarray(pos_m, float) + R @ np.array([0.0, 0.0, gg.PALM_Z_CENTER_M])

@@ -21,14 +21,22 @@ from simpact.core.scene import (
 )
 from simpact.core.types import Pose, Waypoint
 
-PLAY_DOH = Material(model="plasticine", youngs_modulus_pa=2.0e5, poisson_ratio=0.3, density_kg_m3=1400.0,
-                    yield_stress_pa=2.0e3, friction=0.6)
-COFFEE_BEANS = Material(model="sand", youngs_modulus_pa=1.0e5, poisson_ratio=0.3, density_kg_m3=700.0,
-                        friction_angle_deg=30.0, friction=0.4)
+PLAY_DOH = Material(
+    model="plasticine",
+    youngs_modulus_pa=2.0e5,
+    poisson_ratio=0.3,
+    density_kg_m3=1400.0,
+    yield_stress_pa=2.0e3,
+    friction=0.6,
+)
+COFFEE_BEANS = Material(
+    model="sand", youngs_modulus_pa=1.0e5, poisson_ratio=0.3, density_kg_m3=700.0, friction_angle_deg=30.0, friction=0.4
+)
 
 
-def block_particles(center_xy_m, size_m, spacing_m: float, z0_m: float = 0.0, jitter: float = 0.0,
-                    seed: int = 0) -> np.ndarray:
+def block_particles(
+    center_xy_m, size_m, spacing_m: float, z0_m: float = 0.0, jitter: float = 0.0, seed: int = 0
+) -> np.ndarray:
     """Particles (N, 3) filling a box of ``size_m`` (x, y, z) resting on z = z0, one per cubic cell of side
     ``spacing_m`` (cell centres), optionally jittered by ``jitter * spacing`` (seeded)."""
     n = [max(1, int(round(s / spacing_m))) for s in size_m]
@@ -47,18 +55,30 @@ def _tcp_quat(yaw_rad: float) -> tuple[float, float, float, float]:
     return tuple(geo.quat_normalize(q))
 
 
-def dough_scene(center_xy_m=(0.5, 0.0), size_m=(0.07, 0.04, 0.03), spacing_m: float = 0.004,
-                material: Material = PLAY_DOH, seed: int = 0) -> SceneSpec:
+def dough_scene(
+    center_xy_m=(0.5, 0.0),
+    size_m=(0.07, 0.04, 0.03),
+    spacing_m: float = 0.004,
+    material: Material = PLAY_DOH,
+    seed: int = 0,
+) -> SceneSpec:
     """An elongated Play-Doh block on the table and the paddle tool above it."""
     P = block_particles(center_xy_m, size_m, spacing_m, jitter=0.1, seed=seed)
-    dough = DeformableObject(name="dough", solver="mpm", particles_m=tuple(map(tuple, P)), radius_m=spacing_m / 2,
-                             material=material, rgba=(0.95, 0.8, 0.2, 1.0))
+    dough = DeformableObject(
+        name="dough",
+        solver="mpm",
+        particles_m=tuple(map(tuple, P)),
+        radius_m=spacing_m / 2,
+        material=material,
+        rgba=(0.95, 0.8, 0.2, 1.0),
+    )
     start = Pose(position=(center_xy_m[0], center_xy_m[1], 0.15), quat_wxyz=_tcp_quat(0.0))
     return SceneSpec(deformables=(dough,), gripper=GripperSpec(start=start, tool="paddle"))
 
 
-def dough_squeeze_plan(center_xy_m=(0.5, 0.0), target_width_m: float = 0.05, height_m: float = 0.03,
-                       duration_s: float = 1.0) -> list[Waypoint]:
+def dough_squeeze_plan(
+    center_xy_m=(0.5, 0.0), target_width_m: float = 0.05, height_m: float = 0.03, duration_s: float = 1.0
+) -> list[Waypoint]:
     """Two perpendicular squeezes with the paddle: along world x to ``target_width_m``, then along world y."""
     cx, cy = center_xy_m
     above, low = height_m + 0.05, 0.0095  # paddle bottom 0.5 mm below the table top
@@ -73,23 +93,47 @@ def dough_squeeze_plan(center_xy_m=(0.5, 0.0), target_width_m: float = 0.05, hei
     return out
 
 
-def sweeping_scene(beans_center_xy_m=(0.5, 0.06), beans_size_m=(0.08, 0.06, 0.015),
-                   box_center_xy_m=(0.5, -0.1), box_size_m=(0.14, 0.1, 0.01), spacing_m: float = 0.004,
-                   material: Material = COFFEE_BEANS, seed: int = 0) -> SceneSpec:
+def sweeping_scene(
+    beans_center_xy_m=(0.5, 0.06),
+    beans_size_m=(0.08, 0.06, 0.015),
+    box_center_xy_m=(0.5, -0.1),
+    box_size_m=(0.14, 0.1, 0.01),
+    spacing_m: float = 0.004,
+    material: Material = COFFEE_BEANS,
+    seed: int = 0,
+) -> SceneSpec:
     """A patch of coffee beans (sand) beside a low purple box (an open-top tray) and the paddle tool."""
     P = block_particles(beans_center_xy_m, beans_size_m, spacing_m, jitter=0.1, seed=seed)
-    beans = DeformableObject(name="beans", solver="mpm", particles_m=tuple(map(tuple, P)), radius_m=spacing_m / 2,
-                             material=material, rgba=(0.35, 0.2, 0.1, 1.0))
-    box = RigidObject(name="purple_box", shape="box", size_m=box_size_m, wall_thickness_m=0.004, fixed=True,
-                      pose=Pose(position=(box_center_xy_m[0], box_center_xy_m[1], box_size_m[2] / 2)),
-                      rgba=(0.5, 0.2, 0.7, 1.0))
+    beans = DeformableObject(
+        name="beans",
+        solver="mpm",
+        particles_m=tuple(map(tuple, P)),
+        radius_m=spacing_m / 2,
+        material=material,
+        rgba=(0.35, 0.2, 0.1, 1.0),
+    )
+    box = RigidObject(
+        name="purple_box",
+        shape="box",
+        size_m=box_size_m,
+        wall_thickness_m=0.004,
+        fixed=True,
+        pose=Pose(position=(box_center_xy_m[0], box_center_xy_m[1], box_size_m[2] / 2)),
+        rgba=(0.5, 0.2, 0.7, 1.0),
+    )
     start = Pose(position=(beans_center_xy_m[0], beans_center_xy_m[1] + 0.08, 0.12), quat_wxyz=_tcp_quat(0.0))
     return SceneSpec(objects=(box,), deformables=(beans,), gripper=GripperSpec(start=start, tool="paddle"))
 
 
-def sweep_plan(beans_center_xy_m=(0.5, 0.06), beans_size_m=(0.08, 0.06, 0.015), box_center_xy_m=(0.5, -0.1),
-               box_size_y_m: float = 0.1, wall_height_m: float = 0.01, duration_s: float = 1.0,
-               stroke_offsets_x_m: tuple[float, ...] = (0.0, -0.03, 0.03)) -> list[Waypoint]:
+def sweep_plan(
+    beans_center_xy_m=(0.5, 0.06),
+    beans_size_m=(0.08, 0.06, 0.015),
+    box_center_xy_m=(0.5, -0.1),
+    box_size_y_m: float = 0.1,
+    wall_height_m: float = 0.01,
+    duration_s: float = 1.0,
+    stroke_offsets_x_m: tuple[float, ...] = (0.0, -0.03, 0.03),
+) -> list[Waypoint]:
     """Overlapping strokes with the closed paddle (8 cm wide along x): each lowers behind the beans, pushes
     them along -y up to the box's near wall, rises over it while pushing on, and lifts. The first stroke is
     centred on the beans; the side strokes (offsets along x) collect what spilled around the paddle's ends."""
@@ -105,6 +149,11 @@ def sweep_plan(beans_center_xy_m=(0.5, 0.06), beans_size_m=(0.08, 0.06, 0.015), 
     out: list[Waypoint] = []
     for dx in stroke_offsets_x_m:
         x = beans_center_xy_m[0] + dx
-        out += [wp(x, y_behind, z_up), wp(x, y_behind, z_push), wp(x, y_wall, z_push, d=2 * duration_s),
-                wp(x, y_end, z_push + wall_height_m), wp(x, y_end, z_up)]
+        out += [
+            wp(x, y_behind, z_up),
+            wp(x, y_behind, z_push),
+            wp(x, y_wall, z_push, d=2 * duration_s),
+            wp(x, y_end, z_push + wall_height_m),
+            wp(x, y_end, z_up),
+        ]
     return out

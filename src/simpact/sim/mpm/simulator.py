@@ -93,9 +93,14 @@ class MPMSimulator:
         n = len(self.problem.mass_kg)
         g = self.scene.gripper
         return MPMState(
-            x_m=self.problem.x0_m.copy(), v_m_s=np.zeros((n, 3)), C=np.zeros((n, 3, 3)),
-            F=np.tile(np.eye(3), (n, 1, 1)), plastic=np.zeros(n),
-            gripper_position_m=g.start.p, gripper_quat_wxyz=g.start.q, gripper_width_m=g.start_width_m,
+            x_m=self.problem.x0_m.copy(),
+            v_m_s=np.zeros((n, 3)),
+            C=np.zeros((n, 3, 3)),
+            F=np.tile(np.eye(3), (n, 1, 1)),
+            plastic=np.zeros(n),
+            gripper_position_m=g.start.p,
+            gripper_quat_wxyz=g.start.q,
+            gripper_width_m=g.start_width_m,
         )
 
     def close(self) -> None:
@@ -130,7 +135,9 @@ class MPMSimulator:
             out.append(min(w.duration_s, s))
         return out
 
-    def rollout(self, state: MPMState, waypoints: Sequence[Waypoint], record: RecordOptions = RecordOptions()) -> Rollout:
+    def rollout(
+        self, state: MPMState, waypoints: Sequence[Waypoint], record: RecordOptions = RecordOptions()
+    ) -> Rollout:
         t_wall = time.perf_counter()
         cfg, prob = self.config, self.problem
         wps = tuple(waypoints)
@@ -150,8 +157,15 @@ class MPMSimulator:
         except Exception as exc:  # a solver that cannot be built is an error, not a divergence
             raise SimulationError(f"could not build the MPM solver ({cfg.backend}, {self.device}): {exc}") from exc
 
-        initial = self._snapshot(-1, state.time_s, state.x_m, state.gripper_position_m, state.gripper_quat_wxyz,
-                                 state.gripper_width_m, record)
+        initial = self._snapshot(
+            -1,
+            state.time_s,
+            state.x_m,
+            state.gripper_position_m,
+            state.gripper_quat_wxyz,
+            state.gripper_width_m,
+            record,
+        )
         snaps: list[Snapshot] = []
         traj_rows: list[np.ndarray] = []
         touched: dict[str, bool] = {f"{a}|{b}": False for a, b in record.contact_pairs}
@@ -183,9 +197,11 @@ class MPMSimulator:
                 frame_i += 1
                 bad = be.bad_count()
                 if bad:
-                    failure = (f"MPM diverged during waypoint {i} at t={sim_time:.3f} s simulated: {bad} particle "
-                               f"updates were NaN/Inf or faster than {cfg.max_speed_m_s} m/s (dt={dt:.2e} s, "
-                               f"CFL dt={prob.dt_cfl_s:.2e} s)")
+                    failure = (
+                        f"MPM diverged during waypoint {i} at t={sim_time:.3f} s simulated: {bad} particle "
+                        f"updates were NaN/Inf or faster than {cfg.max_speed_m_s} m/s (dt={dt:.2e} s, "
+                        f"CFL dt={prob.dt_cfl_s:.2e} s)"
+                    )
                 else:
                     if record.trajectory and frame_i % record.trajectory_every == 0:
                         traj_rows.append(be.positions().ravel())
@@ -199,14 +215,30 @@ class MPMSimulator:
                 failure = f"MPM produced non-finite positions during waypoint {i}"
                 break
             p, q, w = traj.sample(t_cmd0)
-            last_good = MPMState(x_m=st["x"], v_m_s=st["v"], C=st["C"], F=st["F"], plastic=st["plastic"],
-                                 gripper_position_m=p, gripper_quat_wxyz=q, gripper_width_m=float(w),
-                                 time_s=state.time_s + t_cmd0)
+            last_good = MPMState(
+                x_m=st["x"],
+                v_m_s=st["v"],
+                C=st["C"],
+                F=st["F"],
+                plastic=st["plastic"],
+                gripper_position_m=p,
+                gripper_quat_wxyz=q,
+                gripper_width_m=float(w),
+                time_s=state.time_s + t_cmd0,
+            )
             snaps.append(self._snapshot(i, last_good.time_s, st["x"], p, q, w, record))
         return Rollout(
-            ok=failure is None, waypoints=wps, snapshots=tuple(snaps), initial=initial, failure=failure,
-            final_state=last_good, trajectory=np.array(traj_rows) if traj_rows else None,
-            sim_time_s=sim_time, wall_time_s=time.perf_counter() - t_wall, solver=self.name, contacts=touched,
+            ok=failure is None,
+            waypoints=wps,
+            snapshots=tuple(snaps),
+            initial=initial,
+            failure=failure,
+            final_state=last_good,
+            trajectory=np.array(traj_rows) if traj_rows else None,
+            sim_time_s=sim_time,
+            wall_time_s=time.perf_counter() - t_wall,
+            solver=self.name,
+            contacts=touched,
         )
 
     def _note_contacts(self, x: np.ndarray, tool: list[Box], touched: dict[str, bool]) -> None:
@@ -248,9 +280,15 @@ class MPMSimulator:
         for name, (a, b) in zip(self.problem.names, self.problem.ranges):
             objs[name] = deformable_snapshot(x[a:b], self.config.keypoint_voxel_m)
         shot = self._screenshot(x, p, q, w, record) if record.screenshots else None
-        return Snapshot(waypoint_index=index, time_s=float(t), gripper_position_m=np.asarray(p, float),
-                        gripper_quat_wxyz=np.asarray(q, float), gripper_width_m=float(w), objects=objs,
-                        screenshot=shot)
+        return Snapshot(
+            waypoint_index=index,
+            time_s=float(t),
+            gripper_position_m=np.asarray(p, float),
+            gripper_quat_wxyz=np.asarray(q, float),
+            gripper_width_m=float(w),
+            objects=objs,
+            screenshot=shot,
+        )
 
     def _screenshot(self, x: np.ndarray, p, q, w, record: RecordOptions) -> np.ndarray | None:
         try:
@@ -271,8 +309,15 @@ class MPMSimulator:
             parts[name] = P
             radii[name] = 0.5 * self.problem.spacing_m * 1.2
         poses = {o.name: (o.pose.p, o.pose.q) for o in self.scene.objects}
-        return self._renderer.render(np.asarray(p), np.asarray(q), float(w), camera=record.camera, object_poses=poses,
-                                     particles=parts, particle_radius_m=radii)
+        return self._renderer.render(
+            np.asarray(p),
+            np.asarray(q),
+            float(w),
+            camera=record.camera,
+            object_poses=poses,
+            particles=parts,
+            particle_radius_m=radii,
+        )
 
 
 def _corners(b: Box) -> np.ndarray:
@@ -283,8 +328,14 @@ def _corners(b: Box) -> np.ndarray:
 def with_particles(state: MPMState, x_m: np.ndarray) -> MPMState:
     """A copy of ``state`` with new positions and the material at rest (v = 0, C = 0, F = I)."""
     n = len(x_m)
-    return replace(state, x_m=np.asarray(x_m, float), v_m_s=np.zeros((n, 3)), C=np.zeros((n, 3, 3)),
-                   F=np.tile(np.eye(3), (n, 1, 1)), plastic=np.zeros(n))
+    return replace(
+        state,
+        x_m=np.asarray(x_m, float),
+        v_m_s=np.zeros((n, 3)),
+        C=np.zeros((n, 3, 3)),
+        F=np.tile(np.eye(3), (n, 1, 1)),
+        plastic=np.zeros(n),
+    )
 
 
 __all__ = ["MPMSimulator", "MPMState", "with_particles"]

@@ -35,8 +35,9 @@ def box_sdf(p: wp.vec3, c: wp.vec3, R: wp.mat33, h: wp.vec3):
     outside = wp.length(qp)
     qmax = wp.max(q[0], wp.max(q[1], q[2]))
     d = outside + wp.min(qmax, 0.0)
-    sgn = wp.vec3(wp.where(local[0] >= 0.0, 1.0, -1.0), wp.where(local[1] >= 0.0, 1.0, -1.0),
-                  wp.where(local[2] >= 0.0, 1.0, -1.0))
+    sgn = wp.vec3(
+        wp.where(local[0] >= 0.0, 1.0, -1.0), wp.where(local[1] >= 0.0, 1.0, -1.0), wp.where(local[2] >= 0.0, 1.0, -1.0)
+    )
     n = wp.cw_mul(qp, sgn)
     if outside <= 0.0:
         n = wp.vec3(0.0)
@@ -146,24 +147,45 @@ def stencil_base(p: wp.vec3, origin: wp.vec3, inv_dx: float, shape: wp.vec3i):
 @wp.func
 def bspline_weights(fx: wp.vec3):
     """Rows: the quadratic B-spline weights of the 3 nodes, columns: the axes."""
-    w0 = wp.vec3(0.5 * (1.5 - fx[0]) * (1.5 - fx[0]), 0.5 * (1.5 - fx[1]) * (1.5 - fx[1]), 0.5 * (1.5 - fx[2]) * (1.5 - fx[2]))
-    w1 = wp.vec3(0.75 - (fx[0] - 1.0) * (fx[0] - 1.0), 0.75 - (fx[1] - 1.0) * (fx[1] - 1.0), 0.75 - (fx[2] - 1.0) * (fx[2] - 1.0))
-    w2 = wp.vec3(0.5 * (fx[0] - 0.5) * (fx[0] - 0.5), 0.5 * (fx[1] - 0.5) * (fx[1] - 0.5), 0.5 * (fx[2] - 0.5) * (fx[2] - 0.5))
+    w0 = wp.vec3(
+        0.5 * (1.5 - fx[0]) * (1.5 - fx[0]), 0.5 * (1.5 - fx[1]) * (1.5 - fx[1]), 0.5 * (1.5 - fx[2]) * (1.5 - fx[2])
+    )
+    w1 = wp.vec3(
+        0.75 - (fx[0] - 1.0) * (fx[0] - 1.0), 0.75 - (fx[1] - 1.0) * (fx[1] - 1.0), 0.75 - (fx[2] - 1.0) * (fx[2] - 1.0)
+    )
+    w2 = wp.vec3(
+        0.5 * (fx[0] - 0.5) * (fx[0] - 0.5), 0.5 * (fx[1] - 0.5) * (fx[1] - 0.5), 0.5 * (fx[2] - 0.5) * (fx[2] - 0.5)
+    )
     return wp.mat33(w0[0], w0[1], w0[2], w1[0], w1[1], w1[2], w2[0], w2[1], w2[2])
 
 
 @wp.kernel
-def stress_kernel(F: wp.array(dtype=wp.mat33), model: wp.array(dtype=wp.int32), mu: wp.array(dtype=float),
-                  lam: wp.array(dtype=float), tau: wp.array(dtype=wp.mat33)):
+def stress_kernel(
+    F: wp.array(dtype=wp.mat33),
+    model: wp.array(dtype=wp.int32),
+    mu: wp.array(dtype=float),
+    lam: wp.array(dtype=float),
+    tau: wp.array(dtype=wp.mat33),
+):
     t = wp.tid()
     tau[t] = kirchhoff_stress(F[t], model[t], mu[t], lam[t])
 
 
 @wp.kernel
-def p2g_kernel(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), C: wp.array(dtype=wp.mat33),
-               tau: wp.array(dtype=wp.mat33), mass: wp.array(dtype=float), vol: wp.array(dtype=float),
-               grid_m: wp.array3d(dtype=float), grid_mv: wp.array3d(dtype=wp.vec3),
-               origin: wp.vec3, dx: float, dt: float, shape: wp.vec3i):
+def p2g_kernel(
+    x: wp.array(dtype=wp.vec3),
+    v: wp.array(dtype=wp.vec3),
+    C: wp.array(dtype=wp.mat33),
+    tau: wp.array(dtype=wp.mat33),
+    mass: wp.array(dtype=float),
+    vol: wp.array(dtype=float),
+    grid_m: wp.array3d(dtype=float),
+    grid_mv: wp.array3d(dtype=wp.vec3),
+    origin: wp.vec3,
+    dx: float,
+    dt: float,
+    shape: wp.vec3i,
+):
     t = wp.tid()
     p = x[t]
     if not (wp.isfinite(p[0]) and wp.isfinite(p[1]) and wp.isfinite(p[2])):
@@ -184,12 +206,27 @@ def p2g_kernel(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), C: wp.arr
 
 
 @wp.kernel
-def grid_kernel(grid_m: wp.array3d(dtype=float), grid_mv: wp.array3d(dtype=wp.vec3),
-                grid_v: wp.array3d(dtype=wp.vec3), origin: wp.vec3, dx: float, dt: float, tau_s: float,
-                gravity: wp.vec3, damp: float, table_k: int, table_mu: float,
-                bc: wp.array(dtype=wp.vec3), bR: wp.array(dtype=wp.mat33), bh: wp.array(dtype=wp.vec3),
-                bv: wp.array(dtype=wp.vec3), bw: wp.array(dtype=wp.vec3), bmu: wp.array(dtype=float),
-                bface: wp.array(dtype=wp.int32), shape: wp.vec3i):
+def grid_kernel(
+    grid_m: wp.array3d(dtype=float),
+    grid_mv: wp.array3d(dtype=wp.vec3),
+    grid_v: wp.array3d(dtype=wp.vec3),
+    origin: wp.vec3,
+    dx: float,
+    dt: float,
+    tau_s: float,
+    gravity: wp.vec3,
+    damp: float,
+    table_k: int,
+    table_mu: float,
+    bc: wp.array(dtype=wp.vec3),
+    bR: wp.array(dtype=wp.mat33),
+    bh: wp.array(dtype=wp.vec3),
+    bv: wp.array(dtype=wp.vec3),
+    bw: wp.array(dtype=wp.vec3),
+    bmu: wp.array(dtype=float),
+    bface: wp.array(dtype=wp.int32),
+    shape: wp.vec3i,
+):
     i, j, k = wp.tid()
     m = grid_m[i, j, k]
     vel = wp.vec3(0.0)
@@ -222,13 +259,33 @@ def grid_kernel(grid_m: wp.array3d(dtype=float), grid_mv: wp.array3d(dtype=wp.ve
 
 
 @wp.kernel
-def g2p_kernel(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), C: wp.array(dtype=wp.mat33),
-               F: wp.array(dtype=wp.mat33), tau: wp.array(dtype=wp.mat33), plastic: wp.array(dtype=float),
-               model: wp.array(dtype=wp.int32), mu: wp.array(dtype=float), lam: wp.array(dtype=float),
-               tau_y: wp.array(dtype=float), alpha: wp.array(dtype=float), grid_v: wp.array3d(dtype=wp.vec3),
-               origin: wp.vec3, dx: float, dt: float, tau_s: float, table: int, table_mu: float,
-               bc: wp.array(dtype=wp.vec3), bR: wp.array(dtype=wp.mat33), bh: wp.array(dtype=wp.vec3),
-               bv: wp.array(dtype=wp.vec3), shape: wp.vec3i, max_speed: float, bad: wp.array(dtype=wp.int32)):
+def g2p_kernel(
+    x: wp.array(dtype=wp.vec3),
+    v: wp.array(dtype=wp.vec3),
+    C: wp.array(dtype=wp.mat33),
+    F: wp.array(dtype=wp.mat33),
+    tau: wp.array(dtype=wp.mat33),
+    plastic: wp.array(dtype=float),
+    model: wp.array(dtype=wp.int32),
+    mu: wp.array(dtype=float),
+    lam: wp.array(dtype=float),
+    tau_y: wp.array(dtype=float),
+    alpha: wp.array(dtype=float),
+    grid_v: wp.array3d(dtype=wp.vec3),
+    origin: wp.vec3,
+    dx: float,
+    dt: float,
+    tau_s: float,
+    table: int,
+    table_mu: float,
+    bc: wp.array(dtype=wp.vec3),
+    bR: wp.array(dtype=wp.mat33),
+    bh: wp.array(dtype=wp.vec3),
+    bv: wp.array(dtype=wp.vec3),
+    shape: wp.vec3i,
+    max_speed: float,
+    bad: wp.array(dtype=wp.int32),
+):
     t = wp.tid()
     p = x[t]
     if not (wp.isfinite(p[0]) and wp.isfinite(p[1]) and wp.isfinite(p[2])):
@@ -248,8 +305,9 @@ def g2p_kernel(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), C: wp.arr
                 nv += weight * gv
                 nC += (4.0 * inv_dx * inv_dx * weight) * wp.outer(gv, dpos)
     xn = p + dt * nv
-    Fe, dg = return_mapping((wp.identity(n=3, dtype=float) + dt * nC) * F[t], model[t], mu[t], lam[t], tau_y[t],
-                            alpha[t])
+    Fe, dg = return_mapping(
+        (wp.identity(n=3, dtype=float) + dt * nC) * F[t], model[t], mu[t], lam[t], tau_y[t], alpha[t]
+    )
     if table != 0 and xn[2] < 0.0:
         # Coulomb friction for the particles the plane stops: the tangential speed drops by mu * normal speed.
         vn = wp.max(-nv[2], 0.0) + (-xn[2]) / dt
@@ -272,7 +330,7 @@ def g2p_kernel(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), C: wp.arr
 
 
 def resolve_device(device: str) -> str:
-    """"auto" -> "cuda" when Warp sees a GPU, else "cpu"; anything else is passed through."""
+    """ "auto" -> "cuda" when Warp sees a GPU, else "cpu"; anything else is passed through."""
     wp.init()
     if device == "auto":
         return "cuda" if wp.get_cuda_device_count() > 0 else "cpu"
@@ -330,8 +388,9 @@ class WarpMPM:
         self.bv = cat(s.vel_m_s, tools.vel_m_s, wp.vec3)
         self.bw = cat(s.omega_rad_s, tools.omega_rad_s, wp.vec3)
         self.bmu = cat(s.friction, tools.friction, float)
-        self.bface = wp.array(np.concatenate([s.inner_face, tools.inner_face]).astype(np.int32), dtype=wp.int32,
-                              device=d)
+        self.bface = wp.array(
+            np.concatenate([s.inner_face, tools.inner_face]).astype(np.int32), dtype=wp.int32, device=d
+        )
 
     # --- state ------------------------------------------------------------------------------------------
     def set_state(self, x, v, C, F, plastic) -> None:
@@ -342,13 +401,18 @@ class WarpMPM:
         self.F.assign(np.asarray(F, f32))
         self.plastic.assign(np.asarray(plastic, f32))
         self.bad.zero_()
-        wp.launch(stress_kernel, dim=self.n, inputs=[self.F, self.model, self.mu, self.lam, self.tau],
-                  device=self.device)
+        wp.launch(
+            stress_kernel, dim=self.n, inputs=[self.F, self.model, self.mu, self.lam, self.tau], device=self.device
+        )
 
     def get_state(self) -> dict[str, np.ndarray]:
-        return {"x": self.x.numpy().astype(float), "v": self.v.numpy().astype(float),
-                "C": self.C.numpy().astype(float), "F": self.F.numpy().astype(float),
-                "plastic": self.plastic.numpy().astype(float)}
+        return {
+            "x": self.x.numpy().astype(float),
+            "v": self.v.numpy().astype(float),
+            "C": self.C.numpy().astype(float),
+            "F": self.F.numpy().astype(float),
+            "plastic": self.plastic.numpy().astype(float),
+        }
 
     def positions(self) -> np.ndarray:
         return self.x.numpy().astype(float)
@@ -368,19 +432,85 @@ class WarpMPM:
         for k in range(n_substeps):
             tau_s = float(k * dt)
             self._p2g(dt)
-            wp.launch(grid_kernel, dim=self.g.shape,
-                      inputs=[self.grid_m, self.grid_mv, self.grid_v, self.origin, dx, dt, tau_s, self.gravity, damp,
-                              table_k, float(p.table_friction), self.bc, self.bR, self.bh, self.bv, self.bw, self.bmu,
-                              self.bface, self.shape], device=d)
-            wp.launch(g2p_kernel, dim=self.n,
-                      inputs=[self.x, self.v, self.C, self.F, self.tau, self.plastic, self.model, self.mu, self.lam,
-                              self.tau_y, self.alpha, self.grid_v, self.origin, dx, dt, tau_s, table, float(p.table_friction), self.bc,
-                              self.bR, self.bh, self.bv, self.shape, self.max_speed, self.bad], device=d)
+            wp.launch(
+                grid_kernel,
+                dim=self.g.shape,
+                inputs=[
+                    self.grid_m,
+                    self.grid_mv,
+                    self.grid_v,
+                    self.origin,
+                    dx,
+                    dt,
+                    tau_s,
+                    self.gravity,
+                    damp,
+                    table_k,
+                    float(p.table_friction),
+                    self.bc,
+                    self.bR,
+                    self.bh,
+                    self.bv,
+                    self.bw,
+                    self.bmu,
+                    self.bface,
+                    self.shape,
+                ],
+                device=d,
+            )
+            wp.launch(
+                g2p_kernel,
+                dim=self.n,
+                inputs=[
+                    self.x,
+                    self.v,
+                    self.C,
+                    self.F,
+                    self.tau,
+                    self.plastic,
+                    self.model,
+                    self.mu,
+                    self.lam,
+                    self.tau_y,
+                    self.alpha,
+                    self.grid_v,
+                    self.origin,
+                    dx,
+                    dt,
+                    tau_s,
+                    table,
+                    float(p.table_friction),
+                    self.bc,
+                    self.bR,
+                    self.bh,
+                    self.bv,
+                    self.shape,
+                    self.max_speed,
+                    self.bad,
+                ],
+                device=d,
+            )
 
     def _p2g(self, dt: float) -> None:
-        wp.launch(p2g_kernel, dim=self.n,
-                  inputs=[self.x, self.v, self.C, self.tau, self.mass, self.vol, self.grid_m, self.grid_mv,
-                          self.origin, float(self.g.dx_m), float(dt), self.shape], device=self.device)
+        wp.launch(
+            p2g_kernel,
+            dim=self.n,
+            inputs=[
+                self.x,
+                self.v,
+                self.C,
+                self.tau,
+                self.mass,
+                self.vol,
+                self.grid_m,
+                self.grid_mv,
+                self.origin,
+                float(self.g.dx_m),
+                float(dt),
+                self.shape,
+            ],
+            device=self.device,
+        )
 
     def grid_mass_after_p2g(self, dt: float) -> np.ndarray:
         """Grid node masses after one P2G from the current state (for the mass-conservation check)."""

@@ -111,7 +111,10 @@ def add_camera(parent, cam: CameraSpec):
     c.resolution = [K.width, K.height]
     c.sensor_size = [K.width * 1e-6, K.height * 1e-6]  # 1 micron pixels
     c.focal_pixel = [K.fx, K.fy]
-    c.principal_pixel = [K.width / 2 - K.cx, K.height / 2 - K.cy]  # offset from centre, as measured by test_render  # MuJoCo image y points up
+    c.principal_pixel = [
+        K.width / 2 - K.cx,
+        K.height / 2 - K.cy,
+    ]  # offset from centre, as measured by test_render  # MuJoCo image y points up
     return c
 
 
@@ -122,8 +125,10 @@ def default_camera(scene: SceneSpec) -> CameraSpec:
     ws = scene.workspace
     cx, cy = (ws.x[0] + ws.x[1]) / 2, (ws.y[0] + ws.y[1]) / 2
     return CameraSpec.look_at(
-        eye=(cx + 0.55, cy + 0.35, 0.55), target=(cx, cy, 0.03),
-        intrinsics=CameraIntrinsics.from_fovy(55.0, 640, 480), name="overview",
+        eye=(cx + 0.55, cy + 0.35, 0.55),
+        target=(cx, cy, 0.03),
+        intrinsics=CameraIntrinsics.from_fovy(55.0, 640, 480),
+        name="overview",
     )
 
 
@@ -146,15 +151,24 @@ def build_spec(scene: SceneSpec, *, include_gripper: bool = True) -> mujoco.MjSp
     wb.add_light(name="sun", pos=[0.5, 0.0, 2.0], dir=[0.0, 0.0, -1.0], diffuse=[0.6, 0.6, 0.6])
     t = scene.table
     tg = wb.add_geom(
-        name="table", type=mujoco.mjtGeom.mjGEOM_BOX,
+        name="table",
+        type=mujoco.mjtGeom.mjGEOM_BOX,
         size=[t.size_xy_m[0] / 2, t.size_xy_m[1] / 2, t.thickness_m / 2],
-        pos=[t.center_xy_m[0], t.center_xy_m[1], -t.thickness_m / 2], rgba=list(t.rgba),
+        pos=[t.center_xy_m[0], t.center_xy_m[1], -t.thickness_m / 2],
+        rgba=list(t.rgba),
     )
     tg.friction = [t.friction, 0.005, 0.0001]  # only reached by bodies without a coefficient of their own
     tg.priority = TABLE_PRIORITY
     # A floor far below, visual only, so screenshots have a neutral background instead of black.
-    wb.add_geom(name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[5, 5, 0.1], pos=[0, 0, -0.75],
-                rgba=[0.62, 0.64, 0.66, 1.0], contype=0, conaffinity=0)
+    wb.add_geom(
+        name="floor",
+        type=mujoco.mjtGeom.mjGEOM_PLANE,
+        size=[5, 5, 0.1],
+        pos=[0, 0, -0.75],
+        rgba=[0.62, 0.64, 0.66, 1.0],
+        contype=0,
+        conaffinity=0,
+    )
 
     for obj in scene.objects:
         parts = object_parts(obj, scene)
@@ -191,8 +205,12 @@ def _add_gripper(spec: mujoco.MjSpec, scene: SceneSpec) -> None:
     hand.gravcomp = 1.0
     hand.add_freejoint(name="hand_free")
     palm = hand.add_geom(
-        name="palm", type=mujoco.mjtGeom.mjGEOM_BOX, size=list(gg.PALM_HALF_EXTENTS_M),
-        pos=[0, 0, gg.PALM_Z_CENTER_M], rgba=[0.92, 0.92, 0.95, 1.0], mass=gg.HAND_MASS_KG,
+        name="palm",
+        type=mujoco.mjtGeom.mjGEOM_BOX,
+        size=list(gg.PALM_HALF_EXTENTS_M),
+        pos=[0, 0, gg.PALM_Z_CENTER_M],
+        rgba=[0.92, 0.92, 0.95, 1.0],
+        mass=gg.HAND_MASS_KG,
     )
     palm.friction = [g.finger_friction, 0.005, 0.0001]
     palm.condim = 4  # the higher-priority geom's condim rules its contacts: keep the torsional friction
@@ -208,8 +226,12 @@ def _add_gripper(spec: mujoco.MjSpec, scene: SceneSpec) -> None:
         _set_scalar(j, "armature", FINGER_ARMATURE)
         j.ref = 0.0
         fg = f.add_geom(
-            name=f"finger_{side}_pad", type=mujoco.mjtGeom.mjGEOM_BOX, size=[hx, hy, hz], pos=[0, sign * hy, 0],
-            rgba=[0.2, 0.2, 0.22, 1.0], mass=gg.FINGER_MASS_KG,
+            name=f"finger_{side}_pad",
+            type=mujoco.mjtGeom.mjGEOM_BOX,
+            size=[hx, hy, hz],
+            pos=[0, sign * hy, 0],
+            rgba=[0.2, 0.2, 0.22, 1.0],
+            mass=gg.FINGER_MASS_KG,
         )
         fg.friction = [g.finger_friction, 0.02, 0.0001]
         fg.condim = 4
@@ -264,8 +286,15 @@ def index_model(model: mujoco.MjModel, scene: SceneSpec, include_gripper: bool =
     ar = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_ACTUATOR, "finger_right_act")
     al = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_ACTUATOR, "finger_left_act")
     return ModelIndex(
-        object_body=obj_body, object_qpos=obj_qpos, object_qvel=obj_qvel, hand_body=hand,
-        hand_qpos=int(model.jnt_qposadr[hj]), hand_qvel=int(model.jnt_dofadr[hj]),
-        finger_qpos=(int(model.jnt_qposadr[fr]), int(model.jnt_qposadr[fl])), finger_act=(ar, al),
-        mocap=int(model.body_mocapid[bid("gripper_target")]), cameras=cams, body_names=names,
+        object_body=obj_body,
+        object_qpos=obj_qpos,
+        object_qvel=obj_qvel,
+        hand_body=hand,
+        hand_qpos=int(model.jnt_qposadr[hj]),
+        hand_qvel=int(model.jnt_dofadr[hj]),
+        finger_qpos=(int(model.jnt_qposadr[fr]), int(model.jnt_qposadr[fl])),
+        finger_act=(ar, al),
+        mocap=int(model.body_mocapid[bid("gripper_target")]),
+        cameras=cams,
+        body_names=names,
     )

@@ -52,7 +52,8 @@ def add_flex_rope(
     ``mass_kg`` is spread evenly over the vertices; ``young_pa`` and ``damping`` set the bending/twist
     elasticity (None: none; keep ``damping`` 0, measured to freeze the rope's motion at 0.01);
     ``edge_damping`` damps edge motion; ``young_pa`` must stay under ``max_stable_young_pa``.
-    The flex is named ``f"{name}/flex"`` and vertex ``i`` is the body ``f"{name}/flex_{i}"``; read the centreline with ``flex_rope_centerline``.
+    The flex is named ``f"{name}/flex"`` and vertex ``i`` is the body ``f"{name}/flex_{i}"``; read the centreline
+    with ``flex_rope_centerline``.
     ``priority`` is the contact priority (None: ``builder.contact_priority(friction)``, so the rope's friction is
     its own against the table and the lower of the two against an object, as for rigid objects).
     """
@@ -68,7 +69,8 @@ def add_flex_rope(
     if not radius_m < spacing / 2:
         raise ConfigError(
             f"flex rope '{name}': radius {radius_m:.4f} m must be under half the vertex spacing "
-            f"({spacing / 2:.4f} m); use fewer points (at most {int(np.sum(np.linalg.norm(np.diff(P, axis=0), axis=1)) / (2 * radius_m))}) "
+            f"({spacing / 2:.4f} m); use fewer points "
+            f"(at most {int(np.sum(np.linalg.norm(np.diff(P, axis=0), axis=1)) / (2 * radius_m))}) "
             "or a smaller collision radius"
         )
     dt = float(spec.option.timestep)
@@ -95,7 +97,8 @@ def add_flex_rope(
             radius="{radius_m:.6g}" mass="{mass_kg:.6g}" rgba="{_fmt(rgba)}">
     <edge equality="true" damping="{edge_damping:.6g}" solref="{_fmt(edge_solref)}"/>
     {elasticity}
-    <contact condim="{condim}" priority="{int(priority)}" friction="{friction:.6g} 0.005 {rolling_friction_m:.6g}" solref="{_fmt(solref)}" selfcollide="none"/>
+    <contact condim="{condim}" priority="{int(priority)}" friction="{friction:.6g} 0.005 {rolling_friction_m:.6g}"
+      solref="{_fmt(solref)}" selfcollide="none"/>
   </flexcomp>
 </worldbody></mujoco>"""
     child = mujoco.MjSpec.from_string(xml)

@@ -21,8 +21,9 @@ _FAST_OFF = ("mjRND_SHADOW", "mjRND_REFLECTION", "mjRND_SKYBOX", "mjRND_FOG", "m
 class OffscreenRenderer:
     """One offscreen GL context bound to a model; renders any of its cameras."""
 
-    def __init__(self, model: mujoco.MjModel, width: int = 640, height: int = 480, *, fast: bool = True,
-                 max_geom: int = 20000):
+    def __init__(
+        self, model: mujoco.MjModel, width: int = 640, height: int = 480, *, fast: bool = True, max_geom: int = 20000
+    ):
         self.model, self.fast = model, fast
         if fast:
             model.vis.quality.offsamples = 0
@@ -54,8 +55,12 @@ class OffscreenRenderer:
             mujoco.mjv_initGeom(scn.geoms[scn.ngeom], mujoco.mjtGeom.mjGEOM_SPHERE, size, c, eye, rgba)
             scn.ngeom += 1
 
-    def rgb(self, data: mujoco.MjData, camera: str | int = 0,
-            spheres: Mapping[str, tuple[np.ndarray, float, tuple]] | None = None) -> np.ndarray:
+    def rgb(
+        self,
+        data: mujoco.MjData,
+        camera: str | int = 0,
+        spheres: Mapping[str, tuple[np.ndarray, float, tuple]] | None = None,
+    ) -> np.ndarray:
         """(H, W, 3) uint8 image; ``spheres`` maps a name to (centres (N, 3), radius, rgba) drawn on top."""
         self._update(data, camera)
         for centers, radius, rgba in (spheres or {}).values():

@@ -95,8 +95,13 @@ def mesh_parts(mesh_path: Path, convex_part_paths: tuple[Path, ...] = ()) -> lis
     import trimesh
 
     def part(m: trimesh.Trimesh) -> GeomPart:
-        return GeomPart("mesh", (), vertices=np.asarray(m.vertices), faces=np.asarray(m.faces),
-                        volume_m3=float(abs(m.convex_hull.volume)))
+        return GeomPart(
+            "mesh",
+            (),
+            vertices=np.asarray(m.vertices),
+            faces=np.asarray(m.faces),
+            volume_m3=float(abs(m.convex_hull.volume)),
+        )
 
     if convex_part_paths:
         return [part(trimesh.load(p, force="mesh")) for p in convex_part_paths]
@@ -116,7 +121,9 @@ def mesh_parts(mesh_path: Path, convex_part_paths: tuple[Path, ...] = ()) -> lis
     except ImportError:
         log.warning(
             "%s is concave (volume %.1f%% of its hull) but CoACD is not installed; using its convex hull. "
-            "Install it with: pip install 'simpact[geometry]'", mesh_path, 100 * vol / hull_vol,
+            "Install it with: pip install 'simpact[geometry]'",
+            mesh_path,
+            100 * vol / hull_vol,
         )
         return [part(mesh.convex_hull)]
     pieces = coacd.run_coacd(coacd.Mesh(mesh.vertices, mesh.faces), threshold=0.05)

@@ -22,7 +22,9 @@ _STATE = mujoco.mjtState.mjSTATE_INTEGRATION
 
 class RigidSimConfig(BaseModel):
     model_config = ConfigDict(frozen=True, extra="forbid")
-    control_every: int = Field(4, ge=1, description="physics steps per gripper-target update (2 ms x 4: 125 Hz; the soft weld smooths it)")
+    control_every: int = Field(
+        4, ge=1, description="physics steps per gripper-target update (2 ms x 4: 125 Hz; the soft weld smooths it)"
+    )
     settle_s: float = Field(0.5, ge=0, description="simulated time after the last waypoint before the final snapshot")
     initial_settle_s: float = Field(0.1, ge=0, description="settling of the scene as built, gripper held")
     check_every: int = Field(100, ge=1, description="steps between divergence checks (and saved last-good states)")
@@ -153,9 +155,7 @@ class MujocoSimulator:
         if len(waypoints):
             snap_at = {k: v for k, v in snap_at.items() if v != len(waypoints) - 1}
             snap_at[n_ctrl - 1] = len(waypoints) - 1
-        frame_every = (
-            max(1, int(round(record.frames_every_s / (dt * ce)))) if record.frames_every_s else 0
-        )
+        frame_every = max(1, int(round(record.frames_every_s / (dt * ce)))) if record.frames_every_s else 0
         contacts = self._contact_bodies(record.contact_pairs)
         touched = {k: False for k, _, _ in contacts}
         geom_body = m.geom_bodyid

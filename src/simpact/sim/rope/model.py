@@ -51,18 +51,14 @@ class RopeModel:
         damping_per_s: float = 0.0,
     ) -> RopeModel:
         if not ropes:
-            raise ConfigError(
-                "the rope simulator needs at least one deformable with solver='pd' in the scene"
-            )
+            raise ConfigError("the rope simulator needs at least one deformable with solver='pd' in the scene")
         xs, ms, rs, mus, ds, ls, ws, wb, slices = [], [], [], [], [], [], [], [], []
         start = 0
         for k, rope in enumerate(ropes):
             P = rope.points  # (n, 3)
             seg = np.linalg.norm(np.diff(P, axis=0), axis=1)
             if np.any(seg < 1e-6):
-                raise ConfigError(
-                    f"rope '{rope.name}' has coincident consecutive particles; resample its centreline"
-                )
+                raise ConfigError(f"rope '{rope.name}' has coincident consecutive particles; resample its centreline")
             mat = rope.material
             r = rope.radius_m
             area, inertia = np.pi * r * r, np.pi * r**4 / 4.0

@@ -98,14 +98,10 @@ class RopeSimulator:
         self.scene = scene
         config = config if config is not None else RopeConfig()
         self.config = config
-        self.model = RopeModel.from_deformables(
-            ropes, config.stretch_scale, config.bending_scale, config.damping_per_s
-        )
+        self.model = RopeModel.from_deformables(ropes, config.stretch_scale, config.bending_scale, config.damping_per_s)
         self.rgba = {r.name: r.rgba for r in ropes}
         self.tool = scene.gripper.tool
-        self.gravity = np.array(
-            config.gravity_m_s2 if config.gravity_m_s2 is not None else scene.gravity_m_s2, float
-        )
+        self.gravity = np.array(config.gravity_m_s2 if config.gravity_m_s2 is not None else scene.gravity_m_s2, float)
         h = config.dt_s
         self._ab = self.model.system_bands(h)
         self._solvers: dict[bytes, BandedSolver] = {}
@@ -115,14 +111,18 @@ class RopeSimulator:
         self._damp = np.exp(-self.model.damping_per_s * h)[:, None]
         self._active_edge = self.model.w_stretch > 0
         self._obstacles = (
-            [(i, _box_of(o)) for i, o in enumerate(scene.objects) if o.shape == "box"] if config.static_obstacles else []
+            [(i, _box_of(o)) for i, o in enumerate(scene.objects) if o.shape == "box"]
+            if config.static_obstacles
+            else []
         )
         self._holders = _holders(self.model, scene.objects, self.gravity) if config.press_under_objects else []
         self._holder_bottom = {hd.obstacle: hd.bottom_z_m for hd in self._holders}
         self._threaded_all = np.unique(np.concatenate([hd.threaded_idx for hd in self._holders] or [np.zeros(0, int)]))
         self._loads_cache = None
         # The system matrix, dense, for the pressed particles' reactions (a few rows of Q x).
-        self._Q_dense = _dense_from_bands(self._ab) if self._holders and self.model.n <= DENSE_GAIN_MAX_PARTICLES else None
+        self._Q_dense = (
+            _dense_from_bands(self._ab) if self._holders and self.model.n <= DENSE_GAIN_MAX_PARTICLES else None
+        )
         self._mg_n = self.model.mass_kg * max(-float(self.gravity[2]), 0.0)  # (N,) own weight on the table, N
         self._mu = self.model.friction  # (N,) rope-table Coulomb coefficient: the rope material's own
         self._cap_own = self._mu * self._mg_n  # (N,) friction bound of a particle carrying only its own weight
@@ -158,9 +158,7 @@ class RopeSimulator:
             return np.zeros(self.model.n, bool)
         return self._object_loads(x)[0] > 0
 
-    def rollout(
-        self, state: RopeState, waypoints: Sequence[Waypoint], record: RecordOptions | None = None
-    ) -> Rollout:
+    def rollout(self, state: RopeState, waypoints: Sequence[Waypoint], record: RecordOptions | None = None) -> Rollout:
         """Drive the gripper through ``waypoints`` from ``state``; divergence gives ``ok=False``, never raises."""
         wall0 = time.perf_counter()
         record = record if record is not None else RecordOptions()
@@ -176,9 +174,7 @@ class RopeSimulator:
         settle = int(round(cfg.settle_s / h))
         total = (int(ends[-1]) if len(ends) else 0) + settle
         frame_every = (
-            max(1, int(round(record.frames_every_s / h)))
-            if (record.frames_every_s and record.screenshots)
-            else 0
+            max(1, int(round(record.frames_every_s / h))) if (record.frames_every_s and record.screenshots) else 0
         )
 
         x, v = state.x_m.copy(), state.v_m_s.copy()
@@ -257,9 +253,7 @@ class RopeSimulator:
         ela = self.model.elastic_energy_j(state.x_m)
         return {"kinetic_j": kin, "gravity_j": grav, "elastic_j": ela, "total_j": kin + grav + ela}
 
-    def with_state(
-        self, state: RopeState, x_m: np.ndarray | None = None, v_m_s: np.ndarray | None = None
-    ) -> RopeState:
+    def with_state(self, state: RopeState, x_m: np.ndarray | None = None, v_m_s: np.ndarray | None = None) -> RopeState:
         """A copy of ``state`` with positions and/or velocities replaced (for tests and perception updates); the
         contact state is derived afresh from them when either is given."""
         if x_m is None and v_m_s is None:
@@ -444,8 +438,11 @@ class RopeSimulator:
             idx = hd.threaded_idx
             xi = x[idx]
             local = (xi - hd.center_m) @ hd.R_world_obj
-            ok = (np.abs(local[:, 0]) <= hd.half_m[0]) & (np.abs(local[:, 1]) <= hd.half_m[1]) \
+            ok = (
+                (np.abs(local[:, 0]) <= hd.half_m[0])
+                & (np.abs(local[:, 1]) <= hd.half_m[1])
                 & (xi[:, 2] <= hd.bottom_z_m + 2 * self.model.radius_m[idx])
+            )
             inside = np.zeros(n, bool)
             inside[idx[ok]] = True
             under[hd.obstacle] = inside
@@ -533,8 +530,7 @@ class RopeSimulator:
             self._renderer_size = size
         parts = {n: x[sl] for n, sl in zip(self.model.names, self.model.slices, strict=True)}
         radii = {
-            n: float(self.model.radius_m[sl][0])
-            for n, sl in zip(self.model.names, self.model.slices, strict=True)
+            n: float(self.model.radius_m[sl][0]) for n, sl in zip(self.model.names, self.model.slices, strict=True)
         }
         poses = {o.name: (o.pose.p, o.pose.q) for o in self.scene.objects}
         return self._renderer.render(
@@ -547,9 +543,7 @@ class RopeSimulator:
         return d
 
 
-def grasp_region(
-    points_m, tcp_pos_m, tcp_quat_wxyz, width_m: float, radius_m, tool: str = "fingers"
-) -> np.ndarray:
+def grasp_region(points_m, tcp_pos_m, tcp_quat_wxyz, width_m: float, radius_m, tool: str = "fingers") -> np.ndarray:
     """(N,) bool: points (N, 3) whose sphere lies between the jaws of an opening ``width_m``.
 
     Between means: within the inner gap along the gripper's y axis, within the jaw's x extent and along
@@ -615,11 +609,18 @@ def _holders(model: RopeModel, objects, gravity: np.ndarray) -> list[_Holder]:
             continue
         R = geo.quat_to_matrix(o.pose.q)
         half = np.array(o.size_m) / 2
-        out.append(_Holder(
-            obstacle=i, center_m=np.array(o.pose.p, float), R_world_obj=R, half_m=half,
-            bottom_z_m=float(o.pose.p[2] - np.abs(R[2]) @ half), weight_n=o.mass_kg * max(-float(gravity[2]), 0.0),
-            threaded_idx=np.flatnonzero(threaded), mu_top=np.minimum(model.friction, o.friction),
-        ))
+        out.append(
+            _Holder(
+                obstacle=i,
+                center_m=np.array(o.pose.p, float),
+                R_world_obj=R,
+                half_m=half,
+                bottom_z_m=float(o.pose.p[2] - np.abs(R[2]) @ half),
+                weight_n=o.mass_kg * max(-float(gravity[2]), 0.0),
+                threaded_idx=np.flatnonzero(threaded),
+                mu_top=np.minimum(model.friction, o.friction),
+            )
+        )
     return out
 
 

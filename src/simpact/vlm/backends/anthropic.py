@@ -32,8 +32,9 @@ class AnthropicBackend:
         self.model = self.options.model or default_model("anthropic")
         key = api_key(("ANTHROPIC_API_KEY",), "anthropic")
         sdk = require("anthropic", "the anthropic VLM backend")
-        self._client = sdk.Anthropic(api_key=key, base_url=self.options.base_url, timeout=self.options.timeout_s,
-                                     max_retries=0)
+        self._client = sdk.Anthropic(
+            api_key=key, base_url=self.options.base_url, timeout=self.options.timeout_s, max_retries=0
+        )
 
     def __repr__(self) -> str:
         return describe(self)
@@ -42,14 +43,25 @@ class AnthropicBackend:
         content: list[dict[str, Any]] = []
         for name, png in image_parts(request, self.options.image_max_side_px):
             content.append({"type": "text", "text": f"Image {name}:"})
-            content.append({"type": "image", "source": {"type": "base64", "media_type": "image/png",
-                                                        "data": base64.b64encode(png).decode("ascii")}})
+            content.append(
+                {
+                    "type": "image",
+                    "source": {
+                        "type": "base64",
+                        "media_type": "image/png",
+                        "data": base64.b64encode(png).decode("ascii"),
+                    },
+                }
+            )
         content.append({"type": "text", "text": request.text})
         return content
 
     def complete(self, request: VLMRequest) -> VLMReply:
-        kwargs: dict[str, Any] = {"model": self.model, "max_tokens": request.max_output_tokens,
-                                  "messages": [{"role": "user", "content": self.build_content(request)}]}
+        kwargs: dict[str, Any] = {
+            "model": self.model,
+            "max_tokens": request.max_output_tokens,
+            "messages": [{"role": "user", "content": self.build_content(request)}],
+        }
         if request.system:
             kwargs["system"] = request.system
         # No temperature: anthropic 2.x's messages.create takes no sampling parameters (2.22: a TypeError), so
@@ -58,8 +70,13 @@ class AnthropicBackend:
         if temperature is not None and request_shape(self.model).sampling:
             kwargs["temperature"] = min(temperature, 1.0)  # for a Claude-compatible server that still takes one
         if request.schema is not None and self.options.structured == "tool":
-            kwargs["tools"] = [{"name": TOOL_NAME, "description": f"Return the {request.role} answer.",
-                                "input_schema": strict_json_schema(request.schema)}]
+            kwargs["tools"] = [
+                {
+                    "name": TOOL_NAME,
+                    "description": f"Return the {request.role} answer.",
+                    "input_schema": strict_json_schema(request.schema),
+                }
+            ]
             kwargs["tool_choice"] = {"type": "tool", "name": TOOL_NAME}
         t0 = time.perf_counter()
         resp = self._client.messages.create(**kwargs)
@@ -72,6 +89,10 @@ class AnthropicBackend:
         else:
             text = "".join(getattr(b, "text", "") for b in resp.content if getattr(b, "type", "") == "text")
         usage = resp.usage
-        return VLMReply(text=text, model=resp.model or self.model,
-                        input_tokens=int(getattr(usage, "input_tokens", 0) or 0),
-                        output_tokens=int(getattr(usage, "output_tokens", 0) or 0), latency_s=latency)
+        return VLMReply(
+            text=text,
+            model=resp.model or self.model,
+            input_tokens=int(getattr(usage, "input_tokens", 0) or 0),
+            output_tokens=int(getattr(usage, "output_tokens", 0) or 0),
+            latency_s=latency,
+        )

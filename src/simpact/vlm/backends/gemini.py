@@ -73,7 +73,8 @@ class GeminiBackend:
     def complete(self, request: VLMRequest) -> VLMReply:
         t0 = time.perf_counter()
         resp = self._client.models.generate_content(
-            model=self.model, contents=self.build_contents(request), config=self.build_config(request))
+            model=self.model, contents=self.build_contents(request), config=self.build_config(request)
+        )
         latency = time.perf_counter() - t0
         text = ""
         for cand in resp.candidates or []:  # resp.text warns on non-text parts; join text parts, skip thoughts
@@ -81,6 +82,10 @@ class GeminiBackend:
             text = "".join(p.text for p in parts if getattr(p, "text", None) and not getattr(p, "thought", False))
             break
         usage = resp.usage_metadata
-        return VLMReply(text=text, model=getattr(resp, "model_version", None) or self.model,
-                        input_tokens=int(getattr(usage, "prompt_token_count", 0) or 0),
-                        output_tokens=int(getattr(usage, "candidates_token_count", 0) or 0), latency_s=latency)
+        return VLMReply(
+            text=text,
+            model=getattr(resp, "model_version", None) or self.model,
+            input_tokens=int(getattr(usage, "prompt_token_count", 0) or 0),
+            output_tokens=int(getattr(usage, "candidates_token_count", 0) or 0),
+            latency_s=latency,
+        )

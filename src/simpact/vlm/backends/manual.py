@@ -31,6 +31,7 @@ from simpact.vlm.schemas import strict_json_schema
 
 REPLY_FILES = ("reply.json", "reply.txt")
 
+
 class ManualOptions(BaseModel):
     model_config = ConfigDict(frozen=True, extra="forbid")
     directory: Path = Path("vlm_manual")
@@ -38,6 +39,7 @@ class ManualOptions(BaseModel):
     poll_s: float = Field(0.5, gt=0)
     timeout_s: float = Field(3600.0, gt=0)
     image_max_side_px: int = Field(768, ge=16)
+
 
 class ManualBackend:
     name = "manual"
@@ -54,8 +56,7 @@ class ManualBackend:
     def _new_folder(self) -> Path:
         with self._lock:
             self.directory.mkdir(parents=True, exist_ok=True)
-            n = 1 + max((int(p.name[4:]) for p in self.directory.glob("req_[0-9]*") if p.name[4:].isdigit()),
-                        default=0)
+            n = 1 + max((int(p.name[4:]) for p in self.directory.glob("req_[0-9]*") if p.name[4:].isdigit()), default=0)
             folder = self.directory / f"req_{n:04d}"
             folder.mkdir()
             return folder
@@ -67,16 +68,26 @@ class ManualBackend:
         for name, png in images:
             (folder / Path(name).name).write_bytes(png)
         listing = "\n".join(f"- {Path(n).name}" for n, _ in images) or "(none)"
-        repeat = (f"This is repetition {request.repeat} of a request asked more than once in this run (a model "
-                  "sampled at temperature would answer each differently): give different plans.\n\n"
-                  if request.repeat else "")
-        prompt = (f"# System\n\n{request.system}\n\n# User\n\n{request.text}\n\n# Attached images\n\n{listing}\n\n"
-                  f"# How to answer\n\n{repeat}Write the answer into {folder / 'reply.json'} (JSON) or reply.txt.\n")
+        repeat = (
+            f"This is repetition {request.repeat} of a request asked more than once in this run (a model "
+            "sampled at temperature would answer each differently): give different plans.\n\n"
+            if request.repeat
+            else ""
+        )
+        prompt = (
+            f"# System\n\n{request.system}\n\n# User\n\n{request.text}\n\n# Attached images\n\n{listing}\n\n"
+            f"# How to answer\n\n{repeat}Write the answer into {folder / 'reply.json'} (JSON) or reply.txt.\n"
+        )
         (folder / "prompt.md").write_text(prompt, encoding="utf-8")
         if request.schema is not None:
             (folder / "schema.json").write_text(json.dumps(strict_json_schema(request.schema), indent=2), "utf-8")
-        meta = {"role": request.role, "repeat": request.repeat, "images": [Path(n).name for n, _ in images],
-                "max_output_tokens": request.max_output_tokens, "context": request.context}
+        meta = {
+            "role": request.role,
+            "repeat": request.repeat,
+            "images": [Path(n).name for n, _ in images],
+            "max_output_tokens": request.max_output_tokens,
+            "context": request.context,
+        }
         atomic_write_text(folder / "request.json", json.dumps(meta, indent=2, default=str))
         return folder
 
@@ -94,8 +105,10 @@ class ManualBackend:
                     return text
                 seen[fname] = text
             if time.monotonic() > deadline:
-                raise VLMError(f"no reply.json or reply.txt in {folder} within {self.options.timeout_s:.0f} s; "
-                               "write one there (see prompt.md) or raise the manual backend's timeout_s")
+                raise VLMError(
+                    f"no reply.json or reply.txt in {folder} within {self.options.timeout_s:.0f} s; "
+                    "write one there (see prompt.md) or raise the manual backend's timeout_s"
+                )
             time.sleep(self.options.poll_s)
 
     def complete(self, request: VLMRequest) -> VLMReply:
@@ -103,4 +116,3 @@ class ManualBackend:
         folder = self.write_request(request)
         text = self.wait_reply(folder)
         return VLMReply(text=text, model=self.model, latency_s=time.perf_counter() - t0)
-

@@ -30,8 +30,9 @@ class OpenAIBackend:
         local = is_local_url(self.options.base_url)
         key = api_key(("OPENAI_API_KEY",), "openai", optional=local) or LOCAL_PLACEHOLDER_KEY
         sdk = require("openai", "the openai VLM backend")
-        self._client = sdk.OpenAI(api_key=key, base_url=self.options.base_url, timeout=self.options.timeout_s,
-                                  max_retries=0)
+        self._client = sdk.OpenAI(
+            api_key=key, base_url=self.options.base_url, timeout=self.options.timeout_s, max_retries=0
+        )
         # api.openai.com wants max_completion_tokens (reasoning models reject max_tokens); servers copying the
         # older API (Ollama, llama.cpp) know only max_tokens.
         self._tokens_field = "max_completion_tokens" if self.options.base_url is None else "max_tokens"
@@ -53,12 +54,21 @@ class OpenAIBackend:
             return None
         if self.options.structured == "json_object":
             return {"type": "json_object"}
-        return {"type": "json_schema", "json_schema": {
-            "name": request.schema.__name__, "schema": strict_json_schema(request.schema), "strict": True}}
+        return {
+            "type": "json_schema",
+            "json_schema": {
+                "name": request.schema.__name__,
+                "schema": strict_json_schema(request.schema),
+                "strict": True,
+            },
+        }
 
     def complete(self, request: VLMRequest) -> VLMReply:
-        kwargs: dict[str, Any] = {"model": self.model, "messages": self.build_messages(request),
-                                  self._tokens_field: request.max_output_tokens}
+        kwargs: dict[str, Any] = {
+            "model": self.model,
+            "messages": self.build_messages(request),
+            self._tokens_field: request.max_output_tokens,
+        }
         temperature = request.temperature if request.temperature is not None else self.options.temperature
         if temperature is not None and request_shape(self.model).sampling:  # reasoning models reject it
             kwargs["temperature"] = temperature
@@ -71,6 +81,10 @@ class OpenAIBackend:
         msg = resp.choices[0].message if resp.choices else None
         text = (msg.content or getattr(msg, "refusal", None) or "") if msg is not None else ""
         usage = resp.usage
-        return VLMReply(text=text, model=resp.model or self.model,
-                        input_tokens=int(getattr(usage, "prompt_tokens", 0) or 0),
-                        output_tokens=int(getattr(usage, "completion_tokens", 0) or 0), latency_s=latency)
+        return VLMReply(
+            text=text,
+            model=resp.model or self.model,
+            input_tokens=int(getattr(usage, "prompt_tokens", 0) or 0),
+            output_tokens=int(getattr(usage, "completion_tokens", 0) or 0),
+            latency_s=latency,
+        )

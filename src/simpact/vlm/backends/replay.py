@@ -32,8 +32,10 @@ from simpact.vlm.cache import request_key
 from simpact.vlm.protocol import VLMBackend, VLMReply, VLMRequest
 from simpact.vlm.schemas import schema_json
 
-RERECORD_HINT = ("re-record the transcript: run the same command with `--vlm manual --record TRANSCRIPT` and answer the "
-                 "changed requests (docs/vlm.md, \"Hand-answered runs\")")
+RERECORD_HINT = (
+    "re-record the transcript: run the same command with `--vlm manual --record TRANSCRIPT` and answer the "
+    'changed requests (docs/vlm.md, "Hand-answered runs")'
+)
 
 
 def _digest(b: bytes) -> str:
@@ -47,12 +49,18 @@ def request_record(request: VLMRequest) -> dict[str, Any]:
     for name, img in zip(names, request.images, strict=False):
         a = np.ascontiguousarray(img)
         images[name] = _digest(f"{a.shape}{a.dtype}".encode() + a.tobytes())
-    return {"system": request.system, "text": request.text, "images": images,
-            "schema": _digest(schema_json(request.schema).encode()), "repeat": request.repeat}
+    return {
+        "system": request.system,
+        "text": request.text,
+        "images": images,
+        "schema": _digest(schema_json(request.schema).encode()),
+        "repeat": request.repeat,
+    }
 
 
-def explain_mismatch(request: VLMRequest, recorded: list[tuple[int, dict[str, Any]]], path: Path,
-                     hint: str = RERECORD_HINT) -> str:
+def explain_mismatch(
+    request: VLMRequest, recorded: list[tuple[int, dict[str, Any]]], path: Path, hint: str = RERECORD_HINT
+) -> str:
     """Why ``request`` is not in the transcript at ``path``: the closest recorded request of its role
     (``recorded`` holds ``(line number, record)`` pairs) and how the two differ."""
     head = f"replay: a {request.role!r} request is not in the transcript {path}"
@@ -62,8 +70,10 @@ def explain_mismatch(request: VLMRequest, recorded: list[tuple[int, dict[str, An
         return f"{head}: it holds no {request.role!r} request at all (roles recorded: {', '.join(roles)}); {hint}"
     with_prompts = [(n, r) for n, r in same_role if isinstance(r.get("request"), dict)]
     if not with_prompts:
-        return (f"{head}: none of its {len(same_role)} {request.role!r} requests match, and it was recorded before "
-                f"transcripts kept the prompt, so the difference cannot be shown; {hint}")
+        return (
+            f"{head}: none of its {len(same_role)} {request.role!r} requests match, and it was recorded before "
+            f"transcripts kept the prompt, so the difference cannot be shown; {hint}"
+        )
     now = request_record(request)
     new_lines = (now["system"] + "\n\n" + now["text"]).splitlines()
 
@@ -83,10 +93,12 @@ def explain_mismatch(request: VLMRequest, recorded: list[tuple[int, dict[str, An
         for tag, i1, i2, j1, j2 in difflib.SequenceMatcher(None, old_lines, cur, autojunk=False).get_opcodes():
             if tag == "equal":
                 continue
-            was = " | ".join(_clip(s) for s in old_lines[i1:min(i2, i1 + 2)]) or "(nothing)"
-            now_s = " | ".join(_clip(s) for s in cur[j1:min(j2, j1 + 2)]) or "(nothing)"
-            parts.append(f"its {'system prompt' if field == 'system' else 'prompt'} differs at line {j1 + 1}: "
-                         f"recorded {was!r}, now {now_s!r}")
+            was = " | ".join(_clip(s) for s in old_lines[i1 : min(i2, i1 + 2)]) or "(nothing)"
+            now_s = " | ".join(_clip(s) for s in cur[j1 : min(j2, j1 + 2)]) or "(nothing)"
+            parts.append(
+                f"its {'system prompt' if field == 'system' else 'prompt'} differs at line {j1 + 1}: "
+                f"recorded {was!r}, now {now_s!r}"
+            )
             shown += 1
             if shown == 3:
                 break
@@ -117,8 +129,9 @@ class ReplayBackend:
 
     name = "replay"
 
-    def __init__(self, transcript: str | os.PathLike, *, model: str = "replay", repeat_last: bool = False,
-                 rerecord: str = ""):
+    def __init__(
+        self, transcript: str | os.PathLike, *, model: str = "replay", repeat_last: bool = False, rerecord: str = ""
+    ):
         self.path = Path(transcript)
         self.model = model or "replay"
         self.repeat_last = bool(repeat_last)
@@ -135,8 +148,9 @@ class ReplayBackend:
                 self._answers[str(rec["key"])].append(rec)
                 str(rec["text"])
             except (ValueError, KeyError, TypeError) as exc:
-                raise ConfigError(f"{self.path}:{n} is not a transcript line "
-                                  '({"key": ..., "text": ...} expected)') from exc
+                raise ConfigError(
+                    f'{self.path}:{n} is not a transcript line ({{"key": ..., "text": ...}} expected)'
+                ) from exc
             self._recorded.append((n, rec))
         self._used: dict[str, int] = defaultdict(int)
         self._lock = threading.Lock()
@@ -157,7 +171,8 @@ class ReplayBackend:
                         f"replay: the {request.role!r} request (key {key[:16]}...) was recorded {len(recs)} time(s) "
                         f"in {self.path} and is now asked a time more; the run asks more often than the recorded "
                         f"one did. Pass repeat_last=True (--vlm-option repeat_last=true) to answer it again with "
-                        f"the last recorded reply, or {self.hint}")
+                        f"the last recorded reply, or {self.hint}"
+                    )
                 i = len(recs) - 1
             self._used[key] += 1
         rec = recs[i]
@@ -182,8 +197,13 @@ class RecordingBackend:
 
     def complete(self, request: VLMRequest) -> VLMReply:
         reply = self.inner.complete(request)
-        rec = {"key": request_key(request), "role": request.role, "model": reply.model, "text": reply.text,
-               "request": request_record(request)}
+        rec = {
+            "key": request_key(request),
+            "role": request.role,
+            "model": reply.model,
+            "text": reply.text,
+            "request": request_record(request),
+        }
         with self._lock, self.path.open("a", encoding="utf-8") as f:
             f.write(json.dumps(rec) + "\n")
         return reply

@@ -33,8 +33,10 @@ class ScriptedBackend:
         with self._lock:
             self.requests.append(request)
             if self._i >= len(self.replies) and not (self.cycle and self.replies):
-                raise VLMError(f"the scripted backend has no reply left for request {self._i + 1} "
-                               f"(role {request.role!r}); give it more replies or cycle=True")
+                raise VLMError(
+                    f"the scripted backend has no reply left for request {self._i + 1} "
+                    f"(role {request.role!r}); give it more replies or cycle=True"
+                )
             item = self.replies[self._i % len(self.replies)]
             self._i += 1
         if isinstance(item, BaseException):

@@ -23,8 +23,14 @@ from simpact.worlds.bridge.wire import PROTOCOL_VERSION, decode
 class BridgeClient:
     """One server process. ``call(op, **fields)`` returns the decoded reply or raises SimulationError."""
 
-    def __init__(self, benchmark: str, *, args: Sequence[str] = (), env_vars: dict[str, str] | None = None,
-                 timeout_s: float = 600.0):
+    def __init__(
+        self,
+        benchmark: str,
+        *,
+        args: Sequence[str] = (),
+        env_vars: dict[str, str] | None = None,
+        timeout_s: float = 600.0,
+    ):
         exe = venvs.python(benchmark)
         self.benchmark = benchmark
         self.timeout_s = timeout_s
@@ -33,16 +39,24 @@ class BridgeClient:
         if venvs.env(benchmark).vulkan:  # a CPU Vulkan driver for SAPIEN's renderer (lavapipe's env.sh)
             env.update(venvs.vulkan_env(env))
         env.update(env_vars or {})
-        self._proc = subprocess.Popen([str(exe), "-u", str(venvs.server_path(benchmark)), *args], stdin=subprocess.PIPE,
-                                      stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
-                                      cwd=tempfile.gettempdir())
+        self._proc = subprocess.Popen(
+            [str(exe), "-u", str(venvs.server_path(benchmark)), *args],
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+            env=env,
+            cwd=tempfile.gettempdir(),
+        )
         self._reader = threading.Thread(target=self._drain_stderr, daemon=True)
         self._reader.start()
         self._lock = threading.Lock()
         hello = self.call("hello")
         if hello.get("protocol") != PROTOCOL_VERSION:
-            raise SimulationError(f"the {benchmark} bridge speaks protocol {hello.get('protocol')}, simpact "
-                                  f"{PROTOCOL_VERSION}: reinstall with `simpact worlds install {benchmark}`")
+            raise SimulationError(
+                f"the {benchmark} bridge speaks protocol {hello.get('protocol')}, simpact "
+                f"{PROTOCOL_VERSION}: reinstall with `simpact worlds install {benchmark}`"
+            )
         self.info = hello
 
     def _drain_stderr(self) -> None:
@@ -56,8 +70,9 @@ class BridgeClient:
     def call(self, op: str, **fields: Any) -> dict:
         with self._lock:
             if self._proc.poll() is not None:
-                raise SimulationError(f"the {self.benchmark} bridge has exited (code {self._proc.returncode}):\n"
-                                      f"{self.log_tail()}")
+                raise SimulationError(
+                    f"the {self.benchmark} bridge has exited (code {self._proc.returncode}):\n{self.log_tail()}"
+                )
             assert self._proc.stdin is not None and self._proc.stdout is not None
             try:
                 self._proc.stdin.write(json.dumps({"op": op, **fields}) + "\n")
@@ -67,8 +82,9 @@ class BridgeClient:
             line = _readline(self._proc, self.timeout_s)
             if not line:
                 self._proc.wait(timeout=5)
-                raise SimulationError(f"the {self.benchmark} bridge died during {op!r} (code "
-                                      f"{self._proc.returncode}):\n{self.log_tail()}")
+                raise SimulationError(
+                    f"the {self.benchmark} bridge died during {op!r} (code {self._proc.returncode}):\n{self.log_tail()}"
+                )
         reply = json.loads(line)
         if not reply.get("ok"):
             raise SimulationError(f"{self.benchmark} bridge, {op}: {reply.get('error')}")

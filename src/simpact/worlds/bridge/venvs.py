@@ -40,11 +40,21 @@ class BenchmarkEnv:
 ENVS: dict[str, BenchmarkEnv] = {
     "metaworld": BenchmarkEnv("metaworld", ("metaworld==3.1.1", "packaging"), "metaworld/server.py", "metaworld"),
     "maniskill": BenchmarkEnv(
-        "maniskill", ("torch==2.13.0", "mani-skill==3.0.1"), "maniskill/server.py", "mani_skill",
+        "maniskill",
+        ("torch==2.13.0", "mani-skill==3.0.1"),
+        "maniskill/server.py",
+        "mani_skill",
         note="rendering needs a CPU Vulkan driver (lavapipe): install also runs install_lavapipe.sh "
-             "($SIMPACT_LAVAPIPE_SCRIPT) into ~/.cache/simpact/lavapipe; see docs/worlds.md", vulkan=True),
-    "franky-sim": BenchmarkEnv("franky-sim", ("franky-sim==1.0.4",), "frankysim/server.py", "franky_sim",
-                               note="a simulated FR3 for the Franka world's tests (docs/real_robot.md)"),
+        "($SIMPACT_LAVAPIPE_SCRIPT) into ~/.cache/simpact/lavapipe; see docs/worlds.md",
+        vulkan=True,
+    ),
+    "franky-sim": BenchmarkEnv(
+        "franky-sim",
+        ("franky-sim==1.0.4",),
+        "frankysim/server.py",
+        "franky_sim",
+        note="a simulated FR3 for the Franka world's tests (docs/real_robot.md)",
+    ),
 }
 LOCKS = Path(__file__).parent / "locks"
 
@@ -64,8 +74,9 @@ def python(name: str) -> Path:
     spec = env(name)
     exe = root() / spec.name / "bin" / "python"
     if not exe.exists():
-        raise MissingDependencyError(f"the {name} benchmark is not installed (no {exe}); install it with: "
-                                     f"simpact worlds install {name}")
+        raise MissingDependencyError(
+            f"the {name} benchmark is not installed (no {exe}); install it with: simpact worlds install {name}"
+        )
     return exe
 
 
@@ -89,8 +100,15 @@ def install(name: str, *, quiet: bool = True, locked: bool = True) -> Path:
         d.parent.mkdir(parents=True, exist_ok=True)
         subprocess.run([sys.executable, "-m", "venv", str(d)], check=True)
     lock = lock_file(name) if locked else None
-    cmd = [str(exe), "-m", "pip", "install", *(["-q"] if quiet else []), *spec.packages,
-           *(["-c", str(lock)] if lock else [])]
+    cmd = [
+        str(exe),
+        "-m",
+        "pip",
+        "install",
+        *(["-q"] if quiet else []),
+        *spec.packages,
+        *(["-c", str(lock)] if lock else []),
+    ]
     r = subprocess.run(cmd, capture_output=quiet, text=True)
     if r.returncode != 0:
         raise ConfigError(f"installing {name} failed ({' '.join(cmd)}):\n{(r.stderr or '')[-2000:]}")
@@ -110,7 +128,8 @@ def vulkan_env_file() -> Path:
 
 
 def lavapipe_script() -> Path | None:
-    """``$SIMPACT_LAVAPIPE_SCRIPT``, else the project's ``shared/tools/install_lavapipe.sh`` beside a source checkout."""
+    """``$SIMPACT_LAVAPIPE_SCRIPT``, else the project's ``shared/tools/install_lavapipe.sh`` beside a source
+    checkout."""
     if os.environ.get("SIMPACT_LAVAPIPE_SCRIPT"):
         return Path(os.environ["SIMPACT_LAVAPIPE_SCRIPT"]).expanduser()
     found = (d / "shared" / "tools" / "install_lavapipe.sh" for d in Path(__file__).resolve().parents)
@@ -125,7 +144,8 @@ def install_vulkan(script: str | Path | None = None, *, quiet: bool = True) -> P
         raise MissingDependencyError(
             f"ManiSkill needs a CPU Vulkan driver and no install_lavapipe.sh was found: run "
             f"`install_lavapipe.sh {target.parent}` (or set SIMPACT_LAVAPIPE_SCRIPT to it and rerun "
-            f"`simpact worlds install maniskill`), or point SIMPACT_VULKAN_ENV at an existing env.sh")
+            f"`simpact worlds install maniskill`), or point SIMPACT_VULKAN_ENV at an existing env.sh"
+        )
     r = subprocess.run(["bash", str(script), str(target.parent)], capture_output=quiet, text=True)
     if r.returncode != 0 or not target.exists():
         raise ConfigError(f"installing lavapipe with {script} failed:\n{(r.stderr or '')[-2000:]}")
@@ -137,22 +157,26 @@ _VAR = re.compile(r"\$\{(\w+)(:\+([^}]*))?\}|\$(\w+)")
 
 def _expand(text: str, env: dict[str, str]) -> str:
     """Shell expansion of $NAME, ${NAME} and ${NAME:+WORD}, which is all env.sh uses."""
+
     def sub(m: re.Match) -> str:
         value = env.get(m.group(1) or m.group(4), "")
         if m.group(2):
             return _expand(m.group(3), env) if value else ""
         return value
+
     return _VAR.sub(sub, text)
 
 
 def vulkan_env(base: dict[str, str] | None = None) -> dict[str, str]:
-    """The variables env.sh exports, expanded against ``base`` (default os.environ); MissingDependencyError if absent."""
+    """The variables env.sh exports, expanded against ``base`` (default os.environ); MissingDependencyError if
+    absent."""
     path = vulkan_env_file()
     if not path.exists():
         raise MissingDependencyError(
             f"ManiSkill renders through Vulkan and no CPU driver is set up ({path} is missing): run "
             f"`simpact worlds install maniskill` (it runs install_lavapipe.sh), or `install_lavapipe.sh DIR` and "
-            f"set SIMPACT_VULKAN_ENV=DIR/env.sh")
+            f"set SIMPACT_VULKAN_ENV=DIR/env.sh"
+        )
     env = dict(os.environ if base is None else base)
     out: dict[str, str] = {}
     for line in path.read_text().splitlines():
@@ -165,8 +189,9 @@ def vulkan_env(base: dict[str, str] | None = None) -> dict[str, str]:
                 out[name] = env[name] = _expand(value, env)
     icd = out.get("VK_ICD_FILENAMES")
     if icd and not Path(icd).exists():
-        raise MissingDependencyError(f"{path} names the Vulkan driver {icd}, which is missing: rerun "
-                                     f"`install_lavapipe.sh {path.parent}`")
+        raise MissingDependencyError(
+            f"{path} names the Vulkan driver {icd}, which is missing: rerun `install_lavapipe.sh {path.parent}`"
+        )
     return out
 
 

@@ -63,25 +63,54 @@ class BridgeWorld:
     def observe(self) -> Observation:
         o = self.client.call("observe")
         rgb, depth = o["rgb"], o["depth_m"]
-        cam = camera_from_arrays(np.asarray(o["K"]), np.asarray(o["T_world_cam"]), rgb.shape[1], rgb.shape[0],
-                                 name=o["camera"])
-        grip = GripperState(pose=Pose(position=tuple(o["tcp_m"]), quat_wxyz=tuple(o["tcp_quat_wxyz"])),
-                            width_m=min(max(float(o["width_m"]), 0.0), 0.1))
-        return Observation(rgb=rgb, depth_m=depth, camera=cam, instruction=self.instruction, gripper=grip,
-                           workspace=self.workspace, robot_base=self.robot_base)
+        cam = camera_from_arrays(
+            np.asarray(o["K"]), np.asarray(o["T_world_cam"]), rgb.shape[1], rgb.shape[0], name=o["camera"]
+        )
+        grip = GripperState(
+            pose=Pose(position=tuple(o["tcp_m"]), quat_wxyz=tuple(o["tcp_quat_wxyz"])),
+            width_m=min(max(float(o["width_m"]), 0.0), 0.1),
+        )
+        return Observation(
+            rgb=rgb,
+            depth_m=depth,
+            camera=cam,
+            instruction=self.instruction,
+            gripper=grip,
+            workspace=self.workspace,
+            robot_base=self.robot_base,
+        )
 
     def execute(self, waypoints: Sequence[Waypoint]) -> Execution:
         t0 = time.perf_counter()
         bad = next((v for w in waypoints if (v := self.workspace.violation(w.pose.position))), None)
         if bad:  # refused before any motion
-            return Execution(self.observe(), time.perf_counter() - t0, failure=f"waypoint outside the workspace: {bad}",
-                             verdict=self.verdict())
-        r = self.client.call("execute", waypoints=[
-            {"position": list(w.pose.position), "quat_wxyz": list(w.pose.quat_wxyz),
-             "gripper_width_m": w.gripper_width_m, "duration_s": w.duration_s} for w in waypoints])
+            return Execution(
+                self.observe(),
+                time.perf_counter() - t0,
+                failure=f"waypoint outside the workspace: {bad}",
+                verdict=self.verdict(),
+            )
+        r = self.client.call(
+            "execute",
+            waypoints=[
+                {
+                    "position": list(w.pose.position),
+                    "quat_wxyz": list(w.pose.quat_wxyz),
+                    "gripper_width_m": w.gripper_width_m,
+                    "duration_s": w.duration_s,
+                }
+                for w in waypoints
+            ],
+        )
         v = Verdict(bool(r["success"]), self._reason(r), r["metrics"])
-        return Execution(self.observe(), time.perf_counter() - t0, failure=r["failure"], verdict=v,
-                         contacts=r["contacts"], sim_time_s=float(r["steps"]) * self.dt_s)
+        return Execution(
+            self.observe(),
+            time.perf_counter() - t0,
+            failure=r["failure"],
+            verdict=v,
+            contacts=r["contacts"],
+            sim_time_s=float(r["steps"]) * self.dt_s,
+        )
 
     def verdict(self) -> Verdict:
         r = self.client.call("verdict")

@@ -50,12 +50,25 @@ def main() -> None:
         for b in bodies:
             name, (sx, sy, sz) = b["name"], b["size_m"]
             size = {"box": f"{sx / 2} {sy / 2} {sz / 2}", "cylinder": f"{sx / 2} {sz / 2}", "sphere": f"{sx / 2}"}
-            body = ET.SubElement(sim.worldbody, "body", name=name, pos=" ".join(map(str, b["position"])),
-                                 quat=" ".join(map(str, b.get("quat_wxyz", (1, 0, 0, 0)))))
+            body = ET.SubElement(
+                sim.worldbody,
+                "body",
+                name=name,
+                pos=" ".join(map(str, b["position"])),
+                quat=" ".join(map(str, b.get("quat_wxyz", (1, 0, 0, 0)))),
+            )
             ET.SubElement(body, "freejoint", name=f"{name}_free")
-            ET.SubElement(body, "geom", type=b["shape"], size=size[b["shape"]], mass=str(b["mass_kg"]),
-                          friction=f"{b.get('friction', 0.5)} 0.005 0.0001", condim="4",
-                          priority=str(int(b.get("priority", 0))), rgba="0.9 0.2 0.2 1")
+            ET.SubElement(
+                body,
+                "geom",
+                type=b["shape"],
+                size=size[b["shape"]],
+                mass=str(b["mass_kg"]),
+                friction=f"{b.get('friction', 0.5)} 0.005 0.0001",
+                condim="4",
+                priority=str(int(b.get("priority", 0))),
+                rgba="0.9 0.2 0.2 1",
+            )
             boxes.append(name)
         if args.floor_friction is not None:
             for g in sim.worldbody.findall("geom"):
@@ -63,6 +76,7 @@ def main() -> None:
                     g.set("friction", f"{args.floor_friction} 0.005 0.0001")
         with SimulationServer(sim, hostname_candidates=[args.host]) as server:
             server.run_async()
+
             def bodies(_req: dict) -> dict:
                 out = {}
                 for name in boxes:
@@ -70,9 +84,18 @@ def main() -> None:
                     out[name] = {"position": sim.data.xpos[bid].tolist(), "quat_wxyz": sim.data.xquat[bid].tolist()}
                 return {"bodies": out}
 
-            wire.serve({"hello": lambda _req: {"protocol": wire.PROTOCOL_VERSION, "host": args.host,
-                                               "mujoco": mujoco.__version__},
-                        "bodies": bodies, "close": lambda _req: {}}, _PROTOCOL_OUT)
+            wire.serve(
+                {
+                    "hello": lambda _req: {
+                        "protocol": wire.PROTOCOL_VERSION,
+                        "host": args.host,
+                        "mujoco": mujoco.__version__,
+                    },
+                    "bodies": bodies,
+                    "close": lambda _req: {},
+                },
+                _PROTOCOL_OUT,
+            )
             server.running = False
 
 

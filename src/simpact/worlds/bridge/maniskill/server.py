@@ -75,9 +75,13 @@ def slerp(a: np.ndarray, b: np.ndarray, t: float) -> np.ndarray:
 
 def quat_to_matrix(q: np.ndarray) -> np.ndarray:
     w, x, y, z = q
-    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-                     [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-                     [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+        ]
+    )
 
 
 class ManiSkillServer:
@@ -91,9 +95,15 @@ class ManiSkillServer:
         import sapien
         import torch
 
-        return {"benchmark": "maniskill", "version": mani_skill.__version__, "sapien": sapien.__version__,
-                "torch": torch.__version__, "protocol": wire.PROTOCOL_VERSION, "tasks": sorted(TASKS),
-                "cameras": list(CAMERAS)}
+        return {
+            "benchmark": "maniskill",
+            "version": mani_skill.__version__,
+            "sapien": sapien.__version__,
+            "torch": torch.__version__,
+            "protocol": wire.PROTOCOL_VERSION,
+            "tasks": sorted(TASKS),
+            "cameras": list(CAMERAS),
+        }
 
     def reset(self, req):
         import gymnasium as gym
@@ -110,10 +120,14 @@ class ManiSkillServer:
         if key != self.key:  # building an env (and lavapipe's first frame) costs seconds: reuse it across seeds
             self.close_env()
             res = dict(width=width, height=height, shader_pack="minimal")
-            cams = {"sensor_configs": {"base_camera": res}} if camera == "base_camera" else {
-                "human_render_camera_configs": {"render_camera": res}}
-            self.env = gym.make(task, obs_mode="rgb+depth", control_mode="pd_ee_pose", sim_backend="cpu",
-                                robot_uids="panda", **cams)
+            cams = (
+                {"sensor_configs": {"base_camera": res}}
+                if camera == "base_camera"
+                else {"human_render_camera_configs": {"render_camera": res}}
+            )
+            self.env = gym.make(
+                task, obs_mode="rgb+depth", control_mode="pd_ee_pose", sim_backend="cpu", robot_uids="panda", **cams
+            )
             self.key = key
         self.spec, self.task, self.camera = TASKS[task], task, camera
         self.seed = int(req.get("seed", 0))
@@ -132,11 +146,18 @@ class ManiSkillServer:
                 raise RuntimeError("ManiSkill's IK found no solution for the start pose")
         self.steps, self.ever_success = 0, False
         spec = getattr(self.env, "spec", None)
-        return {"goal_m": floats(goal.pose.p) if goal is not None else None, "objects": self.objects({})["objects"],
-                "tcp_m": self.cmd_p.tolist(), "base": self._base(), "dt_s": 1.0 / u.control_freq,
-                "control_hz": u.control_freq, "sim_hz": u.sim_freq,
-                "max_steps": int(spec.max_episode_steps) if spec and spec.max_episode_steps else None,
-                "task_params": self._task_params(), "table_top_z_m": self._table_top_z()}
+        return {
+            "goal_m": floats(goal.pose.p) if goal is not None else None,
+            "objects": self.objects({})["objects"],
+            "tcp_m": self.cmd_p.tolist(),
+            "base": self._base(),
+            "dt_s": 1.0 / u.control_freq,
+            "control_hz": u.control_freq,
+            "sim_hz": u.sim_freq,
+            "max_steps": int(spec.max_episode_steps) if spec and spec.max_episode_steps else None,
+            "task_params": self._task_params(),
+            "table_top_z_m": self._table_top_z(),
+        }
 
     def observe(self, _req):
         u = self.env.unwrapped
@@ -156,10 +177,19 @@ class ManiSkillServer:
         E[:3] = params["extrinsic_cv"][0].cpu().numpy()  # world -> camera, OpenCV axes
         p, q = self._tcp()
         pads = [floats(self._link(n).pose.p) for n in ("panda_leftfinger_pad", "panda_rightfinger_pad")]
-        return {"rgb": encode(rgb), "depth_m": encode(depth), "K": params["intrinsic_cv"][0].cpu().numpy().tolist(),
-                "T_world_cam": np.linalg.inv(E).tolist(), "camera": self.camera, "tcp_m": p.tolist(),
-                "tcp_quat_wxyz": q.tolist(), "width_m": self.width_m(), "fingertips_m": pads,
-                "base": self._base(), "steps": self.steps}
+        return {
+            "rgb": encode(rgb),
+            "depth_m": encode(depth),
+            "K": params["intrinsic_cv"][0].cpu().numpy().tolist(),
+            "T_world_cam": np.linalg.inv(E).tolist(),
+            "camera": self.camera,
+            "tcp_m": p.tolist(),
+            "tcp_quat_wxyz": q.tolist(),
+            "width_m": self.width_m(),
+            "fingertips_m": pads,
+            "base": self._base(),
+            "steps": self.steps,
+        }
 
     def objects(self, _req):
         """Ground truth (never shown to the planner): each task object's pose, shape and full size in metres."""
@@ -178,15 +208,25 @@ class ManiSkillServer:
             elif kind == "sphere":
                 size = np.full(3, 2 * sh.radius)
             elif kind in ("capsule", "cylinder"):  # PhysX's axis is x
-                size = np.array([2 * sh.half_length + (2 * sh.radius if kind == "capsule" else 0),
-                                 2 * sh.radius, 2 * sh.radius])
+                size = np.array(
+                    [2 * sh.half_length + (2 * sh.radius if kind == "capsule" else 0), 2 * sh.radius, 2 * sh.radius]
+                )
             else:
                 kind, size = "mesh", np.zeros(3)
             pose = ent.pose * sh.local_pose
             render = ent.find_component_by_type(sapien.render.RenderBodyComponent)
             rgba = [float(v) for v in render.render_shapes[0].material.base_color] if render else None
-            out.append({"name": actor.name, "fixed": False, "shape": kind, "position_m": floats(pose.p),
-                        "quat_wxyz": floats(pose.q), "size_m": [float(v) for v in size], "rgba": rgba})
+            out.append(
+                {
+                    "name": actor.name,
+                    "fixed": False,
+                    "shape": kind,
+                    "position_m": floats(pose.p),
+                    "quat_wxyz": floats(pose.q),
+                    "size_m": [float(v) for v in size],
+                    "rgba": rgba,
+                }
+            )
         return {"objects": out}
 
     def execute(self, req):
@@ -205,28 +245,42 @@ class ManiSkillServer:
             p1, q1 = np.asarray(w["position"], float), np.asarray(w["quat_wxyz"], float)
             w1 = float(w["gripper_width_m"])
             p0, q0, w0 = self.cmd_p, self.cmd_q, self.cmd_w
-            n = max(1, math.ceil(float(w["duration_s"]) * u.control_freq - 1e-9),
-                    math.ceil(np.linalg.norm(p1 - p0) / MAX_STEP_M), math.ceil(quat_angle(q0, q1) / MAX_STEP_RAD))
+            n = max(
+                1,
+                math.ceil(float(w["duration_s"]) * u.control_freq - 1e-9),
+                math.ceil(np.linalg.norm(p1 - p0) / MAX_STEP_M),
+                math.ceil(quat_angle(q0, q1) / MAX_STEP_RAD),
+            )
             for k in range(1, n + 1):
                 t = k / n
                 if not self._control(p0 + (p1 - p0) * t, slerp(q0, q1, t), w0 + (w1 - w0) * t, contacts):
-                    return self._fault(f"waypoint {i}: ManiSkill's IK found no joint solution for the TCP at "
-                                       f"{np.round(p0 + (p1 - p0) * t, 3).tolist()} (out of the Panda's reach?)",
-                                       contacts)
+                    return self._fault(
+                        f"waypoint {i}: ManiSkill's IK found no joint solution for the TCP at "
+                        f"{np.round(p0 + (p1 - p0) * t, 3).tolist()} (out of the Panda's reach?)",
+                        contacts,
+                    )
                 if not self._finite():
                     return self._fault("ManiSkill's simulation diverged (non-finite joint state)", contacts)
             last_w = math.inf
             for _ in range(SETTLE_STEPS):
                 # the fingers' travel over a step, not their velocity: PhysX reports a velocity at the joint limit
                 p, q, width = *self._tcp(), self.width_m()
-                if (np.linalg.norm(p - p1) < SETTLE_POS_M and quat_angle(q, q1) < SETTLE_ROT_RAD
-                        and abs(width - last_w) < SETTLE_FINGER_M):
+                if (
+                    np.linalg.norm(p - p1) < SETTLE_POS_M
+                    and quat_angle(q, q1) < SETTLE_ROT_RAD
+                    and abs(width - last_w) < SETTLE_FINGER_M
+                ):
                     break
                 last_w = width
                 self._control(p1, q1, w1, contacts)
             worst = max(worst, float(np.linalg.norm(self._tcp()[0] - p1)))
-        return {"failure": None, "steps": self.steps, "contacts": contacts, "tracking_error_m": worst,
-                **self.verdict({})}
+        return {
+            "failure": None,
+            "steps": self.steps,
+            "contacts": contacts,
+            "tracking_error_m": worst,
+            **self.verdict({}),
+        }
 
     def verdict(self, _req):
         import torch
@@ -240,8 +294,11 @@ class ManiSkillServer:
                 metrics[k] = bool(v.item()) if v.dtype == torch.bool else float(v.item())
         metrics.update(self._task_metrics())
         max_steps = self.env.spec.max_episode_steps if getattr(self.env, "spec", None) else None
-        metrics.update(steps=self.steps, ever_success=self.ever_success or ok,
-                       within_episode=max_steps is None or self.steps <= max_steps)
+        metrics.update(
+            steps=self.steps,
+            ever_success=self.ever_success or ok,
+            within_episode=max_steps is None or self.steps <= max_steps,
+        )
         return {"success": ok, "metrics": metrics}
 
     def close(self, _req):
@@ -301,8 +358,10 @@ class ManiSkillServer:
         for c in u.scene.px.get_contacts():
             if not any(np.linalg.norm(pt.impulse) > 0 for pt in c.points):
                 continue
-            ends = [b.entity.name.split("_", 1)[1] if b.entity.name.startswith("scene-") else b.entity.name
-                    for b in c.bodies]
+            ends = [
+                b.entity.name.split("_", 1)[1] if b.entity.name.startswith("scene-") else b.entity.name
+                for b in c.bodies
+            ]
             for a, b in (ends, ends[::-1]):
                 if a in names:
                     kind = "gripper" if b in GRIPPER_LINKS else "robot" if b in robot else b
@@ -347,13 +406,20 @@ class ManiSkillServer:
             return {"xy_offset_m": float(np.linalg.norm(off[:2])), "z_offset_m": float(off[2])}
         if self.task == "LiftPegUpright-v1":
             axis = quat_to_matrix(np.asarray(floats(u.peg.pose.q)))[:, 0]  # the peg's long axis
-            return {"peg_z_m": floats(u.peg.pose.p)[2],
-                    "peg_tilt_deg": math.degrees(math.acos(min(1.0, abs(float(axis[2])))))}
+            return {
+                "peg_z_m": floats(u.peg.pose.p)[2],
+                "peg_tilt_deg": math.degrees(math.acos(min(1.0, abs(float(axis[2]))))),
+            }
         return {}
 
     def _fault(self, why, contacts=None):
-        return {"failure": why, "steps": self.steps, "contacts": contacts or {}, "tracking_error_m": None,
-                **self.verdict({})}
+        return {
+            "failure": why,
+            "steps": self.steps,
+            "contacts": contacts or {},
+            "tracking_error_m": None,
+            **self.verdict({}),
+        }
 
     def close_env(self):
         if self.env is not None:
@@ -363,8 +429,9 @@ class ManiSkillServer:
 
 def ops(server: ManiSkillServer) -> dict:
     """The operations a client may call: the protocol's, never a helper."""
-    return {name: getattr(server, name) for name in ("hello", "reset", "observe", "objects", "execute", "verdict",
-                                                      "close")}
+    return {
+        name: getattr(server, name) for name in ("hello", "reset", "observe", "objects", "execute", "verdict", "close")
+    }
 
 
 if __name__ == "__main__":

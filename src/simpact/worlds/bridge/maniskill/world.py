@@ -46,19 +46,25 @@ def instruction_for(task: str, objects: list[dict], goal_m, params: dict, base: 
         d[2] = 0.0
         verb = "Push" if task == "PushCube-v1" else "Pull"
         extra = "; keep it on the table" if task == "PushCube-v1" else ""
-        return (f"{verb} the blue cube {_offset_words(d, base)} of where it is now, to within "
-                f"{params['goal_radius'] * 100:.0f} cm{extra}.")
+        return (
+            f"{verb} the blue cube {_offset_words(d, base)} of where it is now, to within "
+            f"{params['goal_radius'] * 100:.0f} cm{extra}."
+        )
     if task == "PickCube-v1":
         d = np.asarray(goal_m, float) - np.asarray(objects[0]["position_m"], float)
-        return (f"Pick up the red cube and hold it still {_offset_words(d, base)} of where it is now, "
-                f"with its centre {goal_m[2] * 100:.0f} cm above the table, to within "
-                f"{params['goal_thresh'] * 100:.1f} cm.")
+        return (
+            f"Pick up the red cube and hold it still {_offset_words(d, base)} of where it is now, "
+            f"with its centre {goal_m[2] * 100:.0f} cm above the table, to within "
+            f"{params['goal_thresh'] * 100:.1f} cm."
+        )
     if task == "StackCube-v1":
         return "Stack the red cube on the green cube and let go of it, so that it rests there on its own."
     if task == "LiftPegUpright-v1":
         length = 2 * params["peg_half_length"] * 100
-        return (f"Lift the red and blue peg ({length:.0f} cm long, lying on the table) and stand it upright on "
-                "one end on the table.")
+        return (
+            f"Lift the red and blue peg ({length:.0f} cm long, lying on the table) and stand it upright on "
+            "one end on the table."
+        )
     raise ConfigError(f"ManiSkill task {task!r} is not wired; tasks: {', '.join(TASKS)}")
 
 
@@ -68,13 +74,22 @@ class ManiSkillWorld(BridgeWorld):
     benchmark = "maniskill"
     tasks = TASKS
 
-    def __init__(self, task: str = "PushCube-v1", seed: int = 0, camera: str = "render_camera", width: int = 512,
-                 height: int = 512, show_goal: bool = False, timeout_s: float = 600.0):
+    def __init__(
+        self,
+        task: str = "PushCube-v1",
+        seed: int = 0,
+        camera: str = "render_camera",
+        width: int = 512,
+        height: int = 512,
+        show_goal: bool = False,
+        timeout_s: float = 600.0,
+    ):
         if camera not in CAMERAS:
             raise ConfigError(f"unknown ManiSkill camera {camera!r}; cameras: {', '.join(CAMERAS)}")
         # Building ManiSkill's env and its first frame costs 20 s or more on a CPU; a reset about 0.2 s.
-        super().__init__(task, seed, view=dict(camera=camera, width=width, height=height, show_goal=show_goal),
-                         timeout_s=timeout_s)
+        super().__init__(
+            task, seed, view=dict(camera=camera, width=width, height=height, show_goal=show_goal), timeout_s=timeout_s
+        )
 
     def _on_reset(self, r: dict) -> None:
         self.table_top_z_m = r["table_top_z_m"]
@@ -95,14 +110,20 @@ class ManiSkillWorld(BridgeWorld):
         if "cube_to_goal_m" in m:
             where = f"the cube is {m['cube_to_goal_m'] * 100:.1f} cm from the goal"
         elif "xy_offset_m" in m:
-            where = (f"the red cube is {m['xy_offset_m'] * 100:.1f} cm off the green one's axis, "
-                     f"{m['z_offset_m'] * 100:.1f} cm above its centre")
+            where = (
+                f"the red cube is {m['xy_offset_m'] * 100:.1f} cm off the green one's axis, "
+                f"{m['z_offset_m'] * 100:.1f} cm above its centre"
+            )
         elif "peg_tilt_deg" in m:
-            where = f"the peg is tilted {m['peg_tilt_deg']:.0f} deg from upright, its centre {m['peg_z_m'] * 100:.1f} cm up"
+            where = (
+                f"the peg is tilted {m['peg_tilt_deg']:.0f} deg from upright, its centre {m['peg_z_m'] * 100:.1f} cm up"
+            )
         else:
             where = ""
-        return (f"ManiSkill {self.task}: {'success' if r['success'] else 'not done'}; {where}, "
-                f"{int(m['steps'])} control steps")
+        return (
+            f"ManiSkill {self.task}: {'success' if r['success'] else 'not done'}; {where}, "
+            f"{int(m['steps'])} control steps"
+        )
 
 
 def make_maniskill(task: str, seed: int = 0, **options) -> ManiSkillWorld:

@@ -62,8 +62,13 @@ class MetaWorldServer:
         import metaworld
         import mujoco
 
-        return {"benchmark": "metaworld", "version": getattr(metaworld, "__version__", "3.1.1"),
-                "mujoco": mujoco.__version__, "protocol": wire.PROTOCOL_VERSION, "tasks": sorted(TASKS)}
+        return {
+            "benchmark": "metaworld",
+            "version": getattr(metaworld, "__version__", "3.1.1"),
+            "mujoco": mujoco.__version__,
+            "protocol": wire.PROTOCOL_VERSION,
+            "tasks": sorted(TASKS),
+        }
 
     def reset(self, req):
         import gymnasium as gym
@@ -91,10 +96,15 @@ class MetaWorldServer:
         self.renderer = mujoco.Renderer(u.model, self.height, self.width)
         self.opt = mujoco.MjvOption()
         self.opt.sitegroup[:] = 0  # goal markers are not part of the scene: the instruction says where to go
-        return {"goal_m": [float(v) for v in u._target_pos], "objects": self.objects({})["objects"],
-                "tcp_m": [float(v) for v in u.tcp_center], "dt_s": float(u.dt), "max_steps": 500,
-                "tcp_to_mocap_m": self.tcp_to_mocap.tolist(),
-                "workspace": {"low": [float(v) for v in u.mocap_low], "high": [float(v) for v in u.mocap_high]}}
+        return {
+            "goal_m": [float(v) for v in u._target_pos],
+            "objects": self.objects({})["objects"],
+            "tcp_m": [float(v) for v in u.tcp_center],
+            "dt_s": float(u.dt),
+            "max_steps": 500,
+            "tcp_to_mocap_m": self.tcp_to_mocap.tolist(),
+            "workspace": {"low": [float(v) for v in u.mocap_low], "high": [float(v) for v in u.mocap_high]},
+        }
 
     def observe(self, _req):
         import mujoco
@@ -117,10 +127,17 @@ class MetaWorldServer:
         T[:3, :3], T[:3, 3] = R_cv, d.cam_xpos[cam]
         f = self.height / 2 / math.tan(math.radians(m.cam_fovy[cam]) / 2)
         mujoco.mj_forward(m, d)
-        return {"rgb": encode(rgb), "depth_m": encode(depth),
-                "K": [[f, 0, self.width / 2], [0, f, self.height / 2], [0, 0, 1]], "T_world_cam": T.tolist(),
-                "camera": self.camera, "tcp_m": [float(v) for v in u.tcp_center], "width_m": self.width_m(),
-                "tcp_quat_wxyz": [0.0, 1.0, 0.0, 0.0], "steps": self.steps}
+        return {
+            "rgb": encode(rgb),
+            "depth_m": encode(depth),
+            "K": [[f, 0, self.width / 2], [0, f, self.height / 2], [0, 0, 1]],
+            "T_world_cam": T.tolist(),
+            "camera": self.camera,
+            "tcp_m": [float(v) for v in u.tcp_center],
+            "width_m": self.width_m(),
+            "tcp_quat_wxyz": [0.0, 1.0, 0.0, 0.0],
+            "steps": self.steps,
+        }
 
     def objects(self, _req):
         """Ground truth (never shown to the planner): each task object's pose, shape and full size in metres."""
@@ -135,11 +152,19 @@ class MetaWorldServer:
             shape = SHAPES.get(int(m.geom_type[g]), "mesh")
             s = m.geom_size[g]
             size = {"box": 2 * s, "cylinder": [2 * s[0], 2 * s[0], 2 * s[1]], "sphere": [2 * s[0]] * 3}.get(
-                shape, 2 * m.geom_rbound[g] * np.ones(3))
-            out.append({"name": name, "fixed": name in self.spec["fixed"], "shape": shape,
-                        "position_m": [float(v) for v in d.geom_xpos[g]],
-                        "quat_wxyz": quat_from_matrix(d.geom_xmat[g].reshape(3, 3)),
-                        "size_m": [float(v) for v in size], "rgba": [float(v) for v in m.geom_rgba[g]]})
+                shape, 2 * m.geom_rbound[g] * np.ones(3)
+            )
+            out.append(
+                {
+                    "name": name,
+                    "fixed": name in self.spec["fixed"],
+                    "shape": shape,
+                    "position_m": [float(v) for v in d.geom_xpos[g]],
+                    "quat_wxyz": quat_from_matrix(d.geom_xmat[g].reshape(3, 3)),
+                    "size_m": [float(v) for v in size],
+                    "rgba": [float(v) for v in m.geom_rgba[g]],
+                }
+            )
         return {"objects": out}
 
     def execute(self, req):
@@ -154,12 +179,16 @@ class MetaWorldServer:
             tilt = math.degrees(math.acos(min(1.0, abs(float(q @ np.array([0.0, 1.0, 0.0, 0.0]))))) * 2)
             yaw_flip = math.degrees(math.acos(min(1.0, abs(float(q @ np.array([0.0, 0.0, 1.0, 0.0]))))) * 2)
             if min(tilt, yaw_flip) > 10.0:
-                return self._fault(f"waypoint {i}: Meta-World's gripper cannot rotate (it holds a top-down "
-                                   f"orientation, jaws along world y); this one is {min(tilt, yaw_flip):.0f} deg away")
+                return self._fault(
+                    f"waypoint {i}: Meta-World's gripper cannot rotate (it holds a top-down "
+                    f"orientation, jaws along world y); this one is {min(tilt, yaw_flip):.0f} deg away"
+                )
             mocap = p + self.tcp_to_mocap
             if np.any(mocap < lo - 1e-6) or np.any(mocap > hi + 1e-6):
-                return self._fault(f"waypoint {i} at {np.round(p, 3).tolist()} is outside Meta-World's hand space "
-                                   f"(mocap {lo.round(3).tolist()} to {hi.round(3).tolist()})")
+                return self._fault(
+                    f"waypoint {i} at {np.round(p, 3).tolist()} is outside Meta-World's hand space "
+                    f"(mocap {lo.round(3).tolist()} to {hi.round(3).tolist()})"
+                )
         contacts: dict[str, bool] = {}
         start = u.data.mocap_pos[0].copy()
         for w in wps:
@@ -237,8 +266,9 @@ class MetaWorldServer:
 
 def ops(server: MetaWorldServer) -> dict:
     """The operations a client may call: the protocol's, never a helper."""
-    return {name: getattr(server, name) for name in ("hello", "reset", "observe", "objects", "execute", "verdict",
-                                                      "close")}
+    return {
+        name: getattr(server, name) for name in ("hello", "reset", "observe", "objects", "execute", "verdict", "close")
+    }
 
 
 if __name__ == "__main__":

@@ -27,8 +27,10 @@ BASE_POSE = Pose(position=(0.0, 0.0, 0.0), quat_wxyz=(float(np.sqrt(0.5)), 0.0, 
 def _offset_words(d_world: np.ndarray) -> str:
     """A world-frame displacement as the robot sees it: forward = +y, left = -x."""
     fwd, left = float(d_world[1]) * 100, float(-d_world[0]) * 100
-    parts = [f"{abs(fwd):.0f} cm {'forward' if fwd >= 0 else 'backward'}",
-             f"{abs(left):.0f} cm to the {'left' if left >= 0 else 'right'}"]
+    parts = [
+        f"{abs(fwd):.0f} cm {'forward' if fwd >= 0 else 'backward'}",
+        f"{abs(left):.0f} cm to the {'left' if left >= 0 else 'right'}",
+    ]
     return " and ".join(parts)
 
 
@@ -37,13 +39,17 @@ def instruction_for(task: str, obj_m: np.ndarray, goal_m: np.ndarray) -> str:
     if task == "push":
         return f"Push the red puck {_offset_words(d)} of where it is now, to within 5 cm."
     if task == "push-wall":
-        return (f"Push the red puck {_offset_words(d)} of where it is now, to within 5 cm. A wall stands on the "
-                "table; the puck must not be lifted.")
+        return (
+            f"Push the red puck {_offset_words(d)} of where it is now, to within 5 cm. A wall stands on the "
+            "table; the puck must not be lifted."
+        )
     if task == "sweep-into":
         return "Sweep the grey block across the table into the square hole in the table."
     if task == "pick-place":
-        return (f"Pick up the red puck and hold it {_offset_words(d)} of where it is now and "
-                f"{goal_m[2] * 100:.0f} cm above the table, to within 7 cm.")
+        return (
+            f"Pick up the red puck and hold it {_offset_words(d)} of where it is now and "
+            f"{goal_m[2] * 100:.0f} cm above the table, to within 7 cm."
+        )
     raise ConfigError(f"Meta-World task {task!r} is not wired; tasks: {', '.join(TASKS)}")
 
 
@@ -54,8 +60,15 @@ class MetaWorldWorld(BridgeWorld):
     tasks = TASKS
     robot_base = BASE_POSE
 
-    def __init__(self, task: str = "push", seed: int = 0, camera: str = "corner4", width: int = 640,
-                 height: int = 480, timeout_s: float = 600.0):
+    def __init__(
+        self,
+        task: str = "push",
+        seed: int = 0,
+        camera: str = "corner4",
+        width: int = 640,
+        height: int = 480,
+        timeout_s: float = 600.0,
+    ):
         super().__init__(task, seed, view={"camera": camera, "width": width, "height": height}, timeout_s=timeout_s)
 
     def _on_reset(self, r: dict) -> None:
@@ -64,8 +77,9 @@ class MetaWorldWorld(BridgeWorld):
         self.instruction = instruction_for(self.task, obj, self.goal_m)
         off = np.asarray(r["tcp_to_mocap_m"], float)
         lo, hi = np.asarray(r["workspace"]["low"]) - off, np.asarray(r["workspace"]["high"]) - off
-        self.workspace = WorkspaceLimits(x=(float(lo[0]), float(hi[0])), y=(float(lo[1]), float(hi[1])),
-                                         z=(max(float(lo[2]), 0.0), float(hi[2])))
+        self.workspace = WorkspaceLimits(
+            x=(float(lo[0]), float(hi[0])), y=(float(lo[1]), float(hi[1])), z=(max(float(lo[2]), 0.0), float(hi[2]))
+        )
 
     def _reason(self, r: dict) -> str:
         m = r["metrics"]
