@@ -129,7 +129,8 @@ def _is_package(mod: str) -> bool:
 
 def unused_definitions(sources: dict[str, str], defining: dict[str, str]) -> list[str]:
     """Module-level functions, classes and constants of ``defining`` (name -> source) that no file of
-    ``sources`` mentions except where they are defined."""
+    ``sources`` mentions except where they are defined (a decorated one counts as used: its decorator
+    registers it)."""
     words: dict[str, int] = {}
     for text in sources.values():
         for w in re.findall(r"[A-Za-z_][A-Za-z0-9_]*", text):
@@ -139,7 +140,7 @@ def unused_definitions(sources: dict[str, str], defining: dict[str, str]) -> lis
         for node in ast.parse(text).body:
             targets: list[str] = []
             if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef)):
-                targets = [node.name]
+                targets = [] if node.decorator_list else [node.name]  # a decorator registers it: used
             elif isinstance(node, ast.Assign):
                 targets = [t.id for t in node.targets if isinstance(t, ast.Name)]
             elif isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name):

@@ -15,9 +15,12 @@ from __future__ import annotations
 
 import io
 import multiprocessing as mp
+import os
 import shutil
+import sys
 import tarfile
 import tempfile
+import weakref
 from collections.abc import Callable, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
@@ -26,6 +29,8 @@ from typing import Any
 
 from simpact.bench.spec import BenchConfig, TrialSpec
 from simpact.bench.trial import error_record, run_trial
+from simpact.core import stop
+from simpact.planning.rollouts import kill_pool, watch_parent
 
 OnRecord = Callable[[dict[str, Any]], None]
 
@@ -41,10 +46,25 @@ class TrialProcessDied(RuntimeError):
     """A trial's process died (a segfault in a native library, the out-of-memory killer) twice in a row."""
 
 
+_POOLS: weakref.WeakSet[ProcessPoolExecutor] = weakref.WeakSet()
+
+
 def _pool(workers: int) -> ProcessPoolExecutor:
     ctx = mp.get_context("forkserver")
     ctx.set_forkserver_preload(["simpact.bench.trial"])
-    return ProcessPoolExecutor(max_workers=workers, mp_context=ctx)
+    pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=watch_parent, initargs=(os.getpid(),))
+    _POOLS.add(pool)
+    return pool
+
+
+@stop.on_stop
+def kill_trials() -> None:
+    """Kill the trial processes in flight (their run directories resume) and the Ray tasks this bench started."""
+    for pool in list(_POOLS):
+        kill_pool(pool)
+    ray = sys.modules.get("ray")
+    if ray is not None and ray.is_initialized():
+        ray.shutdown()
 
 
 def run_local(specs: Sequence[TrialSpec], bench_dir: str | Path, workers: int, on_record: OnRecord) -> None:

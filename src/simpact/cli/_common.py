@@ -8,6 +8,7 @@ import sys
 
 import click
 
+from simpact.core import stop
 from simpact.errors import SimpactError
 
 
@@ -33,17 +34,32 @@ def _default(o):
 
 
 def handle_errors(fn):
-    """Report SimpactError as one line (or one JSON object with --json) and exit 2, without a traceback."""
+    """Run a command so that SIGTERM, SIGHUP and Ctrl-C stop it cleanly (``simpact.core.stop``: the workers,
+    bridge servers and Ray tasks it started are killed, what finished stays in its run directory) and exit
+    128 + the signal's number; report SimpactError as one line (or one JSON object with --json) and exit 2,
+    without a traceback."""
 
     @functools.wraps(fn)
     def wrapper(*args, **kwargs):
-        try:
-            return fn(*args, **kwargs)
-        except SimpactError as exc:
+        def fail(kind: str, message: str, code: int) -> None:
             if kwargs.get("as_json"):
-                click.echo(json.dumps({"ok": False, "error": type(exc).__name__, "message": str(exc)}))
+                click.echo(json.dumps({"ok": False, "error": kind, "message": message}))
             else:
-                click.echo(f"error: {exc}", err=True)
-            sys.exit(2)
+                click.echo(f"error: {message}", err=True)
+            sys.exit(code)
+
+        try:
+            with stop.stoppable():
+                return fn(*args, **kwargs)
+        except SimpactError as exc:
+            fail(type(exc).__name__, str(exc), 2)
+        except stop.Terminated as exc:
+            fail(
+                "Terminated",
+                f"{exc}; what finished is in the run directory, rerun the command to resume",
+                128 + exc.signum,
+            )
+        except KeyboardInterrupt:
+            fail("Interrupted", "interrupted (Ctrl-C); what finished is in the run directory, rerun to resume", 130)
 
     return wrapper

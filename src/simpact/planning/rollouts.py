@@ -17,6 +17,7 @@ from concurrent.futures import Executor, ProcessPoolExecutor
 from pathlib import Path
 from typing import Literal
 
+from simpact.core import stop
 from simpact.core.scene import SceneSpec
 from simpact.core.types import Waypoint
 from simpact.planning.rundir import RunDir, rollout_key, save_rollout_dir
@@ -166,7 +167,9 @@ def shared_pool(workers: int, start_method: StartMethod) -> ProcessPoolExecutor:
         ctx = mp.get_context(start_method)
         if start_method == "forkserver":
             ctx.set_forkserver_preload(["simpact.sim.factory", "simpact.sim.mujoco"])
-        pool = _POOLS[key] = ProcessPoolExecutor(max_workers=workers, mp_context=ctx)
+        pool = _POOLS[key] = ProcessPoolExecutor(
+            max_workers=workers, mp_context=ctx, initializer=watch_parent, initargs=(os.getpid(),)
+        )
     return pool
 
 
@@ -174,6 +177,39 @@ def shutdown_pools() -> None:
     for pool in _POOLS.values():
         pool.shutdown(wait=True, cancel_futures=True)
     _POOLS.clear()
+
+
+@stop.on_stop
+def kill_pools() -> None:
+    """Kill every rollout worker now (a stopped run must not wait for a minutes-long MPM rollout)."""
+    for pool in _POOLS.values():
+        kill_pool(pool)
+    _POOLS.clear()
+
+
+def kill_pool(pool: ProcessPoolExecutor) -> None:
+    """Terminate a process pool's workers and drop its queued work."""
+    for proc in list((getattr(pool, "_processes", None) or {}).values()):
+        proc.terminate()
+    pool.shutdown(wait=False, cancel_futures=True)
+
+
+def watch_parent(pid: int, period_s: float = 1.0) -> None:
+    """A pool worker's initializer: a daemon thread that ends the worker once process ``pid`` (the one that made
+    the pool; with forkserver not the worker's own parent) has gone, however it went (even SIGKILL)."""
+    import threading
+
+    def watch() -> None:
+        while True:
+            time.sleep(period_s)
+            try:
+                os.kill(pid, 0)
+            except ProcessLookupError:
+                os._exit(1)
+            except PermissionError:
+                pass
+
+    threading.Thread(target=watch, name="simpact-watch-parent", daemon=True).start()
 
 
 atexit.register(shutdown_pools)

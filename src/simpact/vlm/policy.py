@@ -28,6 +28,7 @@ from typing import Any
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from simpact.actions.parse import extract_json
+from simpact.core import stop
 from simpact.errors import ActionError, SimpactError, UnknownModelError, VLMError
 from simpact.vlm.backends._common import redact  # public here: run directories redact through the policy
 from simpact.vlm.models import unknown_model_message
@@ -36,7 +37,7 @@ from simpact.vlm.protocol import VLMBackend, VLMReply, VLMRequest
 log = logging.getLogger("simpact.vlm")
 
 RETRYABLE_STATUS = frozenset({408, 409, 425, 429, 500, 502, 503, 504, 529})
-_sleep = time.sleep  # tests may patch this
+_sleep = stop.sleep  # ends at once when the run is asked to stop; tests may patch this
 _clock = time.monotonic
 _pauses: weakref.WeakKeyDictionary[Any, float] = weakref.WeakKeyDictionary()  # backend -> no call before (clock)
 _pauses_lock = threading.Lock()

@@ -23,6 +23,7 @@ from typing import Any
 
 from pydantic import BaseModel, ConfigDict, Field
 
+from simpact.core import stop
 from simpact.errors import VLMError
 from simpact.vlm.backends._common import image_parts
 from simpact.vlm.cache import atomic_write_text
@@ -109,7 +110,7 @@ class ManualBackend:
                     f"no reply.json or reply.txt in {folder} within {self.options.timeout_s:.0f} s; "
                     "write one there (see prompt.md) or raise the manual backend's timeout_s"
                 )
-            time.sleep(self.options.poll_s)
+            stop.sleep(self.options.poll_s)  # a stop request (Ctrl-C, SIGTERM) ends the wait at once
 
     def complete(self, request: VLMRequest) -> VLMReply:
         t0 = time.perf_counter()

@@ -11,13 +11,24 @@ import os
 import subprocess
 import tempfile
 import threading
+import weakref
 from collections import deque
 from collections.abc import Sequence
 from typing import Any
 
+from simpact.core import stop
 from simpact.errors import SimulationError
 from simpact.worlds.bridge import venvs
 from simpact.worlds.bridge.wire import PROTOCOL_VERSION, decode
+
+_LIVE: weakref.WeakSet[BridgeClient] = weakref.WeakSet()
+
+
+@stop.on_stop
+def kill_servers() -> None:
+    """Kill every bridge server this process started (a stopped run does not wait for a busy benchmark)."""
+    for client in list(_LIVE):
+        client.kill()
 
 
 class BridgeClient:
@@ -48,6 +59,7 @@ class BridgeClient:
             env=env,
             cwd=tempfile.gettempdir(),
         )
+        _LIVE.add(self)
         self._reader = threading.Thread(target=self._drain_stderr, daemon=True)
         self._reader.start()
         self._lock = threading.Lock()
@@ -89,6 +101,12 @@ class BridgeClient:
         if not reply.get("ok"):
             raise SimulationError(f"{self.benchmark} bridge, {op}: {reply.get('error')}")
         return decode(reply)
+
+    def kill(self) -> None:
+        """Stop the server at once, whatever it is doing."""
+        if self._proc.poll() is None:
+            self._proc.kill()
+            self._proc.wait(timeout=10)
 
     def close(self) -> None:
         if self._proc.poll() is None:

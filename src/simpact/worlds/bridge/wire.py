@@ -17,6 +17,7 @@ import io
 import json
 import os
 import sys
+import threading
 import time
 import traceback
 from collections.abc import Callable, Mapping
@@ -74,8 +75,24 @@ def handle(ops: Mapping[str, Op], line: str) -> tuple[dict, str]:
         return {"ok": False, "error": f"{type(exc).__name__}: {exc}", "traceback": traceback.format_exc()}, op
 
 
+def watch_parent(period_s: float = 1.0) -> None:
+    """End this process once its parent (the simpact process that started it) has gone, however it went."""
+    parent = os.getppid()
+
+    def watch() -> None:
+        while True:
+            time.sleep(period_s)
+            if os.getppid() != parent:
+                os._exit(1)
+
+    threading.Thread(target=watch, name="bridge-watch-parent", daemon=True).start()
+
+
 def serve(ops: Mapping[str, Op], out: TextIO, lines: Any = None) -> None:
-    """Answer requests from ``lines`` (default stdin) on ``out`` until ``close`` or the end of input."""
+    """Answer requests from ``lines`` (default stdin) on ``out`` until ``close`` or the end of input, and
+    exit if the parent process dies meanwhile (a busy server would not see its stdin close)."""
+    if lines is None:
+        watch_parent()
     for line in lines if lines is not None else sys.stdin:
         if not line.strip():
             continue
