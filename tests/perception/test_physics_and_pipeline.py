@@ -222,4 +222,5 @@ def test_cli_perceive_prints_one_json_object(tmp_path):
     out = json.loads(res.output)
     assert out["ok"] and [o["name"] for o in out["objects"]] == ["red_pocky_box", "brown_box"]
     bad = CliRunner().invoke(perceive_cmd, [str(tmp_path / "scene"), "--out", str(tmp_path / "x"), "--json"])
-    assert bad.exit_code == 1 and json.loads(bad.output)["type"] == "ObservationError"
+    err = json.loads(bad.output)  # the one error shape of every command: {"ok", "error": type, "message"}
+    assert bad.exit_code == 2 and err["ok"] is False and err["error"] == "ObservationError" and err["message"]
