@@ -35,7 +35,6 @@ ROOT = Path(__file__).resolve().parents[1]
 LOCK = ROOT / "constraints.txt"
 CANDIDATE = ROOT / "constraints.candidate.txt"
 SCRATCH = ROOT / ".lock-venv"
-WORLD_LOCKS = ROOT / "src" / "simpact" / "worlds" / "bridge" / "locks"
 # The tests that exercise each benchmark venv (they skip when it is not installed, so a scratch install runs them).
 WORLD_TESTS = {
     "metaworld": ["tests/worlds/test_metaworld.py"],
@@ -114,29 +113,32 @@ def lock_dev(pins: list[str], candidate_only: bool, pytest_args: list[str]) -> i
 
 
 def lock_world(name: str, pytest_args: list[str]) -> int:
-    sys.path.insert(0, str(ROOT / "src"))
-    from simpact.worlds.bridge import venvs
+    """Re-resolve a benchmark venv in a scratch ``$SIMPACT_VENVS``, run its tests against it, rewrite its lock."""
+    dev_py = ROOT / ".venv" / "bin" / "python"
+    try:
+        from simpact.worlds.bridge import venvs
+    except ImportError:  # run by a python without simpact: go on in the dev venv, which has it
+        if not dev_py.exists():
+            print("scripts/lock.py --world needs .venv (bash scripts/test.sh makes it)", file=sys.stderr)
+            return 2
+        return subprocess.run([str(dev_py), __file__, "--world", name, *pytest_args]).returncode
 
     spec = venvs.env(name)
     with tempfile.TemporaryDirectory(prefix="simpact-lock-") as tmp:
-        env = {**os.environ, "SIMPACT_VENVS": tmp}
-        py = Path(tmp) / spec.name / "bin" / "python"
-        run([sys.executable, "-m", "venv", str(py.parent.parent)], check=True)
-        run([str(py), "-m", "pip", "install", "-q", *spec.packages], check=True)
+        os.environ["SIMPACT_VENVS"] = tmp
+        py = venvs.install(name, quiet=True, locked=False)  # the packages' own ranges, resolved today
         body = freeze(py)
-        dev_py = ROOT / ".venv" / "bin" / "python"
         tests = WORLD_TESTS.get(name, [])
         if tests:
-            r = run(
-                [str(dev_py), "-m", "pytest", "-q", "-m", "slow or not slow", *tests, *pytest_args], cwd=ROOT, env=env
-            )
+            r = run([str(dev_py), "-m", "pytest", "-q", "-m", "slow or not slow", *tests, *pytest_args], cwd=ROOT,
+                    env={**os.environ, "SIMPACT_VENVS": tmp})
             if r.returncode != 0:
                 print(f"{name}'s tests failed against the new resolution; its lock is unchanged", file=sys.stderr)
                 return 1
-        WORLD_LOCKS.mkdir(parents=True, exist_ok=True)
-        out = WORLD_LOCKS / f"{name}.txt"
+        out = venvs.LOCKS / f"{spec.name}.txt"
+        out.parent.mkdir(parents=True, exist_ok=True)
         old = out.read_text() if out.exists() else ""
-        out.write_text(header(f"the {name} venv", py) + body)
+        out.write_text(header(f"the {name} venv ({', '.join(spec.packages)})", py) + body)
         print(f"green: {out.relative_to(ROOT)} rewritten")
         _diff(old, out.read_text())
     return 0

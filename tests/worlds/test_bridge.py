@@ -171,3 +171,27 @@ def test_a_bridge_worlds_execution_time_is_the_servers_steps_times_its_own_step(
             ]
         )
         assert ex.ok and ex.verdict.success and ex.sim_time_s == pytest.approx(10 * 0.02)
+
+
+@pytest.mark.parametrize("name", sorted(venvs.ENVS))
+def test_every_benchmark_venv_installs_from_a_committed_lock(name, tmp_path, monkeypatch):
+    """Each env has its lock (pinning its own packages), and install passes it to pip as constraints."""
+    lock = venvs.lock_file(name)
+    assert lock is not None, f"no lock for {name}: python3 scripts/lock.py --world {name}"
+    pins = {line.split("==")[0].lower() for line in lock.read_text().splitlines() if "==" in line}
+    assert {p.split("==")[0].lower() for p in venvs.env(name).packages} <= pins
+    calls = []
+
+    def fake_run(cmd, **kw):
+        calls.append(cmd)
+        if cmd[1:3] == ["-m", "venv"]:
+            (Path(cmd[3]) / "bin").mkdir(parents=True)
+            (Path(cmd[3]) / "bin" / "python").write_text("")
+        return subprocess.CompletedProcess(cmd, 0, "", "")
+
+    monkeypatch.setenv("SIMPACT_VENVS", str(tmp_path))
+    monkeypatch.setattr(venvs.subprocess, "run", fake_run)
+    monkeypatch.setattr(venvs, "vulkan_env_file", lambda: tmp_path)  # exists: no lavapipe install
+    venvs.install(name)
+    pip = next(c for c in calls if "pip" in c)
+    assert pip[pip.index("-c") + 1] == str(lock)
