@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import ast
 import json
+import re
 import subprocess
 import sys
 import textwrap
@@ -178,8 +179,11 @@ def test_every_benchmark_venv_installs_from_a_committed_lock(name, tmp_path, mon
     """Each env has its lock (pinning its own packages), and install passes it to pip as constraints."""
     lock = venvs.lock_file(name)
     assert lock is not None, f"no lock for {name}: python3 scripts/lock.py --world {name}"
-    pins = {line.split("==")[0].lower() for line in lock.read_text().splitlines() if "==" in line}
-    assert {p.split("==")[0].lower() for p in venvs.env(name).packages} <= pins
+    def norm(req: str) -> str:
+        return re.sub(r"[-_.]+", "-", req.split("==")[0]).lower()
+
+    pins = {norm(line) for line in lock.read_text().splitlines() if "==" in line and not line.startswith("#")}
+    assert {norm(p) for p in venvs.env(name).packages} <= pins
     calls = []
 
     def fake_run(cmd, **kw):
