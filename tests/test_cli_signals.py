@@ -33,8 +33,9 @@ def _group(pgid: int) -> list[str]:
 
 def _simpact(*args: str, cwd: Path) -> subprocess.Popen:
     exe = [sys.executable, "-m", "simpact.cli.main", *args]
-    return subprocess.Popen(exe, cwd=cwd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            start_new_session=True)  # its own process group: everything it starts is in it
+    return subprocess.Popen(
+        exe, cwd=cwd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True
+    )  # its own process group: everything it starts is in it
 
 
 def _wait_for(predicate, timeout_s: float) -> bool:
@@ -57,8 +58,22 @@ def _stopped_cleanly(proc: subprocess.Popen, signum: int, code: int) -> dict:
 @pytest.fixture(scope="module")
 def bowl_obs(tmp_path_factory) -> Path:
     d = tmp_path_factory.mktemp("obs")
-    subprocess.run([sys.executable, "-m", "simpact.cli.main", "lab", "observe", "bowl_stacking", "--seed", "3",
-                    "--out", str(d / "obs")], check=True, capture_output=True)
+    subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "simpact.cli.main",
+            "lab",
+            "observe",
+            "bowl_stacking",
+            "--seed",
+            "3",
+            "--out",
+            str(d / "obs"),
+        ],
+        check=True,
+        capture_output=True,
+    )
     return d / "obs"
 
 
@@ -66,8 +81,9 @@ def test_sigterm_during_rollouts_kills_the_workers_and_leaves_no_process(bowl_ob
     """SIGTERM while two rollout workers run: exit 143 with one JSON error; the forkserver, the resource tracker
     and the workers are gone within 10 s."""
     run = tmp_path / "run"
-    proc = _simpact("plan", str(bowl_obs), "--vlm", "offline", "--workers", "2", "--out", str(run), "--json",
-                    cwd=tmp_path)
+    proc = _simpact(
+        "plan", str(bowl_obs), "--vlm", "offline", "--workers", "2", "--out", str(run), "--json", cwd=tmp_path
+    )
     started = _wait_for(lambda: any((run / "rollouts").glob("*")) if (run / "rollouts").exists() else False, 120.0)
     assert started, proc.communicate(timeout=5)
     assert len(_group(proc.pid)) >= 3  # the planner, the forkserver, workers: there is something to kill
@@ -78,8 +94,18 @@ def test_sigterm_during_rollouts_kills_the_workers_and_leaves_no_process(bowl_ob
 def test_ctrl_c_while_waiting_for_a_hand_written_reply_ends_the_run(bowl_obs, tmp_path):
     """SIGINT while the manual backend waits for reply.json (in a worker thread): exit 130 within seconds."""
     replies = tmp_path / "replies"
-    proc = _simpact("plan", str(bowl_obs), "--vlm", "manual", "--vlm-option", f"directory={replies}",
-                    "--out", str(tmp_path / "run"), "--json", cwd=tmp_path)
+    proc = _simpact(
+        "plan",
+        str(bowl_obs),
+        "--vlm",
+        "manual",
+        "--vlm-option",
+        f"directory={replies}",
+        "--out",
+        str(tmp_path / "run"),
+        "--json",
+        cwd=tmp_path,
+    )
     assert _wait_for(lambda: (replies / "req_0001" / "prompt.md").exists(), 60.0), proc.communicate(timeout=5)
     time.sleep(0.5)
     err = _stopped_cleanly(proc, signal.SIGINT, 130)

@@ -179,6 +179,7 @@ def test_every_benchmark_venv_installs_from_a_committed_lock(name, tmp_path, mon
     """Each env has its lock (pinning its own packages), and install passes it to pip as constraints."""
     lock = venvs.lock_file(name)
     assert lock is not None, f"no lock for {name}: python3 scripts/lock.py --world {name}"
+
     def norm(req: str) -> str:
         return re.sub(r"[-_.]+", "-", req.split("==")[0]).lower()
 

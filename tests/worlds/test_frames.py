@@ -78,10 +78,13 @@ def test_a_moved_world_keeps_its_very_workspace_and_the_planner_plans_in_it(yaw)
     rng = np.random.default_rng(0)
     pts = rng.uniform([0.1, -0.5, -0.05], [0.9, 0.5, 0.6], size=(500, 3))
     moved_pts = pts @ T[:3, :3].T + T[:3, 3]
-    assert [obs.workspace.violation(p) is None for p in pts] == [moved.workspace.violation(q) is None for q in moved_pts]
+    assert [obs.workspace.violation(p) is None for p in pts] == [
+        moved.workspace.violation(q) is None for q in moved_pts
+    ]
     planning = estimate_table_frame(moved).workspace_to_table(moved.workspace)
-    np.testing.assert_allclose([*planning.x, *planning.y, *planning.z],
-                               [*obs.workspace.x, *obs.workspace.y, *obs.workspace.z], atol=1e-3)
+    np.testing.assert_allclose(
+        [*planning.x, *planning.y, *planning.z], [*obs.workspace.x, *obs.workspace.y, *obs.workspace.z], atol=1e-3
+    )
 
 
 @pytest.mark.parametrize("task", RIGID + DEFORMABLE)
@@ -101,9 +104,16 @@ def test_perception_finds_the_same_objects_in_a_moved_frame(task):
                 np.testing.assert_allclose(got[k], ref[k], atol=0.002, err_msg=f"{name}: {k}")
 
 
-@pytest.mark.parametrize("task,yaw", [("non_toppling_push", 90.0), ("avoid_obstacle", 90.0),
-                                      ("non_toppling_push", 30.0), ("non_toppling_push", 45.0),
-                                      ("non_toppling_push", 135.0)])
+@pytest.mark.parametrize(
+    "task,yaw",
+    [
+        ("non_toppling_push", 90.0),
+        ("avoid_obstacle", 90.0),
+        ("non_toppling_push", 30.0),
+        ("non_toppling_push", 45.0),
+        ("non_toppling_push", 135.0),
+    ],
+)
 def test_the_offline_plan_in_a_moved_frame_is_the_moved_plan(task, yaw):
     """The chosen waypoints for the moved observation are the lab-frame ones moved (within 2 mm, 0.5 deg; in
     fact to a nanometre: the planning-frame observation is the same bits in both)."""

@@ -148,13 +148,13 @@ def planned_rollouts(attempt_dir: str | Path) -> tuple[PlannedRollout, ...]:
     proposals: dict[str, int] = {}
     chosen_key = None
     for h in result.get("history") or ():
-        key = key_of.get(str(h.get("rollout_dir")))
-        if key is None:
+        hkey = key_of.get(str(h.get("rollout_dir")))
+        if hkey is None:
             continue
-        stage.setdefault(key, str(h.get("stage") or "unknown"))
-        proposals[key] = proposals.get(key, 0) + 1
+        stage.setdefault(hkey, str(h.get("stage") or "unknown"))
+        proposals[hkey] = proposals.get(hkey, 0) + 1
         if h.get("index") == result.get("chosen_index"):
-            chosen_key = key
+            chosen_key = hkey
     out = []
     for key, ds in dirs.items():
         with open(ds[0] / "rollout.pkl", "rb") as f:
@@ -368,7 +368,7 @@ def _simulated_box(scene: SceneSpec, frame: TableFrame, snapshot) -> tuple[np.nd
     R = geo.quat_to_matrix(np.asarray(pose.quat_wxyz, float))
     depth, width, height = (float(v) for v in o.size_m)
     axis = R[:, 0]
-    if o.container.open_side in ("+y", "-y"):
+    if o.container is not None and o.container.open_side in ("+y", "-y"):
         depth, width, axis = width, depth, R[:, 1]
     return np.asarray(pose.position[:2]), float(np.arctan2(axis[1], axis[0])), depth, width, height
 
@@ -581,7 +581,7 @@ def figures(checks: Sequence[PlanCheck], tasks: Sequence[str]) -> dict[str, Any]
         shape = _mean(x.shape_error_m for x in cs)
         if rigid is not None:
             out[f"{p}rigid_position_error_m_mean"] = round(rigid, 5)
-            out[f"{p}rigid_position_error_worst_object_m_mean"] = round(worst, 5)
+            out[f"{p}rigid_position_error_worst_object_m_mean"] = round(worst or 0.0, 5)
         if shape is not None:
             out[f"{p}shape_error_m_mean"] = round(shape, 5)
         chosen = [x for x in cs if x.chosen and x.recorded_world_success is not None]

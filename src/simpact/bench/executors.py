@@ -22,7 +22,7 @@ import tarfile
 import tempfile
 import weakref
 from collections.abc import Callable, Sequence
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
 from typing import Any
@@ -80,7 +80,8 @@ def run_local(specs: Sequence[TrialSpec], bench_dir: str | Path, workers: int, o
         for spec in specs:
             on_record(_safe(spec, bench_dir))
         return
-    queue, running = list(specs), {}
+    queue = list(specs)
+    running: dict[Future, TrialSpec] = {}
     deaths: dict[str, int] = {}
     pool = _pool(workers)
 
@@ -152,8 +153,10 @@ def _unpack(data: bytes, directory: Path) -> None:
     shutil.rmtree(tmp, ignore_errors=True)
     tmp.mkdir(parents=True)
     with tarfile.open(fileobj=io.BytesIO(data), mode="r:gz") as tar:
-        kwargs = {"filter": "data"} if hasattr(tarfile, "data_filter") else {}
-        tar.extractall(tmp, **kwargs)  # noqa: S202 - our own archive; the data filter refuses links out of it
+        if hasattr(tarfile, "data_filter"):  # the data filter refuses links out of the archive (3.12, 3.11.4+)
+            tar.extractall(tmp, filter="data")
+        else:  # our own archive
+            tar.extractall(tmp)  # noqa: S202
     shutil.rmtree(directory, ignore_errors=True)
     tmp.rename(directory)
 

@@ -36,7 +36,7 @@ def provenance() -> dict[str, Any]:
     versions of the libraries that decide a trial's outcome."""
     from simpact._version import __version__
 
-    libs = {}
+    libs: dict[str, str | None] = {}
     for name in _LIBRARIES:
         try:
             libs[name] = metadata.version(name)

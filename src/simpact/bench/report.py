@@ -70,7 +70,7 @@ def _method_key(rec: dict) -> tuple:
 
 def _order(records: Sequence[dict]) -> tuple[list[str], list[str]]:
     tasks = sorted({r["task"] for r in records})
-    by_method = {}
+    by_method: dict[str, Any] = {}
     for r in records:
         by_method.setdefault(r["method"], _method_key(r))
     return tasks, sorted(by_method, key=lambda m: by_method[m])

@@ -9,6 +9,14 @@ import click
 
 def vlm_options(fn: Callable) -> Callable:
     fn = click.option(
+        "--reuse",
+        "reuse",
+        type=click.Path(exists=True, dir_okay=False),
+        default=None,
+        help="Answer the requests this earlier transcript holds from it and ask the backend only for the others "
+        "(re-recording a changed run).",
+    )(fn)
+    fn = click.option(
         "--record",
         "record",
         type=click.Path(dir_okay=False),
@@ -86,14 +94,21 @@ def parse_vlm_options(pairs) -> dict:
     return out
 
 
-def make_backend(vlm_spec: str, base_url: str | None, vlm_option=(), record: str | None = None):
-    """The backend NAME[:MODEL] with its options; wrapped to record a replayable transcript with ``record``."""
+def make_backend(
+    vlm_spec: str, base_url: str | None, vlm_option=(), record: str | None = None, reuse: str | None = None
+):
+    """The backend NAME[:MODEL] with its options; answering from an earlier transcript first with ``reuse``,
+    and wrapped to record a replayable transcript with ``record``."""
     from simpact.vlm.registry import get
 
     options = parse_vlm_options(vlm_option)
     if base_url:
         options["base_url"] = base_url
     backend = get(vlm_spec, **options)
+    if reuse:
+        from simpact.vlm.backends.replay import ReusingBackend
+
+        backend = ReusingBackend(backend, reuse)
     if record:
         from simpact.vlm.backends.replay import RecordingBackend
 

@@ -75,6 +75,7 @@ def demo(
     base_url,
     vlm_option,
     record,
+    reuse,
     variant,
     k,
     k_max,
@@ -96,7 +97,7 @@ def demo(
     spec = world_spec or task
     planner = make_config(variant, k, k_max, workers, concurrency, max_calls, max_cost_usd)
     config = ReplanConfig(max_attempts=max_attempts, planner=planner, identify=identify)
-    backend = make_backend(vlm_spec, base_url, vlm_option, record)
+    backend = make_backend(vlm_spec, base_url, vlm_option, record, reuse)
     world_options = parse_vlm_options(world_option)  # the same KEY=VALUE syntax
     if dry_run is not None:
         world_options["dry_run"] = dry_run

@@ -15,14 +15,15 @@ from simpact.cli._planning import make_backend, vlm_options
 @vlm_options
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
 @handle_errors
-def perceive_cmd(obs_dir, out_dir, vlm_spec, base_url, vlm_option, record, as_json) -> None:
+def perceive_cmd(obs_dir, out_dir, vlm_spec, base_url, vlm_option, record, reuse, as_json) -> None:
     """Segment, reconstruct and parametrize the task objects of one RGB-D observation."""
     from simpact.core.observation import Observation
     from simpact.perception.pipeline import perceive, write_scene_dir
 
     obs = Observation.load(obs_dir)
     # The offline stand-in's answers come from perception's own table, with no call made.
-    vlm = None if vlm_spec == "offline" and not record else make_backend(vlm_spec, base_url, vlm_option, record)
+    plain = vlm_spec == "offline" and not (record or reuse or vlm_option)
+    vlm = None if plain else make_backend(vlm_spec, base_url, vlm_option, record, reuse)
     perceived = perceive(obs, vlm=vlm)
     d = write_scene_dir(perceived, out_dir)
     lines = [f"{o.name:20s} {o.kind:10s} {o.shape:10s} size={o.size_m} pos={o.position_m}" for o in perceived.objects]

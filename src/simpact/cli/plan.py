@@ -30,6 +30,7 @@ def plan(
     base_url,
     vlm_option,
     record,
+    reuse,
     variant,
     k,
     k_max,
@@ -46,7 +47,7 @@ def plan(
 
     observation = Observation.load(obs_dir)
     config = make_config(variant, k, k_max, workers, concurrency, max_calls, max_cost_usd)
-    backend = make_backend(vlm_spec, base_url, vlm_option, record)
+    backend = make_backend(vlm_spec, base_url, vlm_option, record, reuse)
     scene = SceneSpec.load(scene_path) if scene_path else None
     with Progress(not as_json) as say:
         result = run_plan(observation, vlm=backend, config=config, scene=scene, run_dir=out_dir, progress=say)

@@ -50,7 +50,12 @@ class TableFrame:
 
     @classmethod
     def from_plane(
-        cls, normal_world: Sequence[float], offset_m: float, base_pose: Pose | None = None, *, snap_deg: float = 0.5
+        cls,
+        normal_world: Sequence[float] | np.ndarray,
+        offset_m: float,
+        base_pose: Pose | None = None,
+        *,
+        snap_deg: float = 0.5,
     ) -> TableFrame:
         """The table frame of the plane ``normal . x = offset`` (world frame, unit normal pointing up), with x
         along the robot base's forward (world +x without a base pose). A normal within ``snap_deg`` of world

@@ -12,6 +12,14 @@ from __future__ import annotations
 import numpy as np
 
 
+def vec3(v, decimals: int | None = None) -> tuple[float, float, float]:
+    """Three numbers as a tuple of Python floats, rounded with ``round`` to ``decimals`` when given."""
+    x, y, z = (float(a) for a in v)
+    if decimals is None:
+        return x, y, z
+    return round(x, decimals), round(y, decimals), round(z, decimals)
+
+
 def quat_normalize(q_wxyz: np.ndarray) -> np.ndarray:
     q = np.asarray(q_wxyz, dtype=float)
     n = np.linalg.norm(q)

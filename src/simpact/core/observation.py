@@ -138,7 +138,10 @@ class Observation:
         np.save(d / "depth.npy", np.nan_to_num(self.depth_m, nan=0.0).astype(np.float32))
         (d / "camera.json").write_text(self.camera.model_dump_json(indent=1))
         (d / "instruction.txt").write_text(self.instruction.strip() + "\n")
-        robot = {"gripper": self.gripper.model_dump(mode="json"), "workspace": self.workspace.model_dump(mode="json", exclude_none=True)}
+        robot = {
+            "gripper": self.gripper.model_dump(mode="json"),
+            "workspace": self.workspace.model_dump(mode="json", exclude_none=True),
+        }
         if self.robot_base is not None:
             robot["base_pose"] = self.robot_base.model_dump(mode="json")
         (d / "robot.json").write_text(json.dumps(robot, indent=1))

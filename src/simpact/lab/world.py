@@ -12,7 +12,7 @@ import time
 from abc import ABC, abstractmethod
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import ClassVar
+from typing import Any, ClassVar
 
 import numpy as np
 
@@ -140,7 +140,7 @@ class TaskWorld(ABC):
 
     def ground_truth(self) -> dict[str, dict]:
         """Lab-only: true shape, size and current pose of every task object (never given to a planner)."""
-        out = {}
+        out: dict[str, dict[str, Any]] = {}
         for o in self.scene.objects:
             if o.name in self.task_objects:
                 out[o.name] = {

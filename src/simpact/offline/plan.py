@@ -185,7 +185,7 @@ def unit(v) -> np.ndarray:
 class SceneView:
     """Read access to the request's scene context (docs/vlm.md, "The scene context"; built by the planner)."""
 
-    def __init__(self, scene: Mapping[str, Any]):
+    def __init__(self, scene: Mapping[str, Any] | None):
         if not isinstance(scene, Mapping) or "objects" not in scene or "gripper" not in scene:
             raise SimpactError(
                 "the offline backend needs request.context['scene'] with 'gripper' and 'objects' "

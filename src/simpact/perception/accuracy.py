@@ -150,15 +150,15 @@ def compare(
                 yaw = yaw_error_deg(geo.quat_to_rpy(np.array(o.pose.quat_wxyz))[2] + swap, truth_yaw(rec), period)
             out.append(ObjectError(n, en, position_m=pos, yaw_deg=yaw, size_rel=size))
         else:
-            d = deform[en]
-            X, G = d.points, np.asarray(rec["points_m"], float)
+            dobj = deform[en]
+            X, G = dobj.points, np.asarray(rec["points_m"], float)
             pos = float(np.linalg.norm(X.mean(0) - G.mean(0)))
             ext_e, ext_t = np.ptp(X, axis=0), np.ptp(G, axis=0)
             if "extent_m" in rec:  # true world-axis body extents (grains given by their centres): the particles' too
-                ext_e, ext_t = ext_e + 2 * d.radius_m, np.asarray(rec["extent_m"], float)
+                ext_e, ext_t = ext_e + 2 * dobj.radius_m, np.asarray(rec["extent_m"], float)
             size = size_error_rel(np.r_[np.sort(ext_e[:2])[::-1], ext_e[2]], np.r_[np.sort(ext_t[:2])[::-1], ext_t[2]])
             vol = cl = fe = None
-            if d.solver == "pd" or "free_end_m" in rec:
+            if dobj.solver == "pd" or "free_end_m" in rec:
                 cl = _centreline_distance(X, G)
                 if "free_end_m" in rec and en in rope_free_end_m:
                     fe = float(np.linalg.norm(np.asarray(rope_free_end_m[en])[:2] - np.asarray(rec["free_end_m"])[:2]))
@@ -170,7 +170,7 @@ def compare(
 
                     v_true = ConvexHull(G).volume
                 if v_true:
-                    vol = float(len(X) * (2 * d.radius_m) ** 3 / v_true - 1)
+                    vol = float(len(X) * (2 * dobj.radius_m) ** 3 / v_true - 1)
             out.append(
                 ObjectError(n, en, position_m=pos, size_rel=size, volume_rel=vol, centreline_m=cl, free_end_m=fe)
             )

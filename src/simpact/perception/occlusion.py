@@ -65,7 +65,7 @@ def hidden_run(
     uv = np.full((steps, 2), -1.0)
     uv[ahead] = K.project(Pc[ahead])
     inside = ahead & (uv[:, 0] >= 0) & (uv[:, 0] < K.width) & (uv[:, 1] >= 0) & (uv[:, 1] < K.height)
-    state = []  # True hidden, False seen, None out of view (the walk stops there)
+    state: list[bool | None] = []  # True hidden, False seen, None out of view (the walk stops there)
     for k in range(steps):
         if not inside[k]:
             state.append(None)

@@ -22,7 +22,7 @@ import math
 from collections.abc import Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
-from typing import Annotated, Literal
+from typing import Annotated, Any, Literal
 
 import numpy as np
 from pydantic import AfterValidator, BaseModel, ConfigDict, ValidationError
@@ -142,7 +142,7 @@ class ObjectPhysics:
 
 
 def _clamp(ans: BaseModel, obj: str, q: str, clamps: list[Clamp]) -> BaseModel:
-    upd = {}
+    upd: dict[str, Any] = {}
     for fname, (lo, hi) in RANGES.items():
         v = getattr(ans, fname, None)
         if v is None:
@@ -217,7 +217,7 @@ def physical_parameters(
     clamps: list[Clamp] = []
     sources: list[tuple[str, str]] = []
 
-    def q(question: Question) -> BaseModel:
+    def q(question: Question) -> Any:  # the answer model of that question (Q2-Q5)
         ans, src = ask(question, query, vlm, image, instruction)
         sources.append((question, src))
         return _clamp(ans, query.name, question, clamps)

@@ -14,6 +14,7 @@ import time
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
@@ -33,6 +34,7 @@ from simpact.perception.physics import Clamp, fallback_answer, physical_paramete
 from simpact.perception.reconstruct import PrimitiveReconstructor, Reconstructor, RigidFit
 from simpact.perception.segment import (
     Plane,
+    Segment,
     Segmenter,
     SegmenterConfig,
     TabletopSegmenter,
@@ -227,7 +229,8 @@ def rope_end_supports(
         return (), ()
     claimed = {j for v in ts.assignment.values() for j in v}
     H, W = observation.depth_m.shape
-    out_q, out_s = [], []
+    out_q: list[ObjectQuery] = []
+    out_s: list[Segment] = []
     for q in queries:
         if q.kind != "deformable" or not is_rope_name(q.name) or q.name not in ts.assignment:
             continue
@@ -380,7 +383,7 @@ def perceive(
     extra_q, extra_s = surface_supports(observation, queries, segs, ts, cfg.segmenter)
     queries, segs = queries + extra_q, tuple(segs) + extra_s
     P_all = observation.points_world().reshape(-1, 3)
-    items: list[tuple[ObjectQuery, object, str]] = []  # (query, segment, scene name)
+    items: list[tuple[ObjectQuery, Segment, str]] = []  # (query, segment, scene name)
     for q in queries:
         found = [sg for sg in segs if sg.name == q.name and sg.mask.sum() >= MIN_SEGMENT_PX]
         if not found:
@@ -400,8 +403,16 @@ def perceive(
             items.append((q, max(found, key=lambda sg: sg.score), q.scene_name))
     rec = reconstructor or PrimitiveReconstructor(icp=cfg.icp)
     cam_pos = observation.camera.T[:3, 3]
-    rigid, deform, diags, clamps = [], [], [], []
-    masks, meshes, parts, fits, free_ends, hidden_ends = {}, {}, {}, {}, {}, {}
+    rigid: list[RigidObject] = []
+    deform: list[DeformableObject] = []
+    diags: list[ObjectDiagnostics] = []
+    clamps: list[Clamp] = []
+    masks: dict[str, np.ndarray] = {}
+    meshes: dict[str, Any] = {}
+    parts: dict[str, tuple] = {}
+    fits: dict[str, RigidFit] = {}
+    free_ends: dict[str, tuple[float, float, float]] = {}
+    hidden_ends: dict[str, float] = {}
     t_rec = t_part = t_phys = 0.0
     items.sort(key=lambda it: it[0].kind != "rigid")  # rigid first: a rope's holder shapes its fixed end
     median_px = cfg.depth_median_px if plane.residual_m >= cfg.depth_median_min_noise_m else 0
@@ -445,7 +456,8 @@ def perceive(
             T = fit.T_world_obj.copy()
             T[:3, 3] += shift
             fits[name] = fit
-            mesh_file, part_files = None, ()
+            mesh_file: str | None = None
+            part_files: tuple[str, ...] = ()
             if fit.mesh is not None:
                 meshes[name] = fit.mesh
                 mesh_file = f"meshes/{name}.obj"
@@ -480,8 +492,8 @@ def perceive(
                     len(pts),
                     int(seg.mask.sum()),
                     seg.score,
-                    size_m=tuple(round(float(v), 4) for v in fit.size_m),
-                    position_m=tuple(round(float(v), 4) for v in T[:3, 3]),
+                    size_m=geo.vec3(fit.size_m, 4),
+                    position_m=geo.vec3(T[:3, 3], 4),
                     yaw_deg=round(float(np.degrees(geo.matrix_to_rpy(T[:3, :3])[2])), 2),
                     icp_rmse_m=None if not np.isfinite(fit.icp_rmse_m) else round(fit.icp_rmse_m, 5),
                     sources=phys.sources,
@@ -520,7 +532,7 @@ def perceive(
                 )
                 # whatever holds the rope (its weight pins it in the solver, not a name or a flag)
                 X = _extend_under_holder(X, cfg.rope_spacing_m, rigid)
-                free_ends[name] = tuple(float(v) for v in X[0])
+                free_ends[name] = geo.vec3(X[0])
                 run = hidden_run(X[0], X[0] - X[min(3, len(X) - 1)], observation)
                 if run.hidden:
                     hidden_ends[name] = round(run.length_m, 3)
@@ -551,12 +563,12 @@ def perceive(
                     q.name,
                     q.kind,
                     q.role,
-                    phys.material.model,
+                    deform[-1].material.model,
                     len(pts),
                     int(seg.mask.sum()),
                     seg.score,
-                    size_m=tuple(round(float(v), 4) for v in ext),
-                    position_m=tuple(round(float(v), 4) for v in X.mean(0)),
+                    size_m=geo.vec3(ext, 4),
+                    position_m=geo.vec3(X.mean(0), 4),
                     n_particles=len(X),
                     sources=phys.sources,
                     note=note,
@@ -586,7 +598,7 @@ def perceive(
         tuple(diags),
         tuple(clamps),
         timings,
-        tuple(float(v) for v in plane.normal),
+        geo.vec3(plane.normal),
         dz,
         tuple(warnings),
         queries,
@@ -609,7 +621,7 @@ def mesh_cache_root() -> Path:
     return Path(os.environ.get("SIMPACT_CACHE", Path.home() / ".cache" / "simpact")) / "meshes"
 
 
-def cache_meshes(meshes: dict[str, object], parts: dict[str, tuple]) -> Path:
+def cache_meshes(meshes: dict[str, Any], parts: dict[str, tuple]) -> Path:
     """Write ``meshes/<name>.obj`` and ``meshes/<name>_part<i>.obj`` under a folder named by their content hash
     and return that folder: a scene with ``base_dir`` set to it resolves its mesh files without a scene dir."""
     import hashlib
@@ -639,6 +651,8 @@ def render_overlay(perceived: PerceivedScene) -> np.ndarray:
     """Masks, fitted boxes / particles and pose axes drawn over the RGB, as an (H, W, 3) uint8 image."""
     from PIL import Image, ImageDraw
 
+    if perceived.rgb is None:
+        raise ValueError("the perceived scene keeps no image to draw on")
     rgb = perceived.rgb.astype(float)
     cam = perceived.scene.cameras[0]
     T_cam_world = geo.invert_transform(cam.T)

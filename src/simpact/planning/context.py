@@ -337,7 +337,7 @@ def rollout_entry(
     snaps = []
     for i, s in enumerate(rollout.snapshots):
         want = figures is not None and (not final_only or i == len(rollout.snapshots) - 1)
-        shot = figures.add(s.screenshot) if want else None
+        shot = figures.add(s.screenshot) if want and figures is not None else None
         snaps.append(_snapshot_context(s, ropes, shot, names))
     ctx["snapshots"] = snaps
     entry["context"] = ctx

@@ -38,7 +38,7 @@ import math
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
@@ -48,6 +48,9 @@ from simpact.core.scene import DeformableObject, RigidObject, SceneSpec
 from simpact.core.types import Waypoint
 from simpact.sim.measures.distances import chamfer_distance_m
 from simpact.sim.protocol import RecordOptions, Rollout, Snapshot
+
+if TYPE_CHECKING:
+    from simpact.planning.rollouts import StartMethod
 
 
 class IdentifyConfig(BaseModel):
@@ -211,7 +214,7 @@ def _yaw_period_deg(obj: RigidObject) -> float | None:
     return 90.0 if abs(sx - sy) <= 0.15 * max(sx, sy) else 180.0
 
 
-def _long_side_yaw_deg(quat_wxyz: Sequence[float], size_m: Sequence[float]) -> float:
+def _long_side_yaw_deg(quat_wxyz: Sequence[float] | np.ndarray, size_m: Sequence[float]) -> float:
     """Yaw (degrees) of the footprint's long side: perception may name either side "x"."""
     _, _, yaw = geo.quat_to_rpy(np.asarray(quat_wxyz, float))
     return math.degrees(yaw) + (90.0 if size_m[1] > size_m[0] else 0.0)
@@ -270,7 +273,7 @@ def _parameters(scene: SceneSpec, name: str) -> list[tuple[str, float]]:
                 if m.yield_stress_pa is not None
                 else ("material.friction", m.friction)
             )
-            return [("material.youngs_modulus_pa", m.youngs_modulus_pa), second]  # type: ignore[list-item]
+            return [("material.youngs_modulus_pa", m.youngs_modulus_pa), second]
     return []
 
 
@@ -374,7 +377,7 @@ def identify(
     config: IdentifyConfig | None = None,
     *,
     workers: int = 0,
-    start_method: str = "forkserver",
+    start_method: StartMethod = "forkserver",
 ) -> Identification:
     """Compare ``predicted`` (the rollout of ``waypoints`` in ``scene``) with ``observed`` (the scene perceived after
     executing them) and, where they disagree, fit one parameter by a few parallel rollouts (module docstring)."""
@@ -409,7 +412,7 @@ def identify(
         scenes = [apply_parameters(scene, {c.object_name: {c.parameter: c.value}}) for c in batch]
         rollouts = run_scenes(
             scenes, waypoints, RecordOptions(screenshots=False), workers=workers, start_method=start_method
-        )  # type: ignore[arg-type]
+        )
         out = []
         for c, r in zip(batch, rollouts, strict=True):
             errs = outcome_errors(scene, r.final, observed)

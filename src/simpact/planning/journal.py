@@ -340,7 +340,7 @@ class JournaledBackend:
             with self._lock:
                 self.stats.calls += 1
                 self.stats.add(request.role, time.perf_counter() - t0, 0, 0, call=True, start=t0)
-            if d is not None:
+            if d is not None and self.run is not None:
                 self.run.fail_call(d, exc)
             raise
         dt = time.perf_counter() - t0
@@ -361,6 +361,6 @@ class JournaledBackend:
                     estimated=u.estimated,
                     start=t0,
                 )
-        if d is not None and u is not None:
+        if d is not None and u is not None and self.run is not None:
             self.run.finish_call(d, key, reply, u)
         return reply

@@ -266,6 +266,7 @@ def plan_and_execute(
                     },
                 )
             break
+        assert after_obs is not None  # no fault: the world returned its observation
         t = time.perf_counter()
         run = RunDir(adir) if adir is not None else None
         journal = JournaledBackend(vlm, run, concurrency=cfg.planner.concurrency, budget=budget)

@@ -52,7 +52,7 @@ def _run_one(
 ) -> Rollout:
     """Worker entry: roll out, and write the rollout directory here, in parallel, when ``save`` is given."""
     sim = _simulator(scene_json, base_dir)
-    r = sim.rollout(sim.initial_state(), waypoints, record)  # type: ignore[attr-defined]
+    r = sim.rollout(sim.initial_state(), waypoints, record)
     if save is not None:
         d, key, names, timestamp, animation = save
         save_rollout_dir(Path(d), key, r, names, timestamp, animation)
@@ -121,8 +121,8 @@ class RolloutRunner:
         for i, r in results.items():
             out[i] = r
             self.count += 1
-            if self.run is not None and saves[i] is not None:
-                self.run.register_rollout(keys[i], Path(saves[i][0]), r)
+            if self.run is not None and (save := saves[i]) is not None:
+                self.run.register_rollout(keys[i], Path(save[0]), r)
         if self.run is not None:
             for i, k in enumerate(keys):
                 d = self.run.rollout_dir(k)

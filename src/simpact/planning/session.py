@@ -118,7 +118,7 @@ class Session:
         else:
             with ThreadPoolExecutor(max_workers=workers, thread_name_prefix="simpact-vlm") as pool:
                 futures = [pool.submit(self._ask, r, v) for r, v in items]
-            failures = [f.exception() for f in futures if f.exception() is not None]
+            failures = [e for f in futures if (e := f.exception()) is not None]
             if failures:
                 raise failures[0]
             answers = [f.result() for f in futures]
@@ -148,7 +148,7 @@ class Session:
         *,
         error: str | None = None,
         iteration: int = 0,
-        params: Sequence[float] = (),
+        params: Sequence[float] | np.ndarray = (),
     ) -> int:
         """Append a step; its waypoints are computed here (an infeasible proposal is kept with its error)."""
         wps: tuple[Waypoint, ...] = ()

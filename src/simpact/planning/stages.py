@@ -130,7 +130,7 @@ def judge_all(s: Session, say: Say, indices: Sequence[int]) -> bool:
 def _image_plan(s: Session, indices: Sequence[int], budget: int) -> tuple[set[int], bool]:
     """Which entries carry screenshots within ``budget`` images: all snapshots if they fit, else final
     screenshots only, for the latest entries first."""
-    n_all = sum(len(s.history[i].rollout.snapshots) for i in indices if s.history[i].rollout is not None)
+    n_all = sum(len(r.snapshots) for i in indices if (r := s.history[i].rollout) is not None)
     if n_all <= budget:
         return set(indices), False
     with_rollout = [i for i in indices if s.history[i].rollout is not None]
@@ -278,7 +278,7 @@ def cem(s: Session, say: Say) -> None:
             prop, xc = _clipped_delta_proposal(s, x, f"CEM iteration {it + 1} sample")
             idx.append(s.add("cem", prop, iteration=it + 1, params=xc))
         s.simulate(idx)
-        ok = [i for i in idx if s.history[i].rollout is not None and s.history[i].rollout.ok]
+        ok = [i for i in idx if (r := s.history[i].rollout) is not None and r.ok]
         rest = [i for i in idx if i not in set(ok) and s.history[i].rollout is not None]
         order = [int(v) for v in s.rng.permutation(ok)] + [int(v) for v in s.rng.permutation(rest)]
         shown = order[: c.shown]

@@ -19,7 +19,7 @@ import math
 import time
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
@@ -69,7 +69,8 @@ class RealSenseCamera:
         rs = need("pyrealsense2", "RealSense capture")
         self.rs, self.config = rs, config
         self.live = config.source is None
-        self.pipeline = self.sensors = None
+        self.pipeline: Any = None  # pyrealsense2 objects (the SDK ships no types)
+        self.sensors: Any = None
         if self.live:
             depth, color = self._start_live()
         else:
@@ -181,7 +182,9 @@ class RealSenseCamera:
             for _ in range(cfg.warmup_frames):
                 self._frameset()
             self._warm = True
-        depths, rgb, t0 = [], None, time.perf_counter()
+        depths: list[np.ndarray] = []
+        rgb: np.ndarray | None = None
+        t0 = time.perf_counter()
         while len(depths) < cfg.frames:
             fs = self._frameset()
             if fs is None:
@@ -195,7 +198,7 @@ class RealSenseCamera:
                 d = f.process(d)
             depths.append(np.asanyarray(d.get_data()).copy())
             rgb = _rgb(rs, c)
-        if not depths:
+        if not depths or rgb is None:
             src = cfg.source or "the camera"
             raise ConfigError(f"no frames from {src} within {cfg.timeout_s} s (a recording may be at its end)")
         raw = np.stack(depths).astype(np.float64)  # (N, H, W) depth units
@@ -373,7 +376,7 @@ def write_capture(
         n for n, v in (("calibration", T_world_cam), ("instruction", instruction), ("robot state", robot)) if v is None
     ]
     T = np.eye(4) if T_world_cam is None else np.asarray(T_world_cam, float)
-    if not missing:
+    if instruction is not None and robot is not None and T_world_cam is not None:
         from simpact.core.types import GripperState, Pose, WorkspaceLimits
 
         obs = frame.observation(

@@ -76,7 +76,7 @@ class PriceTable:
         return Price(float(e["input"]), float(e["output"]), pattern, estimate="estimate" in e)
 
 
-def _read(path: Path | str) -> dict[str, Any]:
+def _read(path: str | os.PathLike) -> dict[str, Any]:
     try:
         data = json.loads(Path(path).read_text(encoding="utf-8"))
         models = data["models"]

@@ -256,9 +256,9 @@ def action_validator(
             )
         for i, prop in enumerate(ps.action_proposals):
             for j, a in enumerate(prop.action_sequence):
-                if a.type not in allowed:  # type: ignore[attr-defined]
+                if a.type not in allowed:
                     raise ActionParseError(
-                        f"proposal {i} action {j}: type {a.type!r} is not allowed here; use one of {list(allowed)}",  # type: ignore[attr-defined]
+                        f"proposal {i} action {j}: type {a.type!r} is not allowed here; use one of {list(allowed)}",
                         raw=a.model_dump(),
                         index=j,
                     )

@@ -1,11 +1,13 @@
 """The world boundary: what simpact needs from anything it plans for (a lab world, a benchmark, a real robot).
 
 A world gives observations and executes end-effector waypoints; an evaluation world can also say whether the
-task is done. Two methods and one optional one, returning frozen values (docs/worlds.md says what a world must
-guarantee about frames, gripper widths, timing and faults):
+task is done. Its instruction, three methods and one optional one, returning frozen values (docs/worlds.md says
+what a world must guarantee about frames, gripper widths, timing and faults):
 
+    instruction: str                               # the task in words
     observe() -> Observation                       # one calibrated RGB-D frame, the instruction, proprioception
     execute(waypoints) -> Execution                # track them; report a fault instead of raising mid-motion
+    close() -> None                                # release the simulator, the bridge server or the robot
     verdict() -> Verdict                           # optional: ground-truth success (benchmarks and the lab)
 """
 
@@ -71,7 +73,10 @@ class Execution:
 class World(Protocol):
     """Anything simpact can plan for. Frames: observations and waypoints in one right-handed, z-up world frame."""
 
-    instruction: str
+    @property
+    def instruction(self) -> str:
+        """The task in words, as a user would give it (a plain attribute satisfies this)."""
+        ...
 
     def observe(self) -> Observation: ...
 

@@ -36,7 +36,7 @@ def wp(pos, width: float, duration: float, yaw: float = 0.0) -> Waypoint:
 
 def free_spot(
     rng: np.random.Generator,
-    occupied: Sequence[tuple[float, float, float]],
+    occupied: Sequence[tuple[float, ...]],
     radius: float,
     x_range=(0.3, 0.7),
     y_range=(-0.3, 0.3),
@@ -52,7 +52,7 @@ def free_spot(
 
 def distractors(
     rng: np.random.Generator,
-    occupied: list[tuple[float, float, float]],
+    occupied: Sequence[tuple[float, ...]],
     n: int | None = None,
     x_range=(0.3, 0.7),
     y_range=(-0.3, 0.3),
@@ -60,6 +60,7 @@ def distractors(
     """One to three small objects (cups, blocks, balls) the planner must ignore."""
     n = int(rng.integers(1, 4)) if n is None else n
     out = []
+    taken = list(occupied)
     names = list(DISTRACTOR_COLOURS)
     rng.shuffle(names)
     for i in range(n):
@@ -71,10 +72,10 @@ def distractors(
         else:
             size = (rng.uniform(0.04, 0.06),) * 3
         r = float(np.hypot(size[0], size[1]) / 2)
-        spot = free_spot(rng, occupied, r, x_range, y_range)
+        spot = free_spot(rng, taken, r, x_range, y_range)
         if spot is None:
             continue
-        occupied.append((*spot, r))
+        taken.append((*spot, r))
         colour = names[i % len(names)]
         out.append(
             RigidObject(

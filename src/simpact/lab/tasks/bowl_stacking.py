@@ -36,7 +36,8 @@ CARRY_Z_M = 0.22
 
 
 def _near(rng, rgb) -> tuple[float, float, float, float]:
-    return (*np.clip(rgb + rng.normal(0, 0.04, 3), 0, 1), 1.0)
+    r, g, bl = np.clip(rgb + rng.normal(0, 0.04, 3), 0, 1)
+    return float(r), float(g), float(bl), 1.0
 
 
 class BowlStacking(TaskWorld):

@@ -37,7 +37,8 @@ BROWN = np.array([0.55, 0.35, 0.18])
 
 
 def _near(rng, rgb) -> tuple[float, float, float, float]:
-    return (*np.clip(rgb + rng.normal(0, 0.035, 3), 0, 1), 1.0)
+    r, g, bl = np.clip(rgb + rng.normal(0, 0.035, 3), 0, 1)
+    return float(r), float(g), float(bl), 1.0
 
 
 def _quat(yaw: float, pitch: float) -> tuple[float, float, float, float]:

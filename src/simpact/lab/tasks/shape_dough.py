@@ -131,7 +131,7 @@ class ShapeDough(TaskWorld):
         )
 
     # --- plasticity --------------------------------------------------------------------------------------
-    def _nodes(self) -> np.ndarray:
+    def _nodes(self) -> tuple[int, int, np.ndarray]:
         m = self.model
         fid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_FLEX, self._flex)
         a = int(m.flex_nodeadr[fid])

@@ -76,8 +76,8 @@ def _heap(rng: np.random.Generator, n: int, center_xy) -> tuple[np.ndarray, np.n
     """Start poses (n, 3) and (n, 4) of ``n`` beans heaped around ``center_xy``: a bottom layer on a jittered hex
     grid (about 11 mm pitch), the rest on top of it, every bean flat (its short axis vertical)."""
     pitch = 0.0115
-    grid = [(i * pitch + (j % 2) * pitch / 2, j * pitch * np.sqrt(3) / 2) for j in range(-6, 7) for i in range(-6, 7)]
-    grid = np.array(sorted(grid, key=lambda g: np.hypot(*g)))
+    cells = [(i * pitch + (j % 2) * pitch / 2, j * pitch * np.sqrt(3) / 2) for j in range(-6, 7) for i in range(-6, 7)]
+    grid = np.array(sorted(cells, key=lambda g: np.hypot(*g)))
     n0 = int(np.ceil(n * 0.65))
     xy = np.vstack([grid[:n0], grid[: n - n0] + pitch * np.array([0.5, np.sqrt(3) / 6])])
     xy = xy + rng.uniform(-0.0015, 0.0015, xy.shape)

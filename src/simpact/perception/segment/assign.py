@@ -61,7 +61,7 @@ def assign(
             far[i] |= upright & (d > absorb_colour)
     rows, cols = linear_sum_assignment(np.where(far, cost + 1e3, cost))
     pairs = [(i, j) for i, j in zip(rows, cols, strict=True) if not far[i, j]]
-    out = {single[i].name: (int(clusters[j].index),) for i, j in pairs}
+    out: dict[str, tuple[int, ...]] = {single[i].name: (int(clusters[j].index),) for i, j in pairs}
     costs = {single[i].name: float(cost[i, j]) for i, j in pairs}
     claimed = {j for v in out.values() for j in v}
     manipulated = next((q.name for q in single if q.role == "manipulated"), single[0].name if single else None)
@@ -71,13 +71,13 @@ def assign(
         like = q.similar_to or manipulated
         if like not in out:
             continue
-        ref = clusters[out[like][0]]
+        ref_cluster = clusters[out[like][0]]
         members = [
             c
             for c in clusters
             if c.index not in claimed
             and not c.scatter
-            and similar_class(ref, c, cfg.group_height_ratio, cfg.group_width_ratio, cfg.group_circularity_step)
+            and similar_class(ref_cluster, c, cfg.group_height_ratio, cfg.group_width_ratio, cfg.group_circularity_step)
         ]
         members.sort(key=lambda c: float(np.median(c.points_world[:, 1])))  # a stable order: along world y
         members = members[: q.max_members]
@@ -96,7 +96,7 @@ def assign(
 
         def same_hue(lab_a, lab_b) -> bool:
             if min(np.hypot(*lab_a[1:]), np.hypot(*lab_b[1:])) < MIN_HUE_CHROMA:  # greyish: hue undefined
-                return colour_distance(lab_a, lab_b) < absorb_colour
+                return bool(colour_distance(lab_a, lab_b) < absorb_colour)
             return bool(hue_difference_deg(lab_a, lab_b) < 15.0)
 
         extra = tuple(

@@ -36,8 +36,9 @@ class FoundationSegmenter:
         prompts = [q.name for q in queries]
         best: dict[int, tuple[tuple[float, float, float, float], float]] = {}
         group: dict[int, list[tuple[tuple[float, float, float, float], float]]] = {}
-        for qi, box, score in self.detector(observation.rgb, prompts):
-            box = tuple(float(v) for v in box)
+        for qi, raw_box, score in self.detector(observation.rgb, prompts):
+            x0, y0, x1, y1 = (float(v) for v in raw_box)
+            box = (x0, y0, x1, y1)
             if score < self.min_score:
                 continue
             if queries[qi].plural:

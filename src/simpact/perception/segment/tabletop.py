@@ -155,7 +155,9 @@ def find_clusters(obs: Observation, cfg: SegmenterConfig) -> TableScene:
             )
         )
     outline = table_outline(tb[:, :2]) if cfg.rim_min_length_m is not None else None
-    robot, rim, kept = [], [], []
+    robot: list[Cluster] = []
+    rim: list[Cluster] = []
+    kept: list[int] = []
     for k, (c, (sel, _)) in enumerate(zip(raw, groups, strict=True)):
         why = (
             robot_reason(obs, c, None if rc is None else (rc.arm[ia[sel]].mean(), rc.base[ia[sel]].mean()), cfg)
@@ -166,6 +168,7 @@ def find_clusters(obs: Observation, cfg: SegmenterConfig) -> TableScene:
             robot.append(replace(c, index=len(robot), robot=why))
         elif (
             outline is not None
+            and cfg.rim_min_length_m is not None
             and c.rect_size_m[0] >= cfg.rim_min_length_m
             and on_outline(c.points_world[:, :2], outline).mean() >= 0.9
         ):
@@ -174,7 +177,7 @@ def find_clusters(obs: Observation, cfg: SegmenterConfig) -> TableScene:
             kept.append(k)
     new_index = {k: i for i, k in enumerate(kept)}
     clusters = tuple(
-        replace(raw[k], index=i, support_index=new_index.get(supports[k]) if supports[k] is not None else None)
+        replace(raw[k], index=i, support_index=None if (s := supports[k]) is None else new_index.get(s))
         for i, k in enumerate(kept)
     )
     robot_pix = np.concatenate([np.flatnonzero(self_hit), *[c.pixel_index for c in robot]])

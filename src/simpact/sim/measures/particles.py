@@ -51,7 +51,7 @@ def dough_side_ratio(points_m: np.ndarray) -> dict:
     H = _hull_2d(P)
     if len(H) < 3:
         raise ValueError("dough_side_ratio needs at least 3 non-collinear points")
-    best = None
+    best: tuple[float, float, float, np.ndarray] | None = None
     for i in range(len(H)):
         e = H[(i + 1) % len(H)] - H[i]
         n = np.linalg.norm(e)
@@ -64,6 +64,7 @@ def dough_side_ratio(points_m: np.ndarray) -> dict:
         area = su * sv
         if best is None or area < best[0]:
             best = (area, su, sv, u)
+    assert best is not None  # a hull of 3 or more points has a non-degenerate edge
     area, su, sv, u = best
     a, b = max(su, sv), min(su, sv)
     dir_a = u if su >= sv else np.array([-u[1], u[0]])

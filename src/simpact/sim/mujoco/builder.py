@@ -20,7 +20,7 @@ import numpy as np
 from simpact.core import geometry as geo
 from simpact.core.scene import RigidObject, SceneSpec
 from simpact.core.types import CameraSpec
-from simpact.errors import SimulationError
+from simpact.errors import ConfigError, SimulationError
 from simpact.sim import gripper_geometry as gg
 from simpact.sim.mujoco import shapes
 from simpact.sim.mujoco.gl import mujoco
@@ -84,6 +84,7 @@ def _add_part(body, part: shapes.GeomPart, obj_name: str, i: int, spec, rgba, fr
         g.type, g.size = mujoco.mjtGeom.mjGEOM_SPHERE, [part.size[0], 0.0, 0.0]
     else:
         mname = f"{obj_name}_m{i}"
+        assert part.vertices is not None and part.faces is not None  # a mesh part always carries both
         spec.add_mesh(name=mname, uservert=part.vertices.ravel().tolist(), userface=part.faces.ravel().tolist())
         g.type, g.meshname = mujoco.mjtGeom.mjGEOM_MESH, mname
     if mass is not None:
@@ -100,6 +101,8 @@ def object_parts(obj: RigidObject, scene: SceneSpec) -> list[shapes.GeomPart]:
         return [shapes.sphere_part(obj.size_m)]
     if obj.shape == "bowl":
         return shapes.bowl_parts(obj.size_m, obj.wall_thickness_m)
+    if obj.mesh_file is None:
+        raise ConfigError(f"object {obj.name!r} has shape 'mesh' but no mesh_file")
     return shapes.mesh_parts(scene.resolve(obj.mesh_file), tuple(scene.resolve(p) for p in obj.convex_parts))
 
 

@@ -103,9 +103,14 @@ def mesh_parts(mesh_path: Path, convex_part_paths: tuple[Path, ...] = ()) -> lis
             volume_m3=float(abs(m.convex_hull.volume)),
         )
 
+    def load(path: str | Path) -> trimesh.Trimesh:
+        mesh = trimesh.load(path, force="mesh")
+        assert isinstance(mesh, trimesh.Trimesh)  # force="mesh" merges a scene into one mesh
+        return mesh
+
     if convex_part_paths:
-        return [part(trimesh.load(p, force="mesh")) for p in convex_part_paths]
-    mesh = trimesh.load(mesh_path, force="mesh")
+        return [part(load(p)) for p in convex_part_paths]
+    mesh = load(mesh_path)
     hull_vol = float(mesh.convex_hull.volume)
     vol = float(abs(mesh.volume)) if mesh.is_watertight else hull_vol
     if vol >= 0.9 * hull_vol:
@@ -127,8 +132,8 @@ def mesh_parts(mesh_path: Path, convex_part_paths: tuple[Path, ...] = ()) -> lis
         )
         return [part(mesh.convex_hull)]
     pieces = coacd.run_coacd(coacd.Mesh(mesh.vertices, mesh.faces), threshold=0.05)
-    arrays = {}
+    arrays: dict[str, np.ndarray] = {"n": np.asarray(len(pieces))}
     for i, (v, f) in enumerate(pieces):
         arrays[f"v{i}"], arrays[f"f{i}"] = np.asarray(v), np.asarray(f)
-    np.savez(cached, n=len(pieces), **arrays)
+    np.savez(cached, **arrays)  # type: ignore[arg-type]  # numpy's stub reads **arrays as allow_pickle
     return [part(trimesh.Trimesh(v, f)) for v, f in pieces]

@@ -26,7 +26,7 @@ from __future__ import annotations
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
-from typing import Annotated
+from typing import Annotated, Any
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
@@ -118,7 +118,7 @@ class RopeSimulator:
         self._holders = _holders(self.model, scene.objects, self.gravity) if config.press_under_objects else []
         self._holder_bottom = {hd.obstacle: hd.bottom_z_m for hd in self._holders}
         self._threaded_all = np.unique(np.concatenate([hd.threaded_idx for hd in self._holders] or [np.zeros(0, int)]))
-        self._loads_cache = None
+        self._loads_cache: tuple[Any, tuple[np.ndarray, np.ndarray, dict[int, np.ndarray]]] | None = None
         # The system matrix, dense, for the pressed particles' reactions (a few rows of Q x).
         self._Q_dense = (
             _dense_from_bands(self._ab) if self._holders and self.model.n <= DENSE_GAIN_MAX_PARTICLES else None
@@ -132,7 +132,7 @@ class RopeSimulator:
         lo = np.array([t.center_xy_m[0] - t.size_xy_m[0] / 2, t.center_xy_m[1] - t.size_xy_m[1] / 2, -0.5])
         hi = np.array([t.center_xy_m[0] + t.size_xy_m[0] / 2, t.center_xy_m[1] + t.size_xy_m[1] / 2, 1.0])
         self._domain = (lo - config.domain_margin_m, hi + config.domain_margin_m)
-        self._renderer = None
+        self._renderer: Any = None  # a SceneRenderer, built on the first screenshot
         self._renderer_size: tuple[int, int] | None = None
 
     # --- protocol -------------------------------------------------------------------------------------

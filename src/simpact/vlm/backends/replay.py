@@ -16,6 +16,7 @@ had different answers); past the last one ``ReplayBackend`` raises unless ``repe
 
 from __future__ import annotations
 
+import dataclasses
 import difflib
 import hashlib
 import json
@@ -177,6 +178,31 @@ class ReplayBackend:
             self._used[key] += 1
         rec = recs[i]
         return VLMReply(text=str(rec["text"]), model=str(rec.get("model") or self.model))
+
+
+class ReusingBackend:
+    """Answers the requests an earlier transcript holds with its replies, and asks ``inner`` for the others:
+    re-recording a run after a change (docs/vlm.md, "Hand-answered runs"), where only the changed requests
+    need a new answer."""
+
+    def __init__(self, inner: VLMBackend, transcript: str | os.PathLike):
+        self.inner, self.name, self.model = inner, inner.name, inner.model
+        self.options = getattr(inner, "options", None)
+        self.earlier = ReplayBackend(transcript, repeat_last=False)
+        self.reused = 0
+        self.asked = 0
+
+    def __repr__(self) -> str:
+        return f"ReusingBackend({self.inner!r}, {str(self.earlier.path)!r})"
+
+    def complete(self, request: VLMRequest) -> VLMReply:
+        try:
+            reply = self.earlier.complete(request)
+            self.reused += 1
+            return dataclasses.replace(reply, model=reply.model if reply.model != "replay" else self.model)
+        except ReplayMismatch:
+            self.asked += 1
+            return self.inner.complete(request)
 
 
 class RecordingBackend:

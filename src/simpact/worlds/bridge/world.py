@@ -82,7 +82,7 @@ class BridgeWorld:
 
     def execute(self, waypoints: Sequence[Waypoint]) -> Execution:
         t0 = time.perf_counter()
-        bad = next((v for w in waypoints if (v := self.workspace.violation(w.pose.position))), None)
+        bad = next((why for w in waypoints if (why := self.workspace.violation(w.pose.position))), None)
         if bad:  # refused before any motion
             return Execution(
                 self.observe(),
