@@ -58,4 +58,4 @@ def test_lab_solve_naive_fails():
 def test_lab_unknown_task_lists_valid_ones():
     """An unknown task name exits 2 with a JSON error naming the valid tasks."""
     r = CliRunner().invoke(main, ["lab", "solve", "nope", "--json"])
-    assert r.exit_code == 2 and "valid tasks" in json.loads(r.output)["message"]
+    assert r.exit_code == 2 and "valid: avoid_obstacle" in json.loads(r.output)["message"]

@@ -6,6 +6,7 @@ from importlib import metadata
 
 import pytest
 
+from simpact.core.registry import Entry, Registry
 from simpact.errors import ConfigError, RegistryError
 from simpact.vlm import registry
 from simpact.vlm.backends.scripted import ScriptedBackend
@@ -13,11 +14,9 @@ from simpact.vlm.backends.scripted import ScriptedBackend
 
 @pytest.fixture
 def isolated(monkeypatch):
-    """A registry whose run-time additions and entry-point edits are undone after the test."""
-    registry._discover()
-    monkeypatch.setattr(registry, "_factories", dict(registry._factories))
-    monkeypatch.setattr(registry, "_entry_points", dict(registry._entry_points))
-    monkeypatch.setattr(registry, "_load_errors", dict(registry._load_errors))
+    """The backend registry, fresh: run-time additions and entry-point edits vanish after the test."""
+    fresh = Registry("VLM backend", group=registry.ENTRY_POINT_GROUP, install_hint=registry._install_hint)
+    monkeypatch.setattr(registry, "BACKENDS", fresh)
     return registry
 
 
@@ -41,9 +40,11 @@ def test_a_model_with_colons_is_kept_whole():
 
 def test_an_unknown_name_lists_the_valid_ones(isolated):
     """An unknown backend is a RegistryError listing the registered names."""
-    with pytest.raises(RegistryError, match="valid backends: .*gemini.*openai") as ei:
+    with pytest.raises(RegistryError, match="valid: .*gemini.*openai") as ei:
         isolated.get("gpt5")
     assert "'gpt5'" in str(ei.value)
+    with pytest.raises(RegistryError, match="did you mean 'gemini'"):
+        isolated.get("gemni")
 
 
 def test_registering_a_taken_name_is_an_error(isolated):
@@ -58,9 +59,8 @@ def test_registering_a_taken_name_is_an_error(isolated):
 
 def test_a_broken_entry_point_fails_only_when_requested_and_names_the_problem(isolated):
     """An entry point whose module does not import is listed, errors on get naming the module, and spares others."""
-    isolated._entry_points["broken"] = metadata.EntryPoint(
-        name="broken", value="simpact_no_such_module:Backend", group=registry.ENTRY_POINT_GROUP
-    )
+    isolated.BACKENDS.names()  # discovered
+    isolated.BACKENDS._entries["broken"] = Entry("broken", target="simpact_no_such_module:Backend")
     assert "broken" in isolated.names()
     with pytest.raises(RegistryError, match="simpact_no_such_module.*ModuleNotFoundError"):
         isolated.get("broken")
@@ -80,7 +80,8 @@ def test_the_default_backend_is_offline_even_with_an_api_key_set(isolated, monke
     """default_backend() asks for 'offline' whatever keys the environment holds."""
     monkeypatch.setenv("OPENAI_API_KEY", "sk-test-should-not-matter")
     monkeypatch.setenv("GEMINI_API_KEY", "gm-test-should-not-matter")
-    isolated._factories["offline"] = lambda **kw: ScriptedBackend(model="offline-stand-in")
+    isolated.BACKENDS.names()
+    isolated.BACKENDS._entries["offline"] = Entry("offline", lambda **kw: ScriptedBackend(model="offline-stand-in"))
     assert isolated.default_backend().model == "offline-stand-in"
     assert registry.DEFAULT_BACKEND == "offline"
 

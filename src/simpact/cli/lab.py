@@ -17,13 +17,9 @@ def lab() -> None:
 @handle_errors
 def list_(as_json):
     """List the registered task worlds and their instructions."""
-    from simpact import lab as lab_
+    from simpact.lab.registry import describe
 
-    tasks = {}
-    for name in lab_.names():
-        w = lab_.make(name, 0)
-        tasks[name] = w.instruction
-        w.close()
+    tasks = describe()  # from the registry's descriptors: no world is built
     emit({"tasks": tasks}, as_json, "\n".join(f"{n}: {i}" for n, i in tasks.items()))
 
 

@@ -1,49 +1,44 @@
-"""Explicit registry of lab task worlds: ``register`` raises on duplicates, ``make`` builds a fresh world.
+"""The registry of lab task worlds (a ``simpact.core.registry.Registry``): ``register`` raises on a duplicate,
+``make`` builds a fresh world, and listing builds none (each entry describes its task by its instruction).
 
-The built-in tasks (``simpact.lab.tasks.TASKS``) are registered once, on the registry's first use, through
-``register`` like any third-party task; so a third-party name that clashes with a built-in one fails at once.
+The built-in tasks (``simpact.lab.tasks.TASKS``) are registered on the registry's first use, through the same
+``register`` a third party calls, so a third-party name that clashes with a built-in one fails at once.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
 
-from simpact.errors import RegistryError
-
-_TASKS: dict[str, Callable[..., object]] = {}
-_BUILTINS_LOADED = False
+from simpact.core.registry import Registry
 
 
-def _load_builtins() -> None:
-    global _BUILTINS_LOADED
-    if _BUILTINS_LOADED:
-        return
-    _BUILTINS_LOADED = True  # before registering: register() calls back here
-    from simpact.lab.tasks import TASKS  # the task worlds import MuJoCo: only when a task is first asked for
+def _builtins(registry: Registry) -> None:
+    from simpact.lab.tasks import TASKS  # the task worlds import MuJoCo: only when the lab is first asked for
 
     for world in TASKS:
-        register(world.name, world)
+        registry.register(world.name, world, description=world.instruction)
 
 
-def register(name: str, factory: Callable[..., object]) -> None:
+TASKS: Registry[Callable[..., object]] = Registry("lab task", builtins=_builtins)
+
+
+def register(name: str, factory: Callable[..., object], description: str = "") -> None:
     """Add task ``name``, built by ``factory(seed=..., **options)``; a name already taken raises."""
-    _load_builtins()
-    if name in _TASKS:
-        raise RegistryError(f"lab task '{name}' is already registered")
-    _TASKS[name] = factory
+    TASKS.register(name, factory, description=description)
 
 
 def names() -> list[str]:
-    _load_builtins()
-    return sorted(_TASKS)
+    return TASKS.names()
+
+
+def describe() -> dict[str, str]:
+    """Each task's instruction (its entry's description), without building a world."""
+    return {n: TASKS.entry(n).description for n in TASKS.names()}
 
 
 def make(name: str, seed: int = 0, **options):
     """A fresh ground-truth world of task ``name`` randomized by ``seed`` (0-99 development, others evaluation)."""
-    _load_builtins()
-    if name not in _TASKS:
-        raise RegistryError(f"unknown lab task '{name}'; valid tasks: {', '.join(sorted(_TASKS))}")
-    return _TASKS[name](seed=seed, **options)
+    return TASKS.get(name)(seed=seed, **options)
 
 
 def make_world(task: str, seed: int = 0, move: str | None = None, **options):

@@ -1,13 +1,13 @@
 """The explicit registry of planner variants: the method and the paper's ablations and baseline, built from the
-same stages (``simpact.planning.stages``). ``register`` raises on a duplicate, ``get`` on an unknown name (listing
-the valid ones)."""
+same stages (``simpact.planning.stages``), in a ``simpact.core.registry.Registry``: ``register`` raises on a
+duplicate, ``get`` on an unknown name (listing the valid ones)."""
 
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
-from simpact.errors import RegistryError
+from simpact.core.registry import Registry
 from simpact.planning.session import Session
 from simpact.planning.stages import (
     cem,
@@ -41,23 +41,21 @@ def _judge_initial(s: Session, say: Callable[[str], None]) -> None:
         judge_all(s, say, [st.index for st in s.history if st.rollout is not None])
 
 
-_VARIANTS: dict[str, Variant] = {}
+VARIANTS: Registry[Variant] = Registry("planner variant", accepts=lambda v: isinstance(v, Variant))
 
 
 def register(variant: Variant) -> None:
-    if variant.name in _VARIANTS:
-        raise RegistryError(f"planner variant '{variant.name}' is already registered")
-    _VARIANTS[variant.name] = variant
+    """Add ``variant`` under its name; a name already taken raises."""
+    VARIANTS.register(variant.name, variant, description=variant.description)
 
 
 def get(name: str) -> Variant:
-    if name not in _VARIANTS:
-        raise RegistryError(f"unknown planner variant '{name}'; valid variants: {', '.join(names())}")
-    return _VARIANTS[name]
+    """The variant ``name``; an unknown name lists the valid ones."""
+    return VARIANTS.get(name)
 
 
 def names() -> list[str]:
-    return sorted(_VARIANTS)
+    return VARIANTS.names()
 
 
 def _builtin(name: str, description: str, parts: Sequence[StageFn]) -> None:

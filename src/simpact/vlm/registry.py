@@ -1,10 +1,8 @@
-"""The registry of VLM backend factories.
+"""The registry of VLM backend factories (a ``simpact.core.registry.Registry``).
 
 Built-in backends and third-party ones register the same way: an entry point in the ``simpact.vlm_backends``
-group, ``name = "package.module:Factory"``, where ``Factory(model=..., **options)`` returns a ``VLMBackend``.
-Entry points are read lazily on the first lookup and imported only when their name is requested, so a
-backend whose module fails to import (a missing SDK, a bug, a module not written yet) breaks only that name.
-``register(name, factory)`` adds one at run time (tests, notebooks).
+group, ``name = "package.module:Factory"``, where ``Factory(model=..., **options)`` returns a ``VLMBackend``,
+imported only when its name is requested; ``register(name, factory)`` adds one at run time (tests, notebooks).
 
 The default backend is always ``offline`` (a deterministic stand-in, not a VLM); a real model is used only
 when the user asks for it with ``--vlm NAME[:MODEL]``, even if an API key happens to be set.
@@ -12,87 +10,41 @@ when the user asks for it with ``--vlm NAME[:MODEL]``, even if an API key happen
 
 from __future__ import annotations
 
-import threading
 from collections.abc import Callable
-from importlib import metadata
 from typing import Any
 
+from simpact.core.registry import Registry
 from simpact.errors import ConfigError, RegistryError, SimpactError
 from simpact.vlm.protocol import VLMBackend
 
 ENTRY_POINT_GROUP = "simpact.vlm_backends"
 DEFAULT_BACKEND = "offline"
+_EXTRAS = {"gemini": "gemini", "openai": "openai", "anthropic": "anthropic"}
 
 Factory = Callable[..., VLMBackend]
 
-_factories: dict[str, Factory] = {}
-_entry_points: dict[str, metadata.EntryPoint] = {}
-_load_errors: dict[str, str] = {}
-_discovered = False
-_lock = threading.RLock()
+
+def _install_hint(name: str) -> str:
+    extra = _EXTRAS.get(name)
+    return f"install its SDK with pip install 'simpact[{extra}]'" if extra else ""
 
 
-def _discover() -> None:
-    global _discovered
-    with _lock:
-        if _discovered:
-            return
-        _discovered = True
-        for ep in metadata.entry_points(group=ENTRY_POINT_GROUP):
-            # The first distribution to claim a name wins; a duplicate is recorded and reported on use.
-            if ep.name in _entry_points and _entry_points[ep.name].value != ep.value:
-                _load_errors[ep.name] = (
-                    f"two installed packages register VLM backend {ep.name!r} "
-                    f"({_entry_points[ep.name].value} and {ep.value}); uninstall one"
-                )
-                continue
-            _entry_points.setdefault(ep.name, ep)
+BACKENDS: Registry[Factory] = Registry("VLM backend", group=ENTRY_POINT_GROUP, install_hint=_install_hint)
 
 
-def register(name: str, factory: Factory) -> None:
+def register(name: str, factory: Factory, description: str = "") -> None:
     """Register ``factory`` under ``name``; a name already taken (registered or an entry point) is an error."""
-    if not name or ":" in name or not callable(factory):
-        raise ConfigError(f"a backend name must be non-empty without ':' and the factory callable, got {name!r}")
-    _discover()
-    with _lock:
-        if name in _factories or name in _entry_points:
-            raise RegistryError(f"VLM backend {name!r} is already registered; choose another name")
-        _factories[name] = factory
+    BACKENDS.register(name, factory, description=description)
 
 
 def unregister(name: str) -> None:
     """Remove a backend added with :func:`register` (tests). Entry points cannot be removed."""
-    with _lock:
-        _factories.pop(name, None)
+    BACKENDS.unregister(name)
 
 
 def names() -> list[str]:
     """Every registered backend name (including ones whose module would fail to import)."""
-    _discover()
-    with _lock:
-        return sorted(set(_factories) | set(_entry_points))
-
-
-def _factory(name: str) -> Factory:
-    _discover()
-    with _lock:
-        if name in _factories:
-            return _factories[name]
-        if name in _load_errors:
-            raise RegistryError(_load_errors[name])
-        ep = _entry_points.get(name)
-        if ep is None:
-            raise RegistryError(f"unknown VLM backend {name!r}; valid backends: {', '.join(names())}")
-        try:
-            factory = ep.load()
-        except Exception as exc:  # noqa: BLE001 - any import failure must only disable this one name
-            _load_errors[name] = (
-                f"VLM backend {name!r} could not be loaded from {ep.value}: {type(exc).__name__}: {exc}. "
-                f"Other backends still work: {', '.join(n for n in names() if n != name)}"
-            )
-            raise RegistryError(_load_errors[name]) from exc
-        _factories[name] = factory
-        return factory
+    return BACKENDS.names()
 
 
 def parse_spec(spec: str) -> tuple[str, str]:
@@ -106,7 +58,7 @@ def parse_spec(spec: str) -> tuple[str, str]:
 def get(spec: str = DEFAULT_BACKEND, **options: Any) -> VLMBackend:
     """A fresh backend for ``spec`` ("NAME" or "NAME:MODEL"); ``options`` go to the backend's options model."""
     name, model = parse_spec(spec)
-    factory = _factory(name)
+    factory = BACKENDS.get(name)
     if model:
         if options.get("model") not in (None, "", model):
             raise ConfigError(f"the model is given twice ({model!r} in the spec, {options['model']!r} as option)")

@@ -10,11 +10,10 @@ time (tests, notebooks).
 
 from __future__ import annotations
 
-import threading
 from collections.abc import Callable
-from importlib import metadata
 from typing import Any
 
+from simpact.core.registry import Registry, did_you_mean
 from simpact.errors import ConfigError, RegistryError, SimpactError
 from simpact.worlds.protocol import World
 
@@ -23,61 +22,36 @@ DEFAULT_WORLD = "lab"
 
 Factory = Callable[..., World]
 
-_factories: dict[str, Factory] = {}
-_entry_points: dict[str, metadata.EntryPoint] = {}
-_lock = threading.RLock()
-_discovered = False
+
+def _install_hint(name: str) -> str:
+    from simpact.worlds.bridge import venvs
+
+    if name in venvs.ENVS:
+        return f"install it with: simpact worlds install {name}"
+    return f"install its extra, e.g. pip install 'simpact[{name}]'"
 
 
-def _discover() -> None:
-    global _discovered
-    with _lock:
-        if not _discovered:
-            _discovered = True
-            for ep in metadata.entry_points(group=ENTRY_POINT_GROUP):
-                _entry_points.setdefault(ep.name, ep)
+WORLDS: Registry[Factory] = Registry("world", group=ENTRY_POINT_GROUP, install_hint=_install_hint)
 
 
-def register(name: str, factory: Factory) -> None:
+def register(name: str, factory: Factory, description: str = "") -> None:
     """Register ``factory`` under ``name``; a taken name is an error."""
-    if not name or ":" in name or not callable(factory):
-        raise ConfigError(f"a world name must be non-empty without ':' and the factory callable, got {name!r}")
-    _discover()
-    with _lock:
-        if name in _factories or name in _entry_points:
-            raise RegistryError(f"world {name!r} is already registered; choose another name")
-        _factories[name] = factory
+    WORLDS.register(name, factory, description=description)
 
 
 def unregister(name: str) -> None:
     """Remove a world added with :func:`register` (tests). Entry points cannot be removed."""
-    with _lock:
-        _factories.pop(name, None)
+    WORLDS.unregister(name)
 
 
 def names() -> list[str]:
-    _discover()
-    with _lock:
-        return sorted(set(_factories) | set(_entry_points))
+    """Every registered world name; imports none of them."""
+    return WORLDS.names()
 
 
 def factory(name: str) -> Factory:
-    _discover()
-    with _lock:
-        if name in _factories:
-            return _factories[name]
-        ep = _entry_points.get(name)
-        if ep is None:
-            raise RegistryError(f"unknown world {name!r}; valid worlds: {', '.join(names())}")
-        try:
-            f = ep.load()
-        except ImportError as exc:
-            raise RegistryError(
-                f"world {name!r} could not be loaded from {ep.value} ({exc}); install its extra, "
-                f"e.g. pip install 'simpact[{name}]'"
-            ) from exc
-        _factories[name] = f
-        return f
+    """The factory of world ``name`` (its module imported on first use; builds no world)."""
+    return WORLDS.get(name)
 
 
 def parse_spec(spec: str) -> tuple[str, str]:
@@ -103,6 +77,9 @@ def make(spec: str, seed: int = 0, **options: Any) -> World:
     """A fresh world for ``spec`` ("NAME:TASK", or "TASK" for the lab)."""
     name, task = parse_spec(spec)
     f = factory(name)
+    known = tasks(name)  # an empty list: any task (the Franka takes an instruction)
+    if known and task not in known:
+        raise RegistryError(f"unknown {name} task {task!r}{did_you_mean(task, known)}; tasks: {', '.join(known)}")
     try:
         world = f(task, seed=seed, **options)
     except SimpactError:
