@@ -23,7 +23,12 @@ _EXTRAS = {
     "sam2": "foundation",
     "sam2.build_sam": "foundation",
     "sam2.sam2_image_predictor": "foundation",
+    "franky": "franka",
+    "pyrealsense2": "realsense",
+    "cv2": "calibration",
 }
+# What else a module needs beyond its extra.
+_NOTES = {"pyrealsense2": " (on Debian it also needs libusb-1.0-0: apt-get install libusb-1.0-0)"}
 
 
 def require(module: str, purpose: str = "") -> ModuleType:
@@ -34,5 +39,6 @@ def require(module: str, purpose: str = "") -> ModuleType:
         extra = _EXTRAS.get(module, module.split(".")[0])
         why = f" for {purpose}" if purpose else ""
         raise MissingDependencyError(
-            f"'{module}' is needed{why} but is not installed. Install it with: pip install 'simpact[{extra}]'"
+            f"'{module}' is needed{why} but cannot be imported ({exc}). Install it with: "
+            f"pip install 'simpact[{extra}]'{_NOTES.get(module, '')}"
         ) from exc

@@ -12,7 +12,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import Field
 
 from simpact.actions.primitives import (
     Action,
@@ -27,14 +27,13 @@ from simpact.actions.primitives import (
     Rotate,
 )
 from simpact.core import geometry as geo
-from simpact.core.types import GRIPPER_MAX_WIDTH_M, GripperState, Pose, Waypoint, WorkspaceLimits
+from simpact.core.types import GRIPPER_MAX_WIDTH_M, Frozen, GripperState, Pose, Waypoint, WorkspaceLimits
 from simpact.errors import WorkspaceViolation
 
 
-class MotionLimits(BaseModel):
+class MotionLimits(Frozen):
     """Speed limits that set each waypoint's duration (a Franka moves slower than its limits in practice)."""
 
-    model_config = ConfigDict(frozen=True, extra="forbid")
     linear_speed_m_s: float = Field(0.12, gt=0)
     angular_speed_rad_s: float = Field(0.8, gt=0)
     gripper_speed_m_s: float = Field(0.1, gt=0)

@@ -13,6 +13,8 @@ import threading
 from pathlib import Path
 from typing import Any
 
+from simpact.core.io import atomic_write
+
 RESULTS_NAME = "results.jsonl"
 RUN_DEPENDENT = ("seconds", "sessions", "provenance")  # the clock, and which checkout ran it
 
@@ -66,8 +68,4 @@ class ResultsLog:
 
 def write_records(path: str | Path, records: list[dict[str, Any]]) -> Path:
     """Write ``records`` as a results file, one line each, in the order given (``--recompute``)."""
-    p = Path(path)
-    tmp = p.with_name(f".{p.name}.tmp")
-    tmp.write_text("".join(_line(r) + "\n" for r in records), encoding="utf-8")
-    os.replace(tmp, p)
-    return p
+    return atomic_write(path, "".join(_line(r) + "\n" for r in records))

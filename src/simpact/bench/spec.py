@@ -13,18 +13,18 @@ import json
 import re
 from typing import Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+from pydantic import Field, field_validator, model_validator
 
+from simpact.core.types import Frozen
 from simpact.errors import ConfigError
 
 _METHOD_KEYS = ("k", "k_max", "seed")
 _HOW_NOT_WHAT = ("workers", "start_method", "concurrency")
 
 
-class MethodSpec(BaseModel):
+class MethodSpec(Frozen):
     """A planner variant and the planner settings it overrides; ``label`` is how tables and trials name it."""
 
-    model_config = ConfigDict(frozen=True, extra="forbid")
     variant: str
     k: int | None = Field(None, ge=1)
     k_max: int | None = Field(None, ge=1)
@@ -103,10 +103,9 @@ def parse_seeds(text: str) -> tuple[int, ...]:
     return tuple(out)
 
 
-class TrialSpec(BaseModel):
+class TrialSpec(Frozen):
     """One trial: a world's task, a method and a seed, with everything needed to run it anywhere."""
 
-    model_config = ConfigDict(frozen=True, extra="forbid")
     world: str
     task: str
     method: MethodSpec
@@ -137,10 +136,9 @@ class TrialSpec(BaseModel):
         return hashlib.sha256(json.dumps(body, sort_keys=True).encode()).hexdigest()
 
 
-class BenchConfig(BaseModel):
+class BenchConfig(Frozen):
     """A whole bench: tasks x methods x seeds on one world with one VLM backend."""
 
-    model_config = ConfigDict(frozen=True, extra="forbid")
     world: str = "lab"
     world_options: dict[str, Any] = Field(default_factory=dict)
     move: str | None = None

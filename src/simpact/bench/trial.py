@@ -24,6 +24,7 @@ from pathlib import Path
 from typing import Any
 
 from simpact.bench.spec import TrialSpec
+from simpact.core.io import atomic_write, read_json
 from simpact.errors import ConfigError
 
 # The paper's computation-time rows, then the loop's seconds that make each one (``plan_and_execute``).
@@ -40,19 +41,9 @@ OTHER_OUTCOMES = ("world fault", "stopped", "error")  # outside them: a world's 
 
 
 def _write(path: Path, obj: Any) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp")
     from simpact.vlm.policy import redact
 
-    tmp.write_text(redact(json.dumps(obj, indent=1, sort_keys=True, default=str)), encoding="utf-8")
-    os.replace(tmp, path)
-
-
-def _read(path: Path) -> Any:
-    try:
-        return json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, ValueError):
-        return None
+    atomic_write(path, redact(json.dumps(obj, indent=1, sort_keys=True, default=str)))
 
 
 def is_finished(run_dir: str | Path) -> bool:
@@ -85,7 +76,7 @@ def _locked(root: Path) -> Iterator[None]:
 
 
 def _start(spec: TrialSpec, root: Path) -> None:
-    meta = _read(root / "trial.json")
+    meta = read_json(root / "trial.json")
     h = spec.config_hash()
     if meta is not None and meta.get("config_hash") != h:
         raise ConfigError(
@@ -158,7 +149,7 @@ def error_record(spec: TrialSpec, bench_dir: str | Path, error: BaseException) -
     """Record a trial that could not even be started or whose process died (the executor's view of it)."""
     root = Path(bench_dir) / spec.run_dir
     if not is_finished(root):
-        if _read(root / "trial.json") is None:
+        if read_json(root / "trial.json") is None:
             _write(
                 root / "trial.json",
                 {
@@ -195,7 +186,7 @@ def _vlm_use(root: Path) -> dict[str, Any]:
     calls = failed = tin = tout = 0
     cost, estimated, models = None, False, set()
     for d in root.glob("attempt_*/calls/*"):
-        reply = _read(d / "reply.json") if (d / "reply.json").is_file() else None
+        reply = read_json(d / "reply.json") if (d / "reply.json").is_file() else None
         if reply is None:
             failed += (d / "error.json").is_file()
             continue
@@ -252,15 +243,15 @@ def record_from_run_dir(root: str | Path, bench_dir: str | Path | None = None) -
     the judge's), the failure category, per executed attempt the simulated vs the world's outcome, the stage
     seconds in the paper's rows, and the VLM's calls, tokens and cost."""
     root = Path(root)
-    meta = _read(root / "trial.json")
-    outcome = _read(root / "outcome.json")
+    meta = read_json(root / "trial.json")
+    outcome = read_json(root / "outcome.json")
     if meta is None or outcome is None:
         raise ConfigError(f"{root} is not a finished trial (trial.json and outcome.json expected)")
     spec = meta["spec"]
     executed, planned_any, results = [], False, []
     for a in _attempts(root):
-        res = _read(a / "result.json")
-        att = _read(a / "attempt.json")
+        res = read_json(a / "result.json")
+        att = read_json(a / "attempt.json")
         planned_any |= res is not None
         if res is not None:
             results.append(res)

@@ -13,16 +13,16 @@ from __future__ import annotations
 import re
 from typing import Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import Field
+
+from simpact.core.types import Frozen
 
 ShapeHint = Literal["box", "open_box", "cylinder", "sphere", "bowl", "mesh"]
 Role = Literal["manipulated", "support", "obstacle", "reference"]
 
 
-class ObjectQuery(BaseModel):
+class ObjectQuery(Frozen):
     """One task object as the VLM names it ("pink bowl"), with the simulator class and a shape hint."""
-
-    model_config = ConfigDict(frozen=True, extra="forbid")
 
     name: str = Field(min_length=1, max_length=60)
     kind: Literal["rigid", "deformable"]
@@ -58,9 +58,7 @@ def singular(noun: str) -> str:
     return noun
 
 
-class ObjectsAnswer(BaseModel):
+class ObjectsAnswer(Frozen):
     """The strict reply schema of Q1."""
-
-    model_config = ConfigDict(frozen=True, extra="forbid")
 
     objects: list[ObjectQuery] = Field(min_length=1, max_length=8)

@@ -17,14 +17,14 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import Field, ValidationError
 from scipy.spatial import cKDTree
 
 from simpact.core import geometry as geo
 from simpact.core.frames import TableFrame
 from simpact.core.observation import Observation
 from simpact.core.scene import DeformableObject, GripperSpec, RigidObject, SceneSpec, Table
-from simpact.core.types import GRIPPER_MAX_WIDTH_M, Pose
+from simpact.core.types import GRIPPER_MAX_WIDTH_M, Frozen, Pose
 from simpact.errors import PerceptionError, VLMError
 from simpact.perception.frame import check_frame, estimate_table_frame
 from simpact.perception.objects import ObjectQuery, ObjectsAnswer
@@ -46,9 +46,7 @@ from simpact.vlm.protocol import VLMBackend, VLMRequest
 MIN_SEGMENT_PX = 20  # fewer pixels are no object: neither a segment for a query nor a neighbour of a rope's end
 
 
-class PerceptionConfig(BaseModel):
-    model_config = ConfigDict(frozen=True, extra="forbid")
-
+class PerceptionConfig(Frozen):
     segmenter: SegmenterConfig = SegmenterConfig()
     mpm_spacing_m: float = Field(0.006, gt=0)  # from the MPM grid: dx / particles per axis
     rope_spacing_m: float = Field(0.012, gt=0)  # from the rope solver's segment length

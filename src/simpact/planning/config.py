@@ -6,17 +6,17 @@ from __future__ import annotations
 from collections.abc import Sequence
 from typing import Literal
 
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import Field, model_validator
 
 from simpact.actions.action2pose import MotionLimits
+from simpact.core.types import Frozen
 from simpact.planning.rollouts import StartMethod, default_workers
 from simpact.sim.protocol import RecordOptions
 
 
-class RecordSettings(BaseModel):
+class RecordSettings(Frozen):
     """What every planning rollout records (see ``simpact.sim.protocol.RecordOptions``)."""
 
-    model_config = ConfigDict(frozen=True, extra="forbid")
     screenshots: bool = True
     camera: str | None = None
     width: int = Field(512, ge=16, description="screenshot size; at the VLM's image_max_side no resize is needed")
@@ -43,20 +43,18 @@ class RecordSettings(BaseModel):
         )
 
 
-class GaussianConfig(BaseModel):
+class GaussianConfig(Frozen):
     """Uninformed sampling of gripper pose deltas (the no_sampler ablation and CEM's initial distribution)."""
 
-    model_config = ConfigDict(frozen=True, extra="forbid")
     multiplier: int = Field(5, ge=1, description="no_sampler draws multiplier x K samples (the paper: 5x)")
     n_steps: int = Field(3, ge=1, description="6-D moves per sample")
     translation_std_m: float = Field(0.08, gt=0)
     rotation_std_rad: float = Field(0.3, ge=0)
 
 
-class CEMConfig(BaseModel):
+class CEMConfig(Frozen):
     """Prompting-with-the-Future's CEM: the VLM only picks the best of each group."""
 
-    model_config = ConfigDict(frozen=True, extra="forbid")
     samples: int = Field(81, ge=2)
     shown: int = Field(36, ge=1)
     group_size: int = Field(6, ge=2)
@@ -75,11 +73,10 @@ class CEMConfig(BaseModel):
         return self
 
 
-class PlannerConfig(BaseModel):
+class PlannerConfig(Frozen):
     """Planner settings. ``k`` initial proposals from ceil(k / proposals_per_call) sampling calls, then up to
     ``k_max - k`` optimization iterations."""
 
-    model_config = ConfigDict(frozen=True, extra="forbid")
     variant: str = "simpact"
     k: int = Field(10, ge=1)
     k_max: int = Field(13, ge=1)

@@ -41,11 +41,11 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import Field, model_validator
 
 from simpact.core import geometry as geo
 from simpact.core.scene import DeformableObject, RigidObject, SceneSpec
-from simpact.core.types import Waypoint
+from simpact.core.types import Frozen, Waypoint
 from simpact.sim.measures.distances import chamfer_distance_m
 from simpact.sim.protocol import RecordOptions, Rollout, Snapshot
 
@@ -53,10 +53,9 @@ if TYPE_CHECKING:
     from simpact.planning.rollouts import StartMethod
 
 
-class IdentifyConfig(BaseModel):
+class IdentifyConfig(Frozen):
     """Thresholds and budget of identification (see the module docstring)."""
 
-    model_config = ConfigDict(frozen=True, extra="forbid")
     position_tol_m: float = Field(0.015, gt=0, description="rigid final position disagreement (metres)")
     yaw_tol_deg: float = Field(10.0, gt=0, description="rigid final yaw disagreement (degrees)")
     shape_tol_m: float = Field(0.015, gt=0, description="deformable Chamfer distance disagreement (metres)")

@@ -27,6 +27,7 @@ import threading
 from pathlib import Path
 from typing import Any
 
+from simpact.core.io import read_json
 from simpact.vlm.protocol import VLMReply, VLMRequest
 
 
@@ -100,10 +101,7 @@ class PerceptionMemory:
 
     def load(self, path: str | Path) -> None:
         """Add the answers saved at ``path`` (a missing or unreadable file adds none)."""
-        try:
-            data = json.loads(Path(path).read_text(encoding="utf-8"))
-        except (OSError, ValueError):
-            return
+        data = read_json(path)
         with self._lock:
             for k, v in data.items() if isinstance(data, dict) else ():
                 if isinstance(v, dict) and isinstance(v.get("text"), str):

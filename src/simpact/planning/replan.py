@@ -26,10 +26,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import Field
 
 from simpact.core.observation import Observation
 from simpact.core.scene import SceneSpec
+from simpact.core.types import Frozen
 from simpact.errors import BudgetExceeded, SimpactError
 from simpact.perception.frame import estimate_table_frame
 from simpact.planning.config import PlannerConfig
@@ -45,8 +46,7 @@ from simpact.vlm.protocol import VLMBackend, VLMRequest
 from simpact.worlds.protocol import World
 
 
-class ReplanConfig(BaseModel):
-    model_config = ConfigDict(frozen=True, extra="forbid")
+class ReplanConfig(Frozen):
     max_attempts: int = Field(3, ge=1)
     planner: PlannerConfig = PlannerConfig()
     identify: bool = False  # fit parameters to each executed attempt's outcome before replanning (opt-in)

@@ -14,6 +14,7 @@ import os
 from pathlib import Path
 from typing import Any
 
+from simpact.core.io import read_json
 from simpact.errors import ConfigError
 
 _CSS = """
@@ -52,13 +53,6 @@ def _img(path: Path, width: int | None = None, alt: str = "") -> str:
 
 def _e(v: Any) -> str:
     return html.escape(str(v))
-
-
-def _load(p: Path) -> Any:
-    try:
-        return json.loads(p.read_text())
-    except (OSError, ValueError):
-        return None
 
 
 def _actions(proposal: dict | None) -> str:
@@ -102,7 +96,7 @@ def _rollout(root: Path, rel: str | None) -> str:
     if not rel:
         return ""
     d = root / rel
-    ctx = _load(d / "rollout.json") or {}
+    ctx = read_json(d / "rollout.json") or {}
     shots = sorted(d.glob("rollout_screenshot_[0-9]*.png"), key=lambda p: int(p.stem.rsplit("_", 1)[1]))
     frames = (
         [d / "rollout_screenshot_initial.png"] + shots if (d / "rollout_screenshot_initial.png").is_file() else shots
@@ -136,7 +130,7 @@ def _verdict(v: dict | None) -> str:
 def _calls(root: Path) -> str:
     rows = []
     for d in sorted((root / "calls").glob("[0-9]*_*")) if (root / "calls").is_dir() else []:
-        req, rep, err = _load(d / "request.json") or {}, _load(d / "reply.json"), _load(d / "error.json")
+        req, rep, err = read_json(d / "request.json") or {}, read_json(d / "reply.json"), read_json(d / "error.json")
         parsed = (rep or {}).get("parsed") or {}
         reasoning = parsed.get("reasoning") or "; ".join(
             str(p.get("description", "")) for p in parsed.get("action_proposals", []) if isinstance(p, dict)
@@ -203,7 +197,7 @@ def _vlm_use(vlm: dict) -> str:
 
 
 def _plan_section(root: Path, title: str) -> str:
-    result = _load(root / "result.json")
+    result = read_json(root / "result.json")
     if result is None:
         return f"<h2>{_e(title)}</h2><p><i>no result.json (the run did not finish; resume it)</i></p>{_calls(root)}"
     chosen = result.get("chosen_index")
@@ -250,7 +244,7 @@ def _render(root: Path) -> str:
     instruction = ""
     if (first / "observation" / "instruction.txt").is_file():
         instruction = (first / "observation" / "instruction.txt").read_text().strip()
-    summary = _load(root / "demo.json")
+    summary = read_json(root / "demo.json")
     top = ""
     if summary:
         top = "<h2>demo</h2><pre>" + _e(json.dumps(summary, indent=1)) + "</pre>"
@@ -259,7 +253,7 @@ def _render(root: Path) -> str:
             _plan_section(a, f"attempt {a.name.split('_')[1]}")
             + (
                 f"<h3>after execution</h3>{_img(a / 'after' / 'rgb.png', 420)}"
-                f"<pre>{_e(json.dumps(_load(a / 'attempt.json'), indent=1))}</pre>"
+                f"<pre>{_e(json.dumps(read_json(a / 'attempt.json'), indent=1))}</pre>"
                 if (a / "after").is_dir()
                 else ""
             )

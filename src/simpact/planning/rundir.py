@@ -37,6 +37,7 @@ from typing import Any
 import numpy as np
 from PIL import Image
 
+from simpact.core.io import atomic_write, read_json
 from simpact.core.observation import Observation
 from simpact.core.scene import SceneSpec
 from simpact.core.types import Waypoint
@@ -46,16 +47,6 @@ from simpact.sim.protocol import RecordOptions, Rollout
 from simpact.vlm.policy import redact
 from simpact.vlm.protocol import VLMReply, VLMRequest
 from simpact.vlm.schemas import schema_json
-
-
-def _atomic_write(path: Path, data: str | bytes) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp")
-    if isinstance(data, bytes):
-        tmp.write_bytes(data)
-    else:
-        tmp.write_text(data, encoding="utf-8")
-    os.replace(tmp, path)
 
 
 def _json(obj: Any) -> str:
@@ -128,7 +119,7 @@ class RunDir:
             self.resumed = True
         else:
             self.meta = {"created": time.strftime("%Y%m%d_%H%M%S"), "planner": planner, "status": "running"}
-            _atomic_write(meta_path, json.dumps(self.meta, indent=1))
+            atomic_write(meta_path, json.dumps(self.meta, indent=1))
             self.resumed = False
         self._calls: dict[str, Path] = {}
         self._images: dict[str, Path] = {}
@@ -157,7 +148,7 @@ class RunDir:
         """Write ``run.json`` with ``status`` and any other top-level ``fields`` (e.g. ``vlm``, ``stopped``)."""
         with self._lock:
             self.meta.update(fields, status=status)
-            _atomic_write(self.root / "run.json", _json(self.meta))
+            atomic_write(self.root / "run.json", _json(self.meta))
 
     # --- inputs ------------------------------------------------------------------------------------------
     def save_observation(self, observation: Observation, name: str = "observation") -> Path:
@@ -180,9 +171,9 @@ class RunDir:
         a relative path: the run directory resumes, re-simulates and moves to another machine on its own."""
         d = self.root / name
         local = bring_scene_files(scene, d)
-        _atomic_write(d / "scene.json", local.model_dump_json(indent=1))
+        atomic_write(d / "scene.json", local.model_dump_json(indent=1))
         if extra:
-            _atomic_write(d / "perception.json", _json(extra))
+            atomic_write(d / "perception.json", _json(extra))
         return d / "scene.json"
 
     # --- VLM calls ---------------------------------------------------------------------------------------
@@ -223,7 +214,7 @@ class RunDir:
         ]
         for name, img in zip(names, request.images, strict=True):
             self._save_image(img, d / name)
-        _atomic_write(
+        atomic_write(
             d / "request.json",
             _json(
                 {
@@ -271,7 +262,7 @@ class RunDir:
             if usage is not None
             else {"input_tokens": reply.input_tokens, "output_tokens": reply.output_tokens}
         )
-        _atomic_write(
+        atomic_write(
             d / "reply.json",
             _json(
                 {
@@ -288,7 +279,7 @@ class RunDir:
             self._calls[key] = d
 
     def fail_call(self, d: Path, error: BaseException) -> None:
-        _atomic_write(d / "error.json", _json({"error": type(error).__name__, "message": str(error)[:4000]}))
+        atomic_write(d / "error.json", _json({"error": type(error).__name__, "message": str(error)[:4000]}))
 
     # --- rollouts ----------------------------------------------------------------------------------------
     def finished_rollout(self, key: str) -> Rollout | None:
@@ -322,14 +313,11 @@ class RunDir:
     # --- results -----------------------------------------------------------------------------------------
     def read_json(self, name: str) -> Any:
         """The JSON file ``name`` of the run, or None when it is missing or unreadable."""
-        try:
-            return json.loads((self.root / name).read_text())
-        except (OSError, ValueError):
-            return None
+        return read_json(self.root / name)
 
     def write_json(self, name: str, obj: Any) -> Path:
         p = self.root / name
-        _atomic_write(p, _json(obj))
+        atomic_write(p, _json(obj))
         return p
 
 
@@ -384,7 +372,7 @@ def bring_scene_files(scene: SceneSpec, directory: str | Path) -> SceneSpec:
             raise SimpactError(
                 f"object '{obj}': the scene names {rel}, which is not at {src}; nothing to copy into the run directory"
             )
-        _atomic_write(dst, src.read_bytes())
+        atomic_write(dst, src.read_bytes())
     return _portable(scene).model_copy(update={"base_dir": str(d.resolve())})
 
 
@@ -395,8 +383,8 @@ def save_rollout_dir(
     leaves the screenshots out: the PNGs ``write_rollout_dir`` writes hold the same pixels (a CEM trial's 240
     rollouts took 600 MB with them), and ``load_rollout`` puts them back."""
     write_rollout_dir(rollout, d, object_names, timestamp=timestamp, animation=animation)
-    _atomic_write(d / "rollout.pkl", pickle.dumps(_without_screenshots(rollout), protocol=pickle.HIGHEST_PROTOCOL))
-    _atomic_write(d / "key.txt", key)
+    atomic_write(d / "rollout.pkl", pickle.dumps(_without_screenshots(rollout), protocol=pickle.HIGHEST_PROTOCOL))
+    atomic_write(d / "key.txt", key)
 
 
 def _without_screenshots(rollout: Rollout) -> Rollout:

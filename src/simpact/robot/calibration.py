@@ -24,12 +24,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import Field
 
+from simpact._optional import require
 from simpact.core import geometry as geo
-from simpact.core.types import CameraIntrinsics
+from simpact.core.types import CameraIntrinsics, Frozen
 from simpact.errors import ConfigError, SimpactError
-from simpact.robot._deps import need
 
 WARN_PX = 1.0
 
@@ -38,10 +38,8 @@ class CalibrationError(SimpactError, RuntimeError):
     """The board was not found often enough, or the solve failed; the message says what to change."""
 
 
-class CharucoBoard(BaseModel):
+class CharucoBoard(Frozen):
     """The printed board: squares across and down, square and marker sides in metres, the ArUco dictionary."""
-
-    model_config = ConfigDict(frozen=True, extra="forbid")
 
     squares_x: int = Field(7, ge=3)
     squares_y: int = Field(5, ge=3)
@@ -50,7 +48,7 @@ class CharucoBoard(BaseModel):
     dictionary: str = "DICT_4X4_100"
 
     def cv(self):
-        cv2 = need("cv2", "ChArUco calibration")
+        cv2 = require("cv2", "ChArUco calibration")
         if not hasattr(cv2.aruco, self.dictionary):
             raise ConfigError(f"unknown ArUco dictionary {self.dictionary!r}; e.g. DICT_4X4_100, DICT_5X5_100")
         if self.marker_m >= self.square_m:
@@ -135,7 +133,7 @@ class Detection:
 
 def detect(rgb: np.ndarray, board: CharucoBoard, min_corners: int = 6) -> Detection | None:
     """The board's inner corners in an image, refined to sub-pixel; None if fewer than ``min_corners``."""
-    cv2 = need("cv2", "ChArUco calibration")
+    cv2 = require("cv2", "ChArUco calibration")
     gray = cv2.cvtColor(np.ascontiguousarray(rgb, np.uint8), cv2.COLOR_RGB2GRAY) if rgb.ndim == 3 else rgb
     cb = board.cv()
     corners, ids, _, _ = cv2.aruco.CharucoDetector(cb).detectBoard(gray)
@@ -155,7 +153,7 @@ def detect(rgb: np.ndarray, board: CharucoBoard, min_corners: int = 6) -> Detect
 
 def _pnp(points_world: np.ndarray, pixels: np.ndarray, K: CameraIntrinsics) -> np.ndarray:
     """T_cam_world from world points (N, 3) and their pixels (N, 2), refined by Levenberg-Marquardt."""
-    cv2 = need("cv2", "ChArUco calibration")
+    cv2 = require("cv2", "ChArUco calibration")
     obj, img = points_world.astype(np.float64), pixels.astype(np.float64)
     ok, rvec, tvec = cv2.solvePnP(obj, img, K.K, None, flags=cv2.SOLVEPNP_SQPNP)
     if not ok:
@@ -237,7 +235,7 @@ def calibrate_board_in_gripper(
 ) -> Calibration:
     """Eye-to-hand: a fixed camera, the board held by the gripper at several poses (at least 3, with turns about
     different axes). Solves the camera in the robot base frame and the board's mount on the hand."""
-    cv2 = need("cv2", "ChArUco calibration")
+    cv2 = require("cv2", "ChArUco calibration")
     if len(images) != len(T_world_tcp) or len(images) < 3:
         raise ConfigError(
             f"eye-to-hand calibration needs one TCP pose per image and at least 3 images, got "

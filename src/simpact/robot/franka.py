@@ -27,13 +27,13 @@ from pathlib import Path
 from typing import Any, Literal, TextIO
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import Field, ValidationError
 
+from simpact._optional import require
 from simpact.core import geometry as geo
 from simpact.core.observation import Observation
-from simpact.core.types import GripperState, Pose, Waypoint
+from simpact.core.types import Frozen, GripperState, Pose, Waypoint
 from simpact.errors import ConfigError
-from simpact.robot._deps import need
 from simpact.robot.camera import CameraSource
 from simpact.robot.safety import SafePlan, SafetyLimits, SafetyViolation, Segment, check_plan, describe_plan
 from simpact.worlds.protocol import Execution
@@ -42,11 +42,9 @@ CONFIG_ENV = "SIMPACT_FRANKA_CONFIG"
 DEFAULT_CONFIG = Path("~/.config/simpact/franka.json")
 
 
-class FrankaConfig(BaseModel):
+class FrankaConfig(Frozen):
     """Everything the Franka world needs; read from ``$SIMPACT_FRANKA_CONFIG`` (default
     ``~/.config/simpact/franka.json``), then overridden by the factory's options."""
-
-    model_config = ConfigDict(frozen=True, extra="forbid")
 
     host: str = "172.16.0.2"  # the arm's FCI address (Franka's default for a direct connection)
     safety: SafetyLimits = SafetyLimits()
@@ -96,7 +94,7 @@ class FrankyArm:
         grasp_force_n: float = 20.0,
         gripper_speed_m_s: tuple[float, float] = (0.01, 0.1),
     ):
-        franky = need("franky", "the Franka world")
+        franky = require("franky", "the Franka world")
         self._f = franky
         rt = franky.RealtimeConfig.Enforce if realtime == "enforce" else franky.RealtimeConfig.Ignore
         try:

@@ -22,20 +22,18 @@ from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import Field
 
-from simpact.core.types import CameraIntrinsics
+from simpact._optional import require
+from simpact.core.types import CameraIntrinsics, Frozen
 from simpact.errors import ConfigError
-from simpact.robot._deps import need
 from simpact.robot.camera import Frame
 
 _HOLE_FILLING = {"left": 0, "farthest": 1, "nearest": 2}
 
 
-class CaptureConfig(BaseModel):
+class CaptureConfig(Frozen):
     """How to capture: resolution and rate, how many frames to average, which of the camera's filters to run."""
-
-    model_config = ConfigDict(frozen=True, extra="forbid")
 
     width: int = Field(640, gt=0)
     height: int = Field(480, gt=0)
@@ -66,7 +64,7 @@ class RealSenseCamera:
     """A started RealSense pipeline (live or from a recording) that gives averaged, aligned frames."""
 
     def __init__(self, config: CaptureConfig = CaptureConfig()):
-        rs = need("pyrealsense2", "RealSense capture")
+        rs = require("pyrealsense2", "RealSense capture")
         self.rs, self.config = rs, config
         self.live = config.source is None
         self.pipeline: Any = None  # pyrealsense2 objects (the SDK ships no types)
@@ -288,7 +286,7 @@ def write_recording(
     pyrealsense2's software device into a recording that :class:`RealSenseCamera` plays back. Intrinsics are in
     simpact's convention (converted to RealSense's here); ``T_color_depth`` maps depth-camera points to the colour
     camera (default: identity, registered streams). librealsense 2.59 writes ``.db3`` (ROS 2) files."""
-    rs = need("pyrealsense2", "writing a RealSense recording")
+    rs = require("pyrealsense2", "writing a RealSense recording")
     path = Path(path)
     if path.suffix != ".db3":
         raise ConfigError(f"librealsense records ROS 2 bags: name the file *.db3, not {path.name}")

@@ -25,10 +25,10 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import Field, model_validator
 
 from simpact.core import geometry as geo
-from simpact.core.types import GRIPPER_MAX_WIDTH_M, Pose, Waypoint, WorkspaceLimits
+from simpact.core.types import GRIPPER_MAX_WIDTH_M, Frozen, Pose, Waypoint, WorkspaceLimits
 from simpact.errors import SimpactError
 
 
@@ -41,10 +41,8 @@ class SafetyViolation(SimpactError, ValueError):
         self.index, self.limit = index, limit
 
 
-class SafetyLimits(BaseModel):
+class SafetyLimits(Frozen):
     """The limits every waypoint must satisfy (world frame = the robot base frame; metres, seconds, radians)."""
-
-    model_config = ConfigDict(frozen=True, extra="forbid")
 
     workspace: WorkspaceLimits = WorkspaceLimits(x=(0.25, 0.75), y=(-0.35, 0.35), z=(0.0, 0.5))
     table_z_m: float = 0.0  # the table top's height in the world frame

@@ -12,12 +12,12 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-import tempfile
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from simpact.core.io import atomic_write
 from simpact.vlm.protocol import VLMBackend, VLMReply, VLMRequest
 from simpact.vlm.schemas import schema_json
 
@@ -39,14 +39,6 @@ def request_key(request: VLMRequest, backend: str = "", model: str = "") -> str:
     if request.repeat:  # repetition 0 keeps the key it had before repetitions were keyed
         field(f"repeat={request.repeat}".encode())
     return h.hexdigest()
-
-
-def atomic_write_text(path: Path, text: str) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".tmp_", suffix=path.suffix)
-    with os.fdopen(fd, "w", encoding="utf-8") as f:
-        f.write(text)
-    os.replace(tmp, path)
 
 
 class CachedBackend:
@@ -86,5 +78,5 @@ class CachedBackend:
             "input_tokens": reply.input_tokens,
             "output_tokens": reply.output_tokens,
         }
-        atomic_write_text(path, json.dumps(rec))
+        atomic_write(path, json.dumps(rec))
         return reply

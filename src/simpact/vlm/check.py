@@ -11,8 +11,7 @@ import time
 from dataclasses import asdict, dataclass
 from typing import Any
 
-from pydantic import BaseModel, ConfigDict
-
+from simpact.core.types import Frozen
 from simpact.errors import ConfigError, SimpactError
 from simpact.vlm.backends._common import is_local_url, redact
 from simpact.vlm.models import unknown_model_message
@@ -27,10 +26,9 @@ KEY_VARS: dict[str, tuple[str, ...]] = {
 }
 
 
-class CheckReply(BaseModel):
+class CheckReply(Frozen):
     """The check's reply schema: 2 + 3 and a fixed flag."""
 
-    model_config = ConfigDict(frozen=True, extra="forbid")
     ok: bool
     sum: int
 

@@ -10,8 +10,9 @@ from __future__ import annotations
 import os
 from typing import Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import Field
 
+from simpact.core.types import Frozen
 from simpact.vlm.models import DEFAULT_MODELS  # the paper's gemini-2.5-pro was shut down on 2026-12-01
 
 
@@ -21,10 +22,9 @@ def default_model(backend: str, fallback: str = "") -> str:
     return env or DEFAULT_MODELS.get(backend, fallback)
 
 
-class BackendOptions(BaseModel):
+class BackendOptions(Frozen):
     """Options every network backend understands. ``model=""`` means the backend's default model."""
 
-    model_config = ConfigDict(frozen=True, extra="forbid")
     model: str = ""
     base_url: str | None = None  # e.g. http://127.0.0.1:8000/v1 for vLLM, http://127.0.0.1:11434/v1 for Ollama
     timeout_s: float = Field(120.0, gt=0)

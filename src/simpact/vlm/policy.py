@@ -25,10 +25,11 @@ import weakref
 from collections.abc import Callable
 from typing import Any
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import BaseModel, Field, ValidationError
 
 from simpact.actions.parse import extract_json
 from simpact.core import stop
+from simpact.core.types import Frozen
 from simpact.errors import ActionError, SimpactError, UnknownModelError, VLMError
 from simpact.vlm.backends._common import redact  # public here: run directories redact through the policy
 from simpact.vlm.models import unknown_model_message
@@ -43,10 +44,9 @@ _pauses: weakref.WeakKeyDictionary[Any, float] = weakref.WeakKeyDictionary()  # 
 _pauses_lock = threading.Lock()
 
 
-class RetryPolicy(BaseModel):
+class RetryPolicy(Frozen):
     """How often and how patiently to retry and repair. Tests use tiny backoffs."""
 
-    model_config = ConfigDict(frozen=True, extra="forbid")
     max_retries: int = Field(4, ge=0)  # transport retries per model answer
     backoff_initial_s: float = Field(1.0, ge=0)
     backoff_multiplier: float = Field(2.0, ge=1)

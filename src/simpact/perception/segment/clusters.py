@@ -6,11 +6,12 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import Field
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import ConvexHull, cKDTree
 
+from simpact.core.types import Frozen
 from simpact.perception.segment.plane import Plane
 
 
@@ -77,9 +78,7 @@ def min_area_rectangle(xy: np.ndarray) -> tuple[np.ndarray, tuple[float, float],
     return centre, (float(size[0]), float(size[1])), theta, float(hull.volume)
 
 
-class SegmenterConfig(BaseModel):
-    model_config = ConfigDict(frozen=True, extra="forbid")
-
+class SegmenterConfig(Frozen):
     plane_threshold_m: float = Field(0.005, gt=0)
     above_table_m: float = Field(0.006, ge=0)  # points lower than this above the plane are table
     max_height_m: float = Field(0.5, gt=0)  # ignore the robot and anything high above the table

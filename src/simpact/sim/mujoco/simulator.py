@@ -7,10 +7,10 @@ import time
 from collections.abc import Sequence
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import Field
 
 from simpact.core.scene import SceneSpec
-from simpact.core.types import Waypoint
+from simpact.core.types import Frozen, Waypoint
 from simpact.sim.mujoco.builder import compile_scene
 from simpact.sim.mujoco.gl import mujoco
 from simpact.sim.mujoco.render import OffscreenRenderer
@@ -20,8 +20,7 @@ from simpact.sim.trajectory import GripperTrajectory, sample_many
 _STATE = mujoco.mjtState.mjSTATE_INTEGRATION
 
 
-class RigidSimConfig(BaseModel):
-    model_config = ConfigDict(frozen=True, extra="forbid")
+class RigidSimConfig(Frozen):
     control_every: int = Field(
         4, ge=1, description="physics steps per gripper-target update (2 ms x 4: 125 Hz; the soft weld smooths it)"
     )

@@ -21,20 +21,20 @@ import time
 from pathlib import Path
 from typing import Any
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import Field
 
 from simpact.core import stop
+from simpact.core.io import atomic_write
+from simpact.core.types import Frozen
 from simpact.errors import VLMError
 from simpact.vlm.backends._common import image_parts
-from simpact.vlm.cache import atomic_write_text
 from simpact.vlm.protocol import VLMReply, VLMRequest
 from simpact.vlm.schemas import strict_json_schema
 
 REPLY_FILES = ("reply.json", "reply.txt")
 
 
-class ManualOptions(BaseModel):
-    model_config = ConfigDict(frozen=True, extra="forbid")
+class ManualOptions(Frozen):
     directory: Path = Path("vlm_manual")
     model: str = "manual"
     poll_s: float = Field(0.5, gt=0)
@@ -89,7 +89,7 @@ class ManualBackend:
             "max_output_tokens": request.max_output_tokens,
             "context": request.context,
         }
-        atomic_write_text(folder / "request.json", json.dumps(meta, indent=2, default=str))
+        atomic_write(folder / "request.json", json.dumps(meta, indent=2, default=str))
         return folder
 
     def wait_reply(self, folder: Path) -> str:
