@@ -20,7 +20,8 @@ from typing import Any
 from simpact.bench.report import sort_records, write_report
 from simpact.bench.results import RESULTS_NAME, ResultsLog, write_records
 from simpact.bench.spec import BenchConfig, TrialSpec
-from simpact.bench.trial import _read, is_finished, record_from_run_dir
+from simpact.bench.trial import is_finished, record_from_run_dir
+from simpact.core.io import read_json
 from simpact.errors import ConfigError
 
 
@@ -28,7 +29,7 @@ def _check_dirs(specs: list[TrialSpec], bench: Path) -> None:
     """Refuse, before anything runs, a bench directory whose run directories hold other configurations."""
     clash = []
     for s in specs:
-        meta = _read(bench / s.run_dir / "trial.json")
+        meta = read_json(bench / s.run_dir / "trial.json")
         if meta is not None and meta.get("config_hash") != s.config_hash():
             clash.append(s.trial_id)
     if clash:
