@@ -130,8 +130,11 @@ def lock_world(name: str, pytest_args: list[str]) -> int:
         body = freeze(py)
         tests = WORLD_TESTS.get(name, [])
         if tests:
-            r = run([str(dev_py), "-m", "pytest", "-q", "-m", "slow or not slow", *tests, *pytest_args], cwd=ROOT,
-                    env={**os.environ, "SIMPACT_VENVS": tmp})
+            r = run(
+                [str(dev_py), "-m", "pytest", "-q", "-m", "slow or not slow", *tests, *pytest_args],
+                cwd=ROOT,
+                env={**os.environ, "SIMPACT_VENVS": tmp},
+            )
             if r.returncode != 0:
                 print(f"{name}'s tests failed against the new resolution; its lock is unchanged", file=sys.stderr)
                 return 1
