@@ -82,3 +82,38 @@ def test_a_trial_whose_process_dies_is_recorded_and_the_others_keep_their_own_ou
     for seed in (100, 101):
         assert recs[seed]["error"] == {"type": "RuntimeError", "message": f"seed {seed}: the camera is unplugged"}
     assert json.loads(r.stdout)["errors"] == 3
+
+
+def test_a_pool_that_breaks_between_two_submissions_loses_no_trial(monkeypatch, tmp_path):
+    """submit() raising BrokenProcessPool (the pool died since the last wait) puts the trial back in the queue
+    for a fresh pool instead of ending the bench."""
+    from concurrent.futures import Future
+    from types import SimpleNamespace
+    from concurrent.futures.process import BrokenProcessPool
+
+    from simpact.bench import executors
+
+    class Pool:
+        made = 0
+
+        def __init__(self):
+            Pool.made += 1
+            self.first, self.submits = Pool.made == 1, 0
+
+        def submit(self, fn, spec, bench_dir):
+            self.submits += 1
+            if self.first and self.submits >= 2:  # a broken pool refuses every submission
+                raise BrokenProcessPool("a worker died")
+            fut: Future = Future()
+            fut.set_result({"trial_id": spec.trial_id})
+            return fut
+
+        def shutdown(self, wait=True, cancel_futures=False):
+            pass
+
+    monkeypatch.setattr(executors, "_pool", lambda workers: Pool())
+    monkeypatch.setattr(executors, "kill_pool", lambda pool: None)
+    got = []
+    specs = [SimpleNamespace(trial_id=t) for t in "abc"]
+    executors.run_local(specs, tmp_path, 2, lambda rec: got.append(rec["trial_id"]))
+    assert sorted(got) == ["a", "b", "c"] and Pool.made == 2

@@ -110,7 +110,15 @@ def run_local(specs: Sequence[TrialSpec], bench_dir: str | Path, workers: int, o
                 if any(map(suspect, running.values())) or (running and suspect(queue[0])):
                     break  # a trial in flight at a death runs again alone: a second death is its own
                 spec = queue.pop(0)
-                running[pool.submit(_safe, spec, bench_dir)] = spec
+                try:
+                    running[pool.submit(_safe, spec, bench_dir)] = spec
+                except BrokenProcessPool:  # it broke since the last wait: the trial goes back to the queue
+                    queue.insert(0, spec)
+                    break
+            if not running:  # the pool broke with nothing in flight: a fresh one takes the queue
+                pool.shutdown(wait=False, cancel_futures=True)
+                pool = _pool(workers)
+                continue
             done, _ = wait(running, return_when=FIRST_COMPLETED)
             broken = False
             for fut in done:
