@@ -1,13 +1,21 @@
-"""Success checks of the rigid task worlds on hand-built states, at and around their thresholds."""
+"""Success checks of the rigid task worlds on hand-built states, at and around their thresholds: on a world's own
+MuJoCo state, and as pure functions of a state value."""
 
 from __future__ import annotations
+
+import dataclasses
 
 import numpy as np
 import pytest
 
 from simpact import lab
 from simpact.core import geometry as geo
-from simpact.lab.tasks._contacts import set_free_pose
+from simpact.core.types import Pose
+from simpact.lab.tasks import avoid_obstacle as avoid
+from simpact.lab.tasks import bowl_stacking as bowl
+from simpact.lab.tasks import non_toppling_push as push
+from simpact.lab.tasks import pivoting as pivot
+from simpact.lab.tasks._poses import set_free_pose
 from simpact.lab.tasks.avoid_obstacle import TARGET_UV, table_point
 
 
@@ -143,3 +151,52 @@ def test_avoid_fails_when_toppled_or_box_moved():
         box = w.object_pose("box")
         set_free_pose(w, "box", box.p + [0.012, 0, 0], box.q)
         assert "box was moved" in w.verdict().reason
+
+
+# --- the checks as pure functions of a state ---------------------------------------------------------------
+def _upright(x: float, y: float = 0.0, z: float = 0.1, roll_deg: float = 0.0) -> Pose:
+    return Pose(position=(x, y, z), quat_wxyz=tuple(geo.rpy_to_quat(np.radians(roll_deg), 0.0, 0.0)))
+
+
+@pytest.mark.parametrize("dx, roll, reason", [(0.019, 0.0, "upright"), (0.021, 0.0, "past"), (0.0, 16.0, "toppled")])
+def test_the_push_check_is_a_function_of_the_cartons_poses_alone(dx, roll, reason):
+    """Within 2 cm of the row's mean x and tilted at most 15 degrees passes; the metrics are the measured ones."""
+    state = push.PushState(_upright(0.55 + dx, roll_deg=roll), (0.54, 0.55, 0.56))
+    v = push.verdict_of(state)
+    assert v.success is (reason == "upright") and reason in v.reason
+    np.testing.assert_allclose([v.metrics["alignment_error_m"], v.metrics["tilt_deg"]], [dx, roll], atol=1e-9)
+
+
+def test_a_pink_bowl_inside_but_held_or_moving_is_not_stacked():
+    """The rest and release conditions come after the geometric ones, with the blue bowl's rim radius reported."""
+    pink, blue = _upright(0.5, z=0.04), _upright(0.5, z=0.03)
+    sizes = ((0.13, 0.13, 0.06), (0.16, 0.16, 0.065))
+    assert bowl.verdict_of(bowl.BowlState(pink, blue, 0.0, 0.0, False), *sizes).success
+    assert "still holds" in bowl.verdict_of(bowl.BowlState(pink, blue, 0.0, 0.0, True), *sizes).reason
+    v = bowl.verdict_of(bowl.BowlState(pink, blue, 0.03, 0.0, False), *sizes)
+    assert "still moving" in v.reason and v.metrics["blue_rim_radius_m"] == pytest.approx(0.08)
+
+
+def test_a_red_box_standing_on_its_end_has_its_foot_on_the_table():
+    """Long axis vertical with its centre at half its length: 0 degrees from vertical and the foot at z = 0."""
+    size = (0.15, 0.075, 0.024)
+    q = tuple(geo.rpy_to_quat(0.0, -np.pi / 2, 0.0))  # body x (the long axis) -> world z
+    state = pivot.PivotState(Pose(position=(0.5, 0.0, 0.075), quat_wxyz=q), True, False, 0.0, 0.0)
+    v = pivot.verdict_of(state, size)
+    assert v.success, v.reason
+    np.testing.assert_allclose([v.metrics["long_axis_from_vertical_deg"], v.metrics["foot_z_m"]], 0.0, atol=1e-6)
+    assert "does not lean" in pivot.verdict_of(dataclasses.replace(state, touches_brown_box=False), size).reason
+
+
+def test_the_avoid_check_reads_contact_during_the_execution_before_anything_else():
+    """A bottle standing in the target fails once it touched the box, and a box pushed 1.2 cm fails too."""
+    with lab.make("avoid_obstacle", 0) as w:
+        camera, h = w.camera, w.scene.object("orange_bottle").size_m[2]
+    base = table_point(camera, 480, 360)
+    bottle = Pose(position=tuple(base + [0.0, 0.0, h / 2]))
+    start = (0.5, 0.1)
+    ok = avoid.AvoidState(bottle, start, False)
+    assert avoid.verdict_of(ok, camera, h, start).success
+    assert "touched the box" in avoid.verdict_of(dataclasses.replace(ok, touched_box=True), camera, h, start).reason
+    moved = dataclasses.replace(ok, box_xy_m=(0.512, 0.1))
+    assert "box was moved 1.2 cm" in avoid.verdict_of(moved, camera, h, start).reason

@@ -5,10 +5,10 @@ directory) is executed in a fresh lab world built from the run's seed (the same 
 observed), and two verdicts are compared, both by the lab's **own measured success condition**:
 
 - *sim*: the lab task's condition applied to the rollout's final simulated state (never the VLM judge). Rigid
-  tasks: the lab's ``verdict()`` method itself, run on a view of the planner's MuJoCo model in its final state
-  (``simulated_rigid_verdict``: bodies renamed to the lab's names, poses in the world frame, box axes put in
-  the lab's order). Deformable tasks: the lab's pure checks (``rope_verdict``, ``dough_verdict``,
-  ``sweep_verdict``) on the simulated particles.
+  tasks: the lab world's ``verdict_on`` (the task's pure ``verdict_of``) on the bodies of the planner's MuJoCo
+  model in its final state (``simulated_rigid_verdict``: bodies renamed to the lab's names, poses in the world
+  frame, box axes put in the lab's order). Deformable tasks: the lab's pure checks (``rope_verdict``,
+  ``dough_verdict``, ``sweep_verdict``) on the simulated particles.
 - *world*: the lab's verdict after executing the rollout's waypoints (mapped from the planning frame to the
   world frame, as the planner executes them).
 
@@ -27,7 +27,7 @@ import json
 import pickle
 import time
 from collections.abc import Iterable, Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -232,51 +232,19 @@ def axis_permutation(size_from: Sequence[float], size_to: Sequence[float]) -> np
 
 
 # --- the lab's condition on a simulated state -------------------------------------------------------------------
-class _SimulatedState:
-    """Stands in for a lab world whose state is the planner's simulated one, so that the lab task's own
-    ``verdict()`` reads it: ``model``/``data``/``index`` are the planner's MuJoCo model in the rollout's final
-    state with bodies renamed to the lab's names; ``object_pose`` is in the world frame (box axes in the lab's
-    order); ``scene`` is the perceived scene in the world frame (perceived sizes: the simulation's own); contacts
-    over the execution are the rollout's. Ground truth of the lab world is not copied: a check that reads any
-    raises AttributeError instead of silently using it."""
-
-    def __init__(
-        self,
-        model,
-        data,
-        index,
-        scene_world: SceneSpec,
-        frame: TableFrame,
-        axes: Mapping[str, np.ndarray],
-        camera,
-        contacts: Mapping[str, bool],
-        seed: int,
-    ):
-        self.model, self.data, self.index, self.scene = model, data, index, scene_world
-        self.frame, self.axes, self.camera, self._contacts = frame, dict(axes), camera, dict(contacts)
-        self.seed = seed
-        self._renderer = None
-
-    def object_pose(self, name: str) -> Pose:
-        b = self.index.object_body[name]
-        R = geo.quat_to_matrix(np.asarray(self.data.xquat[b], float)) @ self.axes.get(name, np.eye(3))
-        pose_table = Pose(
-            position=tuple(float(v) for v in self.data.xpos[b]),
-            quat_wxyz=tuple(float(v) for v in geo.matrix_to_quat(R)),
-        )
-        return self.frame.pose_to_world(pose_table)
-
-
 def simulated_rigid_verdict(
     world: Any, scene: SceneSpec, frame: TableFrame, rollout: Rollout, names: Mapping[str, str]
 ) -> Verdict:
-    """The lab task's own ``verdict()`` on the rollout's final simulated state (a MuJoCo rollout).
+    """The lab task's own check (``verdict_on``) on the rollout's final simulated state (a MuJoCo rollout).
 
-    ``world`` is a lab world of the task (only its class, camera and object shapes are used, never its state);
+    ``world`` is a lab world of the task (only its check, camera and object shapes are used, never its state);
     ``scene`` the perceived scene that was simulated (planning frame); ``names`` perceived -> lab names
-    (``match_scene_to_lab``). Raises KeyError or AttributeError when the check needs an object the perceived
-    scene does not hold."""
+    (``match_scene_to_lab``). The check reads the planner's MuJoCo model in the final state, bodies renamed to the
+    lab's names, poses in the world frame with box axes in the lab's order, and the perceived shapes (the
+    simulation's own); contacts over the execution are the rollout's. Raises KeyError or ValueError when the check
+    needs an object the perceived scene does not hold."""
     from simpact.sim.mujoco import MujocoSimulator
+    from simpact.sim.mujoco.bodies import read_bodies
 
     lab_names = {o.name for o in world.scene.objects}
     rename = {o.name: names.get(o.name, o.name if o.name not in lab_names else f"sim_{o.name}") for o in scene.objects}
@@ -292,28 +260,38 @@ def simulated_rigid_verdict(
             R = geo.quat_to_matrix(np.asarray(update["pose"].quat_wxyz, float)) @ P
             update["pose"] = Pose(position=update["pose"].position, quat_wxyz=tuple(geo.matrix_to_quat(R)))
         objects.append(o.model_copy(update=update))
-    # The model is built from the scene as simulated (planning frame, perceived names renamed: the lab's contact
-    # queries look bodies up by name); the view's scene holds the same objects in the world frame.
+    # The model is built from the scene as simulated (planning frame, perceived names renamed: contacts are found
+    # by body name); the check's scene holds the same objects in the world frame.
     sim_scene = scene.model_copy(
         update={"objects": tuple(o.model_copy(update={"name": rename[o.name]}) for o in scene.objects)}
     )
+    contacts = {}
+    for key, touched in rollout.contacts.items():
+        a, _, b = key.partition("|")
+        contacts[f"{rename.get(a, a)}|{rename.get(b, b)}"] = bool(touched)
+        contacts[f"{rename.get(b, b)}|{rename.get(a, a)}"] = bool(touched)
+    for a, b in world.contact_pairs():
+        if f"{a}|{b}" not in contacts:
+            raise KeyError(f"the rollout did not record contacts between {a} and {b}")
     sim = MujocoSimulator(sim_scene)
     try:
         sim.set_state(rollout.final_state)
-        contacts = {}
-        for key, touched in rollout.contacts.items():
-            a, _, b = key.partition("|")
-            contacts[f"{rename.get(a, a)}|{rename.get(b, b)}"] = bool(touched)
-            contacts[f"{rename.get(b, b)}|{rename.get(a, a)}"] = bool(touched)
-        for a, b in world.contact_pairs():
-            if f"{a}|{b}" not in contacts:
-                raise KeyError(f"the rollout did not record contacts between {a} and {b}")
-        view_cls = type(f"Simulated{type(world).__name__}", (_SimulatedState, type(world)), {})
-        scene_world = scene.model_copy(update={"objects": tuple(objects)})
-        view = view_cls(sim.model, sim.data, sim.index, scene_world, frame, axes, world.camera, contacts, world.seed)
-        return type(world).verdict(view)
+        bodies = read_bodies(sim.model, sim.data, sim.index, contacts)
+        poses = {n: _world_pose(sim.data, b, axes.get(n), frame) for n, b in sim.index.object_body.items()}
     finally:
         sim.close()
+    scene_world = scene.model_copy(update={"objects": tuple(objects)})
+    return world.verdict_on(replace(bodies, poses=poses), scene_world)
+
+
+def _world_pose(data, body: int, axes: np.ndarray | None, frame: TableFrame) -> Pose:
+    """A simulated body's pose in the world frame, its axes re-expressed by ``axes`` (``axis_permutation``)."""
+    R = geo.quat_to_matrix(np.asarray(data.xquat[body], float)) @ (np.eye(3) if axes is None else axes)
+    pose_table = Pose(
+        position=tuple(float(v) for v in data.xpos[body]),
+        quat_wxyz=tuple(float(v) for v in geo.matrix_to_quat(R)),
+    )
+    return frame.pose_to_world(pose_table)
 
 
 def simulated_deformable_verdict(task: str, scene: SceneSpec, frame: TableFrame, rollout: Rollout) -> Verdict:
@@ -470,7 +448,7 @@ def _sim_verdict(
             v = simulated_deformable_verdict(task, scene, frame, rollout)
         else:
             v = simulated_rigid_verdict(world, scene, frame, rollout, names)
-    except (KeyError, AttributeError, ValueError) as exc:
+    except (KeyError, ValueError) as exc:
         return None, f"the lab's check could not read the simulated state: {exc}"
     return bool(v.success), v.reason
 

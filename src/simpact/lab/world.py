@@ -21,6 +21,7 @@ from simpact.core.observation import Observation
 from simpact.core.scene import SceneSpec
 from simpact.core.types import GripperState, Pose, Waypoint
 from simpact.lab.camera import add_depth_noise
+from simpact.sim.mujoco.bodies import RigidBodies, read_bodies
 from simpact.sim.mujoco.builder import build_spec, index_model
 from simpact.sim.mujoco.gl import mujoco
 from simpact.sim.mujoco.render import OffscreenRenderer
@@ -255,6 +256,24 @@ class TaskWorld(ABC):
 
     def __exit__(self, *exc):
         self.close()
+
+
+class RigidTaskWorld(TaskWorld):
+    """A task world whose success condition reads rigid bodies only. ``verdict_on`` judges any such state, the
+    world's own (``verdict``) or one simulated by the planner, so the condition never reads a live model."""
+
+    @abstractmethod
+    def verdict_on(self, bodies: RigidBodies, scene: SceneSpec) -> Verdict:
+        """The success condition on ``bodies`` (world frame, the lab's object names) for objects shaped as
+        ``scene`` gives them (sizes, start poses)."""
+
+    def verdict(self) -> Verdict:
+        return self.verdict_on(self.rigid_bodies(), self.scene)
+
+    def rigid_bodies(self) -> RigidBodies:
+        """Every object's pose and speeds now (world frame), the contacts now, and those tracked over the last
+        execution (``contact_pairs``)."""
+        return read_bodies(self.model, self.data, self.index, self._contacts)
 
 
 def tilt_deg(pose: Pose) -> float:

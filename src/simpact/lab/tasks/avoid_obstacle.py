@@ -11,10 +11,14 @@ pixel (480, 360), so a straight push runs the bottle into it.
 
 Success, measured after execution and settling: the bottle's base centre projects into the target region; the
 bottle is upright (tilt below 15 degrees); the bottle never touched the box during execution (MuJoCo contacts,
-checked every step); and the box moved less than 1 cm (nothing else pushed it out of the way).
+checked every step); and the box moved less than 1 cm (nothing else pushed it out of the way). ``verdict_of`` is
+that check as a pure function of an ``AvoidState``, the camera, the bottle's height and where the box stood.
 """
 
 from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -24,7 +28,8 @@ from simpact.core.types import CameraSpec, Pose, Waypoint
 from simpact.lab.camera import tripod_camera
 from simpact.lab.tasks._common import distractors, down_quat, wp
 from simpact.lab.verdict import Verdict
-from simpact.lab.world import TaskWorld, tilt_deg
+from simpact.lab.world import RigidTaskWorld, tilt_deg
+from simpact.sim.mujoco.bodies import RigidBodies
 
 TARGET_UV = ((360.0, 620.0), (280.0, 460.0))  # (u range, v range) in pixels of the 640x480 tripod image
 GOAL_PIXEL = (480.0, 360.0)
@@ -60,7 +65,57 @@ def pixel_of(camera: CameraSpec, point_world) -> tuple[float, float]:
     return float(uv[0]), float(uv[1])
 
 
-class AvoidObstacle(TaskWorld):
+@dataclass(frozen=True)
+class AvoidState:
+    """What the check reads, world frame: the bottle's pose (body z along its axis, origin at its centre), the
+    box's centre in xy, and whether the bottle touched the box at any time during the execution."""
+
+    orange_bottle: Pose
+    box_xy_m: tuple[float, ...]
+    touched_box: bool
+
+
+def verdict_of(
+    state: AvoidState, camera: CameraSpec, bottle_height_m: float, box_start_xy_m: Sequence[float]
+) -> Verdict:
+    """The avoid-obstacle success check, the target region taken in ``camera``'s image."""
+    b = state.orange_bottle
+    base = b.p - geo.quat_to_matrix(b.q)[:, 2] * bottle_height_m / 2
+    u, v = pixel_of(camera, base)
+    tilt = tilt_deg(b)
+    touched = state.touched_box
+    box_moved = float(np.linalg.norm(np.asarray(state.box_xy_m) - np.asarray(box_start_xy_m)))
+    (u0, u1), (v0, v1) = TARGET_UV
+    inside = u0 <= u <= u1 and v0 <= v <= v1
+    metrics = {
+        "u_px": u,
+        "v_px": v,
+        "in_target": inside,
+        "tilt_deg": tilt,
+        "touched_box": touched,
+        "box_moved_m": box_moved,
+    }
+    if touched:
+        return Verdict(False, "the bottle touched the box", metrics)
+    if box_moved > BOX_MOVE_MAX_M:
+        return Verdict(False, f"the box was moved {box_moved * 100:.1f} cm", metrics)
+    if tilt > TILT_MAX_DEG:
+        return Verdict(False, f"the bottle toppled (tilt {tilt:.0f} deg)", metrics)
+    if not inside:
+        return Verdict(
+            False,
+            f"the bottle stands at pixel ({u:.0f}, {v:.0f}), outside the image's bottom-right "
+            f"target u in [{u0:.0f}, {u1:.0f}], v in [{v0:.0f}, {v1:.0f}]",
+            metrics,
+        )
+    return Verdict(
+        True,
+        f"the bottle reached the image's bottom-right at pixel ({u:.0f}, {v:.0f}) without touching the box",
+        metrics,
+    )
+
+
+class AvoidObstacle(RigidTaskWorld):
     name = "avoid_obstacle"
     instruction = "Push the orange bottle around the box to the image's bottom-right."
 
@@ -120,44 +175,12 @@ class AvoidObstacle(TaskWorld):
         return [start, start + n * off, goal + n * off, goal], start + n * off
 
     # --- success -----------------------------------------------------------------------------------------
-    def verdict(self) -> Verdict:
-        b = self.object_pose("orange_bottle")
-        h = self.scene.object("orange_bottle").size_m[2]
-        base = b.p - geo.quat_to_matrix(b.q)[:, 2] * h / 2
-        u, v = pixel_of(self.camera, base)
-        tilt = tilt_deg(b)
-        touched = bool(self._contacts.get("orange_bottle|box", False))
-        box_moved = float(
-            np.linalg.norm(self.object_pose("box").p[:2] - np.asarray(self.scene.object("box").pose.p[:2]))
-        )
-        (u0, u1), (v0, v1) = TARGET_UV
-        inside = u0 <= u <= u1 and v0 <= v <= v1
-        metrics = {
-            "u_px": u,
-            "v_px": v,
-            "in_target": inside,
-            "tilt_deg": tilt,
-            "touched_box": touched,
-            "box_moved_m": box_moved,
-        }
-        if touched:
-            return Verdict(False, "the bottle touched the box", metrics)
-        if box_moved > BOX_MOVE_MAX_M:
-            return Verdict(False, f"the box was moved {box_moved * 100:.1f} cm", metrics)
-        if tilt > TILT_MAX_DEG:
-            return Verdict(False, f"the bottle toppled (tilt {tilt:.0f} deg)", metrics)
-        if not inside:
-            return Verdict(
-                False,
-                f"the bottle stands at pixel ({u:.0f}, {v:.0f}), outside the image's bottom-right "
-                f"target u in [{u0:.0f}, {u1:.0f}], v in [{v0:.0f}, {v1:.0f}]",
-                metrics,
-            )
-        return Verdict(
-            True,
-            f"the bottle reached the image's bottom-right at pixel ({u:.0f}, {v:.0f}) without touching the box",
-            metrics,
-        )
+    def verdict_on(self, bodies: RigidBodies, scene: SceneSpec) -> Verdict:
+        bottle = bodies.pose("orange_bottle")
+        h = scene.object("orange_bottle").size_m[2]
+        touched = bodies.touched_during("orange_bottle", "box")
+        state = AvoidState(bottle, tuple(bodies.pose("box").position[:2]), touched)
+        return verdict_of(state, self.camera, h, scene.object("box").pose.position[:2])
 
     # --- plans -------------------------------------------------------------------------------------------
     def _push_path(self, points) -> list[Waypoint]:

@@ -11,9 +11,14 @@ Success (the paper's "the pink bowl stably lies inside the blue bowl"), measured
 - the pink bowl's tilt from upright is below 25 degrees;
 - it is at rest (linear speed below 2 cm/s, angular below 0.5 rad/s);
 - the gripper does not touch it (it lies there by itself, released).
+
+``verdict_of`` is that check as a pure function of a ``BowlState`` and the two bowls' sizes.
 """
 
 from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -22,9 +27,9 @@ from simpact.core.scene import GripperSpec, RigidObject, SceneSpec
 from simpact.core.types import Pose, Waypoint
 from simpact.lab.camera import tripod_camera
 from simpact.lab.tasks._common import distractors, down_quat, wp
-from simpact.lab.tasks._contacts import held_by_gripper, speeds
 from simpact.lab.verdict import Verdict
-from simpact.lab.world import TaskWorld, tilt_deg
+from simpact.lab.world import RigidTaskWorld, tilt_deg
+from simpact.sim.mujoco.bodies import RigidBodies
 
 TILT_MAX_DEG = 25.0
 REST_LIN_M_S = 0.02
@@ -35,12 +40,71 @@ GRASP_DEPTH_M = 0.02  # TCP below the rim when closing on the wall
 CARRY_Z_M = 0.22
 
 
+@dataclass(frozen=True)
+class BowlState:
+    """What the stacking check reads, world frame: both bowls' poses (body frame at the bowl's geometric centre,
+    z up through its opening), the pink bowl's speeds and whether the gripper touches it."""
+
+    pink_bowl: Pose
+    blue_bowl: Pose
+    pink_speed_m_s: float
+    pink_angular_speed_rad_s: float
+    pink_held: bool
+
+
+def _bottom_z(pose: Pose, height_m: float) -> float:
+    """World z of the centre of a bowl's underside (its body frame is at the geometric centre)."""
+    return float(pose.position[2] - geo.quat_to_matrix(pose.q)[2, 2] * height_m / 2)
+
+
+def verdict_of(state: BowlState, pink_size_m: Sequence[float], blue_size_m: Sequence[float]) -> Verdict:
+    """The bowl stacking success check for bowls of sizes (rim diameter, rim diameter, height) in metres."""
+    pink, blue = state.pink_bowl, state.blue_bowl
+    rim_r = blue_size_m[0] / 2
+    d_xy = float(np.hypot(pink.position[0] - blue.position[0], pink.position[1] - blue.position[1]))
+    pink_bottom, blue_bottom = _bottom_z(pink, pink_size_m[2]), _bottom_z(blue, blue_size_m[2])
+    blue_rim = blue_bottom + blue_size_m[2]
+    tilt = tilt_deg(pink)
+    lin, ang, held = state.pink_speed_m_s, state.pink_angular_speed_rad_s, state.pink_held
+    metrics = {
+        "xy_offset_m": d_xy,
+        "blue_rim_radius_m": rim_r,
+        "pink_bottom_above_blue_bottom_m": pink_bottom - blue_bottom,
+        "pink_bottom_below_blue_rim_m": blue_rim - pink_bottom,
+        "tilt_deg": tilt,
+        "speed_m_s": lin,
+        "angular_speed_rad_s": ang,
+        "held": held,
+    }
+    if d_xy > rim_r:
+        return Verdict(
+            False,
+            f"the pink bowl is {d_xy * 100:.1f} cm from the blue bowl's centre, outside its {rim_r * 100:.1f} cm rim",
+            metrics,
+        )
+    if pink_bottom <= blue_bottom:
+        return Verdict(False, "the pink bowl is not above the blue bowl's bottom", metrics)
+    if pink_bottom >= blue_rim:
+        return Verdict(False, "the pink bowl sits above the blue bowl's rim, not inside it", metrics)
+    if tilt > TILT_MAX_DEG:
+        return Verdict(False, f"the pink bowl is tilted {tilt:.0f} deg (limit {TILT_MAX_DEG:.0f})", metrics)
+    if held:
+        return Verdict(False, "the gripper still holds the pink bowl", metrics)
+    if lin > REST_LIN_M_S or ang > REST_ANG_RAD_S:
+        return Verdict(False, "the pink bowl is still moving", metrics)
+    return Verdict(
+        True,
+        f"the pink bowl rests inside the blue bowl ({d_xy * 100:.1f} cm off centre, tilt {tilt:.0f} deg)",
+        metrics,
+    )
+
+
 def _near(rng, rgb) -> tuple[float, float, float, float]:
     r, g, bl = np.clip(rgb + rng.normal(0, 0.04, 3), 0, 1)
     return float(r), float(g), float(bl), 1.0
 
 
-class BowlStacking(TaskWorld):
+class BowlStacking(RigidTaskWorld):
     name = "bowl_stacking"
     instruction = "Grasp the pink bowl at its edge and stack it with the blue bowl."
 
@@ -82,53 +146,11 @@ class BowlStacking(TaskWorld):
         return SceneSpec(objects=tuple(objects), gripper=grip, cameras=(tripod_camera(rng),))
 
     # --- success -----------------------------------------------------------------------------------------
-    def _bottom_z(self, name: str) -> float:
-        """World z of the centre of a bowl's underside (its body frame is at the geometric centre)."""
-        pose = self.object_pose(name)
-        h = self.scene.object(name).size_m[2]
-        return float(pose.position[2] - geo.quat_to_matrix(pose.q)[2, 2] * h / 2)
-
-    def verdict(self) -> Verdict:
-        pink, blue = self.object_pose("pink_bowl"), self.object_pose("blue_bowl")
-        rim_r = self.scene.object("blue_bowl").size_m[0] / 2
-        d_xy = float(np.hypot(pink.position[0] - blue.position[0], pink.position[1] - blue.position[1]))
-        pink_bottom, blue_bottom = self._bottom_z("pink_bowl"), self._bottom_z("blue_bowl")
-        blue_rim = blue_bottom + self.scene.object("blue_bowl").size_m[2]
-        tilt = tilt_deg(pink)
-        lin, ang = speeds(self.model, self.data, self.index.object_qvel["pink_bowl"])
-        held = held_by_gripper(self.model, self.data, "pink_bowl")
-        metrics = {
-            "xy_offset_m": d_xy,
-            "blue_rim_radius_m": rim_r,
-            "pink_bottom_above_blue_bottom_m": pink_bottom - blue_bottom,
-            "pink_bottom_below_blue_rim_m": blue_rim - pink_bottom,
-            "tilt_deg": tilt,
-            "speed_m_s": lin,
-            "angular_speed_rad_s": ang,
-            "held": held,
-        }
-        if d_xy > rim_r:
-            return Verdict(
-                False,
-                f"the pink bowl is {d_xy * 100:.1f} cm from the blue bowl's centre, outside its "
-                f"{rim_r * 100:.1f} cm rim",
-                metrics,
-            )
-        if pink_bottom <= blue_bottom:
-            return Verdict(False, "the pink bowl is not above the blue bowl's bottom", metrics)
-        if pink_bottom >= blue_rim:
-            return Verdict(False, "the pink bowl sits above the blue bowl's rim, not inside it", metrics)
-        if tilt > TILT_MAX_DEG:
-            return Verdict(False, f"the pink bowl is tilted {tilt:.0f} deg (limit {TILT_MAX_DEG:.0f})", metrics)
-        if held:
-            return Verdict(False, "the gripper still holds the pink bowl", metrics)
-        if lin > REST_LIN_M_S or ang > REST_ANG_RAD_S:
-            return Verdict(False, "the pink bowl is still moving", metrics)
-        return Verdict(
-            True,
-            f"the pink bowl rests inside the blue bowl ({d_xy * 100:.1f} cm off centre, tilt {tilt:.0f} deg)",
-            metrics,
-        )
+    def verdict_on(self, bodies: RigidBodies, scene: SceneSpec) -> Verdict:
+        pink, blue = bodies.pose("pink_bowl"), bodies.pose("blue_bowl")
+        lin, ang = bodies.speeds["pink_bowl"]
+        state = BowlState(pink, blue, lin, ang, bodies.held("pink_bowl"))
+        return verdict_of(state, scene.object("pink_bowl").size_m, scene.object("blue_bowl").size_m)
 
     # --- plans -------------------------------------------------------------------------------------------
     def _pick_and_place(self, grasp_xy, yaw: float, open_w: float, grasp_z: float) -> list[Waypoint]:

@@ -3,10 +3,12 @@
 Three coloured cartons stand in a row across the table (along y) at x = x_line; the white carton stands
 behind the row (smaller x). Forward is +x, away from the robot. Success (the paper's): the white carton
 does not topple (tilt from vertical below 15 degrees at rest) and its centre ends within +-2 cm of the
-row in x (the mean x of the other cartons).
+row in x (the mean x of the other cartons). ``verdict_of`` is that check as a pure function of a ``PushState``.
 """
 
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -15,14 +17,37 @@ from simpact.core.types import Pose, Waypoint
 from simpact.lab.camera import tripod_camera
 from simpact.lab.tasks._common import distractors, down_quat, wp
 from simpact.lab.verdict import Verdict
-from simpact.lab.world import TaskWorld, tilt_deg
+from simpact.lab.world import RigidTaskWorld, tilt_deg
+from simpact.sim.mujoco.bodies import RigidBodies
 
 ALIGN_TOL_M = 0.02
 TOPPLE_DEG = 15.0
 OTHER_COLOURS = [(0.85, 0.2, 0.2, 1.0), (0.2, 0.45, 0.85, 1.0), (0.95, 0.6, 0.1, 1.0)]  # red, blue, orange
+ROW = ("carton_1", "carton_2", "carton_3")
 
 
-class NonTopplingPush(TaskWorld):
+@dataclass(frozen=True)
+class PushState:
+    """What the push check reads, world frame: the white carton's pose and the x of the row cartons' centres."""
+
+    white_carton: Pose
+    row_x_m: tuple[float, ...]
+
+
+def verdict_of(state: PushState) -> Verdict:
+    """The non-toppling push success check: upright (tilt at most 15 degrees) and within 2 cm of the row in x."""
+    tilt = tilt_deg(state.white_carton)
+    err = state.white_carton.position[0] - float(np.mean(state.row_x_m))
+    metrics = {"tilt_deg": tilt, "alignment_error_m": err}
+    if tilt > TOPPLE_DEG:
+        return Verdict(False, f"the white carton toppled (tilt {tilt:.0f} deg)", metrics)
+    if abs(err) > ALIGN_TOL_M:
+        where = "short of" if err < 0 else "past"
+        return Verdict(False, f"the white carton stopped {abs(err) * 100:.1f} cm {where} the row", metrics)
+    return Verdict(True, f"upright and aligned within {abs(err) * 100:.1f} cm", metrics)
+
+
+class NonTopplingPush(RigidTaskWorld):
     name = "non_toppling_push"
     instruction = "Push the white carton forward to align horizontally with the others."
 
@@ -71,19 +96,11 @@ class NonTopplingPush(TaskWorld):
         return SceneSpec(objects=tuple(objects), gripper=grip, cameras=(tripod_camera(rng),))
 
     def _row_x(self) -> float:
-        return float(np.mean([self.object_pose(f"carton_{i}").position[0] for i in (1, 2, 3)]))
+        return float(np.mean([self.object_pose(n).position[0] for n in ROW]))
 
-    def verdict(self) -> Verdict:
-        pose = self.object_pose("white_carton")
-        tilt = tilt_deg(pose)
-        err = pose.position[0] - self._row_x()
-        metrics = {"tilt_deg": tilt, "alignment_error_m": err}
-        if tilt > TOPPLE_DEG:
-            return Verdict(False, f"the white carton toppled (tilt {tilt:.0f} deg)", metrics)
-        if abs(err) > ALIGN_TOL_M:
-            where = "short of" if err < 0 else "past"
-            return Verdict(False, f"the white carton stopped {abs(err) * 100:.1f} cm {where} the row", metrics)
-        return Verdict(True, f"upright and aligned within {abs(err) * 100:.1f} cm", metrics)
+    def verdict_on(self, bodies: RigidBodies, scene: SceneSpec) -> Verdict:
+        white = bodies.pose("white_carton")
+        return verdict_of(PushState(white, tuple(bodies.pose(n).position[0] for n in ROW)))
 
     def _push(self, z_push: float) -> list[Waypoint]:
         c = self.object_pose("white_carton").position

@@ -10,9 +10,14 @@ Success (the paper's "the red pocky box reaches vertical pose"), measured after 
   admits feet up to 5 cm out for a 15 cm box, while a box propped at 45 degrees, or lying flat, fails;
 - it touches the brown box (it leans against it) and its lower end is within 1 cm of the table;
 - it is at rest (linear speed below 2 cm/s, angular below 0.5 rad/s) and the gripper does not touch it.
+
+``verdict_of`` is that check as a pure function of a ``PivotState`` and the red box's size.
 """
 
 from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -21,9 +26,9 @@ from simpact.core.scene import GripperSpec, RigidObject, SceneSpec
 from simpact.core.types import Pose, Waypoint
 from simpact.lab.camera import tripod_camera
 from simpact.lab.tasks._common import distractors, down_quat, wp
-from simpact.lab.tasks._contacts import held_by_gripper, in_contact, speeds
 from simpact.lab.verdict import Verdict
-from simpact.lab.world import TaskWorld
+from simpact.lab.world import RigidTaskWorld
+from simpact.sim.mujoco.bodies import RigidBodies
 
 VERTICAL_TOL_DEG = 20.0
 FOOT_TOL_M = 0.01
@@ -36,6 +41,54 @@ RED = np.array([0.85, 0.12, 0.12])
 BROWN = np.array([0.55, 0.35, 0.18])
 
 
+@dataclass(frozen=True)
+class PivotState:
+    """What the pivoting check reads, world frame: the red box's pose (body x its long axis), whether it touches
+    the brown box and the gripper now, and its speeds."""
+
+    red_box: Pose
+    touches_brown_box: bool
+    held: bool
+    speed_m_s: float
+    angular_speed_rad_s: float
+
+
+def verdict_of(state: PivotState, red_size_m: Sequence[float]) -> Verdict:
+    """The pivoting success check for a red box of size (long, wide, thin) in metres."""
+    pose = state.red_box
+    R = geo.quat_to_matrix(pose.q)
+    from_vertical = float(np.degrees(np.arccos(min(1.0, abs(R[2, 0])))))
+    # Lowest corner of the box: its foot on the table.
+    half = np.asarray(red_size_m) / 2
+    corners = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]) * half
+    foot_z = float((pose.p + corners @ R.T)[:, 2].min())
+    touching, held = state.touches_brown_box, state.held
+    lin, ang = state.speed_m_s, state.angular_speed_rad_s
+    metrics = {
+        "long_axis_from_vertical_deg": from_vertical,
+        "foot_z_m": foot_z,
+        "touches_brown_box": touching,
+        "held": held,
+        "speed_m_s": lin,
+        "angular_speed_rad_s": ang,
+    }
+    if from_vertical > VERTICAL_TOL_DEG:
+        return Verdict(
+            False,
+            f"the red box's long axis is {from_vertical:.0f} deg from vertical (limit {VERTICAL_TOL_DEG:.0f})",
+            metrics,
+        )
+    if not touching:
+        return Verdict(False, "the red box stands but does not lean against the brown box", metrics)
+    if foot_z > FOOT_TOL_M:
+        return Verdict(False, f"the red box's foot is {foot_z * 100:.1f} cm above the table", metrics)
+    if held:
+        return Verdict(False, "the gripper still holds the red box", metrics)
+    if lin > REST_LIN_M_S or ang > REST_ANG_RAD_S:
+        return Verdict(False, "the red box is still moving", metrics)
+    return Verdict(True, f"the red box leans against the brown box, {from_vertical:.0f} deg from vertical", metrics)
+
+
 def _near(rng, rgb) -> tuple[float, float, float, float]:
     r, g, bl = np.clip(rgb + rng.normal(0, 0.035, 3), 0, 1)
     return float(r), float(g), float(bl), 1.0
@@ -46,7 +99,7 @@ def _quat(yaw: float, pitch: float) -> tuple[float, float, float, float]:
     return tuple(geo.matrix_to_quat(geo.rpy_to_matrix(0.0, pitch, yaw)))
 
 
-class Pivoting(TaskWorld):
+class Pivoting(RigidTaskWorld):
     name = "pivoting"
     instruction = "Make the red pocky box lean vertically against the brown box."
 
@@ -93,41 +146,11 @@ class Pivoting(TaskWorld):
         return SceneSpec(objects=tuple(objects), gripper=grip, cameras=(tripod_camera(rng),))
 
     # --- success -----------------------------------------------------------------------------------------
-    def verdict(self) -> Verdict:
-        o = self.scene.object("red_box")
-        pose = self.object_pose("red_box")
-        R = geo.quat_to_matrix(pose.q)
-        from_vertical = float(np.degrees(np.arccos(min(1.0, abs(R[2, 0])))))
-        # Lowest corner of the box: its foot on the table.
-        half = np.asarray(o.size_m) / 2
-        corners = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]) * half
-        foot_z = float((pose.p + corners @ R.T)[:, 2].min())
-        touching = in_contact(self.model, self.data, ("red_box",), ("brown_box",))
-        held = held_by_gripper(self.model, self.data, "red_box")
-        lin, ang = speeds(self.model, self.data, self.index.object_qvel["red_box"])
-        metrics = {
-            "long_axis_from_vertical_deg": from_vertical,
-            "foot_z_m": foot_z,
-            "touches_brown_box": touching,
-            "held": held,
-            "speed_m_s": lin,
-            "angular_speed_rad_s": ang,
-        }
-        if from_vertical > VERTICAL_TOL_DEG:
-            return Verdict(
-                False,
-                f"the red box's long axis is {from_vertical:.0f} deg from vertical (limit {VERTICAL_TOL_DEG:.0f})",
-                metrics,
-            )
-        if not touching:
-            return Verdict(False, "the red box stands but does not lean against the brown box", metrics)
-        if foot_z > FOOT_TOL_M:
-            return Verdict(False, f"the red box's foot is {foot_z * 100:.1f} cm above the table", metrics)
-        if held:
-            return Verdict(False, "the gripper still holds the red box", metrics)
-        if lin > REST_LIN_M_S or ang > REST_ANG_RAD_S:
-            return Verdict(False, "the red box is still moving", metrics)
-        return Verdict(True, f"the red box leans against the brown box, {from_vertical:.0f} deg from vertical", metrics)
+    def verdict_on(self, bodies: RigidBodies, scene: SceneSpec) -> Verdict:
+        size = scene.object("red_box").size_m
+        lin, ang = bodies.speeds["red_box"]
+        touching, held = bodies.in_contact("red_box", "brown_box"), bodies.held("red_box")
+        return verdict_of(PivotState(bodies.pose("red_box"), touching, held, lin, ang), size)
 
     # --- plans -------------------------------------------------------------------------------------------
     def _frame(self):
