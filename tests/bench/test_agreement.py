@@ -17,8 +17,6 @@ from simpact.bench.agreement import (
     check_run,
     confusion_of,
     figures,
-    footprint_side_error_m,
-    match_objects,
     planned_rollouts,
     simulated_rigid_verdict,
     summary_rows,
@@ -29,7 +27,6 @@ from simpact.core.scene import SceneSpec
 from simpact.core.types import Pose
 from simpact.lab import make
 from simpact.planning.rundir import save_rollout_dir
-from simpact.sim.measures.distances import centerline_distance_m, chamfer_distance_m
 from simpact.sim.mujoco import MujocoSimulator
 from simpact.sim.protocol import RecordOptions
 
@@ -115,26 +112,6 @@ def test_the_figures_count_per_task_and_overall_and_check_replays_of_the_execute
 
 
 # --- matching and frames ------------------------------------------------------------------------------------------
-def test_perceived_objects_are_matched_to_lab_bodies_by_initial_position_not_by_name():
-    perceived = {
-        "white_carton": (0.45, 0.0, 0.1),
-        "other_carton_0": (0.56, -0.13, 0.1),
-        "other_carton_1": (0.561, 0.13, 0.1),
-        "mystery": (0.2, 0.3, 0.0),
-    }
-    lab = {
-        "white_carton": (0.452, 0.003, 0.1),
-        "carton_1": (0.56, 0.128, 0.1),
-        "carton_2": (0.558, -0.131, 0.1),
-        "distractor_0_green": (0.35, -0.25, 0.03),
-    }
-    assert match_objects(perceived, lab) == {
-        "white_carton": "white_carton",
-        "other_carton_0": "carton_2",
-        "other_carton_1": "carton_1",
-    }
-
-
 def test_a_box_perceived_with_its_long_axis_as_y_is_put_in_the_labs_axis_order():
     P = axis_permutation((0.075, 0.15, 0.024), (0.15, 0.075, 0.024))
     assert np.linalg.det(P) == pytest.approx(1.0)
@@ -143,15 +120,6 @@ def test_a_box_perceived_with_its_long_axis_as_y_is_put_in_the_labs_axis_order()
     assert (R @ P)[:, 0] == pytest.approx(R[:, 1]) or (R @ P)[:, 0] == pytest.approx(-R[:, 1])
     assert (R @ P)[:, 2] == pytest.approx(R[:, 2])  # the upright axis keeps its sign: tilts stay tilts
     assert axis_permutation((0.07, 0.07, 0.2), (0.08, 0.08, 0.22)) @ np.ones(3) == pytest.approx(np.ones(3))
-
-
-def test_centreline_and_chamfer_distances_measure_shapes_in_metres():
-    s = np.linspace(0, 0.4, 30)
-    a = np.column_stack([s, np.zeros_like(s), np.zeros_like(s)])
-    assert centerline_distance_m(a, a[::-1] + [0, 0.01, 0]) == pytest.approx(0.01)  # either direction
-    assert chamfer_distance_m(a, a + [0, 0, 0.02]) == pytest.approx(0.02)
-    block = np.array([[x, y, 0.01] for x in np.linspace(0, 0.06, 13) for y in np.linspace(0, 0.04, 9)])
-    assert footprint_side_error_m(block, block * [0.05 / 0.06, 1, 1]) == pytest.approx(0.005)  # 1 cm shorter
 
 
 # --- the lab's condition on the simulated state -------------------------------------------------------------------

@@ -38,11 +38,11 @@ from simpact.core.frames import TableFrame
 from simpact.core.scene import SceneSpec
 from simpact.core.types import Pose
 from simpact.sim.measures.distances import centerline_distance_m, chamfer_distance_m
+from simpact.sim.measures.errors import footprint_side_error_m, match_objects, position_errors_m
 from simpact.sim.protocol import Rollout
 from simpact.worlds.protocol import Verdict
 
 DEFORMABLE_TASKS = ("shape_rope", "shape_dough", "sweeping")
-MATCH_MAX_M = 0.05  # a perceived object further than this (xy) from every lab object is matched to none
 
 
 # --- results -------------------------------------------------------------------------------------------------
@@ -182,32 +182,10 @@ def _read_json(p: Path) -> Any:
 
 
 # --- matching perceived objects to the lab's bodies ------------------------------------------------------------
-def match_objects(
-    perceived: Mapping[str, Sequence[float]], lab: Mapping[str, Sequence[float]], max_distance_m: float = MATCH_MAX_M
-) -> dict[str, str]:
-    """Perceived name -> lab name, pairing initial positions (world frame, compared in xy) greedily by increasing
-    distance, each name used once, pairs further apart than ``max_distance_m`` left out.
-
-    Perception names objects its own way ("other_carton_0" for the lab's "carton_2"), so names are never
-    compared: a pose is what both sides share."""
-    pairs = sorted(
-        (float(np.linalg.norm(np.asarray(p, float)[:2] - np.asarray(q, float)[:2])), a, b)
-        for a, p in perceived.items()
-        for b, q in lab.items()
-    )
-    out: dict[str, str] = {}
-    used: set[str] = set()
-    for dist, a, b in pairs:
-        if dist > max_distance_m or a in out or b in used:
-            continue
-        out[a] = b
-        used.add(b)
-    return out
-
-
 def match_scene_to_lab(scene: SceneSpec, frame: TableFrame, world: Any) -> dict[str, str]:
     """The perceived scene's rigid objects matched to the lab world's rigid objects (task objects and distractors)
-    by their initial positions; call on a freshly built world."""
+    by their initial positions (world frame, xy): perception names objects its own way ("other_carton_0" for the
+    lab's "carton_2"), so names are never compared. Call on a freshly built world."""
     perceived = {o.name: frame.pose_to_world(o.pose).position for o in scene.objects}
     lab = {o.name: world.object_pose(o.name).position for o in world.scene.objects}
     return match_objects(perceived, lab)
@@ -358,22 +336,12 @@ def rigid_position_errors_m(
     """Lab name -> distance between the rollout's final position and the world's (body origins, world frame), for
     every matched, movable task object."""
     final = rollout.final.objects
-    out = {}
-    for perceived, lab in names.items():
-        if lab not in world.task_objects or world.scene.object(lab).fixed or perceived not in final:
-            continue
-        p_sim = frame.point_to_world(np.asarray(final[perceived].position_m, float))
-        out[lab] = float(np.linalg.norm(p_sim - np.asarray(world.object_pose(lab).position)))
-    return out
-
-
-def footprint_side_error_m(a: np.ndarray, b: np.ndarray) -> float:
-    """Mean absolute difference of the two footprint sides (``dough_side_ratio``'s minimum-area rectangle, the
-    shape_dough check's own measure) of two point sets."""
-    from simpact.sim.measures.particles import dough_side_ratio
-
-    ra, rb = dough_side_ratio(a), dough_side_ratio(b)
-    return float(0.5 * (abs(ra["a_m"] - rb["a_m"]) + abs(ra["b_m"] - rb["b_m"])))
+    simulated = {
+        lab: frame.point_to_world(np.asarray(final[perceived].position_m, float))
+        for perceived, lab in names.items()
+        if lab in world.task_objects and not world.scene.object(lab).fixed and perceived in final
+    }
+    return position_errors_m(simulated, {lab: world.object_pose(lab).position for lab in simulated})
 
 
 def deformable_shape_error_m(task: str, world: Any, scene: SceneSpec, frame: TableFrame, rollout: Rollout) -> float:
