@@ -65,10 +65,10 @@ def main() -> None:
         bench_attempt_dir,
         check_run,
         figures,
-        is_planned,
         plan_run,
         summary_rows,
     )
+    from simpact.planning.rundir import is_planned
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--tasks", default=",".join(ALL_TASKS), help="comma list of lab tasks")

@@ -17,7 +17,6 @@ from simpact.bench.agreement import (
     check_run,
     confusion_of,
     figures,
-    planned_rollouts,
     simulated_rigid_verdict,
     summary_rows,
 )
@@ -26,7 +25,7 @@ from simpact.core.frames import TableFrame
 from simpact.core.scene import SceneSpec
 from simpact.core.types import Pose
 from simpact.lab import make
-from simpact.planning.rundir import save_rollout_dir
+from simpact.planning.rundir import planned_rollouts, save_rollout_dir
 from simpact.sim.mujoco import MujocoSimulator
 from simpact.sim.protocol import RecordOptions
 

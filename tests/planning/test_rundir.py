@@ -8,6 +8,7 @@ import os
 import pytest
 
 from simpact.planning import PlannerConfig, plan
+from simpact.planning.rundir import is_planned, planned_rollouts, read_frame, read_scene, recorded_world_success
 
 from .helpers import RoleBackend, judge_from_state, opt_push, push
 
@@ -59,6 +60,21 @@ def test_the_run_directory_holds_every_call_rollout_and_the_final_plan(scene, ob
     res = json.loads((tmp_path / "result.json").read_text())
     assert res["chosen_index"] == r.chosen_index and len(res["history"]) == len(r.history)
     assert json.loads((tmp_path / "plan.json").read_text())["waypoints"] == [w.to_context() for w in r.waypoints]
+
+
+def test_a_finished_run_reads_back_each_distinct_plan_once_and_the_chosen_one(scene, observation, tmp_path):
+    """A run is planned once result.json exists; its plans read back one per rollout key, every proposal counted,
+    the chosen one executing the run's waypoints, with the scene and frame the run saved."""
+    assert not is_planned(tmp_path)
+    r = plan(observation, vlm=_backend(), config=CFG, scene=scene, run_dir=tmp_path)
+    assert is_planned(tmp_path)
+    plans = planned_rollouts(tmp_path)
+    keys = {(tmp_path / p.rollout_dir / "key.txt").read_text() for p in plans}
+    assert len(keys) == len(plans) and sum(p.proposals for p in plans) == len(r.history)
+    (chosen,) = [p for p in plans if p.chosen]
+    assert list(read_frame(tmp_path).waypoints_to_world(chosen.rollout.waypoints)) == list(r.waypoints)
+    assert read_scene(tmp_path).object_names == scene.object_names
+    assert recorded_world_success(tmp_path) is None  # planned, never executed: no world verdict
 
 
 def test_api_keys_never_appear_in_any_run_directory_file(scene, observation, tmp_path, monkeypatch):

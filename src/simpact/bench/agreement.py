@@ -1,8 +1,10 @@
-"""Sim-versus-world agreement, as the paper measures it (issue 14).
+"""Sim-versus-world agreement, as the paper measures it: the harness that ties a run's plans, the lab's checks and
+the error measures together.
 
-Every plan a planning run simulated (the K sampled ones and the optimized ones: ``rollouts/NNNN`` of the run
-directory) is executed in a fresh lab world built from the run's seed (the same initial state the planner
-observed), and two verdicts are compared, both by the lab's **own measured success condition**:
+Every plan a planning run simulated (the K sampled ones and the optimized ones, read with
+``simpact.planning.rundir.planned_rollouts``) is executed in a fresh lab world built from the run's seed (the same
+initial state the planner observed), and two verdicts are compared, both by the lab's **own measured success
+condition**:
 
 - *sim*: the lab task's condition applied to the rollout's final simulated state (never the VLM judge). Rigid
   tasks: the lab world's ``verdict_on`` (the task's pure ``verdict_of``) on the bodies of the planner's MuJoCo
@@ -12,24 +14,21 @@ observed), and two verdicts are compared, both by the lab's **own measured succe
 - *world*: the lab's verdict after executing the rollout's waypoints (mapped from the planning frame to the
   world frame, as the planner executes them).
 
-Besides the confusion table it measures how far the simulated final state is from the world's: the mean
-final-position error of the task's rigid objects (metres, world frame, matched to the perceived objects by
-their initial positions) and, for deformables, a shape error (rope: mean distance of arc-length-matched
-centreline points; dough: mean difference of the footprint's two sides; beans: symmetric mean Chamfer distance).
-
-Frames: rollouts and perceived scenes are in the planning (table) frame of ``frame.json``; everything compared
-here is first mapped to the world frame. Units: metres, seconds.
+Besides the confusion table it measures how far the simulated final state is from the world's
+(``simpact.sim.measures``): the mean final-position error of the task's rigid objects (matched to the perceived
+objects by their initial positions) and, for deformables, a shape error (rope: mean distance of
+arc-length-matched centreline points; dough: mean difference of the footprint's two sides; beans: symmetric mean
+Chamfer distance). Frames: rollouts and perceived scenes are in the run's planning (table) frame; everything
+compared here is first mapped to the world frame. Units: metres, seconds.
 """
 
 from __future__ import annotations
 
-import json
-import pickle
 import time
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -37,10 +36,14 @@ from simpact.core import geometry as geo
 from simpact.core.frames import TableFrame
 from simpact.core.scene import SceneSpec
 from simpact.core.types import Pose
+from simpact.planning.rundir import is_planned, planned_rollouts, read_frame, read_scene, recorded_world_success
 from simpact.sim.measures.distances import centerline_distance_m, chamfer_distance_m
 from simpact.sim.measures.errors import footprint_side_error_m, match_objects, position_errors_m
 from simpact.sim.protocol import Rollout
 from simpact.worlds.protocol import Verdict
+
+if TYPE_CHECKING:
+    from simpact.lab.world import RigidTaskWorld
 
 DEFORMABLE_TASKS = ("shape_rope", "shape_dough", "sweeping")
 
@@ -72,17 +75,6 @@ class Confusion:
 
 
 @dataclass(frozen=True)
-class PlannedRollout:
-    """One distinct plan the planner simulated: a ``rollouts/NNNN`` of the run directory."""
-
-    rollout_dir: str  # relative to the run directory, e.g. "rollouts/0003"
-    stage: str  # "sample", "optimize", ... (the run's history); "unknown" when the history does not name it
-    chosen: bool  # the plan the run chose (and, in a bench, executed)
-    rollout: Rollout  # as simulated, in the planning (table) frame
-    proposals: int = 1  # how many of the run's proposals were this very plan (the offline sampler repeats some)
-
-
-@dataclass(frozen=True)
 class PlanCheck:
     """One simulated plan against the world: both verdicts by the lab's condition, and the state errors."""
 
@@ -106,79 +98,10 @@ class PlanCheck:
         return {k: (round(v, 5) if isinstance(v, float) else v) for k, v in self.__dict__.items()}
 
 
-# --- reading a run directory -----------------------------------------------------------------------------------
+# --- where a bench keeps a run ---------------------------------------------------------------------------------
 def bench_attempt_dir(bench_dir: str | Path, task: str, seed: int, method: str = "simpact", world: str = "lab") -> Path:
     """``attempt_1`` of a trial in a bench directory: the plan made from the world's initial observation."""
     return Path(bench_dir) / "runs" / world / task / method / f"seed_{seed}" / "attempt_1"
-
-
-def is_planned(attempt_dir: str | Path) -> bool:
-    """Whether the planning run finished (``result.json`` is written last)."""
-    return (Path(attempt_dir) / "result.json").is_file()
-
-
-def load_frame(attempt_dir: str | Path) -> TableFrame:
-    p = Path(attempt_dir) / "frame.json"
-    return TableFrame.from_json(json.loads(p.read_text())) if p.is_file() else TableFrame.identity()
-
-
-def load_scene(attempt_dir: str | Path) -> SceneSpec:
-    """The perceived scene the planner simulated (planning frame); read only."""
-    return SceneSpec.load(Path(attempt_dir) / "scene" / "scene.json")
-
-
-def planned_rollouts(attempt_dir: str | Path) -> tuple[PlannedRollout, ...]:
-    """Every distinct plan the run simulated, in order, labelled with its stage from ``result.json``'s history.
-
-    A plan proposed twice is one plan (its rollout key, the hash of scene, waypoints and record options, is the
-    same, and so is its rollout), even where parallel workers simulated it into several directories: counting
-    each copy would weight the repeated plan. The waypoints come from ``rollout.pkl`` (exact; ``rollout.json``
-    rounds them to 0.1 mm), so the chosen plan is executed with the very waypoints the run executed."""
-    root = Path(attempt_dir)
-    result = _read_json(root / "result.json") or {}
-    dirs: dict[str, list[Path]] = {}  # key -> its directories, in order
-    key_of: dict[str, str] = {}
-    for d in sorted((root / "rollouts").glob("[0-9]*")):
-        if not ((d / "rollout.pkl").is_file() and (d / "key.txt").is_file()):
-            continue  # unfinished (key.txt is written last)
-        key = (d / "key.txt").read_text().strip()
-        dirs.setdefault(key, []).append(d)
-        key_of[f"rollouts/{d.name}"] = key
-    stage: dict[str, str] = {}
-    proposals: dict[str, int] = {}
-    chosen_key = None
-    for h in result.get("history") or ():
-        hkey = key_of.get(str(h.get("rollout_dir")))
-        if hkey is None:
-            continue
-        stage.setdefault(hkey, str(h.get("stage") or "unknown"))
-        proposals[hkey] = proposals.get(hkey, 0) + 1
-        if h.get("index") == result.get("chosen_index"):
-            chosen_key = hkey
-    out = []
-    for key, ds in dirs.items():
-        with open(ds[0] / "rollout.pkl", "rb") as f:
-            rollout = pickle.load(f)
-        out.append(
-            PlannedRollout(
-                f"rollouts/{ds[0].name}", stage.get(key, "unknown"), key == chosen_key, rollout, proposals.get(key, 0)
-            )
-        )
-    return tuple(out)
-
-
-def recorded_world_success(attempt_dir: str | Path) -> bool | None:
-    """The world's verdict the run recorded after executing its chosen plan (``attempt.json``), if any."""
-    a = _read_json(Path(attempt_dir) / "attempt.json") or {}
-    v = (a.get("world_verdict") or {}).get("success")
-    return None if v is None else bool(v)
-
-
-def _read_json(p: Path) -> Any:
-    try:
-        return json.loads(p.read_text())
-    except (OSError, ValueError):
-        return None
 
 
 # --- matching perceived objects to the lab's bodies ------------------------------------------------------------
@@ -211,7 +134,7 @@ def axis_permutation(size_from: Sequence[float], size_to: Sequence[float]) -> np
 
 # --- the lab's condition on a simulated state -------------------------------------------------------------------
 def simulated_rigid_verdict(
-    world: Any, scene: SceneSpec, frame: TableFrame, rollout: Rollout, names: Mapping[str, str]
+    world: RigidTaskWorld, scene: SceneSpec, frame: TableFrame, rollout: Rollout, names: Mapping[str, str]
 ) -> Verdict:
     """The lab task's own check (``verdict_on``) on the rollout's final simulated state (a MuJoCo rollout).
 
@@ -361,7 +284,7 @@ def check_run(task: str, seed: int, attempt_dir: str | Path, *, progress=None) -
     """Every rollout of one planning run, executed in a fresh lab world of ``seed`` and checked (see the module)."""
     from simpact.lab import make
 
-    scene, frame = load_scene(attempt_dir), load_frame(attempt_dir)
+    scene, frame = read_scene(attempt_dir), read_frame(attempt_dir)
     recorded = recorded_world_success(attempt_dir)
     out = []
     for pr in planned_rollouts(attempt_dir):

@@ -19,6 +19,9 @@ without calling the backend (``simpact.planning.journal``). A rollout is keyed b
 record options and reloaded from ``rollout.pkl``. ``run.json`` also carries the run's VLM use (calls, tokens,
 cost per stage) once the run ends or stops. Nothing written here contains an API key: every text passes through
 the key redactor.
+
+Reading a finished run back without writing to it (``is_planned``, ``read_scene``, ``read_frame``,
+``planned_rollouts``, ``recorded_world_success``) serves analyses of runs, such as the sim-versus-world benchmark.
 """
 
 from __future__ import annotations
@@ -30,13 +33,14 @@ import pickle
 import threading
 import time
 from collections.abc import Sequence
-from dataclasses import asdict, replace
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from PIL import Image
 
+from simpact.core.frames import TableFrame
 from simpact.core.observation import Observation
 from simpact.core.scene import SceneSpec
 from simpact.core.types import Waypoint
@@ -322,10 +326,7 @@ class RunDir:
     # --- results -----------------------------------------------------------------------------------------
     def read_json(self, name: str) -> Any:
         """The JSON file ``name`` of the run, or None when it is missing or unreadable."""
-        try:
-            return json.loads((self.root / name).read_text())
-        except (OSError, ValueError):
-            return None
+        return _read_json(self.root / name)
 
     def write_json(self, name: str, obj: Any) -> Path:
         p = self.root / name
@@ -422,3 +423,85 @@ def load_rollout(d: str | os.PathLike) -> Rollout:
 
     snapshots = tuple(shot(s, SCREENSHOT_NAME.format(i=i)) for i, s in enumerate(rollout.snapshots))
     return replace(rollout, snapshots=snapshots, initial=shot(rollout.initial, "rollout_screenshot_initial.png"))
+
+
+# --- reading a finished run ---------------------------------------------------------------------------------
+def _read_json(p: Path) -> Any:
+    try:
+        return json.loads(p.read_text())
+    except (OSError, ValueError):
+        return None
+
+
+def is_planned(run_dir: str | Path) -> bool:
+    """Whether the planning run finished (``result.json`` is written last)."""
+    return (Path(run_dir) / "result.json").is_file()
+
+
+def read_frame(run_dir: str | Path) -> TableFrame:
+    """The run's planning (table) frame from ``frame.json``; the identity for a run planned in the world frame."""
+    p = Path(run_dir) / "frame.json"
+    return TableFrame.from_json(json.loads(p.read_text())) if p.is_file() else TableFrame.identity()
+
+
+def read_scene(run_dir: str | Path) -> SceneSpec:
+    """The perceived scene the planner simulated (planning frame), read as it is."""
+    return SceneSpec.load(Path(run_dir) / "scene" / "scene.json")
+
+
+@dataclass(frozen=True)
+class PlannedRollout:
+    """One distinct plan the planner simulated: a ``rollouts/NNNN`` of the run directory."""
+
+    rollout_dir: str  # relative to the run directory, e.g. "rollouts/0003"
+    stage: str  # "sample", "optimize", ... (the run's history); "unknown" when the history does not name it
+    chosen: bool  # the plan the run chose (and, in a bench, executed)
+    rollout: Rollout  # as simulated, in the planning (table) frame
+    proposals: int = 1  # how many of the run's proposals were this very plan (the offline sampler repeats some)
+
+
+def planned_rollouts(run_dir: str | Path) -> tuple[PlannedRollout, ...]:
+    """Every distinct plan the run simulated, in order, labelled with its stage from ``result.json``'s history.
+
+    A plan proposed twice is one plan (its rollout key, the hash of scene, waypoints and record options, is the
+    same, and so is its rollout), even where parallel workers simulated it into several directories: counting
+    each copy would weight the repeated plan. The waypoints come from ``rollout.pkl`` (exact; ``rollout.json``
+    rounds them to 0.1 mm), so the chosen plan is executed with the very waypoints the run executed."""
+    root = Path(run_dir)
+    result = _read_json(root / "result.json") or {}
+    dirs: dict[str, list[Path]] = {}  # key -> its directories, in order
+    key_of: dict[str, str] = {}
+    for d in sorted((root / "rollouts").glob("[0-9]*")):
+        if not ((d / "rollout.pkl").is_file() and (d / "key.txt").is_file()):
+            continue  # unfinished (key.txt is written last)
+        key = (d / "key.txt").read_text().strip()
+        dirs.setdefault(key, []).append(d)
+        key_of[f"rollouts/{d.name}"] = key
+    stage: dict[str, str] = {}
+    proposals: dict[str, int] = {}
+    chosen_key = None
+    for h in result.get("history") or ():
+        hkey = key_of.get(str(h.get("rollout_dir")))
+        if hkey is None:
+            continue
+        stage.setdefault(hkey, str(h.get("stage") or "unknown"))
+        proposals[hkey] = proposals.get(hkey, 0) + 1
+        if h.get("index") == result.get("chosen_index"):
+            chosen_key = hkey
+    out = []
+    for key, ds in dirs.items():
+        with open(ds[0] / "rollout.pkl", "rb") as f:
+            rollout = pickle.load(f)  # without its screenshots: nothing here looks at them
+        out.append(
+            PlannedRollout(
+                f"rollouts/{ds[0].name}", stage.get(key, "unknown"), key == chosen_key, rollout, proposals.get(key, 0)
+            )
+        )
+    return tuple(out)
+
+
+def recorded_world_success(run_dir: str | Path) -> bool | None:
+    """The world's verdict the run recorded after executing its chosen plan (``attempt.json``), if any."""
+    a = _read_json(Path(run_dir) / "attempt.json") or {}
+    v = (a.get("world_verdict") or {}).get("success")
+    return None if v is None else bool(v)

@@ -10,6 +10,7 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from simpact.sim.measures.particles import dough_side_ratio
 
@@ -36,7 +37,7 @@ def match_objects(
     return out
 
 
-def position_errors_m(a: Mapping[str, Sequence[float]], b: Mapping[str, Sequence[float]]) -> dict[str, float]:
+def position_errors_m(a: Mapping[str, ArrayLike], b: Mapping[str, ArrayLike]) -> dict[str, float]:
     """Name -> distance between its position in ``a`` and in ``b`` (3-D), for the names both hold."""
     return {n: float(np.linalg.norm(np.asarray(p, float) - np.asarray(b[n], float))) for n, p in a.items() if n in b}
 
