@@ -1,35 +1,34 @@
-"""Sim-versus-world agreement, as the paper measures it (issue 14).
+"""Sim-versus-world agreement, as the paper measures it: the harness that ties a run's plans, the lab's checks and
+the error measures together.
 
-Every plan a planning run simulated (the K sampled ones and the optimized ones: ``rollouts/NNNN`` of the run
-directory) is executed in a fresh lab world built from the run's seed (the same initial state the planner
-observed), and two verdicts are compared, both by the lab's **own measured success condition**:
+Every plan a planning run simulated (the K sampled ones and the optimized ones, read with
+``simpact.planning.rundir.planned_rollouts``) is executed in a fresh lab world built from the run's seed (the same
+initial state the planner observed), and two verdicts are compared, both by the lab's **own measured success
+condition**:
 
 - *sim*: the lab task's condition applied to the rollout's final simulated state (never the VLM judge). Rigid
-  tasks: the lab's ``verdict()`` method itself, run on a view of the planner's MuJoCo model in its final state
-  (``simulated_rigid_verdict``: bodies renamed to the lab's names, poses in the world frame, box axes put in
-  the lab's order). Deformable tasks: the lab's pure checks (``rope_verdict``, ``dough_verdict``,
-  ``sweep_verdict``) on the simulated particles.
+  tasks: the lab world's ``verdict_on`` (the task's pure ``verdict_of``) on the bodies of the planner's MuJoCo
+  model in its final state (``simulated_rigid_verdict``: bodies renamed to the lab's names, poses in the world
+  frame, box axes put in the lab's order). Deformable tasks: the lab's pure checks (``rope_verdict``,
+  ``dough_verdict``, ``sweep_verdict``) on the simulated particles.
 - *world*: the lab's verdict after executing the rollout's waypoints (mapped from the planning frame to the
   world frame, as the planner executes them).
 
-Besides the confusion table it measures how far the simulated final state is from the world's: the mean
-final-position error of the task's rigid objects (metres, world frame, matched to the perceived objects by
-their initial positions) and, for deformables, a shape error (rope: mean distance of arc-length-matched
-centreline points; dough: mean difference of the footprint's two sides; beans: symmetric mean Chamfer distance).
-
-Frames: rollouts and perceived scenes are in the planning (table) frame of ``frame.json``; everything compared
-here is first mapped to the world frame. Units: metres, seconds.
+Besides the confusion table it measures how far the simulated final state is from the world's
+(``simpact.sim.measures``): the mean final-position error of the task's rigid objects (matched to the perceived
+objects by their initial positions) and, for deformables, a shape error (rope: mean distance of
+arc-length-matched centreline points; dough: mean difference of the footprint's two sides; beans: symmetric mean
+Chamfer distance). Frames: rollouts and perceived scenes are in the run's planning (table) frame; everything
+compared here is first mapped to the world frame. Units: metres, seconds.
 """
 
 from __future__ import annotations
 
-import json
-import pickle
 import time
 from collections.abc import Iterable, Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -37,12 +36,16 @@ from simpact.core import geometry as geo
 from simpact.core.frames import TableFrame
 from simpact.core.scene import SceneSpec
 from simpact.core.types import Pose
+from simpact.planning.rundir import is_planned, planned_rollouts, read_frame, read_scene, recorded_world_success
 from simpact.sim.measures.distances import centerline_distance_m, chamfer_distance_m
+from simpact.sim.measures.errors import footprint_side_error_m, match_objects, position_errors_m
 from simpact.sim.protocol import Rollout
 from simpact.worlds.protocol import Verdict
 
+if TYPE_CHECKING:
+    from simpact.lab.world import RigidTaskWorld
+
 DEFORMABLE_TASKS = ("shape_rope", "shape_dough", "sweeping")
-MATCH_MAX_M = 0.05  # a perceived object further than this (xy) from every lab object is matched to none
 
 
 # --- results -------------------------------------------------------------------------------------------------
@@ -72,17 +75,6 @@ class Confusion:
 
 
 @dataclass(frozen=True)
-class PlannedRollout:
-    """One distinct plan the planner simulated: a ``rollouts/NNNN`` of the run directory."""
-
-    rollout_dir: str  # relative to the run directory, e.g. "rollouts/0003"
-    stage: str  # "sample", "optimize", ... (the run's history); "unknown" when the history does not name it
-    chosen: bool  # the plan the run chose (and, in a bench, executed)
-    rollout: Rollout  # as simulated, in the planning (table) frame
-    proposals: int = 1  # how many of the run's proposals were this very plan (the offline sampler repeats some)
-
-
-@dataclass(frozen=True)
 class PlanCheck:
     """One simulated plan against the world: both verdicts by the lab's condition, and the state errors."""
 
@@ -106,108 +98,17 @@ class PlanCheck:
         return {k: (round(v, 5) if isinstance(v, float) else v) for k, v in self.__dict__.items()}
 
 
-# --- reading a run directory -----------------------------------------------------------------------------------
+# --- where a bench keeps a run ---------------------------------------------------------------------------------
 def bench_attempt_dir(bench_dir: str | Path, task: str, seed: int, method: str = "simpact", world: str = "lab") -> Path:
     """``attempt_1`` of a trial in a bench directory: the plan made from the world's initial observation."""
     return Path(bench_dir) / "runs" / world / task / method / f"seed_{seed}" / "attempt_1"
 
 
-def is_planned(attempt_dir: str | Path) -> bool:
-    """Whether the planning run finished (``result.json`` is written last)."""
-    return (Path(attempt_dir) / "result.json").is_file()
-
-
-def load_frame(attempt_dir: str | Path) -> TableFrame:
-    p = Path(attempt_dir) / "frame.json"
-    return TableFrame.from_json(json.loads(p.read_text())) if p.is_file() else TableFrame.identity()
-
-
-def load_scene(attempt_dir: str | Path) -> SceneSpec:
-    """The perceived scene the planner simulated (planning frame); read only."""
-    return SceneSpec.load(Path(attempt_dir) / "scene" / "scene.json")
-
-
-def planned_rollouts(attempt_dir: str | Path) -> tuple[PlannedRollout, ...]:
-    """Every distinct plan the run simulated, in order, labelled with its stage from ``result.json``'s history.
-
-    A plan proposed twice is one plan (its rollout key, the hash of scene, waypoints and record options, is the
-    same, and so is its rollout), even where parallel workers simulated it into several directories: counting
-    each copy would weight the repeated plan. The waypoints come from ``rollout.pkl`` (exact; ``rollout.json``
-    rounds them to 0.1 mm), so the chosen plan is executed with the very waypoints the run executed."""
-    root = Path(attempt_dir)
-    result = _read_json(root / "result.json") or {}
-    dirs: dict[str, list[Path]] = {}  # key -> its directories, in order
-    key_of: dict[str, str] = {}
-    for d in sorted((root / "rollouts").glob("[0-9]*")):
-        if not ((d / "rollout.pkl").is_file() and (d / "key.txt").is_file()):
-            continue  # unfinished (key.txt is written last)
-        key = (d / "key.txt").read_text().strip()
-        dirs.setdefault(key, []).append(d)
-        key_of[f"rollouts/{d.name}"] = key
-    stage: dict[str, str] = {}
-    proposals: dict[str, int] = {}
-    chosen_key = None
-    for h in result.get("history") or ():
-        hkey = key_of.get(str(h.get("rollout_dir")))
-        if hkey is None:
-            continue
-        stage.setdefault(hkey, str(h.get("stage") or "unknown"))
-        proposals[hkey] = proposals.get(hkey, 0) + 1
-        if h.get("index") == result.get("chosen_index"):
-            chosen_key = hkey
-    out = []
-    for key, ds in dirs.items():
-        with open(ds[0] / "rollout.pkl", "rb") as f:
-            rollout = pickle.load(f)
-        out.append(
-            PlannedRollout(
-                f"rollouts/{ds[0].name}", stage.get(key, "unknown"), key == chosen_key, rollout, proposals.get(key, 0)
-            )
-        )
-    return tuple(out)
-
-
-def recorded_world_success(attempt_dir: str | Path) -> bool | None:
-    """The world's verdict the run recorded after executing its chosen plan (``attempt.json``), if any."""
-    a = _read_json(Path(attempt_dir) / "attempt.json") or {}
-    v = (a.get("world_verdict") or {}).get("success")
-    return None if v is None else bool(v)
-
-
-def _read_json(p: Path) -> Any:
-    try:
-        return json.loads(p.read_text())
-    except (OSError, ValueError):
-        return None
-
-
 # --- matching perceived objects to the lab's bodies ------------------------------------------------------------
-def match_objects(
-    perceived: Mapping[str, Sequence[float]], lab: Mapping[str, Sequence[float]], max_distance_m: float = MATCH_MAX_M
-) -> dict[str, str]:
-    """Perceived name -> lab name, pairing initial positions (world frame, compared in xy) greedily by increasing
-    distance, each name used once, pairs further apart than ``max_distance_m`` left out.
-
-    Perception names objects its own way ("other_carton_0" for the lab's "carton_2"), so names are never
-    compared: a pose is what both sides share."""
-    pairs = sorted(
-        (float(np.linalg.norm(np.asarray(p, float)[:2] - np.asarray(q, float)[:2])), a, b)
-        for a, p in perceived.items()
-        for b, q in lab.items()
-    )
-    out: dict[str, str] = {}
-    used: set[str] = set()
-    for dist, a, b in pairs:
-        if dist > max_distance_m or a in out or b in used:
-            continue
-        out[a] = b
-        used.add(b)
-    return out
-
-
 def match_scene_to_lab(scene: SceneSpec, frame: TableFrame, world: Any) -> dict[str, str]:
     """The perceived scene's rigid objects matched to the lab world's rigid objects (task objects and distractors)
-    by their initial positions; call on a freshly built world."""
+    by their initial positions (world frame, xy): perception names objects its own way ("other_carton_0" for the
+    lab's "carton_2"), so names are never compared. Call on a freshly built world."""
     perceived = {o.name: frame.pose_to_world(o.pose).position for o in scene.objects}
     lab = {o.name: world.object_pose(o.name).position for o in world.scene.objects}
     return match_objects(perceived, lab)
@@ -232,51 +133,19 @@ def axis_permutation(size_from: Sequence[float], size_to: Sequence[float]) -> np
 
 
 # --- the lab's condition on a simulated state -------------------------------------------------------------------
-class _SimulatedState:
-    """Stands in for a lab world whose state is the planner's simulated one, so that the lab task's own
-    ``verdict()`` reads it: ``model``/``data``/``index`` are the planner's MuJoCo model in the rollout's final
-    state with bodies renamed to the lab's names; ``object_pose`` is in the world frame (box axes in the lab's
-    order); ``scene`` is the perceived scene in the world frame (perceived sizes: the simulation's own); contacts
-    over the execution are the rollout's. Ground truth of the lab world is not copied: a check that reads any
-    raises AttributeError instead of silently using it."""
-
-    def __init__(
-        self,
-        model,
-        data,
-        index,
-        scene_world: SceneSpec,
-        frame: TableFrame,
-        axes: Mapping[str, np.ndarray],
-        camera,
-        contacts: Mapping[str, bool],
-        seed: int,
-    ):
-        self.model, self.data, self.index, self.scene = model, data, index, scene_world
-        self.frame, self.axes, self.camera, self._contacts = frame, dict(axes), camera, dict(contacts)
-        self.seed = seed
-        self._renderer = None
-
-    def object_pose(self, name: str) -> Pose:
-        b = self.index.object_body[name]
-        R = geo.quat_to_matrix(np.asarray(self.data.xquat[b], float)) @ self.axes.get(name, np.eye(3))
-        pose_table = Pose(
-            position=tuple(float(v) for v in self.data.xpos[b]),
-            quat_wxyz=tuple(float(v) for v in geo.matrix_to_quat(R)),
-        )
-        return self.frame.pose_to_world(pose_table)
-
-
 def simulated_rigid_verdict(
-    world: Any, scene: SceneSpec, frame: TableFrame, rollout: Rollout, names: Mapping[str, str]
+    world: RigidTaskWorld, scene: SceneSpec, frame: TableFrame, rollout: Rollout, names: Mapping[str, str]
 ) -> Verdict:
-    """The lab task's own ``verdict()`` on the rollout's final simulated state (a MuJoCo rollout).
+    """The lab task's own check (``verdict_on``) on the rollout's final simulated state (a MuJoCo rollout).
 
-    ``world`` is a lab world of the task (only its class, camera and object shapes are used, never its state);
+    ``world`` is a lab world of the task (only its check, camera and object shapes are used, never its state);
     ``scene`` the perceived scene that was simulated (planning frame); ``names`` perceived -> lab names
-    (``match_scene_to_lab``). Raises KeyError or AttributeError when the check needs an object the perceived
-    scene does not hold."""
+    (``match_scene_to_lab``). The check reads the planner's MuJoCo model in the final state, bodies renamed to the
+    lab's names, poses in the world frame with box axes in the lab's order, and the perceived shapes (the
+    simulation's own); contacts over the execution are the rollout's. Raises KeyError or ValueError when the check
+    needs an object the perceived scene does not hold."""
     from simpact.sim.mujoco import MujocoSimulator
+    from simpact.sim.mujoco.bodies import read_bodies
 
     lab_names = {o.name for o in world.scene.objects}
     rename = {o.name: names.get(o.name, o.name if o.name not in lab_names else f"sim_{o.name}") for o in scene.objects}
@@ -292,28 +161,38 @@ def simulated_rigid_verdict(
             R = geo.quat_to_matrix(np.asarray(update["pose"].quat_wxyz, float)) @ P
             update["pose"] = Pose(position=update["pose"].position, quat_wxyz=tuple(geo.matrix_to_quat(R)))
         objects.append(o.model_copy(update=update))
-    # The model is built from the scene as simulated (planning frame, perceived names renamed: the lab's contact
-    # queries look bodies up by name); the view's scene holds the same objects in the world frame.
+    # The model is built from the scene as simulated (planning frame, perceived names renamed: contacts are found
+    # by body name); the check's scene holds the same objects in the world frame.
     sim_scene = scene.model_copy(
         update={"objects": tuple(o.model_copy(update={"name": rename[o.name]}) for o in scene.objects)}
     )
+    contacts = {}
+    for key, touched in rollout.contacts.items():
+        a, _, b = key.partition("|")
+        contacts[f"{rename.get(a, a)}|{rename.get(b, b)}"] = bool(touched)
+        contacts[f"{rename.get(b, b)}|{rename.get(a, a)}"] = bool(touched)
+    for a, b in world.contact_pairs():
+        if f"{a}|{b}" not in contacts:
+            raise KeyError(f"the rollout did not record contacts between {a} and {b}")
     sim = MujocoSimulator(sim_scene)
     try:
         sim.set_state(rollout.final_state)
-        contacts = {}
-        for key, touched in rollout.contacts.items():
-            a, _, b = key.partition("|")
-            contacts[f"{rename.get(a, a)}|{rename.get(b, b)}"] = bool(touched)
-            contacts[f"{rename.get(b, b)}|{rename.get(a, a)}"] = bool(touched)
-        for a, b in world.contact_pairs():
-            if f"{a}|{b}" not in contacts:
-                raise KeyError(f"the rollout did not record contacts between {a} and {b}")
-        view_cls = type(f"Simulated{type(world).__name__}", (_SimulatedState, type(world)), {})
-        scene_world = scene.model_copy(update={"objects": tuple(objects)})
-        view = view_cls(sim.model, sim.data, sim.index, scene_world, frame, axes, world.camera, contacts, world.seed)
-        return type(world).verdict(view)
+        bodies = read_bodies(sim.model, sim.data, sim.index, contacts)
+        poses = {n: _world_pose(sim.data, b, axes.get(n), frame) for n, b in sim.index.object_body.items()}
     finally:
         sim.close()
+    scene_world = scene.model_copy(update={"objects": tuple(objects)})
+    return world.verdict_on(replace(bodies, poses=poses), scene_world)
+
+
+def _world_pose(data, body: int, axes: np.ndarray | None, frame: TableFrame) -> Pose:
+    """A simulated body's pose in the world frame, its axes re-expressed by ``axes`` (``axis_permutation``)."""
+    R = geo.quat_to_matrix(np.asarray(data.xquat[body], float)) @ (np.eye(3) if axes is None else axes)
+    pose_table = Pose(
+        position=tuple(float(v) for v in data.xpos[body]),
+        quat_wxyz=tuple(float(v) for v in geo.matrix_to_quat(R)),
+    )
+    return frame.pose_to_world(pose_table)
 
 
 def simulated_deformable_verdict(task: str, scene: SceneSpec, frame: TableFrame, rollout: Rollout) -> Verdict:
@@ -380,22 +259,12 @@ def rigid_position_errors_m(
     """Lab name -> distance between the rollout's final position and the world's (body origins, world frame), for
     every matched, movable task object."""
     final = rollout.final.objects
-    out = {}
-    for perceived, lab in names.items():
-        if lab not in world.task_objects or world.scene.object(lab).fixed or perceived not in final:
-            continue
-        p_sim = frame.point_to_world(np.asarray(final[perceived].position_m, float))
-        out[lab] = float(np.linalg.norm(p_sim - np.asarray(world.object_pose(lab).position)))
-    return out
-
-
-def footprint_side_error_m(a: np.ndarray, b: np.ndarray) -> float:
-    """Mean absolute difference of the two footprint sides (``dough_side_ratio``'s minimum-area rectangle, the
-    shape_dough check's own measure) of two point sets."""
-    from simpact.sim.measures.particles import dough_side_ratio
-
-    ra, rb = dough_side_ratio(a), dough_side_ratio(b)
-    return float(0.5 * (abs(ra["a_m"] - rb["a_m"]) + abs(ra["b_m"] - rb["b_m"])))
+    simulated = {
+        lab: frame.point_to_world(np.asarray(final[perceived].position_m, float))
+        for perceived, lab in names.items()
+        if lab in world.task_objects and not world.scene.object(lab).fixed and perceived in final
+    }
+    return position_errors_m(simulated, {lab: world.object_pose(lab).position for lab in simulated})
 
 
 def deformable_shape_error_m(task: str, world: Any, scene: SceneSpec, frame: TableFrame, rollout: Rollout) -> float:
@@ -415,7 +284,7 @@ def check_run(task: str, seed: int, attempt_dir: str | Path, *, progress=None) -
     """Every rollout of one planning run, executed in a fresh lab world of ``seed`` and checked (see the module)."""
     from simpact.lab import make
 
-    scene, frame = load_scene(attempt_dir), load_frame(attempt_dir)
+    scene, frame = read_scene(attempt_dir), read_frame(attempt_dir)
     recorded = recorded_world_success(attempt_dir)
     out = []
     for pr in planned_rollouts(attempt_dir):
@@ -470,7 +339,7 @@ def _sim_verdict(
             v = simulated_deformable_verdict(task, scene, frame, rollout)
         else:
             v = simulated_rigid_verdict(world, scene, frame, rollout, names)
-    except (KeyError, AttributeError, ValueError) as exc:
+    except (KeyError, ValueError) as exc:
         return None, f"the lab's check could not read the simulated state: {exc}"
     return bool(v.success), v.reason
 
