@@ -126,6 +126,28 @@ class RopeModel:
         return es + 0.5 * float(np.sum(self.w_bend * np.einsum("ij,ij->i", lap, lap)))
 
 
+def dense_from_bands(ab: np.ndarray) -> np.ndarray:
+    """The symmetric matrix (N, N) stored in lower band storage ``ab`` (3, N)."""
+    n = ab.shape[1]
+    Q = np.diag(ab[0])
+    for k in (1, 2):
+        i = np.arange(n - k)
+        Q[i + k, i] = Q[i, i + k] = ab[k, : n - k]
+    return Q
+
+
+def banded_rows(ab: np.ndarray, x: np.ndarray, rows: np.ndarray) -> np.ndarray:
+    """Rows ``rows`` of ``Q @ x`` (len(rows), 3) for the symmetric matrix ``Q`` in lower band storage ``ab`` (3, N)."""
+    n = ab.shape[1]
+    out = ab[0, rows][:, None] * x[rows]
+    for k in (1, 2):
+        up = rows + k < n  # Q[i, i + k] = ab[k, i]
+        out[up] += ab[k, rows[up]][:, None] * x[rows[up] + k]
+        dn = rows - k >= 0  # Q[i, i - k] = ab[k, i - k]
+        out[dn] += ab[k, rows[dn] - k][:, None] * x[rows[dn] - k]
+    return out
+
+
 def banded_matvec(ab: np.ndarray, x: np.ndarray) -> np.ndarray:
     """``Q @ x`` for the symmetric matrix ``Q`` in lower band storage ``ab`` (3, N); ``x`` is (N, 3)."""
     y = ab[0][:, None] * x
@@ -186,5 +208,26 @@ class BandedSolver:
         return out
 
     def solve(self, rhs: np.ndarray) -> np.ndarray:
+        """The pinned system's solution (N, 3) for right-hand side ``rhs`` (N, 3), by the stored factor."""
         x, info = lapack.dpbtrs(self.factor, rhs, lower=1)
         return x
+
+
+class SolverCache:
+    """The banded system factored once per pinned set: refactored only when the kinematic particles change."""
+
+    MAX_ENTRIES = 64  # past this the cache starts afresh (a long rollout regrasping many times)
+
+    def __init__(self, ab: np.ndarray):
+        self.ab = ab
+        self._solvers: dict[bytes, BandedSolver] = {}
+
+    def get(self, pinned: np.ndarray) -> BandedSolver:
+        """The solver with rows ``pinned`` (N,) bool eliminated, factored on first use."""
+        key = pinned.tobytes()
+        s = self._solvers.get(key)
+        if s is None:
+            if len(self._solvers) > self.MAX_ENTRIES:
+                self._solvers.clear()
+            s = self._solvers[key] = BandedSolver(self.ab, pinned)
+        return s

@@ -37,7 +37,13 @@ from simpact.core.types import Pose, Waypoint
 from simpact.errors import ConfigError
 from simpact.sim.gripper_geometry import JAWS, OrientedBox, box_sdf, finger_boxes
 from simpact.sim.protocol import ObjectSnapshot, RecordOptions, Rollout, Snapshot, deformable_snapshot
-from simpact.sim.rope.model import DENSE_GAIN_MAX_PARTICLES, BandedSolver, RopeModel
+from simpact.sim.rope.model import (
+    DENSE_GAIN_MAX_PARTICLES,
+    RopeModel,
+    SolverCache,
+    banded_rows,
+    dense_from_bands,
+)
 from simpact.sim.trajectory import GripperTrajectory
 
 TOUCH_TOL_M = 1e-4  # a particle this close above the table (centre at radius + this) touches it
@@ -104,8 +110,8 @@ class RopeSimulator:
         self.gravity = np.array(config.gravity_m_s2 if config.gravity_m_s2 is not None else scene.gravity_m_s2, float)
         h = config.dt_s
         self._ab = self.model.system_bands(h)
-        self._solvers: dict[bytes, BandedSolver] = {}
-        self._free_solver = self._solver_for(np.zeros(self.model.n, bool))  # factored once up front
+        self._solvers = SolverCache(self._ab)
+        self._free_solver = self._solvers.get(np.zeros(self.model.n, bool))  # factored once up front
         self._wl = self.model.w_stretch * self.model.rest_len_m
         self._m_h2 = (self.model.mass_kg / h**2)[:, None]
         self._damp = np.exp(-self.model.damping_per_s * h)[:, None]
@@ -121,7 +127,7 @@ class RopeSimulator:
         self._loads_cache: tuple[Any, tuple[np.ndarray, np.ndarray, dict[int, np.ndarray]]] | None = None
         # The system matrix, dense, for the pressed particles' reactions (a few rows of Q x).
         self._Q_dense = (
-            _dense_from_bands(self._ab) if self._holders and self.model.n <= DENSE_GAIN_MAX_PARTICLES else None
+            dense_from_bands(self._ab) if self._holders and self.model.n <= DENSE_GAIN_MAX_PARTICLES else None
         )
         self._mg_n = self.model.mass_kg * max(-float(self.gravity[2]), 0.0)  # (N,) own weight on the table, N
         self._mu = self.model.friction  # (N,) rope-table Coulomb coefficient: the rope material's own
@@ -267,15 +273,6 @@ class RopeSimulator:
         )
 
     # --- one step --------------------------------------------------------------------------------------
-    def _solver_for(self, pinned: np.ndarray) -> BandedSolver:
-        key = pinned.tobytes()
-        s = self._solvers.get(key)
-        if s is None:
-            if len(self._solvers) > 64:
-                self._solvers.clear()
-            s = self._solvers[key] = BandedSolver(self._ab, pinned)
-        return s
-
     def _step(self, x, v, attached, offsets, ct, p, q, w, w_prev, touched, record):
         cfg, h, mdl = self.config, self.config.dt_s, self.model
         r = mdl.radius_m
@@ -299,7 +296,7 @@ class RopeSimulator:
             stuck = stuck & ~attached
         pins = attached | stuck if any_stuck else attached  # stuck: pressed by an object, in static friction
         pinned = any_held or any_stuck
-        solver = self._solver_for(pins) if pinned else self._free_solver
+        solver = self._solvers.get(pins) if pinned else self._free_solver
         x_prev = x
         y = x + h * v + (h * h) * self.gravity
         base = self._m_h2 * y
@@ -380,7 +377,7 @@ class RopeSimulator:
                 pe_pad = np.zeros((mdl.n + 1, 3))
                 pe_pad[1:-1] = pe
                 rhs = rhs + pe_pad[si] - pe_pad[si + 1]
-            Qx = self._Q_dense[si] @ xk if self._Q_dense is not None else _banded_rows(self._ab, xk, si)
+            Qx = self._Q_dense[si] @ xk if self._Q_dense is not None else banded_rows(self._ab, xk, si)
             f = Qx - rhs  # (S, 3) the table's and the object's force
             ft2, cs = np.einsum("ij,ij->i", f[:, :2], f[:, :2]), cap[si]
             stuck_next[si] = (f[:, 2] + load[si] > 0.0) & (ft2 <= cs * cs)
@@ -621,28 +618,6 @@ def _holders(model: RopeModel, objects, gravity: np.ndarray) -> list[_Holder]:
                 mu_top=np.minimum(model.friction, o.friction),
             )
         )
-    return out
-
-
-def _dense_from_bands(ab: np.ndarray) -> np.ndarray:
-    """The symmetric matrix (N, N) stored in lower band storage ``ab`` (3, N)."""
-    n = ab.shape[1]
-    Q = np.diag(ab[0])
-    for k in (1, 2):
-        i = np.arange(n - k)
-        Q[i + k, i] = Q[i, i + k] = ab[k, : n - k]
-    return Q
-
-
-def _banded_rows(ab: np.ndarray, x: np.ndarray, rows: np.ndarray) -> np.ndarray:
-    """Rows ``rows`` of ``Q @ x`` (len(rows), 3) for the symmetric matrix ``Q`` in lower band storage ``ab`` (3, N)."""
-    n = ab.shape[1]
-    out = ab[0, rows][:, None] * x[rows]
-    for k in (1, 2):
-        up = rows + k < n  # Q[i, i + k] = ab[k, i]
-        out[up] += ab[k, rows[up]][:, None] * x[rows[up] + k]
-        dn = rows - k >= 0  # Q[i, i - k] = ab[k, i - k]
-        out[dn] += ab[k, rows[dn] - k][:, None] * x[rows[dn] - k]
     return out
 
 
