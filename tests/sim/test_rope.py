@@ -285,11 +285,11 @@ def test_dense_gain_and_banded_solve_paths_agree(monkeypatch):
     end = _rope().points[-1]
     plan = _grasp_end(end) + [_wp(end + [-0.1, 0.2, 0.05], 0.0, 0.8)]
     dense = RopeSimulator(_scene())
-    assert dense._free_solver.gain is not None
+    assert dense._stepper.free_solver.gain is not None
     a = dense.rollout(dense.initial_state(), plan, NO_SHOTS)
     monkeypatch.setattr(model_mod, "DENSE_GAIN_MAX_PARTICLES", 0)
     banded = RopeSimulator(_scene())
-    assert banded._free_solver.gain is None
+    assert banded._stepper.free_solver.gain is None
     b = banded.rollout(banded.initial_state(), plan, NO_SHOTS)
     np.testing.assert_allclose(a.final_state.x_m, b.final_state.x_m, atol=1e-8)
 

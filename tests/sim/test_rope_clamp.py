@@ -8,7 +8,7 @@ from simpact.core.scene import DOWNWARD_QUAT_WXYZ, DeformableObject, Material, R
 from simpact.core.types import Pose, Waypoint
 from simpact.sim.protocol import RecordOptions
 from simpact.sim.rope import RopeSimulator
-from simpact.sim.rope.simulator import clamped_particles
+from simpact.sim.rope.contact import clamped_particles
 
 R = 0.005
 N = 30

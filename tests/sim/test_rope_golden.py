@@ -126,7 +126,7 @@ def _rollout(scene_name: str, banded: bool) -> Rollout:
     try:
         scene, plan = SCENES[scene_name]()
         sim = RopeSimulator(scene, CONFIG)
-        assert (sim._free_solver.gain is None) == (banded or sim.model.n > old)
+        assert (sim._stepper.free_solver.gain is None) == (banded or sim.model.n > old)
         return sim.rollout(sim.initial_state(), plan, RECORD)
     finally:
         model_mod.DENSE_GAIN_MAX_PARTICLES = old
