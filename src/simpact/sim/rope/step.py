@@ -136,6 +136,7 @@ class RopeStepper:
         self._cap_own = self._mu * self._mg_n  # (N,) friction bound of a particle carrying only its own weight
         self._touch_z_m = model.radius_m + TOUCH_TOL_M  # (N,)
         self._friction_step = self._m_h2 * np.array([1.0, 1.0, 0.0])  # (N, 3) the friction update's step, N/m
+        self._R_cache: tuple[bytes, np.ndarray] = (b"", np.eye(3))  # orientation bytes, R_world_tcp
 
     def pressed(self, x_m: np.ndarray) -> np.ndarray:
         """(N,) bool: particles a resting object presses onto the table (they start in static friction)."""
@@ -145,7 +146,7 @@ class RopeStepper:
 
     def step(self, s: StepState, gripper: GripperPose) -> tuple[StepState, Touches]:
         """The state one step after ``s``, the gripper moving to ``gripper``, and what the rope touched."""
-        R = geo.quat_to_matrix(gripper.quat_wxyz)
+        R = self._rotation(gripper.quat_wxyz)
         grasp = self._grasp(s, gripper, R)
         system = self._system(s, gripper, R, grasp)
         table = self._table(s.x_m, system.pins)
@@ -154,6 +155,13 @@ class RopeStepper:
         xk, stuck_next, touches = self._collide(xk, gripper, R, grasp, table, f_new, stuck_next)
         v = (xk - s.x_m) * (self._damp / self.config.dt_s)
         return StepState(xk, v, grasp.attached, grasp.offsets_tcp_m, f_new, stuck_next, gripper), touches
+
+    def _rotation(self, quat_wxyz: np.ndarray) -> np.ndarray:
+        """``R_world_tcp`` (3, 3), kept while the orientation stays the same bits (most steps of most plans)."""
+        key = quat_wxyz.tobytes()
+        if key != self._R_cache[0]:
+            self._R_cache = (key, geo.quat_to_matrix(quat_wxyz))  # one tuple: a reader never sees a half update
+        return self._R_cache[1]
 
     def _grasp(self, s: StepState, g: GripperPose, R: np.ndarray) -> _Grasp:
         """Jaws closing through ``2 r + grasp margin`` catch the particles between them; opening releases them."""
