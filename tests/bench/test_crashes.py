@@ -88,8 +88,8 @@ def test_a_pool_that_breaks_between_two_submissions_loses_no_trial(monkeypatch, 
     """submit() raising BrokenProcessPool (the pool died since the last wait) puts the trial back in the queue
     for a fresh pool instead of ending the bench."""
     from concurrent.futures import Future
-    from types import SimpleNamespace
     from concurrent.futures.process import BrokenProcessPool
+    from types import SimpleNamespace
 
     from simpact.bench import executors
 
