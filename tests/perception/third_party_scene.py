@@ -17,7 +17,7 @@ import numpy as np
 
 from simpact.core import geometry as geo
 from simpact.core.observation import Observation
-from simpact.core.types import CameraIntrinsics, CameraSpec, GripperState, Pose
+from simpact.core.types import CameraIntrinsics, CameraSpec, GripperState, Pose, WorkspaceLimits
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
@@ -43,6 +43,8 @@ class Item:
     rgb: tuple[float, float, float]
     in_bin: str | None = None  # rests on that bin's floor, else on the table
     yaw_rad: float = 0.0
+    label_rgb: tuple[float, float, float] | None = None  # a printed label round a cylinder's middle half
+    wood: bool = False  # the wood grain, tinted by ``rgb``, instead of a flat colour
 
 
 @dataclass(frozen=True, eq=False)
@@ -89,6 +91,17 @@ def tripod_camera(width: int = 640, height: int = 480) -> CameraSpec:
     return CameraSpec.look_at(eye=(1.15, -0.42, 0.78), target=(0.33, 0.04, 0.02), intrinsics=K)
 
 
+@dataclass(frozen=True)
+class ShelfSpec:
+    """A shelf standing on the table: a board ``size_m`` (x, y, thickness) whose top is ``top_m`` above the table,
+    on two side panels at its ends along y."""
+
+    centre_xy_m: tuple[float, float]
+    size_m: tuple[float, float, float]
+    top_m: float
+    rgb: tuple[float, float, float] = (0.85, 0.85, 0.82)
+
+
 def render_bin_scene(
     bins=DEFAULT_BINS,
     items=DEFAULT_ITEMS,
@@ -97,8 +110,15 @@ def render_bin_scene(
     noise_seed: int | None = 0,
     camera: CameraSpec | None = None,
     instruction: str = "Pick up the red can from the blue bin.",
+    stand_m: float | None = None,
+    shelf: ShelfSpec | None = None,
+    workspace: WorkspaceLimits | None = None,
 ) -> BinScene:
-    """Render the scene (see the module docstring); ``tcp_m`` is the gripper's TCP (jaws pointing down)."""
+    """Render the scene (see the module docstring); ``tcp_m`` is the gripper's TCP (jaws pointing down).
+
+    ``stand_m``: no table; the bins stand on legs this tall over a wood-grain floor, so z = 0 is the bins' foot
+    and the floor, the largest plane in view, is ``stand_m`` below. ``shelf``: a shelf on the table; an item
+    with ``in_bin="shelf"`` rests on its board."""
     import mujoco
 
     from simpact.sim import gripper_geometry as gg
@@ -122,14 +142,31 @@ def render_bin_scene(
     mat.texrepeat = [2.0, 2.0]
     world = spec.worldbody
     world.add_light(pos=[0.6, 0.1, 2.0], dir=[0, 0, -1], diffuse=[0.7, 0.7, 0.7])
-    world.add_geom(
-        type=mujoco.mjtGeom.mjGEOM_BOX,
-        size=[0.65, 0.55, 0.02],
-        pos=[0.5, 0.0, -0.02],
-        material="wood",
-        rgba=[1, 1, 1, 1],
-    )
     box, cyl, cap = mujoco.mjtGeom.mjGEOM_BOX, mujoco.mjtGeom.mjGEOM_CYLINDER, mujoco.mjtGeom.mjGEOM_CAPSULE
+    if stand_m is None:
+        world.add_geom(type=box, size=[0.65, 0.55, 0.02], pos=[0.5, 0.0, -0.02], material="wood", rgba=[1, 1, 1, 1])
+    else:
+        mat.texrepeat = [6.0, 6.0]
+        world.add_geom(type=box, size=[2.0, 2.0, 0.02], pos=[0.5, 0.0, -stand_m - 0.02], material="wood")
+        for b in bins:  # a steel leg under each corner
+            for sx in (-1, 1):
+                for sy in (-1, 1):
+                    leg = [b.centre_xy_m[0] + sx * 0.07, b.centre_xy_m[1] + sy * 0.07, -stand_m / 2]
+                    world.add_geom(type=box, size=[0.01, 0.01, stand_m / 2], pos=leg, rgba=[0.5, 0.5, 0.52, 1])
+    floors = {b.name: b.floor_m for b in bins}
+    if shelf is not None:
+        (cx, cy), (sx, sy, t) = shelf.centre_xy_m, shelf.size_m
+        rgba = [*shelf.rgb, 1.0]
+        world.add_geom(type=box, size=[sx / 2, sy / 2, t / 2], pos=[cx, cy, shelf.top_m - t / 2], rgba=rgba)
+        for side in (-1, 1):
+            panel_h = shelf.top_m - t
+            world.add_geom(
+                type=box,
+                size=[sx / 2, t / 2, panel_h / 2],
+                pos=[cx, cy + side * (sy / 2 - t / 2), panel_h / 2],
+                rgba=rgba,
+            )
+        floors["shelf"] = shelf.top_m
     bin_info = {}
     lx, ly, hz = BIN_OUTER_M
     w = BIN_WALL_M
@@ -143,22 +180,19 @@ def render_bin_scene(
                 type=box, size=[lx / 2 - w, w / 2, hz / 2], pos=[cx, cy + s * (ly - w) / 2, hz / 2], rgba=rgba
             )
         bin_info[b.name] = {"centre_xy_m": b.centre_xy_m, "outer_m": BIN_OUTER_M, "floor_m": b.floor_m}
-    floors = {b.name: b.floor_m for b in bins}
     truth = {}
     for it in items:
         z0 = floors[it.in_bin] if it.in_bin else 0.0
         sx, sy, sz = it.size_m
         pos = [it.xy_m[0], it.xy_m[1], z0 + sz / 2]
+        look = {"material": "wood", "rgba": [*it.rgb, 1.0]} if it.wood else {"rgba": [*it.rgb, 1.0]}
         if it.kind == "cylinder":
-            world.add_geom(type=cyl, size=[sx / 2, sz / 2, 0], pos=pos, rgba=[*it.rgb, 1.0])
+            world.add_geom(type=cyl, size=[sx / 2, sz / 2, 0], pos=pos, **look)
+            if it.label_rgb is not None:  # 0.5 mm proud of the can, over its middle half
+                world.add_geom(type=cyl, size=[sx / 2 + 0.0005, sz / 4, 0], pos=pos, rgba=[*it.label_rgb, 1.0])
         else:
-            world.add_geom(
-                type=box,
-                size=[sx / 2, sy / 2, sz / 2],
-                pos=pos,
-                quat=list(geo.yaw_quat(it.yaw_rad)),
-                rgba=[*it.rgb, 1.0],
-            )
+            quat = list(geo.yaw_quat(it.yaw_rad))
+            world.add_geom(type=box, size=[sx / 2, sy / 2, sz / 2], pos=pos, quat=quat, **look)
         truth[it.name] = {"position_m": tuple(pos), "size_m": it.size_m, "support_m": z0, "bin": it.in_bin}
     # The robot, as one body so that a segmentation render gives its pixels: a pedestal at the base, then links
     # up and over to the wrist above the hand. Red like a Sawyer; nothing of it touches the table but the pedestal.
@@ -173,7 +207,7 @@ def render_bin_scene(
         robot.add_geom(type=box, size=list(fb.half_extents_m), pos=list(fb.center_m), quat=list(quat), rgba=light)
     wrist = palm_c + np.array([0.0, 0.0, gg.PALM_HALF_EXTENTS_M[2]])
     joints = [
-        np.array([0.0, 0.0, 0.0]),
+        np.array([0.0, 0.0, 0.0 if stand_m is None else -stand_m]),
         np.array([0.0, 0.0, 0.42]),
         np.array([0.2, 0.05, 0.55]),
         np.array([wrist[0] - 0.06, wrist[1] + 0.02, wrist[2] + 0.18]),
@@ -218,6 +252,12 @@ def render_bin_scene(
         depth = add_depth_noise(depth, np.random.default_rng(noise_seed))
     gripper = GripperState(pose=Pose(position=tuple(float(v) for v in tcp), quat_wxyz=quat), width_m=width_m)
     obs = Observation(
-        rgb=rgb, depth_m=depth, camera=camera, instruction=instruction, gripper=gripper, robot_base=Pose()
+        rgb=rgb,
+        depth_m=depth,
+        camera=camera,
+        instruction=instruction,
+        gripper=gripper,
+        robot_base=Pose(),
+        workspace=workspace or WorkspaceLimits(),
     )
     return BinScene(obs, truth, bin_info, robot_mask)

@@ -20,7 +20,7 @@ import numpy as np
 from pydantic import BaseModel, ValidationError
 
 from simpact.errors import SimpactError, VLMError
-from simpact.offline import answers
+from simpact.offline import answers, locate
 from simpact.offline.plan import SceneView
 from simpact.offline.strategies import Judgement, OfflineTask, match_task, read_params
 from simpact.vlm.protocol import VLMReply, VLMRequest
@@ -164,6 +164,13 @@ class OfflineBackend:
                 }
             )
         return {"objects": out, "reasoning": f"{TAG} object phrases parsed from the instruction"}
+
+    def _locate(self, ctx: Mapping[str, Any]) -> dict:
+        return locate.locate_answer(ctx)
+
+    def _support(self, ctx: Mapping[str, Any]) -> dict:
+        ans = locate.support_answer(ctx)
+        return {**ans, "reasoning": f"{TAG} {ans['reasoning']}"}
 
     def _physics(self, ctx: Mapping[str, Any]) -> dict:
         q = str(ctx.get("question", "")).upper()

@@ -9,12 +9,17 @@ gripper, the workspace and the camera of the observation, moved into that frame,
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 
 from simpact.core.frames import TableFrame
 from simpact.core.observation import Observation
 from simpact.errors import ObservationError, PerceptionError
+from simpact.perception import surfaces
 from simpact.perception.segment import Plane, fit_table_plane
+from simpact.perception.segment.robot_mask import robot_points
+from simpact.vlm.protocol import VLMBackend
 
 MAX_TABLE_TILT_DEG = 10.0  # beyond this the world frame is not z-up, or T_world_cam is wrong
 CONVENTIONS = (
@@ -31,10 +36,13 @@ def _points_cam(observation: Observation, stride: int = 2) -> np.ndarray:
     return P[np.all(np.isfinite(P), axis=1)]
 
 
-def estimate_table_frame(observation: Observation, *, seed: int = 0) -> TableFrame:
-    """The planning frame of ``observation``: the table plane measured from its depth, x along the robot base's
-    forward (world +x without a base pose). Raises ``ObservationError`` naming the camera conventions when the
-    table is not found below the camera as a near-horizontal plane."""
+def estimate_table_frame(observation: Observation, *, seed: int = 0, vlm: VLMBackend | None = None) -> TableFrame:
+    """The planning frame of ``observation``: the support plane measured from its depth, x along the robot base's
+    forward (world +x without a base pose). The support is the largest horizontal plane where the workspace
+    reaches down to it (a table); otherwise the plane it does reach with things standing on it (a bin's floor with
+    the floor of the room in view; ``surfaces.choose_support``), ``vlm`` deciding between planes that fit alike.
+    Raises ``ObservationError`` naming the camera conventions when no plane is found below the camera, and
+    listing the planes found when none fits the workspace."""
     P = _points_cam(observation)
     if len(P) < 100:
         raise ObservationError("too few valid depth points to find the table: check the depth image")
@@ -56,8 +64,17 @@ def estimate_table_frame(observation: Observation, *, seed: int = 0) -> TableFra
             f"no table found: {tilt} in the world frame (a table must be within "
             f"{MAX_TABLE_TILT_DEG:.0f} deg of horizontal). {CONVENTIONS}"
         )
-    n_w = R @ plane_c.normal  # the plane in the world frame: n . x = offset
-    plane = Plane(normal=n_w, offset_m=float(plane_c.offset_m + n_w @ cam), inlier_fraction=plane_c.inlier_fraction)
+    plane = _to_world(plane_c, R, cam)
+    _check_below_camera(observation, plane)  # a convention error shows on the dominant plane: name it first
+    lo, hi = workspace_box_world(observation)
+    if not _reaches(plane, lo, hi):
+        plane = _support_plane(observation, P, R, cam, up_cam, lo, hi, seed=seed, vlm=vlm)
+        _check_below_camera(observation, plane)
+    return TableFrame.from_plane(plane.normal, plane.offset_m, observation.robot_base)
+
+
+def _check_below_camera(observation: Observation, plane: Plane) -> None:
+    cam = observation.camera.T[:3, 3]
     table_at_cam = float(plane.z_at(cam[None, :2])[0])
     if table_at_cam >= cam[2] - 0.02:
         raise ObservationError(
@@ -70,7 +87,56 @@ def estimate_table_frame(observation: Observation, *, seed: int = 0) -> TableFra
             f"the camera's optical axis points away from the table ({np.round(axis, 3).tolist()} "
             f"in the world frame). {CONVENTIONS}"
         )
-    return TableFrame.from_plane(plane.normal, plane.offset_m, observation.robot_base)
+
+
+def _to_world(plane_c: Plane, R: np.ndarray, cam: np.ndarray) -> Plane:
+    n_w = R @ plane_c.normal  # the plane in the world frame: n . x = offset
+    return Plane(
+        normal=n_w,
+        offset_m=float(plane_c.offset_m + n_w @ cam),
+        inlier_fraction=plane_c.inlier_fraction,
+        residual_m=plane_c.residual_m,
+    )
+
+
+def workspace_box_world(observation: Observation) -> tuple[np.ndarray, np.ndarray]:
+    """The world-frame axis-aligned bounds (lo, hi) of the observation's workspace box (turned boxes included)."""
+    ws = observation.workspace
+    corners = np.array([[x, y, z] for x in ws.x for y in ws.y for z in ws.z], float)
+    if ws.frame is not None:
+        corners = corners @ ws.frame.as_matrix()[:3, :3].T + np.asarray(ws.frame.position, float)
+    return corners.min(0), corners.max(0)
+
+
+def _reaches(plane: Plane, lo: np.ndarray, hi: np.ndarray) -> bool:
+    return surfaces.reaches(float(plane.z_at(((lo[:2] + hi[:2]) / 2)[None, :])[0]), lo, hi)
+
+
+def _support_plane(
+    observation: Observation,
+    P_cam: np.ndarray,
+    R: np.ndarray,
+    cam: np.ndarray,
+    up_cam: np.ndarray,
+    lo: np.ndarray,
+    hi: np.ndarray,
+    *,
+    seed: int,
+    vlm: VLMBackend | None,
+) -> Plane:
+    """The largest plane does not meet the workspace (the floor beside a table, under bins on stands): the plane
+    among the others that does, the VLM choosing where two fit alike."""
+    P_world = P_cam @ R.T + cam
+    off_robot = ~robot_points(P_world, observation.gripper)  # the palm's top is level too, but no support
+    found = surfaces.find_surfaces(P_cam[off_robot], up=up_cam, max_tilt_deg=MAX_TABLE_TILT_DEG, seed=seed)
+    world = [replace(s, plane=_to_world(s.plane, R, cam)) for s in found]
+    try:
+        choice = surfaces.choose_support(world, P_world[off_robot], lo, hi)
+    except PerceptionError as exc:
+        raise ObservationError(str(exc)) from exc
+    if choice.ambiguous:
+        choice = surfaces.ask_support(observation, choice, vlm)
+    return choice.support.plane
 
 
 def check_frame(observation_table: Observation, frame: TableFrame, *, tolerance_m: float = 0.01) -> None:

@@ -23,6 +23,7 @@ from simpact.core.scene import DeformableObject, GripperSpec, RigidObject, Scene
 from simpact.core.types import GRIPPER_MAX_WIDTH_M, Pose
 from simpact.errors import PerceptionError, VLMError
 from simpact.perception.frame import check_frame, estimate_table_frame
+from simpact.perception.grounding import Grounder
 from simpact.perception.holders import _extend_under_holder, _support_owner, rope_end_supports, surface_supports
 from simpact.perception.objects import ObjectQuery, ObjectsAnswer
 from simpact.perception.occlusion import hidden_run
@@ -86,7 +87,7 @@ def perceive(
     cfg = config or PerceptionConfig()
     timings: dict[str, float] = {}
     warnings: list[str] = []
-    frame = frame if frame is not None else estimate_table_frame(observation)
+    frame = frame if frame is not None else estimate_table_frame(observation, vlm=vlm)
     observation = frame.observation_to_table(observation)
     check_frame(observation, frame)
     t0 = time.perf_counter()
@@ -99,8 +100,14 @@ def perceive(
     timings["objects_q1"] = time.perf_counter() - t0
 
     t = time.perf_counter()
-    tabletop = TabletopSegmenter(cfg.segmenter)
+    grounder = None if cfg.grounding == "never" else Grounder(vlm, cfg.segmenter, always=cfg.grounding == "always")
+    tabletop = TabletopSegmenter(cfg.segmenter, locate=grounder)
     segs = (segmenter or tabletop).segment(observation, queries)
+    grounded: dict[str, str] = {}
+    if grounder is not None and grounder.asked is not None:
+        grounded = {n: grounder.source for n in grounder.asked.context["objects"]}
+        if grounder.source.startswith("offline-fallback"):
+            warnings.append(f"locate: {grounder.source}; the offline stand-in located {sorted(grounded)}")
     # The table plane comes from the tabletop segmenter; a plug-in segmenter still needs it for heights.
     ts = tabletop.last_scene
     if ts is None:
@@ -353,4 +360,5 @@ def perceive(
         frame,
         observation,
         hidden_ends,
+        grounded,
     )

@@ -4,6 +4,7 @@ with everything that led to it."""
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field
+from typing import Literal
 
 import numpy as np
 from pydantic import Field
@@ -33,6 +34,9 @@ class PerceptionConfig(Frozen):
     # mixes a small object's top with its sides (a 4 cm puck comes out 5 cm wide).
     depth_median_px: int = Field(5, ge=0)
     depth_median_min_noise_m: float = Field(0.0005, ge=0)
+    # The locate question (``perception.grounding``): asked for the objects colour and shape cannot decide
+    # ("auto"), for every rigid object ("always"), or never (colour and shape alone).
+    grounding: Literal["auto", "always", "never"] = "auto"
 
 
 @dataclass(frozen=True)
@@ -79,6 +83,7 @@ class PerceivedScene:
     # rope name -> metres of table hidden from the camera beyond its free end (``occlusion.hidden_run``): the end
     # seen is then not the rope's end, and no length for the hidden part is guessed
     rope_hidden_end_m: dict[str, float] = field(default_factory=dict)
+    grounded: dict[str, str] = field(default_factory=dict)  # query name -> who located it ("vlm", "offline", ...)
 
     def summary(self) -> dict:
         return {
@@ -90,5 +95,6 @@ class PerceivedScene:
             "rope_free_end_m": {k: [round(x, 4) for x in v] for k, v in self.rope_free_end.items()},
             "rope_hidden_end_m": dict(self.rope_hidden_end_m),
             "warnings": list(self.warnings),
+            "grounded": dict(self.grounded),
             "frame": self.frame.to_json(),
         }

@@ -80,7 +80,7 @@ def plan(
         if frame is None and (saved := run.read_json("frame.json")) is not None:
             frame = TableFrame.from_json(saved)
     if frame is None:
-        frame = estimate_table_frame(observation)
+        frame = estimate_table_frame(observation, vlm=journal if cfg.perceive_with_vlm else None)
     if run is not None and not (run.root / "frame.json").exists():
         run.write_json("frame.json", frame.to_json())
     world_observation, observation = observation, frame.observation_to_table(observation)

@@ -188,7 +188,7 @@ def plan_and_execute(
     memory = PerceptionMemory()
     t_all = time.perf_counter()
     obs = executor.observe()
-    frame = estimate_table_frame(obs)
+    frame = estimate_table_frame(obs, vlm=vlm)
     scene: SceneSpec | None = None
     perceived: Any = None
     for k in range(1, cfg.max_attempts + 1):

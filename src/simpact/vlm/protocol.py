@@ -14,7 +14,7 @@ from typing import Any, Literal, Protocol, runtime_checkable
 import numpy as np
 from pydantic import BaseModel
 
-Role = Literal["sample", "optimize", "judge", "select", "verify", "physics", "objects", "check"]
+Role = Literal["sample", "optimize", "judge", "select", "verify", "physics", "objects", "locate", "support", "check"]
 
 
 @dataclass(frozen=True, eq=False)

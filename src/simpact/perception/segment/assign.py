@@ -26,10 +26,12 @@ def assign(
     clusters: Sequence[Cluster],
     absorb_colour: float = 20.0,
     config: SegmenterConfig | None = None,
+    taken: frozenset[int] = frozenset(),
 ) -> tuple[dict[str, tuple[int, ...]], dict[str, float]]:
     """Assign each query one cluster (Hungarian, on colour and shape costs); plural group queries then take
     every unclaimed cluster of their reference's class (one member each); deformables last absorb the
-    unclaimed clusters of their colour (a rope split by an occluder, a scattered pile of beans)."""
+    unclaimed clusters of their colour (a rope split by an occluder, a scattered pile of beans). Clusters in
+    ``taken`` (by index: already another object's, e.g. grounded by the VLM) go to no query."""
     if not clusters or not queries:
         return {}, {}
     cfg = config or SegmenterConfig()
@@ -59,11 +61,13 @@ def assign(
             # A pile or lump is lower than wide: an upright object of a merely similar colour is not it.
             upright = np.array([c.height_m > 1.2 * max(c.rect_size_m[1], 1e-6) for c in clusters])
             far[i] |= upright & (d > absorb_colour)
+    if taken:
+        far[:, [j for j, c in enumerate(clusters) if c.index in taken]] = True
     rows, cols = linear_sum_assignment(np.where(far, cost + 1e3, cost))
     pairs = [(i, j) for i, j in zip(rows, cols, strict=True) if not far[i, j]]
     out: dict[str, tuple[int, ...]] = {single[i].name: (int(clusters[j].index),) for i, j in pairs}
     costs = {single[i].name: float(cost[i, j]) for i, j in pairs}
-    claimed = {j for v in out.values() for j in v}
+    claimed = {j for v in out.values() for j in v} | set(taken)
     manipulated = next((q.name for q in single if q.role == "manipulated"), single[0].name if single else None)
     for q in queries:
         if not q.plural:

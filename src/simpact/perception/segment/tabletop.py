@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import replace
 
 import numpy as np
@@ -22,10 +22,12 @@ from simpact.perception.segment.clusters import (
     table_outline,
 )
 from simpact.perception.segment.colour import colour_distance, rgb_to_lab
-from simpact.perception.segment.plane import fit_table_plane
+from simpact.perception.segment.plane import Plane, fit_table_plane
 from simpact.perception.segment.protocol import Segment
 from simpact.perception.segment.robot_mask import robot_components, robot_points, robot_reason
 from simpact.perception.segment.supports import container_low_pixels, support_level
+
+SUPPORT_BAND_M = 0.04  # the support lies within this of the table frame's z = 0
 
 
 def find_clusters(obs: Observation, cfg: SegmenterConfig) -> TableScene:
@@ -40,6 +42,13 @@ def find_clusters(obs: Observation, cfg: SegmenterConfig) -> TableScene:
     idx = np.flatnonzero(valid)
     Pv = P[valid]
     plane, inl = fit_table_plane(Pv, cfg.plane_threshold_m, seed=cfg.seed)
+    if abs(plane.offset_m / plane.normal[2]) > SUPPORT_BAND_M:
+        # The largest plane is another surface (the floor below bins on stands): the support is the plane the
+        # table frame puts at z = 0 (``perception.frame`` chose it by the workspace's reach).
+        inl = np.abs(Pv[:, 2]) < cfg.plane_threshold_m
+        if inl.sum() >= 100:
+            sigma = 1.4826 * float(np.median(np.abs(Pv[inl, 2])))
+            plane = Plane(np.array([0.0, 0.0, 1.0]), 0.0, float(inl.mean()), residual_m=sigma)
     tb = Pv[inl]
     bounds = ((float(tb[:, 0].min()), float(tb[:, 0].max())), (float(tb[:, 1].min()), float(tb[:, 1].max())))
     h = plane.height(Pv)
@@ -184,16 +193,32 @@ def find_clusters(obs: Observation, cfg: SegmenterConfig) -> TableScene:
     return TableScene(plane, clusters, bounds, robot=tuple(robot), robot_pixels=robot_pix, rim=tuple(rim))
 
 
-class TabletopSegmenter:
-    """The offline default segmenter (see the module docstring). ``last_scene`` keeps the plane and clusters."""
+Locator = Callable[[Observation, TableScene, Sequence[ObjectQuery], dict[str, tuple[int, ...]]], dict[str, np.ndarray]]
 
-    def __init__(self, config: SegmenterConfig | None = None):
+
+class TabletopSegmenter:
+    """The offline default segmenter (see the module docstring). ``last_scene`` keeps the plane and clusters.
+
+    ``locate`` (optional, ``perception.grounding.Grounder``) is asked, after the assignment, for the masks of the
+    objects colour and shape cannot decide; those objects take its masks and the clusters they cover, and the
+    others are assigned again among the clusters left."""
+
+    def __init__(self, config: SegmenterConfig | None = None, locate: Locator | None = None):
         self.config = config or SegmenterConfig()
+        self.locate = locate
         self.last_scene: TableScene | None = None
 
     def segment(self, observation: Observation, queries: Sequence[ObjectQuery]) -> tuple[Segment, ...]:
         ts = find_clusters(observation, self.config)
         amap, costs = assign(queries, ts.clusters, self.config.absorb_colour, self.config)
+        grounded = self.locate(observation, ts, queries, amap) if self.locate is not None else {}
+        if grounded:
+            covered = {n: _covered(ts, m) for n, m in grounded.items()}
+            taken = frozenset(j for v in covered.values() for j in v)
+            rest = [q for q in queries if q.name not in grounded]
+            amap, costs = assign(rest, ts.clusters, self.config.absorb_colour, self.config, taken=taken)
+            amap.update(covered)
+            costs.update({n: 0.0 for n in grounded})
         self.last_scene = replace(ts, assignment=amap, costs=costs)
         H, W = observation.depth_m.shape
         segs = []
@@ -207,12 +232,20 @@ class TabletopSegmenter:
                     mask[ts.clusters[j].pixel_index] = True
                     segs.append(Segment(q.name, mask.reshape(H, W), score, member=k))
                 continue
-            mask = np.zeros(H * W, bool)
-            for j in amap[q.name]:
-                mask[ts.clusters[j].pixel_index] = True
+            if q.name in grounded:
+                mask = grounded[q.name].copy()
+            else:
+                mask = np.zeros(H * W, bool)
+                for j in amap[q.name]:
+                    mask[ts.clusters[j].pixel_index] = True
             if q.shape == "open_box":
                 mask[
                     container_low_pixels(observation, ts.plane, [ts.clusters[j] for j in amap[q.name]], self.config)
                 ] = True
             segs.append(Segment(q.name, mask.reshape(H, W), score))
         return tuple(segs)
+
+
+def _covered(ts: TableScene, mask: np.ndarray) -> tuple[int, ...]:
+    """The clusters at least half inside a (flat) mask."""
+    return tuple(c.index for c in ts.clusters if len(c.pixel_index) and mask[c.pixel_index].mean() >= 0.5)
