@@ -16,6 +16,9 @@ class MPMConfig(Frozen):
 
     ``backend``: "warp" (the production solver) or "numpy" (the vectorized reference, slow).
     ``device``: "auto" takes "cuda" when Warp sees a GPU, else "cpu"; or force "cpu" / "cuda" / "cuda:N".
+    ``layout``: how the Warp solver launches a substep: "fused" (a frame of substeps in one single-threaded
+    launch over the grid nodes the particles touch; the CPU's), "parallel" (three launches a substep, a thread
+    per particle or node; the GPU's), "auto" picks by device. Both integrate the same scheme.
     ``max_sim_youngs_pa``: the *simulation stiffness*. Explicit MPM needs dt < dx / c with the wave speed
     c = sqrt((lambda + 2 mu) / rho); real Play-Doh or metal would force dt ~ 1e-6 s. Shape after a
     squeeze depends on the yield *strain*, not on E, so E is capped here and the yield stress scaled by the
@@ -29,6 +32,7 @@ class MPMConfig(Frozen):
 
     backend: Literal["warp", "numpy"] = "warp"
     device: str = "auto"
+    layout: Literal["auto", "fused", "parallel"] = "auto"
     particle_spacing_m: Positive | None = None  # None: twice each deformable's radius_m
     cells_per_spacing: Annotated[float, Field(gt=0.5, le=4)] = 2.0  # dx = cells_per_spacing * spacing
     grid_margin_cells: Annotated[int, Field(ge=3, le=32)] = 4
@@ -48,6 +52,9 @@ class MPMConfig(Frozen):
     table_friction: Annotated[float, Field(ge=0, le=5)] | None = None  # None: the (first) material's friction
     include_palm: bool = True
     containers: tuple[str, ...] | None = None  # open-top boxes; None: boxes with height <= half their width
+    # Frames in which every particle moved slower than this (the last frame simulated) and no moving collider
+    # comes within reach are not simulated (the material sleeps); None simulates every frame.
+    sleep_speed_m_s: Positive | None = 0.005
     max_speed_m_s: Positive = 20.0  # divergence guard: faster particles fail the rollout
     keypoint_voxel_m: Positive = 0.02
     screenshot_max_particles: Annotated[int, Field(ge=1)] = 4000

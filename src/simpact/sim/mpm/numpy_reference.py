@@ -131,6 +131,7 @@ class NumpyMPM:
         self.grid_mv = np.zeros((self.n_nodes, 3))
         self.grid_v = np.zeros((self.n_nodes, 3))
         self.bad = 0
+        self.vmax = 0.0
 
     # --- state ------------------------------------------------------------------------------------------
     def set_state(self, x, v, C, F, plastic) -> None:
@@ -148,6 +149,13 @@ class NumpyMPM:
 
     def bad_count(self) -> int:
         return int(self.bad)
+
+    def max_speed_since(self, reset: bool = True) -> float:
+        """The largest particle speed (m/s) of the substeps run since the last reset."""
+        out = self.vmax
+        if reset:
+            self.vmax = 0.0
+        return out
 
     # --- constitutive models ----------------------------------------------------------------------------
     def _stress(self, F: np.ndarray) -> np.ndarray:
@@ -299,7 +307,10 @@ class NumpyMPM:
                 c1 = frame.center_m[b] + (frame.vel_m_s[b] * (tau_s + dt) if moving else 0.0)
                 x = push_out(self.x, x, c0, c1, frame.R_world_box[b], frame.half_extents_m[b])
         speed = np.linalg.norm(v, axis=1)
-        self.bad += int(np.count_nonzero(~np.isfinite(x).all(axis=1) | ~(speed <= self.max_speed)))
+        bad = ~np.isfinite(x).all(axis=1) | ~(speed <= self.max_speed)
+        self.bad += int(np.count_nonzero(bad))
+        if not bad.all():
+            self.vmax = max(self.vmax, float(speed[~bad].max()))
         self.x, self.v, self.C = x, v, C
 
     max_speed = 20.0

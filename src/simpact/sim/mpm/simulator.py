@@ -10,7 +10,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -26,6 +26,34 @@ from simpact.sim.protocol import ObjectSnapshot, RecordOptions, Rollout, Snapsho
 from simpact.sim.trajectory import GripperTrajectory
 
 CONTACT_EVERY_FRAMES = 2  # contact checks every this many frames (of substeps_per_frame substeps)
+# A collider acts on a particle only through the grid: on nodes within a quarter cell of it (thin plates
+# count at least a cell thick), which reach particles up to 1.5 cells away: 2.25 cells, rounded up.
+SLEEP_REACH_CELLS = 2.5
+
+
+@dataclass
+class RolloutProfile:
+    """Where one rollout's wall time went (seconds), and how many substeps it simulated or slept through.
+
+    setup: the grid and the solver's arrays; tool: the moving colliders' poses each frame; solver: the
+    substeps (Warp or numpy, synchronized once a frame); readback: particle states copied back; contacts;
+    keypoints (the snapshots' downsampled particles); screenshots (rendering).
+    """
+
+    seconds: dict[str, float] = field(default_factory=lambda: dict.fromkeys(
+        ("setup", "tool", "solver", "readback", "contacts", "keypoints", "screenshots"), 0.0))
+    substeps: int = 0
+    asleep_substeps: int = 0
+
+    def add(self, key: str, since: float) -> None:
+        self.seconds[key] += time.perf_counter() - since
+
+
+def _all_apart(c0: np.ndarray, c1: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> bool:
+    """Every box, swept from corners ``c0`` to ``c1`` ((K, 8, 3) each), lies outside the box [lo, hi]."""
+    bmin = np.minimum(c0.min(axis=1), c1.min(axis=1))
+    bmax = np.maximum(c0.max(axis=1), c1.max(axis=1))
+    return bool(np.all(np.any((bmin > hi) | (bmax < lo), axis=1)))
 
 
 @dataclass(frozen=True, eq=False)
@@ -81,6 +109,7 @@ class MPMSimulator:
                 self._colliders.setdefault(b.owner, []).append(b)
         self.tool = scene.gripper.tool
         self._renderer = None
+        self.last_profile: RolloutProfile | None = None  # the last rollout's
         self.device = "cpu"
         if config.backend == "warp":
             from simpact.sim.mpm import warp_solver  # imports Warp (or raises the install hint)
@@ -108,7 +137,7 @@ class MPMSimulator:
         if self.config.backend == "warp":
             from simpact.sim.mpm.warp_solver import WarpMPM
 
-            be = WarpMPM(self.problem, grid, self.device, self.config.max_speed_m_s)
+            be = WarpMPM(self.problem, grid, self.device, self.config.max_speed_m_s, self.config.layout)
         else:
             be = NumpyMPM(self.problem, grid)
             be.max_speed = self.config.max_speed_m_s
@@ -133,25 +162,38 @@ class MPMSimulator:
     def rollout(self, state: MPMState, waypoints: Sequence[Waypoint], record: RecordOptions = RecordOptions()) -> Rollout:
         t_wall = time.perf_counter()
         cfg, prob = self.config, self.problem
+        prof = RolloutProfile()
+        self.last_profile = prof
         wps = tuple(waypoints)
         start = Pose(position=tuple(state.gripper_position_m), quat_wxyz=tuple(state.gripper_quat_wxyz))
         traj = GripperTrajectory(start, state.gripper_width_m, wps)
         durations = self.segment_sim_durations(traj, wps)
         dt = prob.dt_s
+        cache: dict[float, tuple] = {}
 
         def boxes_at(t_cmd: float):
-            p, q, w = traj.sample(t_cmd)
-            return tool_boxes(prob, p, q, w, self.tool, cfg.include_palm), p, q, w
+            hit = cache.get(t_cmd)
+            if hit is None:
+                p, q, w = traj.sample(t_cmd)
+                bs = tool_boxes(prob, p, q, w, self.tool, cfg.include_palm)
+                hit = (bs, np.stack([_corners(b) for b in bs]), p, q, w)
+                if len(cache) > 4:
+                    cache.clear()
+                cache[t_cmd] = hit
+            return hit
 
-        samples = [boxes_at(t)[0] for t in np.linspace(0.0, traj.duration_s, 20 * max(len(wps), 1) + 1)]
-        corners = np.concatenate([_corners(b) for bs in samples for b in bs])
+        tic = time.perf_counter()
+        samples = [boxes_at(t)[1] for t in np.linspace(0.0, traj.duration_s, 20 * max(len(wps), 1) + 1)]
+        corners = np.concatenate([c.reshape(-1, 3) for c in samples])
         try:
             be = self.make_backend(state, corners)
         except Exception as exc:  # a solver that cannot be built is an error, not a divergence
             raise SimulationError(f"could not build the MPM solver ({cfg.backend}, {self.device}): {exc}") from exc
+        prof.add("setup", tic)
+        reach = SLEEP_REACH_CELLS * prob.dx_m  # no collider farther than this from every particle acts on one
 
         initial = self._snapshot(-1, state.time_s, state.x_m, state.gripper_position_m, state.gripper_quat_wxyz,
-                                 state.gripper_width_m, record)
+                                 state.gripper_width_m, record, prof)
         snaps: list[Snapshot] = []
         traj_rows: list[np.ndarray] = []
         touched: dict[str, bool] = {f"{a}|{b}": False for a, b in record.contact_pairs}
@@ -160,6 +202,9 @@ class MPMSimulator:
         sim_time = 0.0
         t_cmd0 = 0.0
         frame_i = 0
+        x_now = state.x_m
+        lo, hi = x_now.min(axis=0) - reach, x_now.max(axis=0) + reach
+        speed = math.inf  # the last simulated frame's largest particle speed; unknown before the first
         for i, (wp_i, s_i) in enumerate(zip(wps, durations)):
             n_sub = max(1, int(math.ceil(s_i / dt)))
             if n_sub > 5_000_000:
@@ -175,26 +220,47 @@ class MPMSimulator:
                     tb = t_cmd0 + wp_i.duration_s * (done + nk) / n_sub
                 else:
                     ta = tb = t_cmd0 + wp_i.duration_s
-                b0, _, q0, _ = boxes_at(ta)
-                b1, _, q1, _ = boxes_at(tb)
-                be.run(nk, dt, _frame(b0, b1, q0, q1, nk * dt))
+                tic = time.perf_counter()
+                b0, c0, _, q0, _ = boxes_at(ta)
+                b1, c1, _, q1, _ = boxes_at(tb)
+                asleep = (cfg.sleep_speed_m_s is not None and speed < cfg.sleep_speed_m_s
+                          and _all_apart(c0, c1, lo, hi))
+                prof.add("tool", tic)
                 done += nk
                 sim_time += nk * dt
                 frame_i += 1
+                if asleep:
+                    # At rest and out of every moving collider's reach: nothing acts on the material but gravity,
+                    # which the table and its own stiffness already balance (docs/mpm.md, "Sleeping").
+                    prof.asleep_substeps += nk
+                    continue
+                tic = time.perf_counter()
+                be.run(nk, dt, _frame(b0, b1, q0, q1, nk * dt))
                 bad = be.bad_count()
+                speed = be.max_speed_since()
+                prof.add("solver", tic)
+                prof.substeps += nk
                 if bad:
                     failure = (f"MPM diverged during waypoint {i} at t={sim_time:.3f} s simulated: {bad} particle "
                                f"updates were NaN/Inf or faster than {cfg.max_speed_m_s} m/s (dt={dt:.2e} s, "
                                f"CFL dt={prob.dt_cfl_s:.2e} s)")
-                else:
-                    if record.trajectory and frame_i % record.trajectory_every == 0:
-                        traj_rows.append(be.positions().ravel())
-                    if touched and frame_i % CONTACT_EVERY_FRAMES == 0 and not all(touched.values()):
-                        self._note_contacts(be.positions(), b1, touched)
+                    break
+                tic = time.perf_counter()
+                x_now = be.positions()
+                lo, hi = x_now.min(axis=0) - reach, x_now.max(axis=0) + reach
+                if record.trajectory and frame_i % record.trajectory_every == 0:
+                    traj_rows.append(x_now.ravel())
+                prof.add("readback", tic)
+                if touched and frame_i % CONTACT_EVERY_FRAMES == 0 and not all(touched.values()):
+                    tic = time.perf_counter()
+                    self._note_contacts(x_now, b1, touched)
+                    prof.add("contacts", tic)
             if failure is not None:
                 break
             t_cmd0 += wp_i.duration_s
+            tic = time.perf_counter()
             st = be.get_state()
+            prof.add("readback", tic)
             if not np.all(np.isfinite(st["x"])):
                 failure = f"MPM produced non-finite positions during waypoint {i}"
                 break
@@ -202,7 +268,7 @@ class MPMSimulator:
             last_good = MPMState(x_m=st["x"], v_m_s=st["v"], C=st["C"], F=st["F"], plastic=st["plastic"],
                                  gripper_position_m=p, gripper_quat_wxyz=q, gripper_width_m=float(w),
                                  time_s=state.time_s + t_cmd0)
-            snaps.append(self._snapshot(i, last_good.time_s, st["x"], p, q, w, record))
+            snaps.append(self._snapshot(i, last_good.time_s, st["x"], p, q, w, record, prof))
         return Rollout(
             ok=failure is None, waypoints=wps, snapshots=tuple(snaps), initial=initial, failure=failure,
             final_state=last_good, trajectory=np.array(traj_rows) if traj_rows else None,
@@ -241,13 +307,19 @@ class MPMSimulator:
                 touched[key] = b in near.get(a, set()) or a in near.get(b, set())
 
     # --- snapshots and screenshots ----------------------------------------------------------------------
-    def _snapshot(self, index: int, t: float, x: np.ndarray, p, q, w, record: RecordOptions) -> Snapshot:
+    def _snapshot(self, index: int, t: float, x: np.ndarray, p, q, w, record: RecordOptions,
+                  prof: RolloutProfile | None = None) -> Snapshot:
+        tic = time.perf_counter()
         objs: dict[str, ObjectSnapshot] = {}
         for o in self.scene.objects:
             objs[o.name] = ObjectSnapshot(kind="rigid", position_m=o.pose.p, quat_wxyz=o.pose.q)
         for name, (a, b) in zip(self.problem.names, self.problem.ranges):
             objs[name] = deformable_snapshot(x[a:b], self.config.keypoint_voxel_m)
+        tac = time.perf_counter()
         shot = self._screenshot(x, p, q, w, record) if record.screenshots else None
+        if prof is not None:
+            prof.seconds["keypoints"] += tac - tic
+            prof.add("screenshots", tac)
         return Snapshot(waypoint_index=index, time_s=float(t), gripper_position_m=np.asarray(p, float),
                         gripper_quat_wxyz=np.asarray(q, float), gripper_width_m=float(w), objects=objs,
                         screenshot=shot)

@@ -1,15 +1,23 @@
-"""The MLS-MPM substep as three Warp kernels (P2G, grid update, G2P), device-agnostic (CPU or CUDA).
+"""The MLS-MPM substep in Warp, device-agnostic (CPU or CUDA), in two launch layouts over the same functions.
 
 Warp is imported when this module is imported, so only ``simpact.sim.mpm.simulator`` imports it, lazily.
 The scheme matches ``numpy_reference`` line for line (docs/mpm.md). Per substep: P2G scatters mass and
 MLS momentum (with the stress stored by the previous G2P); the grid update divides, adds gravity, applies
 the table, the static boxes and the moving tool with Coulomb friction, and zeroes the scatter buffers for
 the next substep; G2P gathers velocity and the affine matrix, advects, updates F, applies the return
-mapping, computes the next stress and pushes particles out of colliders. Substeps are launched in a loop
-with no host synchronization; only the divergence counter (one int) is read back, once per frame.
+mapping, computes the next stress (from the return mapping's one SVD) and pushes particles out of colliders.
+
+Layouts (``WarpMPM(layout=...)``): "parallel" launches the three stages as one thread per particle or grid
+node, every substep (the CUDA layout); "fused" runs a whole frame of substeps in one single-threaded launch
+and updates only the grid nodes some particle's stencil touches (the CPU layout: Warp runs CPU kernels on one
+thread, so three launches a substep cost more in Python than the kernels, and most nodes of the dense grid
+are empty). Both give the same result up to float32 summation order. Only the divergence counter and the
+frame's largest particle speed (two numbers) are read back, once per frame.
 """
 
 from __future__ import annotations
+
+from typing import Literal
 
 import numpy as np
 
@@ -25,6 +33,7 @@ else:
     wp.config.quiet = True
 
 SIGMA_MIN = 1e-4
+LOG_SIGMA_MIN = float(np.log(SIGMA_MIN))
 
 
 @wp.func
@@ -101,11 +110,15 @@ def kirchhoff_stress(F: wp.mat33, model: int, mu: float, lam: float):
 
 
 @wp.func
-def return_mapping(F: wp.mat33, model: int, mu: float, lam: float, tau_y: float, alpha: float):
-    """Plastic projection of the trial elastic F (Hencky strain); returns (F_elastic, plastic increment)."""
-    if model == 0:
-        return F, 0.0
+def elastic_response(F: wp.mat33, model: int, mu: float, lam: float, tau_y: float, alpha: float):
+    """Return mapping of the trial elastic F (Hencky strain) and the Kirchhoff stress of its result, from one SVD:
+    (F_elastic, plastic increment, stress). The projected F keeps the trial's singular vectors, so the stress
+    needs no second SVD (``kirchhoff_stress`` of the result gives the same, up to round-off)."""
     U, s, V = wp.svd3(F)
+    if model == 0:
+        R = U * wp.transpose(V)
+        J = s[0] * s[1] * s[2]
+        return F, 0.0, 2.0 * mu * (F - R) * wp.transpose(F) + lam * (J - 1.0) * J * wp.identity(n=3, dtype=float)
     e = wp.vec3(wp.log(wp.max(s[0], SIGMA_MIN)), wp.log(wp.max(s[1], SIGMA_MIN)), wp.log(wp.max(s[2], SIGMA_MIN)))
     tr = e[0] + e[1] + e[2]
     dev = e - wp.vec3(tr / 3.0)
@@ -127,10 +140,15 @@ def return_mapping(F: wp.mat33, model: int, mu: float, lam: float, tau_y: float,
             if g > 0.0:
                 ne = e - g * dirn
                 dgamma = g
+    Fe = F
     smin = wp.min(s[0], wp.min(s[1], s[2]))
     if smin < SIGMA_MIN or dgamma > 0.0:
-        return U * wp.diag(wp.vec3(wp.exp(ne[0]), wp.exp(ne[1]), wp.exp(ne[2]))) * wp.transpose(V), dgamma
-    return F, dgamma
+        Fe = U * wp.diag(wp.vec3(wp.exp(ne[0]), wp.exp(ne[1]), wp.exp(ne[2]))) * wp.transpose(V)
+        # The stress of the projected F: its singular values are exp(ne), clamped as kirchhoff_stress clamps.
+        e = wp.vec3(wp.max(ne[0], LOG_SIGMA_MIN), wp.max(ne[1], LOG_SIGMA_MIN), wp.max(ne[2], LOG_SIGMA_MIN))
+        tr = e[0] + e[1] + e[2]
+    d = wp.vec3(2.0 * mu * e[0] + lam * tr, 2.0 * mu * e[1] + lam * tr, 2.0 * mu * e[2] + lam * tr)
+    return Fe, dgamma, U * wp.diag(d) * wp.transpose(U)
 
 
 @wp.func
@@ -152,28 +170,16 @@ def bspline_weights(fx: wp.vec3):
     return wp.mat33(w0[0], w0[1], w0[2], w1[0], w1[1], w1[2], w2[0], w2[1], w2[2])
 
 
-@wp.kernel
-def stress_kernel(F: wp.array(dtype=wp.mat33), model: wp.array(dtype=wp.int32), mu: wp.array(dtype=float),
-                  lam: wp.array(dtype=float), tau: wp.array(dtype=wp.mat33)):
-    t = wp.tid()
-    tau[t] = kirchhoff_stress(F[t], model[t], mu[t], lam[t])
-
-
-@wp.kernel
-def p2g_kernel(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), C: wp.array(dtype=wp.mat33),
-               tau: wp.array(dtype=wp.mat33), mass: wp.array(dtype=float), vol: wp.array(dtype=float),
-               grid_m: wp.array3d(dtype=float), grid_mv: wp.array3d(dtype=wp.vec3),
-               origin: wp.vec3, dx: float, dt: float, shape: wp.vec3i):
-    t = wp.tid()
-    p = x[t]
-    if not (wp.isfinite(p[0]) and wp.isfinite(p[1]) and wp.isfinite(p[2])):
-        return
+@wp.func
+def p2g_particle(p: wp.vec3, vp: wp.vec3, Cp: wp.mat33, taup: wp.mat33, m: float, volp: float,
+                 grid_m: wp.array3d(dtype=float), grid_mv: wp.array3d(dtype=wp.vec3), origin: wp.vec3, dx: float,
+                 dt: float, shape: wp.vec3i):
+    """Scatter one particle's mass and MLS momentum (stress impulse included) to its 27 nodes."""
     inv_dx = 1.0 / dx
     base, fx = stencil_base(p, origin, inv_dx, shape)
     w = bspline_weights(fx)
-    m = mass[t]
-    affine = tau[t] * (-dt * vol[t] * 4.0 * inv_dx * inv_dx) + m * C[t]
-    mv = m * v[t]
+    affine = taup * (-dt * volp * 4.0 * inv_dx * inv_dx) + m * Cp
+    mv = m * vp
     for i in range(3):
         for j in range(3):
             for k in range(3):
@@ -183,14 +189,15 @@ def p2g_kernel(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), C: wp.arr
                 wp.atomic_add(grid_m, base[0] + i, base[1] + j, base[2] + k, weight * m)
 
 
-@wp.kernel
-def grid_kernel(grid_m: wp.array3d(dtype=float), grid_mv: wp.array3d(dtype=wp.vec3),
-                grid_v: wp.array3d(dtype=wp.vec3), origin: wp.vec3, dx: float, dt: float, tau_s: float,
-                gravity: wp.vec3, damp: float, table_k: int, table_mu: float,
-                bc: wp.array(dtype=wp.vec3), bR: wp.array(dtype=wp.mat33), bh: wp.array(dtype=wp.vec3),
-                bv: wp.array(dtype=wp.vec3), bw: wp.array(dtype=wp.vec3), bmu: wp.array(dtype=float),
-                bface: wp.array(dtype=wp.int32), shape: wp.vec3i):
-    i, j, k = wp.tid()
+@wp.func
+def grid_node(i: int, j: int, k: int, grid_m: wp.array3d(dtype=float), grid_mv: wp.array3d(dtype=wp.vec3),
+              grid_v: wp.array3d(dtype=wp.vec3), origin: wp.vec3, dx: float, dt: float, tau_s: float,
+              gravity: wp.vec3, damp: float, table_k: int, table_mu: float,
+              bc: wp.array(dtype=wp.vec3), bR: wp.array(dtype=wp.mat33), bh: wp.array(dtype=wp.vec3),
+              bv: wp.array(dtype=wp.vec3), bw: wp.array(dtype=wp.vec3), bmu: wp.array(dtype=float),
+              bface: wp.array(dtype=wp.int32), shape: wp.vec3i):
+    """One node: momentum to velocity, gravity, damping, the table and the colliders, the grid's walls; then
+    the node's scatter buffers are zeroed for the next substep."""
     m = grid_m[i, j, k]
     vel = wp.vec3(0.0)
     if m > 0.0:
@@ -221,19 +228,17 @@ def grid_kernel(grid_m: wp.array3d(dtype=float), grid_mv: wp.array3d(dtype=wp.ve
     grid_mv[i, j, k] = wp.vec3(0.0)
 
 
-@wp.kernel
-def g2p_kernel(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), C: wp.array(dtype=wp.mat33),
-               F: wp.array(dtype=wp.mat33), tau: wp.array(dtype=wp.mat33), plastic: wp.array(dtype=float),
-               model: wp.array(dtype=wp.int32), mu: wp.array(dtype=float), lam: wp.array(dtype=float),
-               tau_y: wp.array(dtype=float), alpha: wp.array(dtype=float), grid_v: wp.array3d(dtype=wp.vec3),
-               origin: wp.vec3, dx: float, dt: float, tau_s: float, table: int, table_mu: float,
-               bc: wp.array(dtype=wp.vec3), bR: wp.array(dtype=wp.mat33), bh: wp.array(dtype=wp.vec3),
-               bv: wp.array(dtype=wp.vec3), shape: wp.vec3i, max_speed: float, bad: wp.array(dtype=wp.int32)):
-    t = wp.tid()
+@wp.func
+def g2p_particle(t: int, x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), C: wp.array(dtype=wp.mat33),
+                 F: wp.array(dtype=wp.mat33), tau: wp.array(dtype=wp.mat33), plastic: wp.array(dtype=float),
+                 model: wp.array(dtype=wp.int32), mu: wp.array(dtype=float), lam: wp.array(dtype=float),
+                 tau_y: wp.array(dtype=float), alpha: wp.array(dtype=float), grid_v: wp.array3d(dtype=wp.vec3),
+                 origin: wp.vec3, dx: float, dt: float, tau_s: float, table: int, table_mu: float,
+                 bc: wp.array(dtype=wp.vec3), bR: wp.array(dtype=wp.mat33), bh: wp.array(dtype=wp.vec3),
+                 bv: wp.array(dtype=wp.vec3), shape: wp.vec3i, max_speed: float):
+    """Gather, advect, update F (return mapping and next stress), push out of colliders; returns the particle's
+    speed, or -1 when the update is non-finite or faster than ``max_speed`` (a divergence)."""
     p = x[t]
-    if not (wp.isfinite(p[0]) and wp.isfinite(p[1]) and wp.isfinite(p[2])):
-        wp.atomic_add(bad, 0, 1)
-        return
     inv_dx = 1.0 / dx
     base, fx = stencil_base(p, origin, inv_dx, shape)
     w = bspline_weights(fx)
@@ -248,8 +253,8 @@ def g2p_kernel(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), C: wp.arr
                 nv += weight * gv
                 nC += (4.0 * inv_dx * inv_dx * weight) * wp.outer(gv, dpos)
     xn = p + dt * nv
-    Fe, dg = return_mapping((wp.identity(n=3, dtype=float) + dt * nC) * F[t], model[t], mu[t], lam[t], tau_y[t],
-                            alpha[t])
+    Fe, dg, taun = elastic_response((wp.identity(n=3, dtype=float) + dt * nC) * F[t], model[t], mu[t], lam[t],
+                                    tau_y[t], alpha[t])
     if table != 0 and xn[2] < 0.0:
         # Coulomb friction for the particles the plane stops: the tangential speed drops by mu * normal speed.
         vn = wp.max(-nv[2], 0.0) + (-xn[2]) / dt
@@ -261,14 +266,129 @@ def g2p_kernel(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), C: wp.arr
     for b in range(bc.shape[0]):
         xn = push_out(p, xn, bc[b] + bv[b] * tau_s, bc[b] + bv[b] * (tau_s + dt), bR[b], bh[b])
     speed = wp.length(nv)
-    if not (speed <= max_speed) or not (wp.isfinite(xn[0]) and wp.isfinite(xn[1]) and wp.isfinite(xn[2])):
-        wp.atomic_add(bad, 0, 1)
     x[t] = xn
     v[t] = nv
     C[t] = nC
     F[t] = Fe
     plastic[t] = plastic[t] + dg
-    tau[t] = kirchhoff_stress(Fe, model[t], mu[t], lam[t])
+    tau[t] = taun
+    if not (speed <= max_speed) or not (wp.isfinite(xn[0]) and wp.isfinite(xn[1]) and wp.isfinite(xn[2])):
+        return -1.0
+    return speed
+
+
+@wp.func
+def finite3(p: wp.vec3):
+    return wp.isfinite(p[0]) and wp.isfinite(p[1]) and wp.isfinite(p[2])
+
+
+@wp.kernel
+def stress_kernel(F: wp.array(dtype=wp.mat33), model: wp.array(dtype=wp.int32), mu: wp.array(dtype=float),
+                  lam: wp.array(dtype=float), tau: wp.array(dtype=wp.mat33)):
+    t = wp.tid()
+    tau[t] = kirchhoff_stress(F[t], model[t], mu[t], lam[t])
+
+
+# --- the parallel layout: one thread per particle or node, three launches a substep ----------------------------
+@wp.kernel
+def p2g_kernel(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), C: wp.array(dtype=wp.mat33),
+               tau: wp.array(dtype=wp.mat33), mass: wp.array(dtype=float), vol: wp.array(dtype=float),
+               grid_m: wp.array3d(dtype=float), grid_mv: wp.array3d(dtype=wp.vec3),
+               origin: wp.vec3, dx: float, dt: float, shape: wp.vec3i):
+    t = wp.tid()
+    p = x[t]
+    if finite3(p):
+        p2g_particle(p, v[t], C[t], tau[t], mass[t], vol[t], grid_m, grid_mv, origin, dx, dt, shape)
+
+
+@wp.kernel
+def grid_kernel(grid_m: wp.array3d(dtype=float), grid_mv: wp.array3d(dtype=wp.vec3),
+                grid_v: wp.array3d(dtype=wp.vec3), origin: wp.vec3, dx: float, dt: float, tau_s: float,
+                gravity: wp.vec3, damp: float, table_k: int, table_mu: float,
+                bc: wp.array(dtype=wp.vec3), bR: wp.array(dtype=wp.mat33), bh: wp.array(dtype=wp.vec3),
+                bv: wp.array(dtype=wp.vec3), bw: wp.array(dtype=wp.vec3), bmu: wp.array(dtype=float),
+                bface: wp.array(dtype=wp.int32), shape: wp.vec3i):
+    i, j, k = wp.tid()
+    grid_node(i, j, k, grid_m, grid_mv, grid_v, origin, dx, dt, tau_s, gravity, damp, table_k, table_mu,
+              bc, bR, bh, bv, bw, bmu, bface, shape)
+
+
+@wp.kernel
+def g2p_kernel(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), C: wp.array(dtype=wp.mat33),
+               F: wp.array(dtype=wp.mat33), tau: wp.array(dtype=wp.mat33), plastic: wp.array(dtype=float),
+               model: wp.array(dtype=wp.int32), mu: wp.array(dtype=float), lam: wp.array(dtype=float),
+               tau_y: wp.array(dtype=float), alpha: wp.array(dtype=float), grid_v: wp.array3d(dtype=wp.vec3),
+               origin: wp.vec3, dx: float, dt: float, tau_s: float, table: int, table_mu: float,
+               bc: wp.array(dtype=wp.vec3), bR: wp.array(dtype=wp.mat33), bh: wp.array(dtype=wp.vec3),
+               bv: wp.array(dtype=wp.vec3), shape: wp.vec3i, max_speed: float, bad: wp.array(dtype=wp.int32),
+               vmax: wp.array(dtype=float)):
+    t = wp.tid()
+    if not finite3(x[t]):
+        wp.atomic_add(bad, 0, 1)
+        return
+    speed = g2p_particle(t, x, v, C, F, tau, plastic, model, mu, lam, tau_y, alpha, grid_v, origin, dx, dt, tau_s,
+                         table, table_mu, bc, bR, bh, bv, shape, max_speed)
+    if speed < 0.0:
+        wp.atomic_add(bad, 0, 1)
+    else:
+        wp.atomic_max(vmax, 0, speed)
+
+
+# --- the fused layout: a frame of substeps in one single-threaded launch, on the touched nodes only -------------
+@wp.kernel
+def fused_frame_kernel(n_sub: int, x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3),
+                       C: wp.array(dtype=wp.mat33), F: wp.array(dtype=wp.mat33), tau: wp.array(dtype=wp.mat33),
+                       plastic: wp.array(dtype=float), mass: wp.array(dtype=float), vol: wp.array(dtype=float),
+                       model: wp.array(dtype=wp.int32), mu: wp.array(dtype=float), lam: wp.array(dtype=float),
+                       tau_y: wp.array(dtype=float), alpha: wp.array(dtype=float),
+                       grid_m: wp.array3d(dtype=float), grid_mv: wp.array3d(dtype=wp.vec3),
+                       grid_v: wp.array3d(dtype=wp.vec3), mark: wp.array3d(dtype=wp.int32),
+                       active: wp.array(dtype=wp.vec3i), origin: wp.vec3, dx: float, dt: float,
+                       gravity: wp.vec3, damp: float, table: int, table_k: int, table_mu: float,
+                       bc: wp.array(dtype=wp.vec3), bR: wp.array(dtype=wp.mat33), bh: wp.array(dtype=wp.vec3),
+                       bv: wp.array(dtype=wp.vec3), bw: wp.array(dtype=wp.vec3), bmu: wp.array(dtype=float),
+                       bface: wp.array(dtype=wp.int32), shape: wp.vec3i, max_speed: float,
+                       bad: wp.array(dtype=wp.int32), vmax: wp.array(dtype=float)):
+    n = x.shape[0]
+    inv_dx = 1.0 / dx
+    n_bad = int(0)  # noqa: UP018 (a Warp literal is a constant; int() makes a variable the loop may change)
+    top = float(0.0)  # noqa: UP018
+    for s in range(n_sub):
+        tau_s = float(s) * dt
+        # P2G, listing each node a stencil touches once (G2P reads exactly these nodes: x has not moved yet).
+        n_act = int(0)  # noqa: UP018
+        for t in range(n):
+            p = x[t]
+            if finite3(p):
+                base, fx = stencil_base(p, origin, inv_dx, shape)
+                for i in range(3):
+                    for j in range(3):
+                        for k in range(3):
+                            if mark[base[0] + i, base[1] + j, base[2] + k] == 0:
+                                mark[base[0] + i, base[1] + j, base[2] + k] = 1
+                                active[n_act] = wp.vec3i(base[0] + i, base[1] + j, base[2] + k)
+                                n_act += 1
+                p2g_particle(p, v[t], C[t], tau[t], mass[t], vol[t], grid_m, grid_mv, origin, dx, dt, shape)
+        for a in range(n_act):
+            node = active[a]
+            grid_node(node[0], node[1], node[2], grid_m, grid_mv, grid_v, origin, dx, dt, tau_s, gravity, damp,
+                      table_k, table_mu, bc, bR, bh, bv, bw, bmu, bface, shape)
+            mark[node[0], node[1], node[2]] = 0
+        for t in range(n):
+            if not finite3(x[t]):
+                n_bad += 1
+            else:
+                speed = g2p_particle(t, x, v, C, F, tau, plastic, model, mu, lam, tau_y, alpha, grid_v, origin, dx,
+                                     dt, tau_s, table, table_mu, bc, bR, bh, bv, shape, max_speed)
+                if speed < 0.0:
+                    n_bad += 1
+                else:
+                    top = wp.max(top, speed)
+    bad[0] = bad[0] + n_bad
+    vmax[0] = wp.max(vmax[0], top)
+
+
+Layout = Literal["auto", "fused", "parallel"]
 
 
 def resolve_device(device: str) -> str:
@@ -279,14 +399,23 @@ def resolve_device(device: str) -> str:
     return device
 
 
+def resolve_layout(layout: Layout, device: str) -> str:
+    """"auto" -> "fused" on the CPU (one thread: launches and empty nodes cost most), "parallel" on a GPU."""
+    if layout == "auto":
+        return "fused" if wp.get_device(device).is_cpu else "parallel"
+    return layout
+
+
 class WarpMPM:
     """State arrays plus substeps on one grid, on a Warp device. Same interface as ``NumpyMPM``."""
 
     name = "warp"
 
-    def __init__(self, problem: Problem, grid: Grid, device: str = "auto", max_speed_m_s: float = 20.0):
+    def __init__(self, problem: Problem, grid: Grid, device: str = "auto", max_speed_m_s: float = 20.0,
+                 layout: Layout = "auto"):
         self.p, self.g = problem, grid
         self.device = resolve_device(device)
+        self.layout = resolve_layout(layout, self.device)
         self.max_speed = float(max_speed_m_s)
         d = self.device
         n = len(problem.mass_kg)
@@ -306,9 +435,13 @@ class WarpMPM:
         self.tau = wp.zeros(n, dtype=wp.mat33, device=d)
         self.plastic = wp.zeros(n, dtype=float, device=d)
         self.bad = wp.zeros(1, dtype=wp.int32, device=d)
+        self.vmax = wp.zeros(1, dtype=float, device=d)
         self.grid_m = wp.zeros(grid.shape, dtype=float, device=d)
         self.grid_mv = wp.zeros(grid.shape, dtype=wp.vec3, device=d)
         self.grid_v = wp.zeros(grid.shape, dtype=wp.vec3, device=d)
+        if self.layout == "fused":
+            self.mark = wp.zeros(grid.shape, dtype=wp.int32, device=d)
+            self.active = wp.zeros(int(np.prod(grid.shape)), dtype=wp.vec3i, device=d)
         self.origin = wp.vec3(*grid.origin_m.astype(f32))
         self.shape = wp.vec3i(*grid.shape)
         self.gravity = wp.vec3(*problem.gravity_m_s2.astype(f32))
@@ -356,6 +489,13 @@ class WarpMPM:
     def bad_count(self) -> int:
         return int(self.bad.numpy()[0])
 
+    def max_speed_since(self, reset: bool = True) -> float:
+        """The largest particle speed (m/s) of the substeps run since the last reset (synchronizes)."""
+        out = float(self.vmax.numpy()[0])
+        if reset:
+            self.vmax.zero_()
+        return out
+
     # --- substeps ---------------------------------------------------------------------------------------
     def run(self, n_substeps: int, dt: float, tools: ToolFrame) -> None:
         """``n_substeps`` substeps with the tool frame starting now; launches only, no synchronization."""
@@ -365,17 +505,26 @@ class WarpMPM:
         damp = float(np.exp(-p.damping_per_s * dt))
         table = int(p.table)
         table_k = table_node_layer(self.g) if p.table else -1
+        mu_t = float(p.table_friction)
+        if self.layout == "fused":
+            wp.launch(fused_frame_kernel, dim=1,
+                      inputs=[int(n_substeps), self.x, self.v, self.C, self.F, self.tau, self.plastic, self.mass,
+                              self.vol, self.model, self.mu, self.lam, self.tau_y, self.alpha, self.grid_m,
+                              self.grid_mv, self.grid_v, self.mark, self.active, self.origin, dx, float(dt),
+                              self.gravity, damp, table, table_k, mu_t, self.bc, self.bR, self.bh, self.bv, self.bw,
+                              self.bmu, self.bface, self.shape, self.max_speed, self.bad, self.vmax], device=d)
+            return
         for k in range(n_substeps):
             tau_s = float(k * dt)
             self._p2g(dt)
             wp.launch(grid_kernel, dim=self.g.shape,
                       inputs=[self.grid_m, self.grid_mv, self.grid_v, self.origin, dx, dt, tau_s, self.gravity, damp,
-                              table_k, float(p.table_friction), self.bc, self.bR, self.bh, self.bv, self.bw, self.bmu,
-                              self.bface, self.shape], device=d)
+                              table_k, mu_t, self.bc, self.bR, self.bh, self.bv, self.bw, self.bmu, self.bface,
+                              self.shape], device=d)
             wp.launch(g2p_kernel, dim=self.n,
                       inputs=[self.x, self.v, self.C, self.F, self.tau, self.plastic, self.model, self.mu, self.lam,
-                              self.tau_y, self.alpha, self.grid_v, self.origin, dx, dt, tau_s, table, float(p.table_friction), self.bc,
-                              self.bR, self.bh, self.bv, self.shape, self.max_speed, self.bad], device=d)
+                              self.tau_y, self.alpha, self.grid_v, self.origin, dx, dt, tau_s, table, mu_t, self.bc,
+                              self.bR, self.bh, self.bv, self.shape, self.max_speed, self.bad, self.vmax], device=d)
 
     def _p2g(self, dt: float) -> None:
         wp.launch(p2g_kernel, dim=self.n,
