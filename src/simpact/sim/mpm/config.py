@@ -33,6 +33,9 @@ class MPMConfig(Frozen):
     backend: Literal["warp", "numpy"] = "warp"
     device: str = "auto"
     layout: Literal["auto", "fused", "parallel"] = "auto"
+    # Hencky materials: b = F F^T's eigenvectors refined from the last substep's (a Jacobi sweep) instead of an SVD
+    # of F each substep; the SVD is still taken where the sweep does not converge (docs/mpm.md).
+    warm_eigen: bool = True
     particle_spacing_m: Positive | None = None  # None: twice each deformable's radius_m
     cells_per_spacing: Annotated[float, Field(gt=0.5, le=4)] = 2.0  # dx = cells_per_spacing * spacing
     grid_margin_cells: Annotated[int, Field(ge=3, le=32)] = 4

@@ -70,11 +70,12 @@ def _g2p_stage(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), C: wp.arr
                tau_y: wp.array(dtype=float), alpha: wp.array(dtype=float), grid_v: wp.array3d(dtype=wp.vec3),
                origin: wp.vec3, dx: float, dt: float, table: int, table_mu: float,
                bc: wp.array(dtype=wp.vec3), bR: wp.array(dtype=wp.mat33), bh: wp.array(dtype=wp.vec3),
-               bv: wp.array(dtype=wp.vec3), shape: wp.vec3i, max_speed: float, bad: wp.array(dtype=wp.int32)):
+               bv: wp.array(dtype=wp.vec3), shape: wp.vec3i, max_speed: float, bad: wp.array(dtype=wp.int32),
+               Uw: wp.array(dtype=wp.mat33), warm: int):
     for t in range(x.shape[0]):
         if ws.finite3(x[t]):
             s = ws.g2p_particle(t, x, v, C, F, tau, plastic, model, mu, lam, tau_y, alpha, grid_v, origin, dx, dt, 0.0,
-                                table, table_mu, bc, bR, bh, bv, shape, max_speed)
+                                table, table_mu, bc, bR, bh, bv, shape, max_speed, Uw, warm)
             if s < 0.0:
                 bad[0] = bad[0] + 1
 
@@ -118,12 +119,20 @@ def _push_out(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), dt: float,
 @wp.kernel
 def _constitutive(F: wp.array(dtype=wp.mat33), C: wp.array(dtype=wp.mat33), dt: float,
                   model: wp.array(dtype=wp.int32), mu: wp.array(dtype=float), lam: wp.array(dtype=float),
-                  tau_y: wp.array(dtype=float), alpha: wp.array(dtype=float), out: wp.array(dtype=wp.mat33)):
-    """G2P's constitutive update alone: one SVD, the return mapping and the stress (writes only ``out``)."""
+                  tau_y: wp.array(dtype=float), alpha: wp.array(dtype=float), out: wp.array(dtype=wp.mat33),
+                  Uw: wp.array(dtype=wp.mat33), warm: int):
+    """G2P's constitutive update alone: the decomposition, the return mapping and the stress (writes ``out``)."""
     for t in range(F.shape[0]):
-        Fe, dg, taun = ws.elastic_response((wp.identity(n=3, dtype=float) + dt * C[t]) * F[t], model[t], mu[t],
-                                           lam[t], tau_y[t], alpha[t])
-        out[t] = Fe + taun * dg
+        Ft = (wp.identity(n=3, dtype=float) + dt * C[t]) * F[t]
+        Fe = Ft
+        dg = float(0.0)  # noqa: UP018 (a Warp variable, assigned in a branch)
+        taun = wp.mat33(0.0)
+        Un = wp.mat33(0.0)
+        if warm != 0:
+            Fe, dg, taun, Un = ws.elastic_response_warm(Ft, Uw[t], model[t], mu[t], lam[t], tau_y[t], alpha[t])
+        else:
+            Fe, dg, taun, Un = ws.elastic_response(Ft, model[t], mu[t], lam[t], tau_y[t], alpha[t])
+        out[t] = Fe + taun * dg + Un
 
 
 @wp.kernel
@@ -169,12 +178,13 @@ def substep_profile(be: ws.WarpMPM, dt: float, tools: ToolFrame, n_substeps: int
                                       be.bface, be.shape]),
         ("grid_collisions", _grid_collisions, [n_active, be.active, be.grid_v, be.origin, dx, be.bc, be.bR, be.bh,
                                                be.bv, be.bw, be.bmu, be.bface, scratch_v]),
-        ("constitutive", _constitutive, [be.F, be.C, dt, be.model, be.mu, be.lam, be.tau_y, be.alpha, scratch_F]),
+        ("constitutive", _constitutive, [be.F, be.C, dt, be.model, be.mu, be.lam, be.tau_y, be.alpha, scratch_F,
+                                         be.Uw, be.warm]),
         ("svd", _svd_only, [be.F, be.C, dt, scratch_F]),
         ("push_out", _push_out, [be.x, be.v, dt, be.bc, be.bR, be.bh, be.bv, scratch_x]),
         ("g2p", _g2p_stage, [be.x, be.v, be.C, be.F, be.tau, be.plastic, be.model, be.mu, be.lam, be.tau_y, be.alpha,
                              be.grid_v, be.origin, dx, dt, int(p.table), mu_t, be.bc, be.bR, be.bh, be.bv, be.shape,
-                             be.max_speed, be.bad]),
+                             be.max_speed, be.bad, be.Uw, be.warm]),
     )
     # The grid-side parts run between the grid update and G2P (on this substep's velocities and touched nodes).
     for _name, kernel, inputs in stages:  # compile / load the module, warm caches

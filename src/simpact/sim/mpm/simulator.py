@@ -137,7 +137,8 @@ class MPMSimulator:
         if self.config.backend == "warp":
             from simpact.sim.mpm.warp_solver import WarpMPM
 
-            be = WarpMPM(self.problem, grid, self.device, self.config.max_speed_m_s, self.config.layout)
+            be = WarpMPM(self.problem, grid, self.device, self.config.max_speed_m_s, self.config.layout,
+                         self.config.warm_eigen)
         else:
             be = NumpyMPM(self.problem, grid)
             be.max_speed = self.config.max_speed_m_s

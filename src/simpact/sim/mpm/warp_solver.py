@@ -34,6 +34,7 @@ else:
 
 SIGMA_MIN = 1e-4
 LOG_SIGMA_MIN = float(np.log(SIGMA_MIN))
+JACOBI_TOL = 1.0e-6  # off-diagonal of U^T b U, relative to its trace, below which the warm eigenpairs are used
 
 
 @wp.func
@@ -110,16 +111,8 @@ def kirchhoff_stress(F: wp.mat33, model: int, mu: float, lam: float):
 
 
 @wp.func
-def elastic_response(F: wp.mat33, model: int, mu: float, lam: float, tau_y: float, alpha: float):
-    """Return mapping of the trial elastic F (Hencky strain) and the Kirchhoff stress of its result, from one SVD:
-    (F_elastic, plastic increment, stress). The projected F keeps the trial's singular vectors, so the stress
-    needs no second SVD (``kirchhoff_stress`` of the result gives the same, up to round-off)."""
-    U, s, V = wp.svd3(F)
-    if model == 0:
-        R = U * wp.transpose(V)
-        J = s[0] * s[1] * s[2]
-        return F, 0.0, 2.0 * mu * (F - R) * wp.transpose(F) + lam * (J - 1.0) * J * wp.identity(n=3, dtype=float)
-    e = wp.vec3(wp.log(wp.max(s[0], SIGMA_MIN)), wp.log(wp.max(s[1], SIGMA_MIN)), wp.log(wp.max(s[2], SIGMA_MIN)))
+def hencky_projection(e: wp.vec3, model: int, mu: float, lam: float, tau_y: float, alpha: float):
+    """The return mapping on principal Hencky strains ``e``: (projected strains, plastic increment)."""
     tr = e[0] + e[1] + e[2]
     dev = e - wp.vec3(tr / 3.0)
     dn = wp.length(dev)
@@ -140,15 +133,100 @@ def elastic_response(F: wp.mat33, model: int, mu: float, lam: float, tau_y: floa
             if g > 0.0:
                 ne = e - g * dirn
                 dgamma = g
+    return ne, dgamma
+
+
+@wp.func
+def hencky_stress(U: wp.mat33, e: wp.vec3, mu: float, lam: float):
+    tr = e[0] + e[1] + e[2]
+    d = wp.vec3(2.0 * mu * e[0] + lam * tr, 2.0 * mu * e[1] + lam * tr, 2.0 * mu * e[2] + lam * tr)
+    return U * wp.diag(d) * wp.transpose(U)
+
+
+@wp.func
+def elastic_response(F: wp.mat33, model: int, mu: float, lam: float, tau_y: float, alpha: float):
+    """Return mapping of the trial elastic F (Hencky strain) and the Kirchhoff stress of its result, from one SVD:
+    (F_elastic, plastic increment, stress, U). The projected F keeps the trial's singular vectors, so the stress
+    needs no second SVD (``kirchhoff_stress`` of the result gives the same, up to round-off)."""
+    U, s, V = wp.svd3(F)
+    if model == 0:
+        R = U * wp.transpose(V)
+        J = s[0] * s[1] * s[2]
+        tau = 2.0 * mu * (F - R) * wp.transpose(F) + lam * (J - 1.0) * J * wp.identity(n=3, dtype=float)
+        return F, 0.0, tau, U
+    e = wp.vec3(wp.log(wp.max(s[0], SIGMA_MIN)), wp.log(wp.max(s[1], SIGMA_MIN)), wp.log(wp.max(s[2], SIGMA_MIN)))
+    ne, dgamma = hencky_projection(e, model, mu, lam, tau_y, alpha)
     Fe = F
     smin = wp.min(s[0], wp.min(s[1], s[2]))
     if smin < SIGMA_MIN or dgamma > 0.0:
         Fe = U * wp.diag(wp.vec3(wp.exp(ne[0]), wp.exp(ne[1]), wp.exp(ne[2]))) * wp.transpose(V)
         # The stress of the projected F: its singular values are exp(ne), clamped as kirchhoff_stress clamps.
         e = wp.vec3(wp.max(ne[0], LOG_SIGMA_MIN), wp.max(ne[1], LOG_SIGMA_MIN), wp.max(ne[2], LOG_SIGMA_MIN))
-        tr = e[0] + e[1] + e[2]
-    d = wp.vec3(2.0 * mu * e[0] + lam * tr, 2.0 * mu * e[1] + lam * tr, 2.0 * mu * e[2] + lam * tr)
-    return Fe, dgamma, U * wp.diag(d) * wp.transpose(U)
+    return Fe, dgamma, hencky_stress(U, e, mu, lam), U
+
+
+@wp.func
+def jacobi_rotation(S: wp.mat33, U: wp.mat33, p: int, q: int, r: int):
+    """One exact Jacobi rotation zeroing S[p, q] of the symmetric S; the rotation is accumulated into U's columns."""
+    apq = S[p, q]
+    if wp.abs(apq) > 1.0e-30:
+        theta = (S[q, q] - S[p, p]) / (2.0 * apq)
+        t = wp.where(theta >= 0.0, 1.0, -1.0) / (wp.abs(theta) + wp.sqrt(theta * theta + 1.0))
+        c = 1.0 / wp.sqrt(t * t + 1.0)
+        sn = t * c
+        arp = S[r, p]
+        arq = S[r, q]
+        S[p, p] = S[p, p] - t * apq
+        S[q, q] = S[q, q] + t * apq
+        S[p, q] = 0.0
+        S[q, p] = 0.0
+        S[r, p] = c * arp - sn * arq
+        S[p, r] = S[r, p]
+        S[r, q] = sn * arp + c * arq
+        S[q, r] = S[r, q]
+        for k in range(3):
+            ukp = U[k, p]
+            ukq = U[k, q]
+            U[k, p] = c * ukp - sn * ukq
+            U[k, q] = sn * ukp + c * ukq
+    return S, U
+
+
+@wp.func
+def elastic_response_warm(F: wp.mat33, Uw: wp.mat33, model: int, mu: float, lam: float, tau_y: float,
+                          alpha: float):
+    """``elastic_response`` from the eigenvectors of b = F F^T (F's left singular vectors), refined from the last
+    substep's ``Uw`` by Jacobi sweeps: F changes little in a substep, so one sweep (three rotations) usually
+    brings b's off-diagonal below JACOBI_TOL, at a third of an SVD's cost. When it does not after two sweeps,
+    or F is inverted or nearly singular, or the material is fixed-corotated, the SVD path is taken."""
+    if model != 0 and wp.determinant(F) > 0.0:
+        G = wp.transpose(Uw) * F
+        S = G * wp.transpose(G)  # U^T b U, nearly diagonal
+        U = Uw
+        for _sweep in range(2):
+            S, U = jacobi_rotation(S, U, 0, 1, 2)
+            S, U = jacobi_rotation(S, U, 1, 2, 0)
+            S, U = jacobi_rotation(S, U, 0, 2, 1)
+            off = wp.max(wp.abs(S[0, 1]), wp.max(wp.abs(S[1, 2]), wp.abs(S[0, 2])))
+            dmin = wp.min(S[0, 0], wp.min(S[1, 1], S[2, 2]))
+            if off <= JACOBI_TOL * (S[0, 0] + S[1, 1] + S[2, 2]) and dmin >= 4.0 * SIGMA_MIN * SIGMA_MIN:
+                # Re-orthonormalize (round-off accumulates over many substeps) and finish from b's eigenpairs.
+                u0 = wp.normalize(wp.vec3(U[0, 0], U[1, 0], U[2, 0]))
+                u1 = wp.vec3(U[0, 1], U[1, 1], U[2, 1])
+                u1 = wp.normalize(u1 - wp.dot(u0, u1) * u0)
+                u2 = wp.cross(u0, u1)
+                U = wp.matrix_from_cols(u0, u1, u2)
+                e = wp.vec3(0.5 * wp.log(S[0, 0]), 0.5 * wp.log(S[1, 1]), 0.5 * wp.log(S[2, 2]))
+                ne, dgamma = hencky_projection(e, model, mu, lam, tau_y, alpha)
+                Fe = F
+                if dgamma > 0.0:
+                    # U diag(exp(ne)) V^T with V^T = diag(1 / sigma) U^T F.
+                    k = wp.vec3(wp.exp(ne[0] - e[0]), wp.exp(ne[1] - e[1]), wp.exp(ne[2] - e[2]))
+                    Fe = U * wp.diag(k) * wp.transpose(U) * F
+                    e = wp.vec3(wp.max(ne[0], LOG_SIGMA_MIN), wp.max(ne[1], LOG_SIGMA_MIN),
+                                wp.max(ne[2], LOG_SIGMA_MIN))
+                return Fe, dgamma, hencky_stress(U, e, mu, lam), U
+    return elastic_response(F, model, mu, lam, tau_y, alpha)
 
 
 @wp.func
@@ -235,7 +313,8 @@ def g2p_particle(t: int, x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3),
                  tau_y: wp.array(dtype=float), alpha: wp.array(dtype=float), grid_v: wp.array3d(dtype=wp.vec3),
                  origin: wp.vec3, dx: float, dt: float, tau_s: float, table: int, table_mu: float,
                  bc: wp.array(dtype=wp.vec3), bR: wp.array(dtype=wp.mat33), bh: wp.array(dtype=wp.vec3),
-                 bv: wp.array(dtype=wp.vec3), shape: wp.vec3i, max_speed: float):
+                 bv: wp.array(dtype=wp.vec3), shape: wp.vec3i, max_speed: float, Uw: wp.array(dtype=wp.mat33),
+                 warm: int):
     """Gather, advect, update F (return mapping and next stress), push out of colliders; returns the particle's
     speed, or -1 when the update is non-finite or faster than ``max_speed`` (a divergence)."""
     p = x[t]
@@ -253,8 +332,16 @@ def g2p_particle(t: int, x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3),
                 nv += weight * gv
                 nC += (4.0 * inv_dx * inv_dx * weight) * wp.outer(gv, dpos)
     xn = p + dt * nv
-    Fe, dg, taun = elastic_response((wp.identity(n=3, dtype=float) + dt * nC) * F[t], model[t], mu[t], lam[t],
-                                    tau_y[t], alpha[t])
+    Ft = (wp.identity(n=3, dtype=float) + dt * nC) * F[t]
+    Fe = Ft
+    dg = float(0.0)  # noqa: UP018 (a Warp variable, assigned in a branch)
+    taun = wp.mat33(0.0)
+    Un = wp.mat33(0.0)
+    if warm != 0:
+        Fe, dg, taun, Un = elastic_response_warm(Ft, Uw[t], model[t], mu[t], lam[t], tau_y[t], alpha[t])
+        Uw[t] = Un
+    else:
+        Fe, dg, taun, Un = elastic_response(Ft, model[t], mu[t], lam[t], tau_y[t], alpha[t])
     if table != 0 and xn[2] < 0.0:
         # Coulomb friction for the particles the plane stops: the tangential speed drops by mu * normal speed.
         vn = wp.max(-nv[2], 0.0) + (-xn[2]) / dt
@@ -284,9 +371,11 @@ def finite3(p: wp.vec3):
 
 @wp.kernel
 def stress_kernel(F: wp.array(dtype=wp.mat33), model: wp.array(dtype=wp.int32), mu: wp.array(dtype=float),
-                  lam: wp.array(dtype=float), tau: wp.array(dtype=wp.mat33)):
+                  lam: wp.array(dtype=float), tau: wp.array(dtype=wp.mat33), Uw: wp.array(dtype=wp.mat33)):
     t = wp.tid()
     tau[t] = kirchhoff_stress(F[t], model[t], mu[t], lam[t])
+    U, s, V = wp.svd3(F[t])
+    Uw[t] = U
 
 
 # --- the parallel layout: one thread per particle or node, three launches a substep ----------------------------
@@ -321,13 +410,13 @@ def g2p_kernel(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), C: wp.arr
                origin: wp.vec3, dx: float, dt: float, tau_s: float, table: int, table_mu: float,
                bc: wp.array(dtype=wp.vec3), bR: wp.array(dtype=wp.mat33), bh: wp.array(dtype=wp.vec3),
                bv: wp.array(dtype=wp.vec3), shape: wp.vec3i, max_speed: float, bad: wp.array(dtype=wp.int32),
-               vmax: wp.array(dtype=float)):
+               vmax: wp.array(dtype=float), Uw: wp.array(dtype=wp.mat33), warm: int):
     t = wp.tid()
     if not finite3(x[t]):
         wp.atomic_add(bad, 0, 1)
         return
     speed = g2p_particle(t, x, v, C, F, tau, plastic, model, mu, lam, tau_y, alpha, grid_v, origin, dx, dt, tau_s,
-                         table, table_mu, bc, bR, bh, bv, shape, max_speed)
+                         table, table_mu, bc, bR, bh, bv, shape, max_speed, Uw, warm)
     if speed < 0.0:
         wp.atomic_add(bad, 0, 1)
     else:
@@ -348,7 +437,8 @@ def fused_frame_kernel(n_sub: int, x: wp.array(dtype=wp.vec3), v: wp.array(dtype
                        bc: wp.array(dtype=wp.vec3), bR: wp.array(dtype=wp.mat33), bh: wp.array(dtype=wp.vec3),
                        bv: wp.array(dtype=wp.vec3), bw: wp.array(dtype=wp.vec3), bmu: wp.array(dtype=float),
                        bface: wp.array(dtype=wp.int32), shape: wp.vec3i, max_speed: float,
-                       bad: wp.array(dtype=wp.int32), vmax: wp.array(dtype=float)):
+                       bad: wp.array(dtype=wp.int32), vmax: wp.array(dtype=float), Uw: wp.array(dtype=wp.mat33),
+                       warm: int):
     n = x.shape[0]
     inv_dx = 1.0 / dx
     n_bad = int(0)  # noqa: UP018 (a Warp literal is a constant; int() makes a variable the loop may change)
@@ -379,7 +469,7 @@ def fused_frame_kernel(n_sub: int, x: wp.array(dtype=wp.vec3), v: wp.array(dtype
                 n_bad += 1
             else:
                 speed = g2p_particle(t, x, v, C, F, tau, plastic, model, mu, lam, tau_y, alpha, grid_v, origin, dx,
-                                     dt, tau_s, table, table_mu, bc, bR, bh, bv, shape, max_speed)
+                                     dt, tau_s, table, table_mu, bc, bR, bh, bv, shape, max_speed, Uw, warm)
                 if speed < 0.0:
                     n_bad += 1
                 else:
@@ -412,8 +502,9 @@ class WarpMPM:
     name = "warp"
 
     def __init__(self, problem: Problem, grid: Grid, device: str = "auto", max_speed_m_s: float = 20.0,
-                 layout: Layout = "auto"):
+                 layout: Layout = "auto", warm_eigen: bool = True):
         self.p, self.g = problem, grid
+        self.warm = int(warm_eigen)
         self.device = resolve_device(device)
         self.layout = resolve_layout(layout, self.device)
         self.max_speed = float(max_speed_m_s)
@@ -434,6 +525,7 @@ class WarpMPM:
         self.F = wp.zeros(n, dtype=wp.mat33, device=d)
         self.tau = wp.zeros(n, dtype=wp.mat33, device=d)
         self.plastic = wp.zeros(n, dtype=float, device=d)
+        self.Uw = wp.zeros(n, dtype=wp.mat33, device=d)  # b = F F^T's eigenvectors, the warm start of the next
         self.bad = wp.zeros(1, dtype=wp.int32, device=d)
         self.vmax = wp.zeros(1, dtype=float, device=d)
         self.grid_m = wp.zeros(grid.shape, dtype=float, device=d)
@@ -475,7 +567,7 @@ class WarpMPM:
         self.F.assign(np.asarray(F, f32))
         self.plastic.assign(np.asarray(plastic, f32))
         self.bad.zero_()
-        wp.launch(stress_kernel, dim=self.n, inputs=[self.F, self.model, self.mu, self.lam, self.tau],
+        wp.launch(stress_kernel, dim=self.n, inputs=[self.F, self.model, self.mu, self.lam, self.tau, self.Uw],
                   device=self.device)
 
     def get_state(self) -> dict[str, np.ndarray]:
@@ -512,7 +604,8 @@ class WarpMPM:
                               self.vol, self.model, self.mu, self.lam, self.tau_y, self.alpha, self.grid_m,
                               self.grid_mv, self.grid_v, self.mark, self.active, self.origin, dx, float(dt),
                               self.gravity, damp, table, table_k, mu_t, self.bc, self.bR, self.bh, self.bv, self.bw,
-                              self.bmu, self.bface, self.shape, self.max_speed, self.bad, self.vmax], device=d)
+                              self.bmu, self.bface, self.shape, self.max_speed, self.bad, self.vmax, self.Uw,
+                              self.warm], device=d)
             return
         for k in range(n_substeps):
             tau_s = float(k * dt)
@@ -524,7 +617,8 @@ class WarpMPM:
             wp.launch(g2p_kernel, dim=self.n,
                       inputs=[self.x, self.v, self.C, self.F, self.tau, self.plastic, self.model, self.mu, self.lam,
                               self.tau_y, self.alpha, self.grid_v, self.origin, dx, dt, tau_s, table, mu_t, self.bc,
-                              self.bR, self.bh, self.bv, self.shape, self.max_speed, self.bad, self.vmax], device=d)
+                              self.bR, self.bh, self.bv, self.shape, self.max_speed, self.bad, self.vmax, self.Uw,
+                              self.warm], device=d)
 
     def _p2g(self, dt: float) -> None:
         wp.launch(p2g_kernel, dim=self.n,
