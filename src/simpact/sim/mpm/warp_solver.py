@@ -541,22 +541,23 @@ class WarpMPM:
         self._set_colliders(ToolFrame.empty())
 
     def _set_colliders(self, tools: ToolFrame) -> None:
+        """Static boxes then the tool's, into arrays kept while the number of boxes stays (written in place)."""
         s, d = self.static, self.device
-
-        def cat(a, b, dtype):
-            arr = np.concatenate([a, b]).astype(np.float32)
-            if len(arr) == 0:  # Warp arrays of length 0 are fine; keep the right trailing shape
-                arr = arr.reshape((0,) + a.shape[1:])
-            return wp.array(arr, dtype=dtype, device=d)
-
-        self.bc = cat(s.center_m, tools.center_m, wp.vec3)
-        self.bR = cat(s.R_world_box, tools.R_world_box, wp.mat33)
-        self.bh = cat(s.half_extents_m, tools.half_extents_m, wp.vec3)
-        self.bv = cat(s.vel_m_s, tools.vel_m_s, wp.vec3)
-        self.bw = cat(s.omega_rad_s, tools.omega_rad_s, wp.vec3)
-        self.bmu = cat(s.friction, tools.friction, float)
-        self.bface = wp.array(np.concatenate([s.inner_face, tools.inner_face]).astype(np.int32), dtype=wp.int32,
-                              device=d)
+        fields = ((s.center_m, tools.center_m, wp.vec3, "bc"), (s.R_world_box, tools.R_world_box, wp.mat33, "bR"),
+                  (s.half_extents_m, tools.half_extents_m, wp.vec3, "bh"), (s.vel_m_s, tools.vel_m_s, wp.vec3, "bv"),
+                  (s.omega_rad_s, tools.omega_rad_s, wp.vec3, "bw"), (s.friction, tools.friction, float, "bmu"),
+                  (s.inner_face, tools.inner_face, wp.int32, "bface"))
+        k = len(s.friction) + len(tools.friction)
+        fresh = getattr(self, "_n_boxes", None) != k
+        self._n_boxes = k
+        for a, b, dtype, name in fields:
+            arr = np.concatenate([a, b]).astype(np.int32 if dtype is wp.int32 else np.float32)
+            if k == 0:  # Warp arrays of length 0 are fine; keep the right trailing shape
+                arr = arr.reshape((0,) + np.shape(a)[1:])
+            if fresh:
+                setattr(self, name, wp.array(arr, dtype=dtype, device=d))
+            elif k:
+                getattr(self, name).assign(arr)
 
     # --- state ------------------------------------------------------------------------------------------
     def set_state(self, x, v, C, F, plastic) -> None:
