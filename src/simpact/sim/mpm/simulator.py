@@ -2,7 +2,9 @@
 
 The gripper follows the shared ``GripperTrajectory``; its jaws (``gripper_geometry``) are moving kinematic
 colliders whose velocity comes from the trajectory, updated once per frame of ``substeps_per_frame``.
-Rigid scene objects are static colliders and the table plane z = 0 is a friction boundary.
+Rigid scene objects are static colliders and the table plane z = 0 is a friction boundary. A frame in which the
+material was at rest and no moving collider can reach it is skipped (``MPMConfig.sleep_speed_m_s``); each
+rollout leaves a ``RolloutProfile`` of where its time went in ``last_profile``.
 """
 
 from __future__ import annotations
