@@ -90,17 +90,7 @@ def _grid_collisions(n_active: wp.array(dtype=int), active: wp.array(dtype=wp.ve
     for a in range(n_active[0]):
         node = active[a]
         xi = origin + dx * wp.vec3(float(node[0]), float(node[1]), float(node[2]))
-        vel = grid_v[node[0], node[1], node[2]]
-        for b in range(bc.shape[0]):
-            hg = wp.vec3(wp.max(bh[b][0], 0.5 * dx), wp.max(bh[b][1], 0.5 * dx), wp.max(bh[b][2], 0.5 * dx))
-            d, n = ws.box_sdf(xi, bc[b], bR[b], hg)
-            face = bface[b]
-            if face >= 0 and d < 0.0:
-                sgn = wp.where(face % 2 == 1, 1.0, -1.0)
-                n = sgn * wp.vec3(bR[b][0, face / 2], bR[b][1, face / 2], bR[b][2, face / 2])
-            if d < 0.25 * dx:
-                vel = ws.collide(vel, bv[b] + wp.cross(bw[b], xi - bc[b]), n, bmu[b])
-        out[a] = vel
+        out[a] = ws.node_colliders(grid_v[node[0], node[1], node[2]], xi, dx, 0.0, bc, bR, bh, bv, bw, bmu, bface)
 
 
 @wp.kernel

@@ -64,7 +64,11 @@ def box_sdf(p: wp.vec3, c: wp.vec3, R: wp.mat33, h: wp.vec3):
 def push_out(p_old: wp.vec3, p: wp.vec3, c_old: wp.vec3, c: wp.vec3, R: wp.mat33, h: wp.vec3):
     """Move a particle that ended inside a box back out through the face it entered by (the nearest face
     when it was already inside), so that thin moving jaws cannot be tunnelled through."""
-    local = wp.transpose(R) * (p - c)
+    rel = p - c
+    reach = h[0] + h[1] + h[2]
+    if wp.dot(rel, rel) > reach * reach:  # beyond the half extents' sum from the centre: outside
+        return p
+    local = wp.transpose(R) * rel
     q = wp.vec3(wp.abs(local[0]) - h[0], wp.abs(local[1]) - h[1], wp.abs(local[2]) - h[2])
     if wp.max(q[0], wp.max(q[1], q[2])) >= 0.0:
         return p
@@ -268,6 +272,30 @@ def p2g_particle(p: wp.vec3, vp: wp.vec3, Cp: wp.mat33, taup: wp.mat33, m: float
 
 
 @wp.func
+def node_colliders(vel: wp.vec3, xi: wp.vec3, dx: float, tau_s: float, bc: wp.array(dtype=wp.vec3),
+                   bR: wp.array(dtype=wp.mat33), bh: wp.array(dtype=wp.vec3), bv: wp.array(dtype=wp.vec3),
+                   bw: wp.array(dtype=wp.vec3), bmu: wp.array(dtype=float), bface: wp.array(dtype=wp.int32)):
+    """A node's velocity after every box within a quarter cell of it (Coulomb friction, the box's motion)."""
+    for b in range(bc.shape[0]):
+        c = bc[b] + bv[b] * tau_s
+        # Thin plates are at least one cell thick for the grid, so every crossing meets a node.
+        hg = wp.vec3(wp.max(bh[b][0], 0.5 * dx), wp.max(bh[b][1], 0.5 * dx), wp.max(bh[b][2], 0.5 * dx))
+        # A node farther from the centre than the half extents' sum plus a quarter cell is out of reach.
+        reach = hg[0] + hg[1] + hg[2] + 0.25 * dx
+        rel = xi - c
+        if wp.dot(rel, rel) <= reach * reach:
+            d, n = box_sdf(xi, c, bR[b], hg)
+            face = bface[b]
+            if face >= 0 and d < 0.0:
+                sgn = wp.where(face % 2 == 1, 1.0, -1.0)
+                n = sgn * wp.vec3(bR[b][0, face / 2], bR[b][1, face / 2], bR[b][2, face / 2])
+            if d < 0.25 * dx:
+                vb = bv[b] + wp.cross(bw[b], rel)
+                vel = collide(vel, vb, n, bmu[b])
+    return vel
+
+
+@wp.func
 def grid_node(i: int, j: int, k: int, grid_m: wp.array3d(dtype=float), grid_mv: wp.array3d(dtype=wp.vec3),
               grid_v: wp.array3d(dtype=wp.vec3), origin: wp.vec3, dx: float, dt: float, tau_s: float,
               gravity: wp.vec3, damp: float, table_k: int, table_mu: float,
@@ -283,18 +311,7 @@ def grid_node(i: int, j: int, k: int, grid_m: wp.array3d(dtype=float), grid_mv: 
         xi = origin + dx * wp.vec3(float(i), float(j), float(k))
         if k <= table_k:
             vel = collide(vel, wp.vec3(0.0), wp.vec3(0.0, 0.0, 1.0), table_mu)
-        for b in range(bc.shape[0]):
-            c = bc[b] + bv[b] * tau_s
-            # Thin plates are at least one cell thick for the grid, so every crossing meets a node.
-            hg = wp.vec3(wp.max(bh[b][0], 0.5 * dx), wp.max(bh[b][1], 0.5 * dx), wp.max(bh[b][2], 0.5 * dx))
-            d, n = box_sdf(xi, c, bR[b], hg)
-            face = bface[b]
-            if face >= 0 and d < 0.0:
-                sgn = wp.where(face % 2 == 1, 1.0, -1.0)
-                n = sgn * wp.vec3(bR[b][0, face / 2], bR[b][1, face / 2], bR[b][2, face / 2])
-            if d < 0.25 * dx:
-                vb = bv[b] + wp.cross(bw[b], xi - c)
-                vel = collide(vel, vb, n, bmu[b])
+        vel = node_colliders(vel, xi, dx, tau_s, bc, bR, bh, bv, bw, bmu, bface)
         idx = wp.vec3i(i, j, k)
         for a in range(3):
             if idx[a] < 2 and vel[a] < 0.0:
