@@ -70,7 +70,8 @@ def test_every_rollout_so_far_is_in_the_optimizers_context_with_its_screenshots(
         assert '"white_carton"' in q.text and "Rollout 3:" in q.text  # the JSON context is embedded
     last = opt[-1].context["rollouts"]
     assert last[-1]["verdict"] == {"success": False, "reasoning": "no", "score": 0.1, "source": "judge"}
-    samples = [q for q in be.requests if q.role == "sample"]
+    # The sampling calls run concurrently: they are recorded in the order they start, not by call index.
+    samples = sorted((q for q in be.requests if q.role == "sample"), key=lambda q: q.context["call_index"])
     assert [q.context["call_index"] for q in samples] == [0, 1] and samples[0].image_names == ("fig_0.png",)
     assert "fig_0.png" in samples[0].text and '"workspace"' in samples[0].text
 
