@@ -168,7 +168,7 @@ def mpm_profile(device: str) -> dict:
                          round(sp["grid_collisions"], 3), round(sp["g2p"], 3), round(sp["push_out"], 3),
                          round(sp["constitutive"], 3), round(sp["svd"], 3), int(sp["active_nodes"]),
                          int(sp["grid_nodes"])])
-        out.update({f"{label}_substep_{k}_ms": round(v, 4) for k, v in sp.items()})
+        out.update({f"{label}_substep_{k}" + ("" if k.endswith("nodes") else "_ms"): round(v, 4) for k, v in sp.items()})
     keys = ("setup", "tool", "solver", "readback", "contacts", "keypoints", "screenshots", "other")
     print_table(["scene", "rollout s", *keys], rows, title="MPM rollout profile (seconds, share of the rollout)")
     if sub_rows:
@@ -268,20 +268,27 @@ def taichi_side_by_side(device: str) -> dict:
         be.bad_count()
         rates.append(n_sub / (time.perf_counter() - t))
     x_simpact = be.positions()
-    ti = run_taichi_squeeze(sim.problem, grid, both, threads=os.cpu_count() or 1)
-    ti_rate = ti["substeps"] / ti["seconds"]
+    threads = os.cpu_count() or 1
+    ti = run_taichi_squeeze(sim.problem, grid, both, threads=threads)
+    ti1 = run_taichi_squeeze(sim.problem, grid, both, threads=1) if threads > 1 else ti
+    ti_rate, ti1_rate = ti["substeps"] / ti["seconds"], ti1["substeps"] / ti1["seconds"]
     s_rate = statistics.median(rates)
     gap_mm = float(np.abs(ti["x_m"] - x_simpact).max() * 1e3)
-    rows = [["simpact (Warp, fused, 1 thread)", n_p, str(grid.shape), n_sub, round(s_rate), f"{s_rate * n_p:.3g}",
+    shape = str(grid.shape)
+    rows = [["simpact (Warp, fused, 1 thread)", n_p, shape, n_sub, round(s_rate), f"{s_rate * n_p:.3g}",
              round(dough_side_ratio(x_simpact)["ratio"], 3)],
-            [f"Taichi 1.7 CPU ({ti['threads']} threads, dense grid)", n_p, str(grid.shape), ti["substeps"],
-             round(ti_rate), f"{ti_rate * n_p:.3g}", round(dough_side_ratio(ti["x_m"])["ratio"], 3)]]
+            [f"Taichi 1.7 CPU ({threads} threads, dense grid)", n_p, shape, ti["substeps"], round(ti_rate),
+             f"{ti_rate * n_p:.3g}", round(dough_side_ratio(ti["x_m"])["ratio"], 3)]]
+    if threads > 1:
+        rows.append(["Taichi 1.7 CPU (1 thread, dense grid)", n_p, shape, ti1["substeps"], round(ti1_rate),
+                     f"{ti1_rate * n_p:.3g}", round(dough_side_ratio(ti1["x_m"])["ratio"], 3)])
     print_table(["engine", "particles", "grid", "substeps", "substeps/s", "p-upd/s", "side ratio"], rows,
                 title=f"Dough squeeze side by side (final particles {gap_mm:.3f} mm apart at most; "
                       f"rollout ok {r.ok})")
     return {"taichi_substeps_per_s": round(ti_rate, 1), "simpact_substeps_per_s": round(s_rate, 1),
             "taichi_particle_updates_per_s": round(ti_rate * n_p), "simpact_particle_updates_per_s": round(s_rate * n_p),
-            "simpact_vs_taichi": round(s_rate / ti_rate, 2), "taichi_threads": ti["threads"],
+            "simpact_vs_taichi": round(s_rate / ti_rate, 2), "taichi_threads": threads,
+            "taichi_1thread_substeps_per_s": round(ti1_rate, 1), "simpact_vs_taichi_1thread": round(s_rate / ti1_rate, 2),
             "taichi_max_particle_gap_mm": round(gap_mm, 4), "taichi_grid_nodes": int(np.prod(grid.shape))}
 
 
