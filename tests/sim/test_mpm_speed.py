@@ -218,3 +218,12 @@ def test_the_taichi_squeeze_solves_the_same_problem(warp):
     out = run_taichi_squeeze(sim.problem, sim.recorder.be.g, frames, threads=1)
     np.testing.assert_allclose(out["x_m"], r.final_state.x_m, atol=1e-5)
 
+
+
+@pytest.mark.skipif(_cuda_available(), reason="checks the message on a machine without CUDA")
+def test_asking_for_cuda_without_a_gpu_names_the_fix(warp):
+    """device='cuda' on a machine where Warp sees no GPU raises a ConfigError that names 'cpu' and 'auto'."""
+    from simpact.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="device='cpu' or 'auto'"):
+        MPMSimulator(dough_scene(spacing_m=0.008), MPMConfig(device="cuda"))

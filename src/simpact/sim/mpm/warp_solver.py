@@ -22,6 +22,7 @@ from typing import Literal
 import numpy as np
 
 from simpact._optional import require
+from simpact.errors import ConfigError
 from simpact.sim.mpm.numpy_reference import ToolFrame
 from simpact.sim.mpm.problem import Grid, Problem, table_node_layer
 
@@ -503,6 +504,8 @@ def resolve_device(device: str) -> str:
     wp.init()
     if device == "auto":
         return "cuda" if wp.get_cuda_device_count() > 0 else "cpu"
+    if device.startswith("cuda") and wp.get_cuda_device_count() == 0:
+        raise ConfigError(f"MPMConfig.device={device!r}, but Warp sees no CUDA device; use device='cpu' or 'auto'")
     return device
 
 
