@@ -14,14 +14,14 @@ def vlm_options(fn: Callable) -> Callable:
         type=click.Path(exists=True, dir_okay=False),
         default=None,
         help="Answer the requests this earlier transcript holds from it and ask the backend only for the others "
-        "(re-recording a changed run).",
+        "(re-recording a changed run; default: none).",
     )(fn)
     fn = click.option(
         "--record",
         "record",
         type=click.Path(dir_okay=False),
         default=None,
-        help="Append every VLM exchange to this transcript (JSON Lines) for `--vlm replay`.",
+        help="Append every VLM exchange to this transcript (JSON Lines) for `--vlm replay` (default: none).",
     )(fn)
     fn = click.option(
         "--vlm-option",
@@ -32,7 +32,9 @@ def vlm_options(fn: Callable) -> Callable:
         "image_max_side_px=1024, max_retries=2 (values parse as JSON, else text).",
     )(fn)
     fn = click.option(
-        "--base-url", default=None, help="Server URL for OpenAI-compatible backends (vLLM, Ollama, ...)."
+        "--base-url",
+        default=None,
+        help="Server URL for OpenAI-compatible backends (vLLM, Ollama, ...; default: the provider's own).",
     )(fn)
     fn = click.option(
         "--vlm",
@@ -51,14 +53,14 @@ def planner_options(fn: Callable) -> Callable:
         type=float,
         default=None,
         help="Stop cleanly before a VLM call would take the run's cost above this (USD, from the "
-        "price table; resumable).",
+        "price table; resumable; default: no limit).",
     )(fn)
     fn = click.option(
         "--max-calls",
         "max_calls",
         type=int,
         default=None,
-        help="Stop cleanly before VLM call N + 1 (resumable with a higher limit).",
+        help="Stop cleanly before VLM call N + 1 (resumable with a higher limit; default: no limit).",
     )(fn)
     fn = click.option(
         "--concurrency", type=int, default=None, help="VLM calls in flight at most (default 8; 1 asks one at a time)."
@@ -149,27 +151,3 @@ def make_config(
         from simpact.errors import ConfigError
 
         raise ConfigError(f"invalid planner options: {exc}") from exc
-
-
-class Progress:
-    """A rich status line on stderr (nothing with --json)."""
-
-    def __init__(self, enabled: bool):
-        self.enabled = enabled
-        self._status = None
-
-    def __enter__(self):
-        if self.enabled:
-            from rich.console import Console
-
-            self._status = Console(stderr=True).status("starting")
-            self._status.__enter__()
-        return self
-
-    def __call__(self, message: str) -> None:
-        if self._status is not None:
-            self._status.update(message)
-
-    def __exit__(self, *exc):
-        if self._status is not None:
-            self._status.__exit__(*exc)

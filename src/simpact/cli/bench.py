@@ -5,9 +5,7 @@ from __future__ import annotations
 
 import click
 
-from simpact.cli._common import emit, handle_errors
-
-DEFAULT_FIRST_SEED = 100  # lab seeds 0-99 are for development; the bench starts where `simpact demo` does
+from simpact.cli._common import DEFAULT_SEED, Progress, emit, handle_errors, json_option
 
 
 @click.command()
@@ -19,8 +17,17 @@ DEFAULT_FIRST_SEED = 100  # lab seeds 0-99 are for development; the bench starts
     metavar="KEY=VALUE",
     help="An option of the world's factory, repeatable (values parse as JSON, else text).",
 )
-@click.option("--move", default=None, metavar="X,Y,Z[,YAW_DEG]", help="Every world seen in a moved world frame.")
-@click.option("--tasks", default=None, help="Comma-separated task names, or 'all' (the tasks the world lists).")
+@click.option(
+    "--move",
+    default=None,
+    metavar="X,Y,Z[,YAW_DEG]",
+    help="Every world seen in a moved world frame (default: its own frame).",
+)
+@click.option(
+    "--tasks",
+    default=None,
+    help="Comma-separated task names, or 'all' (the tasks the world lists); no default: name them.",
+)
 @click.option(
     "--methods",
     default="simpact",
@@ -28,11 +35,18 @@ DEFAULT_FIRST_SEED = 100  # lab seeds 0-99 are for development; the bench starts
     help="Comma-separated planner variants (simpact, no_sampler, no_sim, no_optimizer, cem), with "
     "overrides as VARIANT:k=3[,k_max=6][,seed=N].",
 )
-@click.option("--trials", type=int, default=None, help="Seeds 100 .. 100+N-1 per task and method (default 10).")
+@click.option(
+    "--trials",
+    type=int,
+    default=None,
+    help=f"Seeds {DEFAULT_SEED} .. {DEFAULT_SEED}+N-1 (the --seed default of every command) per task and method "
+    "(default 10).",
+)
 @click.option(
     "--seeds",
     default=None,
-    help="Seeds instead of --trials: N, A-B or a comma list (avoid 0-99, the lab's development seeds).",
+    help="Seeds instead of --trials: N, A-B or a comma list (avoid 0-99, the lab's development seeds; "
+    "default: 100 .. 100+trials-1).",
 )
 @click.option("--vlm", "vlm_spec", default="offline", show_default=True, help="VLM backend NAME[:MODEL].")
 @click.option(
@@ -40,14 +54,21 @@ DEFAULT_FIRST_SEED = 100  # lab seeds 0-99 are for development; the bench starts
     "vlm_option",
     multiple=True,
     metavar="KEY=VALUE",
-    help="A backend option, repeatable (e.g. transcript=PATH for replay, timeout_s=60).",
+    help="A backend option, repeatable (e.g. transcript=PATH for replay, timeout_s=60); text values may name "
+    "{world}, {task}, {method} and {seed}.",
+)
+@click.option(
+    "--base-url",
+    default=None,
+    help="Server URL for OpenAI-compatible backends (vLLM, Ollama, ...; default: the provider's own).",
 )
 @click.option(
     "--out",
     "out_dir",
     type=click.Path(file_okay=False),
     default=None,
-    help="Bench directory (results.jsonl, runs/, report/); rerunning the command resumes it.",
+    help="Bench directory (results.jsonl, runs/, report/); rerunning the command resumes it. No default: "
+    "name one (or --recompute DIR).",
 )
 @click.option("--workers", type=int, default=1, show_default=True, help="Trials at once.")
 @click.option(
@@ -69,17 +90,25 @@ DEFAULT_FIRST_SEED = 100  # lab seeds 0-99 are for development; the bench starts
 )
 @click.option("--attempts", "max_attempts", type=int, default=3, show_default=True, help="Planning attempts per trial.")
 @click.option("--concurrency", type=int, default=None, help="VLM calls in flight per trial (default 8).")
-@click.option("--max-calls", type=int, default=None, help="Stop a trial cleanly before its VLM call N + 1.")
-@click.option("--max-cost-usd", type=float, default=None, help="Stop a trial cleanly before it costs more.")
+@click.option(
+    "--max-calls", type=int, default=None, help="Stop a trial cleanly before its VLM call N + 1 (default: no limit)."
+)
+@click.option(
+    "--max-cost-usd",
+    type=float,
+    default=None,
+    help="Stop a trial cleanly before it costs more (USD; default: no limit).",
+)
 @click.option("--retry-errors", is_flag=True, help="Run again the trials recorded with an error.")
 @click.option(
     "--recompute",
     "recompute_dir",
     type=click.Path(exists=True, file_okay=False),
     default=None,
-    help="Rebuild results and report of this bench directory from its run directories; runs nothing.",
+    help="Rebuild results and report of this bench directory from its run directories; runs nothing "
+    "(default: run the bench).",
 )
-@click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
+@json_option
 @handle_errors
 def bench(
     world,
@@ -91,6 +120,7 @@ def bench(
     seeds,
     vlm_spec,
     vlm_option,
+    base_url,
     out_dir,
     workers,
     rollout_workers,
@@ -119,6 +149,8 @@ def bench(
         for k, v in (("concurrency", concurrency), ("max_calls", max_calls), ("max_cost_usd", max_cost_usd))
         if v is not None
     }
+    if base_url:
+        vlm_option = (*vlm_option, f"base_url={base_url}")
     config = _config(
         world,
         world_option,
@@ -137,8 +169,8 @@ def bench(
         planner,
         retry_errors,
     )
-    say = (lambda m: None) if as_json else (lambda m: click.echo(m, err=True))
-    summary = run_bench(config, out_dir, progress=say)
+    with Progress(not as_json, keep=True) as say:
+        summary = run_bench(config, out_dir, progress=say)
     emit(summary, as_json, _human(summary))
 
 
@@ -162,17 +194,22 @@ def _config(
 ):
     from simpact.bench.spec import BenchConfig, parse_methods, parse_seeds
     from simpact.cli._planning import parse_vlm_options
-    from simpact.errors import ConfigError
+    from simpact.core.registry import did_you_mean
+    from simpact.errors import ConfigError, RegistryError
     from simpact.worlds import registry
 
     if trials is not None and seeds is not None:
         raise ConfigError("give --trials or --seeds, not both")
     if trials is not None and trials < 1:
         raise ConfigError(f"--trials must be at least 1, got {trials}")
-    seed_list = parse_seeds(seeds) if seeds else tuple(range(DEFAULT_FIRST_SEED, DEFAULT_FIRST_SEED + (trials or 10)))
+    seed_list = parse_seeds(seeds) if seeds else tuple(range(DEFAULT_SEED, DEFAULT_SEED + (trials or 10)))
     task_list = registry.tasks(world) if tasks.strip() == "all" else [t.strip() for t in tasks.split(",") if t.strip()]
     if not task_list:
         raise ConfigError(f"world {world!r} lists no tasks: name them with --tasks")
+    known = registry.tasks(world)  # an empty list: any task (the Franka takes an instruction)
+    for t in task_list:
+        if known and t not in known:
+            raise RegistryError(f"unknown {world} task {t!r}{did_you_mean(t, known)}; tasks: {', '.join(known)}")
     try:
         return BenchConfig(
             world=world,

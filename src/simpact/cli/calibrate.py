@@ -8,7 +8,7 @@ from pathlib import Path
 
 import click
 
-from simpact.cli._common import emit, handle_errors
+from simpact.cli._common import emit, handle_errors, json_option
 
 
 @click.command("calibrate")
@@ -28,7 +28,8 @@ from simpact.cli._common import emit, handle_errors
 @click.option(
     "--board-pose",
     default=None,
-    help="Board on the table: its origin corner x,y,z (m, world frame) and the yaw of its x edge (deg).",
+    help="Board on the table: its origin corner x,y,z (m, world frame) and the yaw of its x edge (deg); "
+    "no default: give it or --gripper.",
 )
 @click.option(
     "--gripper",
@@ -47,9 +48,9 @@ from simpact.cli._common import emit, handle_errors
     "--write-board",
     default=None,
     type=click.Path(dir_okay=False),
-    help="Write the board as a PNG to print at 100 % (10 px per mm) and exit.",
+    help="Write the board as a PNG to print at 100 % (10 px per mm) and exit (default: calibrate).",
 )
-@click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
+@json_option
 @handle_errors
 def calibrate(
     images,

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import click
 
-from simpact.cli._common import emit, handle_errors
+from simpact.cli._common import emit, handle_errors, json_option
 
 
 @click.command("capture")
@@ -20,26 +20,35 @@ from simpact.cli._common import emit, handle_errors
     "source",
     default=None,
     type=click.Path(exists=True, dir_okay=False),
-    help="Read a recording (.db3 or .bag) instead of the live camera.",
+    help="Read a recording (.db3 or .bag) instead of the live camera (default: the live camera).",
 )
 @click.option(
     "--calibration",
     default=None,
     type=click.Path(exists=True, dir_okay=False),
-    help="The T_world_cam file `simpact calibrate` wrote; without it the capture is in the camera frame.",
+    help="The T_world_cam file `simpact calibrate` wrote (default: none; the capture is then in the camera frame).",
 )
-@click.option("--instruction", default=None, help="The task's instruction (instruction.txt).")
-@click.option("--robot", "robot_host", default=None, help="Read the TCP pose and width from the Franka at this host.")
+@click.option(
+    "--instruction",
+    default=None,
+    help="The task's instruction (instruction.txt; default: none, written later by hand).",
+)
+@click.option(
+    "--robot",
+    "robot_host",
+    default=None,
+    help="Read the TCP pose and width from the Franka at this host (default: no robot).",
+)
 @click.option(
     "--robot-state",
     default=None,
     type=click.Path(exists=True, dir_okay=False),
-    help="A robot.json to copy instead (gripper, workspace, base_pose).",
+    help="A robot.json to copy instead (gripper, workspace, base_pose; default: none).",
 )
 @click.option("--frames", default=5, show_default=True, help="Depth frames averaged.")
-@click.option("--width", default=640, show_default=True)
-@click.option("--height", default=480, show_default=True)
-@click.option("--fps", default=30, show_default=True)
+@click.option("--width", default=640, show_default=True, help="Image width in pixels.")
+@click.option("--height", default=480, show_default=True, help="Image height in pixels.")
+@click.option("--fps", default=30, show_default=True, help="Camera frame rate.")
 @click.option(
     "--hole-filling",
     default="farthest",
@@ -48,8 +57,8 @@ from simpact.cli._common import emit, handle_errors
     help="The camera's hole-filling filter.",
 )
 @click.option("--spatial-filter", is_flag=True, help="Also run the camera's edge-preserving spatial filter.")
-@click.option("--serial", default=None, help="Which camera, when several are plugged in.")
-@click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
+@click.option("--serial", default=None, help="Which camera, when several are plugged in (default: the only one).")
+@json_option
 @handle_errors
 def capture(
     out_dir,

@@ -5,9 +5,8 @@ from __future__ import annotations
 
 import click
 
-from simpact.cli._common import emit, handle_errors
+from simpact.cli._common import Progress, emit, handle_errors, json_option, seed_option
 from simpact.cli._planning import (
-    Progress,
     make_backend,
     make_config,
     parse_vlm_options,
@@ -28,7 +27,7 @@ from simpact.cli._planning import (
     "--move",
     default=None,
     metavar="X,Y,Z[,YAW_DEG]",
-    help="Show the world in a moved world frame (metres, degrees): the frame test.",
+    help="Show the world in a moved world frame (metres, degrees): the frame test (default: its own frame).",
 )
 @click.option(
     "--world-option",
@@ -45,9 +44,7 @@ from simpact.cli._planning import (
     help="Worlds that move a real robot (franka): print the motions and a top-down picture instead of "
     "moving (default: a dry run the first time per robot host).",
 )
-@click.option(
-    "--seed", type=int, default=100, show_default=True, help="Seed (lab: 0-99 development, others evaluation)."
-)
+@seed_option
 @click.option("--out", "out_dir", type=click.Path(), required=True, help="Run directory.")
 @click.option("--attempts", "max_attempts", type=int, default=3, show_default=True, help="Planning attempts at most.")
 @click.option(
@@ -59,7 +56,7 @@ from simpact.cli._planning import (
 )
 @vlm_options
 @planner_options
-@click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
+@json_option
 @handle_errors
 def demo(
     task,

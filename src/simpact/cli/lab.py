@@ -4,16 +4,16 @@ from __future__ import annotations
 
 import click
 
-from simpact.cli._common import emit, handle_errors
+from simpact.cli._common import Group, emit, handle_errors, json_option, seed_option
 
 
-@click.group()
+@click.group(cls=Group)
 def lab() -> None:
     """Ground-truth task worlds: seeds 0-99 are for development, all others for evaluation."""
 
 
 @lab.command("list")
-@click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
+@json_option
 @handle_errors
 def list_(as_json):
     """List the registered task worlds and their instructions."""
@@ -28,16 +28,16 @@ _MOVE = click.option(
     default=None,
     metavar="X,Y,Z[,YAW_DEG]",
     help="See the world in a moved world frame (metres, degrees): camera, gripper, base, workspace "
-    "and waypoints all move with it.",
+    "and waypoints all move with it (default: the lab's own frame).",
 )
 
 
 @lab.command()
 @click.argument("task")
-@click.option("--seed", type=int, default=0, show_default=True)
+@seed_option
 @click.option("--out", "out_dir", type=click.Path(), required=True, help="Observation directory to write.")
 @_MOVE
-@click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
+@json_option
 @handle_errors
 def observe(task, seed, out_dir, move, as_json):
     """Write TASK's observation (rgb.png, depth.npy, camera.json, instruction.txt, robot.json) to --out."""
@@ -69,7 +69,7 @@ def _report(task, seed, ex, as_json, out_dir, extra=None):
 
 @lab.command()
 @click.argument("task")
-@click.option("--seed", type=int, default=0, show_default=True)
+@seed_option
 @click.option(
     "--plan",
     "plan_path",
@@ -78,9 +78,11 @@ def _report(task, seed, ex, as_json, out_dir, extra=None):
     help='Plan file: action format or {"waypoints": [...]}.',
 )
 @click.option("--proposal", default=0, show_default=True, help="Which proposal of the plan file to run.")
-@click.option("--out", "out_dir", type=click.Path(), default=None, help="Write the final observation here.")
+@click.option(
+    "--out", "out_dir", type=click.Path(), default=None, help="Write the final observation here (default: nowhere)."
+)
 @_MOVE
-@click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
+@json_option
 @handle_errors
 def execute(task, seed, plan_path, proposal, out_dir, move, as_json):
     """Execute PLAN (in the world frame, moved with --move) in TASK's ground-truth world and judge the result."""
@@ -96,11 +98,18 @@ def execute(task, seed, plan_path, proposal, out_dir, move, as_json):
 
 @lab.command()
 @click.argument("task")
-@click.option("--seed", type=int, default=0, show_default=True)
+@seed_option
 @click.option("--naive", is_flag=True, help="Run the naive plan (which should fail) instead of the reference.")
-@click.option("--out", "out_dir", type=click.Path(), default=None, help="Write the final observation here.")
-@click.option("--save-plan", type=click.Path(), default=None, help="Also write the plan as a waypoint file.")
-@click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
+@click.option(
+    "--out", "out_dir", type=click.Path(), default=None, help="Write the final observation here (default: nowhere)."
+)
+@click.option(
+    "--save-plan",
+    type=click.Path(),
+    default=None,
+    help="Also write the plan as a waypoint file (default: not written).",
+)
+@json_option
 @handle_errors
 def solve(task, seed, naive, out_dir, save_plan, as_json):
     """Run TASK's scripted reference solution (from ground truth), or its naive plan."""

@@ -8,6 +8,7 @@ import logging
 import click
 
 from simpact._version import __version__
+from simpact.cli._common import MainGroup
 
 # (module, attribute) of every subcommand; imported lazily so `simpact --help` stays fast.
 _COMMANDS = {
@@ -25,7 +26,7 @@ _COMMANDS = {
 }
 
 
-class _LazyGroup(click.Group):
+class _LazyGroup(MainGroup):
     def list_commands(self, ctx):
         return sorted(_COMMANDS)
 

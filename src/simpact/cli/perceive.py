@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import click
 
-from simpact.cli._common import emit, handle_errors
+from simpact.cli._common import emit, handle_errors, json_option
 from simpact.cli._planning import make_backend, vlm_options
 
 
@@ -13,7 +13,7 @@ from simpact.cli._planning import make_backend, vlm_options
 @click.argument("obs_dir", type=click.Path(exists=True, file_okay=False))
 @click.option("--out", "out_dir", required=True, type=click.Path(file_okay=False), help="Scene directory to write.")
 @vlm_options
-@click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
+@json_option
 @handle_errors
 def perceive_cmd(obs_dir, out_dir, vlm_spec, base_url, vlm_option, record, reuse, as_json) -> None:
     """Segment, reconstruct and parametrize the task objects of one RGB-D observation."""

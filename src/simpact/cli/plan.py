@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import click
 
-from simpact.cli._common import emit, handle_errors
-from simpact.cli._planning import Progress, make_backend, make_config, planner_options, vlm_options
+from simpact.cli._common import Progress, emit, handle_errors, json_option
+from simpact.cli._planning import make_backend, make_config, planner_options, vlm_options
 
 
 @click.command()
@@ -16,11 +16,11 @@ from simpact.cli._planning import Progress, make_backend, make_config, planner_o
     "scene_path",
     type=click.Path(exists=True),
     default=None,
-    help="Use this scene.json instead of perceiving one.",
+    help="Use this scene.json instead of perceiving one (default: perceive the observation).",
 )
 @vlm_options
 @planner_options
-@click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
+@json_option
 @handle_errors
 def plan(
     obs_dir,

@@ -6,7 +6,7 @@ import time
 
 import click
 
-from simpact.cli._common import emit, handle_errors
+from simpact.cli._common import Progress, emit, handle_errors, json_option
 
 
 @click.command()
@@ -15,9 +15,11 @@ from simpact.cli._common import emit, handle_errors
 @click.option("--out", "out_dir", type=click.Path(), required=True, help="Rollout directory to write.")
 @click.option("--proposal", default=0, show_default=True, help="Which proposal of the plan file to run.")
 @click.option("--camera", default=None, help="Scene camera for screenshots (default: the first).")
-@click.option("--animation", type=click.Choice(["gif", "mp4"]), default=None, help="Also write an animation.")
+@click.option(
+    "--animation", type=click.Choice(["gif", "mp4"]), default=None, help="Also write an animation (default: none)."
+)
 @click.option("--no-screenshots", is_flag=True, help="Skip screenshots (faster).")
-@click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
+@json_option
 @handle_errors
 def rollout(scene, plan, out_dir, proposal, camera, animation, no_screenshots, as_json):
     """Roll PLAN (either action format, or waypoints) out on SCENE (scene.json or a scene directory)."""
@@ -36,11 +38,13 @@ def rollout(scene, plan, out_dir, proposal, camera, animation, no_screenshots, a
     start = GripperState(pose=spec.gripper.start, width_m=spec.gripper.start_width_m)
     waypoints = plan_waypoints(load_plan(plan, proposal), start, spec.workspace)
     record = RecordOptions(screenshots=not no_screenshots, camera=camera, frames_every_s=0.1 if animation else None)
-    sim = make_simulator(spec)
-    try:
-        result = sim.rollout(sim.initial_state(), waypoints, record)
-    finally:
-        sim.close()
+    with Progress(not as_json) as say:
+        say(f"rolling out {len(waypoints)} waypoints")
+        sim = make_simulator(spec)
+        try:
+            result = sim.rollout(sim.initial_state(), waypoints, record)
+        finally:
+            sim.close()
     write_rollout_dir(result, out_dir, spec.object_names, animation=animation)
     objects = {}
     for name, o in result.final.objects.items():

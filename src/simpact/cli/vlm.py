@@ -7,18 +7,22 @@ import sys
 
 import click
 
-from simpact.cli._common import emit, handle_errors
+from simpact.cli._common import Group, emit, handle_errors, json_option
 from simpact.cli._planning import parse_vlm_options
 
 
-@click.group()
+@click.group(cls=Group)
 def vlm() -> None:
     """VLM backends: check that one works before planning with it."""
 
 
 @vlm.command()
 @click.argument("spec", metavar="NAME[:MODEL]")
-@click.option("--base-url", default=None, help="Server URL for OpenAI-compatible backends (vLLM, Ollama, ...).")
+@click.option(
+    "--base-url",
+    default=None,
+    help="Server URL for OpenAI-compatible backends (vLLM, Ollama, ...; default: the provider's own).",
+)
 @click.option(
     "--vlm-option",
     "vlm_option",
@@ -34,7 +38,7 @@ def vlm() -> None:
     show_default=True,
     help="Seconds the one call may take (a --vlm-option timeout_s=... wins).",
 )
-@click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
+@json_option
 @handle_errors
 def check(spec, base_url, vlm_option, timeout_s, as_json):
     """Ask NAME[:MODEL] for one tiny JSON answer; exit 0 when key, model and structured output work, 1 if not."""

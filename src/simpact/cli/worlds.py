@@ -4,44 +4,55 @@ from __future__ import annotations
 
 import click
 
-from simpact.cli._common import emit, handle_errors
+from simpact.cli._common import Group, Progress, emit, handle_errors, json_option, seed_option
 
 
-@click.group()
+@click.group(cls=Group)
 def worlds() -> None:
     """Worlds simpact can plan for: the lab, the example, third-party benchmarks (Meta-World, ManiSkill)."""
 
 
 @worlds.command("list")
-@click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
+@json_option
 @handle_errors
 def list_(as_json):
-    """List the worlds, their tasks, and whether a benchmark's environment is installed."""
+    """List every world with its status (ready, installed, not installed, unavailable) and its tasks."""
+    from simpact.worlds import registry
+
+    out = {name: _describe(name) for name in registry.names()}
+    width = max((len(n) for n in out), default=0)
+    lines = []
+    for n, e in out.items():
+        tasks = ", ".join(e["tasks"]) or f"any instruction ({n}:INSTRUCTION)"
+        fix = f"   ({e['fix']})" if e.get("fix") else ""
+        lines.append(f"{n:<{width}}  {e['status']:<13}  {tasks}{fix}")
+    emit({"worlds": out}, as_json, "\n".join(lines))
+
+
+def _describe(name: str) -> dict:
+    """A world's status and tasks. A benchmark is installed or not (its own venv); any other world is ready when
+    its module imports, else unavailable with the fix."""
     from simpact.errors import SimpactError
     from simpact.worlds import registry
     from simpact.worlds.bridge import venvs
 
-    out = {}
-    for name in registry.names():
-        try:
-            entry = {"tasks": registry.tasks(name)}
-        except SimpactError as exc:
-            entry = {"tasks": [], "error": str(exc)}
-        if name in venvs.ENVS:
-            entry["installed"] = venvs.installed(name)
-            entry["install"] = f"simpact worlds install {name}"
-        out[name] = entry
-    lines = [
-        f"{n}: {', '.join(e['tasks']) or '?'}"
-        + ("" if e.get("installed", True) else f"   (not installed: {e['install']})")
-        for n, e in out.items()
-    ]
-    emit({"worlds": out}, as_json, "\n".join(lines))
+    try:
+        entry: dict = {"tasks": registry.tasks(name), "status": "ready"}
+    except SimpactError as exc:
+        entry = {"tasks": [], "status": "unavailable", "error": str(exc), "fix": str(exc)}
+    if name in venvs.ENVS:
+        entry["installed"] = venvs.installed(name)
+        entry["install"] = f"simpact worlds install {name}"
+        if entry["status"] == "ready":
+            entry["status"] = "installed" if entry["installed"] else "not installed"
+            if not entry["installed"]:
+                entry["fix"] = entry["install"]
+    return entry
 
 
 @worlds.command()
 @click.argument("name")
-@click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
+@json_option
 @handle_errors
 def install(name, as_json):
     """Create NAME's own virtual environment (under $SIMPACT_VENVS, default ~/.cache/simpact/venvs) and install
@@ -49,9 +60,9 @@ def install(name, as_json):
     from simpact.worlds.bridge import venvs
 
     spec = venvs.env(name)
-    if not as_json:
-        click.echo(f"installing {', '.join(spec.packages)} into {venvs.root() / spec.name} ...")
-    exe = venvs.install(name)
+    with Progress(not as_json) as say:
+        say(f"installing {', '.join(spec.packages)} into {venvs.root() / spec.name} (pip, minutes)")
+        exe = venvs.install(name)
     emit(
         {"name": name, "python": str(exe), "packages": list(spec.packages), "note": spec.note},
         as_json,
@@ -61,9 +72,9 @@ def install(name, as_json):
 
 @worlds.command()
 @click.argument("spec")
-@click.option("--seed", type=int, default=0, show_default=True)
+@seed_option
 @click.option("--out", "out_dir", type=click.Path(), required=True, help="Observation directory to write.")
-@click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
+@json_option
 @handle_errors
 def observe(spec, seed, out_dir, as_json):
     """Write the observation of world SPEC (NAME:TASK) at --seed to --out (docs/observation_format.md)."""

@@ -176,11 +176,17 @@ class Observation:
             base = Pose.model_validate(robot["base_pose"]) if robot.get("base_pose") is not None else None
         except (ValidationError, KeyError, json.JSONDecodeError) as exc:
             raise ObservationError(f"{d}: invalid camera.json or robot.json: {exc}") from exc
+        instruction = (d / "instruction.txt").read_text(encoding="utf-8").strip()
+        if not instruction:
+            raise ObservationError(
+                f"{d / 'instruction.txt'} is empty: write the task's instruction in it, one line "
+                "(e.g. 'Push the carton forward without toppling it.')"
+            )
         return cls(
             rgb=rgb,
             depth_m=depth,
             camera=camera,
-            instruction=(d / "instruction.txt").read_text().strip(),
+            instruction=instruction,
             gripper=gripper,
             workspace=workspace,
             robot_base=base,
