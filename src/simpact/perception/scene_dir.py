@@ -80,7 +80,7 @@ def render_overlay(perceived: PerceivedScene) -> np.ndarray:
         axes = proj(geo.transform_points(T, np.array([[0, 0, 0], [L, 0, 0], [0, L, 0], [0, 0, L]])))
         for k, c in enumerate([(255, 0, 0), (0, 255, 0), (0, 0, 255)]):
             dr.line([axes[0], axes[k + 1]], fill=c, width=2)
-        dr.text((uv[7][0] + 3, uv[7][1] - 12), f"{o.name} {o.shape}", fill=(255, 255, 255))
+        _label(dr, (uv[7][0] + 3, uv[7][1] - 14), f"{o.name} ({o.shape})")
     for d in perceived.scene.deformables:
         X = d.points
         X = X[:: max(1, len(X) // 400)]
@@ -89,10 +89,17 @@ def render_overlay(perceived: PerceivedScene) -> np.ndarray:
         if d.name in perceived.rope_free_end:
             u, v = proj(np.array([perceived.rope_free_end[d.name]]))[0]
             dr.ellipse([u - 5, v - 5, u + 5, v + 5], outline=(255, 255, 0), width=2)
-            dr.text((u + 6, v - 6), "free end", fill=(255, 255, 0))
+            _label(dr, (u + 6, v - 6), "free end", (255, 255, 0))
         u, v = proj(X.mean(0, keepdims=True))[0]
-        dr.text((u, v), f"{d.name} {d.material.model}", fill=(255, 255, 255))
+        _label(dr, (u, v), f"{d.name} ({d.material.model})")
     return np.asarray(img)
+
+
+def _label(dr, xy, text: str, fill=(255, 255, 255)) -> None:
+    """``text`` on a dark box, so that a label reads apart from the image and from its neighbours."""
+    x0, y0, x1, y1 = dr.textbbox(xy, text)
+    dr.rectangle([x0 - 2, y0 - 2, x1 + 2, y1 + 2], fill=(0, 0, 0))
+    dr.text(xy, text, fill=fill)
 
 
 def write_scene_dir(perceived: PerceivedScene, out_dir: str | Path) -> Path:
