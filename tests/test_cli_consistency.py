@@ -1,6 +1,6 @@
 """One command line: every failure in one JSON shape under --json (usage errors included), every option documented
 with its default, one --seed, the VLM options wherever a VLM is called, suggestions for mistyped names, an empty
-instruction that names its file, every world's status, and progress on stderr."""
+instruction that names its file, every world's status, and a report that refuses what is not a run."""
 
 from __future__ import annotations
 
@@ -170,6 +170,14 @@ def test_worlds_list_gives_every_world_a_status():
     assert worlds["lab"]["status"] == "ready" and worlds["example"]["status"] == "ready"
     code, human = _invoke(["worlds", "list"])
     assert code == 0 and "?" not in human and "any instruction (franka:INSTRUCTION)" in human
+
+
+def test_report_refuses_a_directory_that_is_not_a_run(obs_dir, tmp_path):
+    """An observation directory is refused with what to do, and no page is written into it."""
+    err = _error(["report", str(obs_dir), "--json"])
+    assert "not a run directory" in err["message"] and "simpact plan" in err["message"]
+    assert not (obs_dir / "report.html").exists()
+    assert "not a run directory" in _error(["report", str(tmp_path), "--json"])["message"]
 
 
 def test_progress_goes_to_stderr_and_stays_silent_under_json(capsys):

@@ -229,8 +229,9 @@ def test_plan_command_prints_one_json_object_and_writes_the_run_dir(observation,
 
 
 def test_the_report_is_self_contained_and_shows_proposals_rollouts_and_verdicts(scene, observation, tmp_path):
-    """Every image is a data URL, nothing is fetched from the network, and the page carries the proposals'
-    descriptions, the actions, each rollout's snapshots and the judge's reasoning."""
+    """Every image is a data URL wherever the page is written (relative links only with --link-images), nothing
+    is fetched from the network, and the page carries the proposals' descriptions, the actions, each rollout's
+    snapshots and the judge's reasoning."""
     be = RoleBackend(
         {
             "sample": sampler(lambda n, k: [push(0.21, 0.12, f"plan number {n}")] * k),
@@ -245,11 +246,13 @@ def test_the_report_is_self_contained_and_shows_proposals_rollouts_and_verdicts(
     page = (tmp_path / "page.html").read_text()
     srcs = re.findall(r'src="([^"]*)"', page)
     assert srcs and all(s.startswith("data:image/") for s in srcs)
-    linked = tmp_path / "r" / "report.html"
+    inside = tmp_path / "r" / "report.html"
     assert CliRunner().invoke(main, ["report", str(tmp_path / "r")]).exit_code == 0
-    links = re.findall(r'src="([^"]*)"', linked.read_text())
-    assert links and all((tmp_path / "r" / s).is_file() for s in links)  # relative links inside the run dir
+    assert all(s.startswith("data:image/") for s in re.findall(r'src="([^"]*)"', inside.read_text()))
+    assert CliRunner().invoke(main, ["report", str(tmp_path / "r"), "--link-images"]).exit_code == 0
+    links = re.findall(r'src="([^"]*)"', inside.read_text())
+    assert links and all((tmp_path / "r" / s).is_file() for s in links)  # relative links with --link-images
     assert not re.search(r'(href|src)="https?:', page) and "@import" not in page
     assert "plan number 0" in page and "DESCEND" in page and "optimized push" in page
     assert "dx=" in page  # the judge's reasoning
-    assert page.count("after action") >= 3 * 4 and 'class="anim"' in page
+    assert page.count("after action") >= 3 * 4 and "class='anim'" in page

@@ -85,6 +85,7 @@ def demo(
     """Run the full loop on a world's TASK and print whether it succeeded."""
     from simpact.errors import ConfigError
     from simpact.planning.replan import ReplanConfig, demo_summary, plan_and_execute
+    from simpact.planning.report import record_invocation, resumed_sentence, run_call_totals
     from simpact.planning.rundir import RunDir
     from simpact.worlds import registry
     from simpact.worlds.moved import MovedFrame, parse_move
@@ -109,9 +110,12 @@ def demo(
     name, task = registry.parse_spec(spec)
     summary = {"world": name, "task": task, "seed": seed, "move": move, **demo_summary(result), "run_dir": out_dir}
     RunDir(out_dir).write_json("demo.json", summary)
+    record_invocation(out_dir, "demo", summary)
+    totals = run_call_totals(out_dir)
+    summary["run_vlm"] = totals.to_json()  # every call of the run directory, earlier invocations included
     human = (
         f"{task} seed {seed}: {'SUCCESS' if summary['success'] else 'failure'} after {summary['attempts']} "
-        f"attempt(s); {summary['vlm_calls']} VLM calls (${summary['vlm'].get('cost_usd', 0.0):.4f}), "
+        f"attempt(s); {resumed_sentence(summary, totals)}; "
         f"{summary['rollouts']} rollouts, {summary['seconds']['total']:.1f} s; see `simpact report {out_dir}`"
         + (f"\n{summary['stopped']}" if summary["stopped"] else "")
     )

@@ -44,6 +44,7 @@ def plan(
     from simpact.core.observation import Observation
     from simpact.core.scene import SceneSpec
     from simpact.planning import plan as run_plan
+    from simpact.planning.report import record_invocation, resumed_sentence, run_call_totals
 
     observation = Observation.load(obs_dir)
     config = make_config(variant, k, k_max, workers, concurrency, max_calls, max_cost_usd)
@@ -51,11 +52,19 @@ def plan(
     scene = SceneSpec.load(scene_path) if scene_path else None
     with Progress(not as_json) as say:
         result = run_plan(observation, vlm=backend, config=config, scene=scene, run_dir=out_dir, progress=say)
-    summary = {**result.summary(), "run_dir": out_dir, "waypoints": [w.to_context() for w in result.waypoints]}
-    cost = result.vlm.get("cost_usd", 0.0)
+    record_invocation(out_dir, "plan", result.summary())
+    totals = run_call_totals(out_dir)
+    summary = {
+        **result.summary(),
+        "run_dir": out_dir,
+        "run_vlm": totals.to_json(),  # every call of the run directory, earlier invocations included
+        "waypoints": [w.to_context() for w in result.waypoints],
+    }
     human = (
         f"{'success' if result.success else 'no success'} ({result.reason}); chosen #{result.chosen_index}; "
-        f"{result.vlm_calls} VLM calls (${cost:.4f}), {result.rollouts} rollouts, {result.seconds['total']:.1f} s; "
+        f"{resumed_sentence(result.summary(), totals)}; {result.rollouts} rollouts"
+        + (f" ({result.resumed_rollouts} reused)" if result.resumed_rollouts else "")
+        + f", {result.seconds['total']:.1f} s; "
         f"run directory {out_dir} (simpact report {out_dir})" + (f"\n{result.stopped}" if result.stopped else "")
     )
     emit(summary, as_json, human)
