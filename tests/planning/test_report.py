@@ -205,3 +205,4 @@ def test_the_default_report_stands_alone_with_images_at_the_stated_width(resumed
     links = re.findall(r'<img src="([^"]+)"', light.read_text())
     assert links and all((run / s).is_file() for s in links)
     assert light.stat().st_size < path.stat().st_size < 5_000_000
+    assert f"(default: {INLINE_WIDTH_PX})" in CliRunner().invoke(main, ["report", "--help"]).stdout

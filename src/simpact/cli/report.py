@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import click
 
-from simpact.cli._common import emit, handle_errors
+from simpact.cli._common import emit, handle_errors, json_option
 
 
 @click.command()
@@ -25,7 +25,7 @@ from simpact.cli._common import emit, handle_errors
     default=None,
     help="Width in pixels that inlined images are downscaled to (default: 320).",
 )
-@click.option("--json", "as_json", is_flag=True, help="Print one JSON object (errors too).")
+@json_option
 @handle_errors
 def report(run_dir, out, link_images, image_width_px, as_json):
     """Write an HTML page of RUN_DIR: a table and plots comparing the proposals, the chosen plan beside its
