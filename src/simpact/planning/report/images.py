@@ -22,7 +22,6 @@ class Images:
     link_base: Path | None = None
     width_px: int = INLINE_WIDTH_PX
     _cache: dict[Path, str] = field(default_factory=dict)
-    count: int = 0
 
     def src(self, path: Path) -> str:
         key = path.resolve()
@@ -39,7 +38,6 @@ class Images:
         """An ``<img>`` of ``path``, or an empty string when the file is missing."""
         if path is None or not path.is_file():
             return ""
-        self.count += 1
         c = f' class="{cls}"' if cls else ""
         w = f' style="width:{width_px}px"' if width_px else ""
         return f'<img src="{html.escape(self.src(path))}" alt="{html.escape(alt)}"{c}{w} loading="eager">'

@@ -38,15 +38,6 @@ def _svg(fig: Any) -> str:
     return text[text.index("<svg") :]  # no XML declaration or DOCTYPE (whose URL a reader might take for an asset)
 
 
-def available() -> str | None:
-    """None when plots can be drawn, else why not (with the install command)."""
-    try:
-        _figure(1, 1)
-    except MissingDependencyError as exc:
-        return str(exc)
-    return None
-
-
 def _shown(plan: PlanView) -> tuple[list[StepView], int]:
     """The steps whose rollouts are drawn, and how many were left out."""
     with_rollout = [s for s in plan.steps if s.rollout is not None]

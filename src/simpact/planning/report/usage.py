@@ -42,7 +42,15 @@ def totals_section(run: RunView) -> str:
         + (f"; {calls.estimated} with estimated tokens (the backend reported none)" if calls.estimated else "")
         + ".</p>"
         + table(
-            ["stage", "VLM calls", "failed", "input tokens", "output tokens", "cost", "VLM seconds (sum of latencies)"],
+            [
+                "stage",
+                "VLM calls",
+                "failed",
+                "input tokens",
+                "output tokens",
+                "cost (USD)",
+                "VLM seconds (sum of latencies)",
+            ],
             rows,
         )
     )
