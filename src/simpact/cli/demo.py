@@ -5,9 +5,8 @@ from __future__ import annotations
 
 import click
 
-from simpact.cli._common import emit, handle_errors
+from simpact.cli._common import Progress, emit, handle_errors, json_option, seed_option
 from simpact.cli._planning import (
-    Progress,
     make_backend,
     make_config,
     parse_vlm_options,
@@ -28,7 +27,7 @@ from simpact.cli._planning import (
     "--move",
     default=None,
     metavar="X,Y,Z[,YAW_DEG]",
-    help="Show the world in a moved world frame (metres, degrees): the frame test.",
+    help="Show the world in a moved world frame (metres, degrees): the frame test (default: its own frame).",
 )
 @click.option(
     "--world-option",
@@ -45,9 +44,7 @@ from simpact.cli._planning import (
     help="Worlds that move a real robot (franka): print the motions and a top-down picture instead of "
     "moving (default: a dry run the first time per robot host).",
 )
-@click.option(
-    "--seed", type=int, default=100, show_default=True, help="Seed (lab: 0-99 development, others evaluation)."
-)
+@seed_option
 @click.option("--out", "out_dir", type=click.Path(), required=True, help="Run directory.")
 @click.option("--attempts", "max_attempts", type=int, default=3, show_default=True, help="Planning attempts at most.")
 @click.option(
@@ -59,7 +56,7 @@ from simpact.cli._planning import (
 )
 @vlm_options
 @planner_options
-@click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
+@json_option
 @handle_errors
 def demo(
     task,
@@ -88,6 +85,7 @@ def demo(
     """Run the full loop on a world's TASK and print whether it succeeded."""
     from simpact.errors import ConfigError
     from simpact.planning.replan import ReplanConfig, demo_summary, plan_and_execute
+    from simpact.planning.report import record_invocation, resumed_sentence, run_call_totals
     from simpact.planning.rundir import RunDir
     from simpact.worlds import registry
     from simpact.worlds.moved import MovedFrame, parse_move
@@ -112,9 +110,12 @@ def demo(
     name, task = registry.parse_spec(spec)
     summary = {"world": name, "task": task, "seed": seed, "move": move, **demo_summary(result), "run_dir": out_dir}
     RunDir(out_dir).write_json("demo.json", summary)
+    record_invocation(out_dir, "demo", summary)
+    totals = run_call_totals(out_dir)
+    summary["run_vlm"] = totals.to_json()  # every call of the run directory, earlier invocations included
     human = (
         f"{task} seed {seed}: {'SUCCESS' if summary['success'] else 'failure'} after {summary['attempts']} "
-        f"attempt(s); {summary['vlm_calls']} VLM calls (${summary['vlm'].get('cost_usd', 0.0):.4f}), "
+        f"attempt(s); {resumed_sentence(summary, totals)}; "
         f"{summary['rollouts']} rollouts, {summary['seconds']['total']:.1f} s; see `simpact report {out_dir}`"
         + (f"\n{summary['stopped']}" if summary["stopped"] else "")
     )
