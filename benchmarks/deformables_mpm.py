@@ -21,8 +21,9 @@ Sections (each prints a table; the last line is one JSON object with every figur
    start-up and kernel loading count); the median of the runs' ``rollouts`` seconds (timings.json).
 
 Run: ``python benchmarks/deformables_mpm.py [--json] [--device cpu|cuda] [--seeds 100-102] [--skip-plans]
-[--skip-taichi] [--rope-run RUN_DIR]``. ``--device cuda`` runs sections 1, 2 and 5's simpact side on a GPU (the parallel layout;
-the substep profile needs the fused layout and is skipped there); the plans pick the device themselves ("auto").
+[--skip-taichi] [--rope-run RUN_DIR]``. ``--device cuda`` runs sections 1, 2 and 5's simpact side on a GPU (the
+parallel layout; the substep profile needs the fused layout and is skipped there); the plans pick the device
+themselves ("auto").
 """
 
 from __future__ import annotations

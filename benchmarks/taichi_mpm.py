@@ -190,8 +190,11 @@ def run_taichi_squeeze(problem, grid, frames, threads: int = 2) -> dict:
             if g > 0.0 or smin < sigma_min:
                 if g > 0.0:
                     e = e - g * dev / ti.max(dn, 1e-20)
-                Fe = U @ ti.Matrix([[ti.exp(e[0]), 0.0, 0.0], [0.0, ti.exp(e[1]), 0.0],
-                                    [0.0, 0.0, ti.exp(e[2])]]) @ V.transpose()
+                Fe = (
+                    U
+                    @ ti.Matrix([[ti.exp(e[0]), 0.0, 0.0], [0.0, ti.exp(e[1]), 0.0], [0.0, 0.0, ti.exp(e[2])]])
+                    @ V.transpose()
+                )
                 e = ti.max(e, ti.log(sigma_min))
                 tr = e.sum()
             dd = 2.0 * mu * e + lam * tr
@@ -220,8 +223,9 @@ def run_taichi_squeeze(problem, grid, frames, threads: int = 2) -> dict:
         pad = MAX_BOXES - k
 
         def padded(a, shape_):
-            return np.concatenate([np.asarray(a, np.float32).reshape((k,) + shape_),
-                                   np.zeros((pad,) + shape_, np.float32)])
+            return np.concatenate(
+                [np.asarray(a, np.float32).reshape((k,) + shape_), np.zeros((pad,) + shape_, np.float32)]
+            )
 
         bc.from_numpy(padded(frame.center_m, (3,)))
         bR.from_numpy(padded(frame.R_world_box, (3, 3)))

@@ -15,10 +15,22 @@ from simpact.sim.mpm import MPMConfig, MPMSimulator, block_particles, dough_scen
 from simpact.sim.protocol import RecordOptions
 
 NO_SHOTS = RecordOptions(screenshots=False)
-PLASTICINE = Material(model="plasticine", youngs_modulus_pa=2.0e5, poisson_ratio=0.3, density_kg_m3=1400.0,
-                      yield_stress_pa=2.0e3, friction=0.6)
-SAND = Material(model="sand", youngs_modulus_pa=2.0e4, poisson_ratio=0.3, density_kg_m3=1500.0,
-                friction_angle_deg=30.0, friction=1.0)
+PLASTICINE = Material(
+    model="plasticine",
+    youngs_modulus_pa=2.0e5,
+    poisson_ratio=0.3,
+    density_kg_m3=1400.0,
+    yield_stress_pa=2.0e3,
+    friction=0.6,
+)
+SAND = Material(
+    model="sand",
+    youngs_modulus_pa=2.0e4,
+    poisson_ratio=0.3,
+    density_kg_m3=1500.0,
+    friction_angle_deg=30.0,
+    friction=1.0,
+)
 
 
 @pytest.fixture(scope="module")
@@ -38,8 +50,9 @@ def _cuda_available() -> bool:
 
 def block_scene(material: Material, size=(0.03, 0.03, 0.02), spacing=0.006, z0=0.0) -> SceneSpec:
     P = block_particles((0.5, 0.0), size, spacing, z0_m=z0, jitter=0.1, seed=0)
-    d = DeformableObject(name="body", solver="mpm", particles_m=tuple(map(tuple, P)), radius_m=spacing / 2,
-                         material=material)
+    d = DeformableObject(
+        name="body", solver="mpm", particles_m=tuple(map(tuple, P)), radius_m=spacing / 2, material=material
+    )
     return SceneSpec(deformables=(d,), gripper=dough_scene().gripper)
 
 
@@ -70,8 +83,10 @@ def test_both_layouts_with_the_warm_eigen_path_agree_with_the_numpy_reference(wa
     to 20 um, as the plain Warp solver does."""
     scene = block_scene(material, z0=0.02)
     out = {}
-    for name, cfg in (("warp", MPMConfig(layout=layout, time_scaling="real_time", settle_s=0.0)),
-                      ("numpy", MPMConfig(backend="numpy", time_scaling="real_time", settle_s=0.0))):
+    for name, cfg in (
+        ("warp", MPMConfig(layout=layout, time_scaling="real_time", settle_s=0.0)),
+        ("numpy", MPMConfig(backend="numpy", time_scaling="real_time", settle_s=0.0)),
+    ):
         sim = MPMSimulator(scene, cfg)
         r = sim.rollout(sim.initial_state(), hold(scene, 0.08), NO_SHOTS)
         assert r.ok, r.failure
@@ -88,8 +103,15 @@ def test_the_warm_eigenpairs_match_a_float64_svd_of_the_return_mapping(warp):
     from simpact.sim.mpm.numpy_reference import svd_rot
 
     @wp.kernel
-    def respond(F: wp.array(dtype=wp.mat33), Uw: wp.array(dtype=wp.mat33), mu: float, lam: float, ty: float,
-                Fo: wp.array(dtype=wp.mat33), To: wp.array(dtype=wp.mat33)):
+    def respond(
+        F: wp.array(dtype=wp.mat33),
+        Uw: wp.array(dtype=wp.mat33),
+        mu: float,
+        lam: float,
+        ty: float,
+        Fo: wp.array(dtype=wp.mat33),
+        To: wp.array(dtype=wp.mat33),
+    ):
         t = wp.tid()
         Fe, dg, tau, U = ws.elastic_response_warm(F[t], Uw[t], 1, mu, lam, ty, 0.0)
         Fo[t] = Fe
@@ -103,8 +125,19 @@ def test_the_warm_eigenpairs_match_a_float64_svd_of_the_return_mapping(warp):
     U0 = np.linalg.svd(F0)[0]
     U0[np.linalg.det(U0) < 0, :, 2] *= -1
     Fo, To = wp.zeros(n, dtype=wp.mat33), wp.zeros(n, dtype=wp.mat33)
-    wp.launch(respond, dim=n, inputs=[wp.array(F1.astype(np.float32), dtype=wp.mat33),
-                                      wp.array(U0.astype(np.float32), dtype=wp.mat33), mu, lam, ty, Fo, To])
+    wp.launch(
+        respond,
+        dim=n,
+        inputs=[
+            wp.array(F1.astype(np.float32), dtype=wp.mat33),
+            wp.array(U0.astype(np.float32), dtype=wp.mat33),
+            mu,
+            lam,
+            ty,
+            Fo,
+            To,
+        ],
+    )
     U, s, V = svd_rot(F1)
     e = np.log(s)
     dev = e - e.sum(1, keepdims=True) / 3
@@ -194,8 +227,10 @@ def test_the_cuda_solver_agrees_with_the_numpy_reference_on_a_drop(warp):
     """A plasticine block dropped onto the table on the GPU agrees with the float64 numpy reference to 20 um."""
     scene = block_scene(PLASTICINE, z0=0.02)
     out = {}
-    for name, cfg in (("cuda", MPMConfig(device="cuda", time_scaling="real_time", settle_s=0.0)),
-                      ("numpy", MPMConfig(backend="numpy", time_scaling="real_time", settle_s=0.0))):
+    for name, cfg in (
+        ("cuda", MPMConfig(device="cuda", time_scaling="real_time", settle_s=0.0)),
+        ("numpy", MPMConfig(backend="numpy", time_scaling="real_time", settle_s=0.0)),
+    ):
         sim = MPMSimulator(scene, cfg)
         assert name != "cuda" or sim.device.startswith("cuda")
         r = sim.rollout(sim.initial_state(), hold(scene, 0.08), NO_SHOTS)
@@ -217,7 +252,6 @@ def test_the_taichi_squeeze_solves_the_same_problem(warp):
     frames = [(n, dt, _with_static(sim.recorder.be.static, f)) for n, dt, f in sim.recorder.frames]
     out = run_taichi_squeeze(sim.problem, sim.recorder.be.g, frames, threads=1)
     np.testing.assert_allclose(out["x_m"], r.final_state.x_m, atol=1e-5)
-
 
 
 @pytest.mark.skipif(_cuda_available(), reason="checks the message on a machine without CUDA")

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, replace
+from typing import cast
 
 import numpy as np
 
@@ -145,7 +146,7 @@ def convex_part_boxes(scene: SceneSpec, obj, friction: float) -> list[Box]:
                 f"object '{obj.name}': convex part {path} does not exist; load the scene from its "
                 "directory (SceneSpec.load) or set base_dir"
             )
-        obb = trimesh.load(path, force="mesh").bounding_box_oriented
+        obb = cast(trimesh.Trimesh, trimesh.load(path, force="mesh")).bounding_box_oriented
         T = T_world_obj @ np.asarray(obb.primitive.transform, float)
         out.append(Box(T[:3, 3], T[:3, :3], np.asarray(obb.primitive.extents, float) / 2, friction))
     return out
@@ -263,7 +264,9 @@ def tool_boxes(problem: Problem, pos_m, quat_wxyz, width_m: float, tool: gg.Tool
     return out
 
 
-def close_table_gap(center_m, R_world_box, half_extents_m, problem: Problem):
+def close_table_gap(
+    center_m, R_world_box, half_extents_m, problem: Problem
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(centre, R, half extents) of a jaw, its vertical extent reaching down to the table when its lower edge is
     less than one particle spacing above it. No particle fits through such a gap (in the lab the dough's
     collision spheres cannot either), but the grid sees the jaw only within a quarter cell, so a jaw 3 mm up on

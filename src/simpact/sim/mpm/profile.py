@@ -28,11 +28,23 @@ def _empty_kernel(n: int):
 
 
 @wp.kernel
-def _p2g_stage(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), C: wp.array(dtype=wp.mat33),
-               tau: wp.array(dtype=wp.mat33), mass: wp.array(dtype=float), vol: wp.array(dtype=float),
-               grid_m: wp.array3d(dtype=float), grid_mv: wp.array3d(dtype=wp.vec3), mark: wp.array3d(dtype=wp.int32),
-               active: wp.array(dtype=wp.vec3i), n_active: wp.array(dtype=int), origin: wp.vec3, dx: float, dt: float,
-               shape: wp.vec3i):
+def _p2g_stage(
+    x: wp.array(dtype=wp.vec3),
+    v: wp.array(dtype=wp.vec3),
+    C: wp.array(dtype=wp.mat33),
+    tau: wp.array(dtype=wp.mat33),
+    mass: wp.array(dtype=float),
+    vol: wp.array(dtype=float),
+    grid_m: wp.array3d(dtype=float),
+    grid_mv: wp.array3d(dtype=wp.vec3),
+    mark: wp.array3d(dtype=wp.int32),
+    active: wp.array(dtype=wp.vec3i),
+    n_active: wp.array(dtype=int),
+    origin: wp.vec3,
+    dx: float,
+    dt: float,
+    shape: wp.vec3i,
+):
     n_act = int(0)  # noqa: UP018
     for t in range(x.shape[0]):
         p = x[t]
@@ -50,42 +62,138 @@ def _p2g_stage(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), C: wp.arr
 
 
 @wp.kernel
-def _grid_stage(n_active: wp.array(dtype=int), active: wp.array(dtype=wp.vec3i), mark: wp.array3d(dtype=wp.int32),
-                grid_m: wp.array3d(dtype=float), grid_mv: wp.array3d(dtype=wp.vec3), grid_v: wp.array3d(dtype=wp.vec3),
-                origin: wp.vec3, dx: float, dt: float, gravity: wp.vec3, damp: float, table_k: int, table_mu: float,
-                bc: wp.array(dtype=wp.vec3), bR: wp.array(dtype=wp.mat33), bh: wp.array(dtype=wp.vec3),
-                bv: wp.array(dtype=wp.vec3), bw: wp.array(dtype=wp.vec3), bmu: wp.array(dtype=float),
-                bface: wp.array(dtype=wp.int32), shape: wp.vec3i):
+def _grid_stage(
+    n_active: wp.array(dtype=int),
+    active: wp.array(dtype=wp.vec3i),
+    mark: wp.array3d(dtype=wp.int32),
+    grid_m: wp.array3d(dtype=float),
+    grid_mv: wp.array3d(dtype=wp.vec3),
+    grid_v: wp.array3d(dtype=wp.vec3),
+    origin: wp.vec3,
+    dx: float,
+    dt: float,
+    gravity: wp.vec3,
+    damp: float,
+    table_k: int,
+    table_mu: float,
+    bc: wp.array(dtype=wp.vec3),
+    bR: wp.array(dtype=wp.mat33),
+    bh: wp.array(dtype=wp.vec3),
+    bv: wp.array(dtype=wp.vec3),
+    bw: wp.array(dtype=wp.vec3),
+    bmu: wp.array(dtype=float),
+    bface: wp.array(dtype=wp.int32),
+    shape: wp.vec3i,
+):
     for a in range(n_active[0]):
         node = active[a]
-        ws.grid_node(node[0], node[1], node[2], grid_m, grid_mv, grid_v, origin, dx, dt, 0.0, gravity, damp, table_k,
-                     table_mu, bc, bR, bh, bv, bw, bmu, bface, shape)
+        ws.grid_node(
+            node[0],
+            node[1],
+            node[2],
+            grid_m,
+            grid_mv,
+            grid_v,
+            origin,
+            dx,
+            dt,
+            0.0,
+            gravity,
+            damp,
+            table_k,
+            table_mu,
+            bc,
+            bR,
+            bh,
+            bv,
+            bw,
+            bmu,
+            bface,
+            shape,
+        )
         mark[node[0], node[1], node[2]] = 0
 
 
 @wp.kernel
-def _g2p_stage(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), C: wp.array(dtype=wp.mat33),
-               F: wp.array(dtype=wp.mat33), tau: wp.array(dtype=wp.mat33), plastic: wp.array(dtype=float),
-               model: wp.array(dtype=wp.int32), mu: wp.array(dtype=float), lam: wp.array(dtype=float),
-               tau_y: wp.array(dtype=float), alpha: wp.array(dtype=float), grid_v: wp.array3d(dtype=wp.vec3),
-               origin: wp.vec3, dx: float, dt: float, table: int, table_mu: float,
-               bc: wp.array(dtype=wp.vec3), bR: wp.array(dtype=wp.mat33), bh: wp.array(dtype=wp.vec3),
-               bv: wp.array(dtype=wp.vec3), shape: wp.vec3i, max_speed: float, bad: wp.array(dtype=wp.int32),
-               Uw: wp.array(dtype=wp.mat33), warm: int):
+def _g2p_stage(
+    x: wp.array(dtype=wp.vec3),
+    v: wp.array(dtype=wp.vec3),
+    C: wp.array(dtype=wp.mat33),
+    F: wp.array(dtype=wp.mat33),
+    tau: wp.array(dtype=wp.mat33),
+    plastic: wp.array(dtype=float),
+    model: wp.array(dtype=wp.int32),
+    mu: wp.array(dtype=float),
+    lam: wp.array(dtype=float),
+    tau_y: wp.array(dtype=float),
+    alpha: wp.array(dtype=float),
+    grid_v: wp.array3d(dtype=wp.vec3),
+    origin: wp.vec3,
+    dx: float,
+    dt: float,
+    table: int,
+    table_mu: float,
+    bc: wp.array(dtype=wp.vec3),
+    bR: wp.array(dtype=wp.mat33),
+    bh: wp.array(dtype=wp.vec3),
+    bv: wp.array(dtype=wp.vec3),
+    shape: wp.vec3i,
+    max_speed: float,
+    bad: wp.array(dtype=wp.int32),
+    Uw: wp.array(dtype=wp.mat33),
+    warm: int,
+):
     for t in range(x.shape[0]):
         if ws.finite3(x[t]):
-            s = ws.g2p_particle(t, x, v, C, F, tau, plastic, model, mu, lam, tau_y, alpha, grid_v, origin, dx, dt, 0.0,
-                                table, table_mu, bc, bR, bh, bv, shape, max_speed, Uw, warm)
+            s = ws.g2p_particle(
+                t,
+                x,
+                v,
+                C,
+                F,
+                tau,
+                plastic,
+                model,
+                mu,
+                lam,
+                tau_y,
+                alpha,
+                grid_v,
+                origin,
+                dx,
+                dt,
+                0.0,
+                table,
+                table_mu,
+                bc,
+                bR,
+                bh,
+                bv,
+                shape,
+                max_speed,
+                Uw,
+                warm,
+            )
             if s < 0.0:
                 bad[0] = bad[0] + 1
 
 
 @wp.kernel
-def _grid_collisions(n_active: wp.array(dtype=int), active: wp.array(dtype=wp.vec3i),
-                     grid_v: wp.array3d(dtype=wp.vec3), origin: wp.vec3, dx: float,
-                     bc: wp.array(dtype=wp.vec3), bR: wp.array(dtype=wp.mat33), bh: wp.array(dtype=wp.vec3),
-                     bv: wp.array(dtype=wp.vec3), bw: wp.array(dtype=wp.vec3), bmu: wp.array(dtype=float),
-                     bface: wp.array(dtype=wp.int32), out: wp.array(dtype=wp.vec3)):
+def _grid_collisions(
+    n_active: wp.array(dtype=int),
+    active: wp.array(dtype=wp.vec3i),
+    grid_v: wp.array3d(dtype=wp.vec3),
+    origin: wp.vec3,
+    dx: float,
+    bc: wp.array(dtype=wp.vec3),
+    bR: wp.array(dtype=wp.mat33),
+    bh: wp.array(dtype=wp.vec3),
+    bv: wp.array(dtype=wp.vec3),
+    bw: wp.array(dtype=wp.vec3),
+    bmu: wp.array(dtype=float),
+    bface: wp.array(dtype=wp.int32),
+    out: wp.array(dtype=wp.vec3),
+):
     """The grid update's collider loop alone, on the touched nodes' velocities (writes only ``out``)."""
     for a in range(n_active[0]):
         node = active[a]
@@ -94,9 +202,16 @@ def _grid_collisions(n_active: wp.array(dtype=int), active: wp.array(dtype=wp.ve
 
 
 @wp.kernel
-def _push_out(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), dt: float, bc: wp.array(dtype=wp.vec3),
-              bR: wp.array(dtype=wp.mat33), bh: wp.array(dtype=wp.vec3), bv: wp.array(dtype=wp.vec3),
-              out: wp.array(dtype=wp.vec3)):
+def _push_out(
+    x: wp.array(dtype=wp.vec3),
+    v: wp.array(dtype=wp.vec3),
+    dt: float,
+    bc: wp.array(dtype=wp.vec3),
+    bR: wp.array(dtype=wp.mat33),
+    bh: wp.array(dtype=wp.vec3),
+    bv: wp.array(dtype=wp.vec3),
+    out: wp.array(dtype=wp.vec3),
+):
     """G2P's particle push-out from the colliders alone (writes only ``out``)."""
     for t in range(x.shape[0]):
         p = x[t]
@@ -107,10 +222,19 @@ def _push_out(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), dt: float,
 
 
 @wp.kernel
-def _constitutive(F: wp.array(dtype=wp.mat33), C: wp.array(dtype=wp.mat33), dt: float,
-                  model: wp.array(dtype=wp.int32), mu: wp.array(dtype=float), lam: wp.array(dtype=float),
-                  tau_y: wp.array(dtype=float), alpha: wp.array(dtype=float), out: wp.array(dtype=wp.mat33),
-                  Uw: wp.array(dtype=wp.mat33), warm: int):
+def _constitutive(
+    F: wp.array(dtype=wp.mat33),
+    C: wp.array(dtype=wp.mat33),
+    dt: float,
+    model: wp.array(dtype=wp.int32),
+    mu: wp.array(dtype=float),
+    lam: wp.array(dtype=float),
+    tau_y: wp.array(dtype=float),
+    alpha: wp.array(dtype=float),
+    out: wp.array(dtype=wp.mat33),
+    Uw: wp.array(dtype=wp.mat33),
+    warm: int,
+):
     """G2P's constitutive update alone: the decomposition, the return mapping and the stress (writes ``out``)."""
     for t in range(F.shape[0]):
         Ft = (wp.identity(n=3, dtype=float) + dt * C[t]) * F[t]
@@ -161,20 +285,112 @@ def substep_profile(be: ws.WarpMPM, dt: float, tools: ToolFrame, n_substeps: int
     scratch_F = wp.zeros(be.n, dtype=wp.mat33, device=d)
     sums = dict.fromkeys(("p2g", "grid_update", "g2p", "grid_collisions", "push_out", "constitutive", "svd"), 0.0)
     stages = (
-        ("p2g", _p2g_stage, [be.x, be.v, be.C, be.tau, be.mass, be.vol, be.grid_m, be.grid_mv, be.mark, be.active,
-                             n_active, be.origin, dx, dt, be.shape]),
-        ("grid_update", _grid_stage, [n_active, be.active, be.mark, be.grid_m, be.grid_mv, be.grid_v, be.origin, dx,
-                                      dt, be.gravity, damp, table_k, mu_t, be.bc, be.bR, be.bh, be.bv, be.bw, be.bmu,
-                                      be.bface, be.shape]),
-        ("grid_collisions", _grid_collisions, [n_active, be.active, be.grid_v, be.origin, dx, be.bc, be.bR, be.bh,
-                                               be.bv, be.bw, be.bmu, be.bface, scratch_v]),
-        ("constitutive", _constitutive, [be.F, be.C, dt, be.model, be.mu, be.lam, be.tau_y, be.alpha, scratch_F,
-                                         be.Uw, be.warm]),
+        (
+            "p2g",
+            _p2g_stage,
+            [
+                be.x,
+                be.v,
+                be.C,
+                be.tau,
+                be.mass,
+                be.vol,
+                be.grid_m,
+                be.grid_mv,
+                be.mark,
+                be.active,
+                n_active,
+                be.origin,
+                dx,
+                dt,
+                be.shape,
+            ],
+        ),
+        (
+            "grid_update",
+            _grid_stage,
+            [
+                n_active,
+                be.active,
+                be.mark,
+                be.grid_m,
+                be.grid_mv,
+                be.grid_v,
+                be.origin,
+                dx,
+                dt,
+                be.gravity,
+                damp,
+                table_k,
+                mu_t,
+                be.bc,
+                be.bR,
+                be.bh,
+                be.bv,
+                be.bw,
+                be.bmu,
+                be.bface,
+                be.shape,
+            ],
+        ),
+        (
+            "grid_collisions",
+            _grid_collisions,
+            [
+                n_active,
+                be.active,
+                be.grid_v,
+                be.origin,
+                dx,
+                be.bc,
+                be.bR,
+                be.bh,
+                be.bv,
+                be.bw,
+                be.bmu,
+                be.bface,
+                scratch_v,
+            ],
+        ),
+        (
+            "constitutive",
+            _constitutive,
+            [be.F, be.C, dt, be.model, be.mu, be.lam, be.tau_y, be.alpha, scratch_F, be.Uw, be.warm],
+        ),
         ("svd", _svd_only, [be.F, be.C, dt, scratch_F]),
         ("push_out", _push_out, [be.x, be.v, dt, be.bc, be.bR, be.bh, be.bv, scratch_x]),
-        ("g2p", _g2p_stage, [be.x, be.v, be.C, be.F, be.tau, be.plastic, be.model, be.mu, be.lam, be.tau_y, be.alpha,
-                             be.grid_v, be.origin, dx, dt, int(p.table), mu_t, be.bc, be.bR, be.bh, be.bv, be.shape,
-                             be.max_speed, be.bad, be.Uw, be.warm]),
+        (
+            "g2p",
+            _g2p_stage,
+            [
+                be.x,
+                be.v,
+                be.C,
+                be.F,
+                be.tau,
+                be.plastic,
+                be.model,
+                be.mu,
+                be.lam,
+                be.tau_y,
+                be.alpha,
+                be.grid_v,
+                be.origin,
+                dx,
+                dt,
+                int(p.table),
+                mu_t,
+                be.bc,
+                be.bR,
+                be.bh,
+                be.bv,
+                be.shape,
+                be.max_speed,
+                be.bad,
+                be.Uw,
+                be.warm,
+            ],
+        ),
     )
     # The grid-side parts run between the grid update and G2P (on this substep's velocities and touched nodes).
     for _name, kernel, inputs in stages:  # compile / load the module, warm caches

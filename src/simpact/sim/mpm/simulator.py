@@ -13,6 +13,7 @@ import math
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
+from typing import Any
 
 import numpy as np
 
@@ -113,7 +114,8 @@ class MPMSimulator:
             if b.owner:
                 self._colliders.setdefault(b.owner, []).append(b)
         self.tool = scene.gripper.tool
-        self._renderer = None
+        self._renderer: Any = None  # a SceneRenderer, made at the first screenshot
+        self._renderer_size: tuple[int, int] | None = None
         self.last_profile: RolloutProfile | None = None  # the last rollout's
         self.device = "cpu"
         if config.backend == "warp":
@@ -147,7 +149,7 @@ class MPMSimulator:
         if self.config.backend == "warp":
             from simpact.sim.mpm.warp_solver import WarpMPM
 
-            be = WarpMPM(
+            be: Any = WarpMPM(
                 self.problem, grid, self.device, self.config.max_speed_m_s, self.config.layout, self.config.warm_eigen
             )
         else:
@@ -336,14 +338,14 @@ class MPMSimulator:
         pts = np.concatenate([np.vstack([t.center_m, _corners(t)]) for t in tool])
         near["gripper"] = {o for o, boxes in self._colliders.items() if closest(pts, boxes) <= 0.0}
         for key in touched:
-            a, b = key.split("|")
+            left, right = key.split("|")
             if touched[key]:
                 continue
-            if a == "*" or b == "*":
-                other = b if a == "*" else a
+            if left == "*" or right == "*":
+                other = right if left == "*" else left
                 touched[key] = bool(near.get(other)) or any(other in v for v in near.values())
             else:
-                touched[key] = b in near.get(a, set()) or a in near.get(b, set())
+                touched[key] = right in near.get(left, set()) or left in near.get(right, set())
 
     # --- snapshots and screenshots ----------------------------------------------------------------------
     def _snapshot(
