@@ -129,3 +129,18 @@ def test_a_stop_request_ends_a_wait_at_once_and_runs_the_cleanups():
     finally:
         stop.reset()
         stop._CLEANUPS.remove(cleanup)
+
+
+def test_a_stopped_process_whose_exit_hangs_still_ends_with_the_signals_code():
+    """The backstop: an exit held open by a thread that will not end (a pool's manager waiting on a worker
+    started after the cleanups ran) is cut short with 128 + the signal's number."""
+    code = (
+        "import threading, time\n"
+        "from simpact.core import stop\n"
+        "threading.Thread(target=time.sleep, args=(120,)).start()\n"  # not a daemon: the exit waits for it
+        "stop.exit_within(0.5, 143)\n"
+    )
+    t0 = time.monotonic()
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 143, proc.stderr[-2000:]
+    assert time.monotonic() - t0 < 30.0

@@ -72,6 +72,7 @@ def handle_errors(fn):
         except SimpactError as exc:
             fail(type(exc).__name__, str(exc), 2, as_json)
         except stop.Terminated as exc:
+            stop.exit_within(10.0, 128 + exc.signum)
             fail(
                 "Terminated",
                 f"{exc}; what finished is in the run directory, rerun the command to resume",
@@ -79,6 +80,7 @@ def handle_errors(fn):
                 as_json,
             )
         except KeyboardInterrupt:
+            stop.exit_within(10.0, 130)
             fail(
                 "Interrupted",
                 "interrupted (Ctrl-C); what finished is in the run directory, rerun to resume",

@@ -12,8 +12,11 @@ from __future__ import annotations
 
 import contextlib
 import logging
+import os
 import signal
+import sys
 import threading
+import time
 from collections.abc import Callable, Iterator
 
 log = logging.getLogger("simpact")
@@ -74,6 +77,25 @@ def run_cleanups() -> None:
             fn()
         except Exception as exc:  # noqa: BLE001 - stopping must go on whatever one cleanup does
             log.warning("cleanup %s failed while stopping: %s", getattr(fn, "__name__", fn), exc)
+
+
+def exit_within(seconds: float, code: int) -> None:
+    """End the process with ``code`` after ``seconds`` if its normal exit has not finished by then.
+
+    The normal exit joins the process pools' manager threads; one that waits on a worker the forkserver was
+    still starting when the cleanups ran (it was not there to kill) would hold a stopped run open for as long
+    as that worker's rollout takes. The cleanups run once more, then ``os._exit``."""
+
+    def backstop() -> None:
+        time.sleep(seconds)  # a daemon thread: a normal exit within the time ends it unseen
+        log.warning("exit did not finish within %.0f s of the stop; ending the process", seconds)
+        run_cleanups()
+        with contextlib.suppress(Exception):
+            sys.stdout.flush()
+            sys.stderr.flush()
+        os._exit(code)
+
+    threading.Thread(target=backstop, name="simpact-exit-backstop", daemon=True).start()
 
 
 def _raise_terminated(signum: int, _frame: object) -> None:
