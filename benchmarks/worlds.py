@@ -1,6 +1,7 @@
 """Third-party benchmark worlds: perception against the benchmark's ground truth, and sim-versus-world agreement.
 
-For each installed benchmark (Meta-World, ManiSkill 3; run ``simpact worlds install NAME`` first) and seed:
+For each installed benchmark (Meta-World, ManiSkill 3, LIBERO; run ``simpact worlds install NAME`` first) and
+seed:
 
 1. **Perception**: ``world.observe()`` -> ``perceive`` (Q1 from the default backend, as the loop without a key)
    -> each ground-truth task object matched to the nearest perceived object (within 3 cm, centre to centre,
@@ -10,9 +11,14 @@ For each installed benchmark (Meta-World, ManiSkill 3; run ``simpact worlds inst
    by 10 cm), rolled out in simpact's simulation of the perceived scene and executed in the benchmark world; the
    object's final positions compared (both in the world frame).
 
+LIBERO (``--worlds libero``) covers LIBERO-Object and LIBERO-Spatial, all 10 tasks of each at the seeds given (seed
+``s`` is the task's initial state ``s % 50``: 100-104 are its first five), per task object with the Chamfer distance
+to LIBERO's collision surface and fixed grasp-and-place plans in both simulations; ``benchmarks/_libero.py`` says
+what perception is given there (the task objects' names, and boxes located from the ground truth).
+
 Seeds: the default 100-104 are evaluation seeds (nothing is tuned on them); 0-99 are for development.
 
-    python benchmarks/worlds.py [--worlds metaworld,maniskill] [--seeds 100-104]
+    python benchmarks/worlds.py [--worlds metaworld,maniskill,libero] [--seeds 100-104] [--no-plans]
 
 Prints a table, then one JSON object (``metaworld_position_error_m_median``, ``..._worst``,
 ``..._size_error_m_median``, ``..._missed``, ``..._spurious``, ``..._push_agreement_m_max``, ...) as the last line.
@@ -147,6 +153,8 @@ def main() -> dict:
     ap = argparse.ArgumentParser()
     ap.add_argument("--worlds", default="metaworld,maniskill")
     ap.add_argument("--seeds", default="100-104")
+    ap.add_argument("--libero-tasks", type=int, default=10, help="the first N tasks of LIBERO-Object and -Spatial")
+    ap.add_argument("--no-plans", action="store_true", help="perception only")
     a = ap.parse_args()
     seeds = parse_seeds(a.seeds)
     out: dict = {"seeds": a.seeds}
@@ -158,6 +166,11 @@ def main() -> dict:
         if not venvs.installed(wname):
             print(f"{wname}: not installed (simpact worlds install {wname}); skipped")
             out[f"{wname}_skipped"] = True
+            continue
+        if wname == "libero":  # its own rows: per task object, with the Chamfer distance and the fixed plans
+            import _libero
+
+            out.update(_libero.run(seeds, tasks=a.libero_tasks, plans=not a.no_plans))
             continue
         pos, size, missed, spurious = [], [], 0, 0
         for task in PERCEPTION_TASKS[wname]:

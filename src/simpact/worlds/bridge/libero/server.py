@@ -34,6 +34,11 @@ os.environ.setdefault("NUMBA_CACHE_DIR", os.path.join(tempfile.gettempdir(), "si
 _spec = importlib.util.spec_from_file_location("simpact_bridge_wire", Path(__file__).resolve().parents[1] / "wire.py")
 wire = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(wire)
+_spec = importlib.util.spec_from_file_location(
+    "simpact_bridge_surface", Path(__file__).resolve().parents[1] / "surface.py"
+)
+surface = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(surface)
 _PROTOCOL_OUT = wire.protocol_stdout()
 
 import numpy as np  # noqa: E402
@@ -102,39 +107,6 @@ def _subtree(m, root: int) -> set[int]:
                 out.add(b)
                 grew = True
     return out
-
-
-def _surface_points(m, d, g: int, spacing_m: float, rng) -> np.ndarray:
-    """About one sample per spacing^2 of a geom's surface, in the world frame: triangles of a mesh, faces of a box."""
-    import mujoco
-
-    R, c = d.geom_xmat[g].reshape(3, 3), d.geom_xpos[g]
-    if m.geom_type[g] == mujoco.mjtGeom.mjGEOM_MESH:
-        mid = m.geom_dataid[g]
-        V = m.mesh_vert[m.mesh_vertadr[mid] : m.mesh_vertadr[mid] + m.mesh_vertnum[mid]]
-        F = m.mesh_face[m.mesh_faceadr[mid] : m.mesh_faceadr[mid] + m.mesh_facenum[mid]]
-        a, b, cc = V[F[:, 0]], V[F[:, 1]], V[F[:, 2]]
-        area = 0.5 * np.linalg.norm(np.cross(b - a, cc - a), axis=1)
-        n = int(min(20_000, max(1, area.sum() / spacing_m**2)))
-        tri = rng.choice(len(F), n, p=area / area.sum())
-        r1, r2 = np.sqrt(rng.random(n)), rng.random(n)
-        P = (1 - r1)[:, None] * a[tri] + (r1 * (1 - r2))[:, None] * b[tri] + (r1 * r2)[:, None] * cc[tri]
-    elif m.geom_type[g] == mujoco.mjtGeom.mjGEOM_BOX:
-        s = m.geom_size[g]
-        faces = []
-        for ax in range(3):
-            o = [i for i in range(3) if i != ax]
-            u = np.linspace(-s[o[0]], s[o[0]], max(2, int(2 * s[o[0]] / spacing_m) + 1))
-            w = np.linspace(-s[o[1]], s[o[1]], max(2, int(2 * s[o[1]] / spacing_m) + 1))
-            A, B = np.meshgrid(u, w)
-            for sign in (-1, 1):
-                Q = np.zeros((A.size, 3))
-                Q[:, ax], Q[:, o[0]], Q[:, o[1]] = sign * s[ax], A.ravel(), B.ravel()
-                faces.append(Q)
-        P = np.concatenate(faces)
-    else:
-        return np.zeros((0, 3))
-    return P @ R.T + c
 
 
 class Camera:
@@ -292,18 +264,14 @@ class LiberoServer:
 
     def objects(self, req):
         """Ground truth (never shown to the planner): each BDDL object's root pose, its world box and, with
-        ``surface``, samples of its visual surface (what the camera sees) for a Chamfer distance."""
+        ``surface``, samples of its visual and its collision surfaces (world frame) for a Chamfer distance."""
         inner = self.env.env
         m, d = self.m, self.d
         interest = set(self.parsed.get("obj_of_interest") or ())
-        rng = np.random.default_rng(0)
         out = []
         for name, bid in inner.obj_body_id.items():
             bodies = _subtree(m, bid)
-            geoms = [g for g in range(m.ngeom) if m.geom_bodyid[g] in bodies]
-            col = [g for g in geoms if m.geom_contype[g] or m.geom_conaffinity[g]]
-            vis = [g for g in geoms if g not in col and m.geom_group[g] == 1]
-            P = np.concatenate([_surface_points(m, d, g, 0.004, rng) for g in col]) if col else np.zeros((0, 3))
+            P = surface.bodies_surface_points(m, d, bodies, collision=True, spacing_m=0.004, max_points=10**9)
             rec = {
                 "name": name,
                 "fixed": name in inner.fixtures_dict,
@@ -314,11 +282,9 @@ class LiberoServer:
                 "aabb_m": [P.min(0).tolist(), P.max(0).tolist()] if len(P) else None,
             }
             if req.get("surface"):
-                V = [_surface_points(m, d, g, 0.003, rng) for g in vis] or [np.zeros((0, 3))]
-                V = np.concatenate(V)
-                if len(V) > 6000:
-                    V = V[rng.choice(len(V), 6000, replace=False)]
-                rec["surface_points_m"] = encode(V.astype(np.float32))
+                for key, collision in (("surface_points_m", False), ("collision_points_m", True)):
+                    Q = surface.bodies_surface_points(m, d, bodies, collision=collision, spacing_m=0.003)
+                    rec[key] = encode(Q.astype(np.float32))
             out.append(rec)
         return {"objects": out}
 

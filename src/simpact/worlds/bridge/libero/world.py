@@ -130,8 +130,9 @@ class LiberoWorld(BridgeWorld):
         )
 
     def ground_truth(self, surface: bool = False) -> list[dict]:
-        """Every BDDL object's pose and world box (and with ``surface``, samples of its visual surface, for a
-        Chamfer distance); ``task_object`` marks the ones the task's goal names. Never shown to the planner."""
+        """Every BDDL object's pose and world box (and with ``surface``, samples of its visual and collision
+        surfaces, ``surface_points_m`` and ``collision_points_m``, for a Chamfer distance); ``task_object`` marks
+        the ones the task's goal names. Never shown to the planner."""
         return self.client.call("objects", surface=surface)["objects"]
 
     def _reason(self, r: dict) -> str:
