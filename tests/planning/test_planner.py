@@ -29,12 +29,13 @@ def _sampling_backend(opt_dx=(0.15,), judge=None, **kw) -> RoleBackend:
             ),
             "judge": judge or judge_from_state(),
             "select": lambda r, n: json.dumps({"reasoning": "first", "best_index": 0}),
-            # by the request, not the call count: the verify calls run concurrently and arrive in any order
+            # by the request, not the call count: the verify calls (and the sampling calls, which number the
+            # descriptions) run concurrently and arrive in any order
             "verify": lambda r, n: json.dumps(
                 {
                     "reasoning": "looks fine",
-                    "success": "low 0" in json.dumps(r.context["proposal"]),
-                    "score": 0.5 if "low 0" in json.dumps(r.context["proposal"]) else 0.1,
+                    "success": '"low ' in json.dumps(r.context["proposal"]),
+                    "score": 0.5 if '"low ' in json.dumps(r.context["proposal"]) else 0.1,
                 }
             ),
         },
