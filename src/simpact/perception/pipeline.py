@@ -207,10 +207,17 @@ def perceive(
                     parts[name] = fit.convex_parts
                     part_files = tuple(f"meshes/{name}_part{i}.obj" for i in range(len(fit.convex_parts)))
             rgb = tuple(float(v) for v in np.median(observation.rgb[seg.mask], axis=0) / 255.0)
+            container = fit.container.spec() if fit.container is not None else None
+            shape = fit.shape
+            if container is not None and (
+                2 * container.wall_thickness_m >= min(fit.size_m[:2]) or container.floor_height_m >= fit.size_m[2]
+            ):  # a degenerate fit (walls or floor at least the box itself): no container to speak of
+                warnings.append(f"'{q.name}' looked like a container too small for its own walls: fitted as a box")
+                container, shape = None, "box"
             rigid.append(
                 RigidObject(
                     name=name,
-                    shape=fit.shape,
+                    shape=shape,
                     size_m=tuple(float(v) for v in fit.size_m),
                     pose=Pose.from_matrix(T),
                     mass_kg=phys.mass_kg,
@@ -221,7 +228,7 @@ def perceive(
                     fixed=(q.role == "support" and q.shape == "open_box"),
                     rgba=(*rgb, 1.0),
                     wall_thickness_m=min(0.006, 0.2 * float(min(fit.size_m[0], fit.size_m[2]))),
-                    container=fit.container.spec() if fit.container is not None else None,
+                    container=container,
                 )
             )
             diags.append(
@@ -230,7 +237,7 @@ def perceive(
                     q.name,
                     q.kind,
                     q.role,
-                    fit.shape,
+                    shape,
                     len(pts),
                     int(seg.mask.sum()),
                     seg.score,
