@@ -97,6 +97,7 @@ class OfflineBackend:
             )
         entry = {
             "initial": out.get("initial") or {},
+            "source": out.get("source", "simulation"),
             "error": None,
             "context": {"snapshots": [out["final"]], "contacts": out.get("contacts") or {}},
         }

@@ -5,7 +5,7 @@ Lengths in metres, angles in degrees where the name ends in _DEG.
 
 from __future__ import annotations
 
-from simpact.sim.gripper_geometry import JAWS
+from simpact.sim.gripper_geometry import JAWS, PALM_HALF_EXTENTS_M
 
 # non_toppling_push (the paper: does not topple, aligned within +-2 cm of the row).
 PUSH_TOPPLE_DEG = 15.0
@@ -70,3 +70,33 @@ PUSH_STANDOFF_FRAC = 0.5
 # tracked by a waypoint every PIVOT_ARC_STEP_DEG.
 PIVOT_APPROACH_DEG = 35.0
 PIVOT_ARC_STEP_DEG = 7.5
+
+# ---- the generic strategies (push, pull, pick, place, stack, upright; docs/offline_backend.md) -----------------
+# The widest the jaws open (simpact's convention: 0.1 m fully open; a world with a narrower hand maps it).
+GRIPPER_MAX_OPEN_M = 0.1
+# One finger's thickness along the jaw axis: the closed jaws are twice this thick (the tool's geometry).
+FINGER_THICKNESS_M = float(2 * JAWS["fingers"].half_extents_m[1])
+# A goal stated "to within T": simulation must land within GOAL_MARGIN_FRAC x T (a margin for the sim-to-world
+# gap, as the pivot gate keeps 3 degrees). Without a stated tolerance: DEFAULT_TOLERANCE_M, or for an
+# approximate distance ("about 10 cm") APPROX_TOLERANCE_FRAC of it (at least the default).
+GOAL_MARGIN_FRAC = 0.5
+DEFAULT_TOLERANCE_M = 0.03
+APPROX_TOLERANCE_FRAC = 0.3
+# Lifted: the object's lowest point this far above the table. Kept on the table: never higher than this above
+# where it started.
+LIFTED_M = 0.01
+# On top of a support: the centre within ON_CENTRE_FRAC of the support's half footprint from its centre (in its
+# frame; a real outcome: anywhere over its top face), the bottom within ON_GAP_M of the support's top; in a
+# container: the centre inside its walls (less their thickness), the bottom below its rim. Either way the object
+# rests (tilt below RESTING_TILT_DEG) and the gripper let go of it.
+ON_CENTRE_FRAC = 0.5
+ON_GAP_M = 0.01
+RESTING_TILT_DEG = 20.0
+# Upright: the long axis within UPRIGHT_TILT_DEG of vertical (a strict reading of "upright"), its foot within
+# FOOT_Z_M of the table.
+UPRIGHT_TILT_DEG = 4.0
+FOOT_Z_M = 0.008
+# The palm's half width across the jaw axis (the tool's geometry): a route keeps at least this from obstacles.
+PALM_HALF_WIDTH_M = float(PALM_HALF_EXTENTS_M[0])
+# Routes around obstacles keep this much beyond the moved object's half extent and the hand's half width.
+ROUTE_CLEARANCE_M = 0.015

@@ -81,6 +81,10 @@ class OfflineTask:
     defaults: dict[str, float]
     ranges: dict[str, tuple[float, float]]  # sampling ranges of each parameter
 
+    def matches(self, instruction: str) -> bool:
+        """Whether this strategy plans ``instruction`` (a lab strategy: its pattern)."""
+        return bool(self.pattern.search(instruction or ""))
+
     def build(self, view: SceneView, instruction: str, params: Mapping[str, float]) -> Plan:
         raise NotImplementedError
 
