@@ -6,6 +6,7 @@ import base64
 import json
 import re
 
+import numpy as np
 import pytest
 
 from simpact.bench.harness import recompute
@@ -56,7 +57,13 @@ def test_a_record_reads_success_failure_timings_and_vlm_use_from_the_run_directo
 @pytest.mark.parametrize(
     "attempts, error, notes, category",
     [
-        ([{"sim": True, "world": False}], None, None, "execution"),
+        ([{"sim": True, "world": False}], None, None, "sim-world disagreement"),
+        (
+            [{"sim": True, "world": False, "note": "execution failed: waypoint 3: IK found no joint solution"}],
+            None,
+            None,
+            "execution",
+        ),
         ([{"sim": False, "world": False}], None, None, "planning"),
         ([{"sim": False, "world": "skip", "note": "no feasible plan"}], None, None, "planning"),
         (
@@ -76,8 +83,9 @@ def test_a_record_reads_success_failure_timings_and_vlm_use_from_the_run_directo
     ],
 )
 def test_failures_are_categorised_from_the_records(tmp_path, attempts, error, notes, category):
-    """Perception (no scene), planning (no plan its simulation judged successful), execution (judged successful in
-    simulation, failed in the world); a world's fault, a budget's stop and a raise apart from them."""
+    """Perception (no scene), planning (no plan its simulation judged successful), execution (the world could not
+    carry the plan out), sim-world disagreement (judged successful in simulation, failed in the world); a world's
+    diverged simulation, a budget's stop and a raise apart from them."""
     r = record_from_run_dir(
         write_trial(tmp_path, "pivoting", "simpact", 100, attempts, error=error, notes=notes), tmp_path
     )
@@ -184,3 +192,44 @@ def test_the_plots_draw_ten_of_ten_and_none_of_ten(tmp_path):
     records = [record_from_run_dir(p.parent, tmp_path) for p in sorted(tmp_path.rglob("outcome.json"))]
     assert len(records) == 20
     assert plots(records)["success"]
+
+
+def _with_truth(root, perceived_at, size=(0.04, 0.04, 0.04)):
+    """Ground truth (a cube at x = 0 in a world whose table frame is shifted by 0.6 m) and a first perceived scene."""
+    (root / "ground_truth.json").write_text(
+        json.dumps(
+            {
+                "objects": [
+                    {"name": "cube", "position_m": [0.0, 0.0, 0.02], "quat_wxyz": [1, 0, 0, 0], "size_m": [0.04] * 3}
+                ]
+            }
+        )
+    )
+    (root / "attempt_1" / "scene").mkdir(parents=True, exist_ok=True)
+    pose = {"position": [perceived_at + 0.6, 0.0, 0.02], "quat_wxyz": [1, 0, 0, 0]}
+    (root / "attempt_1" / "scene" / "scene.json").write_text(
+        json.dumps({"objects": [{"name": "blue_cube", "pose": pose, "size_m": list(size)}]})
+    )
+    T = np.eye(4)
+    T[0, 3] = -0.6
+    (root / "attempt_1" / "frame.json").write_text(json.dumps({"T_world_table": T.tolist()}))
+
+
+@pytest.mark.parametrize(
+    "offset_m, size, category",
+    [
+        (0.002, (0.04, 0.04, 0.04), "sim-world disagreement"),
+        (0.025, (0.04, 0.04, 0.04), "perception"),
+        (0.0, (0.04, 0.04, 0.07), "perception"),
+        (0.05, (0.04, 0.04, 0.04), "perception"),
+    ],
+)
+def test_a_plan_that_failed_in_the_world_is_split_by_the_ground_truth(tmp_path, offset_m, size, category):
+    """With the world's ground truth recorded, a plan judged successful in simulation that failed in the world is
+    a perception failure when the first perceived scene was off (position 1.5 cm, size 1.5 cm, or missed: 3 cm),
+    else a sim-world disagreement."""
+    root = write_trial(tmp_path, "pivoting", "simpact", 100, [{"sim": True, "world": False}])
+    _with_truth(root, offset_m, size)
+    r = record_from_run_dir(root, tmp_path)
+    assert r["failure"] == category
+    assert r["perception_check"]["off"] is (category == "perception")

@@ -87,8 +87,12 @@ def run_bench(
         run_ray(todo, bench, config, on_record)
     else:
         from simpact.bench.executors import run_local
+        from simpact.bench.worlds import close_held
 
-        run_local(todo, bench, config.workers, on_record)
+        try:
+            run_local(todo, bench, config.workers, on_record)
+        finally:
+            close_held()  # the world the in-process trials reset across seeds
     wall = time.perf_counter() - t0
     records = [r for r in log.records().values() if r["trial"] in {s.trial_id for s in specs}]
     paths = write_report(bench, records)

@@ -236,11 +236,14 @@ def failure_table(records: Sequence[dict]) -> Table:
         rows,
         [
             backend_label(records),
-            "perception: no scene could be built; planning: no plan the planner's own "
-            "simulation judged successful; execution: judged successful in simulation, failed in the world "
-            "(this includes a reconstruction error that the simulation did not reveal); world fault: the "
-            "world reported a fault (e.g. the lab's ground truth diverged); stopped: a budget ended the run; "
-            "error: the trial raised",
+            "perception: no scene could be built, or (where the world's ground truth was recorded) the "
+            "perceived objects were off and the plan judged successful in simulation failed in the world; "
+            "planning: no plan the planner's own simulation judged successful; execution: the world could not "
+            "carry the plan out (a waypoint refused, an unreachable pose, a robot error); sim-world "
+            "disagreement: judged successful in a simulation of a scene perceived well enough, failed in the "
+            "world (without ground truth this includes reconstruction errors the simulation did not reveal); "
+            "world fault: the world's own simulation diverged; stopped: a budget ended the run; error: the "
+            "trial raised",
         ],
     )
 

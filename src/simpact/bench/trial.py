@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import time
 import traceback
 from collections.abc import Iterator
@@ -24,6 +25,7 @@ from pathlib import Path
 from typing import Any
 
 from simpact.bench.spec import TrialSpec
+from simpact.bench.truth import perception_check
 from simpact.core.io import atomic_write, read_json
 from simpact.errors import ConfigError
 
@@ -36,8 +38,10 @@ TIME_ROWS: dict[str, tuple[str, ...]] = {
     "judging": ("judging", "feedback"),  # the judge on rollouts, and on the real outcome (re-perception included)
     "execution": ("execution",),
 }
-FAILURES = ("perception", "planning", "execution")  # the paper's categories
+# The paper's categories, with execution split by the world's ground truth where it has one (simpact.bench.truth).
+FAILURES = ("perception", "planning", "execution", "sim-world disagreement")
 OTHER_OUTCOMES = ("world fault", "stopped", "error")  # outside them: a world's fault, a budget's stop, a raise
+_DIVERGED = re.compile(r"diverge", re.I)
 
 
 def _write(path: Path, obj: Any) -> None:
@@ -91,10 +95,11 @@ def _start(spec: TrialSpec, root: Path) -> None:
 
 
 def _execute(spec: TrialSpec, root: Path) -> None:
+    from simpact.bench.truth import record_truth
+    from simpact.bench.worlds import trial_world
     from simpact.planning.config import PlannerConfig
     from simpact.planning.replan import ReplanConfig, demo_summary, plan_and_execute
     from simpact.vlm.registry import get as get_backend
-    from simpact.worlds import registry
 
     t0 = time.perf_counter()
     seconds: dict[str, float] = {}
@@ -103,15 +108,10 @@ def _execute(spec: TrialSpec, root: Path) -> None:
     try:
         config = ReplanConfig(max_attempts=spec.max_attempts, planner=PlannerConfig(**spec.planner))
         backend = get_backend(spec.vlm, **trial_vlm_options(spec))
-        world = registry.make(f"{spec.world}:{spec.task}", seed=spec.seed, **spec.world_options)
-        if spec.move:
-            from simpact.worlds.moved import MovedFrame, parse_move
-
-            world = MovedFrame(world, parse_move(spec.move))
-        try:
+        with trial_world(spec) as world:
+            if not spec.move:  # the truth is in the world's frame; a moved frame's perception is not checked
+                record_truth(world, root)
             result = plan_and_execute(world, backend, config, run_dir=root)
-        finally:
-            world.close()
         summary = demo_summary(result)
         seconds, notes = dict(result.seconds), list(summary["attempt_notes"])
     except Exception as exc:  # noqa: BLE001 - a trial that raises is a record, never the end of the bench
@@ -219,11 +219,20 @@ def _seconds(outcome: dict) -> dict[str, float]:
 
 
 def _failure(
-    success: bool, error: dict | None, executed: list[dict], planned_any: bool, notes: list[str]
+    success: bool,
+    error: dict | None,
+    executed: list[dict],
+    planned_any: bool,
+    notes: list[str],
+    perception: dict | None = None,
 ) -> str | None:
-    """The paper's failure category from the records: perception (no scene could be built), planning (no plan
-    the planner's own simulation judged successful), execution (judged successful in simulation, failed in the
-    world); outside them a world's own fault, a budget that stopped the run, and a trial that raised."""
+    """The failure category from the records: perception (no scene could be built; or, where the world's ground
+    truth was recorded, the perceived objects were off and the plan that simulation judged successful failed in
+    the world), planning (no plan the planner's own simulation judged successful), execution (the world could not
+    carry the plan out: a waypoint refused, an unreachable pose, a robot error), sim-world disagreement (judged
+    successful in a simulation of a scene perceived well enough, failed in the world; without ground truth every
+    such trial counts here); outside them a world whose own simulation diverged, a budget that stopped the run,
+    and a trial that raised."""
     if success:
         return None
     if error is not None:
@@ -234,8 +243,10 @@ def _failure(
         return "planning" if planned_any else "perception"
     last = executed[-1]
     if last["fault"]:
-        return "world fault"
-    return "execution" if last["sim"] else "planning"
+        return "world fault" if _DIVERGED.search(str(last.get("note", ""))) else "execution"
+    if not last["sim"]:
+        return "planning"
+    return "perception" if perception is not None and perception.get("off") else "sim-world disagreement"
 
 
 def record_from_run_dir(root: str | Path, bench_dir: str | Path | None = None) -> dict[str, Any]:
@@ -267,6 +278,7 @@ def record_from_run_dir(root: str | Path, bench_dir: str | Path | None = None) -
                 "world": None if not isinstance(wv, dict) or wv.get("success") is None else bool(wv["success"]),
                 "judge": None if att.get("judge") is None else bool(att["judge"].get("success")),
                 "fault": str(att.get("note", "")).startswith("execution failed"),
+                "note": str(att.get("note", "")),
                 "verdict": wv,
             }
         )
@@ -277,6 +289,7 @@ def record_from_run_dir(root: str | Path, bench_dir: str | Path | None = None) -
         judge_success = bool(last["judge"])
         success = last["world"] if last["world"] is not None else judge_success
     error = outcome.get("error")
+    check = perception_check(root)
     rel = os.path.relpath(root, bench_dir) if bench_dir is not None else str(root)
     return {
         "trial": meta["trial"],
@@ -290,8 +303,14 @@ def record_from_run_dir(root: str | Path, bench_dir: str | Path | None = None) -
         "judge_success": judge_success,
         "verdict": last["verdict"] if last else None,
         "failure": _failure(
-            bool(success) and error is None, error, executed, planned_any, outcome.get("attempt_notes") or []
+            bool(success) and error is None,
+            error,
+            executed,
+            planned_any,
+            outcome.get("attempt_notes") or [],
+            check,
         ),
+        "perception_check": check,
         "attempts": len(_attempts(root)),
         "attempt_notes": outcome.get("attempt_notes") or [],
         "sim_vs_world": [{k: e[k] for k in ("attempt", "sim", "world")} for e in executed],
