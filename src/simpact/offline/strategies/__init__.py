@@ -15,7 +15,7 @@ from simpact.offline.strategies.bowl import BowlTask
 from simpact.offline.strategies.carry import PickTask, PlaceTask, StackTask
 from simpact.offline.strategies.dough import DoughTask
 from simpact.offline.strategies.generic import GenericTask
-from simpact.offline.strategies.move import MoveTask
+from simpact.offline.strategies.move import MoveTask, PullTask
 from simpact.offline.strategies.pivot import PivotTask
 from simpact.offline.strategies.push import PushTask
 from simpact.offline.strategies.rope import RopeTask
@@ -36,6 +36,7 @@ STRATEGIES: tuple[OfflineTask, ...] = (
     PlaceTask(),
     PickTask(),
     MoveTask(),
+    PullTask(),
 )
 
 

@@ -42,7 +42,7 @@ class MoveTask(GenericTask):
     """
 
     name = "push"
-    forms = ("push", "pull")
+    forms: tuple[str, ...] = ("push",)
     defaults = {"pinch": 0.25, "z_frac": 0.3, "reach": 1.0, "depth": 0.6, "dx": 0.0, "dy": 0.0}
     ranges = {"pinch": (0.0, 1.0), "z_frac": (0.15, 0.5), "reach": (0.95, 1.05), "depth": (0.45, 0.75)}
     STANDOFF_M = 0.02  # the pusher starts this far behind the object's face: room to come down clear of it
@@ -141,3 +141,10 @@ class MoveTask(GenericTask):
             f"{params.get('z_frac', 0):.2f} of the object's, reach {params.get('reach', 0):.2f} of the distance",
             0.8 if ok else 0.2,
         )
+
+
+class PullTask(MoveTask):
+    """ "Pull X ...": :class:`MoveTask` with the pusher coming down beyond the object, drawing it back."""
+
+    name = "pull"
+    forms = ("pull",)
