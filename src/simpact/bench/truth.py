@@ -91,7 +91,8 @@ def perception_check(root: Path) -> dict[str, Any] | None:
         Tp = geo.make_transform(geo.quat_to_matrix(np.asarray(o["pose"]["quat_wxyz"], float)), o["pose"]["position"])
         Tw = T @ Tp
         perceived.append((o["name"], Tw[:3, 3], o["size_m"], geo.matrix_to_quat(Tw[:3, :3])))
-    rows, used = [], set()
+    rows: list[dict[str, Any]] = []
+    used: set[int] = set()
     for g in truth["objects"]:
         p = np.asarray(g["position_m"], float)
         best = min(
@@ -115,6 +116,7 @@ def perception_check(root: Path) -> dict[str, Any] | None:
             }
         )
     off = any(
-        r["matched"] is None or r["position_error_m"] > POSITION_TOL_M or r["size_error_m"] > SIZE_TOL_M for r in rows
+        r["matched"] is None or float(r["position_error_m"]) > POSITION_TOL_M or float(r["size_error_m"]) > SIZE_TOL_M
+        for r in rows
     )
     return {"objects": rows, "off": bool(off)}

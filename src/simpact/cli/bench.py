@@ -11,7 +11,13 @@ DEFAULT_FIRST_SEED = 100  # lab seeds 0-99 are for development; the bench starts
 
 
 @click.command()
-@click.option("--world", default="lab", show_default=True, help="World kind (simpact worlds list): lab, example, ...")
+@click.option(
+    "--world",
+    default="lab",
+    show_default=True,
+    help="World kind (simpact worlds list): lab, example, metaworld, maniskill, ...; a benchmark world is built "
+    "once per trial process and reset across seeds.",
+)
 @click.option(
     "--world-option",
     "world_option",

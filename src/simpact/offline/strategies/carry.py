@@ -140,7 +140,8 @@ class PlaceTask(GenericTask):
     def _setup(self, view, instruction):
         g = self.goal(instruction)
         target = resolve(view, g.object, role="target")
-        support = resolve(view, g.support, role="support", exclude=[target])  # type: ignore[arg-type]
+        assert g.support is not None  # place and stack always name one
+        support = resolve(view, g.support, role="support", exclude=[target])
         return g, target, support
 
     def build(self, view, instruction, p):
