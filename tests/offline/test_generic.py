@@ -168,9 +168,9 @@ def test_upright_means_the_long_axis_within_four_degrees_of_vertical(tilt, ok):
     assert judge("upright", final, tcp=(0.4, 0.05, 0.3)).success is ok
 
 
-def test_the_upright_plan_ends_with_the_hand_pointing_sideways_and_released_low():
-    """The optimizer's rendering pitches the hand a quarter turn: it ends pointing along the table's y axis (the
-    long axis was turned across the table), the jaws open, the TCP the grasp's distance from the lower end up."""
+def test_the_upright_plan_ends_with_the_hand_pointing_ahead_and_aside_and_released_low():
+    """The optimizer's rendering pitches the hand a quarter turn: it ends horizontal, pointing 45 degrees off
+    forward (the long axis was turned so), the jaws open, the TCP the grasp's distance from the lower end up."""
     instr, objs = TASKS["upright"]
     task = match_task(instr)
     plan = task.build(SceneView(scene(objs)), instr, task.defaults)
@@ -180,7 +180,7 @@ def test_the_upright_plan_ends_with_the_hand_pointing_sideways_and_released_low(
     wps = action_to_waypoints(acts, START, workspace=WorkspaceLimits(**WS))
     release = next(i for i, w in enumerate(wps) if w.gripper_width_m >= 0.1 and i > 5)
     approach = geo.quat_to_matrix(np.asarray(wps[release].pose.quat_wxyz))[:, 2]
-    np.testing.assert_allclose(np.abs(approach), [0.0, 1.0, 0.0], atol=1e-3)
+    np.testing.assert_allclose([approach[0], abs(approach[1]), approach[2]], [0.7071, 0.7071, 0.0], atol=1e-3)
     shift = task.defaults["shift"] * 0.24
     assert wps[release].pose.position[2] == pytest.approx(0.12 + shift + task.defaults["drop"], abs=1e-3)
 

@@ -96,7 +96,15 @@ RESTING_TILT_DEG = 20.0
 # FOOT_Z_M of the table.
 UPRIGHT_TILT_DEG = 4.0
 FOOT_Z_M = 0.008
+# Before the pitch the long axis is turned this many degrees off the forward axis, so the hand ends pointing ahead
+# and to a side (chosen on ManiSkill's development seeds: pointing straight ahead, the Panda's IK fails past 75
+# degrees of pitch; pointing sideways, the peg's side ends facing along y, where ManiSkill's upright test, an XYZ
+# Euler angle, is singular and a plumb peg can fail it; 45 degrees reached every pose tried; docs/offline_backend.md).
+UPRIGHT_TURN_DEG = 45.0
 # The palm's half width across the jaw axis (the tool's geometry): a route keeps at least this from obstacles.
 PALM_HALF_WIDTH_M = float(PALM_HALF_EXTENTS_M[0])
+# A real outcome's object perceived this much taller than it is was seen in the air (perception fits a box from
+# the table up): it is read by its top.
+COLUMN_EXCESS_M = 0.01
 # Routes around obstacles keep this much beyond the moved object's half extent and the hand's half width.
 ROUTE_CLEARANCE_M = 0.015

@@ -246,11 +246,12 @@ def bottom_z(size, q_wxyz, position) -> float:
 def seen_lifted(view: SceneView, o: Mapping[str, Any], name: str) -> tuple[np.ndarray, np.ndarray]:
     """An object's centre and size in a final snapshot. A real outcome is perceived anew, and perception fits a
     box from the table up to what it sees, so an object held in the air comes back as a column standing on the
-    table, much taller than the object was: then its top is what was seen, and its size the scene context's."""
+    table, taller than the object was (by more than ``COLUMN_EXCESS_M``): then its top is what was seen, and its
+    size the scene context's."""
     pos = np.asarray(o["position"], float)
     size = np.asarray(o.get("size", view.size(name)), float)
     known = view.size(name)
-    if "size" in o and size[2] > 1.5 * known[2] + 0.01:
+    if "size" in o and size[2] > known[2] + gates.COLUMN_EXCESS_M:
         top = pos[2] + size[2] / 2
         return np.array([pos[0], pos[1], top - known[2] / 2]), known
     return pos, size

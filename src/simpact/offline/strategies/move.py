@@ -35,8 +35,9 @@ class MoveTask(GenericTask):
 
     - *push* (``pinch`` < 0.5): the closed jaws come down behind the object (beyond it for a pull: the side
       away from the goal) at ``z_frac`` of its height and slide it along the offset, ``reach`` of the way;
-    - *pinch and slide* (``pinch`` >= 0.5): the jaws close round its lower part (``depth`` below its top) and
-      drag it on the table along a route that keeps clear of the other objects, then let go.
+    - *pinch and slide* (``pinch`` >= 0.5, and always when another object is in the way: a push cannot turn a
+      corner): the jaws close round its lower part (``depth`` below its top) and drag it on the table along a
+      route that keeps clear of the other objects, then let go.
 
     ``dx``/``dy`` correct the end point (the optimizer moves them by minus the measured error).
     """
@@ -61,13 +62,13 @@ class MoveTask(GenericTask):
         hi = view.safe_z()
         end_goal = c[:2] + p["reach"] * offset + np.array([p["dx"], p["dy"]])
         verb = "pull" if g.form == "pull" else "push"
-        if p["pinch"] >= 0.5:
+        clear = half_extent_along(view.size(target), view.yaw(target), [0.0, 1.0]) + gates.ROUTE_CLEARANCE_M
+        if view.objects[target].get("shape") in ROUND_SHAPES:
+            clear = view.size(target)[0] / 2 + gates.ROUTE_CLEARANCE_M
+        path = route(view, c[:2], end_goal, max(clear, gates.PALM_HALF_WIDTH_M + 0.005), exclude=[target])
+        if p["pinch"] >= 0.5 or len(path) > 1:  # a push cannot turn a corner: a route round an obstacle is pinched
             grasp = top_grasp(view, target, 0.02)
             z = grasp_z(view, target, p["depth"])
-            clear = half_extent_along(view.size(target), view.yaw(target), [0.0, 1.0]) + gates.ROUTE_CLEARANCE_M
-            if view.objects[target].get("shape") in ROUND_SHAPES:
-                clear = view.size(target)[0] / 2 + gates.ROUTE_CLEARANCE_M
-            path = route(view, c[:2], end_goal, max(clear, gates.PALM_HALF_WIDTH_M + 0.005), exclude=[target])
             plan = view.plan(
                 f"pinch {target} low ({p['depth']:.2f} of its height below the top) and drag it "
                 f"{dist * 100:.0f} cm on the table to the goal"

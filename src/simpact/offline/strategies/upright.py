@@ -20,21 +20,23 @@ from simpact.offline.strategies.pivot import PitchPlan
 @dataclass(frozen=True)
 class _Frame:
     """The turns of an upright plan: the TCP yaw that grasps across the long axis, the yaw that then turns the long
-    axis onto the table's y axis, the pitch's heading, the direction the hand points when done (xy) and the
-    direction, in the object as it lies, of the end that goes up (xy)."""
+    axis to ``UPRIGHT_TURN_DEG`` off forward, the pitch's heading and sense, the direction the hand points when done
+    (xy) and the direction, in the object as it lies, of the end that goes up (xy)."""
 
     grasp_yaw: float
     tcp_yaw: float
     heading: float
+    sign: float  # the pitch goes from pi to pi - sign * arc
     approach: np.ndarray
     up: np.ndarray
 
 
 class UprightTask(GenericTask):
     """Grasp the lying object across its long axis towards the end that is to go up, lift it clear of the table,
-    carry it to where the hand started (a pose the arm reaches), turn it so that its long axis lies across the
-    table (along y), pitch the hand a quarter turn about the jaw axis so the long axis stands vertical, lower it
-    until its lower end is ``drop`` above the table, let go and back the hand off along its approach, then lift.
+    carry it to where the hand started (a pose the arm reaches), turn it so that its long axis lies 45 degrees off
+    the forward axis (``UPRIGHT_TURN_DEG``), pitch the hand a quarter turn about the jaw axis so the long axis
+    stands vertical, lower it until its lower end is ``drop`` above the table, let go and back the hand off along
+    its approach, then lift.
 
     Grasping near the upper end makes both ways a hand can hold it end alike: a firm grasp turns it with the
     hand, and a grasp it can pivot in (the jaws' contacts are a hinge about the jaw axis) lets it hang plumb
@@ -71,14 +73,20 @@ class UprightTask(GenericTask):
     def _frame(u: np.ndarray) -> _Frame:
         """The turns of the plan for a long axis ``u`` (see :class:`_Frame`)."""
         grasp_yaw = opening_yaw(perp(u))
-        # Turn the long axis onto the table's y axis (the smaller way): the pitch then points the hand sideways.
-        turn = (90.0 - math.degrees(math.atan2(u[1], u[0])) + 90.0) % 180.0 - 90.0
+        # Turn the long axis to UPRIGHT_TURN_DEG either side of forward (the smaller turn): the pitch then points
+        # the hand ahead and to that side.
+        axis_deg = math.degrees(math.atan2(u[1], u[0]))
+        turn = min(
+            ((t - axis_deg + 90.0) % 180.0 - 90.0 for t in (gates.UPRIGHT_TURN_DEG, -gates.UPRIGHT_TURN_DEG)), key=abs
+        )
         tcp_yaw = wrap(grasp_yaw + math.radians(turn))
         heading = wrap(tcp_yaw + math.pi)  # Rz(heading) Ry(pi) is that very TCP: no half turn at the first pitch
-        approach = np.array([math.cos(heading), math.sin(heading)])  # pitch pi -> pi - arc points it along here
+        h = np.array([math.cos(heading), math.sin(heading)])
+        sign = 1.0 if h[0] >= 0 else -1.0  # pitch pi -> pi - sign * arc points the hand along sign * h: ahead
+        approach = sign * h
         c, s_ = math.cos(math.radians(-turn)), math.sin(math.radians(-turn))
         up = np.array([c * approach[0] - s_ * approach[1], s_ * approach[0] + c * approach[1]])
-        return _Frame(grasp_yaw, tcp_yaw, heading, approach, up)
+        return _Frame(grasp_yaw, tcp_yaw, heading, sign, approach, up)
 
     def build(self, view, instruction, p):
         g, target, u, length = self._setup(view, instruction)
@@ -101,16 +109,16 @@ class UprightTask(GenericTask):
         plan.z(z, "jaws round it").grip(0.0, "close on it")
         z_turn = max(hi, half_low + p["lift"] + width)
         plan.z(z_turn, "lift it clear of the table")
-        # Turn it where the hand was when the scene was seen (a pose the arm reaches), and sideways: an arm reaches
-        # a hand pointing sideways more easily than one pointing straight ahead.
+        # Turn it where the hand was when the scene was seen (a pose the arm reaches), to point the hand ahead and to
+        # the side once pitched (see UPRIGHT_TURN_DEG).
         plan.to(view.gripper_p[:2], "carry it to where the hand started")
-        plan.rotate(f.tcp_yaw, "turn its long axis across the table")
+        plan.rotate(f.tcp_yaw, f"turn its long axis {gates.UPRIGHT_TURN_DEG:.0f} deg off the forward axis")
         n = max(2, math.ceil(p["arc_deg"] / 15.0))
         for a in np.linspace(0.0, math.radians(p["arc_deg"]), n + 1)[1:]:
-            plan.pitch_to(plan.p.copy(), math.pi - a, f"pitch it up ({math.degrees(a):.0f} deg)")
+            plan.pitch_to(plan.p.copy(), math.pi - f.sign * a, f"pitch it up ({math.degrees(a):.0f} deg)")
         # Once vertical its lower end is half_low below the TCP: set it down drop above the table.
         stand = np.array([plan.p[0], plan.p[1], half_low + p["drop"]])
-        end = math.pi - math.radians(p["arc_deg"])
+        end = math.pi - f.sign * math.radians(p["arc_deg"])
         plan.pitch_to(stand, end, "lower it onto its end")
         plan.release("let go")
         back = stand - np.array([f.approach[0], f.approach[1], 0.0]) * (gates.FINGER_LENGTH_M + 0.03)
