@@ -9,7 +9,13 @@ from simpact.cli._common import DEFAULT_SEED, Progress, emit, handle_errors, jso
 
 
 @click.command()
-@click.option("--world", default="lab", show_default=True, help="World kind (simpact worlds list): lab, example, ...")
+@click.option(
+    "--world",
+    default="lab",
+    show_default=True,
+    help="World kind (simpact worlds list): lab, example, metaworld, maniskill, ...; a benchmark world is built "
+    "once per trial process and reset across seeds.",
+)
 @click.option(
     "--world-option",
     "world_option",
