@@ -5,6 +5,7 @@ from __future__ import annotations
 import pytest
 
 from simpact.errors import SimpactError
+from simpact.offline.answers import objects_answer
 from simpact.offline.grammar import DEFAULT_LIFT_M, parse
 from simpact.offline.strategies import match_task
 
@@ -196,3 +197,24 @@ def test_the_refusal_names_the_generic_forms():
         match_task("open the top drawer of the cabinet")
     for word in ("non_toppling_push", "push", "pull", "pick up", "place", "stack", "upright", "--vlm gemini"):
         assert word in str(e.value)
+
+
+@pytest.mark.parametrize(
+    "text, expected",
+    [
+        (
+            "pick up the alphabet soup and place it in the basket",
+            [("alphabet soup", "manipulated", "cylinder"), ("basket", "support", "open_box")],
+        ),
+        (
+            "put the cream cheese in the bowl",
+            [("cream cheese", "manipulated", "box"), ("bowl", "support", "bowl")],
+        ),
+        ("put the bowl on the stove", [("bowl", "manipulated", "bowl"), ("stove", "support", None)]),
+    ],
+)
+def test_q1_names_every_object_the_grammar_reads_with_the_instructions_object_first(text, expected):
+    """Q1 from words it has no noun for: the grammar's object is the manipulated one and leads the list, a noun the
+    stand-in does not know is a rigid object whose shape perception chooses."""
+    got = [(o["name"], o["role"], o["shape"]) for o in objects_answer(text)]
+    assert got[: len(expected)] == expected

@@ -13,6 +13,8 @@ import re
 from dataclasses import asdict, dataclass
 from typing import Any
 
+from simpact.offline import grammar
+
 
 @dataclass(frozen=True)
 class _Query:
@@ -43,6 +45,11 @@ _NOUNS: list[tuple[str, str, str | None]] = [
     (r"bottle|can|cup|mug|cylinder|jar|puck|disc|disk", "rigid", "cylinder"),
     (r"wall|barrier|peg", "rigid", "box"),
     (r"ball|sphere|apple", "rigid", "sphere"),  # not "orange": a colour word
+    # kitchen and grocery items (LIBERO's among them): what a model would guess from the word alone
+    (r"ramekin", "rigid", "bowl"),
+    (r"plate|dish|saucer", "rigid", "cylinder"),
+    (r"soup|sauce|ketchup|dressing|pot|kettle", "rigid", "cylinder"),
+    (r"cheese|butter|pudding|juice|milk|caddy", "rigid", "box"),
 ]
 _NOUN_RE = re.compile(
     r"\b(?:the|a|an)\s+((?:[a-z][\w'-]*\s+){0,3}?)(" + "|".join(n for n, _, _ in _NOUNS) + r")\b", re.IGNORECASE
@@ -119,6 +126,7 @@ def objects_answer(instruction: str) -> list[dict[str, Any]]:
         if shape == "box" and role == "support" and prep in ("into", "in"):
             shape = "open_box"
         found.append(_Query(name=name, kind=kind, shape=shape if kind == "rigid" else None, role=role))
+    found = _with_grammar_phrases(found, instruction, seen)
     for m in _PLURAL_RE.finditer(instruction):
         noun = m.group(1) or m.group(2)
         like = found[0] if found else None
@@ -147,6 +155,43 @@ def objects_answer(instruction: str) -> list[dict[str, Any]]:
         # An instruction that names nothing we know: let segmentation pick the most salient object.
         found.append(_Query(name="object", kind="rigid", shape=None))
     return [q.as_dict() for q in found[:8]]
+
+
+def _with_grammar_phrases(found: list[_Query], instruction: str, seen: set[str]) -> list[_Query]:
+    """The objects a generic instruction's grammar names that no known noun caught ("the alphabet soup"): added
+    as rigid objects of unknown shape (perception chooses it), with the grammar's object first, as manipulated."""
+    g = grammar.parse(instruction)
+    if g is None:
+        return found
+    phrases = [(g.object.head, "manipulated")]
+    if g.support is not None:
+        phrases.append((g.support.head, "support"))
+    for p in (g.object, *([g.support] if g.support else [])):
+        phrases.extend((r, "reference") for r in p.references)
+
+    def covers(q: _Query, head: str) -> bool:
+        return head.lower().split()[-1] in q.name.lower().split()
+
+    out = list(found)
+    for head, role in phrases:
+        if not head or any(covers(q, head) for q in out) or head.lower() in seen:
+            continue
+        seen.add(head.lower())
+        q = _Query(name=head, kind="rigid", shape=None, role=role)
+        if role == "manipulated":  # the instruction's object leads; what was first becomes what its word says
+            out = [q, *(_Query(**{**o.as_dict(), "role": _demoted(o, instruction)}) for o in out)]
+        else:
+            out.append(q)
+    return out
+
+
+def _demoted(q: _Query, instruction: str) -> str:
+    """The role of an object that is not the manipulated one, from the preposition before its name."""
+    if q.role != "manipulated":
+        return q.role
+    before = instruction.lower().split(q.name.lower())[0].split()
+    before = [w for w in before if w not in ("the", "a", "an")]
+    return _ROLE_BY_PREPOSITION.get(before[-1] if before else "", "reference")
 
 
 # Q2-Q5 answers: (name pattern, rigid Q2, deformable (Q3 solver, Q4/Q5 answer)). First match wins, so the
