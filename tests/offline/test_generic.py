@@ -231,3 +231,18 @@ def test_the_example_world_plans_and_succeeds_with_the_offline_stand_in(tmp_path
     with ExampleWorld(seed=3) as world:
         r = plan_and_execute(world, OfflineBackend(), cfg, run_dir=tmp_path)
     assert r.world_success and r.done
+
+
+def test_a_tall_object_is_grasped_as_deep_as_the_fingers_reach_with_the_palm_clear_of_its_top():
+    """A 14 cm can, half its height below the top would put the palm (4 cm above the TCP in the tool context)
+    into it: the TCP stays 1 cm less than the palm's height below the top; a 4 cm cube keeps its depth."""
+    from simpact.offline.strategies.generic import grasp_z
+    from simpact.planning.context import tool_context
+
+    can = obj([0.5, 0.0, 0.07], [0.06, 0.06, 0.14], shape="cylinder")
+    sc = scene({"can": can, "cube": CUBE})
+    sc["gripper"]["tool"] = tool_context("fingers")
+    view = SceneView(sc)
+    palm = sc["gripper"]["tool"]["palm"]["bottom_above_tcp"]
+    assert grasp_z(view, "can", 0.5) == pytest.approx(0.14 - palm + 0.01)
+    assert grasp_z(view, "cube", 0.5) == pytest.approx(0.02)

@@ -145,12 +145,19 @@ def top_grasp(view: SceneView, name: str, open_extra_m: float) -> TopGrasp:
     )
 
 
+PALM_CLEARANCE_M = 0.01  # the palm stays this far above the top of what the jaws close on
+
+
 def grasp_z(view: SceneView, name: str, depth_frac: float) -> float:
     """The TCP height of a top grasp ``depth_frac`` of the object's height below its top, the fingertips at
-    least a table clearance above the table."""
+    least a table clearance above the table and, for an object taller than the fingers, the palm (its height
+    above the TCP is in the request's tool context) clear of its top: the jaws then close as deep as they reach."""
     top = view.top_z(name)
     h = top - (view.pos(name)[2] - view.size(name)[2] / 2)
     z = top - depth_frac * max(h, 0.0)
+    palm = (view.raw["gripper"].get("tool") or {}).get("palm") or {}
+    if "bottom_above_tcp" in palm:
+        z = max(z, top - float(palm["bottom_above_tcp"]) + PALM_CLEARANCE_M)
     return float(max(z, gates.FINGERTIP_REACH_M + gates.TABLE_CLEARANCE_M))
 
 
