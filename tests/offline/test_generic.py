@@ -246,3 +246,19 @@ def test_a_tall_object_is_grasped_as_deep_as_the_fingers_reach_with_the_palm_cle
     palm = sc["gripper"]["tool"]["palm"]["bottom_above_tcp"]
     assert grasp_z(view, "can", 0.5) == pytest.approx(0.14 - palm + 0.01)
     assert grasp_z(view, "cube", 0.5) == pytest.approx(0.02)
+
+
+def test_a_bowl_wider_than_the_jaws_open_is_pinched_by_its_wall_and_carried_by_where_it_is_held():
+    """A 16 cm bowl does not fit a 10 cm opening: the fingers straddle its wall on the hand's side along the jaw
+    axis (+y here), 1.5 cm below the rim, and the place puts the bowl's centre (not the hand) over the plate."""
+    bowl = obj([0.5, -0.1, 0.03], [0.16, 0.16, 0.06], shape="bowl")  # the hand starts at y = 0
+    plate = obj([0.5, 0.25, 0.01], [0.2, 0.2, 0.02], shape="cylinder")
+    instr = "pick up the black bowl and place it on the plate"
+    task = match_task(instr)
+    plan = task.build(SceneView(scene({"black_bowl": bowl, "plate": plate})), instr, task.defaults)
+    steps = {st.why: st for st in plan.steps}
+    pinch, release = steps["pinch the wall"], steps["let go"]
+    held = pinch.p - np.array([0.5, -0.1, 0.0])
+    assert held[:2] == pytest.approx([0.0, 0.08 - 0.003], abs=1e-6)  # the wall nearer the hand's start
+    assert pinch.p[2] == pytest.approx(0.06 - 0.015) and pinch.width == 0.0
+    assert release.p[:2] - held[:2] == pytest.approx([0.5, 0.25], abs=1e-6)  # the bowl's centre over the plate

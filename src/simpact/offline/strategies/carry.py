@@ -25,18 +25,41 @@ from simpact.offline.strategies.generic import (
 )
 from simpact.offline.strategies.move import tolerance
 
+RIM_PINCH_DEPTH_M = 0.015  # the fingers close this far below the rim of a container too wide for the jaws
+RIM_OPEN_M = 0.05  # the opening that straddles its wall
+RIM_WALL_M = 0.006  # its wall when the scene context gives none
 
-def pick_up(view: SceneView, plan: Plan, target: str, p, hi: float) -> tuple[TopGrasp, float]:
-    """Append a top grasp of ``target`` to ``plan`` (above it at ``hi``, turn, open, down, close) and return the
-    grasp and its TCP height."""
+
+def pick_up(view: SceneView, plan: Plan, target: str, p, hi: float) -> tuple[TopGrasp, float, np.ndarray]:
+    """Append a top grasp of ``target`` to ``plan`` (above it at ``hi``, turn, open, down, close); return the
+    grasp, its TCP height and the TCP's table-frame xy offset from the object's centre.
+
+    A bowl or an open box wider than the jaws open is pinched by its wall instead, on the side nearer the hand
+    along the jaw axis, ``RIM_PINCH_DEPTH_M`` below the rim: the offset then says where the hand holds it."""
     grasp = top_grasp(view, target, p["open_extra"])
-    z = grasp_z(view, target, p["depth"])
     c = view.pos(target)
-    plan.to([*plan.p[:2], max(hi, plan.p[2])], "clear the objects").to(c[:2], "above it")
+    plan.to([*plan.p[:2], max(hi, plan.p[2])], "clear the objects")
+    o = view.objects[target]
+    if grasp.extent_m + p["open_extra"] > gates.GRIPPER_MAX_OPEN_M and (
+        o.get("shape") in ("bowl", "open_box") or o.get("container")
+    ):
+        wall = float((o.get("container") or {}).get("wall_thickness") or RIM_WALL_M)
+        jaw = math.radians(float(view.raw["gripper"].get("jaw_axis_yaw_deg", math.degrees(view.gripper_yaw) + 90)))
+        j = np.array([math.cos(jaw), math.sin(jaw)])
+        R = geo.quat_to_matrix(np.asarray(o.get("orientation", (1, 0, 0, 0)), float))[:2, :2]
+        half = float(np.abs(R.T @ j) @ (view.size(target)[:2] / 2))  # the object's half extent along the jaws
+        walls = [c[:2] + side * (half - wall / 2) * j for side in (1.0, -1.0)]
+        at = min(walls, key=lambda w: float(np.linalg.norm(w - plan.p[:2])))
+        z = max(view.top_z(target) - RIM_PINCH_DEPTH_M, gates.FINGERTIP_REACH_M + gates.TABLE_CLEARANCE_M)
+        plan.to(at, "above its wall, jaws across it").grip(RIM_OPEN_M, "open to straddle the wall")
+        plan.z(z, "fingers round the wall").grip(0.0, "pinch the wall")
+        return TopGrasp(view.gripper_yaw, 0.0, wall, RIM_OPEN_M), z, at - c[:2]
+    z = grasp_z(view, target, p["depth"])
+    plan.to(c[:2], "above it")
     if abs(grasp.turn_deg) > 0.5:
         plan.rotate(grasp.yaw, f"jaws across it (turn {grasp.turn_deg:+.0f} deg)")
     plan.grip(grasp.open_m, "open wider than it").z(z, "jaws round it").grip(0.0, "close on it")
-    return grasp, z
+    return grasp, z, np.zeros(2)
 
 
 def _tilt(o) -> float:
@@ -72,8 +95,8 @@ class PickTask(GenericTask):
             f"grasp {target} {p['depth']:.2f} of its height below the top and hold its centre at "
             f"({goal[0]:.3f}, {goal[1]:.3f}, {goal[2]:.3f})"
         )
-        _, z = pick_up(view, plan, target, p, hi)
-        tcp = goal + np.array([0.0, 0.0, z - c[2]]) + np.array([p["dx"], p["dy"], p["dz"]])
+        _, z, held_at = pick_up(view, plan, target, p, hi)
+        tcp = goal + np.array([held_at[0], held_at[1], z - c[2]]) + np.array([p["dx"], p["dy"], p["dz"]])
         plan.z(max(tcp[2], z + 0.05), "lift it off the table").to(tcp[:2], "carry it over the goal")
         plan.z(tcp[2], "its centre at the goal height").to(tcp, "hold it still")
         return plan
@@ -149,9 +172,9 @@ class PlaceTask(GenericTask):
         c, s = view.pos(target), view.pos(support)
         hi = max(view.safe_z(), view.top_z(support) + view.size(target)[2] + 0.05)
         plan = view.plan(f"pick {target} up and set it {g.relation} {support}, released {p['drop'] * 100:.1f} cm up")
-        _, z = pick_up(view, plan, target, p, hi)
+        _, z, held_at = pick_up(view, plan, target, p, hi)
         below = z - (c[2] - view.size(target)[2] / 2)  # the TCP above the object's bottom
-        over = np.array([s[0] + p["dx"], s[1] + p["dy"]])
+        over = np.array([s[0] + p["dx"], s[1] + p["dy"]]) + held_at
         z_put = view.top_z(support) + p["drop"] + below
         plan.z(max(hi, z_put + 0.03), "lift it clear").to(over, f"carry it over {support}")
         plan.z(z_put, f"lower it onto {support}" if g.relation == "on" else f"lower it to {support}'s rim")
