@@ -45,6 +45,7 @@ class Item:
     yaw_rad: float = 0.0
     label_rgb: tuple[float, float, float] | None = None  # a printed label round a cylinder's middle half
     wood: bool = False  # the wood grain, tinted by ``rgb``, instead of a flat colour
+    z_m: float | None = None  # the centre's height when it does not rest on anything (held in the jaws)
 
 
 @dataclass(frozen=True, eq=False)
@@ -113,8 +114,10 @@ def render_bin_scene(
     stand_m: float | None = None,
     shelf: ShelfSpec | None = None,
     workspace: WorkspaceLimits | None = None,
+    tcp_yaw_rad: float = 0.0,
 ) -> BinScene:
-    """Render the scene (see the module docstring); ``tcp_m`` is the gripper's TCP (jaws pointing down).
+    """Render the scene (see the module docstring); ``tcp_m`` is the gripper's TCP (jaws pointing down, opening
+    along world y turned by ``tcp_yaw_rad`` about z).
 
     ``stand_m``: no table; the bins stand on legs this tall over a wood-grain floor, so z = 0 is the bins' foot
     and the floor, the largest plane in view, is ``stand_m`` below. ``shelf``: a shelf on the table; an item
@@ -184,7 +187,7 @@ def render_bin_scene(
     for it in items:
         z0 = floors[it.in_bin] if it.in_bin else 0.0
         sx, sy, sz = it.size_m
-        pos = [it.xy_m[0], it.xy_m[1], z0 + sz / 2]
+        pos = [it.xy_m[0], it.xy_m[1], z0 + sz / 2 if it.z_m is None else it.z_m]
         look = {"material": "wood", "rgba": [*it.rgb, 1.0]} if it.wood else {"rgba": [*it.rgb, 1.0]}
         if it.kind == "cylinder":
             world.add_geom(type=cyl, size=[sx / 2, sz / 2, 0], pos=pos, **look)
@@ -199,7 +202,7 @@ def render_bin_scene(
     robot = world.add_body(name="robot")
     red, dark, light = [0.72, 0.08, 0.07, 1.0], [0.12, 0.12, 0.13, 1.0], [0.85, 0.85, 0.85, 1.0]
     tcp = np.asarray(tcp_m, float)
-    quat = (0.0, 1.0, 0.0, 0.0)
+    quat = tuple(float(v) for v in geo.quat_multiply(geo.yaw_quat(tcp_yaw_rad), np.array([0.0, 1.0, 0.0, 0.0])))
     R = geo.quat_to_matrix(np.asarray(quat))
     palm_c = tcp + R @ np.array([0.0, 0.0, gg.PALM_Z_CENTER_M])
     robot.add_geom(type=box, size=list(gg.PALM_HALF_EXTENTS_M), pos=list(palm_c), quat=list(quat), rgba=dark)

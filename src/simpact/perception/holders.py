@@ -3,6 +3,8 @@ that no query names."""
 
 from __future__ import annotations
 
+from collections.abc import Collection
+
 import numpy as np
 from scipy.spatial import cKDTree
 
@@ -55,14 +57,21 @@ def rope_end_supports(
 
 
 def surface_supports(
-    observation: Observation, queries: tuple[ObjectQuery, ...], segs, ts, cfg: SegmenterConfig, wall_m: float = 0.015
+    observation: Observation,
+    queries: tuple[ObjectQuery, ...],
+    segs,
+    ts,
+    cfg: SegmenterConfig,
+    wall_m: float = 0.015,
+    settled: Collection[str] = (),
 ) -> tuple[tuple[ObjectQuery, ...], tuple]:
     """Support queries and segments for the surfaces rigid objects rest on that no query names (the bin a can lies
     in when the instruction does not mention it), so the simulated object has its floor under it.
 
     The support is the tabletop cluster holding most of the surface's points (``segment.mask_support``) when no
     segment covers it yet; it is named "support of <object>", an open box (fixed) when it rises more than
-    ``wall_m`` above the surface (a bin's walls), else a box (a raised platform).
+    ``wall_m`` above the surface (a bin's walls), else a box (a raised platform). Queries named in ``settled``
+    already have their support (another scene object, as for a stacked object).
     """
     from simpact.perception.segment import Segment
 
@@ -77,7 +86,7 @@ def surface_supports(
     out_q, out_s = [], []
     for sg in segs:
         q = by_name.get(sg.name)
-        if q is None or q.kind != "rigid" or q.role == "support" or sg.mask.sum() < 20:
+        if q is None or q.kind != "rigid" or q.role == "support" or q.name in settled or sg.mask.sum() < 20:
             continue
         level, pix = mask_support(observation, ts.plane, sg.mask, cfg, ts.robot_pixels)
         own = owner[pix]

@@ -10,7 +10,7 @@ of the table; ``segment.mask_support``), and a support no query names joins the 
 from __future__ import annotations
 
 import time
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -31,9 +31,17 @@ from simpact.perception.particles import fill_to_table, rope_centreline
 from simpact.perception.physics import Clamp, fallback_answer, physical_parameters_many
 from simpact.perception.points import container_points, object_points
 from simpact.perception.reconstruct import PrimitiveReconstructor, Reconstructor, RigidFit
+from simpact.perception.remembered import (
+    KnownObject,
+    fit_known_footprint,
+    grow_to_known,
+    split_merged,
+    stacked_supports,
+)
 from simpact.perception.result import MIN_SEGMENT_PX, ObjectDiagnostics, PerceivedScene, PerceptionConfig
 from simpact.perception.scene_dir import cache_meshes, render_overlay, write_scene_dir  # noqa: F401 - re-exported
 from simpact.perception.segment import Plane, Segment, Segmenter, TabletopSegmenter, mask_support
+from simpact.perception.segment.held import held_base
 from simpact.vlm.protocol import VLMBackend, VLMRequest
 
 
@@ -77,13 +85,16 @@ def perceive(
     reconstructor: Reconstructor | None = None,
     frame: TableFrame | None = None,
     queries: Sequence[ObjectQuery] | None = None,
+    known: Mapping[str, KnownObject] | None = None,
 ) -> PerceivedScene:
     """Build the simulation scene from one observation (see the module docstring).
 
     The scene is in the planning (table) frame: ``frame`` (measured from the depth when not given; the planner
     passes the identity for an observation it has already moved into that frame). ``PerceivedScene.frame`` and
     ``observation`` say which frame and how the observation looked in it. ``queries`` gives Q1's answer (the
-    task objects) directly; without it Q1 asks ``vlm`` (or the offline stand-in)."""
+    task objects) directly; without it Q1 asks ``vlm`` (or the offline stand-in). ``known`` gives the rigid objects
+    as perceived before an action, by scene name: objects stacked since are told apart with their sizes
+    (``remembered``)."""
     cfg = config or PerceptionConfig()
     timings: dict[str, float] = {}
     warnings: list[str] = []
@@ -127,9 +138,12 @@ def perceive(
     dz = float(plane.offset_m / plane.normal[2])
     del table_z
 
+    known = known or {}
+    segs = split_merged(observation, plane, queries, segs, known, cfg.segmenter)
+    stacked = stacked_supports(observation, plane, queries, segs, known, cfg.segmenter, ts.robot_pixels)
     extra_q, extra_s = rope_end_supports(observation, queries, segs, ts)
     queries, segs = queries + extra_q, tuple(segs) + extra_s
-    extra_q, extra_s = surface_supports(observation, queries, segs, ts, cfg.segmenter)
+    extra_q, extra_s = surface_supports(observation, queries, segs, ts, cfg.segmenter, settled=set(stacked))
     queries, segs = queries + extra_q, tuple(segs) + extra_s
     P_all = observation.points_world().reshape(-1, 3)
     items: list[tuple[ObjectQuery, Segment, str]] = []  # (query, segment, scene name)
@@ -170,6 +184,19 @@ def perceive(
         for q, seg, name in items
         if q.kind == "rigid"
     }
+    held = {  # an object hanging from the jaws rests on nothing: it is fitted from its own lowest point
+        name: base
+        for q, seg, name in items
+        if q.kind == "rigid"
+        and (base := held_base(observation, plane, seg.mask, supports[name][0], cfg.segmenter.above_table_m))
+        is not None
+    }
+    supports.update({name: (base, np.zeros(0, np.int64)) for name, base in held.items()})
+    supports.update({name: stacked[q.name][:2] for q, _, name in items if q.name in stacked and not q.plural})
+    # what a stacked object rests on hides its top: its remembered footprint resolves its sides
+    beneath = {
+        name for q, _, name in items if not q.plural and name in known and q.name in {r.on for r in stacked.values()}
+    }
     masks_all = {name: seg.mask for _, seg, name in items}
     t = time.perf_counter()  # the objects' questions concurrently, a plural group's members asked once
     physics = physical_parameters_many([q for q, _, _ in items], vlm, observation.rgb, observation.instruction)
@@ -194,8 +221,14 @@ def perceive(
             on = Plane(plane.normal, plane.offset_m + sup_h, plane.inlier_fraction, plane.residual_m)
             t = time.perf_counter()
             fit = rec.reconstruct(pts, q.shape, on, cam_pos, None)
+            if name in beneath:
+                fit = fit_known_footprint(fit, pts, known[name])
+            if name in known and (name in beneath or name in held):  # partly hidden: under the upper, by the fingers
+                fit = grow_to_known(fit, known[name], cam_pos)
             t_rec += time.perf_counter() - t
-            support = "table" if sup_h == 0.0 else _support_owner(sup_pix, masks_all, name)
+            support = (
+                "gripper" if name in held else "table" if sup_h == 0.0 else _support_owner(sup_pix, masks_all, name)
+            )
             if support == "surface":
                 warnings.append(
                     f"'{q.name}' rests on a surface {sup_h * 100:.1f} cm above the table that is not in "

@@ -56,8 +56,9 @@ class ObjectDiagnostics:
     icp_rmse_m: float | None = None
     sources: tuple[tuple[str, str], ...] = ()
     note: str = ""
-    # What it rests on: "table", another scene object's name (a bin it lies in), or "surface" (one not in the
-    # scene), and that surface's height above the table (the object's bottom in the scene).
+    # What it rests on: "table", another scene object's name (a bin it lies in), "surface" (one not in the
+    # scene) or "gripper" (it hangs from the jaws), and that surface's height above the table (the object's bottom
+    # in the scene; for a held object its own lowest point).
     support: str = "table"
     support_height_m: float = 0.0
 

@@ -11,6 +11,7 @@ from simpact.core import geometry as geo
 from simpact.core.observation import Observation
 from simpact.core.types import GripperState
 from simpact.perception.segment.clusters import Cluster, SegmenterConfig, _voxel_components
+from simpact.perception.segment.held import INNER_FACE_M, gap_slab, holds_something
 from simpact.perception.segment.supports import free_below
 
 
@@ -45,9 +46,17 @@ def robot_points(
     points_world: np.ndarray, gripper: GripperState, margin_m: float = 0.01, wrist_m: float = 0.5
 ) -> np.ndarray:
     """Which points (N, 3), world metres, lie on the robot: within ``margin_m`` of the palm or a jaw at the
-    proprioceptive TCP pose and width, or in the column ``wrist_m`` long above the palm (the wrist and arm)."""
+    proprioceptive TCP pose and width, or in the column ``wrist_m`` long above the palm (the wrist and arm). When
+    the gripper holds something (``held.holds_something``), the jaws' margin stops at their inner faces: what lies
+    between them is the held object's, cut only by the fingers' own boxes (and the palm's margin)."""
+    P = np.asarray(points_world, float)
     jaws, hand = _gripper_boxes(gripper, wrist_m)
-    return _in_boxes(np.asarray(points_world, float), [*jaws, *hand], margin_m)
+    hit = _in_boxes(P, [*jaws, *hand], margin_m)
+    if margin_m > 0 and hit.any() and holds_something(P, gripper):
+        cut = np.flatnonzero(hit)
+        spare = gap_slab(P[cut], gripper) & ~_in_boxes(P[cut], jaws, INNER_FACE_M) & ~_in_boxes(P[cut], hand, margin_m)
+        hit[cut[spare]] = False
+    return hit
 
 
 def grip_box(gripper: GripperState, margin_m: float = 0.01):

@@ -110,7 +110,8 @@ def free_below(
 ) -> float | None:
     """Fraction of the space ``drops_m`` below ``low_points`` (N, 3), an object's lowest visible points, that the
     camera sees through (its ray ends farther away): near 1 for a thing hanging in the air, near 0 for one whose
-    underside is hidden by its support or an occluder. None when too little of it is in view."""
+    underside is hidden by its support or an occluder, or that stands on another object whose side goes on below
+    it (the ray ends there, within ``margin_m``). None when too little of it is in view."""
     if len(low_points) == 0 or len(drops_m) == 0:
         return None
     S = np.vstack([np.asarray(low_points, float) - np.array([0.0, 0.0, d]) for d in drops_m])
@@ -125,10 +126,10 @@ def free_below(
     D = obs.depth_m[row[inside], col[inside]]
     known = np.isfinite(D)
     free = known & (D > z + margin_m)
-    hidden = known & (D < z - margin_m)
-    if free.sum() + hidden.sum() < min_known:
+    blocked = known & ~free
+    if known.sum() < min_known:
         return None
-    return float(free.sum() / (free.sum() + hidden.sum()))
+    return float(free.sum() / (free.sum() + blocked.sum()))
 
 
 def container_low_pixels(

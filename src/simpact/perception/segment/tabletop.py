@@ -22,6 +22,7 @@ from simpact.perception.segment.clusters import (
     table_outline,
 )
 from simpact.perception.segment.colour import colour_distance, rgb_to_lab
+from simpact.perception.segment.held import hangs_from_jaws
 from simpact.perception.segment.plane import Plane, fit_table_plane
 from simpact.perception.segment.protocol import Segment
 from simpact.perception.segment.robot_mask import robot_components, robot_points, robot_reason
@@ -146,6 +147,8 @@ def find_clusters(obs: Observation, cfg: SegmenterConfig) -> TableScene:
         bright = lab[sel][lab[sel][:, 0] >= np.median(lab[sel][:, 0])]  # lit faces carry the true colour
         base = float(np.percentile(hA[sel], 2))
         sup, sup_idx = support_level(xy, base, xy_all, h, (group_of == k) | on_robot, cfg, plane.residual_m)
+        if rules and hangs_from_jaws(pts, obs.gripper, base, sup):
+            sup, sup_idx = base, np.zeros(0, np.int64)  # held: it rests on nothing, its height is its own
         owners = group_of[sup_idx]
         owner = int(np.bincount(owners[owners >= 0]).argmax()) if (owners >= 0).sum() > 0.5 * len(owners) > 0 else None
         supports.append(owner)
