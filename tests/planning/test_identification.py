@@ -199,7 +199,9 @@ def _loop(monkeypatch, tmp_path, true_friction: float, observation, identify_on:
 
     monkeypatch.setattr(replan_mod, "plan", fake_plan)
     monkeypatch.setattr(
-        replan_mod, "perceive_scene", lambda obs, vlm: _Perceived(_observed(_box_scene(perceived_q2), world.final))
+        replan_mod,
+        "perceive_scene",
+        lambda obs, vlm, known=None: _Perceived(_observed(_box_scene(perceived_q2), world.final)),
     )
     monkeypatch.setattr(replan_mod, "judge_real", lambda *a, **k: StepVerdict(False, "not yet", 0.1, "judge"))
     cfg = ReplanConfig(

@@ -135,8 +135,8 @@ class _Perceived:
 @pytest.fixture
 def perceived_as_scene(scene, monkeypatch):
     """Perception (first and after each execution) returns the given scene."""
-    monkeypatch.setattr(replan_mod, "perceive_scene", lambda obs, vlm: _Perceived(scene))
-    monkeypatch.setattr("simpact.planning.planner.perceive_scene", lambda obs, vlm: _Perceived(scene))
+    monkeypatch.setattr(replan_mod, "perceive_scene", lambda obs, vlm, known=None: _Perceived(scene))
+    monkeypatch.setattr("simpact.planning.planner.perceive_scene", lambda obs, vlm, known=None: _Perceived(scene))
 
 
 def test_replanning_stops_after_three_attempts_when_the_judge_never_says_done(

@@ -14,6 +14,10 @@ the image:
 Everything else passes through. Only answers that validate against the request's schema are remembered. The
 memory of a run directory is ``scene/answers.json`` (so a resumed demo remembers too).
 
+It also keeps each rigid object as first perceived (``known``: ``perception.remembered.KnownObject``, its size,
+position and colour before any action; ``scene/known_objects.json``), which perceiving an outcome uses to tell a
+stacked object from its support: a rigid object's size after a stack is its own.
+
 Identification (``simpact.planning.identify``, opt-in) adds parameters fitted to an executed attempt:
 ``identified`` maps a scene object's name to {parameter: value}, and ``apply_identified(scene)`` sets them on every
 scene perceived afterwards, over the remembered Q2-Q5 answers (which stay as the VLM gave them; the fitted values
@@ -28,6 +32,7 @@ from pathlib import Path
 from typing import Any
 
 from simpact.core.io import read_json
+from simpact.perception.remembered import KnownObject, known_objects
 from simpact.vlm.protocol import VLMReply, VLMRequest
 
 
@@ -48,6 +53,7 @@ class PerceptionMemory:
         self.answers: dict[str, dict[str, str]] = {}  # question key -> {"text", "model"}
         self.hits = 0
         self.identified: dict[str, dict[str, float]] = {}  # scene object name -> {parameter: fitted value}
+        self.known: dict[str, KnownObject] = {}  # scene object name -> the rigid object as first perceived
         self._lock = threading.Lock()
 
     def __len__(self) -> int:
@@ -92,6 +98,35 @@ class PerceptionMemory:
         with self._lock:
             values = {k: dict(v) for k, v in self.identified.items()}
         return apply_parameters(scene, values)
+
+    def remember_objects(self, scene: Any) -> None:
+        """Keep the rigid objects of ``scene`` (a ``SceneSpec``, planned from before an action): an object's size
+        and colour as first perceived, its position as in the latest scene (where it stood before this action)."""
+        with self._lock:
+            for name, k in known_objects(scene).items():
+                old = self.known.get(name)
+                self.known[name] = k if old is None else old.model_copy(update={"position_m": k.position_m})
+
+    def known_objects(self) -> dict[str, KnownObject]:
+        with self._lock:
+            return dict(self.known)
+
+    def save_objects(self, path: str | Path) -> None:
+        p = Path(path)
+        p.parent.mkdir(parents=True, exist_ok=True)
+        with self._lock:
+            data = {name: k.model_dump(mode="json") for name, k in self.known.items()}
+        p.write_text(json.dumps(data, indent=1), encoding="utf-8")
+
+    def load_objects(self, path: str | Path) -> None:
+        """Add the objects saved at ``path`` (a missing file adds none; an entry that does not validate is left out)."""
+        data = read_json(path)
+        with self._lock:
+            for name, v in data.items() if isinstance(data, dict) else ():
+                try:
+                    self.known.setdefault(str(name), KnownObject.model_validate(v))
+                except ValueError:
+                    continue
 
     def save(self, path: str | Path) -> None:
         p = Path(path)

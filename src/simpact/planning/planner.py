@@ -87,6 +87,7 @@ def plan(
     check_frame(observation, frame)
     if run is not None:
         memory.load(run.root / "scene" / "answers.json")
+        memory.load_objects(run.root / "scene" / "known_objects.json")
         if scene is None and (scene := run.load_scene()) is not None:
             labels = run.read_json("scene/labels.json")  # a resumed run rebuilds the very same context
     if scene is None:
@@ -107,6 +108,9 @@ def plan(
         run.save_scene(scene, extra=perceived.summary() if perceived is not None else None)
     if run is not None and labels is not None and not (run.root / "scene" / "labels.json").exists():
         run.write_json("scene/labels.json", labels)
+    memory.remember_objects(scene)  # the objects before this attempt's action, for perceiving its outcome
+    if run is not None and memory.known:
+        memory.save_objects(run.root / "scene" / "known_objects.json")
     t_perception = time.perf_counter() - t0
     session = Session(observation, scene, cfg, journal, run, labels)
     stopped: str | None = None

@@ -10,7 +10,8 @@ and ``attempt_N/after/scene/`` its perceived scene; the judge's call is journale
 
 Perceiving the outcome asks the VLM only about objects it has not seen before: the objects (Q1) and physical
 parameters (Q2-Q5) found for the first observation are reused (``simpact.planning.memory``), so judging a rigid
-task's outcome is one call. One budget (``max_calls``, ``max_cost_usd``) covers every attempt.
+task's outcome is one call; the objects' sizes perceived before the action tell a stacked object from its support.
+One budget (``max_calls``, ``max_cost_usd``) covers every attempt.
 
 With ``identify`` (opt-in), an executed attempt that the judge does not call done is also compared with its own
 prediction (``simpact.planning.identify``): where the re-perceived outcome disagrees with the chosen plan's rollout,
@@ -277,7 +278,11 @@ def plan_and_execute(
             after_scene = run.load_scene("after/scene") if run is not None else None
             after_table = frame.observation_to_table(after_obs)  # judged in the planning frame, as planned
             if after_scene is None:  # the objects and their parameters are known: only new ones are asked about
-                perceived = perceive_scene(after_table, memory.wrap(journal) if cfg.planner.perceive_with_vlm else None)
+                perceived = perceive_scene(
+                    after_table,
+                    memory.wrap(journal) if cfg.planner.perceive_with_vlm else None,
+                    known=memory.known_objects(),  # stacked objects told apart by their sizes before the action
+                )
                 after_scene = perceived.scene
                 if run is not None:
                     run.save_scene(after_scene, "after/scene", extra=perceived.summary())

@@ -323,10 +323,13 @@ class PolicyBackend:
         return complete_with_retries(self.inner, request, policy_for(self.inner))
 
 
-def perceive_scene(observation: Observation, vlm: VLMBackend | None):
+def perceive_scene(observation: Observation, vlm: VLMBackend | None, known: Mapping[str, Any] | None = None):
     """``simpact.perception.perceive`` of an observation already in the planning (table) frame, with the VLM's
-    calls (if any) under the failure policy's retries."""
+    calls (if any) under the failure policy's retries; ``known``: the rigid objects as perceived before an action
+    (``PerceptionMemory.known``)."""
     from simpact.core.frames import TableFrame
     from simpact.perception.pipeline import perceive
 
-    return perceive(observation, vlm=PolicyBackend(vlm) if vlm is not None else None, frame=TableFrame.identity())
+    return perceive(
+        observation, vlm=PolicyBackend(vlm) if vlm is not None else None, frame=TableFrame.identity(), known=known
+    )
