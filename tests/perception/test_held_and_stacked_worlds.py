@@ -1,6 +1,7 @@
 """Held and stacked objects perceived after executing in the benchmark worlds, against their ground truth: Meta-World's
-puck lifted in the Sawyer's jaws, ManiSkill's red cube stacked on the green one (StackCube). Slow (a bridge to each
-benchmark's own venv); needs ``simpact worlds install metaworld`` / ``maniskill``. Development seeds only."""
+puck lifted in the Sawyer's jaws, ManiSkill's cube lifted (PickCube) and its red cube stacked on the green one
+(StackCube). Slow (a bridge to each benchmark's own venv); needs ``simpact worlds install metaworld`` /
+``maniskill``. Development seeds only."""
 
 from __future__ import annotations
 
@@ -94,3 +95,26 @@ def test_a_maniskill_red_cube_stacked_on_the_green_one_keeps_each_cubes_size():
                 where = after.frame.pose_to_world(objs[name].pose).position
                 assert np.linalg.norm(np.subtract(where, truth["position_m"])) < TOL_M, (seed, name, where)
             assert {d.name: d.support for d in after.objects}["red_cube"] == "green_cube"
+
+
+@pytest.mark.skipif(_maniskill_missing(), reason="simpact worlds install maniskill")
+def test_a_maniskill_cube_lifted_in_the_jaws_is_its_own_size():
+    """PickCube, two development seeds: the cube grasped and lifted 10 cm comes back within 5 mm of its ground-truth
+    size and place, hanging from the gripper (a jaw hides part of it: the size before the lift completes it)."""
+    from simpact.worlds.bridge.maniskill.world import ManiSkillWorld
+
+    def lift(obs, gt):
+        a, q = np.asarray(gt[0]["position_m"], float), obs.gripper.pose.quat_wxyz
+        return [_wp(a + [0, 0, 0.08], q, 0.08), _wp(a, q, 0.08), _wp(a, q, 0.0), _wp(a + [0, 0, 0.1], q, 0.0, 2.0)]
+
+    with ManiSkillWorld("PickCube-v1", seed=1) as world:
+        for seed in (1, 3):
+            world.reset(seed)
+            _, after, _, gt = _perceive_after(world, lift)
+            (cube,) = after.scene.objects
+            footprint, height = _world_size(after, cube)
+            np.testing.assert_allclose(footprint, np.sort(gt[0]["size_m"][:2]), atol=TOL_M, err_msg=str(seed))
+            assert abs(height - gt[0]["size_m"][2]) < TOL_M, (seed, height)
+            where = after.frame.pose_to_world(cube.pose).position
+            assert np.linalg.norm(np.subtract(where, gt[0]["position_m"])) < TOL_M, (seed, where)
+            assert after.objects[0].support == "gripper"
