@@ -261,9 +261,9 @@ def startup() -> dict:
         "import time; t0 = time.perf_counter()\n"
         "import simpact.sim.factory, simpact.sim.mujoco\n"
         "t1 = time.perf_counter()\n"
-        "import warp as wp; from simpact.sim.mpm import warp_solver as ws; wp.init()\n"
+        "import warp as wp; from simpact.sim.mpm import warp_kernels, warp_solver; wp.init()\n"
         "t2 = time.perf_counter()\n"
-        "wp.load_module(ws, device='cpu')\n"
+        "wp.load_module(warp_kernels, device='cpu')\n"
         "t3 = time.perf_counter()\n"
         "print(t1 - t0, t2 - t1, t3 - t2)\n"
     )
