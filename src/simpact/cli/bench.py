@@ -142,7 +142,11 @@ def bench(
 ):
     """Run every task x method x seed trial (observe, perceive, plan, execute, judge, replan) and report."""
     from simpact.bench.harness import recompute, run_bench
-    from simpact.errors import ConfigError
+    from simpact.bench.spec import BenchConfig, parse_methods, parse_seeds
+    from simpact.cli._planning import parse_vlm_options
+    from simpact.core.registry import did_you_mean
+    from simpact.errors import ConfigError, RegistryError
+    from simpact.worlds import registry
 
     if recompute_dir is not None:
         summary = recompute(recompute_dir)
@@ -150,60 +154,6 @@ def bench(
         return
     if out_dir is None or tasks is None:
         raise ConfigError("name --tasks and --out (or --recompute DIR)")
-    planner = {
-        k: v
-        for k, v in (("concurrency", concurrency), ("max_calls", max_calls), ("max_cost_usd", max_cost_usd))
-        if v is not None
-    }
-    if base_url:
-        vlm_option = (*vlm_option, f"base_url={base_url}")
-    config = _config(
-        world,
-        world_option,
-        move,
-        tasks,
-        methods,
-        trials,
-        seeds,
-        vlm_spec,
-        vlm_option,
-        workers,
-        rollout_workers,
-        executor,
-        ray_storage,
-        max_attempts,
-        planner,
-        retry_errors,
-    )
-    with Progress(not as_json, keep=True) as say:
-        summary = run_bench(config, out_dir, progress=say)
-    emit(summary, as_json, _human(summary))
-
-
-def _config(
-    world,
-    world_option,
-    move,
-    tasks,
-    methods,
-    trials,
-    seeds,
-    vlm_spec,
-    vlm_option,
-    workers,
-    rollout_workers,
-    executor,
-    ray_storage,
-    max_attempts,
-    planner,
-    retry_errors,
-):
-    from simpact.bench.spec import BenchConfig, parse_methods, parse_seeds
-    from simpact.cli._planning import parse_vlm_options
-    from simpact.core.registry import did_you_mean
-    from simpact.errors import ConfigError, RegistryError
-    from simpact.worlds import registry
-
     if trials is not None and seeds is not None:
         raise ConfigError("give --trials or --seeds, not both")
     if trials is not None and trials < 1:
@@ -216,8 +166,15 @@ def _config(
     for t in task_list:
         if known and t not in known:
             raise RegistryError(f"unknown {world} task {t!r}{did_you_mean(t, known)}; tasks: {', '.join(known)}")
+    planner = {
+        k: v
+        for k, v in (("concurrency", concurrency), ("max_calls", max_calls), ("max_cost_usd", max_cost_usd))
+        if v is not None
+    }
+    if base_url:
+        vlm_option = (*vlm_option, f"base_url={base_url}")
     try:
-        return BenchConfig(
+        config = BenchConfig(
             world=world,
             world_options=parse_vlm_options(world_option),
             move=move,
@@ -236,6 +193,9 @@ def _config(
         )
     except ValueError as exc:
         raise ConfigError(f"invalid bench options: {exc}") from exc
+    with Progress(not as_json, keep=True) as say:
+        summary = run_bench(config, out_dir, progress=say)
+    emit(summary, as_json, _human(summary))
 
 
 def _human(s: dict) -> str:
