@@ -26,6 +26,7 @@ from simpact.core.scene import ContainerSpec, DeformableObject, SceneSpec
 from simpact.core.types import GripperState, Pose
 from simpact.sim.context import rollout_context
 from simpact.sim.protocol import Rollout, Snapshot, voxel_downsample
+from simpact.vlm.protocol import Role, VLMRequest
 
 CENTERLINE_POINTS = 20  # pd ropes: about this many ordered points along the centreline
 KEYPOINT_VOXEL_M = 0.02
@@ -284,6 +285,22 @@ class Figures:
         self.images.append(hit[1])
         self.names.append(name)
         return name
+
+    def request(
+        self, role: Role, prompt: tuple[str, str], schema: type, context: dict[str, Any], repeat: int = 0
+    ) -> VLMRequest:
+        """A request of ``role`` with ``prompt`` (system, text), these images and the structured ``context``."""
+        system, text = prompt
+        return VLMRequest(
+            role=role,
+            system=system,
+            text=text,
+            images=tuple(self.images),
+            image_names=tuple(self.names),
+            schema=schema,
+            repeat=repeat,
+            context=context,
+        )
 
 
 def _snapshot_context(s: Snapshot, ropes: set[str], shot: str | None, names: Sequence[str]) -> dict[str, Any]:

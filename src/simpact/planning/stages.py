@@ -26,7 +26,6 @@ from simpact.actions.primitives import ActionProposal, MoveDelta
 from simpact.planning.context import Figures, proposal_json
 from simpact.planning.results import StepVerdict
 from simpact.planning.session import Session
-from simpact.vlm.protocol import VLMRequest
 
 Say = Callable[[str], None]
 
@@ -43,24 +42,16 @@ def vlm_sampling(s: Session, say: Say) -> list[int]:
     for call, n in enumerate(counts):
         figs = s.figures()
         s.image(figs)
-        system, text = sample_prompt(s.instruction, s.context, n, image_names=figs.names)
+        prompt = sample_prompt(s.instruction, s.context, n, image_names=figs.names)
+        context = {
+            "instruction": s.instruction,
+            "scene": s.context,
+            "n_proposals": n,
+            "call_index": call,
+            "seed": cfg.seed + call,
+        }
         # Every call may send the same prompt: ``repeat`` keeps them distinct requests (and answers).
-        req = VLMRequest(
-            role="sample",
-            system=system,
-            text=text,
-            images=tuple(figs.images),
-            image_names=tuple(figs.names),
-            schema=SampleProposalSetWire,
-            repeat=call,
-            context={
-                "instruction": s.instruction,
-                "scene": s.context,
-                "n_proposals": n,
-                "call_index": call,
-                "seed": cfg.seed + call,
-            },
-        )
+        req = figs.request("sample", prompt, SampleProposalSetWire, context, repeat=call)
         asks.append((req, validate))
     out: list[int] = []
     for n, (reply, err, raw) in zip(counts, s.ask_many(asks), strict=True):
@@ -155,22 +146,15 @@ def vlm_optimization(s: Session, say: Say) -> None:
         figs = s.figures()
         shown = [st.index for st in s.history if st.proposal is not None]
         entries = _entries(s, shown, figs)
-        system, text = optimize_prompt(s.instruction, s.context, entries)
-        req = VLMRequest(
-            role="optimize",
-            system=system,
-            text=text,
-            images=tuple(figs.images),
-            image_names=tuple(figs.names),
-            schema=OptimizeProposalSetWire,
-            context={
-                "instruction": s.instruction,
-                "scene": s.context,
-                "rollouts": entries,
-                "iteration": it,
-                "seed": cfg.seed + 1000 + it,
-            },
-        )
+        context = {
+            "instruction": s.instruction,
+            "scene": s.context,
+            "rollouts": entries,
+            "iteration": it,
+            "seed": cfg.seed + 1000 + it,
+        }
+        prompt = optimize_prompt(s.instruction, s.context, entries)
+        req = figs.request("optimize", prompt, OptimizeProposalSetWire, context)
         reply, err, raw = s.ask(req, validate)
         idx = s.add_from_reply("optimize", reply, err, raw, 1, iteration=it + 1)
         s.simulate(idx)
@@ -195,16 +179,8 @@ def select_many(s: Session, groups: Sequence[Sequence[int]]) -> list[int | None]
             continue
         figs = s.figures()
         entries = _entries(s, indices, figs, final_only=True)
-        system, text = select_prompt(s.instruction, s.context, entries)
-        req = VLMRequest(
-            role="select",
-            system=system,
-            text=text,
-            images=tuple(figs.images),
-            image_names=tuple(figs.names),
-            schema=SelectWire,
-            context={"instruction": s.instruction, "scene": s.context, "rollouts": entries},
-        )
+        context = {"instruction": s.instruction, "scene": s.context, "rollouts": entries}
+        req = figs.request("select", select_prompt(s.instruction, s.context, entries), SelectWire, context)
         asks.append((n, req, select_validator(len(indices))))
     answers = s.ask_many([(req, v) for _, req, v in asks])
     for (n, _, _), (reply, _, _) in zip(asks, answers, strict=True):
@@ -237,21 +213,9 @@ def vlm_verification(s: Session, say: Say) -> None:
         figs = s.figures()
         s.image(figs)
         pj = proposal_json(s.history[i].proposal)  # type: ignore[arg-type]
-        system, text = verify_prompt(s.instruction, s.context, pj, image_names=figs.names)
-        asks.append(
-            (
-                VLMRequest(
-                    role="verify",
-                    system=system,
-                    text=text,
-                    images=tuple(figs.images),
-                    image_names=tuple(figs.names),
-                    schema=VerifyWire,
-                    context={"instruction": s.instruction, "scene": s.context, "proposal": pj},
-                ),
-                None,
-            )
-        )
+        prompt = verify_prompt(s.instruction, s.context, pj, image_names=figs.names)
+        context = {"instruction": s.instruction, "scene": s.context, "proposal": pj}
+        asks.append((figs.request("verify", prompt, VerifyWire, context), None))
     for i, (reply, _, _) in zip(cands, s.ask_many(asks), strict=True):
         if reply is not None and reply.parsed is not None:
             p = reply.parsed
