@@ -1,25 +1,10 @@
-"""Sim-versus-world agreement, as the paper measures it: the harness that ties a run's plans, the lab's checks and
-the error measures together.
+"""Sim-versus-world agreement, as the paper measures it: every simulated plan executed in the lab, both judged.
 
-Every plan a planning run simulated (the K sampled ones and the optimized ones, read with
-``simpact.planning.rundir.planned_rollouts``) is executed in a fresh lab world built from the run's seed (the same
-initial state the planner observed), and two verdicts are compared, both by the lab's **own measured success
-condition**:
-
-- *sim*: the lab task's condition applied to the rollout's final simulated state (never the VLM judge). Rigid
-  tasks: the lab world's ``verdict_on`` (the task's pure ``verdict_of``) on the bodies of the planner's MuJoCo
-  model in its final state (``simulated_rigid_verdict``: bodies renamed to the lab's names, poses in the world
-  frame, box axes put in the lab's order). Deformable tasks: the lab's pure checks (``rope_verdict``,
-  ``dough_verdict``, ``sweep_verdict``) on the simulated particles.
-- *world*: the lab's verdict after executing the rollout's waypoints (mapped from the planning frame to the
-  world frame, as the planner executes them).
-
-Besides the confusion table it measures how far the simulated final state is from the world's
-(``simpact.sim.measures``): the mean final-position error of the task's rigid objects (matched to the perceived
-objects by their initial positions) and, for deformables, a shape error (rope: mean distance of
-arc-length-matched centreline points; dough: mean difference of the footprint's two sides; beans: symmetric mean
-Chamfer distance). Frames: rollouts and perceived scenes are in the run's planning (table) frame; everything
-compared here is first mapped to the world frame. Units: metres, seconds.
+Every plan a planning run simulated (read with ``simpact.planning.rundir.planned_rollouts``) is executed in a
+fresh lab world built from the run's seed, and the lab task's own success condition is applied both to the
+rollout's final simulated state and to the world after execution, so that the comparison never involves the
+VLM judge. Beside the confusion table it measures how far the simulated final state is from the world's
+(``simpact.sim.measures``), everything mapped to the world frame first, in metres (docs/bench.md).
 """
 
 from __future__ import annotations

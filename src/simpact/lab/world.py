@@ -121,7 +121,7 @@ class TaskWorld(ABC):
         """Move the hand to ``position_m`` (world frame, metres; the default is high over the robot's side of the
         table, clear of the lab camera's view) and let the world settle: the protocol of a setup that captures its
         planning image with the arm out of view. The hovering hand at a task's start pose can hide part of the
-        table (a rope's free end on shape_rope seeds 100 and 103). Lab-only, as ``ground_truth``."""
+        table (a rope's free end, say). Lab-only, as ``ground_truth``."""
         m, d, ix = self.model, self.data, self.index
         d.mocap_pos[ix.mocap] = np.asarray(position_m, float)
         mujoco.mj_step(m, d, int(settle_s / m.opt.timestep))

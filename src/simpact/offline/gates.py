@@ -31,9 +31,9 @@ DOUGH_FIRST_CLOSE = 0.72
 DOUGH_SECOND_CLOSE = 0.95
 # sweeping: the fraction of bean keypoints inside the box footprint ("all beans in the box").
 SWEEP_MIN_FRACTION = 1.0
-# Sweep strokes: the closed paddle SWEEP_PADDLE_CLEARANCE_M above the table (beans are 5-6 mm thick; measured on
-# lab dev seeds 0-9, 1.5-3.5 mm keeps 96-98 % of the beans in on average, 1 mm or 4 mm under 90 %), so the TCP is
-# that plus the paddle's reach below it (the tool's geometry); the paddle's half width is the tool's too. The
+# Sweep strokes: the closed paddle SWEEP_PADDLE_CLEARANCE_M above the table (beans are 5-6 mm thick; the range that
+# works is measured in docs/offline_backend.md), so the TCP is that plus the paddle's reach below it (the tool's
+# geometry); the paddle's half width is the tool's too. The
 # container (walls, floor step at the mouth, ramp, wings) is what perception measured (scene context
 # "container"); the flank strokes start SWEEP_FUNNEL_LEAD_M beyond the wings' far ends and keep
 # SWEEP_WALL_CLEAR_M from the side walls.

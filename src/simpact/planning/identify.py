@@ -1,35 +1,12 @@
 """Identification from the executed attempt: fit the physical parameters that matter to what the world did.
 
-After an attempt is executed and its outcome re-perceived, the observed final state (the new scene: rigid
-objects' positions and yaw, deformables' particles) is compared with the simulated prediction of the SAME executed
-waypoints (the chosen plan's rollout in the attempt's scene). Where they disagree beyond the thresholds of
-``IdentifyConfig``, at most ``max_rollouts`` rollouts of those waypoints on that scene, each with one parameter of
-one involved object scaled by a factor, run in parallel; the candidate whose final state matches the observation
-best is kept if it improves the match score by at least ``min_improvement`` (a fraction of the score before).
-A perceived parameter can be wrong by an order of magnitude (a rope's E from a stiffness guess), so a second round
-of at most ``continue_rollouts`` follows the best first-round candidate that improved the match in its own
-direction, by its factor squared, cubed, ... (a geometric line search). Of the candidates that cut the score by
-``min_improvement`` and score within one tolerance of the best (a score of 1: what counts as agreement), the one
-that changes its parameter least is the fit.
-
-Parameters varied (clamped into ``simpact.perception.physics.RANGES``):
-    rigid object       friction, mass_kg
-    rope (solver pd)   material.friction, material.youngs_modulus_pa
-    MPM body           material.youngs_modulus_pa, and material.yield_stress_pa if it has one (else friction)
-
-Errors, all in the planning (table) frame, objects matched by their scene names (re-perception keeps them):
-    rigid       position_m: distance between the simulated and the perceived body origins (metres);
-                yaw_deg: yaw difference modulo the shape's symmetry (box: 180 deg of its long side, 90 deg when its
-                footprint is square within 15 %; none for cylinders, spheres, bowls, and meshes, whose frame is
-                refitted on every observation)
-    deformable  shape_m: symmetric mean nearest-neighbour (Chamfer) distance between the particle sets (metres)
-
-The score of a final state is the sum over the compared objects of each error over its tolerance; a rollout that
-diverged scores infinity. An object whose error no candidate changes (one the rope solver keeps static, or one
-that re-perception named the same but found elsewhere) is left out of the scores: it is evidence for no
-parameter, and its error would make any real improvement of the others look small. Which objects are involved
-(their parameters varied): the non-fixed ones whose error is over a tolerance or that moved more than
-``moved_m`` in the prediction or the observation, largest error first.
+The re-perceived outcome of an attempt is compared with the chosen plan's own rollout (the same executed
+waypoints in the attempt's scene), objects matched by their scene names; where they disagree beyond
+``IdentifyConfig``'s tolerances, rollouts of those waypoints with one parameter of one involved object scaled
+(friction and mass of rigid objects, friction and Young's modulus of ropes, Young's modulus and yield stress of
+MPM bodies, clamped into perception's ranges), then a geometric line search along the best direction, find the
+smallest change that explains the outcome, because a perceived parameter can be off by an order of magnitude.
+The errors, the score and the rules of the choice are in docs/planning.md ("Identification").
 """
 
 from __future__ import annotations

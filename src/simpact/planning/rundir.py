@@ -1,27 +1,11 @@
 """The run directory: everything a planning run does, written as it goes, and the journal that resumes it.
 
-Layout::
-
-    run.json                      created time (the rollouts' timestamp), planner name, status
-    observation/                  Observation.save
-    scene/scene.json              the perceived (or given) scene; scene/meshes/ every file it names, by a
-                                  relative path: the directory is self-contained (copy it anywhere, resume)
-    calls/NNNN_<role>/            request.json (system, text, image names, schema name, role, key),
-                                  fig_i.png, reply.json (text, parsed, tokens, latency, model) or error.json
-    rollouts/NNNN/                write_rollout_dir output, key.txt, rollout.pkl (to resume; without its
-                                  screenshots, which the PNGs beside it hold losslessly: 4 kB, not 2.4 MB)
-    plan.json, result.json        the final plan and the run summary
-
-Resuming: a VLM call is keyed by the sha256 of its request (backend, model, system, text, schema, the images'
-hashes) plus its ``repeat`` (sampling call i repeats one prompt on purpose), so that repeated sampling calls stay
-distinct while truly identical requests share one answer; a finished call is answered from ``reply.json``
-without calling the backend (``simpact.planning.journal``). A rollout is keyed by the hash of scene + waypoints +
-record options and reloaded from ``rollout.pkl``. ``run.json`` also carries the run's VLM use (calls, tokens,
-cost per stage) once the run ends or stops. Nothing written here contains an API key: every text passes through
-the key redactor.
-
-Reading a finished run back without writing to it (``is_planned``, ``read_scene``, ``read_frame``,
-``planned_rollouts``, ``recorded_world_success``) serves analyses of runs, such as the sim-versus-world benchmark.
+A run directory holds the observation, the perceived scene with every file it names (so it is self-contained),
+one folder per VLM call and per rollout, the plan and the result (docs/planning.md, "Run directory"). Calls and
+rollouts are keyed by hashes of what they depend on, so re-running a plan on the same directory resumes without
+repeating finished work; nothing written here holds an API key, since every text passes the key redactor. The
+read-only helpers (``is_planned``, ``read_scene``, ``read_frame``, ``planned_rollouts``,
+``recorded_world_success``) serve analyses of finished runs, such as the sim-versus-world benchmark.
 """
 
 from __future__ import annotations

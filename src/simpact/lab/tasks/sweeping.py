@@ -1,21 +1,12 @@
 """Sweeping: "Sweep the coffee beans into the purple box."
 
-Ground truth: 30-60 coffee beans, each a small rigid MuJoCo body (a dark-brown flat ellipsoid 10 x 7.4 x 5.6 mm, 0.1-0.2
-g, that slides rather than rolls), lie in a loose pile on the table. The purple box is a dustpan, so that a sweep with a
-gripper is physically possible: a 3 mm floor plate (12-18 cm wide, 11-15 cm deep) with 3-4 cm walls on three sides; its
-fourth side faces the pile and is open, with a 3 cm ramp from the table up to the floor and two 2 cm tall wings flaring
-out 25 degrees for 8 cm from the side walls, like a dustpan's mouth. Beans pushed up the ramp stay in; the walls stop
-them from being pushed out the far side; the wings funnel beans that spill past the paddle's ends toward the mouth.
-Bean-table-box contact uses MuJoCo's pyramidal cone and explicit Euler. The gripper carries the "paddle" tool (two 8 cm
-wide flat jaws), used closed as a broom.
-
-Success (the paper's "all beans are in the box", made measurable): a bean is in the box when its centre lies
-within the box's inner footprint in the box frame (``|x| <= depth / 2 - wall``, ``|y| <= width / 2 - wall``)
-and no higher than the walls' top (``simpact.sim.measures.particles.fraction_inside_box`` with a zero height
-margin); success when at least 95 % of the beans are in. Why not 100 %: with 30-60 loose rigid beans, the odd
-bean squirts sideways out of a jammed heap or is flicked over a wing (the scripted expert leaves 0-2 of about
-50 on seeds 0-9), the way a person's sweep leaves a stray; and a camera-based judge, like the planner's MPM
-proxy, cannot resolve single beans. The verdict reports the fraction and the count left out.
+Ground truth: 30-60 coffee beans, small flat rigid MuJoCo bodies that slide rather than roll, lie in a loose pile
+before a purple dustpan (a floor plate with walls on three sides, and on the fourth an entry ramp and two flaring
+wings), so that a sweep with the closed "paddle" tool as a broom is physically possible (dimensions in
+docs/lab_deformable.md). Success makes the paper's "all beans are in the box" measurable: at least 95 % of the bean
+centres inside the box's inner footprint and under its walls' top (``fraction_inside_box``), because the odd bean
+squirts out of a jammed heap, as from a person's sweep, and a camera-based judge cannot resolve single beans. The
+verdict reports the fraction and the count left out.
 """
 
 from __future__ import annotations

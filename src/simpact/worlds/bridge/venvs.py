@@ -38,8 +38,8 @@ class BenchmarkEnv:
     post_install: str = ""  # Python run by the venv's interpreter after the packages are installed
 
 
-# robosuite warns about a missing private macro file and logs to /tmp/robosuite.log (failing when another user owns
-# it): a private macro file, read first at import, turns both off.
+# robosuite warns about a missing private macro file and logs to a fixed file in the temp directory (failing when
+# another user owns it): a private macro file, read first at import, turns both off.
 _ROBOSUITE_QUIET = """
 import importlib.util, pathlib
 spec = importlib.util.find_spec("robosuite")
