@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from simpact.errors import BudgetExceeded, ConfigError
-from simpact.planning.rundir import RunDir, call_key
+from simpact.planning.rundir import ImageHashes, RunDir, call_key
 from simpact.vlm.prices import PriceTable, estimate_input_tokens, load_prices, usage
 from simpact.vlm.protocol import VLMReply, VLMRequest
 
@@ -257,24 +257,12 @@ class JournaledBackend:
         self._answers: dict[str, VLMReply] = {}
         self._key_locks: dict[str, threading.Lock] = {}
         self._tickets: dict[int, tuple[VLMRequest, int]] = {}
-        self._hash_memo: dict[int, tuple[Any, str]] = {}
+        self._image_hash = ImageHashes()
 
     def __repr__(self) -> str:
         return f"JournaledBackend({self.inner!r}, concurrency={self.concurrency})"
 
     # --- keys and numbering --------------------------------------------------------------------------------------
-    def _image_hash(self, img: Any) -> str:
-        from simpact.planning.rundir import _image_hash
-
-        with self._lock:
-            hit = self._hash_memo.get(id(img))
-        if hit is not None and hit[0] is img:
-            return hit[1]
-        h = _image_hash(img)
-        with self._lock:
-            self._hash_memo[id(img)] = (img, h)
-        return h
-
     def key(self, request: VLMRequest) -> str:
         if self.run is not None:
             return self.run.call_key(request, self.name, self.model)

@@ -54,6 +54,25 @@ def _image_hash(img) -> str:
     return hashlib.sha1(a.tobytes()).hexdigest() + str(a.shape)
 
 
+class ImageHashes:
+    """sha1 of an image's bytes and shape, memoized by object identity (the object is kept alive, so its id is
+    not reused) and safe to call from concurrent threads: a request's images are hashed once per run."""
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._memo: dict[int, tuple[Any, str]] = {}
+
+    def __call__(self, img: Any) -> str:
+        with self._lock:
+            hit = self._memo.get(id(img))
+        if hit is not None and hit[0] is img:
+            return hit[1]
+        h = _image_hash(img)
+        with self._lock:
+            self._memo[id(img)] = (img, h)
+        return h
+
+
 def _json_or_none(text: str) -> Any:
     """The JSON value in a reply (for the record and the report); None when there is none."""
     from simpact.actions.parse import extract_json
@@ -111,7 +130,7 @@ class RunDir:
             self.resumed = False
         self._calls: dict[str, Path] = {}
         self._images: dict[str, Path] = {}
-        self._hash_memo: dict[int, tuple[Any, str]] = {}
+        self.image_hash = ImageHashes()
         self._next_call = 0
         for d in sorted((self.root / "calls").glob("[0-9]*_*")) if (self.root / "calls").is_dir() else []:
             self._next_call = max(self._next_call, int(d.name.split("_", 1)[0]) + 1)
@@ -165,17 +184,6 @@ class RunDir:
         return d / "scene.json"
 
     # --- VLM calls ---------------------------------------------------------------------------------------
-    def image_hash(self, img) -> str:
-        """sha1 of an image's bytes and shape, memoized by object identity (the object is kept alive)."""
-        with self._lock:
-            hit = self._hash_memo.get(id(img))
-        if hit is not None and hit[0] is img:
-            return hit[1]
-        h = _image_hash(img)
-        with self._lock:
-            self._hash_memo[id(img)] = (img, h)
-        return h
-
     def call_key(self, request: VLMRequest, backend: str, model: str) -> str:
         """sha256 of backend, model, system, text, schema and the images' hashes, then '#' and ``repeat``."""
         return call_key(request, backend, model, self.image_hash)
