@@ -1,27 +1,11 @@
 """The run directory: everything a planning run does, written as it goes, and the journal that resumes it.
 
-Layout::
-
-    run.json                      created time (the rollouts' timestamp), planner name, status
-    observation/                  Observation.save
-    scene/scene.json              the perceived (or given) scene; scene/meshes/ every file it names, by a
-                                  relative path: the directory is self-contained (copy it anywhere, resume)
-    calls/NNNN_<role>/            request.json (system, text, image names, schema name, role, key),
-                                  fig_i.png, reply.json (text, parsed, tokens, latency, model) or error.json
-    rollouts/NNNN/                write_rollout_dir output, key.txt, rollout.pkl (to resume; without its
-                                  screenshots, which the PNGs beside it hold losslessly: 4 kB, not 2.4 MB)
-    plan.json, result.json        the final plan and the run summary
-
-Resuming: a VLM call is keyed by the sha256 of its request (backend, model, system, text, schema, the images'
-hashes) plus its ``repeat`` (sampling call i repeats one prompt on purpose), so that repeated sampling calls stay
-distinct while truly identical requests share one answer; a finished call is answered from ``reply.json``
-without calling the backend (``simpact.planning.journal``). A rollout is keyed by the hash of scene + waypoints +
-record options and reloaded from ``rollout.pkl``. ``run.json`` also carries the run's VLM use (calls, tokens,
-cost per stage) once the run ends or stops. Nothing written here contains an API key: every text passes through
-the key redactor.
-
-Reading a finished run back without writing to it (``is_planned``, ``read_scene``, ``read_frame``,
-``planned_rollouts``, ``recorded_world_success``) serves analyses of runs, such as the sim-versus-world benchmark.
+A run directory holds the observation, the perceived scene with every file it names (so it is self-contained),
+one folder per VLM call and per rollout, the plan and the result (docs/planning.md, "Run directory"). Calls and
+rollouts are keyed by hashes of what they depend on, so re-running a plan on the same directory resumes without
+repeating finished work; nothing written here holds an API key, since every text passes the key redactor. The
+read-only helpers (``is_planned``, ``read_scene``, ``read_frame``, ``planned_rollouts``,
+``recorded_world_success``) serve analyses of finished runs, such as the sim-versus-world benchmark.
 """
 
 from __future__ import annotations
@@ -68,6 +52,25 @@ def _default(o: Any) -> Any:
 def _image_hash(img) -> str:
     a = np.ascontiguousarray(img)
     return hashlib.sha1(a.tobytes()).hexdigest() + str(a.shape)
+
+
+class ImageHashes:
+    """sha1 of an image's bytes and shape, memoized by object identity (the object is kept alive, so its id is
+    not reused) and safe to call from concurrent threads: a request's images are hashed once per run."""
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._memo: dict[int, tuple[Any, str]] = {}
+
+    def __call__(self, img: Any) -> str:
+        with self._lock:
+            hit = self._memo.get(id(img))
+        if hit is not None and hit[0] is img:
+            return hit[1]
+        h = _image_hash(img)
+        with self._lock:
+            self._memo[id(img)] = (img, h)
+        return h
 
 
 def _json_or_none(text: str) -> Any:
@@ -127,7 +130,7 @@ class RunDir:
             self.resumed = False
         self._calls: dict[str, Path] = {}
         self._images: dict[str, Path] = {}
-        self._hash_memo: dict[int, tuple[Any, str]] = {}
+        self.image_hash = ImageHashes()
         self._next_call = 0
         for d in sorted((self.root / "calls").glob("[0-9]*_*")) if (self.root / "calls").is_dir() else []:
             self._next_call = max(self._next_call, int(d.name.split("_", 1)[0]) + 1)
@@ -181,17 +184,6 @@ class RunDir:
         return d / "scene.json"
 
     # --- VLM calls ---------------------------------------------------------------------------------------
-    def image_hash(self, img) -> str:
-        """sha1 of an image's bytes and shape, memoized by object identity (the object is kept alive)."""
-        with self._lock:
-            hit = self._hash_memo.get(id(img))
-        if hit is not None and hit[0] is img:
-            return hit[1]
-        h = _image_hash(img)
-        with self._lock:
-            self._hash_memo[id(img)] = (img, h)
-        return h
-
     def call_key(self, request: VLMRequest, backend: str, model: str) -> str:
         """sha256 of backend, model, system, text, schema and the images' hashes, then '#' and ``repeat``."""
         return call_key(request, backend, model, self.image_hash)
