@@ -246,7 +246,7 @@ def grasp_and_place(ps, manipulated: str, goal: str) -> tuple[list, int]:
         grip_xy = p[:2]
         if sx < sy:  # close the jaws across the narrow side: they open along the TCP's y
             yaw += np.pi / 2
-        z = max(top - 0.035, p[2] - h / 2 + 0.012)
+        z = max(top - 0.03, p[2] - h / 2 + 0.012)  # the palm, 4 cm above the TCP, 1 cm clear of the top
     # Pointing down, turned by yaw about world z; the jaws open along the TCP's y, (sin yaw, -cos yaw) in the world.
     q = geo.quat_multiply(geo.yaw_quat(yaw), np.array(DOWNWARD_QUAT_WXYZ))
     g = np.asarray(tgt.pose.position, float)
@@ -317,6 +317,7 @@ def run(seeds: list[int], suites=SUITES, tasks: int = 10, plans: bool = True, sa
 
     pos, fp, hgt, cham, grasp_agree, place_agree = [], [], [], [], [], []
     missed = spurious = objects = offline_ok = offline_n = 0
+    plan_errors: list[str] = []  # a plan the world could not carry out (or that could not run): not compared
     say(
         f"{'task':22s} {'seed':>4s} {'object':16s} {'pos mm':>7s} {'fp mm':>6s} {'h mm':>6s} {'chamf mm':>8s} "
         f"{'grasp sim/world':>15s} {'place sim/world':>15s} {'s':>5s}"
@@ -366,6 +367,7 @@ def run(seeds: list[int], suites=SUITES, tasks: int = 10, plans: bool = True, sa
                         if k == 0 and outcome:
                             if "error" in outcome:
                                 g = outcome["error"][:15]
+                                plan_errors.append(f"{task} {seed}: {outcome['error']}")
                             else:
                                 g = f"{outcome['sim']['lifted']!s:>5s}/{outcome['world']['lifted']!s:5s}"
                                 p = f"{outcome['sim']['placed']!s:>5s}/{outcome['world']['placed']!s:5s}"
@@ -391,6 +393,8 @@ def run(seeds: list[int], suites=SUITES, tasks: int = 10, plans: bool = True, sa
         "libero_grasp_agreement": float(np.mean(grasp_agree)) if grasp_agree else None,
         "libero_place_agreement": float(np.mean(place_agree)) if place_agree else None,
         "libero_plans": len(grasp_agree),
+        "libero_plan_errors": len(plan_errors),
+        "libero_plan_error_examples": plan_errors[:5],
         "libero_offline_grounding": offline_ok / offline_n if offline_n else None,
         "libero_q1_and_locate": "given: task objects' names and shapes; locate from ground truth (see _libero.py)",
     }
