@@ -22,6 +22,7 @@ from simpact.core.observation import Observation
 from simpact.core.scene import DeformableObject, GripperSpec, RigidObject, SceneSpec, Table
 from simpact.core.types import GRIPPER_MAX_WIDTH_M, Pose
 from simpact.errors import PerceptionError, VLMError
+from simpact.perception.completion import complete_shape
 from simpact.perception.frame import check_frame, estimate_table_frame
 from simpact.perception.grounding import Grounder
 from simpact.perception.holders import _extend_under_holder, _support_owner, rope_end_supports, surface_supports
@@ -223,8 +224,11 @@ def perceive(
             fit = rec.reconstruct(pts, q.shape, on, cam_pos, None)
             if name in beneath:
                 fit = fit_known_footprint(fit, pts, known[name])
-            if name in known and (name in beneath or name in held):  # partly hidden: under the upper, by the fingers
-                fit = grow_to_known(fit, known[name], cam_pos)
+            if name in beneath or name in held:  # partly hidden: under the upper, by the fingers
+                if name in known:
+                    fit = grow_to_known(fit, known[name], cam_pos)
+            elif reconstructor is None:  # in full view; a plug-in reconstructor completes its own shapes
+                fit = complete_shape(fit, pts, q.name, q.shape, on, observation, cfg.completion)
             t_rec += time.perf_counter() - t
             support = (
                 "gripper" if name in held else "table" if sup_h == 0.0 else _support_owner(sup_pix, masks_all, name)

@@ -13,6 +13,7 @@ from simpact.core.frames import TableFrame
 from simpact.core.observation import Observation
 from simpact.core.scene import SceneSpec
 from simpact.core.types import Frozen
+from simpact.perception.completion import CompletionConfig
 from simpact.perception.objects import ObjectQuery
 from simpact.perception.physics import Clamp
 from simpact.perception.reconstruct import RigidFit
@@ -37,6 +38,7 @@ class PerceptionConfig(Frozen):
     # The locate question (``perception.grounding``): asked for the objects colour and shape cannot decide
     # ("auto"), for every rigid object ("always"), or never (colour and shape alone).
     grounding: Literal["auto", "always", "never"] = "auto"
+    completion: CompletionConfig = CompletionConfig()  # when a completed mesh replaces the primitive fit
 
 
 @dataclass(frozen=True)
