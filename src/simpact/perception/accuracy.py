@@ -12,6 +12,8 @@ perceived object named like the true one is preferred), gated at ``gate_m``. Err
   their centres), those against the particles' body extents (centre extents plus one particle spacing);
 - volume (deformables other than ropes): particle count times spacing cubed against the true volume;
 - rope: the symmetric mean distance between the perceived and true centrelines, and the free end's error.
+
+:func:`symmetric_chamfer_m` compares a perceived surface with a true mesh.
 """
 
 from __future__ import annotations
@@ -74,6 +76,17 @@ def size_error_rel(est_m: Sequence[float], true_m: Sequence[float]) -> float:
 def _centreline_distance(a: np.ndarray, b: np.ndarray) -> float:
     """Symmetric mean nearest-point distance between two polylines' samples (xy), metres."""
     return float(0.5 * (cKDTree(b[:, :2]).query(a[:, :2])[0].mean() + cKDTree(a[:, :2]).query(b[:, :2])[0].mean()))
+
+
+def symmetric_chamfer_m(mesh_a, mesh_b, samples: int = 20000) -> float:
+    """The symmetric Chamfer distance of two surfaces (trimesh meshes, one frame): the mean over both directions of
+    the mean distance from points spread evenly over one surface to their nearest point on the other (both sampled
+    with ``samples`` points, seeded; metres)."""
+    import trimesh
+
+    A, _ = trimesh.sample.sample_surface(mesh_a, samples, seed=1)
+    B, _ = trimesh.sample.sample_surface(mesh_b, samples, seed=2)
+    return float((cKDTree(B).query(A)[0].mean() + cKDTree(A).query(B)[0].mean()) / 2)
 
 
 def truth_centre(rec: Mapping) -> np.ndarray:
