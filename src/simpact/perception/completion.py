@@ -4,18 +4,22 @@ face.
 :func:`complete_shape` takes the primitive reconstruction of one object (``reconstruct.PrimitiveReconstructor``)
 and its visible points and returns either that fit unchanged or a better one:
 
-- a box seen as a single vertical face (its footprint as thin as the depth noise, facing the camera) is extruded
-  away from the camera to a plausible depth: a cube's edge, else the smaller of the two extents seen;
-- a hinted primitive (box, cylinder, sphere) that fits the points within ``keep_primitive_residual_m`` is kept as it
-  is. Only one that does not is compared with the alternatives: the other primitives and the completed meshes
-  (``solids``), each scored by the trimmed mean distance of the points to its surface plus a penalty for its
-  complexity, the VLM's hint getting none (a prior, not a verdict);
-- without a hint (or "mesh") the same comparison replaces the convex hull of the mirrored points.
+- a box seen as a single vertical face (a footprint as thin as the depth noise, facing the camera) is extruded away
+  from the camera to a plausible depth: a cube's edge, else the smaller of the two extents seen;
+- a hinted primitive (box, cylinder, sphere) that *fits* is kept as it is: at most 10 % of the points lie over
+  5 mm (or three depth-noise sigmas) from its surface, and the camera saw past at most 15 % of its surface facing
+  it (the depth image shows something farther there: the primitive fills space seen empty). A box hint also stands
+  when a box in any orientation fits (a box leaning on another is still a box);
+- only a hinted primitive that does not fit, or no hint (or "mesh"), is compared with the alternatives: the other
+  primitives and the completed meshes (``solids``), each scored by the trimmed mean distance of the points to its
+  surface, plus 2 cm times its seen-past fraction, plus a penalty for its complexity (none for the VLM's hint: a
+  prior, not a verdict).
 
-A round object (Q1's hint cylinder, bowl or sphere, or a round noun: can, bottle, jar, cup, ...) is completed by
-revolving its profile about a fitted vertical axis, anything else by mirroring about the vertical plane through its
-centre that faces the camera. Bowls and open containers keep their fits (their parts are built for things to sit
-in them).
+A round object (Q1's hint cylinder, bowl or sphere, or a round noun: can, bottle, jar, cup, ...) is also completed
+by revolving its profile about a fitted vertical axis; any object by a height map extruded to its support and
+mirrored, where hidden, about the vertical plane through its centre facing the camera. Bowls and open containers
+keep their fits (their parts are built for things to sit in them). The mass stays Q2's answer; the simulator spreads
+it over the convex pieces by their volumes, so it sits where the completed shape has material.
 """
 
 from __future__ import annotations
@@ -134,6 +138,18 @@ def single_face_box(
     return replace(fit, shape="box", size_m=size, T_world_obj=T, icp_rmse_m=float("nan"), note=note)
 
 
+def oriented_box(points_world: np.ndarray, trim_pct: float = 0.5) -> tuple[np.ndarray, np.ndarray]:
+    """(size (3,), T_world_box (4, 4)) of a box in any orientation around the points (N, 3): the axes of their
+    minimum-volume bounding box, the extents between the ``trim_pct`` and ``100 - trim_pct`` percentiles along them
+    (the bounding box itself reaches out to the depth noise's extremes)."""
+    import trimesh
+
+    to_box, _ = trimesh.bounds.oriented_bounds(np.asarray(points_world, float))
+    L = geo.transform_points(to_box, np.asarray(points_world, float))
+    lo, hi = np.percentile(L, trim_pct, axis=0), np.percentile(L, 100 - trim_pct, axis=0)
+    return hi - lo, geo.invert_transform(to_box) @ geo.make_transform(np.eye(3), (lo + hi) / 2)
+
+
 def primitive_mesh(shape: str, size_m: np.ndarray, T_world_obj: np.ndarray):
     """A box, upright cylinder or sphere of RigidObject's ``size_m`` at ``T_world_obj``, as a trimesh."""
     import trimesh
@@ -203,6 +219,10 @@ class _Scorer:
         d = primitive_distances_m(shape, size_m, T, self.P)
         return self.candidate(shape, primitive_mesh(shape, size_m, T), d, penalty_m, build)
 
+    def fits(self, c: Candidate) -> bool:
+        """Near enough to the points and clear of the space the camera saw past to stand as the object."""
+        return c.far_fraction <= self.cfg.max_far_fraction and c.free_space <= self.cfg.max_free_space
+
     def mesh(self, what: str, mesh_world, penalty_m: float, build) -> Candidate:
         return self.candidate(what, mesh_world, surface_distances_m(mesh_world, self.P), penalty_m, build)
 
@@ -233,8 +253,10 @@ def complete_shape(
     candidates: list[Candidate] = []
     if hint in ("box", "cylinder", "sphere"):
         hinted = score.primitive(hint, fit.size_m, fit.T_world_obj, 0.0, lambda: fit)
-        if hinted.far_fraction <= cfg.max_far_fraction and hinted.free_space <= cfg.max_free_space:
+        if score.fits(hinted):
             return fit
+        if hint == "box" and score.fits(score.primitive("box", *oriented_box(P), 0.0, lambda: fit)):
+            return fit  # a box after all, only tilted (leaning on another): the shape hint was right
         candidates.append(replace(hinted, what=f"{hint} (hinted)"))
     z0 = float(np.median(plane.z_at(P[:, :2])))
     box = fit.box

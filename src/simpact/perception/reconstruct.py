@@ -7,6 +7,8 @@ through the rim), sphere, or a general fallback mesh (the observed points comple
 mirrored about the vertical plane through the centre facing the camera, then its convex hull). A pose
 refinement by point-to-point ICP against the observed points follows. Meshes are scaled and centred as in the
 paper, ``M = alpha (M_hat - beta)``, with alpha the ratio of bounding-box diagonals taken in the OBJECT frame.
+``perceive`` then hands the fit to ``completion.complete_shape``, which keeps a primitive that fits and otherwise
+completes a closed mesh (the fallback hull never reaches a scene from the default reconstructor).
 """
 
 from __future__ import annotations
