@@ -172,6 +172,37 @@ def test_primitives_that_fit_are_kept_exactly_as_fitted():
     assert len(seen) == 2 and all(a is b for a, b in seen), [b.note for _, b in seen]
 
 
+def test_a_box_leaning_on_another_keeps_its_box_hint():
+    """A 10 x 6 x 4 cm box tilted 20 degrees about its long axis, one edge on the table (as if leaning on another):
+    its upright fit leaves points off its surface and fills space seen empty, but a box in the tilted orientation
+    fits them, so the hinted box stands rather than a height map."""
+    import trimesh
+
+    import simpact.perception.pipeline as pipeline
+
+    tilt = np.radians(20.0)
+    box = trimesh.creation.box(extents=(0.10, 0.06, 0.04))
+    box.apply_transform(geo.make_transform(geo.rpy_to_matrix(tilt, 0.0, 0.0), np.zeros(3)))
+    box.apply_translation([0.0, 0.0, -box.bounds[0, 2]])
+    obs = render_objects([Placed("red box", box, (0.5, -0.05), 0.3, (0.8, 0.1, 0.1))])
+    seen: dict[str, tuple[object, object]] = {}
+    real = pipeline.complete_shape
+
+    def spy(fit, points, name, *args):
+        out = real(fit, points, name, *args)
+        seen[name] = (fit, out)
+        return out
+
+    mp = pytest.MonkeyPatch()
+    mp.setattr(pipeline, "complete_shape", spy)
+    try:
+        perceive(obs, queries=[ObjectQuery(name="red box", kind="rigid", shape="box")])
+    finally:
+        mp.undo()
+    fit, out = seen["red box"]
+    assert out is fit, out.note
+
+
 def test_without_coacd_a_concave_shape_collides_as_its_hull_and_says_so(monkeypatch):
     """With CoACD absent the L-shaped bracket becomes one convex hull, and the note names the extra to install."""
     monkeypatch.setitem(sys.modules, "coacd", None)  # an import of it now raises ImportError
