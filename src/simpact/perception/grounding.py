@@ -199,8 +199,8 @@ def needs_grounding(
 
 
 class Grounder:
-    """The ``locate`` question as ``TabletopSegmenter``'s hook: for the queries :func:`needs_grounding` names (all
-    rigid singular ones with ``always``), ask ``vlm`` (the offline stand-in without one, or when its reply is
+    """The ``locate`` question as ``TabletopSegmenter``'s hook: when :func:`needs_grounding` names a query (or
+    with ``always``), ask ``vlm`` for every rigid singular one (the offline stand-in without one, or when its reply is
     unusable) and return their masks. ``asked`` keeps the last request, ``source`` where its answer came from."""
 
     def __init__(self, vlm: VLMBackend | None = None, config: SegmenterConfig | None = None, always: bool = False):
@@ -211,10 +211,11 @@ class Grounder:
     def __call__(
         self, observation: Observation, ts: TableScene, queries: Sequence[ObjectQuery], amap: dict[str, tuple[int, ...]]
     ) -> dict[str, np.ndarray]:
-        if self.always:
-            names = [q.name for q in queries if q.kind == "rigid" and not q.plural]
-        else:
-            names = needs_grounding(queries, ts, amap, self.config)
+        every = [q.name for q in queries if q.kind == "rigid" and not q.plural]
+        # Once one object needs the question, it is asked for all: the call is made anyway, and an object colour
+        # seemed to decide may have taken the wrong region (a white plate merged with the bowl beside it, its
+        # name then given to the white arm)
+        names = every if self.always or needs_grounding(queries, ts, amap, self.config) else []
         regions = candidates(ts, observation, amap)
         if not names or not regions:
             return {}
