@@ -116,3 +116,29 @@ def test_a_bench_directory_of_another_configuration_is_refused_before_anything_r
         ],
     )
     assert r.exit_code == 2 and "another configuration" in json.loads(r.output)["message"]
+
+
+def test_a_recorded_bench_replays_each_trial_from_its_own_transcript_to_the_same_outcome(tmp_path):
+    """--record writes each trial's exchanges to its run directory; a second bench with the replay backend, its
+    transcript named per trial by {task} and {seed}, asks nothing new and ends with the same verdicts."""
+    common = dict(tasks=("non_toppling_push",), methods=parse_methods(CHEAP), seeds=(100, 101), rollout_workers=1)
+    first = run_bench(BenchConfig(record=True, **common), tmp_path / "a")
+    runs = tmp_path / "a" / "runs" / "lab" / "non_toppling_push"
+    transcripts = sorted(runs.glob("*/seed_*/transcript.jsonl"))
+    assert [t.parent.name for t in transcripts] == ["seed_100", "seed_101"]
+    assert all(len(t.read_text().splitlines()) >= 3 for t in transcripts)  # Q1, Q2, sampling, judging...
+    method_dir = transcripts[0].parent.parent.name
+    replayed = run_bench(
+        BenchConfig(
+            vlm="replay",
+            vlm_options={"transcript": str(runs / method_dir / "seed_{seed}" / "transcript.jsonl")},
+            **common,
+        ),
+        tmp_path / "b",
+    )
+
+    def verdicts(d):
+        return {r["seed"]: r["success"] for r in map(json.loads, (d / "results.jsonl").read_text().splitlines())}
+
+    assert replayed["errors"] == 0 and verdicts(tmp_path / "b") == verdicts(tmp_path / "a")
+    assert first["trials"] == replayed["trials"] == 2

@@ -115,6 +115,7 @@ class TrialSpec(Frozen):
     vlm: str
     vlm_options: dict[str, Any] = Field(default_factory=dict)
     max_attempts: int = Field(3, ge=1)
+    record: bool = False  # every VLM exchange to the run directory's transcript.jsonl (replayable)
     planner: dict[str, Any]  # PlannerConfig fields (validated when the bench is built)
     provenance: dict[str, Any] = Field(default_factory=dict)  # package version and git revision of the bench
 
@@ -130,7 +131,7 @@ class TrialSpec(Frozen):
     def config_hash(self) -> str:
         """sha256 of what decides the trial's outcome (not the provenance): a run directory holding another
         configuration is refused instead of resumed."""
-        body = self.model_dump(mode="json", exclude={"provenance"})
+        body = self.model_dump(mode="json", exclude={"provenance", "record"})  # recording changes no outcome
         for how in _HOW_NOT_WHAT:  # how many processes roll out (calls in flight) does not change an outcome
             body["planner"].pop(how, None)
         return hashlib.sha256(json.dumps(body, sort_keys=True).encode()).hexdigest()
@@ -148,6 +149,7 @@ class BenchConfig(Frozen):
     vlm: str = "offline"
     vlm_options: dict[str, Any] = Field(default_factory=dict)
     max_attempts: int = Field(3, ge=1)
+    record: bool = Field(False, description="each trial's VLM exchanges to its run directory's transcript.jsonl")
     planner: dict[str, Any] = Field(
         default_factory=dict,
         description="PlannerConfig fields every method shares "
@@ -209,6 +211,7 @@ class BenchConfig(Frozen):
                             vlm=self.vlm,
                             vlm_options=dict(self.vlm_options),
                             max_attempts=self.max_attempts,
+                            record=self.record,
                             planner=planner,
                             provenance=dict(provenance or {}),
                         )

@@ -108,6 +108,10 @@ def _execute(spec: TrialSpec, root: Path) -> None:
     try:
         config = ReplanConfig(max_attempts=spec.max_attempts, planner=PlannerConfig(**spec.planner))
         backend = get_backend(spec.vlm, **trial_vlm_options(spec))
+        if spec.record:  # replayable: --vlm replay --vlm-option transcript=runs/{world}/{task}/{method}/seed_{seed}/...
+            from simpact.vlm.backends.replay import RecordingBackend
+
+            backend = RecordingBackend(backend, root / TRANSCRIPT)
         with trial_world(spec) as world:
             if not spec.move:  # the truth is in the world's frame; a moved frame's perception is not checked
                 record_truth(world, root)
@@ -130,6 +134,9 @@ def _execute(spec: TrialSpec, root: Path) -> None:
             "finished": time.strftime("%Y-%m-%dT%H:%M:%S"),
         },
     )
+
+
+TRANSCRIPT = "transcript.jsonl"  # in the trial's run directory, with --record
 
 
 def trial_vlm_options(spec: TrialSpec) -> dict[str, Any]:

@@ -105,6 +105,13 @@ from simpact.cli._common import DEFAULT_SEED, Progress, emit, handle_errors, jso
     default=None,
     help="Stop a trial cleanly before it costs more (USD; default: no limit).",
 )
+@click.option(
+    "--record",
+    is_flag=True,
+    help="Record each trial's VLM exchanges in its run directory's transcript.jsonl, replayable with "
+    "--vlm replay --vlm-option 'transcript=BENCH/runs/{world}/{task}/{method}/seed_{seed}/transcript.jsonl' "
+    "(default: off).",
+)
 @click.option("--retry-errors", is_flag=True, help="Run again the trials recorded with an error.")
 @click.option(
     "--recompute",
@@ -136,6 +143,7 @@ def bench(
     concurrency,
     max_calls,
     max_cost_usd,
+    record,
     retry_errors,
     recompute_dir,
     as_json,
@@ -184,6 +192,7 @@ def bench(
             vlm=vlm_spec,
             vlm_options=parse_vlm_options(vlm_option),
             max_attempts=max_attempts,
+            record=record,
             planner=planner,
             workers=workers,
             rollout_workers=rollout_workers,
