@@ -312,6 +312,12 @@ def write_recording(
         stamp = 1000.0 * k / fps
         dsens.on_video_frame(_frame(rs, np.ascontiguousarray(d, np.uint16), 2, dprof, stamp, k, depth_unit_m))
         csens.on_video_frame(_frame(rs, np.ascontiguousarray(c, np.uint8), 3, cprof, stamp, k))
+    # Frames reach the recorder on librealsense's own threads: stopping the sensors before every frame has come
+    # through (the queue sees each one after the recorder) can leave the last one out of the file under load.
+    delivered, t0 = 0, time.monotonic()
+    while delivered < 2 * len(rgb) and time.monotonic() - t0 < 10.0:
+        ok, _f = queue.try_wait_for_frame(100)
+        delivered += int(ok)
     for s in (dsens, csens):
         s.stop()
         s.close()
