@@ -180,7 +180,7 @@ def _box_of(P: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
 
 
 def scene_errors(ps, gt: list[dict], queries) -> dict[str, Any]:
-    from simpact.worlds.bridge.surface import chamfer_m
+    from simpact.perception.accuracy import points_chamfer_m
 
     surf = perceived_surfaces(ps)
     rows = []
@@ -201,7 +201,7 @@ def scene_errors(ps, gt: list[dict], queries) -> dict[str, Any]:
                     "position_error_m": err,
                     "footprint_error_m": float(np.max(np.abs(fp - fp_gt))),
                     "height_error_m": abs(h - h_gt),
-                    "chamfer_m": chamfer_m(P, C),
+                    "chamfer_m": points_chamfer_m(P, C),
                 }
         rows.append(row)
     centres = [_box_of(_points(g, "collision_points_m"))[0] for g in gt if len(_points(g, "collision_points_m"))]

@@ -48,6 +48,8 @@ AVOID_INSET_PX = 40.0
 AVOID_MARGIN_PX = 20.0
 AVOID_TILT_DEG = 12.0
 AVOID_OBSTACLE_MOVE_M = 0.008
+# A bowl's wall when the scene context gives none (the fingers straddle it at its middle).
+ASSUMED_WALL_M = 0.006
 # Plans keep the TCP this far inside every workspace limit.
 WORKSPACE_MARGIN_M = 0.005
 

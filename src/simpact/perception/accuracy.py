@@ -86,6 +86,14 @@ def symmetric_chamfer_m(mesh_a, mesh_b, samples: int = 20000) -> float:
 
     A, _ = trimesh.sample.sample_surface(mesh_a, samples, seed=1)
     B, _ = trimesh.sample.sample_surface(mesh_b, samples, seed=2)
+    return points_chamfer_m(A, B)
+
+
+def points_chamfer_m(A: np.ndarray, B: np.ndarray) -> float:
+    """The symmetric Chamfer distance of two point samples (N, 3) and (M, 3) of surfaces in one frame: the mean of
+    the two mean nearest-point distances, A to B and B to A (metres; infinite when either is empty)."""
+    if len(A) == 0 or len(B) == 0:
+        return float("inf")
     return float((cKDTree(B).query(A)[0].mean() + cKDTree(A).query(B)[0].mean()) / 2)
 
 

@@ -33,7 +33,7 @@ class BowlTask(OfflineTask):
     pattern = re.compile(r"\bgrasp\b.*\bbowl\b.*\bstack", re.I | re.S)
     defaults = {"depth": 0.015, "drop": 0.01, "side": 1.0, "dx": 0.0, "dy": 0.0}
     ranges = {"depth": (0.008, 0.03), "drop": (0.0, 0.04), "side": (-1.0, 1.0)}
-    WALL_M = 0.006  # assumed wall thickness (not in the scene context)
+    WALL_M = gates.ASSUMED_WALL_M  # not in the scene context
 
     def _objects(self, view, instruction):
         m = re.search(r"grasp (?:the )?(.*?bowl)", instruction, re.I)

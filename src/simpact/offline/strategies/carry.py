@@ -27,7 +27,6 @@ from simpact.offline.strategies.move import tolerance
 
 RIM_PINCH_DEPTH_M = 0.015  # the fingers close this far below the rim of a container too wide for the jaws
 RIM_OPEN_M = 0.05  # the opening that straddles its wall
-RIM_WALL_M = 0.006  # its wall when the scene context gives none
 
 
 def pick_up(view: SceneView, plan: Plan, target: str, p, hi: float) -> tuple[TopGrasp, float, np.ndarray]:
@@ -43,7 +42,7 @@ def pick_up(view: SceneView, plan: Plan, target: str, p, hi: float) -> tuple[Top
     if grasp.extent_m + p["open_extra"] > gates.GRIPPER_MAX_OPEN_M and (
         o.get("shape") in ("bowl", "open_box") or o.get("container")
     ):
-        wall = float((o.get("container") or {}).get("wall_thickness") or RIM_WALL_M)
+        wall = float((o.get("container") or {}).get("wall_thickness") or gates.ASSUMED_WALL_M)
         jaw = math.radians(float(view.raw["gripper"].get("jaw_axis_yaw_deg", math.degrees(view.gripper_yaw) + 90)))
         j = np.array([math.cos(jaw), math.sin(jaw)])
         R = geo.quat_to_matrix(np.asarray(o.get("orientation", (1, 0, 0, 0)), float))[:2, :2]

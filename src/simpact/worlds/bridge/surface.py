@@ -97,12 +97,3 @@ def bodies_surface_points(
     if len(P) > max_points:
         P = P[rng.choice(len(P), max_points, replace=False)]
     return P
-
-
-def chamfer_m(A: np.ndarray, B: np.ndarray) -> float:
-    """The symmetric Chamfer distance: the mean of the two mean nearest-neighbour distances, A to B and B to A."""
-    from scipy.spatial import cKDTree
-
-    if len(A) == 0 or len(B) == 0:
-        return float("inf")
-    return 0.5 * float(cKDTree(B).query(A)[0].mean() + cKDTree(A).query(B)[0].mean())
